@@ -1,0 +1,209 @@
+"""Fast batched right-hand sides of both forms of a :class:`ConstrainedSystem`.
+
+All functions take ``batch x dim`` arrays and a parameter vector, and return
+``batch x ...`` arrays. The code is generated once per system definition and
+cached (see :mod:`reduced_model.codegen`).
+
+State layouts (the caller chooses the order, e.g. the paper's x1..x6):
+
+* redundant (Shulgin) form: every coordinate, the independent velocities and
+  the actuator states, in ``state_order``: dimension ``2n + m + k``;
+* multiplier form: the same followed by the dependent velocities:
+  ``2(n + m) + k`` differential states, plus ``m`` multipliers solved at every
+  evaluation (Lyapunov's algorithm), ``2n + 3m + k`` unknowns in all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import sympy as sp
+
+from . import codegen
+from .constrained_system import ConstrainedSystem, Derivation
+
+__all__ = ["NumericModel"]
+
+
+def _flat(matrix: sp.Matrix) -> list[sp.Expr]:
+    return [matrix[i, j] for i in range(matrix.rows) for j in range(matrix.cols)]
+
+
+@dataclass(frozen=True)
+class _Layout:
+    coords: np.ndarray      # indices of q (all n+m) in the state
+    vel_ind: np.ndarray     # indices of independent velocities
+    act: np.ndarray         # indices of actuator states
+    vel_dep: np.ndarray     # indices of dependent velocities (multiplier form)
+
+
+class NumericModel:
+    """Batched numeric functions of a system's two forms of the equations of motion."""
+
+    def __init__(self, system: ConstrainedSystem, state_order: Sequence[sp.Symbol] | None = None):
+        self.system = system
+        s = system
+        if state_order is None:
+            state_order = s.coordinates + s.independent_velocities + s.actuator_states
+        state_order = tuple(state_order)
+        expected = set(s.coordinates + s.independent_velocities + s.actuator_states)
+        if set(state_order) != expected or len(state_order) != len(expected):
+            raise ValueError("state_order must list every coordinate, independent velocity and "
+                             "actuator state exactly once")
+        self.state_order = state_order
+        self.multiplier_state_order = state_order + s.dependent_velocities
+        pos = {sym: k for k, sym in enumerate(self.multiplier_state_order)}
+        self.layout = _Layout(
+            coords=np.array([pos[q] for q in s.coordinates]),
+            vel_ind=np.array([pos[v] for v in s.independent_velocities]),
+            act=np.array([pos[x] for x in s.actuator_states], dtype=int),
+            vel_dep=np.array([pos[v] for v in s.dependent_velocities]),
+        )
+        source = codegen.cached_module(f"numeric:{s.fingerprint()}", self._build_source)
+        self._functions = {}
+        for name in _FUNCTION_NAMES:
+            self._functions[name] = codegen.compile_source(source, name)
+        header = source.split("\n", 1)[0]
+        coeff_src = header.removeprefix("# linear: ")
+        self._linear_coeff_fn = codegen.compile_source(
+            f"def _lin(p):\n    return np.array([{coeff_src}], dtype=float)\n"
+            if coeff_src else "def _lin(p):\n    return np.zeros(0)\n", "_lin")
+
+    # -- code generation ---------------------------------------------------------
+    def _build_source(self) -> str:
+        s = self.system
+        der = Derivation(s)
+        q = ("q", s.coordinates)
+        v = ("v", s.independent_velocities)
+        w = ("w", s.all_velocities)
+        x = ("x", s.actuator_states)
+        u = ("u", s.inputs)
+        p = s.parameters
+        n, m, k = s.n, s.m, len(s.actuator_states)
+        T = s.kinetic_energy
+        parts = []
+        # Diagonal linear coefficients of the actuator states (for the exponential
+        # integrator): d rate_k / d x_k when it depends on parameters only.
+        printer = codegen._Printer()
+        lin = []
+        pmap = {sym: sp.Symbol(f"p[{j}]") for j, sym in enumerate(p)}
+        for state, rate in zip(s.actuator_states, der.actuator_rates_reduced):
+            c = sp.diff(rate, state)
+            free = c.free_symbols - set(p)
+            lin.append(printer.doprint(c.xreplace(pmap)) if not free else "0.0")
+        parts.append("# linear: " + ", ".join(lin))
+        gen = codegen.generate
+        parts.append(gen("constraints", [q], p, list(s.constraints), (m,)))
+        parts.append(gen("dependent_velocity_matrix", [q], p,
+                         _flat(der.dependent_velocity_matrix), (m, n)))
+        parts.append(gen("shulgin_mass", [q], p, _flat(der.shulgin_mass_matrix), (n, n)))
+        parts.append(gen("shulgin_forcing", [q, v, x, u], p, _flat(der.shulgin_forcing), (n,)))
+        parts.append(gen("actuator_rates_reduced", [q, v, x, u], p,
+                         _flat(der.actuator_rates_reduced), (k,)))
+        parts.append(gen("full_mass", [q], p, _flat(der.full_mass_matrix), (n + m, n + m)))
+        parts.append(gen("full_forcing", [q, w, x, u], p, _flat(der.full_forcing), (n + m,)))
+        parts.append(gen("constraint_jacobian", [q], p, _flat(der.constraint_jacobian),
+                         (m, n + m)))
+        parts.append(gen("constraint_bias", [q, w], p,
+                         _flat(der.constraint_acceleration_bias), (m,)))
+        parts.append(gen("actuator_rates_full", [q, w, x, u], p,
+                         [sp.sympify(r) for r in s.actuator_rates], (k,)))
+        parts.append(gen("energy", [q, w], p, [T, s.potential_energy], (2,)))
+        return "\n".join(parts)
+
+    def __getattr__(self, name):
+        functions = self.__dict__.get("_functions", {})
+        if name in functions:
+            return functions[name]
+        raise AttributeError(name)
+
+    def linear_coefficients(self, p: np.ndarray, *, multiplier_form: bool = False) -> np.ndarray:
+        """Per-state diagonal linear coefficient c (dz_k/dt = c_k z_k + ...), for ETD integration."""
+        dim = len(self.multiplier_state_order if multiplier_form else self.state_order)
+        c = np.zeros(dim)
+        c[self.layout.act] = self._linear_coeff_fn(p)
+        return c
+
+    # -- right-hand sides ----------------------------------------------------------
+    def redundant_rhs(self, z: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """dz/dt of Shulgin's form (8) for a batch of states ``batch x (2n+m+k)``."""
+        L = self.layout
+        q, v, x = z[:, L.coords], z[:, L.vel_ind], z[:, L.act]
+        B = self.dependent_velocity_matrix(q, p)
+        M = self.shulgin_mass(q, p)
+        f = self.shulgin_forcing(q, v, x, u, p)
+        acc = np.linalg.solve(M, f[..., None])[..., 0]
+        out = np.empty_like(z)
+        n = self.system.n
+        out[:, L.coords[:n]] = v
+        out[:, L.coords[n:]] = np.einsum("bij,bj->bi", B, v)
+        out[:, L.vel_ind] = acc
+        out[:, L.act] = self.actuator_rates_reduced(q, v, x, u, p)
+        return out
+
+    def multipliers(self, z: np.ndarray, u: np.ndarray, p: np.ndarray):
+        """Accelerations (all n+m) and multipliers of (6), by Lyapunov's elimination."""
+        L = self.layout
+        q, x = z[:, L.coords], z[:, L.act]
+        w = np.concatenate([z[:, L.vel_ind], z[:, L.vel_dep]], axis=1)
+        M = self.full_mass(q, p)
+        h = self.full_forcing(q, w, x, u, p)
+        Fq = self.constraint_jacobian(q, p)
+        gamma = self.constraint_bias(q, w, p)
+        # 1. accelerations as functions of lambda: qdd = M^-1 (h + Fq^T lambda)
+        Minv_h = np.linalg.solve(M, h[..., None])
+        Minv_FqT = np.linalg.solve(M, np.swapaxes(Fq, 1, 2))
+        # 2-4. differentiated constraints Fq qdd + gamma = 0, solved for lambda
+        S = Fq @ Minv_FqT
+        rhs = -gamma[..., None] - Fq @ Minv_h
+        lam = np.linalg.solve(S, rhs)
+        # 5. back into (6)
+        acc = (Minv_h + Minv_FqT @ lam)[..., 0]
+        return acc, lam[..., 0]
+
+    def multiplier_rhs(self, z: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """dz/dt of the multiplier form, state ``batch x (2(n+m)+k)``."""
+        L = self.layout
+        n = self.system.n
+        acc, _ = self.multipliers(z, u, p)
+        q, x = z[:, L.coords], z[:, L.act]
+        w = np.concatenate([z[:, L.vel_ind], z[:, L.vel_dep]], axis=1)
+        out = np.empty_like(z)
+        out[:, L.coords] = w
+        out[:, L.vel_ind] = acc[:, :n]
+        out[:, L.vel_dep] = acc[:, n:]
+        out[:, L.act] = self.actuator_rates_full(q, w, x, u, p)
+        return out
+
+    def all_velocities(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """All n+m velocities of a redundant-form state (dependent ones from (7))."""
+        L = self.layout
+        q, v = z[:, L.coords], z[:, L.vel_ind]
+        B = self.dependent_velocity_matrix(q, p)
+        return np.concatenate([v, np.einsum("bij,bj->bi", B, v)], axis=1)
+
+    def to_multiplier_state(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Append the dependent velocities (7) to a redundant-form state."""
+        w = self.all_velocities(z, p)
+        return np.concatenate([z, w[:, self.system.n:]], axis=1)
+
+    def energy_parts(self, z: np.ndarray, p: np.ndarray, *, multiplier_form: bool = False):
+        """(T, Pi) per state."""
+        L = self.layout
+        q = z[:, L.coords]
+        if multiplier_form:
+            w = np.concatenate([z[:, L.vel_ind], z[:, L.vel_dep]], axis=1)
+        else:
+            w = self.all_velocities(z, p)
+        out = self.energy(q, w, p)
+        return out[:, 0], out[:, 1]
+
+    def constraint_values(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return self.constraints(z[:, self.layout.coords], p)
+
+
+_FUNCTION_NAMES = ("constraints", "dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",
+                   "actuator_rates_reduced", "full_mass", "full_forcing", "constraint_jacobian",
+                   "constraint_bias", "actuator_rates_full", "energy")

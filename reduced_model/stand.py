@@ -1,0 +1,153 @@
+"""The stand's reduced models, ready to simulate in the paper's state order.
+
+Three models, one interface (:class:`StandModel`):
+
+=============  ===============================================  ===========
+model          equations                                        state dim
+=============  ===============================================  ===========
+redundant      Shulgin's form (8) + armature circuit (14)       2n+m+1 = 6
+multipliers    Lagrange with multipliers (6) + (14), Lyapunov   2n+3m+1 = 8
+linearized     (8) with the textbook constraint alpha = d/L th  6
+=============  ===============================================  ===========
+
+States go in and come out in the order of :data:`reduced_model.ballbeam.STATE_NAMES`
+(r, r_dot, theta, theta_dot, i, alpha). The reported ``residual`` is F(q) of
+the paper's (1) for every model: zero up to integration error for the exact
+ones, and the textbook model's own geometric error for ``linearized``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from . import ballbeam as bb
+from .integrators import INTEGRATOR_ORDER, ZOHResult, integrate_zoh
+from .numeric import NumericModel
+from .params import StandParameters
+
+__all__ = ["MODEL_KINDS", "StandModel", "StateError", "get_model", "assemble_states"]
+
+MODEL_KINDS = ("redundant", "multipliers", "linearized")
+
+
+class StateError(ValueError):
+    """An initial state that cannot be assembled; the message names the value."""
+
+
+@lru_cache(maxsize=None)
+def _numeric(ball: str, constraint: str) -> NumericModel:
+    return NumericModel(bb.stand_system(ball, constraint), bb.STATE_SYMBOLS)
+
+
+def assemble_states(params: StandParameters, x5: np.ndarray, *,
+                    constraint: str = "exact") -> np.ndarray:
+    """Full states (batch x 6) from ``batch x 5`` (r, r_dot, theta, theta_dot, i).
+
+    alpha is solved from the constraint on the assembly branch through the
+    chosen equilibrium. Rejects states whose loop cannot close or whose ball
+    is off the chute.
+    """
+    x5 = np.atleast_2d(np.asarray(x5, dtype=float))
+    if x5.shape[1] != 5:
+        raise StateError(f"initial states must have 5 columns (r, r_dot, theta, theta_dot, i), "
+                         f"got shape {x5.shape}")
+    r, theta = x5[:, 0], x5[:, 2]
+    bad = np.flatnonzero((r < 0) | (r > params.L))
+    if bad.size:
+        raise StateError(f"r={r[bad[0]]!r}: the ball must be on the chute, 0 <= r <= L={params.L}")
+    if constraint == "linearized":
+        alpha = params.d / params.L * theta
+    else:
+        alpha = bb.chute_angle_closed_form(params, theta)
+        bad = np.flatnonzero(~np.isfinite(alpha))
+        if bad.size:
+            raise StateError(f"theta={theta[bad[0]]!r}: the loop cannot close at this wheel angle")
+        alpha = bb.solve_chute_angle(params, theta, alpha)
+    z = np.empty((x5.shape[0], 6))
+    z[:, [0, 1, 2, 3, 4]] = x5
+    z[:, 5] = alpha
+    return z
+
+
+@dataclass
+class StandTrajectories:
+    """Sampled trajectories in the paper's order, batch x nsample x 6, plus extras."""
+
+    model: str
+    t: np.ndarray
+    z: np.ndarray          # batch x nsample x 6
+    e: np.ndarray          # batch x nsample (drive voltage held from each sample on)
+    residual: np.ndarray   # batch x nsample, F(q) of (1), m^2
+    failure: np.ndarray    # batch, '' | 'nan' | 'left_beam'
+    failed_at: np.ndarray  # batch, s (NaN when healthy)
+    steps: int
+
+
+class StandModel:
+    """One reduced model of the stand with a parameter set."""
+
+    def __init__(self, kind: str, params: StandParameters, *, ball: str = "paper"):
+        if kind not in MODEL_KINDS:
+            raise ValueError(f"model={kind!r}: valid models {', '.join(MODEL_KINDS)}")
+        self.kind = kind
+        self.params = params
+        self.ball = ball
+        self.constraint = "linearized" if kind == "linearized" else "exact"
+        self.numeric = _numeric(ball, self.constraint)
+        self.p = bb.parameter_vector(params, ball)
+        self.multiplier_form = kind == "multipliers"
+        self.linear = self.numeric.linear_coefficients(self.p, multiplier_form=self.multiplier_form)
+        self.order = INTEGRATOR_ORDER
+
+    @property
+    def system(self):
+        return self.numeric.system
+
+    @property
+    def dimension(self) -> int:
+        dims = self.system.dimensions
+        return dims["multipliers_total" if self.multiplier_form else "redundant_total"]
+
+    def rhs(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if self.multiplier_form:
+            return self.numeric.multiplier_rhs(z, u, self.p)
+        return self.numeric.redundant_rhs(z, u, self.p)
+
+    def internal_state(self, z6: np.ndarray) -> np.ndarray:
+        z6 = np.atleast_2d(z6)
+        return self.numeric.to_multiplier_state(z6, self.p) if self.multiplier_form else z6.copy()
+
+    def assemble(self, x5) -> np.ndarray:
+        return assemble_states(self.params, x5, constraint=self.constraint)
+
+    def check(self, z: np.ndarray) -> np.ndarray:
+        r = z[:, 0]
+        return np.where((r < 0) | (r > self.params.L), "left_beam", "").astype(object)
+
+    def simulate(self, z0: np.ndarray, controller, *, duration: float, control_period: float,
+                 substeps: int, sample_period: float) -> StandTrajectories:
+        """Integrate a batch of full states (batch x 6) under a ZOH controller.
+
+        `controller(t, z6)` returns drive voltages, ``batch x 1``.
+        """
+        zi = self.internal_state(z0)
+        ctrl = (lambda t, z: controller(t, z[:, :6])) if self.multiplier_form else controller
+        res: ZOHResult = integrate_zoh(self.rhs, self.linear, zi, ctrl, duration=duration,
+                                       control_period=control_period, substeps=substeps,
+                                       sample_period=sample_period, check=self.check)
+        z = res.z[..., :6]
+        residual = bb.constraint_residual(self.params, z[..., 2], z[..., 5])
+        return StandTrajectories(model=self.kind, t=res.t, z=z, e=res.u[..., 0],
+                                 residual=residual, failure=res.failure,
+                                 failed_at=res.failed_at, steps=res.steps)
+
+    def energy(self, z: np.ndarray) -> np.ndarray:
+        T, Pi = self.numeric.energy_parts(z, self.p, multiplier_form=self.multiplier_form)
+        return T + Pi
+
+
+def get_model(kind: str, params: StandParameters, *, ball: str = "paper") -> StandModel:
+    return StandModel(kind, params, ball=ball)
