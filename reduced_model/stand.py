@@ -57,14 +57,14 @@ def assemble_states(params: StandParameters, x5: np.ndarray, *,
     r, theta = x5[:, 0], x5[:, 2]
     bad = np.flatnonzero((r < 0) | (r > params.L))
     if bad.size:
-        raise StateError(f"r={r[bad[0]]!r}: the ball must be on the chute, 0 <= r <= L={params.L}")
+        raise StateError(f"r={float(r[bad[0]])!r}: the ball must be on the chute, 0 <= r <= L={params.L}")
     if constraint == "linearized":
         alpha = params.d / params.L * theta
     else:
         alpha = bb.chute_angle_closed_form(params, theta)
         bad = np.flatnonzero(~np.isfinite(alpha))
         if bad.size:
-            raise StateError(f"theta={theta[bad[0]]!r}: the loop cannot close at this wheel angle")
+            raise StateError(f"theta={float(theta[bad[0]])!r}: the loop cannot close at this wheel angle")
         alpha = bb.solve_chute_angle(params, theta, alpha)
     z = np.empty((x5.shape[0], 6))
     z[:, [0, 1, 2, 3, 4]] = x5

@@ -1,0 +1,137 @@
+"""The `harness` command: params, simulate, design, audit, validate."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from reduced_model import params as P
+
+from . import options as opt
+from .options import CLIError
+
+MODELS_SIMULATE = ("redundant", "multipliers", "linearized", "mujoco")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="harness",
+        description="Validate reduced models of the Ball-and-Beam stand against MuJoCo.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("params", help="print a parameter set")
+    opt.add_parameter_options(p)
+    p.add_argument("--toml", action="store_true", help="print as TOML, ready to edit and feed back")
+
+    p = sub.add_parser("simulate", help="one run of one model")
+    opt.add_parameter_options(p)
+    opt.add_design_options(p)
+    p.add_argument("--model", choices=MODELS_SIMULATE, default="redundant")
+    p.add_argument("--ic", required=True, metavar="r=..,theta=..",
+                   help="initial state: r, theta[, rdot, thetadot, i]; alpha from the constraint")
+    p.add_argument("--voltage", type=float, metavar="V",
+                   help="held drive voltage (open loop); without it the LQR law runs")
+    p.add_argument("--duration", type=opt.positive_float("--duration"), default=2.0, metavar="S")
+    p.add_argument("--sample", type=opt.positive_float("--sample"), default=0.01, metavar="S")
+    p.add_argument("--control-period", type=opt.positive_float("--control-period"),
+                   default=1e-3, metavar="S", help="zero-order-hold period (default 1 ms)")
+    p.add_argument("--dt", type=opt.positive_float("--dt"), default=None, metavar="S",
+                   help="MuJoCo timestep (default 0.5 ms)")
+    p.add_argument("--integrator", default="implicitfast", metavar="NAME",
+                   help="MuJoCo integrator: implicitfast or Euler")
+    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("design", help="equilibrium, first approximation, controllability, LQR")
+    opt.add_parameter_options(p)
+    opt.add_design_options(p)
+    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
+    p.add_argument("--json", action="store_true")
+
+    p = sub.add_parser("audit", help="the paper's printed formulas against the derivation")
+    opt.add_parameter_options(p)
+    p.add_argument("--json", action="store_true")
+
+    return parser
+
+
+def _cmd_params(args) -> int:
+    params = opt.load_params(args)
+    if args.toml:
+        preset = None if args.params else (args.preset or P.DEFAULT_PRESET)
+        sys.stdout.write(P.parameters_to_toml(params, preset=preset))
+        return 0
+    name = args.params or args.preset or P.DEFAULT_PRESET
+    print(f"parameter set: {name}")
+    if not args.params:
+        print(f"provenance: {P.PRESET_PROVENANCE[name]}")
+    for field, symbol, unit, doc in P.StandParameters.field_table():
+        print(f"  {field:<14} {getattr(params, field):<14.6g} {unit:<10} {symbol}: {doc}")
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    from .simulate import format_table, make_controller, run_reduced
+    params = opt.load_params(args)
+    x5 = opt.parse_ic(args.ic)
+    choice = opt.design_choice(args)
+    controller, _ = make_controller(params, args.voltage, choice, ball=args.ball)
+    if args.model == "mujoco":
+        from .plant import run_mujoco_single
+        rec = run_mujoco_single(params, x5, controller, duration=args.duration,
+                                sample=args.sample, control_period=args.control_period,
+                                dt=args.dt, integrator=args.integrator, ball=args.ball)
+    else:
+        rec = run_reduced(args.model, params, x5, controller, duration=args.duration,
+                          sample=args.sample, control_period=args.control_period, ball=args.ball)
+    if args.json:
+        json.dump(rec.as_json(params), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        every = max(1, len(rec.t) // 40)
+        print(format_table(rec, every))
+    return 0
+
+
+def _cmd_design(args) -> int:
+    from .design_report import design_json, design_text
+    params = opt.load_params(args)
+    d = design_json(params, opt.design_choice(args), ball=args.ball)
+    if args.json:
+        json.dump(d, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(design_text(d))
+    return 0
+
+
+def _cmd_audit(args) -> int:
+    from .audit_report import audit_text, run_audit
+    params = opt.load_params(args)
+    rows = run_audit(params)
+    if args.json:
+        json.dump({"rows": rows}, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(audit_text(rows))
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    handlers = {"params": _cmd_params, "simulate": _cmd_simulate, "design": _cmd_design,
+                "audit": _cmd_audit}
+    try:
+        return handlers[args.command](args)
+    except CLIError as exc:
+        print(f"harness {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. `harness params | head`
+        sys.stderr.close()
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""Command-line option parsing shared by the subcommands; every error names its argument."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from reduced_model import params as P
+from reduced_model.stand_control import EQUILIBRIA, default_weights
+
+
+class CLIError(Exception):
+    """Bad input: printed as one line naming the argument; exit code 2."""
+
+    def __init__(self, argument: str, message: str):
+        super().__init__(f"argument {argument}: {message}")
+        self.argument = argument
+
+
+def positive_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{name}={text}: must be a finite number > 0")
+        return value
+    return parse
+
+
+def add_parameter_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--preset", metavar="NAME",
+                       help=f"named parameter set ({', '.join(sorted(P.PRESETS))}; "
+                            f"default {P.DEFAULT_PRESET})")
+    group.add_argument("--params", metavar="FILE", help="TOML file of parameters (paper symbols)")
+
+
+def add_design_options(parser: argparse.ArgumentParser) -> None:
+    q, r = default_weights()
+    parser.add_argument("--equilibrium", choices=EQUILIBRIA, default="zero",
+                        help="equilibrium to stabilize (default zero)")
+    parser.add_argument("--r0", type=float, metavar="M", help="ball set point (default L/2)")
+    parser.add_argument("--q", metavar="Q1,...,Q5",
+                        help="LQR state weights for (r-r0, r_dot, theta-theta_eq, theta_dot, i-i0)"
+                             f"; default Bryson's rule {','.join(f'{v:.4g}' for v in q)}")
+    parser.add_argument("--r", metavar="R", help=f"LQR voltage weight (default {r:.4g})")
+
+
+def load_params(args) -> P.StandParameters:
+    try:
+        if getattr(args, "params", None):
+            return P.load_parameters(args.params)
+        return P.get_preset(args.preset or P.DEFAULT_PRESET)
+    except P.ParameterError as exc:
+        arg = "--params" if getattr(args, "params", None) else "--preset"
+        raise CLIError(arg, str(exc)) from None
+
+
+@dataclass(frozen=True)
+class DesignChoice:
+    equilibrium: str
+    r0: float | None
+    q: np.ndarray
+    r: float
+
+
+def design_choice(args) -> DesignChoice:
+    """Weights from --q/--r, else the parameter file's [lqr] table, else Bryson's rule."""
+    q_def, r_def = default_weights()
+    table = {}
+    if getattr(args, "params", None):
+        try:
+            table = P.load_lqr_table(args.params)
+        except P.ParameterError as exc:
+            raise CLIError("--params", str(exc)) from None
+    q = table.get("q", q_def)
+    r = table.get("r", r_def)
+    if args.q is not None:
+        try:
+            q = [float(v) for v in args.q.split(",")]
+        except ValueError:
+            raise CLIError("--q", f"{args.q!r}: five comma-separated numbers expected") from None
+    if args.r is not None:
+        try:
+            r = float(args.r)
+        except ValueError:
+            raise CLIError("--r", f"{args.r!r}: a number > 0 expected") from None
+    q = np.asarray(q, dtype=float)
+    if q.shape != (5,) or not np.all(np.isfinite(q)) or np.any(q < 0) or not np.any(q > 0):
+        raise CLIError("--q", f"{q.tolist()}: five finite weights >= 0, not all zero, expected")
+    if not (math.isfinite(float(r)) and float(r) > 0):
+        raise CLIError("--r", f"{r!r}: must be a finite number > 0")
+    return DesignChoice(args.equilibrium, args.r0, q, float(r))
+
+
+IC_KEYS = {"r": 0, "rdot": 1, "r_dot": 1, "theta": 2, "thetadot": 3, "theta_dot": 3, "i": 4}
+
+
+def parse_ic(text: str) -> np.ndarray:
+    """'r=0.25,theta=0.05[,rdot=..,thetadot=..,i=..]' -> (r, r_dot, theta, theta_dot, i)."""
+    x = np.zeros(5)
+    seen = set()
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        key, sep, value = part.partition("=")
+        key = key.strip()
+        if not sep or key not in IC_KEYS:
+            raise CLIError("--ic", f"{part!r}: expected key=value with key in "
+                                   "r, theta, rdot, thetadot, i")
+        if IC_KEYS[key] in seen:
+            raise CLIError("--ic", f"{key!r} given twice")
+        try:
+            x[IC_KEYS[key]] = float(value)
+        except ValueError:
+            raise CLIError("--ic", f"{part!r}: {value!r} is not a number") from None
+        if not math.isfinite(x[IC_KEYS[key]]):
+            raise CLIError("--ic", f"{part!r}: must be finite")
+        seen.add(IC_KEYS[key])
+    if 0 not in seen:
+        raise CLIError("--ic", "r= is required (ball position on the chute, m)")
+    return x

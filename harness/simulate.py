@@ -1,0 +1,87 @@
+"""`harness simulate`: one run of one model, open loop (held voltage) or under the LQR law."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from reduced_model import stand
+from reduced_model.params import StandParameters
+from reduced_model.stand_control import HeldVoltage, LQRController, design
+
+from .options import CLIError
+
+#: Integration steps of the reduced models per control period (ETDRK4). With
+#: the default 1 ms period this is h = 0.25 ms; see tests/test_integrators.py
+#: for the measured error at this step.
+REDUCED_SUBSTEPS = 4
+
+OUTPUT_KEYS = ("t", "r", "theta", "alpha", "rdot", "thetadot", "i", "e", "residual")
+
+
+@dataclass
+class RunRecord:
+    """One sampled run, equal-length arrays in SI units."""
+
+    model: str
+    t: np.ndarray
+    z: np.ndarray          # nsample x 6, paper order
+    e: np.ndarray
+    residual: np.ndarray
+    failure: str
+    warnings: list
+
+    def as_json(self, params: StandParameters) -> dict:
+        z = self.z
+        return {
+            "model": self.model,
+            "params": params.as_dict(),
+            "t": self.t.tolist(), "r": z[:, 0].tolist(), "theta": z[:, 2].tolist(),
+            "alpha": z[:, 5].tolist(), "rdot": z[:, 1].tolist(), "thetadot": z[:, 3].tolist(),
+            "i": z[:, 4].tolist(), "e": self.e.tolist(), "residual": self.residual.tolist(),
+            "failure": self.failure, "warnings": self.warnings,
+        }
+
+
+def make_controller(params: StandParameters, voltage: float | None, choice, *, ball="paper"):
+    if voltage is not None:
+        if abs(voltage) > params.voltage_limit:
+            raise CLIError("--voltage", f"{voltage!r}: must lie within the voltage limit "
+                                        f"+-{params.voltage_limit} V")
+        return HeldVoltage(voltage), None
+    try:
+        eq, des = design(params, choice.equilibrium, choice.r0, q_weights=choice.q,
+                         r_weight=choice.r, ball=ball)
+    except ValueError as exc:
+        arg = "--r0" if "r0" in str(exc) else "--equilibrium"
+        raise CLIError(arg, str(exc)) from None
+    return LQRController(eq, des.K, params.voltage_limit), eq
+
+
+def run_reduced(kind: str, params: StandParameters, x5: np.ndarray, controller, *,
+                duration: float, sample: float, control_period: float,
+                ball: str = "paper") -> RunRecord:
+    model = stand.StandModel(kind, params, ball=ball)
+    try:
+        z0 = model.assemble(x5[None, :])
+    except stand.StateError as exc:
+        raise CLIError("--ic", str(exc)) from None
+    try:
+        tr = model.simulate(z0, controller, duration=duration, control_period=control_period,
+                            substeps=REDUCED_SUBSTEPS, sample_period=sample)
+    except ValueError as exc:
+        raise CLIError("--duration/--sample/--control-period", str(exc)) from None
+    return RunRecord(model=kind, t=tr.t, z=tr.z[0], e=tr.e[0], residual=np.abs(tr.residual[0]),
+                     failure=str(tr.failure[0]), warnings=[])
+
+
+def format_table(rec: RunRecord, every: int = 1) -> str:
+    header = f"{'t [s]':>8} {'r [m]':>10} {'theta':>10} {'alpha':>10} {'rdot':>10} " \
+             f"{'thetadot':>10} {'i [A]':>10} {'e [V]':>9} {'|F| [m2]':>10}"
+    lines = [f"model: {rec.model}" + (f"   failure: {rec.failure}" if rec.failure else ""), header]
+    for k in range(0, len(rec.t), every):
+        z = rec.z[k]
+        lines.append(f"{rec.t[k]:8.3f} {z[0]:10.5f} {z[2]:10.5f} {z[5]:10.6f} {z[1]:10.5f} "
+                     f"{z[3]:10.4f} {z[4]:10.5f} {rec.e[k]:9.4f} {rec.residual[k]:10.2e}")
+    return "\n".join(lines)

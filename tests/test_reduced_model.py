@@ -1,0 +1,151 @@
+"""The general method applied to the stand, checked against independent derivations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+import references as ref
+from reduced_model import ballbeam as bb
+from reduced_model.integrators import integrate_zoh
+from reduced_model.numeric import NumericModel
+from reduced_model.params import PRESETS
+from reduced_model.stand import StandModel
+from reduced_model.stand_control import HeldVoltage
+
+# Real beam and lever masses so that every term of T and Pi is exercised.
+MASSIVE = PRESETS["quanser"].replace(beam_mass=0.05, lever_mass=0.02)
+
+
+def random_states(params, count, seed):
+    """States on the constraint manifold: (r, r_dot, theta, theta_dot, i, alpha)."""
+    rng = np.random.default_rng(seed)
+    x5 = np.column_stack([rng.uniform(0, params.L, count), rng.uniform(-1, 1, count),
+                          rng.uniform(-0.6, 0.6, count), rng.uniform(-8, 8, count),
+                          rng.uniform(-2, 2, count)])
+    return StandModel("redundant", params).assemble(x5)
+
+
+def alpha_on_manifold(params, theta):
+    """alpha solved from (1) by bracketing root search, independent of the package's solver."""
+    F = lambda a: float(bb.constraint_residual(params, theta, a))  # noqa: E731
+    guess = params.d / params.L * theta
+    return scipy.optimize.brentq(F, guess - 0.3, guess + 0.3, xtol=1e-16, rtol=1e-15)
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_dependent_velocity_matrix_matches_finite_differences(preset):
+    params = PRESETS[preset]
+    nm = NumericModel(bb.stand_system("paper", "exact"), bb.STATE_SYMBOLS)
+    p = bb.parameter_vector(params)
+    thetas = np.linspace(-0.8, 0.8, 17)
+    alphas = np.array([alpha_on_manifold(params, t) for t in thetas])
+    q = np.column_stack([np.full_like(thetas, 0.2), thetas, alphas])
+    B = nm.dependent_velocity_matrix(q, p)[:, 0, :]   # (d alpha/d r, d alpha/d theta)
+    # Richardson-extrapolated central differences: truncation O(h^4) ~ 1e-13, and
+    # roundoff ~ 1e-16 / h ~ 1e-13 relative with h = 1e-3: far below the 1e-8 asked.
+    h = 1e-3
+    def cd(step):
+        return np.array([(alpha_on_manifold(params, t + step) - alpha_on_manifold(params, t - step))
+                         / (2 * step) for t in thetas])
+    fd = (4 * cd(h / 2) - cd(h)) / 3
+    np.testing.assert_array_equal(B[:, 0], 0.0)  # alpha does not depend on r
+    np.testing.assert_allclose(B[:, 1], fd, rtol=1e-8)
+
+
+@pytest.mark.parametrize("ball", bb.BALL_SPIN_OPTIONS)
+def test_shulgin_accelerations_match_minimal_lagrange_and_kane(ball):
+    states = random_states(MASSIVE, 20, seed=7 if ball == "paper" else 8)
+    u = np.random.default_rng(3).uniform(-10, 10, (20, 1))
+    red = StandModel("redundant", MASSIVE, ball=ball)
+    mul = StandModel("multipliers", MASSIVE, ball=ball)
+    np.testing.assert_allclose(bb.constraint_residual(MASSIVE, states[:, 2], states[:, 5]), 0,
+                               atol=1e-15)
+    shulgin = red.rhs(states, u)[:, [1, 3]]
+    multipliers = mul.rhs(mul.internal_state(states), u)[:, [1, 3]]
+    minimal = np.array([ref.minimal_lagrange_accelerations(MASSIVE, z, ball) for z in states])
+    kane = np.array([ref.kane_accelerations(MASSIVE, z, ball) for z in states])
+    # Four derivations evaluated in float64 through different expression trees:
+    # agreement to ~1e-13 relative is roundoff; 1e-10 is the issue's bound.
+    scale = np.linalg.norm(minimal, axis=1, keepdims=True)
+    for other in (shulgin, multipliers, kane):
+        assert np.max(np.abs(other - minimal) / scale) < 1e-10
+
+
+def test_multiplier_form_reports_constraint_reaction():
+    """At a static equilibrium the multiplier carries the chute's whole load.
+
+    With every acceleration zero, (6) for alpha reads lambda dF/dalpha = dPi/dalpha,
+    and dPi/dalpha = m g r0 + m_b g L/2 + m_l g L/2 at alpha = 0 (the lever's
+    centre rises by half of A's rise), dF/dalpha = 2 L (l - d sin theta) there.
+    """
+    from reduced_model.stand_control import stand_equilibrium
+    params = MASSIVE
+    eq = stand_equilibrium(params, "zero", 0.2)
+    mul = StandModel("multipliers", params)
+    z = mul.internal_state(eq.state[None, :])
+    acc, lam = mul.numeric.multipliers(z, np.array([[eq.e]]), mul.p)
+    np.testing.assert_allclose(acc, 0.0, atol=1e-12)
+    load = params.g * (params.m * 0.2 + (params.beam_mass + params.lever_mass) * params.L / 2)
+    dF_dalpha = 2 * params.L * params.l
+    np.testing.assert_allclose(lam[0] * dF_dalpha, load, rtol=1e-12)
+
+
+def test_energy_is_conserved_without_damping_and_motor():
+    """b0 = 0 and k1 = k2 = 0 (open motor): T + Pi is a first integral."""
+    params = MASSIVE.replace(b0=0.0)
+    for kind in ("redundant", "multipliers"):
+        model = StandModel(kind, params)
+        model.p = model.p.copy()
+        names = [s.name for s in model.system.parameters]
+        model.p[names.index("k1")] = 0.0
+        model.p[names.index("k2")] = 0.0
+        z0 = model.internal_state(model.assemble([[0.1, 0.3, 0.3, -4.0, 0.0],
+                                                  [0.3, -0.5, -0.4, 6.0, 0.0]]))
+        E0 = model.energy(z0)
+        res = integrate_zoh(model.rhs, model.linear, z0, HeldVoltage(0.0), duration=2.0,
+                            control_period=1e-3, substeps=4, sample_period=0.01)
+        E = np.array([model.energy(res.z[:, k]) for k in range(res.z.shape[1])]).T
+        scale = np.max(np.abs(E0))
+        # ETDRK4 is classical RK4 on the mechanics here (no motor): at h = 0.25 ms
+        # with |theta_dot| <= 7.5 rad/s, (h w)^4 ~ 1e-11 per unit time bounds the
+        # accumulated energy error; observed 2e-14 (redundant), 3e-13 (multipliers).
+        assert np.max(np.abs(E - E0[:, None])) / scale < 1e-10
+        residual = bb.constraint_residual(params, res.z[:, :, 2], res.z[:, :, 5])
+        # Redundant form: alpha is integrated from alpha_dot = B theta_dot, so F
+        # drifts only by integration error (observed 2e-16 m^2). Multiplier form:
+        # only F_ddot = 0 is enforced, so F drifts like the integration error of
+        # the velocity constraint, growing with t (observed 2e-15 m^2 over 2 s).
+        # 1e-12 m^2 is 2e-11 rad of alpha (F ~ 2 L l delta alpha).
+        assert np.max(np.abs(residual)) < 1e-12
+
+
+def test_state_dimensions():
+    dims = bb.stand_system("paper", "exact").dimensions
+    n, m = 2, 1
+    assert (dims["n"], dims["m"]) == (n, m)
+    assert dims["redundant"] == 2 * n + m == 5
+    assert dims["multipliers"] == 2 * n + 3 * m == 7
+    assert dims["redundant_total"] == 6 and dims["multipliers_total"] == 8
+    assert StandModel("redundant", PRESETS["quanser"]).dimension == 6
+    assert StandModel("multipliers", PRESETS["quanser"]).dimension == 8
+
+
+def test_linearized_constraint_variant():
+    model = StandModel("linearized", PRESETS["quanser"])
+    z = model.assemble([[0.2, 0, 0.3, 1.0, 0]])
+    p = PRESETS["quanser"]
+    assert z[0, 5] == pytest.approx(p.d / p.L * 0.3, rel=1e-15)
+    dz = model.rhs(z, np.zeros((1, 1)))
+    assert dz[0, 5] == pytest.approx(p.d / p.L * 1.0, rel=1e-14)
+    # The textbook constraint violates the true loop closure away from theta = 0.
+    assert abs(bb.constraint_residual(p, 0.3, z[0, 5])) > 1e-5
+
+
+def test_chute_angle_branch_and_upper_equilibrium_angle():
+    p = PRESETS["quanser"]
+    theta_star = bb.upper_equilibrium_angle(p)
+    assert theta_star == pytest.approx(2 * np.arcsin(p.l / np.hypot(p.l, p.d)), rel=1e-14)
+    assert bb.chute_angle_closed_form(p, theta_star) == pytest.approx(0.0, abs=1e-14)
+    assert bb.chute_angle_closed_form(p, 0.0) == pytest.approx(0.0, abs=1e-15)
