@@ -30,7 +30,8 @@ def design_json(params, choice, *, ball: str = "paper") -> dict:
         "state_order": list(bb.STATE_NAMES),
         "A": _matrix(des.linearization.A),
         "B": _matrix(des.linearization.B),
-        "b_star": float(des.transformed.b_star[0, 0]),
+        # d alpha / d (r, theta) at the equilibrium; alpha = f + b* theta uses the theta entry.
+        "b_star": float(des.transformed.b_star[0, 1]),
         "critical_variable_row_zero": des.transformed.critical_rows_zero,
         "P": _matrix(des.transformed.P),
         "Q": _matrix(des.transformed.Q),
