@@ -38,8 +38,8 @@ def _parser() -> argparse.ArgumentParser:
                    default=1e-3, metavar="S", help="zero-order-hold period (default 1 ms)")
     p.add_argument("--dt", type=opt.positive_float("--dt"), default=None, metavar="S",
                    help="MuJoCo timestep (default 0.5 ms)")
-    p.add_argument("--integrator", default="implicitfast", metavar="NAME",
-                   help="MuJoCo integrator: implicitfast or Euler")
+    p.add_argument("--integrator", default="euler", metavar="NAME",
+                   help="MuJoCo integrator: euler (default), implicitfast or implicit")
     p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
     p.add_argument("--json", action="store_true")
 

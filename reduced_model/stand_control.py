@@ -136,7 +136,12 @@ class LQRController:
 
     def __call__(self, t: float, z: np.ndarray) -> np.ndarray:
         dx = z[:, :5] - self.reference
-        e = self.eq.e - dx @ self.K[0]
+        # An explicit sum in a fixed order, not a BLAS product: each row's result
+        # is then bit-identical whatever the batch size or chunking.
+        feedback = dx[:, 0] * self.K[0, 0]
+        for k in range(1, 5):
+            feedback = feedback + dx[:, k] * self.K[0, k]
+        e = self.eq.e - feedback
         return np.clip(e, -self.voltage_limit, self.voltage_limit)[:, None]
 
 

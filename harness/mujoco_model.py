@@ -1,0 +1,160 @@
+"""The MuJoCo model of the stand, built from `mjcf/ballbeam.xml` for any parameter set.
+
+The base file is edited through ``mujoco.MjSpec`` (never by copying XML): the
+geometry, masses and inertias, the motor, the timestep and integrator, and the
+ball variant. The loop-closure constraint's ``solref`` time constant is
+``2 * timestep`` (the smallest MuJoCo's ``refsafe`` allows; mujoco4.md), with
+the tight ``solimp`` of the base file.
+
+Ball variants:
+
+* ``paper``: slide joint ``r`` with armature J/R^2 and no spin joint: exactly
+  the kinetic energy (10); the ball body keeps a tiny inertia
+  (:data:`~reduced_model.params.PAPER_BALL_FRAME_INERTIA`), which the reduced
+  model carries too;
+* ``rolling``: a spin hinge coupled to the slide by ``spin = -r/R`` (equality
+  ``rolling``), ball inertia J: rolling on the moving chute.
+
+The motor is MuJoCo's ``dcmotor`` with the armature inductance: its activation
+is the current, :math:`L_a \\dot i = e - R_a i - K\\dot\\theta`, torque
+:math:`K i`, with one constant :math:`K = \\sqrt{K_t K_e}`. A stand with
+k1 != k2 cannot be represented and is rejected.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from reduced_model.params import PAPER_BALL_FRAME_INERTIA, StandParameters
+
+__all__ = ["SimOptions", "ModelError", "mjcf_path", "build_spec", "build_model", "INTEGRATORS"]
+
+#: Integrators accepted. RK4 is left out: it integrates the dcmotor's inductance
+#: state to first order only (mujoco4.md: 60 % of the steady current after 10 ms).
+INTEGRATORS = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+               "euler": mujoco.mjtIntegrator.mjINT_EULER,
+               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT}
+
+#: First-order integrators: the nominal order of convergence of all three.
+#: Euler is the default: against the reduced model it converges at a clean
+#: first order (observed 0.92-0.96 from dt = 1 ms to 62.5 us under LQR), while
+#: implicitfast's implicit treatment of the dcmotor's velocity derivative,
+#: -K^2/R (1 - exp(-dt Ra/La)), changes its error constant across dt ~ La/Ra
+#: (69 us here): its observed order wanders from 1.1 to 0.3 over the same range,
+#: so Richardson extrapolation on it would be unreliable.
+NOMINAL_ORDER = {"implicitfast": 1.0, "euler": 1.0, "implicit": 1.0}
+
+TINY_INERTIA = 1e-10   # kg m^2, about axes no hinge turns (planar mechanism)
+WHEEL_MASS = 0.1       # kg; centred on its axis, so it has no effect on the dynamics
+
+
+class ModelError(ValueError):
+    """A parameter set or option the MuJoCo model cannot represent."""
+
+
+def mjcf_path() -> Path:
+    env = os.environ.get("BALLBEAM_MJCF")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "mjcf" / "ballbeam.xml"
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    timestep: float = 5e-4
+    integrator: str = "euler"
+    ball: str = "paper"
+
+    def __post_init__(self):
+        if not (0 < self.timestep <= 2e-3):
+            raise ModelError(f"dt={self.timestep!r}: the timestep must lie in (0, 2e-3] s")
+        if self.integrator.lower() not in INTEGRATORS:
+            raise ModelError(f"integrator={self.integrator!r}: valid integrators "
+                             f"{', '.join(INTEGRATORS)} (RK4 mishandles the motor inductance)")
+        object.__setattr__(self, "integrator", self.integrator.lower())
+        if self.ball not in ("paper", "rolling"):
+            raise ModelError(f"ball={self.ball!r}: valid variants paper, rolling")
+
+
+def build_spec(params: StandParameters, options: SimOptions = SimOptions(), *,
+               motor: bool = True) -> mujoco.MjSpec:
+    """The stand's MjSpec for `params`; ``motor=False`` removes the actuator (open motor)."""
+    if params.k1 != params.k2:
+        raise ModelError(
+            f"k1={params.k1!r}, k2={params.k2!r}: MuJoCo's dcmotor has one motor constant "
+            "(sqrt(Kt Ke) for both torque and back-EMF); k1 must equal k2")
+    p = params
+    spec = mujoco.MjSpec.from_file(str(mjcf_path()))
+    spec.option.timestep = options.timestep
+    spec.option.integrator = INTEGRATORS[options.integrator]
+    spec.option.gravity = [0.0, 0.0, -p.g]
+
+    beam = spec.body("beam")
+    beam.ipos = [p.L / 2, 0, 0]
+    beam.mass = max(p.beam_mass, 0.0)
+    I_beam = p.beam_mass * p.L**2 / 12
+    beam.inertia = [TINY_INERTIA, I_beam, I_beam]
+    if p.beam_mass <= 0:
+        raise ModelError("beam_mass=0.0: MuJoCo needs a moving body's mass > 0; give the chute "
+                         "a small mass (the reduced model gets the same)")
+    chute = spec.geom("chute")
+    chute.pos = [p.L / 2, 0, -(p.R + 0.005)]
+    chute.size = [p.L / 2, 0.008, 0.005]
+    spec.site("A").pos = [p.L, 0, 0]
+
+    ball = spec.body("ball")
+    ball.mass = p.m
+    spec.geom("ball").size = [p.R, 0, 0]
+    r_joint = spec.joint("r")
+    if options.ball == "paper":
+        ball.inertia = [PAPER_BALL_FRAME_INERTIA] * 3
+        r_joint.armature = p.J / p.R**2
+    else:
+        ball.inertia = [p.J] * 3
+        r_joint.armature = 0.0
+        ball.add_joint(name="spin", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, -1, 0])
+        spec.add_equality(name="rolling", type=mujoco.mjtEq.mjEQ_JOINT,
+                          objtype=mujoco.mjtObj.mjOBJ_JOINT, name1="spin", name2="r",
+                          data=[0.0, -1.0 / p.R] + [0.0] * 10)   # spin = -r / R
+
+    wheel = spec.body("wheel")
+    wheel.pos = [p.L - p.d, 0, -p.l]
+    wheel.mass = WHEEL_MASS
+    wheel.inertia = [p.J0 / 2, p.J0, p.J0 / 2]
+    spec.joint("theta").damping = [p.b0, 0.0, 0.0]   # linear viscous term only
+    spec.geom("wheel_disk").size = [1.2 * p.d, 0.004, 0]
+    spec.geom("crank").fromto = [0, -0.005, 0, p.d, -0.005, 0]
+
+    lever = spec.body("lever")
+    if p.lever_mass <= 0:
+        raise ModelError("lever_mass=0.0: MuJoCo needs a moving body's mass > 0; give the lever "
+                         "a small mass (the reduced model gets the same)")
+    lever.pos = [p.d, 0, 0]
+    lever.ipos = [0, 0, p.l / 2]
+    lever.mass = p.lever_mass
+    I_lever = p.lever_mass * p.l**2 / 12
+    lever.inertia = [I_lever, I_lever, TINY_INERTIA]
+    spec.geom("lever_rod").fromto = [0, -0.01, 0, 0, -0.01, p.l]
+    spec.site("A_lever").pos = [0, 0, p.l]
+
+    for eq in spec.equalities:
+        eq.solref = [2 * options.timestep, 1.0]
+
+    act = spec.actuator("motor")
+    if motor:
+        act.set_to_dcmotor(motorconst=[p.k1, p.k2], resistance=p.Ra, inductance=[p.La, 0.0])
+        act.ctrlrange = [-p.voltage_limit, p.voltage_limit]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    else:
+        spec.delete(act)
+    return spec
+
+
+def build_model(params: StandParameters, options: SimOptions = SimOptions(), *,
+                motor: bool = True) -> mujoco.MjModel:
+    return build_spec(params, options, motor=motor).compile()

@@ -1,0 +1,201 @@
+"""The MJCF stand and the batched MuJoCo plant."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from harness import mujoco_model as mm
+from harness.plant import StateMap, mujoco_initial_state, simulate_mujoco
+from reduced_model import ballbeam as bb
+from reduced_model.params import PRESETS
+from reduced_model.stand import StandModel, assemble_states
+from reduced_model.stand_control import HeldVoltage, LQRController, design
+
+P = PRESETS["quanser"]
+
+
+def test_base_file_loads_on_its_own():
+    model = mujoco.MjModel.from_xml_path(str(mm.mjcf_path()))
+    assert (model.nq, model.nv, model.nu, model.na, model.neq) == (4, 4, 1, 1, 1)
+
+
+@pytest.mark.parametrize("ball,counts", [("paper", (4, 4, 1, 1, 1)), ("rolling", (5, 5, 1, 1, 2))])
+def test_model_dimensions_and_names(ball, counts):
+    model = mm.build_model(P, mm.SimOptions(ball=ball))
+    assert (model.nq, model.nv, model.nu, model.na, model.neq) == counts
+    for objtype, count in ((mujoco.mjtObj.mjOBJ_BODY, model.nbody), (mujoco.mjtObj.mjOBJ_JOINT, model.njnt),
+                           (mujoco.mjtObj.mjOBJ_SITE, model.nsite), (mujoco.mjtObj.mjOBJ_GEOM, model.ngeom),
+                           (mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu), (mujoco.mjtObj.mjOBJ_EQUALITY, model.neq)):
+        start = 1 if objtype == mujoco.mjtObj.mjOBJ_BODY else 0   # body 0 is the world
+        for k in range(start, count):
+            assert mujoco.mj_id2name(model, objtype, k), f"unnamed {objtype.name} {k}"
+    # solref of every equality follows the timestep (2 dt), for any dt.
+    model = mm.build_model(P, mm.SimOptions(timestep=2.5e-4, ball=ball))
+    np.testing.assert_array_equal(model.eq_solref[:, 0], 5e-4)
+
+
+def test_parameters_reach_the_model():
+    p = PRESETS["michigan"].replace(beam_mass=0.05, lever_mass=0.02)
+    model = mm.build_model(p)
+    assert model.body("beam").mass[0] == 0.05 and model.body("lever").mass[0] == 0.02
+    assert model.body("wheel").pos.tolist() == [p.L - p.d, 0, -p.l]
+    assert model.dof_armature[model.joint("r").dofadr[0]] == pytest.approx(p.J / p.R**2)
+    assert model.opt.gravity[2] == -p.g
+    assert model.actuator("motor").ctrlrange.tolist() == [-p.voltage_limit, p.voltage_limit]
+
+
+def test_unrepresentable_motor_is_rejected():
+    with pytest.raises(mm.ModelError, match="k1 must equal k2"):
+        mm.build_model(P.replace(k1=P.k2 * 1.1))
+    with pytest.raises(mm.ModelError, match="integrator"):
+        mm.SimOptions(integrator="RK4")
+
+
+@pytest.mark.parametrize("ball", ["paper", "rolling"])
+def test_assembled_state_closes_the_loop(ball):
+    model = mm.build_model(P, mm.SimOptions(ball=ball))
+    z = assemble_states(P, [[0.1, 0.2, 0.4, -3.0, 0.1], [0.4, -0.1, -0.5, 5.0, -0.2]])
+    q, v, a = mujoco_initial_state(P, model, z)
+    data = mujoco.MjData(model)
+    for k in range(2):
+        data.qpos[:], data.qvel[:], data.act[:] = q[k], v[k], a[k]
+        mujoco.mj_forward(model, data)
+        gap = data.site("A").xpos - data.site("A_lever").xpos
+        F = np.dot(data.site("A").xpos - data.site("B").xpos,
+                   data.site("A").xpos - data.site("B").xpos) - P.l**2
+        assert abs(F) < 1e-12 and np.abs(gap).max() < 1e-13
+        assert np.abs(data.efc_vel[:data.nefc]).max() < 1e-12     # velocities consistent
+        assert StateMap.of(model).reduced(data.qpos[None], data.qvel[None],
+                                          data.act[None]) == pytest.approx(z[k:k + 1], abs=1e-15)
+    with pytest.raises(ValueError, match="r=0.5"):
+        assemble_states(P, [[0.5, 0, 0, 0, 0]])
+
+
+def _lqr():
+    eq, des = design(P, "zero")
+    return LQRController(eq, des.K, P.voltage_limit)
+
+
+def test_batch_equals_plain_loop_bit_for_bit_and_repeats():
+    z0 = assemble_states(P, [[0.1, 0, 0.1, 0, 0], [0.3, 0.1, -0.2, 1, 0.2], [0.2, 0, 0, 0, 0]])
+    options = mm.SimOptions(timestep=5e-4)
+    ctrl = _lqr()
+    kw = dict(duration=0.2, control_period=1e-3, sample_period=1e-3, options=options)
+    a = simulate_mujoco(P, z0, ctrl, nthread=2, **kw)
+    b = simulate_mujoco(P, z0, ctrl, nthread=1, **kw)
+    np.testing.assert_array_equal(a.z, b.z)
+    # Reference: one MjData per case, mj_step in a Python loop, same law.
+    model = mm.build_model(P, options)
+    sm = StateMap.of(model)
+    q, v, act = mujoco_initial_state(P, model, z0)
+    for k in range(len(z0)):
+        data = mujoco.MjData(model)
+        data.qpos[:], data.qvel[:], data.act[:] = q[k], v[k], act[k]
+        for n in range(200):
+            z = sm.reduced(data.qpos[None], data.qvel[None], data.act[None])
+            np.testing.assert_array_equal(z[0], a.z[k, n])
+            data.ctrl[:] = ctrl(0.0, z)[0]
+            mujoco.mj_step(model, data)
+            mujoco.mj_step(model, data)
+
+
+def test_motor_current_obeys_armature_circuit_exactly():
+    """Held e: over each step i_{n+1} = i_inf + (i_n - i_inf) exp(-h Ra/La),
+    i_inf = (e - k1 theta_dot_n)/Ra: the closed-form solution of (14) with the
+    wheel speed of the step's start held (MuJoCo integrates the current exactly)."""
+    model = mm.build_model(P, mm.SimOptions(timestep=5e-4))
+    data = mujoco.MjData(model)
+    sm = StateMap.of(model)
+    q, v, a = mujoco_initial_state(P, model, assemble_states(P, [[0.2, 0, 0.1, 2.0, 0.3]]))
+    data.qpos[:], data.qvel[:], data.act[:] = q[0], v[0], a[0]
+    e = 2.0
+    data.ctrl[:] = e
+    decay = np.exp(-model.opt.timestep * P.Ra / P.La)
+    for _ in range(400):
+        i0, w0 = data.act[sm.act], data.qvel[sm.v_theta]
+        mujoco.mj_step(model, data)
+        i_inf = (e - P.k1 * w0) / P.Ra
+        assert data.act[sm.act] == pytest.approx(i_inf + (i0 - i_inf) * decay, abs=1e-14)
+        # Torque on the wheel is k2 i with the end-of-step current.
+        assert data.qfrc_actuator[sm.v_theta] == pytest.approx(P.k2 * data.act[sm.act], rel=1e-14)
+
+
+def test_open_loop_converges_to_reduced_model_at_first_order():
+    """Held 0.3 V, paper ball, Euler: RMS error over 0.5 s against the reduced model
+    (ETDRK4 at h = 0.125 ms, error < 1e-9, i.e. exact here).
+
+    Observed RMS errors (r [m], theta [rad], alpha [rad]; worst of three states):
+    dt 1e-3: 4.2e-5, 1.3e-3, 8.0e-5; 5e-4: 2.1e-5, 6.7e-4, 4.0e-5;
+    2.5e-4: 1.0e-5, 3.3e-4, 2.0e-5; 1.25e-4: 5.1e-6, 1.6e-4, 9.7e-6:
+    observed order 1.00 +- 0.01 at every halving.
+    """
+    z0 = assemble_states(P, [[0.2, 0, 0.05, 0, 0], [0.3, 0.1, -0.2, 2, 0], [0.25, -0.1, 0.1, -1, 0.1]])
+    ctrl = HeldVoltage(0.3)
+    ref = StandModel("redundant", P).simulate(z0, ctrl, duration=0.5, control_period=1e-3,
+                                              substeps=8, sample_period=0.01).z
+    errors = []
+    dts = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
+    for dt in dts:
+        tr = simulate_mujoco(P, z0, ctrl, duration=0.5, control_period=1e-3, sample_period=0.01,
+                             options=mm.SimOptions(timestep=dt))
+        assert (tr.failure == "").all()
+        errors.append(np.sqrt(np.mean((tr.z - ref) ** 2, axis=1))[:, [0, 2, 5]])
+    errors = np.array(errors)                       # level x case x (r, theta, alpha)
+    orders = np.log2(errors[:-1] / errors[1:])
+    msg = "\n".join(f"dt={dt:.3g}: {e.max(axis=0)}" for dt, e in zip(dts, errors))
+    # Euler is first order; 0.3 is the band the harness allows around the nominal order.
+    assert np.all(np.abs(orders - 1.0) < 0.3), f"orders {orders}\nerrors\n{msg}"
+    # Error constant: theta error / dt = 1.3 rad/s observed; 2 bounds it at every level.
+    assert np.all(errors[:, :, 1].max(axis=1) < 2.0 * np.array(dts)), msg
+
+
+def test_energy_is_conserved_with_damping_off_and_motor_open():
+    """Euler is first order: the energy error is O(dt). Observed max |E - E0| over 2 s:
+    1.26e-4 J (dt 1e-3), 6.28e-5 J (5e-4), 3.14e-5 J (2.5e-4), of a 1.7e-2 J kinetic energy."""
+    p = P.replace(b0=0.0, beam_mass=0.05, lever_mass=0.02)
+    drifts = []
+    for dt in (5e-4, 2.5e-4):
+        spec = mm.build_spec(p, mm.SimOptions(timestep=dt), motor=False)
+        spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
+        model = spec.compile()
+        data = mujoco.MjData(model)
+        q, v, _ = mujoco_initial_state(p, model, assemble_states(p, [[0.1, 0.3, 0.3, -4.0, 0.0]]))
+        data.qpos[:], data.qvel[:] = q[0], v[0]
+        mujoco.mj_forward(model, data)
+        E0 = data.energy.sum()
+        drift = 0.0
+        for _ in range(int(round(2.0 / dt))):
+            mujoco.mj_step(model, data)
+            drift = max(drift, abs(data.energy.sum() - E0))
+        drifts.append(drift)
+    assert drifts[0] < 1e-4                       # 0.6 % of the kinetic energy at dt 0.5 ms
+    assert drifts[0] / drifts[1] == pytest.approx(2.0, rel=0.1)   # first order
+
+
+def test_failures_are_marked_and_others_go_on():
+    z0 = assemble_states(P, [[0.4, 0.5, 0.0, 0, 0], [0.2, 0, 0, 0, 0]])
+    tr = simulate_mujoco(P, z0, HeldVoltage(0.0), duration=0.3, control_period=1e-3,
+                         sample_period=0.01)
+    assert tr.failure[0] == "left_beam" and 0 < tr.failed_at[0] < 0.3
+    assert tr.failure[1] == "" and np.isnan(tr.failed_at[1])
+    assert tr.z[1, -1, 0] != tr.z[1, 0, 0]         # the healthy case kept moving
+
+
+def test_simulate_command_runs_mujoco():
+    res = subprocess.run([sys.executable, "-m", "harness.cli", "simulate", "--model", "mujoco",
+                          "--ic", "r=0.25,theta=0.05", "--duration", "0.3", "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["model"] == "mujoco" and len(d["t"]) == 31
+    # The loop residual |F| of MuJoCo's state: soft constraint, ~dt^2 (mujoco4.md).
+    assert 0 < max(d["residual"]) < 1e-5
+    res = subprocess.run([sys.executable, "-m", "harness.cli", "simulate", "--model", "mujoco",
+                          "--ic", "r=0.25", "--dt", "0.003"], capture_output=True, text=True)
+    assert res.returncode == 2 and "--dt" in res.stderr
