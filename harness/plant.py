@@ -117,7 +117,7 @@ def mujoco_initial_state(params: StandParameters, model: mujoco.MjModel, z6: np.
 def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, duration: float,
                     control_period: float, sample_period: float,
                     options: SimOptions = SimOptions(), nthread: int = 0,
-                    model: mujoco.MjModel | None = None) -> StandTrajectories:
+                    model: mujoco.MjModel | None = None, progress=None) -> StandTrajectories:
     """Run a batch of initial states (batch x 6) on ``mujoco.batch.Batch``.
 
     The controller ``(t, z) -> e`` (batch x 1) is called between control periods
@@ -175,6 +175,8 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
             alive &= ~bad
         if (k + 1) % per_sample == 0:
             Z[:, (k + 1) // per_sample] = z
+        if progress is not None and (k + 1) % max(1, periods // 100) == 0:
+            progress((k + 1) / periods)
     E[:, -1] = np.asarray(controller(duration, z), dtype=float)[:, 0]
     residual = bb.constraint_residual(params, Z[..., 2], Z[..., 5])
     return StandTrajectories(model="mujoco", t=np.arange(nsample) * sample_period, z=Z, e=E,

@@ -87,7 +87,8 @@ class ZOHResult:
 
 def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                   control_period: float, substeps: int, sample_period: float,
-                  check: Callable[[np.ndarray], np.ndarray] | None = None) -> ZOHResult:
+                  check: Callable[[np.ndarray], np.ndarray] | None = None,
+                  progress: Callable[[float], None] | None = None) -> ZOHResult:
     """Integrate a batch under a zero-order-hold controller.
 
     Parameters
@@ -100,6 +101,7 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     substeps : integration steps per control period.
     check : optional ``z -> reason`` array (``batch``, '' for healthy) of failures;
         a failed case is frozen at its last healthy state.
+    progress : optional callable receiving the fraction done, every 1 % of the periods.
     """
     z = np.array(z0, dtype=float)
     nbatch = z.shape[0]
@@ -139,6 +141,8 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
             z[idx] = zi
         if (k + 1) % per_sample == 0:
             Z[:, (k + 1) // per_sample] = z
+        if progress is not None and (k + 1) % max(1, periods // 100) == 0:
+            progress((k + 1) / periods)
     U[:, -1] = np.asarray(controller(duration, z), dtype=float)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps)

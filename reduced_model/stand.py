@@ -128,7 +128,7 @@ class StandModel:
         return np.where((r < 0) | (r > self.params.L), "left_beam", "").astype(object)
 
     def simulate(self, z0: np.ndarray, controller, *, duration: float, control_period: float,
-                 substeps: int, sample_period: float) -> StandTrajectories:
+                 substeps: int, sample_period: float, progress=None) -> StandTrajectories:
         """Integrate a batch of full states (batch x 6) under a ZOH controller.
 
         `controller(t, z6)` returns drive voltages, ``batch x 1``.
@@ -137,7 +137,8 @@ class StandModel:
         ctrl = (lambda t, z: controller(t, z[:, :6])) if self.multiplier_form else controller
         res: ZOHResult = integrate_zoh(self.rhs, self.linear, zi, ctrl, duration=duration,
                                        control_period=control_period, substeps=substeps,
-                                       sample_period=sample_period, check=self.check)
+                                       sample_period=sample_period, check=self.check,
+                                       progress=progress)
         z = res.z[..., :6]
         residual = bb.constraint_residual(self.params, z[..., 2], z[..., 5])
         return StandTrajectories(model=self.kind, t=res.t, z=z, e=res.u[..., 0],

@@ -33,7 +33,7 @@ EQUILIBRIA = ("zero", "upper")
 
 #: Bryson's-rule tolerances on (r - r0 [m], r_dot [m/s], theta - theta_eq [rad],
 #: theta_dot [rad/s], i - i0 [A]) and on the voltage [V].
-BRYSON_TOLERANCES = (0.02, 0.2, 0.2, 10.0, 2.0)
+BRYSON_TOLERANCES = (0.01, 0.1, 0.2, 10.0, 2.0)
 BRYSON_VOLTAGE = 3.0
 
 

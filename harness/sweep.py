@@ -1,0 +1,93 @@
+"""Initial-condition regions and their sampling: grid, Sobol, Latin hypercube, random, CSV.
+
+A region is a box of deviations from the chosen equilibrium in the five
+controlled states (r - r0, r_dot, theta - theta_eq, theta_dot, i - i0); alpha
+always follows from the constraint. The default box is scaled to the chute
+length so it means the same on every stand.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import qmc
+
+from reduced_model.params import StandParameters
+
+__all__ = ["Region", "default_region", "sample", "read_ics", "SAMPLERS", "IC_COLUMNS"]
+
+SAMPLERS = ("grid", "sobol", "lhs", "random")
+IC_COLUMNS = ("r", "rdot", "theta", "thetadot", "i")
+DEVIATION_NAMES = ("r - r0", "r_dot", "theta - theta_eq", "theta_dot", "i - i0")
+UNITS = ("m", "m/s", "rad", "rad/s", "A")
+
+
+@dataclass(frozen=True)
+class Region:
+    """Half-widths of the deviation box (r - r0, r_dot, theta - theta_eq, theta_dot, i - i0)."""
+
+    half_widths: tuple[float, float, float, float, float]
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        h = np.asarray(self.half_widths, dtype=float)
+        return -h, h
+
+
+def default_region(params: StandParameters, r0: float) -> Region:
+    """Large deviations: the ball anywhere in the middle 80 % of the chute (within
+    0.3 L of r0), up to 0.1 L per second, the wheel up to 0.6 rad (far outside the
+    textbook linearization alpha = d/L theta) at up to 4 rad/s, 0.3 A of current."""
+    reach = min(0.3 * params.L, r0 - 0.1 * params.L, 0.9 * params.L - r0)
+    return Region((max(reach, 0.02 * params.L), 0.1 * params.L, 0.6, 4.0, 0.3))
+
+
+def sample(region: Region, n: int, sampler: str, seed: int) -> np.ndarray:
+    """``n x 5`` deviations from the equilibrium."""
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler={sampler!r}: valid samplers {', '.join(SAMPLERS)}")
+    lo, hi = region.bounds()
+    dim = len(lo)
+    if sampler == "grid":
+        per_axis = max(2, math.ceil(n ** (1.0 / dim) - 1e-9))
+        axes = [np.linspace(a, b, per_axis) for a, b in zip(lo, hi)]
+        mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+        if len(mesh) > n:  # a deterministic, evenly spread subset
+            mesh = mesh[np.linspace(0, len(mesh) - 1, n).round().astype(int)]
+        return mesh
+    if sampler == "sobol":
+        unit = qmc.Sobol(dim, scramble=True, seed=seed).random(n)
+    elif sampler == "lhs":
+        unit = qmc.LatinHypercube(dim, seed=seed).random(n)
+    else:
+        unit = np.random.default_rng(seed).random((n, dim))
+    return qmc.scale(unit, lo, hi)
+
+
+def read_ics(path: str | Path) -> np.ndarray:
+    """Absolute initial states (r, rdot, theta, thetadot, i) from a CSV with a header row."""
+    path = Path(path)
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in ("r", "theta") if c not in (reader.fieldnames or [])]
+            if missing:
+                raise ValueError(f"ics={str(path)!r}: missing column(s) {', '.join(missing)}; "
+                                 f"columns: {', '.join(IC_COLUMNS)} (rdot, thetadot, i optional)")
+            rows = []
+            for line, row in enumerate(reader, start=2):
+                try:
+                    rows.append([float(row.get(c) or 0.0) for c in IC_COLUMNS])
+                except ValueError:
+                    raise ValueError(f"ics={str(path)!r}: line {line}: not a number") from None
+    except FileNotFoundError:
+        raise ValueError(f"ics={str(path)!r}: no such file") from None
+    if not rows:
+        raise ValueError(f"ics={str(path)!r}: no cases")
+    x = np.asarray(rows, dtype=float)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"ics={str(path)!r}: values must be finite")
+    return x
