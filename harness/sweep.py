@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,7 +60,11 @@ def sample(region: Region, n: int, sampler: str, seed: int) -> np.ndarray:
             mesh = mesh[np.linspace(0, len(mesh) - 1, n).round().astype(int)]
         return mesh
     if sampler == "sobol":
-        unit = qmc.Sobol(dim, scramble=True, seed=seed).random(n)
+        with warnings.catch_warnings():
+            # Sobol' balance is best at n = 2^k (the default 256 is); other n are still
+            # a valid low-discrepancy prefix, so the warning is noise here.
+            warnings.simplefilter("ignore", UserWarning)
+            unit = qmc.Sobol(dim, scramble=True, seed=seed).random(n)
     elif sampler == "lhs":
         unit = qmc.LatinHypercube(dim, seed=seed).random(n)
     else:

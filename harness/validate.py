@@ -26,9 +26,10 @@ MuJoCo's dcmotor is pre-asymptotic at practical timesteps: with dt >> La/Ra
 applied as its end-of-step value, an impulse error ~k2 (Delta i) La/Ra that does
 not scale with dt until dt < La/Ra (measured: the Richardson-extrapolated
 mechanical discrepancy is 0.73 of epsilon at dt = 0.25 ms, 0.18 at 31 us).
-Outcomes per model: ``converged``,
-``diverged`` (the horizon ends away from the equilibrium), ``left_beam``,
-``nan``, ``mujoco_warning``. When both sides fail the same way the case is
+Outcomes per model: ``converged``, ``unsettled`` (healthy and approaching,
+not yet within the band at the horizon), and the failures ``diverged`` (no
+closer to the equilibrium than at the start), ``left_beam``, ``nan``,
+``mujoco_warning``. When both sides fail the same way the case is
 ``same_failure`` (they agree on the outcome, counted apart); when one side
 fails, the verdict is that failure.
 """
@@ -122,13 +123,20 @@ def _finest(runs: list[StandTrajectories]) -> StandTrajectories:
     return runs[-1]
 
 
+FAILURES = ("diverged", "left_beam", "nan", "mujoco_warning")
+
+
 def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameters) -> dict:
+    """Per case: converged (within CONVERGED_WITHIN at the end), unsettled (healthy,
+    closer than at the start but not yet within), or a failure: diverged (no closer
+    than at the start), left_beam, nan, mujoco_warning."""
     z = tr.z
     dev = np.abs(z[:, :, :5] - eq_state[None, None, :5]) / CONVERGED_WITHIN
     dist = dev.max(axis=2)                         # cases x samples
     final = dist[:, -1]
-    outcome = np.where(tr.failure != "", tr.failure, np.where(final <= 1.0, "converged",
-                                                              "diverged")).astype(object)
+    healthy = np.where(final <= 1.0, "converged",
+                       np.where(final < dist[:, 0], "unsettled", "diverged"))
+    outcome = np.where(tr.failure != "", tr.failure, healthy).astype(object)
     outcome = np.array([o.split(":")[0] for o in outcome], dtype=object)
     inside = dist <= 1.0
     # Settling: the first sample after which the state stays within the band.
@@ -174,8 +182,8 @@ def _compare(a_runs, b_runs, a_err, b_err, oa, ob, t, fs):
         allowance = fs * err_a + 2.0 * err_b + FLOORS[name]
         out[f"allowance_{name}"] = allowance
         consistent &= out[f"max_{name}"] <= allowance
-    fa = oa["outcome"] != "converged"
-    fb = ob["outcome"] != "converged"
+    fa = np.isin(oa["outcome"], FAILURES)
+    fb = np.isin(ob["outcome"], FAILURES)
     verdict = np.where(consistent, "consistent", "differs").astype(object)
     side = np.full(len(verdict), "", dtype=object)
     both = fa & fb
@@ -190,7 +198,7 @@ def _compare(a_runs, b_runs, a_err, b_err, oa, ob, t, fs):
     side[only_b] = "b"
     out["verdict"] = verdict
     out["failed_side"] = side
-    out["disagree_on_convergence"] = fa != fb
+    out["disagree_on_convergence"] = (oa["outcome"] == "converged") != (ob["outcome"] == "converged")
     return out
 
 
@@ -307,13 +315,13 @@ def pair_summary(result: ValidationResult, key: str) -> dict:
     """Aggregates of one model pair over all cases."""
     pr = result.pairs[key]
     verdicts, counts = np.unique(pr["verdict"].astype(str), return_counts=True)
-    both_ok = pr["verdict"] != "same_failure"
+    # Discrepancies over the cases both sides finished healthy; all cases when none did.
     ok = np.isin(pr["verdict"], ["consistent", "differs"])
     agg = {"verdicts": {str(v): int(c) for v, c in zip(verdicts, counts)},
            "cases": int(len(pr["verdict"])),
            "disagree_on_convergence": int(np.sum(pr["disagree_on_convergence"]))}
     for name in COMPARED:
-        sel = ok if ok.any() else both_ok
+        sel = ok if ok.any() else np.ones_like(ok)
         raw = pr[f"max_{name}"][sel]
         ext = pr[f"extrap_max_{name}"][sel]
         agg[name] = {

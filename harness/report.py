@@ -1,0 +1,239 @@
+"""Files of a validation run: report.md, summary.json, cases.csv, params.toml, figures."""
+
+from __future__ import annotations
+
+import csv
+import importlib.metadata
+import json
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from reduced_model.params import parameters_to_toml
+
+from . import sweep
+from .validate import COMPARED, ValidationResult, exit_code, pair_summary, safety_factor
+
+__all__ = ["write_run", "summary_dict", "console_table"]
+
+_PACKAGES = ("mujoco", "numpy", "scipy", "sympy", "control", "matplotlib")
+
+
+def _versions() -> dict:
+    out = {"python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _clean(value):
+    """JSON-safe: NaN -> None, numpy scalars -> Python."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return None if not np.isfinite(value) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict:
+    cfg = result.config
+    outcomes = {}
+    for name, o in result.outcomes.items():
+        kinds, counts = np.unique(o["outcome"].astype(str), return_counts=True)
+        outcomes[name] = {"counts": {str(k): int(c) for k, c in zip(kinds, counts)},
+                          "region_of_attraction_fraction": float(np.mean(o["outcome"] == "converged")),
+                          "saturated_cases": int(np.sum(o["saturated"])),
+                          "max_residual": float(np.max(o["max_residual"])),
+                          "median_settling_time": float(np.nanmedian(o["settling_time"]))
+                          if np.any(np.isfinite(o["settling_time"])) else None}
+    orders = result.orders
+    finite = orders[np.isfinite(orders)] if orders is not None else np.array([])
+    return _clean({
+        "configuration": cfg.as_dict(),
+        "parameters": cfg.params.as_dict(),
+        "versions": _versions(),
+        "equilibrium": result.equilibrium.as_dict(),
+        "K": result.K.tolist(),
+        "region_half_widths": None if result.region is None else list(result.region.half_widths),
+        "region_coordinates": list(sweep.DEVIATION_NAMES),
+        "outcomes": outcomes,
+        "pairs": {key: pair_summary(result, key) for key in result.pairs},
+        "observed_order": {"method": result.order_method,
+                           "median": float(np.median(finite)) if finite.size else None,
+                           "min": float(finite.min()) if finite.size else None,
+                           "max": float(finite.max()) if finite.size else None,
+                           "nominal": 1.0},
+        "verdict_rule": {"safety_factor": safety_factor(cfg.levels),
+                         "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor"},
+        "exit_code": exit_code(result),
+        "interrupted": interrupted,
+    })
+
+
+def _cases_rows(result: ValidationResult):
+    dev = result.deviations
+    x0 = result.initial
+    for key, pr in result.pairs.items():
+        a, b = key.split("~")
+        oa, ob = result.outcomes[a], result.outcomes[b]
+        for c in range(len(dev)):
+            row = {"case": c, "pair": key,
+                   "r0": x0[c, 0], "rdot0": x0[c, 1], "theta0": x0[c, 2], "thetadot0": x0[c, 3],
+                   "i0": x0[c, 4], "alpha0": x0[c, 5],
+                   "verdict": pr["verdict"][c], "failed_side": pr["failed_side"][c],
+                   "outcome_a": oa["outcome"][c], "outcome_b": ob["outcome"][c]}
+            for name in COMPARED:
+                for metric in ("max", "t_max", "rms", "extrap_max", "numerr_a", "numerr_b",
+                               "allowance"):
+                    row[f"{metric}_{name}"] = pr[f"{metric}_{name}"][c]
+            for side, o in (("a", oa), ("b", ob)):
+                row[f"final_distance_{side}"] = o["final_distance"][c]
+                row[f"settling_time_{side}"] = o["settling_time"][c]
+                row[f"max_residual_{side}"] = o["max_residual"][c]
+                row[f"saturated_{side}"] = bool(o["saturated"][c])
+            row["observed_order"] = result.orders[c] if result.orders is not None else ""
+            yield row
+
+
+def _fmt(value):
+    if isinstance(value, (float, np.floating)):
+        return "" if not np.isfinite(value) else repr(float(value))
+    return str(value)
+
+
+def write_cases_csv(result: ValidationResult, path: Path) -> None:
+    rows = _cases_rows(result)
+    first = next(rows)
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(first))
+        writer.writeheader()
+        writer.writerow({k: _fmt(v) for k, v in first.items()})
+        for row in rows:
+            writer.writerow({k: _fmt(v) for k, v in row.items()})
+
+
+def _g(value, spec=".3g") -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def console_table(summary: dict) -> str:
+    lines = [f"{'pair':<24} {'cases':>5}  {'verdicts':<44} {'max |dr| m':>10} {'max |dth| rad':>13}"
+             f" {'extrap dth':>10}"]
+    for key, agg in summary["pairs"].items():
+        verdicts = ", ".join(f"{k} {v}" for k, v in sorted(agg["verdicts"].items()))
+        r, th = agg["r"], agg["theta"]
+        lines.append(f"{key:<24} {agg['cases']:>5}  {verdicts:<44} {_g(r['max_raw']):>10} "
+                     f"{_g(th['max_raw']):>13} {_g(th['max_extrapolated']):>10}")
+    order = summary["observed_order"]
+    if order["median"] is not None:
+        lines.append(f"observed MuJoCo order: median {order['median']:.3f} "
+                     f"(min {order['min']:.3f}, max {order['max']:.3f}; nominal 1)")
+    roa = ", ".join(f"{m} {o['region_of_attraction_fraction']:.0%}"
+                    for m, o in summary["outcomes"].items())
+    lines.append(f"converged (region of attraction share of the sampled region): {roa}")
+    return "\n".join(lines)
+
+
+def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> str:
+    cfg = summary["configuration"]
+    eq = summary["equilibrium"]
+    lines = ["# Validation run", "",
+             "MuJoCo against the reduced models of the Ball-and-Beam stand, under one LQR law.",
+             "" if not summary["interrupted"] else "**The run was interrupted; the figures "
+             "below cover the cases finished before the interruption.**", "",
+             "## What was run", "",
+             f"- parameters: `{cfg['params']}` (see `params.toml`); ball `{cfg['ball']}`",
+             f"- equilibrium `{cfg['equilibrium']}`: r0 = {eq['r']:.4g} m, theta = "
+             f"{eq['theta']:.4g} rad, i0 = {eq['i']:.4g} A, e0 = {eq['e']:.4g} V",
+             f"- {cfg['cases']} cases ({cfg['sampler']}, seed {cfg['seed']}), horizon "
+             f"{cfg['duration']} s, control period {cfg['control_period']} s (zero-order hold)",
+             f"- MuJoCo ({cfg['integrator']}) at dt = "
+             + ", ".join(f"{dt:.4g}" for dt in cfg["mujoco_timesteps"]) + " s; reduced models "
+             "(ETDRK4) at h = " + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s",
+             f"- models: {', '.join(cfg['models'])}", ""]
+    if summary["region_half_widths"]:
+        lines += ["Sampled region (deviations from the equilibrium, +- half-width):", "",
+                  "| " + " | ".join(summary["region_coordinates"]) + " |",
+                  "|" + "---|" * 5,
+                  "| " + " | ".join(f"{v:.4g}" for v in summary["region_half_widths"]) + " |", ""]
+    lines += ["## Verdicts", "",
+              "A pair is `consistent` when every compared variable's largest discrepancy is "
+              f"within Fs = {summary['verdict_rule']['safety_factor']} times MuJoCo's measured "
+              "numerical error (Richardson, two timesteps) plus twice the reduced model's, plus "
+              "a 1e-6 floor (Roache's grid-convergence index). `same_failure`: both sides fail "
+              "the same way.", "",
+              "| pair | verdicts | max raw dr [m] | max raw dtheta [rad] | max raw dalpha [rad] | "
+              "max raw di [A] | extrapolated dtheta [rad] | MuJoCo num. err. dtheta |",
+              "|---|---|---|---|---|---|---|---|"]
+    for key, agg in summary["pairs"].items():
+        v = ", ".join(f"{k} {n}" for k, n in sorted(agg["verdicts"].items()))
+        lines.append(f"| {key} | {v} | {_g(agg['r']['max_raw'])} | {_g(agg['theta']['max_raw'])}"
+                     f" | {_g(agg['alpha']['max_raw'])} | {_g(agg['i']['max_raw'])} | "
+                     f"{_g(agg['theta']['max_extrapolated'])} | "
+                     f"{_g(agg['theta']['max_numerical_error_a'])} |")
+    order = summary["observed_order"]
+    lines += ["", "## Numerical error", "",
+              f"Observed MuJoCo order ({order['method']}): median {order['median']:.3f}, "
+              f"range {order['min']:.3f} .. {order['max']:.3f} (nominal 1)." if order["median"]
+              is not None else "Observed order: not available.", ""]
+    if "mujoco~redundant" in summary["pairs"]:
+        agg = summary["pairs"]["mujoco~redundant"]
+        ratio = agg["theta"]["max_numerical_error_b"] / max(agg["theta"]["max_numerical_error_a"],
+                                                            1e-300)
+        lines.append(f"The redundant model's own integration error on theta is {ratio:.2g} "
+                     "of MuJoCo's.")
+    lines += ["", "## Region of attraction", ""]
+    for name, o in summary["outcomes"].items():
+        counts = ", ".join(f"{k} {n}" for k, n in sorted(o["counts"].items()))
+        lines.append(f"- {name}: {o['region_of_attraction_fraction']:.1%} of the sampled region "
+                     f"converges ({counts}); {o['saturated_cases']} cases saturate the voltage; "
+                     f"max |F(q)| = {o['max_residual']:.3g} m^2")
+    for key, agg in summary["pairs"].items():
+        if agg["disagree_on_convergence"]:
+            lines.append(f"- {key}: the two disagree on convergence in "
+                         f"{agg['disagree_on_convergence']} cases")
+    lines += ["", "## Worst cases", ""]
+    for key, pr in result.pairs.items():
+        worst = np.argsort(-pr["max_theta"])[:5]
+        lines.append(f"**{key}** (largest theta discrepancy):")
+        lines.append("")
+        lines.append("| case | r(0) | theta(0) | theta_dot(0) | verdict | max dtheta | at t [s] | "
+                     "max dr |")
+        lines.append("|---|---|---|---|---|---|---|---|")
+        for c in worst:
+            x0 = result.initial[c]
+            lines.append(f"| {c} | {x0[0]:.4g} | {x0[2]:.4g} | {x0[3]:.4g} | {pr['verdict'][c]} | "
+                         f"{pr['max_theta'][c]:.3g} | {pr['t_max_theta'][c]:.3g} | "
+                         f"{pr['max_r'][c]:.3g} |")
+        lines.append("")
+    lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]
+    lines += ["", f"Exit code: {summary['exit_code']} (0 when every MuJoCo/redundant case is "
+              "consistent or both sides fail alike)."]
+    return "\n".join(lines) + "\n"
+
+
+def write_run(result: ValidationResult, run_dir: Path, *, interrupted: bool = False) -> dict:
+    """Write every file of the run into `run_dir` (which exists); return the summary."""
+    from . import figures
+    run_dir = Path(run_dir)
+    (run_dir / "params.toml").write_text(parameters_to_toml(result.config.params))
+    write_cases_csv(result, run_dir / "cases.csv")
+    names = figures.write_all(result, run_dir)
+    summary = summary_dict(result, interrupted=interrupted)
+    timing = {"seconds": result.timings}
+    with (run_dir / "summary.json").open("w") as fh:
+        json.dump({**summary, "timing": timing}, fh, indent=2, sort_keys=True)
+    (run_dir / "report.md").write_text(_report_md(result, summary, names))
+    return summary

@@ -1,0 +1,190 @@
+"""`harness validate`: argument checking, progress, output directory, console summary."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from reduced_model.integrators import steps_per
+from reduced_model.stand_control import stand_equilibrium
+from reduced_model.linear_design import EquilibriumError
+
+from . import options as opt
+from . import sweep
+from .mujoco_model import INTEGRATORS, ModelError, SimOptions
+from .options import CLIError
+from .validate import MODEL_NAMES, ValidateConfig, exit_code, run_validation
+
+DEFAULT_LOGS = Path("logs")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("validate", help="MuJoCo against the reduced models over many initial states",
+                       description="Run every case on MuJoCo (two timesteps) and the reduced "
+                                   "models under the same LQR law, and say where they agree.")
+    opt.add_parameter_options(p)
+    opt.add_design_options(p)
+    p.add_argument("--cases", type=int, default=256, metavar="N", help="number of cases (256)")
+    p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
+                   help="sampling of the IC region (sobol, scrambled)")
+    p.add_argument("--seed", type=int, default=0, metavar="S")
+    p.add_argument("--ics", metavar="FILE.csv",
+                   help="cases from a CSV with columns r,rdot,theta,thetadot,i (absolute values)")
+    p.add_argument("--duration", type=opt.positive_float("--duration"), default=4.0, metavar="S")
+    p.add_argument("--dt", type=opt.positive_float("--dt"), default=5e-4, metavar="S",
+                   help="MuJoCo timestep of the coarse level (0.5 ms)")
+    p.add_argument("--levels", type=int, default=2, metavar="K",
+                   help="MuJoCo timestep levels dt, dt/2, ... (2)")
+    p.add_argument("--control-period", type=opt.positive_float("--control-period"), default=1e-3,
+                   metavar="S")
+    p.add_argument("--sample", type=opt.positive_float("--sample"), default=5e-3, metavar="S",
+                   help="comparison sample period (5 ms)")
+    p.add_argument("--models", default=",".join(MODEL_NAMES), metavar="LIST",
+                   help=f"comma-separated, from {','.join(MODEL_NAMES)} (mujoco required)")
+    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
+    p.add_argument("--integrator", default="euler", metavar="NAME",
+                   help=f"MuJoCo integrator ({', '.join(INTEGRATORS)})")
+    p.add_argument("--threads", type=int, default=0, metavar="N",
+                   help="MuJoCo batch threads (0: one per CPU)")
+    p.add_argument("--out", metavar="DIR", help="run directory (default logs/<run-id>)")
+    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+
+
+def _config(args) -> ValidateConfig:
+    params = opt.load_params(args)
+    choice = opt.design_choice(args)
+    if not 1 <= args.cases <= 1_000_000:
+        raise CLIError("--cases", f"{args.cases}: must lie in 1..1000000")
+    if args.seed < 0:
+        raise CLIError("--seed", f"{args.seed}: must be >= 0")
+    if not 2 <= args.levels <= 5:
+        raise CLIError("--levels", f"{args.levels}: must lie in 2..5")
+    if not 0 <= args.threads <= 256:
+        raise CLIError("--threads", f"{args.threads}: must lie in 0..256")
+    models = tuple(m.strip() for m in args.models.split(",") if m.strip())
+    unknown = [m for m in models if m not in MODEL_NAMES]
+    if unknown or "mujoco" not in models or len(models) < 2 or len(set(models)) != len(models):
+        raise CLIError("--models", f"{args.models!r}: a list of distinct names from "
+                                   f"{', '.join(MODEL_NAMES)} with mujoco and one reduced model")
+    try:
+        SimOptions(timestep=args.dt, integrator=args.integrator, ball=args.ball)
+    except ModelError as exc:
+        arg = "--integrator" if "integrator" in str(exc) else "--dt"
+        raise CLIError(arg, str(exc)) from None
+    finest = args.dt / 2 ** (args.levels - 1)
+    for value, name, inner, iname in ((args.duration, "--duration", args.control_period,
+                                       "--control-period"),
+                                      (args.sample, "--sample", args.control_period,
+                                       "--control-period"),
+                                      (args.control_period, "--control-period", finest,
+                                       f"the finest timestep dt/2^(levels-1)"),
+                                      (args.control_period, "--control-period", 5e-4 / 2,
+                                       "the reduced models' finest step 0.25 ms")):
+        try:
+            steps_per(value, inner, outer_name=name, inner_name=iname)
+        except ValueError as exc:
+            raise CLIError(name, str(exc)) from None
+    try:
+        eq = stand_equilibrium(params, choice.equilibrium, choice.r0, ball=args.ball)
+    except EquilibriumError as exc:
+        raise CLIError("--r0" if "r0=" in str(exc) else "--equilibrium", str(exc)) from None
+    ics = None
+    if args.ics:
+        try:
+            ics = sweep.read_ics(args.ics)
+        except ValueError as exc:
+            raise CLIError("--ics", str(exc)) from None
+        bad = (ics[:, 0] <= 0) | (ics[:, 0] >= params.L)
+        if bad.any():
+            k = int(bad.argmax())
+            raise CLIError("--ics", f"case {k}: r={ics[k, 0]!r} is off the chute, "
+                                    f"0 < r < L={params.L}")
+    label = args.params or (args.preset or "quanser")
+    return ValidateConfig(params=params, params_label=label, equilibrium=choice.equilibrium,
+                          r0=eq.r, q=tuple(choice.q), r=choice.r,
+                          cases=len(ics) if ics is not None else args.cases,
+                          sampler=args.sampler, seed=args.seed, ics=ics, ics_label=args.ics,
+                          duration=args.duration, dt=args.dt, levels=args.levels,
+                          control_period=args.control_period, sample_period=args.sample,
+                          models=models, ball=args.ball, integrator=args.integrator.lower(),
+                          nthread=args.threads)
+
+
+class Progress:
+    """A bar on a terminal; plain lines every 10 % elsewhere (CI logs)."""
+
+    def __init__(self, stream=sys.stderr):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.start = time.perf_counter()
+        self.last_decile = -1
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / fraction * (1 - fraction) if fraction > 0 else float("nan")
+        if self.tty:
+            width = 30
+            filled = int(width * fraction)
+            self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {fraction:5.1%} "
+                              f"{stage:<22} {elapsed:6.1f}s, ~{eta:5.0f}s left ")
+            self.stream.flush()
+        else:
+            decile = int(fraction * 10)
+            if decile > self.last_decile:
+                self.last_decile = decile
+                print(f"validate: {fraction:4.0%} done ({stage}), {elapsed:.1f} s elapsed",
+                      file=self.stream, flush=True)
+
+    def close(self):
+        if self.tty:
+            self.stream.write("\n")
+
+
+def _run_dir(args, config) -> Path:
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and any(out.iterdir()):
+            raise CLIError("--out", f"{args.out!r} exists and is not empty")
+        return out
+    stem = time.strftime("%Y%m%d-%H%M%S") + f"-{config.sampler}{config.seed}"
+    out = DEFAULT_LOGS / stem
+    k = 1
+    while out.exists():
+        out = DEFAULT_LOGS / f"{stem}-{k}"
+        k += 1
+    return out
+
+
+def run(args) -> int:
+    from .report import console_table, write_run
+    config = _config(args)
+    run_dir = _run_dir(args, config)
+    progress = Progress()
+    result = run_validation(config, reporter=progress)
+    progress.close()
+    # Write into a sibling temporary directory, then move it in place: an
+    # interrupted or failed write leaves nothing half-written under the run name.
+    tmp = run_dir.with_name(run_dir.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    try:
+        summary = write_run(result, tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if run_dir.exists():
+        run_dir.rmdir()
+    tmp.rename(run_dir)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2, sort_keys=True)
+        sys.stdout.write("\n")
+    else:
+        print(console_table(summary))
+        print(f"wall time {result.timings['total']:.1f} s; run written to {run_dir}/ "
+              f"(report.md, summary.json, cases.csv)")
+    return exit_code(result)

@@ -1,0 +1,119 @@
+"""CI comparison tests: a small fixed sweep, MuJoCo against the reduced models."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from harness.validate import COMPARED, ValidateConfig, exit_code, run_validation
+from reduced_model.params import PRESETS
+
+P = PRESETS["quanser"]
+
+
+@pytest.fixture(scope="module")
+def sweep_result():
+    # 24 Sobol cases of the default region (large deviations: theta up to 0.6 rad
+    # off, the ball up to 0.13 m off), 3 s each: the slowest closed-loop pair
+    # (-2.1 +- 2.0j) has decayed by exp(-6) at the end.
+    config = ValidateConfig(params=P, params_label="quanser", cases=24, duration=3.0, seed=1)
+    return run_validation(config)
+
+
+def test_mujoco_and_redundant_model_are_consistent(sweep_result):
+    pr = sweep_result.pairs["mujoco~redundant"]
+    assert list(pr["verdict"]) == ["consistent"] * 24
+    assert exit_code(sweep_result) == 0
+    outcomes = sweep_result.outcomes
+    assert np.all(outcomes["mujoco"]["outcome"] == "converged")
+
+
+def test_observed_mujoco_order_is_the_nominal_one(sweep_result):
+    # Euler is first order; the observed rate of approach to the redundant model
+    # is 0.87-0.98 over the default region (pre-asymptotic current transients).
+    orders = sweep_result.orders
+    assert np.all(np.abs(orders - 1.0) < 0.3), orders
+
+
+def test_reduced_models_own_error_is_far_below_mujocos(sweep_result):
+    pr = sweep_result.pairs["mujoco~redundant"]
+    for name in ("r", "theta", "alpha"):
+        ratio = pr[f"numerr_b_{name}"].max() / pr[f"numerr_a_{name}"].max()
+        assert ratio < 1e-2, (name, ratio)
+
+
+def test_multiplier_form_agrees_with_redundant_form(sweep_result):
+    pr = sweep_result.pairs["redundant~multipliers"]
+    assert list(pr["verdict"]) == ["consistent"] * 24
+    for name in COMPARED:
+        # The two forms are integrated by the same ETDRK4 at the same steps; their
+        # difference must lie within the reduced integrator's own error estimates,
+        # with the GCI safety factor 3 of a two-level estimate (the stiff current
+        # pole reduces ETDRK4's observed order below 4, so (x_h/2 - x_h)/15 alone
+        # can underestimate the error).
+        bound = 3 * (pr[f"numerr_a_{name}"] + pr[f"numerr_b_{name}"]) + 1e-12
+        assert np.all(pr[f"max_{name}"] <= bound), name
+
+
+def test_linearized_constraint_model_differs_on_large_amplitudes(sweep_result):
+    pr = sweep_result.pairs["mujoco~linearized"]
+    large = np.abs(sweep_result.deviations[:, 2]) > 0.3      # |theta - theta_eq| > 0.3 rad
+    assert large.sum() >= 5
+    assert np.all(pr["verdict"][large] == "differs")
+    # There the textbook model misses by far more than MuJoCo's numerical error:
+    # the discrepancy in units of that error, for the worst mechanical variable
+    # (observed 17..540; alpha, the angle the textbook constraint gets wrong,
+    # is the worst one in most cases).
+    ratio = np.max([pr[f"max_{v}"][large] / pr[f"numerr_a_{v}"][large]
+                    for v in ("r", "theta", "alpha")], axis=0)
+    assert np.all(ratio >= 10), ratio
+
+
+def _validate(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "harness.cli", "validate", *args],
+                          capture_output=True, text=True, timeout=600, cwd=cwd)
+
+
+def test_same_seed_gives_identical_summary(tmp_path):
+    args = ["--cases", "6", "--duration", "0.5", "--seed", "3", "--models",
+            "mujoco,redundant,linearized"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    ra, rb = _validate(*args, "--out", str(a)), _validate(*args, "--out", str(b))
+    assert ra.returncode in (0, 1) and rb.returncode == ra.returncode, ra.stderr
+    sa = json.loads((a / "summary.json").read_text())
+    sb = json.loads((b / "summary.json").read_text())
+    sa.pop("timing"), sb.pop("timing")
+    assert sa == sb
+    assert (a / "cases.csv").read_text() == (b / "cases.csv").read_text()
+    for name in ("report.md", "params.toml", "region_of_attraction.png", "error_vs_timestep.png"):
+        assert (a / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize("args,arg", [
+    (("--cases", "0"), "--cases"), (("--models", "redundant,linearized"), "--models"),
+    (("--dt", "0.01"), "--dt"), (("--r0", "0.9"), "--r0"), (("--levels", "1"), "--levels"),
+    (("--duration", "0.0105"), "--duration"), (("--preset", "nope"), "--preset"),
+    (("--integrator", "RK4"), "--integrator")])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, args, arg):
+    out = tmp_path / "run"
+    res = _validate(*args, "--out", str(out), cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    assert arg in res.stderr and len(res.stderr.strip().splitlines()) <= 3
+    assert not out.exists() and not (tmp_path / "logs").exists()
+
+
+def test_ics_from_csv(tmp_path):
+    f = tmp_path / "ics.csv"
+    f.write_text("r,rdot,theta,thetadot,i\n0.2,0,0.1,0,0\n0.25,0,-0.1,1,0\n")
+    res = _validate("--ics", str(f), "--duration", "0.5", "--out", str(tmp_path / "run"),
+                    "--models", "mujoco,redundant", "--json")
+    assert res.returncode in (0, 1), res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["configuration"]["cases"] == 2 and summary["configuration"]["sampler"] == "csv"
+    f.write_text("r,theta\n0.9,0\n")
+    res = _validate("--ics", str(f), "--out", str(tmp_path / "run2"))
+    assert res.returncode == 2 and "--ics" in res.stderr
