@@ -13,7 +13,8 @@ import numpy as np
 from reduced_model.params import parameters_to_toml
 
 from . import sweep
-from .validate import COMPARED, ValidationResult, exit_code, pair_summary, safety_factor
+from .validate import (COMPARED, ValidationResult, exit_code, kept_cases, pair_summary,
+                       safety_factor)
 
 __all__ = ["write_run", "summary_dict", "console_table"]
 
@@ -49,16 +50,19 @@ def _clean(value):
 
 def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict:
     cfg = result.config
+    idx = result.finished
     outcomes = {}
     for name, o in result.outcomes.items():
-        kinds, counts = np.unique(o["outcome"].astype(str), return_counts=True)
+        oc = o["outcome"][idx]
+        kinds, counts = np.unique(oc.astype(str), return_counts=True)
+        settle = o["settling_time"][idx]
         outcomes[name] = {"counts": {str(k): int(c) for k, c in zip(kinds, counts)},
-                          "region_of_attraction_fraction": float(np.mean(o["outcome"] == "converged")),
-                          "saturated_cases": int(np.sum(o["saturated"])),
-                          "max_residual": float(np.max(o["max_residual"])),
-                          "median_settling_time": float(np.nanmedian(o["settling_time"]))
-                          if np.any(np.isfinite(o["settling_time"])) else None}
-    orders = result.orders
+                          "region_of_attraction_fraction": float(np.mean(oc == "converged")),
+                          "saturated_cases": int(np.sum(o["saturated"][idx])),
+                          "max_residual": float(np.max(o["max_residual"][idx])),
+                          "median_settling_time": float(np.nanmedian(settle))
+                          if np.any(np.isfinite(settle)) else None}
+    orders = result.orders[idx] if result.orders is not None else None
     finite = orders[np.isfinite(orders)] if orders is not None else np.array([])
     return _clean({
         "configuration": cfg.as_dict(),
@@ -77,18 +81,20 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
                            "nominal": 1.0},
         "verdict_rule": {"safety_factor": safety_factor(cfg.levels),
                          "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor"},
+        "kept_cases": kept_cases(result) if result.kept else {},
+        "cases_finished": int(len(idx)),
+        "chunk_retries": int(result.retries),
         "exit_code": exit_code(result),
         "interrupted": interrupted,
     })
 
 
 def _cases_rows(result: ValidationResult):
-    dev = result.deviations
     x0 = result.initial
     for key, pr in result.pairs.items():
         a, b = key.split("~")
         oa, ob = result.outcomes[a], result.outcomes[b]
-        for c in range(len(dev)):
+        for c in result.finished:
             row = {"case": c, "pair": key,
                    "r0": x0[c, 0], "rdot0": x0[c, 1], "theta0": x0[c, 2], "thetadot0": x0[c, 3],
                    "i0": x0[c, 4], "alpha0": x0[c, 5],
@@ -104,6 +110,7 @@ def _cases_rows(result: ValidationResult):
                 row[f"max_residual_{side}"] = o["max_residual"][c]
                 row[f"saturated_{side}"] = bool(o["saturated"][c])
             row["observed_order"] = result.orders[c] if result.orders is not None else ""
+            row["case"] = int(c)
             yield row
 
 
@@ -205,8 +212,9 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
             lines.append(f"- {key}: the two disagree on convergence in "
                          f"{agg['disagree_on_convergence']} cases")
     lines += ["", "## Worst cases", ""]
+    idx = result.finished
     for key, pr in result.pairs.items():
-        worst = np.argsort(-pr["max_theta"])[:5]
+        worst = idx[np.argsort(-pr["max_theta"][idx], kind="stable")[:5]]
         lines.append(f"**{key}** (largest theta discrepancy):")
         lines.append("")
         lines.append("| case | r(0) | theta(0) | theta_dot(0) | verdict | max dtheta | at t [s] | "

@@ -12,9 +12,8 @@ voltage limit on every model. Numerical error is measured, not assumed:
 * Each reduced model runs at two steps, ``h`` and ``h/2`` (ETDRK4, order 4), and
   its error is estimated the same way.
 
-Verdict of a model pair, per case, with both closed loops converged:
-``consistent`` when, for each of r, theta, alpha and i, the largest raw
-discrepancy over the horizon is within the allowance
+Verdict of a model pair, per case: ``consistent`` when, for each of r, theta,
+alpha and i, the largest raw discrepancy over the horizon is within the allowance
 
 .. math:: F_s \max_t|\varepsilon_{mj}| + 2\max_t|\varepsilon_{red}| + \tau_v ,
 
@@ -26,32 +25,40 @@ MuJoCo's dcmotor is pre-asymptotic at practical timesteps: with dt >> La/Ra
 applied as its end-of-step value, an impulse error ~k2 (Delta i) La/Ra that does
 not scale with dt until dt < La/Ra (measured: the Richardson-extrapolated
 mechanical discrepancy is 0.73 of epsilon at dt = 0.25 ms, 0.18 at 31 us).
+
 Outcomes per model: ``converged``, ``unsettled`` (healthy and approaching,
 not yet within the band at the horizon), and the failures ``diverged`` (no
 closer to the equilibrium than at the start), ``left_beam``, ``nan``,
 ``mujoco_warning``. When both sides fail the same way the case is
 ``same_failure`` (they agree on the outcome, counted apart); when one side
 fails, the verdict is that failure.
+
+The sweep runs in chunks of cases (:func:`run_chunk`, one MuJoCo batch and one
+batch per reduced model each), on any ``concurrent.futures.Executor``. A chunk
+returns small per-case metrics and the trajectories of its own candidates for
+keeping (its worst cases per pair and its most typical one); the global worst
+cases are among them. Results do not depend on the executor or the chunking:
+every per-case computation is row-wise and bit-reproducible.
 """
 
 from __future__ import annotations
 
 import time
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from reduced_model.params import StandParameters
 from reduced_model.stand import StandModel, StandTrajectories, assemble_states
-from reduced_model.stand_control import LQRController, design
+from reduced_model.stand_control import LQRController, StandEquilibrium, design
 
 from . import sweep
-from .mujoco_model import NOMINAL_ORDER, SimOptions, build_model
+from .mujoco_model import NOMINAL_ORDER, SimOptions
 from .plant import simulate_mujoco
 
-__all__ = ["ValidateConfig", "ValidationResult", "run_validation", "COMPARED", "FLOORS",
-           "MODEL_NAMES"]
+__all__ = ["ValidateConfig", "ValidationResult", "run_validation", "run_chunk", "COMPARED",
+           "FLOORS", "MODEL_NAMES", "pair_summary", "exit_code", "safety_factor"]
 
 MODEL_NAMES = ("mujoco", "redundant", "multipliers", "linearized")
 #: Compared variables: name -> index in the paper-order state.
@@ -62,6 +69,9 @@ FLOORS = {"r": 1e-6, "theta": 1e-6, "alpha": 1e-6, "i": 1e-5}
 #: (r - r0 [m], r_dot [m/s], theta - theta_eq [rad], theta_dot [rad/s], i - i0 [A]).
 CONVERGED_WITHIN = np.array([2e-3, 2e-2, 4e-2, 0.5, 0.1])
 REDUCED_ORDER = 4
+FAILURES = ("diverged", "left_beam", "nan", "mujoco_warning")
+#: Candidates a chunk keeps per model pair (largest theta discrepancy).
+KEEP_WORST = 3
 
 
 @dataclass(frozen=True)
@@ -86,13 +96,27 @@ class ValidateConfig:
     models: tuple = MODEL_NAMES
     ball: str = "paper"
     integrator: str = "euler"
-    nthread: int = 0
+    nthread: int = 1
+    chunk_size: int = 128
+    keep_all: bool = False
 
     @property
     def mujoco_timesteps(self) -> list[float]:
         return [self.dt / 2**k for k in range(self.levels)]
 
+    @property
+    def reduced_models(self) -> list[str]:
+        return [m for m in self.models if m != "mujoco"]
+
+    @property
+    def pair_keys(self) -> list[str]:
+        keys = [f"mujoco~{m}" for m in self.reduced_models]
+        if "redundant" in self.models and "multipliers" in self.models:
+            keys.append("redundant~multipliers")
+        return keys
+
     def as_dict(self) -> dict:
+        """The configuration as reported (independent of executor and chunking)."""
         return {"params": self.params_label, "equilibrium": self.equilibrium, "r0": self.r0,
                 "q": None if self.q is None else list(self.q), "r": self.r,
                 "cases": int(self.cases), "sampler": self.sampler if self.ics is None else "csv",
@@ -103,29 +127,12 @@ class ValidateConfig:
                 "models": list(self.models), "ball": self.ball, "integrator": self.integrator}
 
 
-@dataclass
-class ValidationResult:
-    config: ValidateConfig
-    equilibrium: object
-    K: np.ndarray
-    region: sweep.Region | None
-    deviations: np.ndarray                      # cases x 5
-    initial: np.ndarray                         # cases x 6 (exact-constraint assembly)
-    runs: dict = field(default_factory=dict)    # model -> list of StandTrajectories per level
-    outcomes: dict = field(default_factory=dict)  # model -> dict of per-case arrays
-    pairs: dict = field(default_factory=dict)   # "a~b" -> dict of per-case arrays
-    orders: np.ndarray | None = None            # per case observed MuJoCo order
-    order_method: str = ""
-    timings: dict = field(default_factory=dict)
+def safety_factor(levels: int) -> float:
+    """Roache's GCI safety factor: 3 for two levels, 1.25 when the order is observed."""
+    return 3.0 if levels <= 2 else 1.25
 
 
-def _finest(runs: list[StandTrajectories]) -> StandTrajectories:
-    return runs[-1]
-
-
-FAILURES = ("diverged", "left_beam", "nan", "mujoco_warning")
-
-
+# ----------------------------------------------------------------------------- one chunk
 def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameters) -> dict:
     """Per case: converged (within CONVERGED_WITHIN at the end), unsettled (healthy,
     closer than at the start but not yet within), or a failure: diverged (no closer
@@ -147,7 +154,7 @@ def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameter
     saturated = np.any(np.abs(tr.e) >= params.voltage_limit * (1 - 1e-12), axis=1)
     return {"outcome": outcome, "final_distance": final, "settling_time": settling,
             "saturated": saturated, "max_residual": np.nanmax(np.abs(tr.residual), axis=1),
-            "failure": tr.failure, "failed_at": tr.failed_at}
+            "failed_at": tr.failed_at}
 
 
 def _self_error(runs: list[StandTrajectories], order: float) -> np.ndarray:
@@ -155,31 +162,21 @@ def _self_error(runs: list[StandTrajectories], order: float) -> np.ndarray:
     return (runs[-1].z - runs[-2].z) / (2.0**order - 1.0)
 
 
-def safety_factor(levels: int) -> float:
-    """Roache's GCI safety factor: 3 for two levels, 1.25 when the order is observed."""
-    return 3.0 if levels <= 2 else 1.25
-
-
-def _compare(a_runs, b_runs, a_err, b_err, oa, ob, t, fs):
-    """Per-case metrics of pair (a, b); a is the reference side carrying a_err."""
-    za, zb = _finest(a_runs).z, _finest(b_runs).z
+def _compare(za, zb, a_err, b_err, oa, ob, t, fs):
+    """Per-case metrics of pair (a, b) from their finest trajectories and error estimates."""
     out = {}
     consistent = np.ones(za.shape[0], dtype=bool)
     for name, k in COMPARED.items():
         d = za[:, :, k] - zb[:, :, k]
-        ea = a_err[:, :, k] if a_err is not None else 0.0
-        eb = b_err[:, :, k]
-        ext = d + ea                                   # a extrapolated to zero step
+        ea, eb = a_err[:, :, k], b_err[:, :, k]
         absd = np.abs(d)
         out[f"max_{name}"] = absd.max(axis=1)
         out[f"t_max_{name}"] = t[np.argmax(absd, axis=1)]
         out[f"rms_{name}"] = np.sqrt(np.mean(d * d, axis=1))
-        out[f"extrap_max_{name}"] = np.abs(ext).max(axis=1)
-        err_a = np.abs(ea).max(axis=1) if a_err is not None else np.zeros(len(d))
-        err_b = np.abs(eb).max(axis=1)
-        out[f"numerr_a_{name}"] = err_a
-        out[f"numerr_b_{name}"] = err_b
-        allowance = fs * err_a + 2.0 * err_b + FLOORS[name]
+        out[f"extrap_max_{name}"] = np.abs(d + ea).max(axis=1)   # a extrapolated to zero step
+        out[f"numerr_a_{name}"] = np.abs(ea).max(axis=1)
+        out[f"numerr_b_{name}"] = np.abs(eb).max(axis=1)
+        allowance = fs * out[f"numerr_a_{name}"] + 2.0 * out[f"numerr_b_{name}"] + FLOORS[name]
         out[f"allowance_{name}"] = allowance
         consistent &= out[f"max_{name}"] <= allowance
     fa = np.isin(oa["outcome"], FAILURES)
@@ -190,154 +187,338 @@ def _compare(a_runs, b_runs, a_err, b_err, oa, ob, t, fs):
     same = both & (oa["outcome"] == ob["outcome"])
     verdict[same] = "same_failure"
     verdict[both & ~same] = "differs"
-    only_a = fa & ~fb
-    only_b = fb & ~fa
-    verdict[only_a] = oa["outcome"][only_a]
-    side[only_a] = "a"
-    verdict[only_b] = ob["outcome"][only_b]
-    side[only_b] = "b"
+    for mask, label, o in ((fa & ~fb, "a", oa), (fb & ~fa, "b", ob)):
+        verdict[mask] = o["outcome"][mask]
+        side[mask] = label
     out["verdict"] = verdict
     out["failed_side"] = side
     out["disagree_on_convergence"] = (oa["outcome"] == "converged") != (ob["outcome"] == "converged")
     return out
 
 
-def _observed_orders(mj_runs, ref_run, scales) -> tuple[np.ndarray, str]:
+def _order_scales(config: ValidateConfig, region_r: float) -> np.ndarray:
+    p = config.params
+    return np.array([max(region_r, 1e-3), 0.1, 0.1 * p.d / p.L])
+
+
+def _observed_orders(mj_runs, ref_run, scales) -> np.ndarray:
     # The mechanical variables only: the armature current's error is dominated by
     # its fast transient, which converges faster than first order.
     idx = [COMPARED["r"], COMPARED["theta"], COMPARED["alpha"]]
     def norm(dz):
         return np.sqrt(np.mean(np.sum((dz[:, :, idx] / scales) ** 2, axis=2), axis=1))
     if len(mj_runs) >= 3:
-        e1 = norm(mj_runs[-2].z - mj_runs[-3].z)
-        e2 = norm(mj_runs[-1].z - mj_runs[-2].z)
-        method = "MuJoCo's own levels: log2(|x_h - x_h/2| / |x_h/2 - x_h/4|)"
+        e1, e2 = norm(mj_runs[-2].z - mj_runs[-3].z), norm(mj_runs[-1].z - mj_runs[-2].z)
     else:
-        e1 = norm(mj_runs[-2].z - ref_run.z)
-        e2 = norm(mj_runs[-1].z - ref_run.z)
-        method = "approach to the redundant model: log2(|x_h - x_red| / |x_h/2 - x_red|)"
+        e1, e2 = norm(mj_runs[-2].z - ref_run.z), norm(mj_runs[-1].z - ref_run.z)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.log2(e1 / e2), method
+        return np.log2(e1 / e2)
 
 
-class _Stage:
-    """Progress of one stage of the sweep, forwarded to a reporter."""
-
-    def __init__(self, reporter, name, weight_done, weight):
-        self.reporter, self.name, self.done, self.weight = reporter, name, weight_done, weight
-
-    def __call__(self, fraction):
-        if self.reporter is not None:
-            self.reporter(self.name, self.done + self.weight * fraction)
+def order_method(levels: int) -> str:
+    if levels >= 3:
+        return "MuJoCo's own levels: log2(|x_h - x_h/2| / |x_h/2 - x_h/4|)"
+    return "approach to the redundant model: log2(|x_h - x_red| / |x_h/2 - x_red|)"
 
 
-def run_validation(config: ValidateConfig, reporter=None) -> ValidationResult:
-    """Run every model on every case; `reporter(stage, fraction_of_all)` is told progress."""
+@dataclass(frozen=True)
+class Design:
+    """What every chunk needs from the control design (picklable)."""
+
+    equilibrium: StandEquilibrium
+    K: np.ndarray
+    region_r: float
+
+
+def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.ndarray,
+              progress=None) -> dict:
+    """Every model on the cases `ids` (initial states `x5`, absolute); metrics and candidates.
+
+    Runs in a worker process under an executor, or inline. `progress(fraction)`
+    is told how far the chunk is.
+    """
     p = config.params
-    t_start = time.perf_counter()
+    eq = design_.equilibrium
+    controller = LQRController(eq, design_.K, p.voltage_limit)
+    initial = assemble_states(p, x5)
+    weights = [2.0**k for k in range(config.levels)] + [3.0] * len(config.reduced_models)
+    total, done = sum(weights), 0.0
+    timings = {}
+
+    def stage(w):
+        start = done
+        return None if progress is None else (lambda f: progress((start + w * f) / total))
+
+    runs = {"mujoco": []}
+    t0 = time.perf_counter()
+    for k, dt in enumerate(config.mujoco_timesteps):
+        options = SimOptions(timestep=dt, integrator=config.integrator, ball=config.ball)
+        runs["mujoco"].append(simulate_mujoco(
+            p, initial, controller, duration=config.duration,
+            control_period=config.control_period, sample_period=config.sample_period,
+            options=options, nthread=config.nthread, progress=stage(weights[k])))
+        done += weights[k]
+    timings["mujoco"] = time.perf_counter() - t0
+    substeps = int(round(config.control_period / config.reduced_step))
+    for name in config.reduced_models:
+        t0 = time.perf_counter()
+        model = StandModel(name, p, ball=config.ball)
+        z0 = model.assemble(x5)
+        runs[name] = []
+        for level, sub in enumerate((substeps, 2 * substeps)):
+            w = 3.0 * (1 if level == 0 else 2) / 3
+            runs[name].append(model.simulate(
+                z0, controller, duration=config.duration, control_period=config.control_period,
+                substeps=sub, sample_period=config.sample_period, progress=stage(w)))
+            done += w
+        timings[name] = time.perf_counter() - t0
+    t = runs["mujoco"][-1].t
+    outcomes = {name: _outcome(r[-1], eq.state, p) for name, r in runs.items()}
+    errors = {"mujoco": _self_error(runs["mujoco"], NOMINAL_ORDER[config.integrator])}
+    errors.update({m: _self_error(runs[m], REDUCED_ORDER) for m in config.reduced_models})
+    pairs, envelopes = {}, {}
+    for key in config.pair_keys:
+        a, b = key.split("~")
+        fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
+        pairs[key] = _compare(runs[a][-1].z, runs[b][-1].z, errors[a], errors[b],
+                              outcomes[a], outcomes[b], t, fs)
+        d = np.abs(runs[a][-1].z - runs[b][-1].z)
+        envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0)}
+    envelopes["mujoco_numerical_error"] = {"max": np.abs(errors["mujoco"]).max(axis=0),
+                                           "sum": np.abs(errors["mujoco"]).sum(axis=0)}
+    orders = None
+    rms_levels = {}
+    if "redundant" in runs:
+        ref = runs["redundant"][-1].z
+        orders = _observed_orders(runs["mujoco"], runs["redundant"][-1],
+                                  _order_scales(config, design_.region_r))
+        for name in ("r", "theta", "alpha"):
+            k = COMPARED[name]
+            rms_levels[f"mujoco_{name}"] = np.array(
+                [np.sqrt(np.mean((r.z[:, :, k] - ref[:, :, k]) ** 2, axis=1))
+                 for r in runs["mujoco"]]).T                        # cases x levels
+            red = runs["redundant"]
+            rms_levels[f"redundant_{name}"] = (np.sqrt(np.mean(
+                (red[-1].z[:, :, k] - red[-2].z[:, :, k]) ** 2, axis=1)) / 15.0)
+    # Candidates to keep: the chunk's worst per pair, and its most typical case.
+    if config.keep_all:
+        keep = np.arange(len(ids))
+    else:
+        keep = set()
+        for key, pr in pairs.items():
+            keep.update(np.argsort(-pr["max_theta"], kind="stable")[:KEEP_WORST].tolist())
+        first = pairs[config.pair_keys[0]]["max_theta"]
+        keep.add(int(np.argmin(np.abs(first - np.median(first)))))
+        keep = np.array(sorted(keep))
+    kept = {int(ids[c]): {name: {"t": t, "z": r[-1].z[c], "e": r[-1].e[c],
+                                 "residual": r[-1].residual[c]}
+                          for name, r in runs.items()} for c in keep}
+    return {"ids": np.asarray(ids), "initial": initial, "outcomes": outcomes, "pairs": pairs,
+            "envelopes": envelopes, "orders": orders, "rms_levels": rms_levels, "kept": kept,
+            "t": t, "timings": timings}
+
+
+# ----------------------------------------------------------------------------- the sweep
+@dataclass
+class ValidationResult:
+    config: ValidateConfig
+    equilibrium: StandEquilibrium
+    K: np.ndarray
+    region: sweep.Region | None
+    deviations: np.ndarray                       # cases x 5
+    initial: np.ndarray | None = None            # cases x 6 (exact-constraint assembly)
+    outcomes: dict = field(default_factory=dict)  # model -> per-case arrays
+    pairs: dict = field(default_factory=dict)    # "a~b" -> per-case arrays
+    envelopes: dict = field(default_factory=dict)
+    orders: np.ndarray | None = None
+    order_method: str = ""
+    rms_levels: dict = field(default_factory=dict)
+    kept: dict = field(default_factory=dict)     # case -> model -> trajectory
+    t: np.ndarray | None = None
+    done: np.ndarray | None = None               # cases finished (all, unless interrupted)
+    retries: int = 0
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def finished(self) -> np.ndarray:
+        return np.flatnonzero(self.done)
+
+
+def _concat(parts: list[dict], n: int, order: np.ndarray) -> dict:
+    out = {}
+    for key in parts[0]:
+        vals = np.concatenate([p[key] for p in parts])
+        full = np.empty((n,) + vals.shape[1:], dtype=vals.dtype)
+        if vals.dtype == object:
+            full[:] = ""
+        elif np.issubdtype(vals.dtype, np.floating):
+            full[:] = np.nan
+        else:
+            full[:] = 0
+        full[order] = vals
+        out[key] = full
+    return out
+
+
+def prepare(config: ValidateConfig) -> ValidationResult:
+    """Design the controller and lay out the cases (no simulation yet)."""
+    p = config.params
     eq, des = design(p, config.equilibrium, config.r0,
                      q_weights=None if config.q is None else np.asarray(config.q),
                      r_weight=config.r, ball=config.ball)
-    controller = LQRController(eq, des.K, p.voltage_limit)
     if config.ics is not None:
-        x5 = np.asarray(config.ics, dtype=float)
+        deviations = np.asarray(config.ics, dtype=float) - eq.state[:5]
         region = None
-        deviations = x5 - eq.state[:5]
     else:
         region = sweep.default_region(p, eq.r)
         deviations = sweep.sample(region, config.cases, config.sampler, config.seed)
-        x5 = eq.state[:5] + deviations
-    initial = assemble_states(p, x5)
-    result = ValidationResult(config=config, equilibrium=eq, K=des.K, region=region,
-                              deviations=deviations, initial=initial)
-    # Work weights: MuJoCo levels cost 1, 2, 4..; each reduced model ~ 3 (two levels).
-    reduced = [m for m in config.models if m != "mujoco"]
-    weights = {f"mujoco dt={dt:.3g}": 2.0**k for k, dt in enumerate(config.mujoco_timesteps)}
-    for m in reduced:
-        weights[m] = 3.0
-    total = sum(weights.values())
-    done = 0.0
-    timings = {}
-    mj_runs = []
-    for k, dt in enumerate(config.mujoco_timesteps):
-        stage = f"mujoco dt={dt:.3g}"
-        t0 = time.perf_counter()
-        options = SimOptions(timestep=dt, integrator=config.integrator, ball=config.ball)
-        mj_runs.append(simulate_mujoco(
-            p, initial, controller, duration=config.duration,
-            control_period=config.control_period, sample_period=config.sample_period,
-            options=options, nthread=config.nthread,
-            progress=_Stage(reporter, stage, done / total, weights[stage] / total)))
-        timings[stage] = time.perf_counter() - t0
-        done += weights[stage]
-    result.runs["mujoco"] = mj_runs
-    substeps = int(round(config.control_period / config.reduced_step))
-    for name in reduced:
-        model = StandModel(name, p, ball=config.ball)
-        z0 = model.assemble(x5)
-        t0 = time.perf_counter()
-        runs = []
-        for level, sub in enumerate((substeps, 2 * substeps)):
-            w = weights[name] * (1 if level == 0 else 2) / 3
-            runs.append(model.simulate(z0, controller, duration=config.duration,
-                                       control_period=config.control_period, substeps=sub,
-                                       sample_period=config.sample_period,
-                                       progress=_Stage(reporter, name, done / total, w / total)))
-            done += w
-        timings[name] = time.perf_counter() - t0
-        result.runs[name] = runs
-    for name, runs in result.runs.items():
-        result.outcomes[name] = _outcome(_finest(runs), eq.state, p)
-    t = mj_runs[-1].t
-    order = NOMINAL_ORDER[config.integrator]
-    mj_err = _self_error(mj_runs, order)
-    red_err = {m: _self_error(result.runs[m], REDUCED_ORDER) for m in reduced}
-    fs = safety_factor(config.levels)
-    for name in reduced:
-        result.pairs[f"mujoco~{name}"] = _compare(mj_runs, result.runs[name], mj_err,
-                                                  red_err[name], result.outcomes["mujoco"],
-                                                  result.outcomes[name], t, fs)
-    if "redundant" in reduced and "multipliers" in reduced:
-        result.pairs["redundant~multipliers"] = _compare(
-            result.runs["redundant"], result.runs["multipliers"], red_err["redundant"],
-            red_err["multipliers"], result.outcomes["redundant"], result.outcomes["multipliers"],
-            t, safety_factor(2))
-    if "redundant" in reduced:
-        scales = np.array([max(region.half_widths[0], 1e-3) if region else 0.1,
-                           0.1, 0.1 * p.d / p.L])
-        result.orders, result.order_method = _observed_orders(mj_runs, _finest(result.runs["redundant"]), scales)
-    timings["total"] = time.perf_counter() - t_start
-    result.timings = timings
+    return ValidationResult(config=config, equilibrium=eq, K=des.K, region=region,
+                            deviations=deviations, order_method=order_method(config.levels))
+
+
+def chunks(n: int, size: int) -> list[np.ndarray]:
+    return [np.arange(s, min(s + size, n)) for s in range(0, n, size)]
+
+
+def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor | None = None,
+                   on_chunk=None, max_retries: int = 2, stop=None) -> ValidationResult:
+    """Run the sweep in chunks; `on_chunk(result_so_far, chunk)` sees each finished chunk.
+
+    Without an executor the chunks run inline. `reporter(stage, fraction)` is told
+    progress; `stop()` returning True ends the sweep early (the result then covers
+    the finished chunks). A chunk whose worker dies is resubmitted up to
+    `max_retries` times; the retries are counted.
+    """
+    t_start = time.perf_counter()
+    result = prepare(config)
+    n = len(result.deviations)
+    x5_all = result.equilibrium.state[:5] + result.deviations
+    design_ = Design(result.equilibrium, result.K,
+                     result.region.half_widths[0] if result.region else 0.1)
+    parts: list[dict] = []
+    pieces = chunks(n, config.chunk_size)
+    done_cases = 0
+
+    def report(frac_of_chunk, chunk_len):
+        if reporter is not None:
+            reporter("sweep", min(1.0, (done_cases + frac_of_chunk * chunk_len) / n))
+
+    def absorb(part):
+        nonlocal done_cases
+        parts.append(part)
+        done_cases += len(part["ids"])
+        if reporter is not None:
+            reporter("sweep", done_cases / n)
+        if on_chunk is not None:
+            on_chunk(result, part)
+
+    try:
+        if executor is None:
+            for ids in pieces:
+                if stop is not None and stop():
+                    break
+                absorb(run_chunk(config, design_, ids, x5_all[ids],
+                                 progress=lambda f, m=len(ids): report(f, m)))
+        else:
+            futures: dict[Future, tuple[np.ndarray, int]] = {
+                executor.submit(run_chunk, config, design_, ids, x5_all[ids]): (ids, 0)
+                for ids in pieces}
+            from concurrent.futures import FIRST_COMPLETED, wait
+            pending = set(futures)
+            while pending:
+                if stop is not None and stop():
+                    for f in pending:
+                        f.cancel()
+                    break
+                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    ids, tries = futures.pop(fut)
+                    try:
+                        part = fut.result()
+                    except Exception:
+                        if tries >= max_retries:
+                            raise
+                        result.retries += 1
+                        retry = executor.submit(run_chunk, config, design_, ids, x5_all[ids])
+                        futures[retry] = (ids, tries + 1)
+                        pending.add(retry)
+                        continue
+                    absorb(part)
+    finally:
+        _merge(result, parts, n)
+        result.timings["total"] = time.perf_counter() - t_start
     return result
 
 
+def _merge(result: ValidationResult, parts: list[dict], n: int) -> None:
+    result.done = np.zeros(n, dtype=bool)
+    if not parts:
+        return
+    order = np.concatenate([p["ids"] for p in parts])
+    result.done[order] = True
+    result.initial = _concat([{"x": p["initial"]} for p in parts], n, order)["x"]
+    for name in parts[0]["outcomes"]:
+        result.outcomes[name] = _concat([p["outcomes"][name] for p in parts], n, order)
+    for key in parts[0]["pairs"]:
+        result.pairs[key] = _concat([p["pairs"][key] for p in parts], n, order)
+    if parts[0]["orders"] is not None:
+        result.orders = _concat([{"o": p["orders"]} for p in parts], n, order)["o"]
+        result.rms_levels = _concat([p["rms_levels"] for p in parts], n, order)
+    count = len(order)
+    for key in parts[0]["envelopes"]:
+        mx = np.max([p["envelopes"][key]["max"] for p in parts], axis=0)
+        mean = np.sum([p["envelopes"][key]["sum"] for p in parts], axis=0) / count
+        result.envelopes[key] = {"max": mx, "mean": mean}
+    result.t = parts[0]["t"]
+    for p in parts:
+        result.kept.update(p["kept"])
+        for k, v in p["timings"].items():
+            result.timings[k] = result.timings.get(k, 0.0) + v
+
+
 def pair_summary(result: ValidationResult, key: str) -> dict:
-    """Aggregates of one model pair over all cases."""
+    """Aggregates of one model pair over the finished cases."""
     pr = result.pairs[key]
-    verdicts, counts = np.unique(pr["verdict"].astype(str), return_counts=True)
+    idx = result.finished
+    verdict = pr["verdict"][idx].astype(str)
+    kinds, counts = np.unique(verdict, return_counts=True)
     # Discrepancies over the cases both sides finished healthy; all cases when none did.
-    ok = np.isin(pr["verdict"], ["consistent", "differs"])
-    agg = {"verdicts": {str(v): int(c) for v, c in zip(verdicts, counts)},
-           "cases": int(len(pr["verdict"])),
-           "disagree_on_convergence": int(np.sum(pr["disagree_on_convergence"]))}
+    ok = np.isin(verdict, ["consistent", "differs"])
+    sel = idx[ok] if ok.any() else idx
+    agg = {"verdicts": {str(v): int(c) for v, c in zip(kinds, counts)},
+           "cases": int(len(idx)),
+           "disagree_on_convergence": int(np.sum(pr["disagree_on_convergence"][idx]))}
     for name in COMPARED:
-        sel = ok if ok.any() else np.ones_like(ok)
         raw = pr[f"max_{name}"][sel]
-        ext = pr[f"extrap_max_{name}"][sel]
         agg[name] = {
             "max_raw": float(raw.max()) if raw.size else None,
-            "case_max_raw": int(np.flatnonzero(sel)[np.argmax(raw)]) if raw.size else None,
+            "case_max_raw": int(sel[np.argmax(raw)]) if raw.size else None,
             "median_raw": float(np.median(raw)) if raw.size else None,
-            "max_extrapolated": float(ext.max()) if ext.size else None,
+            "max_extrapolated": float(pr[f"extrap_max_{name}"][sel].max()) if raw.size else None,
             "max_numerical_error_a": float(pr[f"numerr_a_{name}"][sel].max()) if raw.size else None,
             "max_numerical_error_b": float(pr[f"numerr_b_{name}"][sel].max()) if raw.size else None,
         }
     return agg
 
 
+def kept_cases(result: ValidationResult) -> dict[str, list[int]]:
+    """The cases a run keeps: the worst few per MuJoCo pair, and one typical case."""
+    if result.config.keep_all:
+        return {"all": sorted(result.kept)}
+    out = {}
+    candidates = np.array(sorted(result.kept))
+    for key, pr in result.pairs.items():
+        vals = pr["max_theta"][candidates]
+        out[f"worst {key}"] = candidates[np.argsort(-vals, kind="stable")[:KEEP_WORST]].tolist()
+    first = result.pairs[result.config.pair_keys[0]]["max_theta"]
+    median = np.nanmedian(first[result.finished])
+    out["typical"] = [int(candidates[np.argmin(np.abs(first[candidates] - median))])]
+    return out
+
+
 def exit_code(result: ValidationResult) -> int:
     key = "mujoco~redundant"
     if key not in result.pairs:
         return 0
-    verdict = result.pairs[key]["verdict"]
+    verdict = result.pairs[key]["verdict"][result.finished]
     return 0 if np.all(np.isin(verdict, ["consistent", "same_failure"])) else 1

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import shutil
+import signal
 import sys
 import time
 from pathlib import Path
@@ -48,8 +49,16 @@ def add_parser(sub) -> None:
     p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
     p.add_argument("--integrator", default="euler", metavar="NAME",
                    help=f"MuJoCo integrator ({', '.join(INTEGRATORS)})")
-    p.add_argument("--threads", type=int, default=0, metavar="N",
-                   help="MuJoCo batch threads (0: one per CPU)")
+    p.add_argument("--workers", type=int, default=0, metavar="N",
+                   help="local worker processes (0: one per CPU; 1: run inline)")
+    p.add_argument("--chunk-size", type=int, default=0, metavar="N",
+                   help="cases per chunk, each one MuJoCo batch (0: cases / workers, <= 128)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run the chunks on a Dask distributed cluster (extra 'distributed')")
+    p.add_argument("--log-cases", choices=("worst", "all"), default="worst",
+                   help="cases whose trajectories go to run.mcap / run.rrd: the worst few per "
+                        "pair and a typical one (default), or all")
+    p.add_argument("--no-logs", action="store_true", help="write no run.mcap / run.rrd")
     p.add_argument("--out", metavar="DIR", help="run directory (default logs/<run-id>)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
 
@@ -63,8 +72,12 @@ def _config(args) -> ValidateConfig:
         raise CLIError("--seed", f"{args.seed}: must be >= 0")
     if not 2 <= args.levels <= 5:
         raise CLIError("--levels", f"{args.levels}: must lie in 2..5")
-    if not 0 <= args.threads <= 256:
-        raise CLIError("--threads", f"{args.threads}: must lie in 0..256")
+    if not 0 <= args.workers <= 256:
+        raise CLIError("--workers", f"{args.workers}: must lie in 0..256")
+    if not 0 <= args.chunk_size <= 100_000:
+        raise CLIError("--chunk-size", f"{args.chunk_size}: must lie in 0..100000")
+    if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://")):
+        raise CLIError("--scheduler", f"{args.scheduler!r}: expected tcp://HOST:PORT")
     models = tuple(m.strip() for m in args.models.split(",") if m.strip())
     unknown = [m for m in models if m not in MODEL_NAMES]
     if unknown or "mujoco" not in models or len(models) < 2 or len(set(models)) != len(models):
@@ -104,14 +117,22 @@ def _config(args) -> ValidateConfig:
             raise CLIError("--ics", f"case {k}: r={ics[k, 0]!r} is off the chute, "
                                     f"0 < r < L={params.L}")
     label = args.params or (args.preset or "quanser")
+    n_cases = len(ics) if ics is not None else args.cases
+    workers = _workers(args)
+    chunk = args.chunk_size or max(1, min(128, -(-n_cases // workers)))
     return ValidateConfig(params=params, params_label=label, equilibrium=choice.equilibrium,
                           r0=eq.r, q=tuple(choice.q), r=choice.r,
-                          cases=len(ics) if ics is not None else args.cases,
+                          cases=n_cases,
                           sampler=args.sampler, seed=args.seed, ics=ics, ics_label=args.ics,
                           duration=args.duration, dt=args.dt, levels=args.levels,
                           control_period=args.control_period, sample_period=args.sample,
                           models=models, ball=args.ball, integrator=args.integrator.lower(),
-                          nthread=args.threads)
+                          nthread=1 if workers > 1 or args.scheduler else 0, chunk_size=chunk,
+                          keep_all=args.log_cases == "all")
+
+
+def _workers(args) -> int:
+    return args.workers or (os.cpu_count() or 1)
 
 
 class Progress:
@@ -159,32 +180,121 @@ def _run_dir(args, config) -> Path:
     return out
 
 
+def _ignore_sigint() -> None:
+    # Workers leave Ctrl-C to the parent, which stops the sweep cleanly.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _executor(args, config):
+    if args.scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise CLIError("--scheduler", "needs the 'distributed' extra: "
+                                          "pip install -e '.[distributed]'") from None
+        try:
+            client = Client(args.scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise CLIError("--scheduler", f"{args.scheduler!r}: cannot connect ({exc})") from None
+        return client.get_executor(), client.close
+    workers = _workers(args)
+    chunks = -(-config.cases // config.chunk_size)
+    if workers <= 1 or chunks <= 1:
+        return None, lambda: None
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
+    pool = ProcessPoolExecutor(max_workers=min(workers, chunks), initializer=_ignore_sigint,
+                               mp_context=multiprocessing.get_context("spawn"))
+
+    def shutdown():
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            if proc.is_alive():
+                proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+    return pool, shutdown
+
+
+class _StopFlag:
+    """Set by SIGINT/SIGTERM; the sweep stops after the chunks in flight are dropped."""
+
+    def __init__(self):
+        self.signal = None
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.signal = signum
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+    def __call__(self) -> bool:
+        return self.signal is not None
+
+
 def run(args) -> int:
     from .report import console_table, write_run
+    from .validate import kept_cases
     config = _config(args)
     run_dir = _run_dir(args, config)
-    progress = Progress()
-    result = run_validation(config, reporter=progress)
-    progress.close()
     # Write into a sibling temporary directory, then move it in place: an
-    # interrupted or failed write leaves nothing half-written under the run name.
+    # interrupted or failed run leaves nothing half-written under the run name.
     tmp = run_dir.with_name(run_dir.name + ".partial")
     if tmp.exists():
         shutil.rmtree(tmp)
+    executor, shutdown = _executor(args, config)
     tmp.mkdir(parents=True)
+    logs = []
+    if not args.no_logs:
+        from .mcap_log import McapLog
+        from .rerun_log import RerunLog
+        logs = [McapLog(tmp / "run.mcap", config.params, config.models, config.as_dict()),
+                RerunLog(tmp / "run.rrd", config.params, config.models)]
+
+    def on_chunk(result, part):
+        for log in logs:
+            log.write_chunk(part)
+
+    progress = Progress()
     try:
-        summary = write_run(result, tmp)
+        with _StopFlag() as stop:
+            result = run_validation(config, reporter=progress, executor=executor,
+                                    on_chunk=on_chunk, stop=stop)
+        interrupted = stop.signal is not None or not result.done.all()
+        progress.close()
+        kept = kept_cases(result) if result.kept else {}
+        for log in logs:
+            if hasattr(log, "writer"):
+                log.close(kept=kept, interrupted=interrupted)
+            else:
+                log.close(sorted({c for ids in kept.values() for c in ids}))
+        summary = write_run(result, tmp, interrupted=interrupted) if result.done.any() else None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        shutdown()
     if run_dir.exists():
         run_dir.rmdir()
     tmp.rename(run_dir)
+    if summary is None:
+        print(f"harness validate: interrupted before any case finished; {run_dir}/ holds the "
+              "logs only", file=sys.stderr)
+        return 130
     if args.json:
         json.dump(summary, sys.stdout, indent=2, sort_keys=True)
         sys.stdout.write("\n")
     else:
         print(console_table(summary))
         print(f"wall time {result.timings['total']:.1f} s; run written to {run_dir}/ "
-              f"(report.md, summary.json, cases.csv)")
+              f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if logs else ''})")
+    if interrupted:
+        print(f"harness validate: interrupted; {summary['cases_finished']} of {config.cases} "
+              "cases finished and reported", file=sys.stderr)
+        return 130
     return exit_code(result)
