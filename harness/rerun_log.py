@@ -31,6 +31,17 @@ _COLORS = {"mujoco": (220, 50, 50, 255), "redundant": (60, 110, 230, 90),
            "multipliers": (50, 190, 100, 90), "linearized": (230, 150, 30, 90)}
 
 
+def entity_paths(case: int, models: list[str]) -> list[str]:
+    """Every entity this log writes for one case (the subtree /case<N>)."""
+    root = f"/case{case}"
+    paths = [f"{root}/stand/{m}/{b}" for m in models for b in BODIES]
+    paths += [f"{root}/series/{v}/{m}" for v in (*SERIES, "e") for m in models]
+    paths += [f"{root}/discrepancy/{v}/mujoco_vs_{m}" for v in SERIES for m in models
+              if m != "mujoco"]
+    paths += [f"{root}/residual/{m}" for m in models]
+    return paths
+
+
 def blueprint(cases: list[int], models: list[str]) -> rrb.Blueprint:
     tabs = []
     for case in cases:
