@@ -88,7 +88,8 @@ class ZOHResult:
 def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                   control_period: float, substeps: int, sample_period: float,
                   check: Callable[[np.ndarray], np.ndarray] | None = None,
-                  progress: Callable[[float], None] | None = None) -> ZOHResult:
+                  progress: Callable[[float], None] | None = None,
+                  period_kernel: Callable | None = None) -> ZOHResult:
     """Integrate a batch under a zero-order-hold controller.
 
     Parameters
@@ -102,6 +103,8 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     check : optional ``z -> reason`` array (``batch``, '' for healthy) of failures;
         a failed case is frozen at its last healthy state.
     progress : optional callable receiving the fraction done, every 1 % of the periods.
+    period_kernel : optional compiled ``(z, u, nsteps, stepper) -> z`` doing `nsteps`
+        ETDRK4 steps of the same scheme in one call (see :mod:`reduced_model.fast_kernels`).
     """
     z = np.array(z0, dtype=float)
     nbatch = z.shape[0]
@@ -126,8 +129,11 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
         idx = np.flatnonzero(alive)
         if idx.size:
             zi, ui = z[idx], u[idx]
-            for _ in range(substeps):
-                zi = stepper.step(zi, ui)
+            if period_kernel is not None:
+                zi = period_kernel(zi, np.ascontiguousarray(ui), substeps, stepper)
+            else:
+                for _ in range(substeps):
+                    zi = stepper.step(zi, ui)
             reason = np.where(np.all(np.isfinite(zi), axis=1), "", "nan").astype(object)
             if check is not None:
                 extra = check(zi)

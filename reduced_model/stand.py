@@ -18,12 +18,14 @@ ones, and the textbook model's own geometric error for ``linearized``.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from . import ballbeam as bb
+from .fast_kernels import kernels_for
 from .integrators import INTEGRATOR_ORDER, ZOHResult, integrate_zoh
 from .numeric import NumericModel
 from .params import StandParameters
@@ -138,12 +140,29 @@ class StandModel:
         res: ZOHResult = integrate_zoh(self.rhs, self.linear, zi, ctrl, duration=duration,
                                        control_period=control_period, substeps=substeps,
                                        sample_period=sample_period, check=self.check,
-                                       progress=progress)
+                                       progress=progress, period_kernel=self._period_kernel())
         z = res.z[..., :6]
         residual = bb.constraint_residual(self.params, z[..., 2], z[..., 5])
         return StandTrajectories(model=self.kind, t=res.t, z=z, e=res.u[..., 0],
                                  residual=residual, failure=res.failure,
                                  failed_at=res.failed_at, steps=res.steps)
+
+    def _period_kernel(self):
+        """The compiled ETDRK4 period of this model's form, or None (NumPy path).
+
+        Set REDUCED_MODEL_KERNELS=0 to force the NumPy path.
+        """
+        if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0":
+            return None
+        module = kernels_for(self.system, bb.STATE_SYMBOLS)
+        if module is None:
+            return None
+        kernel = module.multiplier_period if self.multiplier_form else module.redundant_period
+        p = self.p
+
+        def run(z, u, nsteps, st):
+            return kernel(z, u, p, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3)
+        return run
 
     def energy(self, z: np.ndarray) -> np.ndarray:
         T, Pi = self.numeric.energy_parts(z, self.p, multiplier_form=self.multiplier_form)
