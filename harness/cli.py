@@ -53,9 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     opt.add_parameter_options(p)
     p.add_argument("--json", action="store_true")
 
-    from . import validate_cli, view
+    from . import bench, validate_cli, view
     validate_cli.add_parser(sub)
     view.add_parser(sub)
+    bench.add_parser(sub)
     return parser
 
 
@@ -126,9 +127,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     handlers = {"params": _cmd_params, "simulate": _cmd_simulate, "design": _cmd_design,
                 "audit": _cmd_audit}
-    from . import validate_cli, view
+    from . import bench, validate_cli, view
     handlers["validate"] = validate_cli.run
     handlers["view"] = view.run
+    handlers["bench"] = bench.run
     try:
         return handlers[args.command](args)
     except CLIError as exc:

@@ -6,6 +6,7 @@ import csv
 import importlib.metadata
 import json
 import platform
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -89,28 +90,32 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
     })
 
 
-def _cases_rows(result: ValidationResult):
-    x0 = result.initial
-    for key, pr in result.pairs.items():
-        a, b = key.split("~")
-        oa, ob = result.outcomes[a], result.outcomes[b]
-        for c in result.finished:
-            row = {"case": c, "pair": key,
-                   "r0": x0[c, 0], "rdot0": x0[c, 1], "theta0": x0[c, 2], "thetadot0": x0[c, 3],
-                   "i0": x0[c, 4], "alpha0": x0[c, 5],
-                   "verdict": pr["verdict"][c], "failed_side": pr["failed_side"][c],
-                   "outcome_a": oa["outcome"][c], "outcome_b": ob["outcome"][c]}
+_METRICS = ("max", "t_max", "rms", "extrap_max", "numerr_a", "numerr_b", "allowance")
+
+
+def _part_rows(part: dict, pair_keys: list[str]):
+    """Rows of one finished chunk, case by case (then pair by pair): the order of
+    cases.csv, which therefore does not depend on how the sweep was chunked."""
+    x0 = part["initial"]
+    for local, case in enumerate(part["ids"]):
+        for key in pair_keys:
+            pr = part["pairs"][key]
+            a, b = key.split("~")
+            oa, ob = part["outcomes"][a], part["outcomes"][b]
+            row = {"case": int(case), "pair": key,
+                   "r0": x0[local, 0], "rdot0": x0[local, 1], "theta0": x0[local, 2],
+                   "thetadot0": x0[local, 3], "i0": x0[local, 4], "alpha0": x0[local, 5],
+                   "verdict": pr["verdict"][local], "failed_side": pr["failed_side"][local],
+                   "outcome_a": oa["outcome"][local], "outcome_b": ob["outcome"][local]}
             for name in COMPARED:
-                for metric in ("max", "t_max", "rms", "extrap_max", "numerr_a", "numerr_b",
-                               "allowance"):
-                    row[f"{metric}_{name}"] = pr[f"{metric}_{name}"][c]
+                for metric in _METRICS:
+                    row[f"{metric}_{name}"] = pr[f"{metric}_{name}"][local]
             for side, o in (("a", oa), ("b", ob)):
-                row[f"final_distance_{side}"] = o["final_distance"][c]
-                row[f"settling_time_{side}"] = o["settling_time"][c]
-                row[f"max_residual_{side}"] = o["max_residual"][c]
-                row[f"saturated_{side}"] = bool(o["saturated"][c])
-            row["observed_order"] = result.orders[c] if result.orders is not None else ""
-            row["case"] = int(c)
+                row[f"final_distance_{side}"] = o["final_distance"][local]
+                row[f"settling_time_{side}"] = o["settling_time"][local]
+                row[f"max_residual_{side}"] = o["max_residual"][local]
+                row[f"saturated_{side}"] = bool(o["saturated"][local])
+            row["observed_order"] = part["orders"][local] if part["orders"] is not None else ""
             yield row
 
 
@@ -120,15 +125,35 @@ def _fmt(value):
     return str(value)
 
 
-def write_cases_csv(result: ValidationResult, path: Path) -> None:
-    rows = _cases_rows(result)
-    first = next(rows)
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(first))
-        writer.writeheader()
-        writer.writerow({k: _fmt(v) for k, v in first.items()})
-        for row in rows:
-            writer.writerow({k: _fmt(v) for k, v in row.items()})
+class CaseTable:
+    """cases.csv, streamed: one file per finished chunk, joined in case order at the end."""
+
+    def __init__(self, run_dir: Path, pair_keys: list[str]):
+        self.dir = Path(run_dir) / ".cases"
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.pair_keys = list(pair_keys)
+        self.header = None
+
+    def write_part(self, part: dict) -> None:
+        rows = _part_rows(part, self.pair_keys)
+        path = self.dir / f"{int(part['ids'][0]):010d}.csv"
+        with path.open("w", newline="") as fh:
+            writer = None
+            for row in rows:
+                if writer is None:
+                    self.header = list(row)
+                    writer = csv.DictWriter(fh, fieldnames=self.header)
+                writer.writerow({k: _fmt(v) for k, v in row.items()})
+
+    def finish(self, dest: Path) -> None:
+        with Path(dest).open("w", newline="") as out:
+            if self.header:
+                csv.writer(out).writerow(self.header)
+            for path in sorted(self.dir.glob("*.csv")):
+                with path.open() as fh:
+                    shutil.copyfileobj(fh, out)
+                path.unlink()
+        self.dir.rmdir()
 
 
 def _g(value, spec=".3g") -> str:
@@ -232,12 +257,15 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
     return "\n".join(lines) + "\n"
 
 
-def write_run(result: ValidationResult, run_dir: Path, *, interrupted: bool = False) -> dict:
-    """Write every file of the run into `run_dir` (which exists); return the summary."""
+def write_run(result: ValidationResult, run_dir: Path, *, interrupted: bool = False,
+              cases: CaseTable | None = None) -> dict:
+    """Write the run's files into `run_dir` (which exists); `cases` holds the streamed
+    cases.csv parts. Returns the summary."""
     from . import figures
     run_dir = Path(run_dir)
     (run_dir / "params.toml").write_text(parameters_to_toml(result.config.params))
-    write_cases_csv(result, run_dir / "cases.csv")
+    if cases is not None:
+        cases.finish(run_dir / "cases.csv")
     names = figures.write_all(result, run_dir)
     summary = summary_dict(result, interrupted=interrupted)
     timing = {"seconds": result.timings}

@@ -36,8 +36,8 @@ fails, the verdict is that failure.
 The sweep runs in chunks of cases (:func:`run_chunk`, one MuJoCo batch and one
 batch per reduced model each), on any ``concurrent.futures.Executor``. A chunk
 returns small per-case metrics and the trajectories of its own candidates for
-keeping (its worst cases per pair and its most typical one); the global worst
-cases are among them. Results do not depend on the executor or the chunking:
+keeping (its worst cases per pair, and the run's typical case if it holds it);
+the sweep keeps only the running global worst of them in memory. Results do not depend on the executor or the chunking:
 every per-case computation is row-wise and bit-reproducible.
 """
 
@@ -228,14 +228,17 @@ class Design:
     equilibrium: StandEquilibrium
     K: np.ndarray
     region_r: float
+    typical: int = 0
 
 
 def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.ndarray,
-              progress=None) -> dict:
+              progress=None, attempt: int = 0) -> dict:
     """Every model on the cases `ids` (initial states `x5`, absolute); metrics and candidates.
 
     Runs in a worker process under an executor, or inline. `progress(fraction)`
-    is told how far the chunk is.
+    is told how far the chunk is. `attempt` numbers resubmissions: it changes
+    nothing in the result, but gives a retried task a key of its own (Dask
+    caches a failed task under its arguments).
     """
     p = config.params
     eq = design_.equilibrium
@@ -300,15 +303,14 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
             red = runs["redundant"]
             rms_levels[f"redundant_{name}"] = (np.sqrt(np.mean(
                 (red[-1].z[:, :, k] - red[-2].z[:, :, k]) ** 2, axis=1)) / 15.0)
-    # Candidates to keep: the chunk's worst per pair, and its most typical case.
+    # Candidates to keep: the chunk's worst per pair, and the run's typical case.
     if config.keep_all:
         keep = np.arange(len(ids))
     else:
         keep = set()
         for key, pr in pairs.items():
             keep.update(np.argsort(-pr["max_theta"], kind="stable")[:KEEP_WORST].tolist())
-        first = pairs[config.pair_keys[0]]["max_theta"]
-        keep.add(int(np.argmin(np.abs(first - np.median(first)))))
+        keep.update(np.flatnonzero(np.asarray(ids) == design_.typical).tolist())
         keep = np.array(sorted(keep))
     kept = {int(ids[c]): {name: {"t": t, "z": r[-1].z[c], "e": r[-1].e[c],
                                  "residual": r[-1].residual[c]}
@@ -337,6 +339,7 @@ class ValidationResult:
     t: np.ndarray | None = None
     done: np.ndarray | None = None               # cases finished (all, unless interrupted)
     retries: int = 0
+    typical: int = 0
     timings: dict = field(default_factory=dict)
 
     @property
@@ -372,8 +375,14 @@ def prepare(config: ValidateConfig) -> ValidationResult:
     else:
         region = sweep.default_region(p, eq.r)
         deviations = sweep.sample(region, config.cases, config.sampler, config.seed)
+    # The typical case: the median distance from the equilibrium, in units of the
+    # region (known before any run, so the choice does not depend on the chunking).
+    scale = np.asarray(region.half_widths) if region else np.maximum(np.ptp(deviations, 0), 1e-12)
+    norm = np.linalg.norm(deviations / scale, axis=1)
+    typical = int(np.argsort(norm, kind="stable")[(len(norm) - 1) // 2])
     return ValidationResult(config=config, equilibrium=eq, K=des.K, region=region,
-                            deviations=deviations, order_method=order_method(config.levels))
+                            deviations=deviations, order_method=order_method(config.levels),
+                            typical=typical)
 
 
 def chunks(n: int, size: int) -> list[np.ndarray]:
@@ -394,7 +403,7 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
     n = len(result.deviations)
     x5_all = result.equilibrium.state[:5] + result.deviations
     design_ = Design(result.equilibrium, result.K,
-                     result.region.half_widths[0] if result.region else 0.1)
+                     result.region.half_widths[0] if result.region else 0.1, result.typical)
     parts: list[dict] = []
     pieces = chunks(n, config.chunk_size)
     done_cases = 0
@@ -402,6 +411,8 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
     def report(frac_of_chunk, chunk_len):
         if reporter is not None:
             reporter("sweep", min(1.0, (done_cases + frac_of_chunk * chunk_len) / n))
+
+    best: dict[str, list] = {}       # pair -> [(max_theta, case)], the running worst
 
     def absorb(part):
         nonlocal done_cases
@@ -411,6 +422,19 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
             reporter("sweep", done_cases / n)
         if on_chunk is not None:
             on_chunk(result, part)
+        if not config.keep_all:
+            # Only the kept trajectories stay in memory: the running worst few per
+            # pair, and the typical case.
+            for key, pr in part["pairs"].items():
+                rows = best.setdefault(key, [])
+                rows.extend((float(pr["max_theta"][k]), int(c)) for k, c in enumerate(part["ids"])
+                            if int(c) in part["kept"])
+                rows.sort(key=lambda sc: (-sc[0], sc[1]))
+                del rows[KEEP_WORST:]
+            keep = {c for rows in best.values() for _, c in rows} | {design_.typical}
+            for p in parts:
+                for c in [c for c in p["kept"] if c not in keep]:
+                    del p["kept"][c]
 
     try:
         if executor is None:
@@ -439,7 +463,8 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                         if tries >= max_retries:
                             raise
                         result.retries += 1
-                        retry = executor.submit(run_chunk, config, design_, ids, x5_all[ids])
+                        retry = executor.submit(run_chunk, config, design_, ids, x5_all[ids],
+                                                None, tries + 1)
                         futures[retry] = (ids, tries + 1)
                         pending.add(retry)
                         continue
@@ -510,9 +535,8 @@ def kept_cases(result: ValidationResult) -> dict[str, list[int]]:
     for key, pr in result.pairs.items():
         vals = pr["max_theta"][candidates]
         out[f"worst {key}"] = candidates[np.argsort(-vals, kind="stable")[:KEEP_WORST]].tolist()
-    first = result.pairs[result.config.pair_keys[0]]["max_theta"]
-    median = np.nanmedian(first[result.finished])
-    out["typical"] = [int(candidates[np.argmin(np.abs(first[candidates] - median))])]
+    if result.typical in result.kept:
+        out["typical"] = [int(result.typical)]
     return out
 
 

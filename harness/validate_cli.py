@@ -238,7 +238,7 @@ class _StopFlag:
 
 
 def run(args) -> int:
-    from .report import console_table, write_run
+    from .report import CaseTable, console_table, write_run
     from .validate import kept_cases
     config = _config(args)
     run_dir = _run_dir(args, config)
@@ -249,15 +249,17 @@ def run(args) -> int:
         shutil.rmtree(tmp)
     executor, shutdown = _executor(args, config)
     tmp.mkdir(parents=True)
-    logs = []
+    table = CaseTable(tmp, config.pair_keys)
+    logs = [table]
     if not args.no_logs:
         from .mcap_log import McapLog
         from .rerun_log import RerunLog
-        logs = [McapLog(tmp / "run.mcap", config.params, config.models, config.as_dict()),
-                RerunLog(tmp / "run.rrd", config.params, config.models)]
+        logs += [McapLog(tmp / "run.mcap", config.params, config.models, config.as_dict()),
+                 RerunLog(tmp / "run.rrd", config.params, config.models)]
 
     def on_chunk(result, part):
-        for log in logs:
+        table.write_part(part)
+        for log in logs[1:]:
             log.write_chunk(part)
 
     progress = Progress()
@@ -268,12 +270,13 @@ def run(args) -> int:
         interrupted = stop.signal is not None or not result.done.all()
         progress.close()
         kept = kept_cases(result) if result.kept else {}
-        for log in logs:
+        for log in logs[1:]:
             if hasattr(log, "writer"):
                 log.close(kept=kept, interrupted=interrupted)
             else:
                 log.close(sorted({c for ids in kept.values() for c in ids}))
-        summary = write_run(result, tmp, interrupted=interrupted) if result.done.any() else None
+        summary = (write_run(result, tmp, interrupted=interrupted, cases=table)
+                   if result.done.any() else None)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -292,7 +295,7 @@ def run(args) -> int:
     else:
         print(console_table(summary))
         print(f"wall time {result.timings['total']:.1f} s; run written to {run_dir}/ "
-              f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if logs else ''})")
+              f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if logs[1:] else ''})")
     if interrupted:
         print(f"harness validate: interrupted; {summary['cases_finished']} of {config.cases} "
               "cases finished and reported", file=sys.stderr)

@@ -1,0 +1,198 @@
+"""`harness bench`: throughput of the sweep against the machine's limit and a plain baseline.
+
+All figures come from one run on this machine, so their ratios are meaningful
+even when the machine is noisy:
+
+* raw MuJoCo step cost at the validate settings (a C loop: ``Batch.step(nstep)``
+  on one thread, no Python per step) and the machine's limit, cores / cost;
+* MuJoCo inside a validate sweep: simulation steps per second of the MuJoCo side
+  (the batched closed loop with the controller in NumPy, per control period);
+* the reduced models' throughput (case-seconds of simulated time per second);
+* the whole validate throughput (case-seconds per wall second, all models, both
+  timestep levels, metrics);
+* a plain baseline doing the same work on a subset: one MjData per case stepped
+  in a Python loop with the controller in Python, and each reduced model
+  integrated case by case, period by period, with ``scipy.integrate.solve_ivp``
+  (Radau, rtol 1e-8, atol 1e-10: the harness's reduced-model accuracy);
+* scaling: time per case-second at three case counts and three horizons.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+from scipy.integrate import solve_ivp
+
+from reduced_model.params import PRESETS
+from reduced_model.stand import StandModel
+
+from .mujoco_model import SimOptions, build_model
+from .plant import StateMap, mujoco_initial_state
+from .validate import ValidateConfig, prepare, run_validation
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("bench", help="throughput against the machine's limit and a plain baseline")
+    p.add_argument("--cases", type=int, default=128, metavar="N", help="sweep size (128)")
+    p.add_argument("--duration", type=float, default=2.0, metavar="S", help="horizon (2 s)")
+    p.add_argument("--baseline-cases", type=int, default=2, metavar="N",
+                   help="cases of the plain baseline (2)")
+    p.add_argument("--baseline-duration", type=float, default=0.25, metavar="S",
+                   help="horizon of the plain baseline (0.25 s; compared per case-second)")
+    p.add_argument("--no-scaling", action="store_true", help="skip the scaling measurements")
+    p.add_argument("--json", action="store_true")
+
+
+def _cores() -> int:
+    return os.cpu_count() or 1
+
+
+def raw_step_cost(model: mujoco.MjModel, steps: int = 2000, nsim: int = 32) -> float:
+    """Seconds per mj_step on one thread, from a C loop over `nsim` simulations."""
+    sim = mjbatch.Batch(model, nsim, nthread=1)
+    sim.bind("ctrl")[:] = 0.5
+    sim.step(None, 100)
+    t0 = time.perf_counter()
+    sim.step(None, steps)
+    return (time.perf_counter() - t0) / (steps * nsim)
+
+
+def _executor(workers):
+    if workers <= 1:
+        return None, (lambda: None)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    # Warm the workers (imports, compiled kernels) so start-up is not billed to the sweep.
+    list(pool.map(_warm, range(workers)))
+    return pool, (lambda: pool.shutdown(wait=True))
+
+
+def _warm(_):
+    from reduced_model import stand
+    for kind in stand.MODEL_KINDS:
+        StandModel(kind, PRESETS["quanser"])._period_kernel()
+    return True
+
+
+def _sweep(cases, duration, workers, executor):
+    config = ValidateConfig(params=PRESETS["quanser"], params_label="quanser", cases=cases,
+                            duration=duration, nthread=1 if workers > 1 else 0,
+                            chunk_size=max(1, min(128, -(-cases // workers))))
+    t0 = time.perf_counter()
+    result = run_validation(config, executor=executor)
+    return config, result, time.perf_counter() - t0
+
+
+def _baseline(config: ValidateConfig, n: int, duration: float) -> float:
+    """Wall seconds of the plain baseline for `n` cases of `config` over `duration`."""
+    from dataclasses import replace
+    config = replace(config, duration=duration)
+    prep = prepare(config)
+    from reduced_model.stand_control import LQRController
+    ctrl = LQRController(prep.equilibrium, prep.K, config.params.voltage_limit)
+    x5 = prep.equilibrium.state[:5] + prep.deviations[:n]
+    periods = int(round(config.duration / config.control_period))
+    t0 = time.perf_counter()
+    for dt in config.mujoco_timesteps:
+        model = build_model(config.params, SimOptions(timestep=dt, integrator=config.integrator))
+        sm = StateMap.of(model)
+        q, v, a = mujoco_initial_state(config.params, model, StandModel("redundant", config.params).assemble(x5))
+        sub = int(round(config.control_period / dt))
+        for k in range(n):
+            data = mujoco.MjData(model)
+            data.qpos[:], data.qvel[:], data.act[:] = q[k], v[k], a[k]
+            for _ in range(periods):
+                z = sm.reduced(data.qpos[None], data.qvel[None], data.act[None])
+                data.ctrl[:] = ctrl(0.0, z)[0]
+                for _ in range(sub):
+                    mujoco.mj_step(model, data)
+    for name in config.reduced_models:
+        model = StandModel(name, config.params)
+        z0 = model.internal_state(model.assemble(x5))
+        for rtol in (1e-8, 1e-9):       # two accuracy levels, as the harness's two steps
+            for k in range(n):
+                z = z0[k].copy()
+                for p in range(periods):
+                    u = ctrl(0.0, z[None, :6])
+                    sol = solve_ivp(lambda t, y: model.rhs(y[None, :], u)[0],
+                                    (0.0, config.control_period), z, method="Radau",
+                                    rtol=rtol, atol=rtol * 1e-2)
+                    z = sol.y[:, -1]
+    return time.perf_counter() - t0
+
+
+def run(args) -> int:
+    cores = _cores()
+    out = {"cores": cores}
+    params = PRESETS["quanser"]
+    options = SimOptions()
+    model = build_model(params, options)
+    cost = raw_step_cost(model)
+    out["mujoco_step_cost_us"] = cost * 1e6
+    out["machine_limit_steps_per_s"] = cores / cost
+    print(f"bench: raw mj_step {cost * 1e6:.2f} us -> machine limit "
+          f"{cores / cost:,.0f} steps/s on {cores} cores", file=sys.stderr)
+    executor, shutdown = _executor(cores)
+    try:
+        config, result, wall = _sweep(args.cases, args.duration, cores, executor)
+        mj_steps = args.cases * sum(int(round(args.duration / dt)) for dt in config.mujoco_timesteps)
+        mj_seconds = result.timings["mujoco"] / cores        # worker-seconds spread on cores
+        red_seconds = sum(result.timings[m] for m in config.reduced_models) / cores
+        case_seconds = args.cases * args.duration
+        out["sweep"] = {"cases": args.cases, "duration": args.duration, "wall_s": wall,
+                        "mujoco_wall_share_s": mj_seconds, "reduced_wall_share_s": red_seconds}
+        out["mujoco_steps_per_s_in_sweep"] = mj_steps / mj_seconds
+        out["mujoco_fraction_of_limit"] = out["mujoco_steps_per_s_in_sweep"] / out["machine_limit_steps_per_s"]
+        out["reduced_case_seconds_per_s"] = {
+            m: case_seconds * 2 / (result.timings[m] / cores) for m in config.reduced_models}
+        out["reduced_over_mujoco_wall"] = red_seconds / mj_seconds
+        out["validate_case_seconds_per_wall_s"] = case_seconds / wall
+        print(f"bench: sweep of {args.cases} cases x {args.duration} s in {wall:.1f} s", file=sys.stderr)
+        n = max(1, args.baseline_cases)
+        base = _baseline(config, n, args.baseline_duration)
+        per_cs_base = base / (n * args.baseline_duration)
+        per_cs_harness = wall / case_seconds
+        out["baseline"] = {"cases": n, "duration": args.baseline_duration, "wall_s": base,
+                           "s_per_case_second": per_cs_base}
+        out["speedup_over_baseline_per_case"] = per_cs_base / per_cs_harness
+        print(f"bench: plain baseline {per_cs_base:.2f} s per case-second", file=sys.stderr)
+        if not args.no_scaling:
+            scaling = {"cases": [], "duration": []}
+            for n_cases in (32, 64, 128):
+                _, _, w = _sweep(n_cases, 1.0, cores, executor)
+                scaling["cases"].append({"cases": n_cases, "duration": 1.0, "wall_s": w,
+                                         "s_per_case_second": w / n_cases})
+            for dur in (0.5, 1.0, 2.0):
+                _, _, w = _sweep(64, dur, cores, executor)
+                scaling["duration"].append({"cases": 64, "duration": dur, "wall_s": w,
+                                            "s_per_case_second": w / (64 * dur)})
+            out["scaling"] = scaling
+    finally:
+        shutdown()
+    if args.json:
+        json.dump(out, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(f"cores: {cores}; raw mj_step {out['mujoco_step_cost_us']:.2f} us; machine limit "
+              f"{out['machine_limit_steps_per_s']:,.0f} steps/s")
+        print(f"MuJoCo in the sweep: {out['mujoco_steps_per_s_in_sweep']:,.0f} steps/s = "
+              f"{out['mujoco_fraction_of_limit']:.2f} of the limit")
+        print("reduced models: " + ", ".join(f"{m} {v:,.0f} case-s/s"
+                                              for m, v in out["reduced_case_seconds_per_s"].items())
+              + f"; reduced side / MuJoCo side wall time = {out['reduced_over_mujoco_wall']:.2f}")
+        print(f"validate: {out['validate_case_seconds_per_wall_s']:.1f} case-seconds per wall "
+              f"second; {out['speedup_over_baseline_per_case']:.0f}x faster per case-second than "
+              f"the plain baseline ({out['baseline']['s_per_case_second']:.1f} s per case-second)")
+        if "scaling" in out:
+            for key in ("cases", "duration"):
+                rows = ", ".join(f"{r[key]}: {r['s_per_case_second'] * 1e3:.2f} ms"
+                                 for r in out["scaling"][key])
+                print(f"scaling in {key} (wall per case-second): {rows}")
+    return 0

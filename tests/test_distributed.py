@@ -1,0 +1,68 @@
+"""The sweep on a Dask cluster: same results as locally, and no case lost to a dead worker."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed", reason="the 'distributed' extra is not installed")
+
+from harness.validate import ValidateConfig, run_validation  # noqa: E402
+from reduced_model.params import PRESETS  # noqa: E402
+
+CONFIG = ValidateConfig(params=PRESETS["quanser"], params_label="quanser", cases=12,
+                        duration=0.3, models=("mujoco", "redundant"), chunk_size=2, nthread=1)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    import dask
+    # A task whose worker dies fails at once (KilledWorker) instead of being rescheduled
+    # silently, so the harness's own retry runs and counts it.
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     host="127.0.0.1", dashboard_address=None) as lc, \
+            distributed.Client(lc) as client:
+        yield lc, client
+
+
+def _same(a, b):
+    for key in a.pairs:
+        for field, va in a.pairs[key].items():
+            np.testing.assert_array_equal(va, b.pairs[key][field], err_msg=f"{key}:{field}")
+
+
+def test_results_do_not_depend_on_executor_or_chunking(cluster):
+    _, client = cluster
+    inline = run_validation(CONFIG.__class__(**{**CONFIG.__dict__, "chunk_size": 12}))
+    on_dask = run_validation(CONFIG, executor=client.get_executor())
+    assert on_dask.done.all() and on_dask.retries == 0
+    _same(inline, on_dask)      # bit-identical trajectories give identical metrics
+    for name in inline.kept:
+        np.testing.assert_array_equal(inline.kept[name]["mujoco"]["z"],
+                                      on_dask.kept[name]["mujoco"]["z"])
+
+
+def test_a_dead_worker_loses_no_case(cluster):
+    _, client = cluster
+    seen = []
+    killed = []
+
+    def on_chunk(result, part):
+        seen.extend(part["ids"].tolist())
+        if not killed:
+            # Kill a worker that is busy with a chunk right now.
+            busy = [w for w, tasks in client.processing().items() if tasks]
+            pids = client.run(os.getpid, workers=busy[:1])
+            for pid in pids.values():
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+
+    result = run_validation(CONFIG, executor=client.get_executor(), on_chunk=on_chunk)
+    assert killed
+    assert sorted(seen) == list(range(12))        # every case exactly once
+    assert result.done.all()
+    assert result.retries >= 1                    # the lost chunk was resubmitted and counted
