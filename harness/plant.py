@@ -159,20 +159,10 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
         if alive.any():
             sim.step(alive if not alive.all() else None, substeps)
         z = sm.reduced(qpos, qvel, act)
-        warned = sim.warning[:, :, 1].sum(axis=1) > 0
-        bad = alive & (~np.all(np.isfinite(z), axis=1) | warned
-                       | (z[:, 0] < 0) | (z[:, 0] > params.L))
-        if bad.any():
-            for idx in np.flatnonzero(bad):
-                if not np.all(np.isfinite(z[idx])):
-                    failure[idx] = "nan"
-                elif warned[idx]:
-                    names = [_WARNING_NAMES[w] for w in np.flatnonzero(sim.warning[idx, :, 1])]
-                    failure[idx] = "mujoco_warning:" + "+".join(names)
-                else:
-                    failure[idx] = "left_beam"
-            failed_at[bad] = t + control_period
-            alive &= ~bad
+        if (k + 1) % per_sample == 0 or k + 1 == periods:
+            # Health checks once per sample period (not per control period): they
+            # cost as much as the physics of a small batch.
+            _mark_failures(sim, z, alive, failure, failed_at, t + control_period, params.L)
         if (k + 1) % per_sample == 0:
             Z[:, (k + 1) // per_sample] = z
         if progress is not None and (k + 1) % max(1, periods // 100) == 0:
@@ -182,6 +172,22 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
     return StandTrajectories(model="mujoco", t=np.arange(nsample) * sample_period, z=Z, e=E,
                              residual=residual, failure=failure, failed_at=failed_at,
                              steps=periods * substeps)
+
+
+def _mark_failures(sim, z, alive, failure, failed_at, t, length) -> None:
+    """Freeze and label cases that produced NaN, a MuJoCo warning, or lost the ball."""
+    warned = sim.warning[:, :, 1].sum(axis=1) > 0
+    bad = alive & (~np.all(np.isfinite(z), axis=1) | warned | (z[:, 0] < 0) | (z[:, 0] > length))
+    for idx in np.flatnonzero(bad):
+        if not np.all(np.isfinite(z[idx])):
+            failure[idx] = "nan"
+        elif warned[idx]:
+            names = [_WARNING_NAMES[w] for w in np.flatnonzero(sim.warning[idx, :, 1])]
+            failure[idx] = "mujoco_warning:" + "+".join(names)
+        else:
+            failure[idx] = "left_beam"
+    failed_at[bad] = t
+    alive &= ~bad
 
 
 def run_mujoco_single(params, x5, controller, *, duration, sample, control_period, dt,
