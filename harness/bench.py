@@ -25,7 +25,6 @@ import sys
 import time
 
 import mujoco
-import numpy as np
 from mujoco import batch as mjbatch
 from scipy.integrate import solve_ivp
 

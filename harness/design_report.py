@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from reduced_model import ballbeam as bb
-from reduced_model.stand_control import design
 
-from .options import CLIError
+from .options import run_design
 
 
 def _matrix(a: np.ndarray) -> list:
@@ -15,12 +14,7 @@ def _matrix(a: np.ndarray) -> list:
 
 
 def design_json(params, choice, *, ball: str = "paper") -> dict:
-    try:
-        eq, des = design(params, choice.equilibrium, choice.r0, q_weights=choice.q,
-                         r_weight=choice.r, ball=ball)
-    except ValueError as exc:
-        arg = "--r0" if "r0=" in str(exc) else "--equilibrium"
-        raise CLIError(arg, str(exc)) from None
+    eq, des = run_design(params, choice, ball=ball)
     dims = bb.stand_system(ball, "exact").dimensions
     ctrb = des.controllability
     eig = des.closed_loop_eigenvalues

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 from reduced_model.params import PAPER_BALL_FRAME_INERTIA, StandParameters
 

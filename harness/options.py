@@ -98,6 +98,17 @@ def design_choice(args) -> DesignChoice:
     return DesignChoice(args.equilibrium, args.r0, q, float(r))
 
 
+def run_design(params, choice: DesignChoice, *, ball: str = "paper"):
+    """`design` for the CLI: a bad r0 or equilibrium becomes a CLIError naming the option."""
+    from reduced_model.stand_control import design
+    try:
+        return design(params, choice.equilibrium, choice.r0, q_weights=choice.q,
+                      r_weight=choice.r, ball=ball)
+    except ValueError as exc:
+        arg = "--r0" if "r0=" in str(exc) else "--equilibrium"
+        raise CLIError(arg, str(exc)) from None
+
+
 IC_KEYS = {"r": 0, "rdot": 1, "r_dot": 1, "theta": 2, "thetadot": 3, "theta_dot": 3, "i": 4}
 
 

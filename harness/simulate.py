@@ -8,9 +8,9 @@ import numpy as np
 
 from reduced_model import stand
 from reduced_model.params import StandParameters
-from reduced_model.stand_control import HeldVoltage, LQRController, design
+from reduced_model.stand_control import HeldVoltage, LQRController
 
-from .options import CLIError
+from .options import CLIError, run_design
 
 #: Integration steps of the reduced models per control period (ETDRK4). With
 #: the default 1 ms period this is h = 0.25 ms; see tests/test_integrators.py
@@ -50,12 +50,7 @@ def make_controller(params: StandParameters, voltage: float | None, choice, *, b
             raise CLIError("--voltage", f"{voltage!r}: must lie within the voltage limit "
                                         f"+-{params.voltage_limit} V")
         return HeldVoltage(voltage), None
-    try:
-        eq, des = design(params, choice.equilibrium, choice.r0, q_weights=choice.q,
-                         r_weight=choice.r, ball=ball)
-    except ValueError as exc:
-        arg = "--r0" if "r0" in str(exc) else "--equilibrium"
-        raise CLIError(arg, str(exc)) from None
+    eq, des = run_design(params, choice, ball=ball)
     return LQRController(eq, des.K, params.voltage_limit), eq
 
 

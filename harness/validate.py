@@ -413,18 +413,17 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
             reporter("sweep", min(1.0, (done_cases + frac_of_chunk * chunk_len) / n))
 
     best: dict[str, list] = {}       # pair -> [(max_theta, case)], the running worst
+    envelopes: dict[str, dict] = {}
 
     def absorb(part):
         nonlocal done_cases
-        parts.append(part)
         done_cases += len(part["ids"])
         if reporter is not None:
             reporter("sweep", done_cases / n)
-        if on_chunk is not None:
-            on_chunk(result, part)
         if not config.keep_all:
-            # Only the kept trajectories stay in memory: the running worst few per
-            # pair, and the typical case.
+            # Only the kept trajectories stay in memory (and reach the logs): the
+            # running worst few per pair, and the typical case. A chunk whose cases
+            # set no new record adds no trajectory.
             for key, pr in part["pairs"].items():
                 rows = best.setdefault(key, [])
                 rows.extend((float(pr["max_theta"][k]), int(c)) for k, c in enumerate(part["ids"])
@@ -432,9 +431,17 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                 rows.sort(key=lambda sc: (-sc[0], sc[1]))
                 del rows[KEEP_WORST:]
             keep = {c for rows in best.values() for _, c in rows} | {design_.typical}
-            for p in parts:
+            for p in parts + [part]:
                 for c in [c for c in p["kept"] if c not in keep]:
                     del p["kept"][c]
+        # Running envelopes instead of one per chunk.
+        for key, env in part.pop("envelopes").items():
+            acc = envelopes.setdefault(key, {"max": env["max"], "sum": np.zeros_like(env["sum"])})
+            acc["max"] = np.maximum(acc["max"], env["max"])
+            acc["sum"] = acc["sum"] + env["sum"]
+        parts.append(part)
+        if on_chunk is not None:
+            on_chunk(result, part)
 
     try:
         if executor is None:
@@ -470,12 +477,12 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                         continue
                     absorb(part)
     finally:
-        _merge(result, parts, n)
+        _merge(result, parts, n, envelopes)
         result.timings["total"] = time.perf_counter() - t_start
     return result
 
 
-def _merge(result: ValidationResult, parts: list[dict], n: int) -> None:
+def _merge(result: ValidationResult, parts: list[dict], n: int, envelopes: dict) -> None:
     result.done = np.zeros(n, dtype=bool)
     if not parts:
         return
@@ -490,10 +497,8 @@ def _merge(result: ValidationResult, parts: list[dict], n: int) -> None:
         result.orders = _concat([{"o": p["orders"]} for p in parts], n, order)["o"]
         result.rms_levels = _concat([p["rms_levels"] for p in parts], n, order)
     count = len(order)
-    for key in parts[0]["envelopes"]:
-        mx = np.max([p["envelopes"][key]["max"] for p in parts], axis=0)
-        mean = np.sum([p["envelopes"][key]["sum"] for p in parts], axis=0) / count
-        result.envelopes[key] = {"max": mx, "mean": mean}
+    for key, env in envelopes.items():
+        result.envelopes[key] = {"max": env["max"], "mean": env["sum"] / count}
     result.t = parts[0]["t"]
     for p in parts:
         result.kept.update(p["kept"])

@@ -94,7 +94,7 @@ def _config(args) -> ValidateConfig:
                                       (args.sample, "--sample", args.control_period,
                                        "--control-period"),
                                       (args.control_period, "--control-period", finest,
-                                       f"the finest timestep dt/2^(levels-1)"),
+                                       "the finest timestep dt/2^(levels-1)"),
                                       (args.control_period, "--control-period", 5e-4 / 2,
                                        "the reduced models' finest step 0.25 ms")):
         try:

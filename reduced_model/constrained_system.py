@@ -37,7 +37,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import sympy as sp
 
@@ -186,19 +186,17 @@ class Derivation:
         """det of :math:`\\partial F/\\partial q_d` (condition (3)); must not vanish."""
         return self.constraint_jacobian[:, self.system.n:].det()
 
-    def _eliminate_dependent_velocities(self, expr: sp.Expr) -> sp.Expr:
-        s = self.system
-        B = self.dependent_velocity_matrix
-        qdot_i = sp.Matrix(s.independent_velocities)
-        subs = {v: (B[k, :] * qdot_i)[0] for k, v in enumerate(s.dependent_velocities)}
-        return expr.xreplace(subs) if subs else expr
-
     @cached_property
     def dependent_velocity_substitution(self) -> dict[sp.Symbol, sp.Expr]:
+        """qdot_sigma -> B_sigma j qdot_j, the elimination (7)."""
         s = self.system
         B = self.dependent_velocity_matrix
         qdot_i = sp.Matrix(s.independent_velocities)
         return {v: (B[k, :] * qdot_i)[0] for k, v in enumerate(s.dependent_velocities)}
+
+    def _eliminate_dependent_velocities(self, expr: sp.Expr) -> sp.Expr:
+        subs = self.dependent_velocity_substitution
+        return expr.xreplace(subs) if subs else expr
 
     # -- Shulgin's form (8) --------------------------------------------------------
     @cached_property
@@ -277,7 +275,3 @@ class Derivation:
         first = self.constraint_jacobian * v
         return first.jacobian(sp.Matrix(s.coordinates)) * v
 
-
-def symbols(names: str | Sequence[str], **kwargs) -> tuple[sp.Symbol, ...]:
-    out = sp.symbols(names, **kwargs)
-    return tuple(out) if isinstance(out, (tuple, list)) else (out,)

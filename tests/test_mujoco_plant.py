@@ -12,7 +12,6 @@ import pytest
 
 from harness import mujoco_model as mm
 from harness.plant import StateMap, mujoco_initial_state, simulate_mujoco
-from reduced_model import ballbeam as bb
 from reduced_model.params import PRESETS
 from reduced_model.stand import StandModel, assemble_states
 from reduced_model.stand_control import HeldVoltage, LQRController, design

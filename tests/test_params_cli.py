@@ -9,8 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from reduced_model.params import (PRESETS, ParameterError, StandParameters, load_parameters,
-                                  parameters_to_toml)
+from reduced_model.params import PRESETS, ParameterError, load_parameters, parameters_to_toml
 
 
 def harness(*args):

@@ -79,10 +79,12 @@ def _validate(*args, cwd=None):
 
 
 def test_same_seed_gives_identical_summary(tmp_path):
+    """Same seed, different executors and chunkings: identical summary and cases.csv."""
     args = ["--cases", "6", "--duration", "0.5", "--seed", "3", "--models",
             "mujoco,redundant,linearized"]
     a, b = tmp_path / "a", tmp_path / "b"
-    ra, rb = _validate(*args, "--out", str(a)), _validate(*args, "--out", str(b))
+    ra = _validate(*args, "--out", str(a), "--workers", "1", "--chunk-size", "6")
+    rb = _validate(*args, "--out", str(b), "--workers", "2", "--chunk-size", "2")
     assert ra.returncode in (0, 1) and rb.returncode == ra.returncode, ra.stderr
     sa = json.loads((a / "summary.json").read_text())
     sb = json.loads((b / "summary.json").read_text())
