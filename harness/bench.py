@@ -25,6 +25,7 @@ import sys
 import time
 
 import mujoco
+import numpy as np
 from mujoco import batch as mjbatch
 from scipy.integrate import solve_ivp
 
@@ -172,6 +173,15 @@ def run(args) -> int:
                 _, _, w = _sweep(64, dur, cores, executor)
                 scaling["duration"].append({"cases": 64, "duration": dur, "wall_s": w,
                                             "s_per_case_second": w / (64 * dur)})
+            for key in ("cases", "duration"):
+                rows = scaling[key]
+                x = np.array([r["cases"] * r["duration"] for r in rows])
+                y = np.array([r["wall_s"] for r in rows])
+                slope, intercept = np.polyfit(x, y, 1)
+                fit = slope * x + intercept
+                scaling[f"{key}_affine_fit"] = {
+                    "s_per_case_second": float(slope), "fixed_s": float(intercept),
+                    "max_relative_residual": float(np.max(np.abs(fit - y) / y))}
             out["scaling"] = scaling
     finally:
         shutdown()
@@ -193,5 +203,8 @@ def run(args) -> int:
             for key in ("cases", "duration"):
                 rows = ", ".join(f"{r[key]}: {r['s_per_case_second'] * 1e3:.2f} ms"
                                  for r in out["scaling"][key])
-                print(f"scaling in {key} (wall per case-second): {rows}")
+                fit = out["scaling"][f"{key}_affine_fit"]
+                print(f"scaling in {key} (wall per case-second): {rows}; affine fit "
+                      f"{fit['fixed_s']:.2f} s + {fit['s_per_case_second'] * 1e3:.1f} ms per "
+                      f"case-second, max residual {fit['max_relative_residual']:.1%}")
     return 0
