@@ -120,8 +120,10 @@ class RerunLog:
         for case in sorted(part["kept"]):
             self.write_case(case, part["kept"][case])
 
-    def close(self, kept_cases: list[int]) -> None:
-        self.rec.send_blueprint(blueprint(kept_cases, self.models), make_active=True,
+    def close(self, *, kept: dict, interrupted: bool = False) -> None:
+        """Send the blueprint of the kept cases (`kept`: group -> case ids) and finish."""
+        cases = sorted({c for ids in kept.values() for c in ids})
+        self.rec.send_blueprint(blueprint(cases, self.models), make_active=True,
                                 make_default=True)
         self.rec.flush()
         self.rec.disconnect()

@@ -250,16 +250,16 @@ def run(args) -> int:
     executor, shutdown = _executor(args, config)
     tmp.mkdir(parents=True)
     table = CaseTable(tmp, config.pair_keys)
-    logs = [table]
+    loggers = []
     if not args.no_logs:
         from .mcap_log import McapLog
         from .rerun_log import RerunLog
-        logs += [McapLog(tmp / "run.mcap", config.params, config.models, config.as_dict()),
-                 RerunLog(tmp / "run.rrd", config.params, config.models)]
+        loggers = [McapLog(tmp / "run.mcap", config.params, config.models, config.as_dict()),
+                   RerunLog(tmp / "run.rrd", config.params, config.models)]
 
     def on_chunk(result, part):
         table.write_part(part)
-        for log in logs[1:]:
+        for log in loggers:
             log.write_chunk(part)
 
     progress = Progress()
@@ -270,11 +270,8 @@ def run(args) -> int:
         interrupted = stop.signal is not None or not result.done.all()
         progress.close()
         kept = kept_cases(result) if result.kept else {}
-        for log in logs[1:]:
-            if hasattr(log, "writer"):
-                log.close(kept=kept, interrupted=interrupted)
-            else:
-                log.close(sorted({c for ids in kept.values() for c in ids}))
+        for log in loggers:
+            log.close(kept=kept, interrupted=interrupted)
         summary = (write_run(result, tmp, interrupted=interrupted, cases=table)
                    if result.done.any() else None)
     except BaseException:
@@ -295,7 +292,7 @@ def run(args) -> int:
     else:
         print(console_table(summary))
         print(f"wall time {result.timings['total']:.1f} s; run written to {run_dir}/ "
-              f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if logs[1:] else ''})")
+              f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if loggers else ''})")
     if interrupted:
         print(f"harness validate: interrupted; {summary['cases_finished']} of {config.cases} "
               "cases finished and reported", file=sys.stderr)

@@ -66,7 +66,7 @@ def _one_case_recording(run_dir: Path, case: int, models: list[str], dest: Path)
     params = load_parameters(run_dir / "params.toml")
     log = RerunLog(dest, params, models)
     log.write_case(case, read_case_from_mcap(run_dir / "run.mcap", case, models))
-    log.close([case])
+    log.close(kept={"shown": [case]})
 
 
 def _rerun_binary() -> str:

@@ -39,7 +39,7 @@ def logged(tmp_path_factory):
     result = run_validation(config, on_chunk=on_chunk)
     kept = kept_cases(result)
     mcap.close(kept=kept, interrupted=False)
-    rrd.close(sorted({c for ids in kept.values() for c in ids}))
+    rrd.close(kept=kept)
     return out, result
 
 
