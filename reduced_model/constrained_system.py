@@ -182,11 +182,6 @@ class Derivation:
         return -jac_dep.LUsolve(jac_ind)
 
     @cached_property
-    def condition_determinant(self) -> sp.Expr:
-        """det of :math:`\\partial F/\\partial q_d` (condition (3)); must not vanish."""
-        return self.constraint_jacobian[:, self.system.n:].det()
-
-    @cached_property
     def dependent_velocity_substitution(self) -> dict[sp.Symbol, sp.Expr]:
         """qdot_sigma -> B_sigma j qdot_j, the elimination (7)."""
         s = self.system

@@ -200,9 +200,6 @@ class NumericModel:
         out = self.energy(q, w, p)
         return out[:, 0], out[:, 1]
 
-    def constraint_values(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
-        return self.constraints(z[:, self.layout.coords], p)
-
 
 _FUNCTION_NAMES = ("constraints", "dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",
                    "actuator_rates_reduced", "full_mass", "full_forcing", "constraint_jacobian",

@@ -30,7 +30,7 @@ from .integrators import INTEGRATOR_ORDER, ZOHResult, integrate_zoh
 from .numeric import NumericModel
 from .params import StandParameters
 
-__all__ = ["MODEL_KINDS", "StandModel", "StateError", "get_model", "assemble_states"]
+__all__ = ["MODEL_KINDS", "StandModel", "StateError", "assemble_states"]
 
 MODEL_KINDS = ("redundant", "multipliers", "linearized")
 
@@ -168,6 +168,3 @@ class StandModel:
         T, Pi = self.numeric.energy_parts(z, self.p, multiplier_form=self.multiplier_form)
         return T + Pi
 
-
-def get_model(kind: str, params: StandParameters, *, ball: str = "paper") -> StandModel:
-    return StandModel(kind, params, ball=ball)
