@@ -36,11 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sample", type=opt.positive_float("--sample"), default=0.01, metavar="S")
     p.add_argument("--control-period", type=opt.positive_float("--control-period"),
                    default=1e-3, metavar="S", help="zero-order-hold period (default 1 ms)")
-    p.add_argument("--dt", type=opt.positive_float("--dt"), default=None, metavar="S",
-                   help="MuJoCo timestep (default 0.5 ms)")
-    p.add_argument("--integrator", default="euler", metavar="NAME",
-                   help="MuJoCo integrator: euler (default), implicitfast or implicit")
     p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
+    from .validate_cli import add_plant_options
+    add_plant_options(p, reduced=False)
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("design", help="equilibrium, first approximation, controllability, LQR")
@@ -53,8 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     opt.add_parameter_options(p)
     p.add_argument("--json", action="store_true")
 
-    from . import bench, validate_cli, view
+    from . import bench, power_cli, validate_cli, view
     validate_cli.add_parser(sub)
+    power_cli.add_parser(sub)
     view.add_parser(sub)
     bench.add_parser(sub)
     return parser
@@ -85,7 +84,7 @@ def _cmd_simulate(args) -> int:
         from .plant import run_mujoco_single
         rec = run_mujoco_single(params, x5, controller, duration=args.duration,
                                 sample=args.sample, control_period=args.control_period,
-                                dt=args.dt, integrator=args.integrator, ball=args.ball)
+                                plant_args=args)
     else:
         rec = run_reduced(args.model, params, x5, controller, duration=args.duration,
                           sample=args.sample, control_period=args.control_period, ball=args.ball)
@@ -127,8 +126,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     handlers = {"params": _cmd_params, "simulate": _cmd_simulate, "design": _cmd_design,
                 "audit": _cmd_audit}
-    from . import bench, validate_cli, view
+    from . import bench, power_cli, validate_cli, view
     handlers["validate"] = validate_cli.run
+    handlers["power"] = power_cli.run
     handlers["view"] = view.run
     handlers["bench"] = bench.run
     try:

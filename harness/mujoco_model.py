@@ -15,10 +15,17 @@ Ball variants:
 * ``rolling``: a spin hinge coupled to the slide by ``spin = -r/R`` (equality
   ``rolling``), ball inertia J: rolling on the moving chute.
 
-The motor is MuJoCo's ``dcmotor`` with the armature inductance: its activation
-is the current, :math:`L_a \\dot i = e - R_a i - K\\dot\\theta`, torque
-:math:`K i`, with one constant :math:`K = \\sqrt{K_t K_e}`. A stand with
-k1 != k2 cannot be represented and is rejected.
+Motors (the armature circuit (14), :math:`L_a \\dot i = e - R_a i - k_1\\dot\\theta`,
+torque :math:`k_2 i`; the current is the actuator's activation):
+
+* ``current-ode`` (default): a ``general`` actuator with ``dyntype="user"``, gain
+  k2 and the rate computed by the C callback of :mod:`harness.native` from
+  ``dynprm = (La, Ra, k1)``. MuJoCo integrates the current like any other state,
+  so RK4 is consistent and k1 != k2 is representable.
+* ``dcmotor`` (legacy): MuJoCo's ``dcmotor`` with one constant
+  :math:`K = \\sqrt{K_t K_e}` (k1 != k2 is rejected). Its current update is an
+  exponential with the speed held, exact only while dt << La/Ra, and RK4
+  mishandles it; allowed with the first-order integrators only.
 """
 
 from __future__ import annotations
@@ -31,22 +38,75 @@ import mujoco
 
 from reduced_model.params import PAPER_BALL_FRAME_INERTIA, StandParameters
 
-__all__ = ["SimOptions", "ModelError", "mjcf_path", "build_spec", "build_model", "INTEGRATORS"]
+__all__ = ["SimOptions", "ModelError", "mjcf_path", "build_spec", "build_model", "INTEGRATORS",
+           "MOTORS", "MOTOR_INTEGRATORS", "NOMINAL_ORDER", "PlantSetup", "PLANTS",
+           "DEFAULT_PLANT"]
 
-#: Integrators accepted. RK4 is left out: it integrates the dcmotor's inductance
-#: state to first order only (mujoco4.md: 60 % of the steady current after 10 ms).
-INTEGRATORS = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+#: Integrators accepted.
+INTEGRATORS = {"rk4": mujoco.mjtIntegrator.mjINT_RK4,
+               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                "euler": mujoco.mjtIntegrator.mjINT_EULER,
                "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT}
+MOTORS = ("current-ode", "dcmotor")
+#: Integrators each motor model allows. RK4 integrates the dcmotor's inductance
+#: state to first order only (mujoco4.md: 60 % of the steady current after 10 ms).
+MOTOR_INTEGRATORS = {"current-ode": ("rk4", "euler"),
+                     "dcmotor": ("euler", "implicitfast", "implicit")}
 
-#: First-order integrators: the nominal order of convergence of all three.
-#: Euler is the default: against the reduced model it converges at a clean
+#: Nominal orders of convergence. With the dcmotor all three are first order.
+#: Euler is the legacy default: against the reduced model it converges at a clean
 #: first order (observed 0.92-0.96 from dt = 1 ms to 62.5 us under LQR), while
 #: implicitfast's implicit treatment of the dcmotor's velocity derivative,
 #: -K^2/R (1 - exp(-dt Ra/La)), changes its error constant across dt ~ La/Ra
 #: (69 us here): its observed order wanders from 1.1 to 0.3 over the same range,
 #: so Richardson extrapolation on it would be unreliable.
-NOMINAL_ORDER = {"implicitfast": 1.0, "euler": 1.0, "implicit": 1.0}
+#:
+#: RK4 with the current as an ordinary state is second order here, not fourth:
+#: the loop closure's solref time constant is tied to 2 dt (the smallest refsafe
+#: allows), so the constraint's softness, and with it the bias it leaves in the
+#: trajectory, is O(dt^2) (measured: observed order 1.93-2.08 from 125/62.5 us
+#: against the reduced model, 16 cases x 2 s under LQR).
+NOMINAL_ORDER = {"rk4": 2.0, "implicitfast": 1.0, "euler": 1.0, "implicit": 1.0}
+
+
+@dataclass(frozen=True)
+class PlantSetup:
+    """A named MuJoCo setup for `harness validate`: motor model, integrator and steps.
+
+    ``dt`` is MuJoCo's coarse timestep (the levels halve it); ``reduced_step`` the
+    reduced models' coarse ETDRK4 step (they run at it and at half of it).
+    """
+
+    name: str
+    motor: str
+    integrator: str
+    dt: float
+    reduced_step: float
+    description: str
+
+    @property
+    def order(self) -> float:
+        return NOMINAL_ORDER[self.integrator]
+
+
+#: The setups. ``rk4-current`` is the default: RK4 is stable on the armature
+#: pole only below ~2.8 La/Ra = 193 us (NaN at 200 us), and 125 / 62.5 us is the
+#: largest pair of control-period divisors that is in the asymptotic range
+#: (observed order 1.93-2.08; at 142.9 / 71.4 us it scatters 2.1-3.8). The
+#: reduced models' ETDRK4 needs 16 / 32 steps per 1 ms period for its own error
+#: (6e-7 / 4e-8 rad in theta, 16 Sobol cases x 2 s) to sit below MuJoCo's.
+PLANTS = {
+    "rk4-current": PlantSetup(
+        "rk4-current", "current-ode", "rk4", 1.25e-4, 6.25e-5,
+        "RK4, armature current as an ordinary MuJoCo state (user dynamics, C callback); "
+        "second order, asymptotic at the default steps"),
+    "dcmotor-euler": PlantSetup(
+        "dcmotor-euler", "dcmotor", "euler", 5e-4, 5e-4,
+        "legacy: MuJoCo's dcmotor with Euler; the current is pre-asymptotic while "
+        "dt >> La/Ra (69 us), so verdicts are coarse (allowance ~1e-3 rad)"),
+}
+DEFAULT_PLANT = "rk4-current"
+
 
 TINY_INERTIA = 1e-10   # kg m^2, about axes no hinge turns (planar mechanism)
 WHEEL_MASS = 0.1       # kg; centred on its axis, so it has no effect on the dynamics
@@ -65,17 +125,23 @@ def mjcf_path() -> Path:
 
 @dataclass(frozen=True)
 class SimOptions:
-    timestep: float = 5e-4
-    integrator: str = "euler"
+    timestep: float = 1.25e-4
+    integrator: str = "rk4"
     ball: str = "paper"
+    motor: str = "current-ode"
 
     def __post_init__(self):
         if not (0 < self.timestep <= 2e-3):
             raise ModelError(f"dt={self.timestep!r}: the timestep must lie in (0, 2e-3] s")
-        if self.integrator.lower() not in INTEGRATORS:
-            raise ModelError(f"integrator={self.integrator!r}: valid integrators "
-                             f"{', '.join(INTEGRATORS)} (RK4 mishandles the motor inductance)")
-        object.__setattr__(self, "integrator", self.integrator.lower())
+        if self.motor not in MOTORS:
+            raise ModelError(f"motor={self.motor!r}: valid motor models {', '.join(MOTORS)}")
+        integrator = self.integrator.lower()
+        if integrator not in MOTOR_INTEGRATORS[self.motor]:
+            why = (" (RK4 mishandles the dcmotor's inductance)" if integrator == "rk4" else "")
+            raise ModelError(f"integrator={self.integrator!r}: with the {self.motor} motor "
+                             f"valid integrators are {', '.join(MOTOR_INTEGRATORS[self.motor])}"
+                             + why)
+        object.__setattr__(self, "integrator", integrator)
         if self.ball not in ("paper", "rolling"):
             raise ModelError(f"ball={self.ball!r}: valid variants paper, rolling")
 
@@ -83,7 +149,7 @@ class SimOptions:
 def build_spec(params: StandParameters, options: SimOptions = SimOptions(), *,
                motor: bool = True) -> mujoco.MjSpec:
     """The stand's MjSpec for `params`; ``motor=False`` removes the actuator (open motor)."""
-    if params.k1 != params.k2:
+    if motor and options.motor == "dcmotor" and params.k1 != params.k2:
         raise ModelError(
             f"k1={params.k1!r}, k2={params.k2!r}: MuJoCo's dcmotor has one motor constant "
             "(sqrt(Kt Ke) for both torque and back-EMF); k1 must equal k2")
@@ -145,15 +211,35 @@ def build_spec(params: StandParameters, options: SimOptions = SimOptions(), *,
         eq.solref = [2 * options.timestep, 1.0]
 
     act = spec.actuator("motor")
-    if motor:
-        act.set_to_dcmotor(motorconst=[p.k1, p.k2], resistance=p.Ra, inductance=[p.La, 0.0])
-        act.ctrlrange = [-p.voltage_limit, p.voltage_limit]
-        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-    else:
+    if not motor:
         spec.delete(act)
+        return spec
+    if options.motor == "dcmotor":
+        act.set_to_dcmotor(motorconst=[p.k1, p.k2], resistance=p.Ra, inductance=[p.La, 0.0])
+    else:
+        # Current as activation; rate from harness/native/armature_current.c,
+        # torque k2 * i by MuJoCo's fixed gain, read at the start of each stage
+        # (actearly off), so every RK4 stage sees a consistent state.
+        act.dyntype = mujoco.mjtDyn.mjDYN_USER
+        act.dynprm = [p.La, p.Ra, p.k1] + [0.0] * 7
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.gainprm = [p.k2] + [0.0] * 9
+        act.biastype = mujoco.mjtBias.mjBIAS_NONE
+        act.biasprm = [0.0] * 10
+        act.actearly = 0
+        act.actlimited = mujoco.mjtLimited.mjLIMITED_FALSE
+    act.ctrlrange = [-p.voltage_limit, p.voltage_limit]
+    act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
     return spec
 
 
 def build_model(params: StandParameters, options: SimOptions = SimOptions(), *,
                 motor: bool = True) -> mujoco.MjModel:
+    """The compiled model; installs the armature-current callback when it needs one."""
+    if motor and options.motor == "current-ode":
+        from .native import NativeBuildError, install
+        try:
+            install()
+        except NativeBuildError as exc:
+            raise ModelError(f"motor=current-ode: {exc}") from None
     return build_spec(params, options, motor=motor).compile()

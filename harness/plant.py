@@ -190,19 +190,19 @@ def _mark_failures(sim, z, alive, failure, failed_at, t, length) -> None:
     alive &= ~bad
 
 
-def run_mujoco_single(params, x5, controller, *, duration, sample, control_period, dt,
-                      integrator, ball):
+def run_mujoco_single(params, x5, controller, *, duration, sample, control_period, plant_args):
     """`harness simulate --model mujoco`: one run, same record as the reduced models."""
     from .options import CLIError
     from .simulate import RunRecord
     from .mujoco_model import ModelError
+    from .validate_cli import plant_choice
+    setup, integrator, dt, _ = plant_choice(plant_args)
     try:
-        options = SimOptions(timestep=dt or SimOptions.timestep, integrator=integrator, ball=ball)
+        options = SimOptions(timestep=dt, integrator=integrator, ball=plant_args.ball,
+                             motor=setup.motor)
         model = build_model(params, options)
     except ModelError as exc:
-        arg = {"dt": "--dt", "integrator": "--integrator", "ball": "--ball"}.get(
-            str(exc).split("=")[0], "--params")
-        raise CLIError(arg, str(exc)) from None
+        raise CLIError("--plant" if "motor=" in str(exc) else "--params", str(exc)) from None
     try:
         z0 = assemble_states(params, x5[None, :])
     except ValueError as exc:

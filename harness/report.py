@@ -14,7 +14,8 @@ import numpy as np
 from reduced_model.params import parameters_to_toml
 
 from . import sweep
-from .validate import (COMPARED, ValidationResult, exit_code, kept_cases, pair_summary,
+from .mujoco_model import NOMINAL_ORDER, PLANTS
+from .validate import (COMPARED, FLOORS, ValidationResult, exit_code, kept_cases, pair_summary,
                        safety_factor)
 
 __all__ = ["write_run", "summary_dict", "console_table"]
@@ -79,9 +80,19 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
                            "median": float(np.median(finite)) if finite.size else None,
                            "min": float(finite.min()) if finite.size else None,
                            "max": float(finite.max()) if finite.size else None,
-                           "nominal": 1.0},
+                           "nominal": NOMINAL_ORDER[cfg.integrator],
+                           "within_0.2_of_nominal": int(np.sum(
+                               np.abs(finite - NOMINAL_ORDER[cfg.integrator]) <= 0.2)),
+                           "cases": int(finite.size)},
         "verdict_rule": {"safety_factor": safety_factor(cfg.levels),
-                         "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor"},
+                         "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor",
+                         "floors": dict(FLOORS)},
+        "plant": {"name": cfg.plant, "motor": cfg.motor, "integrator": cfg.integrator,
+                  "description": PLANTS[cfg.plant].description,
+                  "legacy": cfg.plant == "dcmotor-euler"},
+        "perturbation": None if not cfg.perturb else {
+            **cfg.perturb.as_dict(), "relative": cfg.perturb.relative(cfg.params),
+            "reduced_parameters": cfg.reduced_params.as_dict()},
         "kept_cases": kept_cases(result) if result.kept else {},
         "cases_finished": int(len(idx)),
         "chunk_retries": int(result.retries),
@@ -171,7 +182,11 @@ def console_table(summary: dict) -> str:
     order = summary["observed_order"]
     if order["median"] is not None:
         lines.append(f"observed MuJoCo order: median {order['median']:.3f} "
-                     f"(min {order['min']:.3f}, max {order['max']:.3f}; nominal 1)")
+                     f"(min {order['min']:.3f}, max {order['max']:.3f}; nominal "
+                     f"{order['nominal']:g})")
+    if summary.get("perturbation"):
+        lines.append(f"reduced models perturbed: {summary['perturbation']['spec']} "
+                     "(MuJoCo keeps the true parameters)")
     roa = ", ".join(f"{m} {o['region_of_attraction_fraction']:.0%}"
                     for m, o in summary["outcomes"].items())
     lines.append(f"converged (region of attraction share of the sampled region): {roa}")
@@ -191,10 +206,18 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
              f"{eq['theta']:.4g} rad, i0 = {eq['i']:.4g} A, e0 = {eq['e']:.4g} V",
              f"- {cfg['cases']} cases ({cfg['sampler']}, seed {cfg['seed']}), horizon "
              f"{cfg['duration']} s, control period {cfg['control_period']} s (zero-order hold)",
-             f"- MuJoCo ({cfg['integrator']}) at dt = "
+             f"- MuJoCo plant `{cfg['plant']}`: {summary['plant']['description']}"
+             + (" **(legacy setup: verdicts are coarse)**" if summary["plant"]["legacy"] else ""),
+             f"- MuJoCo ({cfg['integrator']}, motor `{cfg['motor']}`) at dt = "
              + ", ".join(f"{dt:.4g}" for dt in cfg["mujoco_timesteps"]) + " s; reduced models "
              "(ETDRK4) at h = " + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s",
              f"- models: {', '.join(cfg['models'])}", ""]
+    pert = summary.get("perturbation")
+    if pert:
+        rel = ", ".join(f"{k} {v:+.3g}" for k, v in pert["relative"].items())
+        lines += [f"**Injected model error**: the reduced models run with `{pert['spec']}` "
+                  f"(relative change {rel}); MuJoCo and the controller keep the true "
+                  "parameters.", ""]
     if summary["region_half_widths"]:
         lines += ["Sampled region (deviations from the equilibrium, +- half-width):", "",
                   "| " + " | ".join(summary["region_coordinates"]) + " |",
@@ -204,7 +227,9 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
               "A pair is `consistent` when every compared variable's largest discrepancy is "
               f"within Fs = {summary['verdict_rule']['safety_factor']} times MuJoCo's measured "
               "numerical error (Richardson, two timesteps) plus twice the reduced model's, plus "
-              "a 1e-6 floor (Roache's grid-convergence index). `same_failure`: both sides fail "
+              "a floor (" + ", ".join(f"{k} {v:g}" for k, v in
+                                      summary["verdict_rule"]["floors"].items())
+              + "; Roache's grid-convergence index). `same_failure`: both sides fail "
               "the same way.", "",
               "| pair | verdicts | max raw dr [m] | max raw dtheta [rad] | max raw dalpha [rad] | "
               "max raw di [A] | extrapolated dtheta [rad] | MuJoCo num. err. dtheta |",
@@ -218,8 +243,9 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
     order = summary["observed_order"]
     lines += ["", "## Numerical error", "",
               f"Observed MuJoCo order ({order['method']}): median {order['median']:.3f}, "
-              f"range {order['min']:.3f} .. {order['max']:.3f} (nominal 1)." if order["median"]
-              is not None else "Observed order: not available.", ""]
+              f"range {order['min']:.3f} .. {order['max']:.3f} (nominal {order['nominal']:g}; "
+              f"{order['within_0.2_of_nominal']} of {order['cases']} cases within 0.2 of it)."
+              if order["median"] is not None else "Observed order: not available.", ""]
     if "mujoco~redundant" in summary["pairs"]:
         agg = summary["pairs"]["mujoco~redundant"]
         ratio = agg["theta"]["max_numerical_error_b"] / max(agg["theta"]["max_numerical_error_a"],

@@ -3,14 +3,19 @@ r"""`harness validate`: MuJoCo against the reduced models over a region of initi
 Every case runs under the same LQR law, control period (zero-order hold) and
 voltage limit on every model. Numerical error is measured, not assumed:
 
-* MuJoCo runs at ``dt, dt/2, ...`` (``levels``). With first-order integration,
-  :math:`x_h = x_0 + C h + O(h^2)`, so :math:`\varepsilon = (x_{h/2} - x_h)/(2^p - 1)`
+* MuJoCo runs at ``dt, dt/2, ...`` (``levels``). With integration of order p,
+  :math:`x_h = x_0 + C h^p + O(h^{p+1})`, so :math:`\varepsilon = (x_{h/2} - x_h)/(2^p - 1)`
   estimates the error of the finest run and :math:`x_{h/2} + \varepsilon` is the
-  Richardson extrapolation to zero timestep (p = nominal order 1). The observed
-  order is reported: from three or more levels, MuJoCo's own; from two, the
-  rate at which MuJoCo approaches the redundant reduced model.
+  Richardson extrapolation to zero timestep, with p the setup's nominal order
+  (2 for the default ``rk4-current`` plant, whose soft loop constraint is
+  O(dt^2); 1 for the legacy ``dcmotor-euler``). The observed order is reported:
+  from three or more levels, MuJoCo's own; from two, the rate at which MuJoCo
+  approaches the redundant reduced model (extrapolated to zero step itself).
 * Each reduced model runs at two steps, ``h`` and ``h/2`` (ETDRK4, order 4), and
-  its error is estimated the same way.
+  its error is estimated the same way. The extrapolated discrepancy of a pair
+  compares both sides extrapolated to zero step.
+* ``perturb`` gives the reduced models (only) a modified parameter set: an
+  injected model error, to measure what the verdict can see (``harness power``).
 
 Verdict of a model pair, per case: ``consistent`` when, for each of r, theta,
 alpha and i, the largest raw discrepancy over the horizon is within the allowance
@@ -19,12 +24,10 @@ alpha and i, the largest raw discrepancy over the horizon is within the allowanc
 
 Roache's grid-convergence index with safety factor :math:`F_s = 3` for a
 two-level study (1.25 with three or more levels); :data:`FLOORS` are far below
-any physical effect. ``differs`` otherwise. A safety factor is needed because
-MuJoCo's dcmotor is pre-asymptotic at practical timesteps: with dt >> La/Ra
-(69 us for the Quanser figures) each voltage step's current transient is
-applied as its end-of-step value, an impulse error ~k2 (Delta i) La/Ra that does
-not scale with dt until dt < La/Ra (measured: the Richardson-extrapolated
-mechanical discrepancy is 0.73 of epsilon at dt = 0.25 ms, 0.18 at 31 us).
+what the error estimates leave (see the comment there). ``differs`` otherwise.
+With the legacy dcmotor the safety factor matters most: with dt >> La/Ra (69 us
+for the Quanser figures) each voltage step's current transient is applied as
+its end-of-step value, an error that does not scale with dt until dt < La/Ra.
 
 Outcomes per model: ``converged``, ``unsettled`` (healthy and approaching,
 not yet within the band at the horizon), and the failures ``diverged`` (no
@@ -54,7 +57,8 @@ from reduced_model.stand import StandModel, StandTrajectories, assemble_states
 from reduced_model.stand_control import LQRController, StandEquilibrium, design
 
 from . import sweep
-from .mujoco_model import NOMINAL_ORDER, SimOptions
+from .mujoco_model import DEFAULT_PLANT, NOMINAL_ORDER, PLANTS, SimOptions
+from .perturb import Perturbation
 from .plant import simulate_mujoco
 
 __all__ = ["ValidateConfig", "ValidationResult", "run_validation", "run_chunk", "COMPARED",
@@ -63,8 +67,15 @@ __all__ = ["ValidateConfig", "ValidationResult", "run_validation", "run_chunk", 
 MODEL_NAMES = ("mujoco", "redundant", "multipliers", "linearized")
 #: Compared variables: name -> index in the paper-order state.
 COMPARED = {"r": 0, "theta": 2, "alpha": 5, "i": 4}
-#: Absolute floors of the allowance (m, rad, rad, A): 1 um of ball travel, 1 urad.
-FLOORS = {"r": 1e-6, "theta": 1e-6, "alpha": 1e-6, "i": 1e-5}
+#: Absolute floors of the allowance (m, rad, rad, A). They cover what the
+#: Richardson estimates cannot: the remainder of the extrapolation and
+#: round-off, and a case whose two levels happen to cross. At the default plant
+#: the same-physics pair's discrepancy extrapolated to zero step is at most
+#: 1.5e-8 rad / 1e-10 m / 1.9e-6 A (16 cases x 2 s, against a 64-step reference),
+#: while the smallest model errors the verdict must see move theta by 2e-7 rad
+#: (La 0.5 %, quietest case) and r by 1e-7 m (m 0.05 %). The floors sit between:
+#: theta 1e-8 rad, alpha d/L of it, r 1e-9 m, i 1e-7 A.
+FLOORS = {"r": 1e-9, "theta": 1e-8, "alpha": 1e-9, "i": 1e-7}
 #: Convergence: every deviation within these at the end of the horizon
 #: (r - r0 [m], r_dot [m/s], theta - theta_eq [rad], theta_dot [rad/s], i - i0 [A]).
 CONVERGED_WITHIN = np.array([2e-3, 2e-2, 4e-2, 0.5, 0.1])
@@ -87,18 +98,31 @@ class ValidateConfig:
     seed: int = 0
     ics: np.ndarray | None = None          # absolute (r, rdot, theta, thetadot, i), from CSV
     ics_label: str | None = None
-    duration: float = 4.0
-    dt: float = 5e-4
+    duration: float = 2.0
+    dt: float = PLANTS[DEFAULT_PLANT].dt
     levels: int = 2
     control_period: float = 1e-3
     sample_period: float = 5e-3
-    reduced_step: float = 5e-4
+    reduced_step: float = PLANTS[DEFAULT_PLANT].reduced_step
     models: tuple = MODEL_NAMES
     ball: str = "paper"
-    integrator: str = "euler"
+    integrator: str = PLANTS[DEFAULT_PLANT].integrator
     nthread: int = 1
     chunk_size: int = 128
     keep_all: bool = False
+    plant: str = DEFAULT_PLANT
+    motor: str = PLANTS[DEFAULT_PLANT].motor
+    perturb: Perturbation = Perturbation()
+
+    @property
+    def reduced_params(self) -> StandParameters:
+        """The reduced models' parameters: the true ones with the injected error, if any."""
+        return self.perturb.apply(self.params)
+
+    @property
+    def sim_options(self) -> list[SimOptions]:
+        return [SimOptions(timestep=dt, integrator=self.integrator, ball=self.ball,
+                           motor=self.motor) for dt in self.mujoco_timesteps]
 
     @property
     def mujoco_timesteps(self) -> list[float]:
@@ -124,7 +148,8 @@ class ValidateConfig:
                 "dt": self.dt, "levels": self.levels, "mujoco_timesteps": self.mujoco_timesteps,
                 "control_period": self.control_period, "sample_period": self.sample_period,
                 "reduced_steps": [self.reduced_step, self.reduced_step / 2],
-                "models": list(self.models), "ball": self.ball, "integrator": self.integrator}
+                "models": list(self.models), "ball": self.ball, "integrator": self.integrator,
+                "plant": self.plant, "motor": self.motor, "perturb": self.perturb.as_dict()}
 
 
 def safety_factor(levels: int) -> float:
@@ -173,7 +198,8 @@ def _compare(za, zb, a_err, b_err, oa, ob, t, fs):
         out[f"max_{name}"] = absd.max(axis=1)
         out[f"t_max_{name}"] = t[np.argmax(absd, axis=1)]
         out[f"rms_{name}"] = np.sqrt(np.mean(d * d, axis=1))
-        out[f"extrap_max_{name}"] = np.abs(d + ea).max(axis=1)   # a extrapolated to zero step
+        # Both sides extrapolated to zero step: (a_fine + ea) - (b_fine + eb).
+        out[f"extrap_max_{name}"] = np.abs(d + ea - eb).max(axis=1)
         out[f"numerr_a_{name}"] = np.abs(ea).max(axis=1)
         out[f"numerr_b_{name}"] = np.abs(eb).max(axis=1)
         allowance = fs * out[f"numerr_a_{name}"] + 2.0 * out[f"numerr_b_{name}"] + FLOORS[name]
@@ -201,7 +227,10 @@ def _order_scales(config: ValidateConfig, region_r: float) -> np.ndarray:
     return np.array([max(region_r, 1e-3), 0.1, 0.1 * p.d / p.L])
 
 
-def _observed_orders(mj_runs, ref_run, scales) -> np.ndarray:
+def _observed_orders(mj_runs, ref_z, scales) -> np.ndarray:
+    """Per case, from three levels MuJoCo's own order; from two, its order of approach
+    to `ref_z`, the redundant model extrapolated to zero step (whose own remaining
+    error is then far below MuJoCo's, so it does not bend the observed order)."""
     # The mechanical variables only: the armature current's error is dominated by
     # its fast transient, which converges faster than first order.
     idx = [COMPARED["r"], COMPARED["theta"], COMPARED["alpha"]]
@@ -210,7 +239,7 @@ def _observed_orders(mj_runs, ref_run, scales) -> np.ndarray:
     if len(mj_runs) >= 3:
         e1, e2 = norm(mj_runs[-2].z - mj_runs[-3].z), norm(mj_runs[-1].z - mj_runs[-2].z)
     else:
-        e1, e2 = norm(mj_runs[-2].z - ref_run.z), norm(mj_runs[-1].z - ref_run.z)
+        e1, e2 = norm(mj_runs[-2].z - ref_z), norm(mj_runs[-1].z - ref_z)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.log2(e1 / e2)
 
@@ -218,7 +247,8 @@ def _observed_orders(mj_runs, ref_run, scales) -> np.ndarray:
 def order_method(levels: int) -> str:
     if levels >= 3:
         return "MuJoCo's own levels: log2(|x_h - x_h/2| / |x_h/2 - x_h/4|)"
-    return "approach to the redundant model: log2(|x_h - x_red| / |x_h/2 - x_red|)"
+    return ("approach to the redundant model extrapolated to zero step: "
+            "log2(|x_h - x_red| / |x_h/2 - x_red|)")
 
 
 @dataclass(frozen=True)
@@ -229,6 +259,41 @@ class Design:
     K: np.ndarray
     region_r: float
     typical: int = 0
+
+
+def _no_progress(level: int):
+    return None
+
+
+def mujoco_levels(config: ValidateConfig, controller, initial: np.ndarray,
+                  progress_for=_no_progress) -> list[StandTrajectories]:
+    """MuJoCo (true parameters) on `initial` (batch x 6) at every timestep level;
+    `progress_for(level)` gives each level's progress callback (or None)."""
+    return [simulate_mujoco(config.params, initial, controller, duration=config.duration,
+                            control_period=config.control_period,
+                            sample_period=config.sample_period, options=options,
+                            nthread=config.nthread, progress=progress_for(k))
+            for k, options in enumerate(config.sim_options)]
+
+
+def reduced_levels(config: ValidateConfig, name: str, params: StandParameters, x5: np.ndarray,
+                   controller, progress_for=_no_progress) -> list[StandTrajectories]:
+    """A reduced model with `params` on `x5` (batch x 5) at its two steps, h and h/2."""
+    substeps = int(round(config.control_period / config.reduced_step))
+    model = StandModel(name, params, ball=config.ball)
+    z0 = model.assemble(x5)
+    return [model.simulate(z0, controller, duration=config.duration,
+                           control_period=config.control_period, substeps=sub,
+                           sample_period=config.sample_period, progress=progress_for(k))
+            for k, sub in enumerate((substeps, 2 * substeps))]
+
+
+def mujoco_error(config: ValidateConfig, runs: list[StandTrajectories]) -> np.ndarray:
+    return _self_error(runs, NOMINAL_ORDER[config.integrator])
+
+
+def reduced_error(runs: list[StandTrajectories]) -> np.ndarray:
+    return _self_error(runs, REDUCED_ORDER)
 
 
 def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.ndarray,
@@ -244,41 +309,31 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
     eq = design_.equilibrium
     controller = LQRController(eq, design_.K, p.voltage_limit)
     initial = assemble_states(p, x5)
-    weights = [2.0**k for k in range(config.levels)] + [3.0] * len(config.reduced_models)
-    total, done = sum(weights), 0.0
+    # Relative cost of each stage, by steps taken: MuJoCo's levels double, and so do
+    # the reduced models' (whose step is a fraction `share` of MuJoCo's cost).
+    mj_cost = [2.0**k for k in range(config.levels)]
+    share = 0.25
+    total = sum(mj_cost) + 3.0 * share * len(config.reduced_models)
+
+    def stage(start, weight):
+        return None if progress is None else (lambda f: progress((start + weight * f) / total))
+
     timings = {}
-
-    def stage(w):
-        start = done
-        return None if progress is None else (lambda f: progress((start + w * f) / total))
-
-    runs = {"mujoco": []}
     t0 = time.perf_counter()
-    for k, dt in enumerate(config.mujoco_timesteps):
-        options = SimOptions(timestep=dt, integrator=config.integrator, ball=config.ball)
-        runs["mujoco"].append(simulate_mujoco(
-            p, initial, controller, duration=config.duration,
-            control_period=config.control_period, sample_period=config.sample_period,
-            options=options, nthread=config.nthread, progress=stage(weights[k])))
-        done += weights[k]
+    runs = {"mujoco": mujoco_levels(config, controller, initial,
+                                    lambda k: stage(sum(mj_cost[:k]), mj_cost[k]))}
     timings["mujoco"] = time.perf_counter() - t0
-    substeps = int(round(config.control_period / config.reduced_step))
-    for name in config.reduced_models:
+    reduced_params = config.reduced_params
+    for j, name in enumerate(config.reduced_models):
         t0 = time.perf_counter()
-        model = StandModel(name, p, ball=config.ball)
-        z0 = model.assemble(x5)
-        runs[name] = []
-        for level, sub in enumerate((substeps, 2 * substeps)):
-            w = 3.0 * (1 if level == 0 else 2) / 3
-            runs[name].append(model.simulate(
-                z0, controller, duration=config.duration, control_period=config.control_period,
-                substeps=sub, sample_period=config.sample_period, progress=stage(w)))
-            done += w
+        start = sum(mj_cost) + 3.0 * share * j
+        runs[name] = reduced_levels(config, name, reduced_params, x5, controller,
+                                    lambda k, s=start: stage(s + share * k, share * (k + 1)))
         timings[name] = time.perf_counter() - t0
     t = runs["mujoco"][-1].t
     outcomes = {name: _outcome(r[-1], eq.state, p) for name, r in runs.items()}
-    errors = {"mujoco": _self_error(runs["mujoco"], NOMINAL_ORDER[config.integrator])}
-    errors.update({m: _self_error(runs[m], REDUCED_ORDER) for m in config.reduced_models})
+    errors = {"mujoco": mujoco_error(config, runs["mujoco"])}
+    errors.update({m: reduced_error(runs[m]) for m in config.reduced_models})
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
         a, b = key.split("~")
@@ -293,7 +348,7 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
     rms_levels = {}
     if "redundant" in runs:
         ref = runs["redundant"][-1].z
-        orders = _observed_orders(runs["mujoco"], runs["redundant"][-1],
+        orders = _observed_orders(runs["mujoco"], ref + errors["redundant"],
                                   _order_scales(config, design_.region_r))
         for name in ("r", "theta", "alpha"):
             k = COMPARED[name]

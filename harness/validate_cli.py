@@ -16,8 +16,10 @@ from reduced_model.linear_design import EquilibriumError
 
 from . import options as opt
 from . import sweep
-from .mujoco_model import INTEGRATORS, ModelError, SimOptions
+from .mujoco_model import DEFAULT_PLANT, INTEGRATORS, PLANTS, ModelError, SimOptions
+from .perturb import PerturbationError, parse_perturbation
 from .options import CLIError
+from .perturb import Perturbation
 from .validate import MODEL_NAMES, ValidateConfig, exit_code, run_validation
 
 DEFAULT_LOGS = Path("logs")
@@ -27,32 +29,13 @@ def add_parser(sub) -> None:
     p = sub.add_parser("validate", help="MuJoCo against the reduced models over many initial states",
                        description="Run every case on MuJoCo (two timesteps) and the reduced "
                                    "models under the same LQR law, and say where they agree.")
-    opt.add_parameter_options(p)
-    opt.add_design_options(p)
-    p.add_argument("--cases", type=int, default=256, metavar="N", help="number of cases (256)")
-    p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
-                   help="sampling of the IC region (sobol, scrambled)")
-    p.add_argument("--seed", type=int, default=0, metavar="S")
-    p.add_argument("--ics", metavar="FILE.csv",
-                   help="cases from a CSV with columns r,rdot,theta,thetadot,i (absolute values)")
-    p.add_argument("--duration", type=opt.positive_float("--duration"), default=4.0, metavar="S")
-    p.add_argument("--dt", type=opt.positive_float("--dt"), default=5e-4, metavar="S",
-                   help="MuJoCo timestep of the coarse level (0.5 ms)")
-    p.add_argument("--levels", type=int, default=2, metavar="K",
-                   help="MuJoCo timestep levels dt, dt/2, ... (2)")
-    p.add_argument("--control-period", type=opt.positive_float("--control-period"), default=1e-3,
-                   metavar="S")
-    p.add_argument("--sample", type=opt.positive_float("--sample"), default=5e-3, metavar="S",
-                   help="comparison sample period (5 ms)")
+    add_sweep_options(p)
     p.add_argument("--models", default=",".join(MODEL_NAMES), metavar="LIST",
                    help=f"comma-separated, from {','.join(MODEL_NAMES)} (mujoco required)")
-    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
-    p.add_argument("--integrator", default="euler", metavar="NAME",
-                   help=f"MuJoCo integrator ({', '.join(INTEGRATORS)})")
-    p.add_argument("--workers", type=int, default=0, metavar="N",
-                   help="local worker processes (0: one per CPU; 1: run inline)")
-    p.add_argument("--chunk-size", type=int, default=0, metavar="N",
-                   help="cases per chunk, each one MuJoCo batch (0: cases / workers, <= 128)")
+    p.add_argument("--perturb", metavar="SPEC",
+                   help="give the reduced models (only) a modified parameter set: a comma list "
+                        "of name*factor or name=value, names as in `harness params --toml`, "
+                        "e.g. m*1.001,La*0.99")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run the chunks on a Dask distributed cluster (extra 'distributed')")
     p.add_argument("--log-cases", choices=("worst", "all"), default="worst",
@@ -63,8 +46,79 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
 
 
+def add_sweep_options(p) -> None:
+    """The options that define a sweep (validate and power share them)."""
+    opt.add_parameter_options(p)
+    opt.add_design_options(p)
+    p.add_argument("--cases", type=int, default=128, metavar="N", help="number of cases (128)")
+    p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
+                   help="sampling of the IC region (sobol, scrambled)")
+    p.add_argument("--seed", type=int, default=0, metavar="S")
+    p.add_argument("--ics", metavar="FILE.csv",
+                   help="cases from a CSV with columns r,rdot,theta,thetadot,i (absolute values)")
+    p.add_argument("--duration", type=opt.positive_float("--duration"), default=2.0, metavar="S",
+                   help="simulated time per case, s (2)")
+    add_plant_options(p)
+    p.add_argument("--levels", type=int, default=2, metavar="K",
+                   help="MuJoCo timestep levels dt, dt/2, ... (2)")
+    p.add_argument("--control-period", type=opt.positive_float("--control-period"), default=1e-3,
+                   metavar="S")
+    p.add_argument("--sample", type=opt.positive_float("--sample"), default=5e-3, metavar="S",
+                   help="comparison sample period (5 ms)")
+    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
+    p.add_argument("--workers", type=int, default=0, metavar="N",
+                   help="local worker processes (0: one per CPU; 1: run inline)")
+    p.add_argument("--chunk-size", type=int, default=0, metavar="N",
+                   help="cases per chunk, each one MuJoCo batch (0: cases / workers, <= 128)")
+
+
+def add_plant_options(p, *, reduced: bool = True) -> None:
+    """--plant, --integrator, --dt[, --reduced-step] (validate, power, simulate)."""
+    p.add_argument("--plant", choices=tuple(PLANTS), default=None,
+                   help="MuJoCo setup: " + "; ".join(f"{k}: {v.description} (dt {v.dt * 1e6:g} "
+                                                      f"us)" for k, v in PLANTS.items())
+                        + f". Default {DEFAULT_PLANT}, or dcmotor-euler when --integrator names "
+                          "a dcmotor integrator")
+    p.add_argument("--integrator", default=None, metavar="NAME",
+                   help=f"MuJoCo integrator within the plant ({', '.join(INTEGRATORS)})")
+    p.add_argument("--dt", type=opt.positive_float("--dt"), default=None, metavar="S",
+                   help="MuJoCo timestep of the coarse level (the plant's: "
+                        + ", ".join(f"{k} {v.dt:g}" for k, v in PLANTS.items()) + ")")
+    if not reduced:
+        return
+    p.add_argument("--reduced-step", type=opt.positive_float("--reduced-step"), default=None,
+                   metavar="S", help="reduced models' coarse ETDRK4 step, they also run at half "
+                                     "of it (the plant's: "
+                        + ", ".join(f"{k} {v.reduced_step:g}" for k, v in PLANTS.items()) + ")")
+
+
+def plant_choice(args):
+    """The PlantSetup from --plant/--integrator, and the effective integrator, dt, step."""
+    name = args.plant
+    integrator = args.integrator.lower() if args.integrator else None
+    if name is None:
+        # Before plants existed, --integrator euler|implicitfast|implicit meant the dcmotor.
+        name = DEFAULT_PLANT if integrator in (None, "rk4") else "dcmotor-euler"
+    setup = PLANTS[name]
+    integrator = integrator or setup.integrator
+    dt = args.dt or setup.dt
+    try:
+        SimOptions(timestep=dt, integrator=integrator, ball=args.ball, motor=setup.motor)
+    except ModelError as exc:
+        arg = "--integrator" if "integrator" in str(exc) else "--dt"
+        raise CLIError(arg, str(exc)) from None
+    return setup, integrator, dt, getattr(args, "reduced_step", None) or setup.reduced_step
+
+
 def _config(args) -> ValidateConfig:
     params = opt.load_params(args)
+    perturb = None
+    if getattr(args, "perturb", None) is not None:
+        try:
+            perturb = parse_perturbation(args.perturb, params)
+        except PerturbationError as exc:
+            raise CLIError("--perturb", str(exc)) from None
+    setup, integrator, dt, reduced_step = plant_choice(args)
     choice = opt.design_choice(args)
     if not 1 <= args.cases <= 1_000_000:
         raise CLIError("--cases", f"{args.cases}: must lie in 1..1000000")
@@ -76,27 +130,25 @@ def _config(args) -> ValidateConfig:
         raise CLIError("--workers", f"{args.workers}: must lie in 0..256")
     if not 0 <= args.chunk_size <= 100_000:
         raise CLIError("--chunk-size", f"{args.chunk_size}: must lie in 0..100000")
-    if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://")):
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
         raise CLIError("--scheduler", f"{args.scheduler!r}: expected tcp://HOST:PORT")
-    models = tuple(m.strip() for m in args.models.split(",") if m.strip())
+    models_arg = getattr(args, "models", ",".join(MODEL_NAMES))
+    models = tuple(m.strip() for m in models_arg.split(",") if m.strip())
     unknown = [m for m in models if m not in MODEL_NAMES]
     if unknown or "mujoco" not in models or len(models) < 2 or len(set(models)) != len(models):
-        raise CLIError("--models", f"{args.models!r}: a list of distinct names from "
+        raise CLIError("--models", f"{models_arg!r}: a list of distinct names from "
                                    f"{', '.join(MODEL_NAMES)} with mujoco and one reduced model")
-    try:
-        SimOptions(timestep=args.dt, integrator=args.integrator, ball=args.ball)
-    except ModelError as exc:
-        arg = "--integrator" if "integrator" in str(exc) else "--dt"
-        raise CLIError(arg, str(exc)) from None
-    finest = args.dt / 2 ** (args.levels - 1)
+    finest = dt / 2 ** (args.levels - 1)
     for value, name, inner, iname in ((args.duration, "--duration", args.control_period,
                                        "--control-period"),
                                       (args.sample, "--sample", args.control_period,
                                        "--control-period"),
                                       (args.control_period, "--control-period", finest,
                                        "the finest timestep dt/2^(levels-1)"),
-                                      (args.control_period, "--control-period", 5e-4 / 2,
-                                       "the reduced models' finest step 0.25 ms")):
+                                      (args.control_period, "--control-period", reduced_step / 2,
+                                       f"the reduced models' finest step {reduced_step / 2:g} s "
+                                       "(--reduced-step / 2)")):
         try:
             steps_per(value, inner, outer_name=name, inner_name=iname)
         except ValueError as exc:
@@ -124,11 +176,13 @@ def _config(args) -> ValidateConfig:
                           r0=eq.r, q=tuple(choice.q), r=choice.r,
                           cases=n_cases,
                           sampler=args.sampler, seed=args.seed, ics=ics, ics_label=args.ics,
-                          duration=args.duration, dt=args.dt, levels=args.levels,
+                          duration=args.duration, dt=dt, levels=args.levels,
                           control_period=args.control_period, sample_period=args.sample,
-                          models=models, ball=args.ball, integrator=args.integrator.lower(),
-                          nthread=1 if workers > 1 or args.scheduler else 0, chunk_size=chunk,
-                          keep_all=args.log_cases == "all")
+                          reduced_step=reduced_step, plant=setup.name, motor=setup.motor,
+                          perturb=perturb or Perturbation(),
+                          models=models, ball=args.ball, integrator=integrator,
+                          nthread=1 if workers > 1 or getattr(args, "scheduler", None) else 0,
+                          chunk_size=chunk, keep_all=getattr(args, "log_cases", "") == "all")
 
 
 def _workers(args) -> int:
@@ -136,17 +190,24 @@ def _workers(args) -> int:
 
 
 class Progress:
-    """A bar on a terminal; plain lines every 10 % elsewhere (CI logs)."""
+    """A bar on a terminal; plain lines every 10 % of each stage elsewhere (CI logs)."""
 
-    def __init__(self, stream=sys.stderr):
+    def __init__(self, stream=sys.stderr, label: str = "validate"):
         self.stream = stream
         self.tty = stream.isatty()
+        self.label = label
         self.start = time.perf_counter()
+        self.stage = None
+        self.stage_start = self.start
         self.last_decile = -1
 
     def __call__(self, stage: str, fraction: float) -> None:
-        elapsed = time.perf_counter() - self.start
-        eta = elapsed / fraction * (1 - fraction) if fraction > 0 else float("nan")
+        now = time.perf_counter()
+        if stage != self.stage:
+            self.stage, self.stage_start, self.last_decile = stage, now, -1
+        elapsed = now - self.start
+        in_stage = now - self.stage_start
+        eta = in_stage / fraction * (1 - fraction) if fraction > 0 else float("nan")
         if self.tty:
             width = 30
             filled = int(width * fraction)
@@ -157,7 +218,7 @@ class Progress:
             decile = int(fraction * 10)
             if decile > self.last_decile:
                 self.last_decile = decile
-                print(f"validate: {fraction:4.0%} done ({stage}), {elapsed:.1f} s elapsed",
+                print(f"{self.label}: {fraction:4.0%} done ({stage}), {elapsed:.1f} s elapsed",
                       file=self.stream, flush=True)
 
     def close(self):
@@ -186,7 +247,7 @@ def _ignore_sigint() -> None:
 
 
 def _executor(args, config):
-    if args.scheduler:
+    if getattr(args, "scheduler", None):
         try:
             from distributed import Client
         except ImportError:

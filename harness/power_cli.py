@@ -1,0 +1,181 @@
+"""`harness power`: argument checking, progress, the run directory and the table."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import validate_cli
+from .options import CLIError
+from .perturb import PerturbationError
+from .power import (DEFAULT_PARAMETERS, LADDER, PowerConfig, PowerResult, check_parameter,
+                    run_power, settings)
+
+DEFAULT_LOGS = Path("logs")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "power", help="the smallest model error the validate verdict flags, per parameter",
+        description="For each parameter and sign, the smallest relative error in the reduced "
+                    "model (MuJoCo keeps the true parameters) that the MuJoCo/redundant verdict "
+                    "of the validate sweep flags in at least --share of the cases, by "
+                    "bisection on a log scale; plus the share flagged at 0.01, 0.1, 1 and 10 %%.")
+    validate_cli.add_sweep_options(p)
+    p.add_argument("--parameters", metavar="a,b,..",
+                   help="parameters to study, names as in `harness params --toml`, a+b for a "
+                        f"group (default: {','.join(DEFAULT_PARAMETERS)})")
+    p.add_argument("--share", type=float, default=0.95, metavar="F",
+                   help="share of cases that must be flagged, in (0, 1] (0.95)")
+    p.add_argument("--iterations", type=int, default=4, metavar="K",
+                   help="bisection halvings of a decade on the log scale, 1..10 (4: within a "
+                        "factor 10^(1/16) = 1.155)")
+    p.add_argument("--out", metavar="DIR", help="run directory (default logs/power-<time>)")
+    p.add_argument("--json", action="store_true",
+                   help='print {param: {"+": rel, "-": rel, "ladder": {...}}} to stdout')
+
+
+def _power_config(args) -> PowerConfig:
+    args.models = "mujoco,redundant"
+    vc = validate_cli._config(args)
+    names = (tuple(n.strip() for n in args.parameters.split(",") if n.strip())
+             if args.parameters else DEFAULT_PARAMETERS)
+    if not names:
+        raise CLIError("--parameters", f"{args.parameters!r}: no parameter named")
+    for n in names:
+        try:
+            check_parameter(n)
+        except PerturbationError as exc:
+            raise CLIError("--parameters", str(exc)) from None
+    if len(set(names)) != len(names):
+        raise CLIError("--parameters", f"{args.parameters!r}: a parameter is named twice")
+    if not (np.isfinite(args.share) and 0 < args.share <= 1):
+        raise CLIError("--share", f"{args.share!r}: must lie in (0, 1]")
+    if not 1 <= args.iterations <= 10:
+        raise CLIError("--iterations", f"{args.iterations}: must lie in 1..10")
+    return PowerConfig(validate=vc, parameters=names, share=args.share,
+                       iterations=args.iterations)
+
+
+def _pct(v) -> str:
+    return "n/a" if v is None or v != v else f"{100 * v:.3g} %"
+
+
+def table(result: PowerResult) -> list[str]:
+    """The power table as Markdown rows (also the console output)."""
+    share = result.config.share
+    head = ("| parameter | smallest flagged +err | smallest flagged -err | "
+            + " | ".join(f"share at +-{100 * e:g} %" for e in LADDER) + " |")
+    rows = [head, "|" + "---|" * (3 + len(LADDER))]
+    for p in result.config.parameters:
+        th = result.thresholds[p]
+        lad = result.ladder[p]
+        rows.append(f"| {p} | {_pct(th['+']) if th['+'] else '> 50 %'} | "
+                    f"{_pct(th['-']) if th['-'] else '> 50 %'} | "
+                    + " | ".join(f"{_pct(lad['+'][e])} / {_pct(lad['-'][e])}" for e in LADDER)
+                    + " |")
+    rows.append("")
+    rows.append(f"Flagged: the MuJoCo/redundant verdict is not `consistent` (nor "
+                f"`same_failure`) in >= {share:.0%} of {result.cases} cases. True model "
+                f"flagged in {result.true_model_flagged} of {result.cases} cases.")
+    return rows
+
+
+def _figure(result: PowerResult, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    names = list(result.config.parameters)
+    y = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(7.5, 0.35 * len(names) + 1.6))
+    for sign, off, colour in (("+", -0.18, "tab:red"), ("-", 0.18, "tab:blue")):
+        vals = [result.thresholds[n][sign] for n in names]
+        shown = [v if v else 0.5 for v in vals]
+        bars = ax.barh(y + off, shown, height=0.34, color=colour,
+                       label=f"{sign} error", alpha=0.85)
+        for b, v in zip(bars, vals):
+            if not v:
+                b.set_hatch("//")
+                b.set_alpha(0.3)
+    ax.set_xscale("log")
+    ax.set_yticks(y, names)
+    ax.invert_yaxis()
+    ax.set_xlabel(f"smallest relative error flagged in >= {result.config.share:.0%} of cases "
+                  "(hatched: > 50 %)")
+    ax.set_xlim(1e-6, 1)
+    ax.grid(axis="x", which="both", alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title("What the MuJoCo/redundant verdict sees", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write(result: PowerResult, out: Path) -> dict:
+    vc = result.config.validate
+    doc = {"power": result.as_json(), "settings": settings(vc), "study": result.config.as_dict(),
+           "true_model_flagged": result.true_model_flagged, "cases": result.cases,
+           "evaluations": {p: {s: {f"{e:g}": v for e, v in sorted(d.items())}
+                               for s, d in signs.items()}
+                           for p, signs in result.evaluations.items()},
+           "timing": {"seconds": {k: v for k, v in result.timings.items() if k != "evaluations"},
+                      "evaluations": result.timings.get("evaluations")}}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "power.json").write_text(json.dumps(doc, indent=2, sort_keys=True))
+    _figure(result, out / "power.png")
+    cfg = vc.as_dict()
+    md = ["# Power of the validate verdict", "",
+          f"Sweep: {cfg['cases']} cases ({cfg['sampler']}, seed {cfg['seed']}) x "
+          f"{cfg['duration']} s, plant `{cfg['plant']}` at dt = "
+          + ", ".join(f"{d:.4g}" for d in cfg["mujoco_timesteps"]) + " s, reduced steps "
+          + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s; parameters "
+          f"`{cfg['params']}`. Bisection to a factor "
+          f"{result.config.as_dict()['resolution_factor']:.3g}.", ""] + table(result) + [
+          "", "![power](power.png)", ""]
+    (out / "power.md").write_text("\n".join(md))
+    return doc
+
+
+def latest_table(config, logs: Path = DEFAULT_LOGS) -> tuple[Path, list[str]] | None:
+    """The newest power study in `logs` made for the same settings as `config`, if any."""
+    want = settings(config)
+    for path in sorted(logs.glob("power-*/power.json"), reverse=True):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if doc.get("settings") == json.loads(json.dumps(want)):
+            md = path.with_name("power.md").read_text().splitlines()
+            start = next((k for k, line in enumerate(md) if line.startswith("| parameter")), None)
+            if start is None:
+                continue
+            end = next((k for k in range(start, len(md)) if not md[k].startswith("|")), len(md))
+            return path.parent, md[start:end + 2]
+    return None
+
+
+def run(args) -> int:
+    config = _power_config(args)
+    out = Path(args.out) if args.out else DEFAULT_LOGS / ("power-" + time.strftime("%Y%m%d-%H%M%S"))
+    if out.exists() and any(out.iterdir()):
+        raise CLIError("--out", f"{str(out)!r} exists and is not empty")
+    executor, shutdown = validate_cli._executor(args, config.validate)
+    progress = validate_cli.Progress(label="power")
+    try:
+        result = run_power(config, executor=executor, reporter=progress)
+    finally:
+        shutdown()
+    progress.close()
+    doc = write(result, out)
+    if args.json:
+        json.dump(doc["power"], sys.stdout, indent=2, sort_keys=True)
+        sys.stdout.write("\n")
+    else:
+        print("\n".join(table(result)))
+        print(f"{result.timings['evaluations']} evaluations in {result.timings['total']:.0f} s; "
+              f"written to {out}/ (power.md, power.json, power.png)")
+    return 0
