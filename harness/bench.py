@@ -39,13 +39,20 @@ from .validate import ValidateConfig, prepare, run_validation
 
 def add_parser(sub) -> None:
     p = sub.add_parser("bench", help="throughput against the machine's limit and a plain baseline")
-    p.add_argument("--cases", type=int, default=128, metavar="N", help="sweep size (128)")
-    p.add_argument("--duration", type=float, default=2.0, metavar="S", help="horizon (2 s)")
+    p.add_argument("--cases", type=int, default=None, metavar="N",
+                   help="sweep size (128; with --precision 8)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="horizon, s (2; with --precision 1)")
     p.add_argument("--baseline-cases", type=int, default=2, metavar="N",
                    help="cases of the plain baseline (2)")
     p.add_argument("--baseline-duration", type=float, default=0.25, metavar="S",
                    help="horizon of the plain baseline (0.25 s; compared per case-second)")
     p.add_argument("--no-scaling", action="store_true", help="skip the scaling measurements")
+    p.add_argument("--precision", action="store_true",
+                   help="instead: MuJoCo's work-precision diagram (error against a reference "
+                        "vs cost per simulated second, per setup and timestep)")
+    p.add_argument("--figure", metavar="FILE.png", default="docs/work_precision.png",
+                   help="where --precision writes its figure (docs/work_precision.png)")
     p.add_argument("--json", action="store_true")
 
 
@@ -101,7 +108,8 @@ def _baseline(config: ValidateConfig, n: int, duration: float) -> float:
     periods = int(round(config.duration / config.control_period))
     t0 = time.perf_counter()
     for dt in config.mujoco_timesteps:
-        model = build_model(config.params, SimOptions(timestep=dt, integrator=config.integrator))
+        model = build_model(config.params, SimOptions(timestep=dt, integrator=config.integrator,
+                                                      motor=config.motor))
         sm = StateMap.of(model)
         q, v, a = mujoco_initial_state(config.params, model, StandModel("redundant", config.params).assemble(x5))
         sub = int(round(config.control_period / dt))
@@ -128,7 +136,52 @@ def _baseline(config: ValidateConfig, n: int, duration: float) -> float:
     return time.perf_counter() - t0
 
 
+def _run_precision(args) -> int:
+    from dataclasses import asdict
+    from pathlib import Path
+
+    from .precision import figure, work_precision
+    from .options import CLIError
+    if not (1 <= args.cases <= 4096):
+        raise CLIError("--cases", f"{args.cases}: must lie in 1..4096")
+    if not (np.isfinite(args.duration) and 0 < args.duration <= 60):
+        raise CLIError("--duration", f"{args.duration!r}: must lie in (0, 60] s")
+    cases, duration = args.cases, args.duration
+    rows = work_precision(cases, duration)
+    path = Path(args.figure)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure(rows, path)
+    base = next(r.cost for r in rows if r.integrator == "euler" and r.motor == "dcmotor"
+                and r.dt == 5e-4)
+    if args.json:
+        json.dump({"cases": cases, "duration": duration, "figure": str(path),
+                   "rows": [asdict(r) for r in rows],
+                   "cost_unit": "wall s per simulated case-second, one thread"},
+                  sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(f"MuJoCo work-precision: {cases} cases x {duration} s under LQR; error = max |theta - "
+          "reference| (redundant model, ETDRK4 at 128 steps per ms); cost relative to "
+          "dcmotor + Euler at 500 us, measured in this run")
+    print(f"{'setup':<34} {'dt [us]':>8} {'err theta':>10} {'err r':>10} {'order':>6} "
+          f"{'cost':>7}")
+    for r in rows:
+        order = "" if r.observed_order is None else f"{r.observed_order:.2f}"
+        err = "NaN" if r.failed else f"{r.max_error_theta:.2e}"
+        err_r = "NaN" if r.failed else f"{r.max_error_r:.2e}"
+        print(f"{r.setup:<34} {r.dt * 1e6:>8.4g} {err:>10} {err_r:>10} {order:>6} "
+              f"{r.cost / base:>6.1f}x")
+    print(f"figure written to {path}")
+    return 0
+
+
 def run(args) -> int:
+    if args.precision:
+        args.cases = 8 if args.cases is None else args.cases
+        args.duration = 1.0 if args.duration is None else args.duration
+        return _run_precision(args)
+    args.cases = 128 if args.cases is None else args.cases
+    args.duration = 2.0 if args.duration is None else args.duration
     cores = _cores()
     out = {"cores": cores}
     params = PRESETS["quanser"]

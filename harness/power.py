@@ -31,7 +31,7 @@ from reduced_model.stand import assemble_states
 from reduced_model.stand_control import LQRController
 
 from .perturb import PARAMETER_NAMES, Change, Perturbation, PerturbationError
-from .validate import (Design, ValidateConfig, _compare, _outcome, chunks, mujoco_error,
+from .validate import (FAILURES, Design, ValidateConfig, _compare, _outcome, chunks, mujoco_error,
                        mujoco_levels, prepare, reduced_error, reduced_levels, safety_factor)
 
 __all__ = ["LADDER", "DEFAULT_PARAMETERS", "PowerConfig", "PowerResult", "run_power",
@@ -78,6 +78,7 @@ class PowerResult:
     ladder: dict = field(default_factory=dict)       # param -> sign -> {eps: share}
     evaluations: dict = field(default_factory=dict)  # param -> sign -> {eps: share}
     true_model_flagged: int = 0
+    mujoco_failures: int = 0
     cases: int = 0
     timings: dict = field(default_factory=dict)
 
@@ -183,6 +184,10 @@ def run_power(config: PowerConfig, *, executor: Executor | None = None,
     t1 = time.perf_counter()
     (_, _, _, true_flagged), = run_round([(None, "+", 0.0)])
     result.true_model_flagged = int(true_flagged)
+    # Cases where MuJoCo fails (diverges, leaves the chute): a model error there can
+    # at most be 'same_failure', never flagged, so they cap the reachable share.
+    result.mujoco_failures = int(np.sum(np.isin(mj["outcome"]["outcome"].astype(str),
+                                                FAILURES)))
     for name, sign, eps, share in run_round([(n, s, e) for n in config.parameters
                                              for s in "+-" for e in LADDER]):
         evals[name][sign][eps] = share

@@ -81,7 +81,10 @@ def table(result: PowerResult) -> list[str]:
     rows.append("")
     rows.append(f"Flagged: the MuJoCo/redundant verdict is not `consistent` (nor "
                 f"`same_failure`) in >= {share:.0%} of {result.cases} cases. True model "
-                f"flagged in {result.true_model_flagged} of {result.cases} cases.")
+                f"flagged in {result.true_model_flagged} of {result.cases} cases."
+                + (f" MuJoCo fails in {result.mujoco_failures} cases, where a model error can "
+                   "only be `same_failure`: they cap the reachable share."
+                   if result.mujoco_failures else ""))
     return rows
 
 
@@ -119,7 +122,8 @@ def write(result: PowerResult, out: Path) -> dict:
     vc = result.config.validate
     doc = {"power": result.as_json(), "settings": settings(vc), "study": result.config.as_dict(),
            "true_model_flagged": result.true_model_flagged, "cases": result.cases,
-           "evaluations": {p: {s: {f"{e:g}": v for e, v in sorted(d.items())}
+           "mujoco_failures": result.mujoco_failures,
+           "evaluations": {p: {s: {repr(e): v for e, v in sorted(d.items())}
                                for s, d in signs.items()}
                            for p, signs in result.evaluations.items()},
            "timing": {"seconds": {k: v for k, v in result.timings.items() if k != "evaluations"},

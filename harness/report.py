@@ -246,6 +246,10 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
               f"range {order['min']:.3f} .. {order['max']:.3f} (nominal {order['nominal']:g}; "
               f"{order['within_0.2_of_nominal']} of {order['cases']} cases within 0.2 of it)."
               if order["median"] is not None else "Observed order: not available.", ""]
+    if pert and cfg["levels"] <= 2:
+        lines += ["With an injected model error the rate of approach to the (perturbed) "
+                  "redundant model measures the model error, not MuJoCo's convergence; run "
+                  "`--levels 3` for MuJoCo's own order.", ""]
     if "mujoco~redundant" in summary["pairs"]:
         agg = summary["pairs"]["mujoco~redundant"]
         ratio = agg["theta"]["max_numerical_error_b"] / max(agg["theta"]["max_numerical_error_a"],
@@ -277,10 +281,27 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
                          f"{pr['max_theta'][c]:.3g} | {pr['t_max_theta'][c]:.3g} | "
                          f"{pr['max_r'][c]:.3g} |")
         lines.append("")
+    lines += _power_section(result)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]
     lines += ["", f"Exit code: {summary['exit_code']} (0 when every MuJoCo/redundant case is "
               "consistent or both sides fail alike)."]
     return "\n".join(lines) + "\n"
+
+
+def _power_section(result: ValidationResult) -> list[str]:
+    """The latest `harness power` table made for this run's settings, if there is one."""
+    from .power_cli import latest_table
+    found = latest_table(result.config)
+    if found is None:
+        return ["## Power of the verdict", "",
+                "No `harness power` study for these settings yet; run `harness power` with the "
+                "same options to measure the smallest model error each parameter's verdict "
+                "flags.", ""]
+    where, rows = found
+    return ["## Power of the verdict", "",
+            f"From `{where}/power.md` (same sweep, plant and parameters): the smallest relative "
+            "error in each reduced-model parameter that the MuJoCo/redundant verdict flags.", ""
+            ] + rows + [""]
 
 
 def write_run(result: ValidationResult, run_dir: Path, *, interrupted: bool = False,

@@ -67,14 +67,15 @@ __all__ = ["ValidateConfig", "ValidationResult", "run_validation", "run_chunk", 
 MODEL_NAMES = ("mujoco", "redundant", "multipliers", "linearized")
 #: Compared variables: name -> index in the paper-order state.
 COMPARED = {"r": 0, "theta": 2, "alpha": 5, "i": 4}
-#: Absolute floors of the allowance (m, rad, rad, A). They cover what the
-#: Richardson estimates cannot: the remainder of the extrapolation and
-#: round-off, and a case whose two levels happen to cross. At the default plant
-#: the same-physics pair's discrepancy extrapolated to zero step is at most
-#: 1.5e-8 rad / 1e-10 m / 1.9e-6 A (16 cases x 2 s, against a 64-step reference),
-#: while the smallest model errors the verdict must see move theta by 2e-7 rad
-#: (La 0.5 %, quietest case) and r by 1e-7 m (m 0.05 %). The floors sit between:
-#: theta 1e-8 rad, alpha d/L of it, r 1e-9 m, i 1e-7 A.
+#: Absolute floors of the allowance (m, rad, rad, A). The measured error
+#: estimates carry the allowance; the floor only guards a case where they vanish
+#: by accident (the two levels cross, or a variable is barely excited), so it
+#: must sit well below the smallest model error the verdict is to see and well
+#: above round-off. The smallest such effects, quietest case of 64 x 2 s between
+#: exact reduced models: a 0.5 % La error moves theta by 1.9e-7 rad and i by
+#: 3.3e-6 A, a 0.05 % m error r by 1.2e-7 m. The floors are about 1/20 of those:
+#: theta 1e-8 rad, alpha d/L of it (1e-9), r 1e-9 m, i 1e-7 A; the same-physics
+#: pair's extrapolated discrepancy is 2e-8 rad, 3e-10 m at the default settings.
 FLOORS = {"r": 1e-9, "theta": 1e-8, "alpha": 1e-9, "i": 1e-7}
 #: Convergence: every deviation within these at the end of the horizon
 #: (r - r0 [m], r_dot [m/s], theta - theta_eq [rad], theta_dot [rad/s], i - i0 [A]).

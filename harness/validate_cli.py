@@ -145,14 +145,17 @@ def _config(args) -> ValidateConfig:
                                       (args.sample, "--sample", args.control_period,
                                        "--control-period"),
                                       (args.control_period, "--control-period", finest,
-                                       "the finest timestep dt/2^(levels-1)"),
-                                      (args.control_period, "--control-period", reduced_step / 2,
-                                       f"the reduced models' finest step {reduced_step / 2:g} s "
-                                       "(--reduced-step / 2)")):
+                                       "the finest timestep dt/2^(levels-1)")):
         try:
             steps_per(value, inner, outer_name=name, inner_name=iname)
         except ValueError as exc:
             raise CLIError(name, str(exc)) from None
+    try:
+        steps_per(args.control_period, reduced_step / 2, outer_name="--control-period",
+                  inner_name="half the reduced models' step, --reduced-step/2")
+    except ValueError as exc:
+        raise CLIError("--reduced-step" if getattr(args, "reduced_step", None)
+                       else "--control-period", str(exc)) from None
     try:
         eq = stand_equilibrium(params, choice.equilibrium, choice.r0, ball=args.ball)
     except EquilibriumError as exc:

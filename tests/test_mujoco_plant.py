@@ -17,6 +17,8 @@ from reduced_model.stand import StandModel, assemble_states
 from reduced_model.stand_control import HeldVoltage, LQRController, design
 
 P = PRESETS["quanser"]
+#: The legacy setup: MuJoCo's own dcmotor actuator under Euler.
+DCMOTOR = dict(motor="dcmotor", integrator="euler")
 
 
 def test_base_file_loads_on_its_own():
@@ -51,9 +53,34 @@ def test_parameters_reach_the_model():
 
 def test_unrepresentable_motor_is_rejected():
     with pytest.raises(mm.ModelError, match="k1 must equal k2"):
-        mm.build_model(P.replace(k1=P.k2 * 1.1))
+        mm.build_model(P.replace(k1=P.k2 * 1.1), mm.SimOptions(**DCMOTOR))
     with pytest.raises(mm.ModelError, match="integrator"):
-        mm.SimOptions(integrator="RK4")
+        mm.SimOptions(integrator="RK4", motor="dcmotor")
+    with pytest.raises(mm.ModelError, match="integrator"):
+        mm.SimOptions(integrator="implicitfast", motor="current-ode")
+    # The user-dynamics current has separate constants: k1 != k2 is representable.
+    model = mm.build_model(P.replace(k1=P.k2 * 1.1))
+    assert model.actuator("motor").dynprm[2] == pytest.approx(P.k2 * 1.1)
+    assert model.actuator("motor").gainprm[0] == P.k2
+
+
+def test_current_rate_is_the_armature_circuit():
+    """The C callback's act_dot is (e - Ra i - k1 w)/La with e clamped to the voltage
+    limit, and the torque is k2 i with the current of the step's start (actearly off).
+    Computed here from the state by hand; equal to round-off (1e-12 relative)."""
+    p = P.replace(k1=0.6, k2=0.5)
+    model = mm.build_model(p)
+    data = mujoco.MjData(model)
+    sm = StateMap.of(model)
+    q, v, a = mujoco_initial_state(p, model, assemble_states(p, [[0.2, 0, 0.1, 2.0, 0.3]]))
+    for e in (2.0, -3.5, 25.0, -40.0):          # the last two beyond the 10 V limit
+        data.qpos[:], data.qvel[:], data.act[:] = q[0], v[0], a[0]
+        data.ctrl[:] = e
+        mujoco.mj_forward(model, data)
+        e_held = np.clip(e, -p.voltage_limit, p.voltage_limit)
+        expected = (e_held - p.Ra * 0.3 - p.k1 * 2.0) / p.La
+        assert data.act_dot[sm.act] == pytest.approx(expected, rel=1e-12)
+        assert data.qfrc_actuator[sm.v_theta] == pytest.approx(p.k2 * 0.3, rel=1e-12)
 
 
 @pytest.mark.parametrize("ball", ["paper", "rolling"])
@@ -82,8 +109,9 @@ def _lqr():
 
 
 def test_batch_equals_plain_loop_bit_for_bit_and_repeats():
+    # The default plant: RK4 with the C callback for the current, 8 steps per period.
     z0 = assemble_states(P, [[0.1, 0, 0.1, 0, 0], [0.3, 0.1, -0.2, 1, 0.2], [0.2, 0, 0, 0, 0]])
-    options = mm.SimOptions(timestep=5e-4)
+    options = mm.SimOptions()
     ctrl = _lqr()
     kw = dict(duration=0.2, control_period=1e-3, sample_period=1e-3, options=options)
     a = simulate_mujoco(P, z0, ctrl, nthread=2, **kw)
@@ -100,15 +128,15 @@ def test_batch_equals_plain_loop_bit_for_bit_and_repeats():
             z = sm.reduced(data.qpos[None], data.qvel[None], data.act[None])
             np.testing.assert_array_equal(z[0], a.z[k, n])
             data.ctrl[:] = ctrl(0.0, z)[0]
-            mujoco.mj_step(model, data)
-            mujoco.mj_step(model, data)
+            for _ in range(8):
+                mujoco.mj_step(model, data)
 
 
 def test_motor_current_obeys_armature_circuit_exactly():
     """Held e: over each step i_{n+1} = i_inf + (i_n - i_inf) exp(-h Ra/La),
     i_inf = (e - k1 theta_dot_n)/Ra: the closed-form solution of (14) with the
     wheel speed of the step's start held (MuJoCo integrates the current exactly)."""
-    model = mm.build_model(P, mm.SimOptions(timestep=5e-4))
+    model = mm.build_model(P, mm.SimOptions(timestep=5e-4, **DCMOTOR))
     data = mujoco.MjData(model)
     sm = StateMap.of(model)
     q, v, a = mujoco_initial_state(P, model, assemble_states(P, [[0.2, 0, 0.1, 2.0, 0.3]]))
@@ -125,8 +153,8 @@ def test_motor_current_obeys_armature_circuit_exactly():
         assert data.qfrc_actuator[sm.v_theta] == pytest.approx(P.k2 * data.act[sm.act], rel=1e-14)
 
 
-def test_open_loop_converges_to_reduced_model_at_first_order():
-    """Held 0.3 V, paper ball, Euler: RMS error over 0.5 s against the reduced model
+def test_legacy_dcmotor_converges_to_reduced_model_at_first_order():
+    """Held 0.3 V, paper ball, dcmotor + Euler: RMS error over 0.5 s against the reduced model
     (ETDRK4 at h = 0.125 ms, error < 1e-9, i.e. exact here).
 
     Observed RMS errors (r [m], theta [rad], alpha [rad]; worst of three states):
@@ -142,7 +170,7 @@ def test_open_loop_converges_to_reduced_model_at_first_order():
     dts = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
     for dt in dts:
         tr = simulate_mujoco(P, z0, ctrl, duration=0.5, control_period=1e-3, sample_period=0.01,
-                             options=mm.SimOptions(timestep=dt))
+                             options=mm.SimOptions(timestep=dt, **DCMOTOR))
         assert (tr.failure == "").all()
         errors.append(np.sqrt(np.mean((tr.z - ref) ** 2, axis=1))[:, [0, 2, 5]])
     errors = np.array(errors)                       # level x case x (r, theta, alpha)
@@ -154,13 +182,43 @@ def test_open_loop_converges_to_reduced_model_at_first_order():
     assert np.all(errors[:, :, 1].max(axis=1) < 2.0 * np.array(dts)), msg
 
 
+def test_default_plant_converges_to_reduced_model_at_second_order():
+    """Held 0.3 V and under LQR, RK4 with the current as a user-dynamics state: RMS
+    error over 0.5 s against the reduced model (ETDRK4 at 128 steps per ms).
+
+    Second order, not RK4's fourth: the loop constraint's solref time constant is
+    2 dt, so its softness is O(dt^2). Observed (worst of three states) at 125 /
+    62.5 / 31.25 us: under LQR theta 1.2e-7 / 3.4e-8 / 8.7e-9 rad, r 2.3e-9 /
+    6.3e-10 / 1.6e-10 m; open loop r 1.3e-9 / 3.3e-10 / 8.1e-11 m.
+    Open loop, theta's error is ~1e-11 rad, the reference's own accuracy (64 vs 128
+    steps differ by 3e-10), so there only r and alpha are checked.
+    """
+    z0 = assemble_states(P, [[0.2, 0, 0.05, 0, 0], [0.3, 0.1, -0.2, 2, 0], [0.25, -0.1, 0.1, -1, 0.1]])
+    for ctrl, columns in ((HeldVoltage(0.3), [0, 5]), (_lqr(), [0, 2, 5])):
+        ref = StandModel("redundant", P).simulate(z0, ctrl, duration=0.5, control_period=1e-3,
+                                                  substeps=128, sample_period=0.01).z
+        errors = []
+        for dt in (1.25e-4, 6.25e-5, 3.125e-5):
+            tr = simulate_mujoco(P, z0, ctrl, duration=0.5, control_period=1e-3,
+                                 sample_period=0.01, options=mm.SimOptions(timestep=dt))
+            errors.append(np.sqrt(np.mean((tr.z - ref) ** 2, axis=1))[:, columns])
+        errors = np.array(errors)
+        orders = np.log2(errors[:-1] / errors[1:])
+        # Observed: 1.78-2.05 from 125 to 62.5 us (the fast swing of the second
+        # state is still pre-asymptotic there), 1.96-2.00 from 62.5 to 31.25 us.
+        assert np.all(np.abs(orders[0] - 2.0) < 0.3), orders
+        assert np.all(np.abs(orders[1] - 2.0) < 0.1), orders
+    # At the default 125 us the theta error under LQR stays below 1e-6 rad.
+    assert errors[0, :, 1].max() < 1e-6, errors[0]
+
+
 def test_energy_is_conserved_with_damping_off_and_motor_open():
     """Euler is first order: the energy error is O(dt). Observed max |E - E0| over 2 s:
     1.26e-4 J (dt 1e-3), 6.28e-5 J (5e-4), 3.14e-5 J (2.5e-4), of a 1.7e-2 J kinetic energy."""
     p = P.replace(b0=0.0, beam_mass=0.05, lever_mass=0.02)
     drifts = []
     for dt in (5e-4, 2.5e-4):
-        spec = mm.build_spec(p, mm.SimOptions(timestep=dt), motor=False)
+        spec = mm.build_spec(p, mm.SimOptions(timestep=dt, **DCMOTOR), motor=False)
         spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
         model = spec.compile()
         data = mujoco.MjData(model)
@@ -198,3 +256,38 @@ def test_simulate_command_runs_mujoco():
     res = subprocess.run([sys.executable, "-m", "harness.cli", "simulate", "--model", "mujoco",
                           "--ic", "r=0.25", "--dt", "0.003"], capture_output=True, text=True)
     assert res.returncode == 2 and "--dt" in res.stderr
+
+
+def test_callback_builds_from_source_and_fails_clearly_without_a_compiler(tmp_path, monkeypatch,
+                                                                          capsys):
+    """The C callback compiles on a fresh cache (as on a new machine) and works; with no
+    compiler the error says what is missing and what to do, and the CLI exits 2."""
+    from harness import cli, native
+    original = native._installed
+    try:
+        monkeypatch.setattr(native, "library_path", lambda: tmp_path / "cb.so")
+        native._installed = None
+        native.install()
+        assert (tmp_path / "cb.so").exists()
+        model = mm.build_model(P)
+        data = mujoco.MjData(model)
+        data.ctrl[:] = 1.3
+        mujoco.mj_forward(model, data)
+        assert data.act_dot[0] == pytest.approx(1.3 / P.La, rel=1e-12)   # i = w = 0
+
+        monkeypatch.setattr(native, "library_path", lambda: tmp_path / "absent.so")
+        monkeypatch.setattr(native, "_compiler", lambda: None)
+        native._installed = None
+        with pytest.raises(native.NativeBuildError, match="needs a C compiler"):
+            native.install()
+        with pytest.raises(mm.ModelError, match="dcmotor-euler"):
+            mm.build_model(P)
+        capsys.readouterr()
+        code = cli.main(["simulate", "--model", "mujoco", "--ic", "r=0.25", "--duration", "0.01"])
+        err = capsys.readouterr().err
+        assert code == 2 and "--plant" in err and "C compiler" in err
+        assert len(err.strip().splitlines()) == 1
+    finally:
+        native._installed = original
+        if original is not None:
+            mujoco.set_mjcb_act_dyn(original[1])

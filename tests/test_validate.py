@@ -33,17 +33,25 @@ def test_mujoco_and_redundant_model_are_consistent(sweep_result):
 
 
 def test_observed_mujoco_order_is_the_nominal_one(sweep_result):
-    # Euler is first order; the observed rate of approach to the redundant model
-    # is 0.87-0.98 over the default region (pre-asymptotic current transients).
+    # The default plant (RK4, current as a user-dynamics state) is second order
+    # through the O(dt^2) softness of the loop constraint; the observed rate of
+    # approach to the extrapolated redundant model is 1.82-2.08 over the default
+    # region (128 cases). 0.2 is the band the verdict requires.
     orders = sweep_result.orders
-    assert np.all(np.abs(orders - 1.0) < 0.3), orders
+    assert np.all(np.abs(orders - 2.0) <= 0.2), orders
 
 
-def test_reduced_models_own_error_is_far_below_mujocos(sweep_result):
+def test_allowance_is_below_the_smallest_error_to_detect(sweep_result):
+    """The verdict's allowance in theta (3 eps_mujoco + 2 eps_reduced + floor) must
+    stay below 2e-7 rad: the quietest case's theta shift from a 0.5 % La error
+    (64 Sobol cases x 2 s, between exact reduced models). Observed at most 2.4e-7
+    over 128 cases x 2 s; 1.6e-7 on these 24 x 3 s. The extrapolated discrepancy
+    of the same-physics pair stays within the sharp-verdict bounds."""
     pr = sweep_result.pairs["mujoco~redundant"]
-    for name in ("r", "theta", "alpha"):
-        ratio = pr[f"numerr_b_{name}"].max() / pr[f"numerr_a_{name}"].max()
-        assert ratio < 1e-2, (name, ratio)
+    assert np.quantile(pr["allowance_theta"], 0.95) < 2e-7, np.sort(pr["allowance_theta"])
+    assert pr["extrap_max_theta"].max() <= 1e-6
+    assert pr["extrap_max_r"].max() <= 1e-7
+    assert pr["extrap_max_i"].max() <= 1e-5
 
 
 def test_multiplier_form_agrees_with_redundant_form(sweep_result):
@@ -99,7 +107,11 @@ def test_same_seed_gives_identical_summary(tmp_path):
     (("--cases", "0"), "--cases"), (("--models", "redundant,linearized"), "--models"),
     (("--dt", "0.01"), "--dt"), (("--r0", "0.9"), "--r0"), (("--levels", "1"), "--levels"),
     (("--duration", "0.0105"), "--duration"), (("--preset", "nope"), "--preset"),
-    (("--integrator", "RK4"), "--integrator")])
+    (("--integrator", "implicitfast", "--plant", "rk4-current"), "--integrator"),
+    (("--integrator", "rk4", "--plant", "dcmotor-euler"), "--integrator"),
+    (("--reduced-step", "3e-4"), "--reduced-step"), (("--perturb", "m/2"), "--perturb"),
+    (("--perturb", "mass*2"), "--perturb"), (("--perturb", "m*-1"), "--perturb"),
+    (("--perturb", "d=0.2"), "--perturb")])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, args, arg):
     out = tmp_path / "run"
     res = _validate(*args, "--out", str(out), cwd=tmp_path)
