@@ -111,7 +111,12 @@ def figure(rows: list[PrecisionRow], path) -> None:
             continue
         x = [r.cost for r in sel]
         y = [r.max_error_theta for r in sel]
-        ax.loglog(x, y, marker=markers[k % len(markers)], label=label)
+        orders = [r.observed_order for r in sel if r.observed_order is not None]
+        # The order over the finest two halvings: the asymptotic one (a step near
+        # RK4's stability limit gives no order worth quoting).
+        tail = orders[-2:]
+        span = f"observed order {min(tail):.2f}-{max(tail):.2f}" if tail else ""
+        ax.loglog(x, y, marker=markers[k % len(markers)], label=f"{label}; {span}")
         for r in sel:
             ax.annotate(f"{r.dt * 1e6:.4g}", (r.cost, r.max_error_theta), fontsize=7,
                         textcoords="offset points", xytext=(4, 3))

@@ -13,9 +13,9 @@ from reduced_model.stand_control import HeldVoltage, LQRController
 from .options import CLIError, run_design
 
 #: Integration steps of the reduced models per control period (ETDRK4). With
-#: the default 1 ms period this is h = 0.25 ms, the finer of the two steps
-#: `harness validate` uses; there its measured error on theta is 0.0023 of MuJoCo's.
-REDUCED_SUBSTEPS = 4
+#: the default 1 ms period this is h = 31.25 us, the finer of the two steps
+#: `harness validate` uses with the default plant (error on theta ~4e-8 rad).
+REDUCED_SUBSTEPS = 32
 
 OUTPUT_KEYS = ("t", "r", "theta", "alpha", "rdot", "thetadot", "i", "e", "residual")
 

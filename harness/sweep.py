@@ -61,7 +61,7 @@ def sample(region: Region, n: int, sampler: str, seed: int) -> np.ndarray:
         return mesh
     if sampler == "sobol":
         with warnings.catch_warnings():
-            # Sobol' balance is best at n = 2^k (the default 256 is); other n are still
+            # Sobol' balance is best at n = 2^k (the default 128 is); other n are still
             # a valid low-discrepancy prefix, so the warning is noise here.
             warnings.simplefilter("ignore", UserWarning)
             unit = qmc.Sobol(dim, scramble=True, seed=seed).random(n)

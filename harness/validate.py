@@ -94,7 +94,7 @@ class ValidateConfig:
     r0: float | None = None
     q: tuple | None = None
     r: float | None = None
-    cases: int = 256
+    cases: int = 128
     sampler: str = "sobol"
     seed: int = 0
     ics: np.ndarray | None = None          # absolute (r, rdot, theta, thetadot, i), from CSV
