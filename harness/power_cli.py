@@ -167,12 +167,12 @@ def run(args) -> int:
     out = Path(args.out) if args.out else DEFAULT_LOGS / ("power-" + time.strftime("%Y%m%d-%H%M%S"))
     if out.exists() and any(out.iterdir()):
         raise CLIError("--out", f"{str(out)!r} exists and is not empty")
-    executor, shutdown = validate_cli._executor(args, config.validate)
+    pool = validate_cli.make_pool(args, config.validate)
     progress = validate_cli.Progress(label="power")
     try:
-        result = run_power(config, executor=executor, reporter=progress)
+        result = run_power(config, executor=pool.executor, reporter=progress)
     finally:
-        shutdown()
+        pool.shutdown()
     progress.close()
     doc = write(result, out)
     if args.json:

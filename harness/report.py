@@ -96,7 +96,7 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
         "kept_cases": kept_cases(result) if result.kept else {},
         "cases_finished": int(len(idx)),
         "chunk_retries": int(result.retries),
-        "exit_code": exit_code(result),
+        "exit_code": 130 if interrupted else exit_code(result),
         "interrupted": interrupted,
     })
 

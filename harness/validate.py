@@ -47,7 +47,7 @@ every per-case computation is row-wise and bit-reproducible.
 from __future__ import annotations
 
 import time
-from concurrent.futures import Executor, Future
+from concurrent.futures import BrokenExecutor, Executor, Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -446,13 +446,18 @@ def chunks(n: int, size: int) -> list[np.ndarray]:
 
 
 def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor | None = None,
-                   on_chunk=None, max_retries: int = 2, stop=None) -> ValidationResult:
+                   on_chunk=None, max_retries: int = 2, stop=None, respawn=None,
+                   lost_worker_retries=None) -> ValidationResult:
     """Run the sweep in chunks; `on_chunk(result_so_far, chunk)` sees each finished chunk.
 
     Without an executor the chunks run inline. `reporter(stage, fraction)` is told
     progress; `stop()` returning True ends the sweep early (the result then covers
     the finished chunks). A chunk whose worker dies is resubmitted up to
-    `max_retries` times; the retries are counted.
+    `max_retries` times; the retries are counted. A process pool whose worker was
+    killed is broken as a whole: `respawn()` then gives a fresh executor, and every
+    chunk that was in flight on the broken one is resubmitted there (and counted).
+    `lost_worker_retries(future)` tells how often an executor that reruns tasks by
+    itself (Dask, on a lost worker) had to rerun this one; those count too.
     """
     t_start = time.perf_counter()
     result = prepare(config)
@@ -518,20 +523,43 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                         f.cancel()
                     break
                 finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                requeue = []     # chunks of a broken pool, to rerun on a fresh one
                 for fut in finished:
                     ids, tries = futures.pop(fut)
                     try:
                         part = fut.result()
-                    except Exception:
+                    except Exception as exc:
                         if tries >= max_retries:
                             raise
+                        if isinstance(exc, BrokenExecutor) and respawn is not None:
+                            requeue.append((ids, tries))
+                            continue
                         result.retries += 1
                         retry = executor.submit(run_chunk, config, design_, ids, x5_all[ids],
                                                 None, tries + 1)
                         futures[retry] = (ids, tries + 1)
                         pending.add(retry)
                         continue
+                    if lost_worker_retries is not None:
+                        result.retries += lost_worker_retries(fut)
                     absorb(part)
+                if requeue:
+                    # Every future of a broken pool fails, except those already done:
+                    # keep what finished, rerun the rest on a fresh pool.
+                    for fut in list(pending):
+                        ids, tries = futures.pop(fut)
+                        if fut.done() and not fut.cancelled() and fut.exception() is None:
+                            absorb(fut.result())
+                        else:
+                            requeue.append((ids, tries))
+                    pending = set()
+                    executor = respawn()
+                    for ids, tries in sorted(requeue, key=lambda it: int(it[0][0])):
+                        result.retries += 1
+                        retry = executor.submit(run_chunk, config, design_, ids, x5_all[ids],
+                                                None, tries + 1)
+                        futures[retry] = (ids, tries + 1)
+                        pending.add(retry)
     finally:
         _merge(result, parts, n, envelopes)
         result.timings["total"] = time.perf_counter() - t_start

@@ -14,6 +14,7 @@ from reduced_model.integrators import steps_per
 from reduced_model.stand_control import stand_equilibrium
 from reduced_model.linear_design import EquilibriumError
 
+from . import executors
 from . import options as opt
 from . import sweep
 from .mujoco_model import DEFAULT_PLANT, INTEGRATORS, PLANTS, ModelError, SimOptions
@@ -232,7 +233,7 @@ class Progress:
 def _run_dir(args, config) -> Path:
     if args.out:
         out = Path(args.out)
-        if out.exists() and any(out.iterdir()):
+        if out.is_dir() and any(out.iterdir()):
             raise CLIError("--out", f"{args.out!r} exists and is not empty")
         return out
     stem = time.strftime("%Y%m%d-%H%M%S") + f"-{config.sampler}{config.seed}"
@@ -244,12 +245,38 @@ def _run_dir(args, config) -> Path:
     return out
 
 
-def _ignore_sigint() -> None:
-    # Workers leave Ctrl-C to the parent, which stops the sweep cleanly.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _staging(run_dir: Path, argument: str):
+    """Where the run is written while it goes on, and how it is moved in place.
+
+    A new run directory is written as a sibling ``<name>.partial`` and renamed at
+    the end: an interrupted or failed run leaves nothing half-written under the
+    run's name. An existing empty directory (say, a mount point, which cannot be
+    renamed over) gets a ``.partial`` inside it whose files move up at the end.
+    Refuses up front, naming `argument`, what cannot be written.
+    """
+    if run_dir.exists() and not run_dir.is_dir():
+        raise CLIError(argument, f"{str(run_dir)!r} exists and is not a directory")
+    inside = run_dir.is_dir()
+    tmp = run_dir / ".partial" if inside else run_dir.with_name(run_dir.name + ".partial")
+    try:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir(parents=True)
+    except OSError as exc:
+        raise CLIError(argument, f"cannot write under {str(tmp.parent)!r}: "
+                                 f"{exc.strerror or exc}") from None
+
+    def finish():
+        if inside:
+            for child in sorted(tmp.iterdir()):
+                child.rename(run_dir / child.name)
+            tmp.rmdir()
+        else:
+            tmp.rename(run_dir)
+    return tmp, finish
 
 
-def _executor(args, config):
+def make_pool(args, config) -> executors.Pool:
     if getattr(args, "scheduler", None):
         try:
             from distributed import Client
@@ -260,22 +287,12 @@ def _executor(args, config):
             client = Client(args.scheduler, timeout=10)
         except (OSError, TimeoutError) as exc:
             raise CLIError("--scheduler", f"{args.scheduler!r}: cannot connect ({exc})") from None
-        return client.get_executor(), client.close
+        return executors.dask_pool(client)
     workers = _workers(args)
     chunks = -(-config.cases // config.chunk_size)
     if workers <= 1 or chunks <= 1:
-        return None, lambda: None
-    from concurrent.futures import ProcessPoolExecutor
-    import multiprocessing
-    pool = ProcessPoolExecutor(max_workers=min(workers, chunks), initializer=_ignore_sigint,
-                               mp_context=multiprocessing.get_context("spawn"))
-
-    def shutdown():
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            if proc.is_alive():
-                proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
-    return pool, shutdown
+        return executors.inline()
+    return executors.local_pool(min(workers, chunks))
 
 
 class _StopFlag:
@@ -306,13 +323,12 @@ def run(args) -> int:
     from .validate import kept_cases
     config = _config(args)
     run_dir = _run_dir(args, config)
-    # Write into a sibling temporary directory, then move it in place: an
-    # interrupted or failed run leaves nothing half-written under the run name.
-    tmp = run_dir.with_name(run_dir.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    executor, shutdown = _executor(args, config)
-    tmp.mkdir(parents=True)
+    pool = make_pool(args, config)
+    try:
+        tmp, finish = _staging(run_dir, "--out" if args.out else "logs/")
+    except BaseException:
+        pool.shutdown()
+        raise
     table = CaseTable(tmp, config.pair_keys)
     loggers = []
     if not args.no_logs:
@@ -329,8 +345,9 @@ def run(args) -> int:
     progress = Progress()
     try:
         with _StopFlag() as stop:
-            result = run_validation(config, reporter=progress, executor=executor,
-                                    on_chunk=on_chunk, stop=stop)
+            result = run_validation(config, reporter=progress, executor=pool.executor,
+                                    on_chunk=on_chunk, stop=stop, respawn=pool.respawn,
+                                    lost_worker_retries=pool.lost_worker_retries)
         interrupted = stop.signal is not None or not result.done.all()
         progress.close()
         kept = kept_cases(result) if result.kept else {}
@@ -342,10 +359,8 @@ def run(args) -> int:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
-        shutdown()
-    if run_dir.exists():
-        run_dir.rmdir()
-    tmp.rename(run_dir)
+        pool.shutdown()
+    finish()
     if summary is None:
         print(f"harness validate: interrupted before any case finished; {run_dir}/ holds the "
               "logs only", file=sys.stderr)

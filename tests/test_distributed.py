@@ -66,3 +66,27 @@ def test_a_dead_worker_loses_no_case(cluster):
     assert sorted(seen) == list(range(12))        # every case exactly once
     assert result.done.all()
     assert result.retries >= 1                    # the lost chunk was resubmitted and counted
+
+
+def test_dask_reruns_after_a_lost_worker_are_counted():
+    """Dask's own rescheduling (the default allowed-failures) is silent; the harness
+    reads the scheduler's count of tasks whose worker died under them."""
+    from harness.executors import dask_pool
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as lc, \
+            distributed.Client(lc) as client:
+        pool = dask_pool(client)
+        seen, killed = [], []
+
+        def on_chunk(result, part):
+            seen.extend(part["ids"].tolist())
+            if not killed:
+                busy = [w for w, tasks in client.processing().items() if tasks]
+                for pid in client.run(os.getpid, workers=busy[:1]).values():
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+
+        result = run_validation(CONFIG, executor=pool.executor, on_chunk=on_chunk,
+                                lost_worker_retries=pool.lost_worker_retries)
+        assert killed and sorted(seen) == list(range(12)) and result.done.all()
+        assert result.retries >= 1

@@ -1,0 +1,115 @@
+"""Faults a local sweep survives: a killed worker, a killed parent, an interrupted run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ARGS = ["--cases", "16", "--duration", "0.5", "--models", "mujoco,redundant", "--no-logs",
+        "--chunk-size", "2", "--workers", "2"]
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def _start(out: Path, *extra):
+    return subprocess.Popen([sys.executable, "-m", "harness.cli", "validate", *ARGS, *extra,
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def _wait_for_chunks(run_partial: Path, count: int, timeout: float = 180) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        parts = list((run_partial / ".cases").glob("*.csv")) if run_partial.exists() else []
+        if len(parts) >= count:
+            return
+        time.sleep(0.1)
+    raise AssertionError("the sweep did not get going")
+
+
+def test_killed_worker_chunk_is_rerun_and_counted(tmp_path):
+    ref = subprocess.run([sys.executable, "-m", "harness.cli", "validate", *ARGS, "--out",
+                          str(tmp_path / "ref")], capture_output=True, text=True, timeout=600)
+    assert ref.returncode == 0, ref.stderr
+    out = tmp_path / "run"
+    proc = _start(out)
+    _wait_for_chunks(out.with_name("run.partial"), 1)
+    workers = [p for p in _children(proc.pid)
+               if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()]
+    assert workers, "no worker process found"
+    os.kill(workers[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["chunk_retries"] >= 1 and summary["cases_finished"] == 16
+    rows = (out / "cases.csv").read_text().splitlines()
+    cases = [int(line.split(",")[0]) for line in rows[1:]]
+    assert sorted(cases) == list(range(16))          # every case exactly once
+    # Results equal an undisturbed run: bit-identical per-case rows.
+    assert (out / "cases.csv").read_text() == (tmp_path / "ref" / "cases.csv").read_text()
+    reference = json.loads((tmp_path / "ref" / "summary.json").read_text())
+    for s in (summary, reference):
+        s.pop("timing"), s.pop("chunk_retries")
+    assert summary == reference
+
+
+def test_workers_exit_with_their_parent(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out)
+    _wait_for_chunks(out.with_name("run.partial"), 1)
+    workers = _children(proc.pid)
+    assert workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    # Each worker polls its parent once a second and exits when it is gone.
+    deadline = time.time() + 15
+    while time.time() < deadline and any(Path(f"/proc/{p}").exists() for p in workers):
+        time.sleep(0.2)
+    alive = [p for p in workers if Path(f"/proc/{p}").exists()
+             and "zombie" not in Path(f"/proc/{p}/status").read_text()]
+    for p in alive:
+        os.kill(p, signal.SIGKILL)
+    assert not alive, f"workers left behind: {alive}"
+
+
+def test_interrupted_run_reports_the_exit_code_it_returns(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out)
+    _wait_for_chunks(out.with_name("run.partial"), 1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and summary["exit_code"] == 130
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to bind-mount a directory")
+def test_out_may_be_an_empty_mount_point(tmp_path):
+    """A container volume is an empty directory that cannot be renamed over: the run
+    is written inside it (rename within the mount), not into a sibling."""
+    target = tmp_path / "volume"
+    source = tmp_path / "backing"
+    target.mkdir()
+    source.mkdir()
+    if subprocess.run(["mount", "--bind", str(source), str(target)]).returncode != 0:
+        pytest.skip("mount --bind is not permitted here")
+    try:
+        res = subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--cases", "2",
+                              "--duration", "0.1", "--models", "mujoco,redundant", "--no-logs",
+                              "--workers", "1", "--out", str(target)],
+                             capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stderr
+        assert (target / "summary.json").exists() and (target / "report.md").exists()
+        assert not list(tmp_path.glob("*.partial")) and not (target / ".partial").exists()
+    finally:
+        subprocess.run(["umount", str(target)])
