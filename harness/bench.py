@@ -53,7 +53,7 @@ def add_parser(sub) -> None:
                         "vs cost per simulated second, per setup and timestep)")
     p.add_argument("--figure", metavar="FILE.png", default="docs/work_precision.png",
                    help="where --precision writes its figure (docs/work_precision.png)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
 
 def _cores() -> int:
@@ -141,11 +141,6 @@ def _run_precision(args) -> int:
     from pathlib import Path
 
     from .precision import figure, work_precision
-    from .options import CLIError
-    if not (1 <= args.cases <= 4096):
-        raise CLIError("--cases", f"{args.cases}: must lie in 1..4096")
-    if not (np.isfinite(args.duration) and 0 < args.duration <= 60):
-        raise CLIError("--duration", f"{args.duration!r}: must lie in (0, 60] s")
     cases, duration = args.cases, args.duration
     rows = work_precision(cases, duration)
     path = Path(args.figure)
@@ -175,7 +170,20 @@ def _run_precision(args) -> int:
     return 0
 
 
+def _check(args) -> None:
+    from .options import CLIError
+    for name, value, lo, hi in (("--cases", args.cases, 1, 100_000),
+                                ("--baseline-cases", args.baseline_cases, 1, 64)):
+        if value is not None and not lo <= value <= hi:
+            raise CLIError(name, f"{value}: must lie in {lo}..{hi}")
+    for name, value in (("--duration", args.duration),
+                        ("--baseline-duration", args.baseline_duration)):
+        if value is not None and not (np.isfinite(value) and 0 < value <= 60):
+            raise CLIError(name, f"{value!r}: must lie in (0, 60] s")
+
+
 def run(args) -> int:
+    _check(args)
     if args.precision:
         args.cases = 8 if args.cases is None else args.cases
         args.duration = 1.0 if args.duration is None else args.duration

@@ -14,8 +14,25 @@ from .options import CLIError
 MODELS_SIMULATE = ("redundant", "multipliers", "linearized", "mujoco")
 
 
+EXIT_CODES = ("exit codes: 0 success (validate: every MuJoCo/redundant case consistent, or both "
+              "sides failing alike, same_failure); 1 validate: some case differs or only one "
+              "side fails; 2 bad input (one line naming the argument; nothing written); "
+              "130 interrupted by SIGINT/SIGTERM (the files cover the finished cases)")
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line, like every other bad input (exit 2)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("epilog", EXIT_CODES)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="harness",
         description="Validate reduced models of the Ball-and-Beam stand against MuJoCo.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -27,29 +44,34 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="one run of one model")
     opt.add_parameter_options(p)
     opt.add_design_options(p)
-    p.add_argument("--model", choices=MODELS_SIMULATE, default="redundant")
+    p.add_argument("--model", choices=MODELS_SIMULATE, default="redundant",
+                   help="which model to run (redundant)")
     p.add_argument("--ic", required=True, metavar="r=..,theta=..",
                    help="initial state: r, theta[, rdot, thetadot, i]; alpha from the constraint")
     p.add_argument("--voltage", type=float, metavar="V",
                    help="held drive voltage (open loop); without it the LQR law runs")
-    p.add_argument("--duration", type=opt.positive_float("--duration"), default=2.0, metavar="S")
-    p.add_argument("--sample", type=opt.positive_float("--sample"), default=0.01, metavar="S")
+    p.add_argument("--duration", type=opt.positive_float("--duration"), default=2.0, metavar="S",
+                   help="simulated time, s (2)")
+    p.add_argument("--sample", type=opt.positive_float("--sample"), default=0.01, metavar="S",
+                   help="output sample period, s (0.01)")
     p.add_argument("--control-period", type=opt.positive_float("--control-period"),
                    default=1e-3, metavar="S", help="zero-order-hold period (default 1 ms)")
-    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
+    p.add_argument("--ball", choices=("paper", "rolling"), default="paper",
+                   help="ball model: paper (the paper's kinetic energy (10)) or rolling (paper)")
     from .validate_cli import add_plant_options
     add_plant_options(p, reduced=False)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
     p = sub.add_parser("design", help="equilibrium, first approximation, controllability, LQR")
     opt.add_parameter_options(p)
     opt.add_design_options(p)
-    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--ball", choices=("paper", "rolling"), default="paper",
+                   help="ball model: paper (the paper's kinetic energy (10)) or rolling (paper)")
+    p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
     p = sub.add_parser("audit", help="the paper's printed formulas against the derivation")
     opt.add_parameter_options(p)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
     from . import bench, power_cli, validate_cli, view
     validate_cli.add_parser(sub)
@@ -78,6 +100,13 @@ def _cmd_simulate(args) -> int:
     from .simulate import format_table, make_controller, run_reduced
     params = opt.load_params(args)
     x5 = opt.parse_ic(args.ic)
+    if args.sample > args.duration:
+        raise CLIError("--sample", f"{args.sample!r}: must not exceed --duration="
+                                   f"{args.duration!r}")
+    if args.duration / args.sample > 1e6 or args.duration / args.control_period > 1e7:
+        raise CLIError("--duration", f"{args.duration!r} s at --sample {args.sample!r} s is "
+                                     f"{args.duration / args.sample:.3g} samples; at most 1e6 "
+                                     "samples and 1e7 control periods")
     choice = opt.design_choice(args)
     controller, _ = make_controller(params, args.voltage, choice, ball=args.ball)
     if args.model == "mujoco":
@@ -110,9 +139,15 @@ def _cmd_design(args) -> int:
 
 
 def _cmd_audit(args) -> int:
+    from reduced_model.linear_design import EquilibriumError
+
     from .audit_report import audit_text, run_audit
     params = opt.load_params(args)
-    rows = run_audit(params)
+    try:
+        rows = run_audit(params)
+    except EquilibriumError as exc:
+        raise CLIError("--params" if args.params else "--preset",
+                       " ".join(str(exc).split())) from None
     if args.json:
         json.dump({"rows": rows}, sys.stdout)
         sys.stdout.write("\n")

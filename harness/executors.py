@@ -19,7 +19,7 @@ import threading
 from dataclasses import dataclass
 from typing import Callable
 
-__all__ = ["Pool", "inline", "local_pool", "dask_pool"]
+__all__ = ["Pool", "ChunkProgress", "inline", "local_pool", "dask_pool"]
 
 
 @dataclass
@@ -30,13 +30,37 @@ class Pool:
     respawn: Callable | None = None
     shutdown: Callable[[], None] = lambda: None
     lost_worker_retries: Callable | None = None
+    #: () -> [(chunk, fraction)] reported by the workers since the last call.
+    progress: Callable | None = None
 
 
 def inline() -> Pool:
     return Pool()
 
 
-def _worker_init(parent: int) -> None:
+_progress_queue = None     # in a local worker: where chunk progress goes
+
+
+class ChunkProgress:
+    """Picklable progress callback of one chunk: in a local worker it reports the
+    chunk's fraction done to the parent (every 2 %), elsewhere it does nothing."""
+
+    def __init__(self, chunk: int):
+        self.chunk = chunk
+        self.last = -1.0
+
+    def __call__(self, fraction: float) -> None:
+        if _progress_queue is not None and fraction - self.last >= 0.02:
+            self.last = fraction
+            try:
+                _progress_queue.put_nowait((self.chunk, fraction))
+            except Exception:       # progress is a courtesy; never fail a chunk for it
+                pass
+
+
+def _worker_init(parent: int, queue=None) -> None:
+    global _progress_queue
+    _progress_queue = queue
     # Workers leave Ctrl-C to the parent, which stops the sweep cleanly.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -53,15 +77,25 @@ def _worker_init(parent: int) -> None:
 def local_pool(workers: int) -> Pool:
     """A spawn-context process pool of `workers`, re-created when a worker dies."""
     import multiprocessing
+    import queue as queue_module
     from concurrent.futures import ProcessPoolExecutor
+    context = multiprocessing.get_context("spawn")
+    channel = context.Queue()
     pools = []
 
     def start():
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                   initargs=(os.getpid(),),
-                                   mp_context=multiprocessing.get_context("spawn"))
+                                   initargs=(os.getpid(), channel), mp_context=context)
         pools.append(pool)
         return pool
+
+    def progress():
+        out = []
+        while True:
+            try:
+                out.append(channel.get_nowait())
+            except (queue_module.Empty, OSError, ValueError):
+                return out
 
     def shutdown():
         for pool in pools:
@@ -78,7 +112,7 @@ def local_pool(workers: int) -> Pool:
         old.shutdown(wait=False, cancel_futures=True)
         return start()
 
-    return Pool(executor=start(), respawn=respawn, shutdown=shutdown)
+    return Pool(executor=start(), respawn=respawn, shutdown=shutdown, progress=progress)
 
 
 def dask_pool(client) -> Pool:

@@ -78,18 +78,34 @@ def read_ics(path: str | Path) -> np.ndarray:
     try:
         with path.open(newline="") as fh:
             reader = csv.DictReader(fh)
-            missing = [c for c in ("r", "theta") if c not in (reader.fieldnames or [])]
+            header = reader.fieldnames or []
+            missing = [c for c in ("r", "theta") if c not in header]
             if missing:
                 raise ValueError(f"ics={str(path)!r}: missing column(s) {', '.join(missing)}; "
                                  f"columns: {', '.join(IC_COLUMNS)} (rdot, thetadot, i optional)")
+            unknown = [c for c in header if c not in IC_COLUMNS]
+            if unknown or len(set(header)) != len(header):
+                raise ValueError(f"ics={str(path)!r}: unknown or repeated column(s) "
+                                 f"{', '.join(map(repr, unknown)) or 'in the header'}; "
+                                 f"columns: {', '.join(IC_COLUMNS)}")
             rows = []
             for line, row in enumerate(reader, start=2):
+                # A short row leaves fields None, a long one puts the rest under None.
+                if None in row or any(row[c] is None for c in header):
+                    raise ValueError(f"ics={str(path)!r}: line {line}: expected "
+                                     f"{len(header)} fields ({', '.join(header)})")
                 try:
-                    rows.append([float(row.get(c) or 0.0) for c in IC_COLUMNS])
+                    rows.append([float(row[c]) if c in row else 0.0 for c in IC_COLUMNS])
                 except ValueError:
                     raise ValueError(f"ics={str(path)!r}: line {line}: not a number") from None
     except FileNotFoundError:
         raise ValueError(f"ics={str(path)!r}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"ics={str(path)!r}: is a directory, not a CSV file") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"ics={str(path)!r}: not a text CSV file") from None
+    except OSError as exc:
+        raise ValueError(f"ics={str(path)!r}: cannot read ({exc.strerror})") from None
     if not rows:
         raise ValueError(f"ics={str(path)!r}: no cases")
     x = np.asarray(rows, dtype=float)

@@ -313,7 +313,7 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
     # Relative cost of each stage, by steps taken: MuJoCo's levels double, and so do
     # the reduced models' (whose step is a fraction `share` of MuJoCo's cost).
     mj_cost = [2.0**k for k in range(config.levels)]
-    share = 0.25
+    share = 0.08     # measured: one reduced model costs ~7 % of MuJoCo's two levels
     total = sum(mj_cost) + 3.0 * share * len(config.reduced_models)
 
     def stage(start, weight):
@@ -447,7 +447,7 @@ def chunks(n: int, size: int) -> list[np.ndarray]:
 
 def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor | None = None,
                    on_chunk=None, max_retries: int = 2, stop=None, respawn=None,
-                   lost_worker_retries=None) -> ValidationResult:
+                   lost_worker_retries=None, worker_progress=None) -> ValidationResult:
     """Run the sweep in chunks; `on_chunk(result_so_far, chunk)` sees each finished chunk.
 
     Without an executor the chunks run inline. `reporter(stage, fraction)` is told
@@ -458,6 +458,8 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
     chunk that was in flight on the broken one is resubmitted there (and counted).
     `lost_worker_retries(future)` tells how often an executor that reruns tasks by
     itself (Dask, on a lost worker) had to rerun this one; those count too.
+    `worker_progress()` returns the (chunk, fraction) reports of the workers since
+    the last call, so progress moves within chunks too.
     """
     t_start = time.perf_counter()
     result = prepare(config)
@@ -512,8 +514,23 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                 absorb(run_chunk(config, design_, ids, x5_all[ids],
                                  progress=lambda f, m=len(ids): report(f, m)))
         else:
+            from .executors import ChunkProgress
+            in_chunk: dict[int, float] = {}      # first case of a running chunk -> fraction
+            completed: set[int] = set()
+            sizes = {int(ids[0]): len(ids) for ids in pieces}
+
+            def show_progress():
+                if reporter is None or worker_progress is None:
+                    return
+                for chunk, fraction in worker_progress():
+                    if chunk not in completed:     # a late report of a finished chunk
+                        in_chunk[chunk] = max(in_chunk.get(chunk, 0.0), fraction)
+                running = sum(sizes[c] * f for c, f in in_chunk.items())
+                reporter("sweep", min(1.0, (done_cases + running) / n))
+
             futures: dict[Future, tuple[np.ndarray, int]] = {
-                executor.submit(run_chunk, config, design_, ids, x5_all[ids]): (ids, 0)
+                executor.submit(run_chunk, config, design_, ids, x5_all[ids],
+                                ChunkProgress(int(ids[0]))): (ids, 0)
                 for ids in pieces}
             from concurrent.futures import FIRST_COMPLETED, wait
             pending = set(futures)
@@ -523,6 +540,11 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                         f.cancel()
                     break
                 finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    if not fut.cancelled() and fut.exception() is None:
+                        completed.add(int(futures[fut][0][0]))
+                    in_chunk.pop(int(futures[fut][0][0]), None)
+                show_progress()
                 requeue = []     # chunks of a broken pool, to rerun on a fresh one
                 for fut in finished:
                     ids, tries = futures.pop(fut)
@@ -536,7 +558,7 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                             continue
                         result.retries += 1
                         retry = executor.submit(run_chunk, config, design_, ids, x5_all[ids],
-                                                None, tries + 1)
+                                                ChunkProgress(int(ids[0])), tries + 1)
                         futures[retry] = (ids, tries + 1)
                         pending.add(retry)
                         continue
@@ -557,7 +579,7 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                     for ids, tries in sorted(requeue, key=lambda it: int(it[0][0])):
                         result.retries += 1
                         retry = executor.submit(run_chunk, config, design_, ids, x5_all[ids],
-                                                None, tries + 1)
+                                                ChunkProgress(int(ids[0])), tries + 1)
                         futures[retry] = (ids, tries + 1)
                         pending.add(retry)
     finally:

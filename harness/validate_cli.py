@@ -11,8 +11,7 @@ import time
 from pathlib import Path
 
 from reduced_model.integrators import steps_per
-from reduced_model.stand_control import stand_equilibrium
-from reduced_model.linear_design import EquilibriumError
+from reduced_model.stand import assemble_states
 
 from . import executors
 from . import options as opt
@@ -24,6 +23,7 @@ from .perturb import Perturbation
 from .validate import MODEL_NAMES, ValidateConfig, exit_code, run_validation
 
 DEFAULT_LOGS = Path("logs")
+DEFAULT_CASES = 128
 
 
 def add_parser(sub) -> None:
@@ -51,10 +51,12 @@ def add_sweep_options(p) -> None:
     """The options that define a sweep (validate and power share them)."""
     opt.add_parameter_options(p)
     opt.add_design_options(p)
-    p.add_argument("--cases", type=int, default=128, metavar="N", help="number of cases (128)")
+    p.add_argument("--cases", type=int, default=None, metavar="N",
+                   help=f"number of cases ({DEFAULT_CASES}; not with --ics)")
     p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
                    help="sampling of the IC region (sobol, scrambled)")
-    p.add_argument("--seed", type=int, default=0, metavar="S")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the sampler (0)")
     p.add_argument("--ics", metavar="FILE.csv",
                    help="cases from a CSV with columns r,rdot,theta,thetadot,i (absolute values)")
     p.add_argument("--duration", type=opt.positive_float("--duration"), default=2.0, metavar="S",
@@ -63,10 +65,11 @@ def add_sweep_options(p) -> None:
     p.add_argument("--levels", type=int, default=2, metavar="K",
                    help="MuJoCo timestep levels dt, dt/2, ... (2)")
     p.add_argument("--control-period", type=opt.positive_float("--control-period"), default=1e-3,
-                   metavar="S")
+                   metavar="S", help="zero-order-hold period of the controller, s (0.001)")
     p.add_argument("--sample", type=opt.positive_float("--sample"), default=5e-3, metavar="S",
                    help="comparison sample period (5 ms)")
-    p.add_argument("--ball", choices=("paper", "rolling"), default="paper")
+    p.add_argument("--ball", choices=("paper", "rolling"), default="paper",
+                   help="ball model: paper (the paper's kinetic energy (10)) or rolling (paper)")
     p.add_argument("--workers", type=int, default=0, metavar="N",
                    help="local worker processes (0: one per CPU; 1: run inline)")
     p.add_argument("--chunk-size", type=int, default=0, metavar="N",
@@ -121,8 +124,12 @@ def _config(args) -> ValidateConfig:
             raise CLIError("--perturb", str(exc)) from None
     setup, integrator, dt, reduced_step = plant_choice(args)
     choice = opt.design_choice(args)
-    if not 1 <= args.cases <= 1_000_000:
-        raise CLIError("--cases", f"{args.cases}: must lie in 1..1000000")
+    if args.ics and args.cases is not None:
+        raise CLIError("--cases", f"{args.cases}: --ics gives the cases (one per row); "
+                                  "drop --cases")
+    cases = DEFAULT_CASES if args.cases is None else args.cases
+    if not 1 <= cases <= 1_000_000:
+        raise CLIError("--cases", f"{cases}: must lie in 1..1000000")
     if args.seed < 0:
         raise CLIError("--seed", f"{args.seed}: must be >= 0")
     if not 2 <= args.levels <= 5:
@@ -140,27 +147,30 @@ def _config(args) -> ValidateConfig:
     if unknown or "mujoco" not in models or len(models) < 2 or len(set(models)) != len(models):
         raise CLIError("--models", f"{models_arg!r}: a list of distinct names from "
                                    f"{', '.join(MODEL_NAMES)} with mujoco and one reduced model")
-    finest = dt / 2 ** (args.levels - 1)
+    if args.sample > args.duration:
+        raise CLIError("--sample", f"{args.sample!r}: the comparison sample period must not "
+                                   f"exceed --duration={args.duration!r}")
     for value, name, inner, iname in ((args.duration, "--duration", args.control_period,
                                        "--control-period"),
                                       (args.sample, "--sample", args.control_period,
                                        "--control-period"),
-                                      (args.control_period, "--control-period", finest,
-                                       "the finest timestep dt/2^(levels-1)")):
+                                      (args.control_period, "--control-period", dt,
+                                       "--dt (MuJoCo's coarse timestep)")):
         try:
             steps_per(value, inner, outer_name=name, inner_name=iname)
         except ValueError as exc:
-            raise CLIError(name, str(exc)) from None
+            # A --dt the control period is no multiple of: the --dt given is at fault.
+            at_fault = "--dt" if iname.startswith("--dt") and args.dt else name
+            raise CLIError(at_fault, str(exc)) from None
     try:
         steps_per(args.control_period, reduced_step / 2, outer_name="--control-period",
                   inner_name="half the reduced models' step, --reduced-step/2")
     except ValueError as exc:
         raise CLIError("--reduced-step" if getattr(args, "reduced_step", None)
                        else "--control-period", str(exc)) from None
-    try:
-        eq = stand_equilibrium(params, choice.equilibrium, choice.r0, ball=args.ball)
-    except EquilibriumError as exc:
-        raise CLIError("--r0" if "r0=" in str(exc) else "--equilibrium", str(exc)) from None
+    _check_stability(setup, integrator, dt, params, args)
+    # Design now, before anything is written: a failure names the argument at fault.
+    eq, _ = opt.run_design(params, choice, ball=args.ball)
     ics = None
     if args.ics:
         try:
@@ -172,8 +182,17 @@ def _config(args) -> ValidateConfig:
             k = int(bad.argmax())
             raise CLIError("--ics", f"case {k}: r={ics[k, 0]!r} is off the chute, "
                                     f"0 < r < L={params.L}")
+        try:
+            assemble_states(params, ics)
+        except ValueError:
+            for k, row in enumerate(ics):       # name the first case that cannot close
+                try:
+                    assemble_states(params, row[None, :])
+                except ValueError as exc:
+                    raise CLIError("--ics", f"case {k}: {exc}") from None
     label = args.params or (args.preset or "quanser")
-    n_cases = len(ics) if ics is not None else args.cases
+    n_cases = len(ics) if ics is not None else cases
+    _check_memory(args, n_cases)
     workers = _workers(args)
     chunk = args.chunk_size or max(1, min(128, -(-n_cases // workers)))
     return ValidateConfig(params=params, params_label=label, equilibrium=choice.equilibrium,
@@ -187,6 +206,45 @@ def _config(args) -> ValidateConfig:
                           models=models, ball=args.ball, integrator=integrator,
                           nthread=1 if workers > 1 or getattr(args, "scheduler", None) else 0,
                           chunk_size=chunk, keep_all=getattr(args, "log_cases", "") == "all")
+
+
+#: Samples per case and bytes of one chunk's trajectories that a run may hold.
+MAX_SAMPLES = 1_000_000
+MAX_CHUNK_BYTES = 4 * 2**30
+
+
+def _check_memory(args, n_cases: int) -> None:
+    samples = int(round(args.duration / args.sample)) + 1
+    if samples > MAX_SAMPLES:
+        raise CLIError("--duration", f"{args.duration!r} s at --sample {args.sample!r} s is "
+                                     f"{samples:.3g} samples per case; at most {MAX_SAMPLES:.0e} "
+                                     "(raise --sample or shorten --duration)")
+    chunk = args.chunk_size or max(1, min(128, -(-n_cases // _workers(args))))
+    # Each chunk holds every model's trajectories at both levels (8 states, 8 bytes).
+    nbytes = min(chunk, n_cases) * samples * 8 * 8 * (args.levels + 2 * 3)
+    if nbytes > MAX_CHUNK_BYTES:
+        raise CLIError("--duration", f"{args.duration!r} s: a chunk of {min(chunk, n_cases)} "
+                                     f"cases would hold {nbytes / 2**30:.1f} GiB of "
+                                     "trajectories (at most 4 GiB); shorten --duration or "
+                                     "lower --chunk-size")
+
+
+def _check_stability(setup, integrator, dt, params, args) -> None:
+    """Explicit integrators of the current ODE need dt below their stability limit on the
+    armature pole -Ra/La: 2.785 La/Ra for RK4, 2 La/Ra for Euler."""
+    if setup.motor != "current-ode":
+        return
+    limit = {"rk4": 2.785, "euler": 2.0}[integrator] * params.La / params.Ra
+    if limit < 1e-7:
+        # No practical timestep: the stand's own armature is the problem.
+        raise CLIError(getattr(args, "params", None) and "--params" or "--preset",
+                       f"La={params.La!r} H, Ra={params.Ra!r} Ohm: the armature pole -Ra/La "
+                       f"needs dt < {limit:.3g} s with {integrator}; use --plant dcmotor-euler "
+                       "(exact current update) for such a stand")
+    if dt >= limit:
+        raise CLIError("--dt", f"{dt!r}: {integrator} on the armature current is unstable at "
+                               f"dt >= {limit:.3g} s ({'2.785' if integrator == 'rk4' else '2'}"
+                               f" La/Ra); use a smaller --dt or --plant dcmotor-euler")
 
 
 def _workers(args) -> int:
@@ -236,7 +294,9 @@ def _run_dir(args, config) -> Path:
         if out.is_dir() and any(out.iterdir()):
             raise CLIError("--out", f"{args.out!r} exists and is not empty")
         return out
-    stem = time.strftime("%Y%m%d-%H%M%S") + f"-{config.sampler}{config.seed}"
+    source = (f"csv-{Path(config.ics_label).stem}" if config.ics is not None
+              else f"{config.sampler}{config.seed}")
+    stem = time.strftime("%Y%m%d-%H%M%S") + f"-{source}"
     out = DEFAULT_LOGS / stem
     k = 1
     while out.exists():
@@ -347,7 +407,8 @@ def run(args) -> int:
         with _StopFlag() as stop:
             result = run_validation(config, reporter=progress, executor=pool.executor,
                                     on_chunk=on_chunk, stop=stop, respawn=pool.respawn,
-                                    lost_worker_retries=pool.lost_worker_retries)
+                                    lost_worker_retries=pool.lost_worker_retries,
+                                    worker_progress=pool.progress)
         interrupted = stop.signal is not None or not result.done.all()
         progress.close()
         kept = kept_cases(result) if result.kept else {}

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Callable, Sequence
@@ -80,6 +81,9 @@ def compile_source(source: str, name: str) -> Callable[..., np.ndarray]:
     return namespace[name]
 
 
+_announced: list = []
+
+
 def cached_module(key: str, build: Callable[[], str]) -> str:
     """The source text cached under `key`, built (and stored atomically) on a miss."""
     digest = hashlib.sha256((CODEGEN_VERSION + key).encode()).hexdigest()[:24]
@@ -88,6 +92,12 @@ def cached_module(key: str, build: Callable[[], str]) -> str:
         return path.read_text()
     except OSError:
         pass
+    if not _announced:
+        # The first run on a machine derives the equations symbolically: say so, or a
+        # minute of silence looks like a hang.
+        print("reduced_model: deriving and generating the models' code (first run on this "
+              f"machine, about a minute; cached in {cache_dir()})", file=sys.stderr, flush=True)
+        _announced.append(True)
     source = build()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

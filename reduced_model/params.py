@@ -208,8 +208,12 @@ def load_parameters(path: str | Path) -> StandParameters:
             data = tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"params={str(path)!r}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
+    except IsADirectoryError:
+        raise ParameterError(f"params={str(path)!r}: is a directory, not a TOML file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ParameterError(f"params={str(path)!r}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ParameterError(f"params={str(path)!r}: cannot read ({exc.strerror})") from None
     return parameters_from_mapping(data, source=f"params={str(path)!r}")
 
 
@@ -217,8 +221,12 @@ def load_lqr_table(path: str | Path | None) -> dict[str, Any]:
     """The `[lqr]` table of a parameter file (empty when absent)."""
     if path is None:
         return {}
-    with Path(path).open("rb") as fh:
-        table = tomllib.load(fh).get("lqr", {})
+    try:
+        with Path(path).open("rb") as fh:
+            table = tomllib.load(fh).get("lqr", {})
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"params={str(path)!r}: cannot read its [lqr] table "
+                             f"({getattr(exc, 'strerror', None) or exc})") from None
     if not isinstance(table, dict):
         raise ParameterError(f"params={str(path)!r}: [lqr] must be a table")
     return table

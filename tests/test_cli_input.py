@@ -1,0 +1,99 @@
+"""Bad input anywhere in the CLI: one line naming the argument, exit 2, nothing written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+QUICK = ("--cases", "2", "--duration", "0.1")
+
+
+def _files(tmp_path):
+    """Every file the run may have left, but the inputs the test wrote itself."""
+    return sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")
+                  if not p.name.startswith("input"))
+
+
+def _inputs(tmp_path):
+    (tmp_path / "input_bin.toml").write_bytes(bytes(range(256)) * 4)
+    (tmp_path / "input_lqr.toml").write_text('[lqr]\nq = "abc"\n')
+    (tmp_path / "input_m.toml").write_text("m = 1e30\n")
+    (tmp_path / "input_la.toml").write_text("La = 1e-30\n")
+    (tmp_path / "input_short.csv").write_text("r,rdot,theta,thetadot,i\n0.2,0,0.1\n")
+    (tmp_path / "input_long.csv").write_text("r,theta\n0.2,0.1,4\n")
+    (tmp_path / "input_extra.csv").write_text("r,theta,foo\n0.2,0.1,3\n")
+    (tmp_path / "input_ok.csv").write_text("r,theta\n0.2,0.1\n")
+    # A stand whose loop cannot close at theta = -3 rad (d close to l).
+    (tmp_path / "input_tight.toml").write_text("d = 0.1\nl = 0.101\n")
+    (tmp_path / "input_tight.csv").write_text("r,theta\n0.2,0.0\n0.2,-3.0\n")
+    (tmp_path / "input_afile").write_text("")
+
+
+CASES = [
+    (("validate", "--duration", "1e9", "--cases", "2"), "--duration"),
+    (("simulate", "--ic", "r=0.2", "--duration", "1e9"), "--duration"),
+    (("validate", "--dt", "0.002", *QUICK), "--dt"),
+    (("validate", "--dt", "0.0002", *QUICK), "--dt"),         # RK4 unstable on the pole
+    (("validate", "--params", "input_tight.toml", "--ics", "input_tight.csv", "--duration",
+      "0.1"), "--ics"),
+    (("validate", "--params", ".", *QUICK), "--params"),         # a directory
+    (("validate", "--params", "input_bin.toml", *QUICK), "--params"),
+    (("validate", "--ics", ".", "--duration", "0.1"), "--ics"),
+    (("validate", "--params", "input_lqr.toml", *QUICK), "--params"),
+    (("validate", "--out", "input_afile", *QUICK), "--out"),
+    (("validate", "--out", "/proc/harness-test/run", *QUICK), "--out"),   # unwritable
+    (("audit", "--params", "input_m.toml"), "--params"),
+    (("validate", "--params", "input_m.toml", *QUICK), "--params"),
+    (("validate", "--params", "input_la.toml", *QUICK), "--params"),
+    (("validate", "--r", "1e-300", *QUICK), "--r"),
+    (("validate", "--q", "1e300,1,1,1,1", *QUICK), "--q"),        # unstable closed loop
+    (("bench", "--cases", "0"), "--cases"),
+    (("bench", "--duration", "0"), "--duration"),
+    (("bench", "--duration", "nan"), "--duration"),
+    (("validate", "--sample", "1", "--duration", "0.2", "--cases", "2"), "--sample"),
+    (("validate", "--ics", "input_short.csv", "--duration", "0.1"), "--ics"),
+    (("validate", "--ics", "input_long.csv", "--duration", "0.1"), "--ics"),
+    (("validate", "--ics", "input_extra.csv", "--duration", "0.1"), "--ics"),
+    (("validate", "--ics", "input_ok.csv", "--cases", "7", "--duration", "0.1"), "--cases"),
+    (("validate", "--cases", "abc"), "--cases"),                  # an argparse error
+    (("validate", "--nope"), "--nope"),
+    (("simulate",), "--ic"),
+]
+
+
+@pytest.mark.parametrize("args,arg", CASES, ids=[" ".join(c[0])[:60] for c in CASES])
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, arg):
+    _inputs(tmp_path)
+    res = subprocess.run([sys.executable, "-m", "harness.cli", *args], capture_output=True,
+                         text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 2, (res.returncode, res.stderr[-2000:])
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()
+             and not ln.startswith(("reduced_model: deriving", "harness: building"))]
+    assert len(lines) == 1, res.stderr
+    assert arg in lines[0], lines[0]
+    assert res.stdout == ""
+    assert _files(tmp_path) == [], _files(tmp_path)
+
+
+def test_help_lists_exit_codes_and_every_option_has_help():
+    import argparse
+
+    from harness import cli
+    parser = cli._parser()
+    assert "exit codes" in parser.format_help() and "130" in parser.format_help()
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [f"{name} {a.option_strings}" for name, sp in subs.choices.items()
+               for a in sp._actions if a.option_strings and a.help in (None, "")]
+    assert not missing, missing
+
+
+def test_ics_run_is_named_after_its_file(tmp_path):
+    _inputs(tmp_path)
+    res = subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--ics",
+                          "input_ok.csv", "--duration", "0.1", "--models", "mujoco,redundant",
+                          "--no-logs"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    runs = list((tmp_path / "logs").iterdir())
+    assert len(runs) == 1 and runs[0].name.endswith("-csv-input_ok"), runs
