@@ -281,11 +281,25 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
                          f"{pr['max_theta'][c]:.3g} | {pr['t_max_theta'][c]:.3g} | "
                          f"{pr['max_r'][c]:.3g} |")
         lines.append("")
+    lines += _roa_section(result)
     lines += _power_section(result)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]
     lines += ["", f"Exit code: {summary['exit_code']} (0 when every MuJoCo/redundant case is "
               "consistent or both sides fail alike)."]
     return "\n".join(lines) + "\n"
+
+
+def _roa_section(result: ValidationResult) -> list[str]:
+    """The latest `harness roa` study for this run's design and plant, if there is one."""
+    from .roa_cli import latest
+    found = latest(result.config)
+    if found is None:
+        return ["## Region of attraction along rays", "",
+                "No `harness roa` study for this design and plant yet; `harness roa` finds "
+                "each model's boundary along rays in the (r, theta) plane.", ""]
+    where, summary, rows = found
+    return ["## Region of attraction along rays", "", f"From `{where}/roa.md`: {summary}", ""
+            ] + rows + ["", f"![roa]({Path('..') / where.name / 'roa.png'})", ""]
 
 
 def _power_section(result: ValidationResult) -> list[str]:
