@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,7 +131,6 @@ def run_design(params, choice: DesignChoice, *, ball: str = "paper"):
 
     def one_line(exc) -> str:
         return " ".join(str(exc).split())
-    import warnings
     lqr_arg = choice.r_arg or choice.q_arg or choice.params_arg
     try:
         # Absurd inputs overflow on the way to the failure reported below; the

@@ -196,7 +196,7 @@ def run_mujoco_single(params, x5, controller, *, duration, sample, control_perio
     from .simulate import RunRecord
     from .mujoco_model import ModelError
     from .validate_cli import plant_choice
-    setup, integrator, dt, _ = plant_choice(plant_args)
+    setup, integrator, dt, _ = plant_choice(plant_args, params)
     try:
         options = SimOptions(timestep=dt, integrator=integrator, ball=plant_args.ball,
                              motor=setup.motor)

@@ -96,8 +96,9 @@ def add_plant_options(p, *, reduced: bool = True) -> None:
                         + ", ".join(f"{k} {v.reduced_step:g}" for k, v in PLANTS.items()) + ")")
 
 
-def plant_choice(args):
-    """The PlantSetup from --plant/--integrator, and the effective integrator, dt, step."""
+def plant_choice(args, params=None):
+    """The PlantSetup from --plant/--integrator, and the effective integrator, dt, step;
+    with `params`, also checks the timestep against the armature pole's stability."""
     name = args.plant
     integrator = args.integrator.lower() if args.integrator else None
     if name is None:
@@ -111,6 +112,8 @@ def plant_choice(args):
     except ModelError as exc:
         arg = "--integrator" if "integrator" in str(exc) else "--dt"
         raise CLIError(arg, str(exc)) from None
+    if params is not None:
+        _check_stability(setup, integrator, dt, params, args)
     return setup, integrator, dt, getattr(args, "reduced_step", None) or setup.reduced_step
 
 
@@ -122,7 +125,7 @@ def _config(args) -> ValidateConfig:
             perturb = parse_perturbation(args.perturb, params)
         except PerturbationError as exc:
             raise CLIError("--perturb", str(exc)) from None
-    setup, integrator, dt, reduced_step = plant_choice(args)
+    setup, integrator, dt, reduced_step = plant_choice(args, params)
     choice = opt.design_choice(args)
     if args.ics and args.cases is not None:
         raise CLIError("--cases", f"{args.cases}: --ics gives the cases (one per row); "
@@ -168,7 +171,6 @@ def _config(args) -> ValidateConfig:
     except ValueError as exc:
         raise CLIError("--reduced-step" if getattr(args, "reduced_step", None)
                        else "--control-period", str(exc)) from None
-    _check_stability(setup, integrator, dt, params, args)
     # Design now, before anything is written: a failure names the argument at fault.
     eq, _ = opt.run_design(params, choice, ball=args.ball)
     ics = None
