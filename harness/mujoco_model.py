@@ -120,7 +120,9 @@ def mjcf_path() -> Path:
     env = os.environ.get("BALLBEAM_MJCF")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "mjcf" / "ballbeam.xml"
+    here = Path(__file__).resolve().parent
+    installed = here / "mjcf" / "ballbeam.xml"          # a wheel: harness/mjcf/
+    return installed if installed.exists() else here.parent / "mjcf" / "ballbeam.xml"
 
 
 @dataclass(frozen=True)
