@@ -1,4 +1,4 @@
-"""`run.mcap` for Foxglove, written chunk by chunk while the sweep runs.
+"""`run.mcap` for Foxglove: the kept cases of a run, in case order.
 
 Channels (standard Foxglove schemas wherever one fits):
 
@@ -17,9 +17,15 @@ topic                                   schema                     content
 ======================================  =========================  ==============================
 
 Models of one case stand side by side along y (``MODEL_SPACING`` apart) in the
-3D panel. Metadata records: ``configuration`` (the run's settings), one
-``case<N>`` per kept case (its per-pair metrics), and at the end ``kept`` and
-``status`` (complete or interrupted). Log times are simulation time.
+3D panel, one colour per model (:data:`harness.stand_poses.MODEL_COLORS`).
+Metadata records: ``configuration`` (the run's settings), one ``case<N>`` per
+kept case (its per-pair metrics), and at the end ``kept`` and ``status``
+(complete or interrupted). Log times are simulation time.
+
+The file is opened (header, configuration) when the run starts; the kept cases
+are written when it closes, in case order: which cases a chunk passes on depends
+on the chunks finished before it, so writing them as they come made the file
+depend on the executor and the chunking. Identical runs now give identical bytes.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from foxglove import messages as fm
 
 from reduced_model.params import StandParameters
 
-from .stand_poses import BODIES, body_poses, shapes
+from .stand_poses import BODIES, body_poses, model_color, shapes
 from .validate import COMPARED
 
 MODEL_SPACING = 0.12   # m between the models of a case in the 3D panel
@@ -43,8 +49,7 @@ SIGNAL_SCHEMA = {
     "properties": {k: {"type": "number"} for k in
                    ("t", "r", "r_dot", "theta", "theta_dot", "i", "alpha", "e", "residual")},
 }
-_COLORS = {"mujoco": (0.85, 0.2, 0.2, 1.0), "redundant": (0.2, 0.45, 0.9, 0.8),
-           "multipliers": (0.2, 0.75, 0.4, 0.8), "linearized": (0.9, 0.6, 0.1, 0.8)}
+GHOST_ALPHA = 0.8          # the reduced models' opacity in the 3D panel (MuJoCo: 1)
 
 
 def _ns(t: float) -> int:
@@ -62,8 +67,42 @@ def _pose(pos, quat) -> fm.Pose:
                                              z=float(quat[2]), w=float(quat[3])))
 
 
+class KeptBuffer:
+    """The kept cases' trajectories, held until a log closes, then handed out in case order.
+
+    `run_validation` passes each finished chunk's candidates in ``part["kept"]`` and,
+    as later chunks outrank them, deletes them from that same dict (only the running
+    worst few per pair and the typical case stay in memory). Holding those dicts, not
+    copies, holds exactly the survivors: memory stays bounded by the kept set whatever
+    the number of cases. Only each candidate's small per-pair metrics are copied (and
+    dropped with it).
+    """
+
+    def __init__(self):
+        self._kept: list[dict] = []
+        self._metrics: dict[int, dict] = {}
+
+    def add(self, part: dict) -> None:
+        self._kept = [k for k in self._kept if k] + [part["kept"]]
+        for case in part["kept"]:
+            self._metrics[int(case)] = case_metrics(part, case)
+        live = self.cases()
+        for case in [c for c in self._metrics if c not in live]:
+            del self._metrics[case]
+
+    def cases(self) -> set[int]:
+        return {int(c) for k in self._kept for c in k}
+
+    def final(self, kept: dict):
+        """(case, trajectories, metrics) of the cases in `kept` (group -> ids), in case order."""
+        held = {int(c): k[c] for k in self._kept for c in k}
+        for case in sorted({int(c) for ids in kept.values() for c in ids}):
+            if case in held:
+                yield case, held[case], self._metrics.get(case, {})
+
+
 class McapLog:
-    """An MCAP file that grows one chunk of kept cases at a time."""
+    """An MCAP file: the run's configuration at once, the kept cases when it closes."""
 
     def __init__(self, path: Path, params: StandParameters, models, configuration: dict):
         self.path = Path(path)
@@ -78,6 +117,7 @@ class McapLog:
         self.writer.write_metadata("configuration",
                                    {k: json.dumps(v) for k, v in configuration.items()})
         self.cases_written: list[int] = []
+        self.buffer = KeptBuffer()
 
     def _signals(self, topic):
         if topic not in self.signal_channels:
@@ -95,8 +135,9 @@ class McapLog:
     def _scene_for(self, case: int) -> None:
         entities = []
         for k, model in enumerate(self.models):
-            rgba = _COLORS.get(model, (0.6, 0.6, 0.6, 0.8))
-            color = fm.Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+            rgb = [c / 255 for c in model_color(model)]
+            color = fm.Color(r=rgb[0], g=rgb[1], b=rgb[2],
+                             a=1.0 if model == "mujoco" else GHOST_ALPHA)
             for body, (kind, centre, size) in shapes(self.params).items():
                 pose = _pose(centre, (0, 0, 0, 1))
                 vec = fm.Vector3(x=size[0], y=size[1], z=size[2])
@@ -150,10 +191,14 @@ class McapLog:
         self.cases_written.append(case)
 
     def write_chunk(self, part: dict) -> None:
-        for case in sorted(part["kept"]):
-            self.write_case(case, part["kept"][case], case_metrics(part, case))
+        """Hold a finished chunk's kept candidates (written at close)."""
+        self.buffer.add(part)
 
     def close(self, *, kept: dict, interrupted: bool) -> None:
+        """Write the kept cases (`kept`: group -> case ids) in case order, then the
+        run's status, and finish the file."""
+        for case, trajectories, metrics in self.buffer.final(kept):
+            self.write_case(case, trajectories, metrics)
         self.writer.write_metadata("kept", {k: json.dumps(v) for k, v in kept.items()})
         self.writer.write_metadata("status", {"status": "interrupted" if interrupted else
                                               "complete",

@@ -52,3 +52,52 @@ def shapes(params: StandParameters) -> dict:
         "wheel": ("cylinder_y", (0.0, 0.0, 0.0), (2.4 * p.d, 0.008, 2.4 * p.d)),
         "lever": ("box", (0.0, -0.01, p.l / 2), (0.006, 0.006, p.l)),
     }
+
+
+#: One colour per model (RGB 0-255), the same in every panel of every viewer: the
+#: 3D stand, the time series, the discrepancy of the pair (mujoco vs that model).
+MODEL_COLORS = {"mujoco": (230, 60, 50), "redundant": (70, 150, 255),
+                "multipliers": (60, 200, 110), "linearized": (255, 170, 40)}
+OTHER_COLOR = (170, 170, 170)
+FRAME_COLOR = (120, 120, 130)
+
+
+def model_color(model: str) -> tuple[int, int, int]:
+    return MODEL_COLORS.get(model, OTHER_COLOR)
+
+
+def frame_shapes(params: StandParameters) -> dict:
+    """The fixed frame in the world, (kind, centre, full size): hinge pin at O, its post,
+    the wheel's axle and a base plate under both (drawn only; nothing here is simulated)."""
+    p = params
+    base_z = -(p.l + 1.2 * p.d) - 0.012
+    wheel_x = p.L - p.d
+    return {
+        "hinge_O": ("cylinder_y", (0.0, 0.0, 0.0), (0.012, 0.03, 0.012)),
+        "post": ("box", (0.0, 0.012, base_z / 2), (0.012, 0.006, -base_z)),
+        "axle": ("cylinder_y", (wheel_x, 0.0, -p.l), (0.008, 0.03, 0.008)),
+        "motor": ("box", (wheel_x, 0.03, (base_z - p.l) / 2), (0.04, 0.03, -p.l - base_z)),
+        "base": ("box", ((wheel_x + 0.02 - 0.03) / 2, 0.015, base_z - 0.003),
+                 (wheel_x + 0.02 + 0.03, 0.06, 0.006)),
+    }
+
+
+def stand_extent(params: StandParameters, *, alpha_max: float | None = None) -> tuple:
+    """(x_min, x_max, z_min, z_max) in the world of everything drawn, for any state with
+    |alpha| <= alpha_max (default: asin(d / L), the crank's full swing): the frame, the
+    wheel disc, the chute and the ball on it, the lever between them."""
+    p = params
+    if alpha_max is None:
+        alpha_max = float(np.arcsin(min(1.0, p.d / p.L)))
+    frame = frame_shapes(p)
+    xs, zs = [], []
+    for kind, c, size in frame.values():
+        xs += [c[0] - size[0] / 2, c[0] + size[0] / 2]
+        zs += [c[2] - size[2] / 2, c[2] + size[2] / 2]
+    wheel_r = shapes(p)["wheel"][2][0] / 2
+    xs += [p.L - p.d - wheel_r, p.L - p.d + wheel_r]
+    zs += [-p.l - wheel_r, -p.l + wheel_r]
+    lift = p.L * np.sin(alpha_max) + 2 * p.R + 0.01   # chute tip raised, ball on top
+    xs += [p.L + 0.01]
+    zs += [-lift, lift]
+    return min(xs), max(xs), min(zs), max(zs)

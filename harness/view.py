@@ -1,26 +1,48 @@
-"""`harness view`: open a run's `run.rrd` in the rerun viewer (native, web, or a screenshot)."""
+"""`harness view`: open a run's `run.rrd` in the rerun viewer (native, web, or a screenshot).
+
+The viewer is the binary bundled with rerun-sdk (``rerun_cli/rerun``), started directly:
+the ``rerun`` console script is a Python wrapper, and killing it leaves the binary
+running and holding its ports. The binary runs in its own session, is told to die
+with this process (Linux ``PR_SET_PDEATHSIG``), and is stopped when `view` ends,
+on Ctrl-C or SIGTERM alike.
+
+Only finished runs are shown: a ``<run>.partial`` directory (a run killed or still
+going: ``harness validate`` renames it when done), a run without ``summary.json`` or
+whose ``run.mcap`` lacks its closing magic did not finish, and its logs may be empty
+or unreadable.
+"""
 
 from __future__ import annotations
 
 import json
-import shutil
+import os
+import signal
+import socket
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
+from urllib.parse import quote
 
-from .options import CLIError
 import numpy as np
 
-from .rerun_log import APP_ID, blueprint
+from .options import CLIError
 
 DEFAULT_LOGS = Path("logs")
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: Seconds to wait for the web viewer's ports, and for the headless viewer to load.
+START_TIMEOUT = 30.0
+LOAD_TIMEOUT = 120.0
+#: The viewer's start-up notice (the address of its gRPC server) covers the top right
+#: corner for a few seconds; RUST_LOG=error silences the others.
+TOAST_SECONDS = 6.0
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("view", help="open a run in the rerun viewer")
     p.add_argument("run", nargs="?", metavar="RUN",
-                   help="run directory (default: the latest under logs/)")
+                   help="run directory (default: the latest finished run under logs/)")
     p.add_argument("--case", type=int, metavar="ID", help="show this kept case only")
     p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1")
     p.add_argument("--port", type=int, default=9090, metavar="P",
@@ -30,12 +52,37 @@ def add_parser(sub) -> None:
     p.add_argument("--window-size", default="1600x900", metavar="WxH")
 
 
+# ----------------------------------------------------------------------------- which run
+def incomplete_reason(run_dir: Path) -> str | None:
+    """Why `run_dir` is not a finished run, or None when it is."""
+    run_dir = Path(run_dir)
+    if run_dir.name.endswith(".partial"):
+        return "its directory ends in .partial: the run was killed or is still going"
+    if not (run_dir / "summary.json").exists():
+        return "it has no summary.json: the run did not finish"
+    mcap = run_dir / "run.mcap"
+    if mcap.exists():
+        with open(mcap, "rb") as fh:
+            fh.seek(max(0, mcap.stat().st_size - len(MCAP_MAGIC)))
+            if fh.read() != MCAP_MAGIC:
+                return "its run.mcap is truncated: the run's writer did not finish"
+    return None
+
+
 def latest_run(root: Path = DEFAULT_LOGS) -> Path:
-    runs = sorted((p for p in root.glob("*/run.rrd")), key=lambda p: p.stat().st_mtime)
-    if not runs:
-        raise CLIError("RUN", f"no run with a run.rrd under {str(root)!r}; run "
+    """The newest finished run under `root`; the incomplete ones are named on stderr."""
+    runs = sorted((p.parent for p in Path(root).glob("*/run.rrd")),
+                  key=lambda d: (d / "run.rrd").stat().st_mtime, reverse=True)
+    skipped = [d for d in runs if incomplete_reason(d)]
+    done = [d for d in runs if d not in skipped]
+    if skipped:
+        print(f"harness view: skipping {len(skipped)} incomplete run"
+              f"{'s' if len(skipped) > 1 else ''} (killed or still going): "
+              f"{', '.join(str(d) for d in skipped)}", file=sys.stderr)
+    if not done:
+        raise CLIError("RUN", f"no finished run with a run.rrd under {str(root)!r}; run "
                               "`harness validate` first")
-    return runs[-1].parent
+    return done[0]
 
 
 def read_case_from_mcap(path: Path, case: int, models: list[str]) -> dict:
@@ -60,67 +107,259 @@ def read_case_from_mcap(path: Path, case: int, models: list[str]) -> dict:
     return out
 
 
-def _one_case_recording(run_dir: Path, case: int, models: list[str], dest: Path) -> None:
+def _case_metrics_from_mcap(path: Path, case: int) -> dict:
+    from mcap.reader import make_reader
+    with open(path, "rb") as fh:
+        for m in make_reader(fh).iter_metadata():
+            if m.name == f"case{case}":
+                return {k: json.loads(v) for k, v in m.metadata.items()}
+    return {}
+
+
+def _one_case_recording(run_dir: Path, case: int, models: list[str], groups: list[str],
+                        dest: Path) -> dict:
+    """A recording of one kept case, re-logged from run.mcap (its blueprint fitted to it);
+    returns the case's trajectories."""
     from reduced_model.params import load_parameters
     from .rerun_log import RerunLog
     params = load_parameters(run_dir / "params.toml")
+    trajectories = read_case_from_mcap(run_dir / "run.mcap", case, models)
     log = RerunLog(dest, params, models)
-    log.write_case(case, read_case_from_mcap(run_dir / "run.mcap", case, models))
-    log.close(kept={"shown": [case]})
+    log.write_case(case, trajectories, _case_metrics_from_mcap(run_dir / "run.mcap", case),
+                   groups)
+    log.close(kept={})
+    return trajectories
 
 
-def _rerun_binary() -> str:
-    found = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-    if not Path(found).exists():
-        raise CLIError("RUN", "the rerun viewer (rerun-sdk) is not installed")
-    return found
+def screenshot_time(trajectories: dict) -> float:
+    """When the reduced models differ most from MuJoCo in theta (the middle if none)."""
+    mj = trajectories.get("mujoco")
+    t = next(iter(trajectories.values()))["t"]
+    best, when = -1.0, float(t[len(t) // 2])
+    for model, tr in trajectories.items():
+        if mj is None or model == "mujoco":
+            continue
+        d = np.abs(tr["z"][:, 2] - mj["z"][:, 2])
+        if np.isfinite(d).any() and np.nanmax(d) > best:
+            best, when = float(np.nanmax(d)), float(t[int(np.nanargmax(d))])
+    return when
+
+
+# ----------------------------------------------------------------------------- the viewer
+def rerun_binary() -> str:
+    """The viewer executable itself (not the `rerun` console script that wraps it)."""
+    if os.environ.get("RERUN_CLI_PATH"):
+        return os.environ["RERUN_CLI_PATH"]
+    try:
+        import rerun_cli
+    except ImportError:
+        raise CLIError("RUN", "the rerun viewer (rerun-sdk) is not installed") from None
+    found = Path(rerun_cli.__file__).with_name("rerun")
+    if not found.exists():
+        raise CLIError("RUN", f"the rerun viewer binary is missing ({found})")
+    return str(found)
+
+
+def _die_with_parent() -> None:   # runs in the child, before exec
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def start_viewer(args: list[str], *, log_level: str | None = None, **kw) -> subprocess.Popen:
+    env = dict(os.environ)
+    if log_level:
+        env["RUST_LOG"] = log_level
+    return subprocess.Popen([rerun_binary(), *args], stdin=subprocess.DEVNULL, env=env,
+                            start_new_session=True,
+                            preexec_fn=_die_with_parent if sys.platform == "linux" else None,
+                            **kw)
+
+
+def stop_viewer(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated
+
+
+def _port_in_use(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return True
+    return False
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_listening(proc: subprocess.Popen, ports: list[int], timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        ok = 0
+        for port in ports:
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                s.settimeout(0.5)
+                ok += s.connect_ex(("127.0.0.1", port)) == 0
+        if ok == len(ports):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def web_url(port: int) -> str:
+    """The web viewer's address with the recording to open: without ``?url=`` the page
+    shows rerun's welcome screen, not the run."""
+    return f"http://127.0.0.1:{port}/?url=" + quote(f"rerun+http://127.0.0.1:{port + 1}/proxy",
+                                                    safe="")
+
+
+def _serve(proc: subprocess.Popen, ready=None) -> int:
+    """Wait for the viewer to exit; stop it on Ctrl-C or SIGTERM (exit 0 then)."""
+    old = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        if ready is not None and not ready():
+            return 1
+        return proc.wait()
+    except (KeyboardInterrupt, _Terminated):
+        return 0
+    finally:
+        stop_viewer(proc)
+        signal.signal(signal.SIGTERM, old)
+
+
+def _screenshot(files: list[str], out: str, window: str, at: float | None) -> int:
+    try:
+        from rerun.experimental import ViewerClient
+    except ImportError:          # older or newer SDK: the viewer's own (timing-sensitive) shot
+        proc = start_viewer([*files, "--headless", "--renderer", "vulkan", "--window-size",
+                             window, "--screenshot-to", out], log_level="error",
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            _, err = proc.communicate(timeout=LOAD_TIMEOUT)
+        finally:
+            stop_viewer(proc)
+        return 0 if proc.returncode == 0 and Path(out).exists() else _shot_failed(err)
+    port = _free_port()
+    proc = start_viewer(["--headless", "--renderer", "vulkan", "--window-size", window,
+                         "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"],
+                        log_level="error",   # no info/warning pop-ups over the views
+                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    old = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        if not _wait_listening(proc, [port], START_TIMEOUT):
+            return _shot_failed(proc.stderr.read() if proc.poll() is not None else "")
+        client = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+        client.open(files)
+        deadline = time.monotonic() + LOAD_TIMEOUT
+        while True:      # until everything has arrived (a recording first shows up empty)
+            state = client.get_state()
+            if (not state.loading and state.recordings
+                    and all(r.timelines for r in state.recordings)):
+                break
+            if time.monotonic() > deadline:
+                print("harness view: the viewer did not finish loading", file=sys.stderr)
+                return 1
+            time.sleep(0.2)
+        for view in state.views:
+            for rep in view.reports:
+                print(f"harness view: view {view.name!r}: {rep.severity}: {rep.summary}",
+                      file=sys.stderr)
+        if at is not None:
+            client.set_time("sim_time", duration=at, play_state="paused")
+        time.sleep(TOAST_SECONDS)
+        Path(out).write_bytes(client.take_screenshot())
+        return 0
+    except (KeyboardInterrupt, _Terminated):
+        return 130
+    finally:
+        stop_viewer(proc)
+        signal.signal(signal.SIGTERM, old)
+
+
+def _shot_failed(err: str) -> int:
+    print((err or "")[-2000:], file=sys.stderr)
+    print("harness view: the headless viewer failed; it needs a Vulkan driver "
+          "(Debian: apt-get install mesa-vulkan-drivers)", file=sys.stderr)
+    return 1
 
 
 def run(args) -> int:
-    run_dir = Path(args.run) if args.run else latest_run()
+    if args.web and not 1 <= args.port <= 65534:
+        raise CLIError("--port", f"{args.port}: must be 1..65534 (the data port is P+1)")
+    if args.run:
+        run_dir = Path(args.run)
+        if not run_dir.is_dir():
+            raise CLIError("RUN", f"{str(run_dir)!r} is not a directory")
+        reason = incomplete_reason(run_dir)
+        if reason:
+            raise CLIError("RUN", f"{str(run_dir)!r} is an incomplete run ({reason}); "
+                                  "nothing to show")
+    else:
+        run_dir = latest_run()
     rrd = run_dir / "run.rrd"
     if not rrd.exists():
-        raise CLIError("RUN", f"{str(run_dir)!r} has no run.rrd")
-    files = [str(rrd)]
-    summary = json.loads((run_dir / "summary.json").read_text()) \
-        if (run_dir / "summary.json").exists() else {}
-    tmp = tempfile.mkdtemp(prefix="harness-view-")
+        raise CLIError("RUN", f"{str(run_dir)!r} has no run.rrd (run with --no-logs?)")
+    summary = json.loads((run_dir / "summary.json").read_text())
     kept_groups = summary.get("kept_cases", {})
     kept = sorted({c for ids in kept_groups.values() for c in ids})
     models = summary.get("configuration", {}).get("models", ["mujoco", "redundant"])
     if args.screenshot and args.case is None and kept:
         # The worst MuJoCo/redundant case, unless one is asked for.
         args.case = kept_groups.get("worst mujoco~redundant", kept)[0]
-    if args.case is not None:
-        if args.case not in kept:
-            raise CLIError("--case", f"{args.case}: not a kept case of this run; kept: "
-                                     f"{', '.join(map(str, kept)) or 'none'}")
-        bp = Path(tmp) / f"case{args.case}.rbl"
-        blueprint([args.case], models).save(APP_ID, str(bp))
-        if args.screenshot:
-            # The headless viewer takes its screenshot before a recording of a few MB has
-            # loaded; give it one case, re-logged from run.mcap into a small recording.
+    files = [str(rrd)]
+    at = None
+    with tempfile.TemporaryDirectory(prefix="harness-view-") as tmp:
+        if args.case is not None:
+            if args.case not in kept:
+                raise CLIError("--case", f"{args.case}: not a kept case of this run; kept: "
+                                         f"{', '.join(map(str, kept)) or 'none'}")
+            # One case, re-logged from run.mcap, with a blueprint fitted to it.
             small = Path(tmp) / f"case{args.case}.rrd"
-            _one_case_recording(run_dir, args.case, models, small)
+            groups = [g for g, ids in kept_groups.items() if args.case in ids]
+            at = screenshot_time(_one_case_recording(run_dir, args.case, models, groups, small))
             files = [str(small)]
-        files.append(str(bp))
-    cmd = [_rerun_binary(), *files]
-    if args.screenshot:
-        cmd += ["--headless", "--renderer", "vulkan", "--window-size", args.window_size,
-                "--screenshot-to", args.screenshot]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-        if res.returncode != 0 or not Path(args.screenshot).exists():
-            print(res.stderr[-2000:], file=sys.stderr)
-            print("harness view: the headless viewer failed; it needs a Vulkan driver "
-                  "(Debian: apt-get install mesa-vulkan-drivers)", file=sys.stderr)
-            return 1
-        print(f"screenshot written to {args.screenshot}")
-        return 0
-    if args.web:
-        cmd += ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(args.port),
-                "--port", str(args.port + 1)]
-        print(f"serving the rerun web viewer on http://127.0.0.1:{args.port} (Ctrl-C stops)")
-    try:
-        return subprocess.call(cmd)
-    except KeyboardInterrupt:
-        return 0
+        if args.screenshot:
+            code = _screenshot(files, args.screenshot, args.window_size, at)
+            if code == 0:
+                print(f"screenshot written to {args.screenshot}")
+            return code
+        if args.web:
+            for port in (args.port, args.port + 1):
+                if _port_in_use(port):
+                    raise CLIError("--port", f"port {port} on 127.0.0.1 is in use (another "
+                                             "viewer?); choose another with --port")
+            proc = start_viewer([*files, "--serve-web", "--bind", "127.0.0.1",
+                                 "--web-viewer-port", str(args.port),
+                                 "--port", str(args.port + 1)],
+                                # Its info lines name the address without the recording's.
+                                log_level=os.environ.get("RUST_LOG", "warn"))
+
+            def ready() -> bool:
+                if not _wait_listening(proc, [args.port, args.port + 1], START_TIMEOUT):
+                    print("harness view: the web viewer did not start", file=sys.stderr)
+                    return False
+                print(f"serving {run_dir} in the rerun web viewer: open {web_url(args.port)} "
+                      "(Ctrl-C stops)", flush=True)
+                return True
+            return _serve(proc, ready)
+        return _serve(start_viewer(files))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -98,11 +97,11 @@ def test_interrupted_run_leaves_a_valid_mcap_and_says_so(tmp_path):
         [sys.executable, "-m", "harness.cli", "validate", "--cases", "40", "--chunk-size", "2",
          "--workers", "1", "--duration", "0.5", "--models", "mujoco,redundant", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    partial = tmp_path / "run.partial" / "run.mcap"
+    partial = tmp_path / "run.partial" / ".cases"
     deadline = time.time() + 120
-    # Wait until the first chunks are in the log, then interrupt.
-    while time.time() < deadline and (not partial.exists() or partial.stat().st_size < 200_000):
-        time.sleep(0.2)
+    # Wait until the first chunks are through (their rows are on disk), then interrupt.
+    while time.time() < deadline and len(list(partial.glob("*.csv"))) < 2:
+        time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -112,18 +111,102 @@ def test_interrupted_run_leaves_a_valid_mcap_and_says_so(tmp_path):
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         n = sum(1 for _ in reader.iter_messages(topics=["/tf"]))
     assert metadata["status"]["status"] == "interrupted" and n > 0
+    # Exactly the kept cases of the finished chunks are in it, in case order.
+    kept = {c for ids in metadata["kept"].values() for c in json.loads(ids)}
+    assert json.loads(metadata["status"]["cases_written"]) == sorted(kept) and kept
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] and 0 < summary["cases_finished"] < 40
     assert "interrupted" in (out / "report.md").read_text()
 
 
-@pytest.mark.skipif(os.environ.get("HARNESS_SCREENSHOT") != "1",
-                    reason="needs a Vulkan driver (mesa-vulkan-drivers); opt in with "
-                           "HARNESS_SCREENSHOT=1")
-def test_headless_screenshot(logged, tmp_path):
-    out, _ = logged
-    shot = tmp_path / "shot.png"
-    res = subprocess.run([sys.executable, "-m", "harness.cli", "view", str(out), "--screenshot",
-                          str(shot)], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert shot.stat().st_size > 10_000
+def _rrd_content(path) -> dict:
+    """The recording's content, decoded: every entity's static components and its
+    columns over sim_time; and the blueprint's views (class, name, origin, properties)."""
+    reader = rc.RrdReader(str(path))
+    store = reader.stream().collect()
+
+    def plain(v):        # nested arrays -> lists; NaN -> "nan" (so that equal compares equal)
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        if isinstance(v, (np.ndarray, list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, float) and v != v:
+            return "nan"
+        return v.item() if isinstance(v, np.generic) else v
+
+    def frame(index):
+        df = store.reader(index=index, contents="/**").to_pandas()
+        return {c: plain(list(df[c])) for c in sorted(df.columns)}
+
+    views = []
+    for bp in reader.blueprints():
+        props: dict[str, dict] = {}
+        for chunk in reader.stream(store=bp).to_chunks():
+            path_ = str(chunk.entity_path)
+            if not path_.startswith("/view/"):
+                continue
+            vid, _, prop = path_.removeprefix("/view/").partition("/")
+            for row in chunk.to_record_batch().to_pylist():
+                props.setdefault(vid, {}).update(
+                    {f"{prop}.{k}": plain(v) for k, v in row.items() if ":" in k})
+        # View ids are random UUIDs: compare the views' content, not their ids.
+        views = sorted(json.dumps(v, sort_keys=True) for v in props.values())
+    return {"static": frame(None), "sim_time": frame("sim_time"), "views": views}
+
+
+def test_identical_runs_write_identical_logs_whatever_the_chunking(tmp_path):
+    """Same seed and options, three executors/chunkings: the same run.mcap, byte for byte.
+
+    Inline with chunks of 2 is the deterministic reproduction of issue 14's row: the first
+    chunks' candidates used to be written before later chunks outranked them (cases
+    [0, 1, 2, 5] against [0, 1, 5] with one chunk of 6); the pool of two makes the order
+    of the chunks vary from run to run.
+    """
+    runs = {}
+    for name, workers, chunk in (("one-chunk", 1, 6), ("inline-2", 1, 2), ("pool-2", 2, 2)):
+        out = tmp_path / name
+        res = subprocess.run(
+            [sys.executable, "-m", "harness.cli", "validate", "--cases", "6", "--duration", "0.2",
+             "--models", "mujoco,redundant", "--workers", str(workers), "--chunk-size",
+             str(chunk), "--out", str(out)], capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stderr
+        runs[name] = out
+    ref = (runs["one-chunk"] / "run.mcap").read_bytes()
+    with open(runs["one-chunk"] / "run.mcap", "rb") as fh:
+        written = json.loads({m.name: m.metadata for m in make_reader(fh).iter_metadata()}
+                             ["status"]["cases_written"])
+    summary = json.loads((runs["one-chunk"] / "summary.json").read_text())
+    assert written == sorted({c for ids in summary["kept_cases"].values() for c in ids})
+    for name in ("inline-2", "pool-2"):
+        assert (runs[name] / "run.mcap").read_bytes() == ref, name
+    # run.rrd is not byte-identical, and cannot be: rerun gives every recording a random
+    # id, stamps every row and chunk with a time-based id (TUIDs) and every blueprint view
+    # with a random UUID, and compresses the chunks that carry them (measured: two such
+    # runs, 940494 and 940393 bytes, 89 % of the bytes differing). So the decoded
+    # content is compared: every entity's components at every sim_time, its static
+    # components, and the blueprint's views.
+    content = _rrd_content(runs["one-chunk"] / "run.rrd")
+    assert content["sim_time"] and content["views"]
+    for name in ("inline-2", "pool-2"):
+        assert _rrd_content(runs[name] / "run.rrd") == content, name
+
+
+def test_logs_hold_only_the_kept_cases_while_the_run_goes_on():
+    """The logs write at close, so they hold trajectories meanwhile: only the running kept
+    set (run_validation prunes the chunks' candidates in place), never every candidate."""
+    from harness.mcap_log import KeptBuffer
+    from harness.validate import KEEP_WORST
+    config = ValidateConfig(params=P, params_label="quanser", cases=8, duration=0.2,
+                            models=("mujoco", "redundant"), chunk_size=1)
+    buffer, held = KeptBuffer(), []
+
+    def on_chunk(result, part):
+        buffer.add(part)
+        held.append(len(buffer.cases()))
+
+    result = run_validation(config, on_chunk=on_chunk)
+    # One pair: at most its KEEP_WORST running worst and the typical case, at every step.
+    assert len(held) == 8 and max(held) <= KEEP_WORST + 1
+    assert buffer.cases() == set(result.kept)
+    final = [case for case, _, _ in buffer.final(kept_cases(result))]
+    assert final == sorted(result.kept)
