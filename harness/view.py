@@ -306,6 +306,9 @@ def _shot_failed(err: str) -> int:
 def run(args) -> int:
     if args.web and not 1 <= args.port <= 65534:
         raise CLIError("--port", f"{args.port}: must be 1..65534 (the data port is P+1)")
+    w, _, h = args.window_size.partition("x")
+    if not (w.isdigit() and h.isdigit() and int(w) >= 320 and int(h) >= 240):
+        raise CLIError("--window-size", f"{args.window_size!r}: must be WxH, at least 320x240")
     if args.run:
         run_dir = Path(args.run)
         if not run_dir.is_dir():
@@ -362,4 +365,4 @@ def run(args) -> int:
                       "(Ctrl-C stops)", flush=True)
                 return True
             return _serve(proc, ready)
-        return _serve(start_viewer(files))
+        return _serve(start_viewer([*files, "--bind", "127.0.0.1"]))

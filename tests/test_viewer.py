@@ -586,3 +586,16 @@ def test_the_printed_url_shows_the_run_in_a_real_browser(logs):
         gone = view.wait_gone()
         view.cleanup()
     assert code == 0 and gone
+
+
+@pytest.mark.parametrize("args, named", [(["--web", "--port", "65535"], "--port"),
+                                         (["--web", "--port", "0"], "--port"),
+                                         (["--screenshot", "x.png", "--window-size", "big"],
+                                          "--window-size"),
+                                         (["--case", "999999"], "--case")])
+def test_view_bad_input_is_one_line_naming_the_argument(logs, args, named):
+    res = subprocess.run([*CLI, "view", "logs/ok", *args], cwd=logs, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and named in res.stderr, \
+        res.stderr
+    assert not (logs / "x.png").exists()
