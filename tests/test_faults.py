@@ -113,3 +113,35 @@ def test_out_may_be_an_empty_mount_point(tmp_path):
         assert not list(tmp_path.glob("*.partial")) and not (target / ".partial").exists()
     finally:
         subprocess.run(["umount", str(target)])
+
+
+def test_progress_moves_within_chunks(tmp_path):
+    """Two chunks on two workers: without in-chunk reports the only lines would be 0 %,
+    50 % and 100 %; the workers' reports put lines in between, in increasing order."""
+    res = subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--cases", "4",
+                          "--duration", "0.3", "--models", "mujoco,redundant", "--no-logs",
+                          "--chunk-size", "2", "--workers", "2", "--out", str(tmp_path / "run")],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    shares = [int(line.split("%")[0].split()[-1]) for line in res.stderr.splitlines()
+              if line.startswith("validate:") and "% done" in line]
+    assert shares == sorted(shares) and shares[-1] == 100
+    assert any(s not in (0, 50, 100) for s in shares), shares
+
+
+def test_first_code_generation_is_announced(tmp_path, monkeypatch, capsys):
+    from reduced_model import codegen
+    monkeypatch.setenv("REDUCED_MODEL_CACHE", str(tmp_path))
+    monkeypatch.setattr(codegen, "_announced", [])
+    assert codegen.cached_module("test-key", lambda: "x = 1\n") == "x = 1\n"
+    assert "deriving and generating" in capsys.readouterr().err
+    assert codegen.cached_module("test-key", lambda: "never built\n") == "x = 1\n"  # cached
+
+
+def test_documented_dask_commands_listen_on_loopback():
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    lines = [ln for ln in readme.splitlines() if "dask scheduler" in ln or "dask worker" in ln]
+    assert lines
+    for line in lines:
+        assert "--host 127.0.0.1" in line, line
+        assert "--dashboard-address 127.0.0.1" in line or "--no-dashboard" in line, line
