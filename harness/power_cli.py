@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -164,16 +163,8 @@ def latest_table(config, logs: Path = DEFAULT_LOGS) -> tuple[Path, list[str]] | 
 
 def run(args) -> int:
     config = _power_config(args)
-    out = Path(args.out) if args.out else DEFAULT_LOGS / ("power-" + time.strftime("%Y%m%d-%H%M%S"))
-    if out.exists() and any(out.iterdir()):
-        raise CLIError("--out", f"{str(out)!r} exists and is not empty")
-    pool = validate_cli.make_pool(args, config.validate)
-    progress = validate_cli.Progress(label="power")
-    try:
-        result = run_power(config, executor=pool.executor, reporter=progress)
-    finally:
-        pool.shutdown()
-    progress.close()
+    out = validate_cli.study_dir(args, "power")
+    result = validate_cli.run_study(args, config.validate, run_power, config, "power")
     doc = write(result, out)
     if args.json:
         json.dump(doc["power"], sys.stdout, indent=2, sort_keys=True)

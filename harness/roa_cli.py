@@ -6,7 +6,6 @@ import argparse
 import json
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -173,16 +172,8 @@ def latest(config, logs: Path = DEFAULT_LOGS):
 
 def run(args) -> int:
     config = _config(args)
-    out = Path(args.out) if args.out else DEFAULT_LOGS / ("roa-" + time.strftime("%Y%m%d-%H%M%S"))
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise CLIError("--out", f"{str(out)!r} exists and is not an empty directory")
-    pool = validate_cli.make_pool(args, config.validate)
-    progress = validate_cli.Progress(label="roa")
-    try:
-        result = run_roa(config, executor=pool.executor, reporter=progress)
-    finally:
-        pool.shutdown()
-    progress.close()
+    out = validate_cli.study_dir(args, "roa")
+    result = validate_cli.run_study(args, config.validate, run_roa, config, "roa")
     doc = write(result, out)
     if args.json:
         json.dump({k: doc[k] for k in ("plane", "rays", "models", "disagreement", "horizon",

@@ -357,6 +357,27 @@ def make_pool(args, config) -> executors.Pool:
     return executors.local_pool(min(workers, chunks))
 
 
+def study_dir(args, prefix: str) -> Path:
+    """The run directory of a study (power, roa): --out, or logs/<prefix>-<time>; an
+    existing one must be an empty directory."""
+    out = Path(args.out) if args.out else DEFAULT_LOGS / (f"{prefix}-"
+                                                          + time.strftime("%Y%m%d-%H%M%S"))
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CLIError("--out", f"{str(out)!r} exists and is not an empty directory")
+    return out
+
+
+def run_study(args, validate_config: ValidateConfig, study, config, label: str):
+    """`study(config, executor=, reporter=)` on the sweep's pool, with progress."""
+    pool = make_pool(args, validate_config)
+    progress = Progress(label=label)
+    try:
+        return study(config, executor=pool.executor, reporter=progress)
+    finally:
+        pool.shutdown()
+        progress.close()
+
+
 class _StopFlag:
     """Set by SIGINT/SIGTERM; the sweep stops after the chunks in flight are dropped."""
 
