@@ -593,9 +593,11 @@ def test_the_printed_url_shows_the_run_in_a_real_browser(logs):
                                          (["--screenshot", "x.png", "--window-size", "big"],
                                           "--window-size"),
                                          (["--case", "999999"], "--case")])
-def test_view_bad_input_is_one_line_naming_the_argument(logs, args, named):
-    res = subprocess.run([*CLI, "view", "logs/ok", *args], cwd=logs, capture_output=True,
-                         text=True, timeout=60)
-    assert res.returncode == 2 and res.stderr.count("\n") == 1 and named in res.stderr, \
-        res.stderr
+def test_view_bad_input_is_one_line_naming_the_argument(logs, args, named, monkeypatch,
+                                                        capsys):
+    from harness.cli import main
+    monkeypatch.chdir(logs)
+    assert main(["view", "logs/ok", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and named in err, err
     assert not (logs / "x.png").exists()
