@@ -49,7 +49,8 @@ def add_parser(sub) -> None:
                    help="web viewer port with --web (default 9090; the data port is P+1)")
     p.add_argument("--screenshot", metavar="FILE.png",
                    help="write a headless screenshot of the viewer and exit")
-    p.add_argument("--window-size", default="1600x900", metavar="WxH")
+    p.add_argument("--window-size", default="1600x900", metavar="WxH",
+                   help="viewer window size for --screenshot, pixels (1600x900)")
 
 
 # ----------------------------------------------------------------------------- which run
