@@ -173,6 +173,9 @@ def main(argv=None) -> int:
     except CLIError as exc:
         print(f"harness {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"harness {args.command}: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # e.g. `harness params | head`
         sys.stderr.close()
         return 0

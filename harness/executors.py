@@ -80,12 +80,14 @@ def local_pool(workers: int) -> Pool:
     import queue as queue_module
     from concurrent.futures import ProcessPoolExecutor
     context = multiprocessing.get_context("spawn")
-    channel = context.Queue()
-    pools = []
+    pools, channels = [], []
 
     def start():
+        # A fresh queue per pool: a worker killed while writing may leave the old
+        # queue's lock taken for good.
+        channels.append(context.Queue())
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                   initargs=(os.getpid(), channel), mp_context=context)
+                                   initargs=(os.getpid(), channels[-1]), mp_context=context)
         pools.append(pool)
         return pool
 
@@ -93,9 +95,14 @@ def local_pool(workers: int) -> Pool:
         out = []
         while True:
             try:
-                out.append(channel.get_nowait())
+                out.append(channels[-1].get_nowait())
             except (queue_module.Empty, OSError, ValueError):
                 return out
+
+    def close_channels():
+        for channel in channels:
+            channel.close()
+            channel.cancel_join_thread()
 
     def shutdown():
         for pool in pools:
@@ -103,6 +110,7 @@ def local_pool(workers: int) -> Pool:
                 if proc.is_alive():
                     proc.terminate()
             pool.shutdown(wait=False, cancel_futures=True)
+        close_channels()
 
     def respawn():
         old = pools[-1]

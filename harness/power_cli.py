@@ -11,8 +11,8 @@ import numpy as np
 from . import validate_cli
 from .options import CLIError
 from .perturb import PerturbationError
-from .power import (DEFAULT_PARAMETERS, LADDER, PowerConfig, PowerResult, check_parameter,
-                    run_power, settings)
+from .power import (DEFAULT_PARAMETERS, LADDER, SMALLEST, PowerConfig, PowerResult,
+                    check_parameter, run_power, settings)
 
 DEFAULT_LOGS = Path("logs")
 
@@ -56,12 +56,27 @@ def _power_config(args) -> PowerConfig:
         raise CLIError("--share", f"{args.share!r}: must lie in (0, 1]")
     if not 1 <= args.iterations <= 10:
         raise CLIError("--iterations", f"{args.iterations}: must lie in 1..10")
+    # One evaluation holds the redundant model's two levels over every case, and the
+    # MuJoCo reference travels with each task (6 states, 8 bytes, 4 arrays).
+    samples = int(round(vc.duration / vc.sample_period)) + 1
+    nbytes = vc.cases * samples * 6 * 8 * 4
+    if nbytes > validate_cli.MAX_CHUNK_BYTES:
+        raise CLIError("--cases", f"{vc.cases} cases x {samples} samples would hold "
+                                  f"{nbytes / 2**30:.1f} GiB per evaluation (at most 4 GiB); "
+                                  "fewer cases or a shorter --duration")
     return PowerConfig(validate=vc, parameters=names, share=args.share,
                        iterations=args.iterations)
 
 
 def _pct(v) -> str:
     return "n/a" if v is None or v != v else f"{100 * v:.3g} %"
+
+
+def _threshold(v) -> str:
+    if not v:
+        return "> 50 %"
+    # At the search's lower end nothing failed below it: an upper bound only.
+    return f"<= {_pct(v)}" if v <= SMALLEST else _pct(v)
 
 
 def table(result: PowerResult) -> list[str]:
@@ -73,8 +88,7 @@ def table(result: PowerResult) -> list[str]:
     for p in result.config.parameters:
         th = result.thresholds[p]
         lad = result.ladder[p]
-        rows.append(f"| {p} | {_pct(th['+']) if th['+'] else '> 50 %'} | "
-                    f"{_pct(th['-']) if th['-'] else '> 50 %'} | "
+        rows.append(f"| {p} | {_threshold(th['+'])} | {_threshold(th['-'])} | "
                     + " | ".join(f"{_pct(lad['+'][e])} / {_pct(lad['-'][e])}" for e in LADDER)
                     + " |")
     rows.append("")
@@ -152,7 +166,10 @@ def latest_table(config, logs: Path = DEFAULT_LOGS) -> tuple[Path, list[str]] | 
         except (OSError, ValueError):
             continue
         if doc.get("settings") == json.loads(json.dumps(want)):
-            md = path.with_name("power.md").read_text().splitlines()
+            try:
+                md = path.with_name("power.md").read_text().splitlines()
+            except OSError:          # an unfinished study: never fail a run for it
+                continue
             start = next((k for k, line in enumerate(md) if line.startswith("| parameter")), None)
             if start is None:
                 continue

@@ -73,6 +73,14 @@ def _config(args) -> RoaConfig:
                        ("sample", 5e-3), ("chunk_size", 0)):
         setattr(ns, key, value)
     vc = validate_cli._config(ns)
+    # The largest batch is the segment check: 3 points per ray, over the horizon.
+    horizon = args.horizon or 60.0      # the pole-based horizon is a few seconds
+    samples = int(round(horizon / vc.sample_period)) + 1
+    nbytes = 3 * args.rays * samples * 8 * 8
+    if nbytes > validate_cli.MAX_CHUNK_BYTES:
+        raise CLIError("--rays" if args.horizon is None else "--horizon",
+                       f"{args.rays} rays x {samples} samples would hold "
+                       f"{nbytes / 2**30:.1f} GiB in one batch (at most 4 GiB)")
     return RoaConfig(validate=vc, plane=plane, rays=args.rays, tolerance=args.tolerance,
                      s_max=args.s_max, horizon=args.horizon)
 
@@ -164,9 +172,12 @@ def latest(config, logs: Path = DEFAULT_LOGS):
         except (OSError, ValueError):
             continue
         if doc.get("settings") == want:
-            md = path.with_name("roa.md").read_text().splitlines()
-            rows = [line for line in md if line.startswith("|")]
-            return path.parent, md[2], rows
+            try:
+                md = path.with_name("roa.md").read_text().splitlines()
+                rows = [line for line in md if line.startswith("|")]
+                return path.parent, md[2], rows
+            except (OSError, IndexError):   # an unfinished study: never fail a run for it
+                continue
     return None
 
 

@@ -95,7 +95,10 @@ def read_ics(path: str | Path) -> np.ndarray:
                     raise ValueError(f"ics={str(path)!r}: line {line}: expected "
                                      f"{len(header)} fields ({', '.join(header)})")
                 try:
-                    rows.append([float(row[c]) if c in row else 0.0 for c in IC_COLUMNS])
+                    # A blank optional cell (rdot, thetadot, i) is 0, as a missing column.
+                    rows.append([float(row[c]) if c in row and (row[c].strip() or c in
+                                                                 ("r", "theta")) else 0.0
+                                 for c in IC_COLUMNS])
                 except ValueError:
                     raise ValueError(f"ics={str(path)!r}: line {line}: not a number") from None
     except FileNotFoundError:

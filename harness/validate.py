@@ -233,7 +233,7 @@ def _observed_orders(mj_runs, ref_z, scales) -> np.ndarray:
     to `ref_z`, the redundant model extrapolated to zero step (whose own remaining
     error is then far below MuJoCo's, so it does not bend the observed order)."""
     # The mechanical variables only: the armature current's error is dominated by
-    # its fast transient, which converges faster than first order.
+    # its fast transients, whose convergence follows another rate.
     idx = [COMPARED["r"], COMPARED["theta"], COMPARED["alpha"]]
     def norm(dz):
         return np.sqrt(np.mean(np.sum((dz[:, :, idx] / scales) ** 2, axis=2), axis=1))
@@ -471,9 +471,23 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
     pieces = chunks(n, config.chunk_size)
     done_cases = 0
 
-    def report(frac_of_chunk, chunk_len):
+    in_chunk: dict[int, float] = {}      # first case of a running chunk -> fraction done
+    completed: set[int] = set()
+    shown = [0.0]
+
+    def show(fraction):
+        # Reports of running chunks arrive out of step with completions: never go back.
         if reporter is not None:
-            reporter("sweep", min(1.0, (done_cases + frac_of_chunk * chunk_len) / n))
+            shown[0] = max(shown[0], min(1.0, fraction))
+            reporter("sweep", shown[0])
+
+    def running() -> float:
+        return sum(len_of[c] * f for c, f in in_chunk.items())
+
+    len_of = {int(ids[0]): len(ids) for ids in pieces}
+
+    def report(frac_of_chunk, chunk_len):
+        show((done_cases + frac_of_chunk * chunk_len) / n)
 
     best: dict[str, list] = {}       # pair -> [(max_theta, case)], the running worst
     envelopes: dict[str, dict] = {}
@@ -481,8 +495,10 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
     def absorb(part):
         nonlocal done_cases
         done_cases += len(part["ids"])
-        if reporter is not None:
-            reporter("sweep", done_cases / n)
+        first = int(part["ids"][0])
+        completed.add(first)
+        in_chunk.pop(first, None)
+        show((done_cases + running()) / n)
         if not config.keep_all:
             # Only the kept trajectories stay in memory (and reach the logs): the
             # running worst few per pair, and the typical case. A chunk whose cases
@@ -515,9 +531,6 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                                  progress=lambda f, m=len(ids): report(f, m)))
         else:
             from .executors import ChunkProgress
-            in_chunk: dict[int, float] = {}      # first case of a running chunk -> fraction
-            completed: set[int] = set()
-            sizes = {int(ids[0]): len(ids) for ids in pieces}
 
             def show_progress():
                 if reporter is None or worker_progress is None:
@@ -525,8 +538,7 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                 for chunk, fraction in worker_progress():
                     if chunk not in completed:     # a late report of a finished chunk
                         in_chunk[chunk] = max(in_chunk.get(chunk, 0.0), fraction)
-                running = sum(sizes[c] * f for c, f in in_chunk.items())
-                reporter("sweep", min(1.0, (done_cases + running) / n))
+                show((done_cases + running()) / n)
 
             futures: dict[Future, tuple[np.ndarray, int]] = {
                 executor.submit(run_chunk, config, design_, ids, x5_all[ids],
@@ -540,10 +552,6 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                         f.cancel()
                     break
                 finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    if not fut.cancelled() and fut.exception() is None:
-                        completed.add(int(futures[fut][0][0]))
-                    in_chunk.pop(int(futures[fut][0][0]), None)
                 show_progress()
                 requeue = []     # chunks of a broken pool, to rerun on a fresh one
                 for fut in finished:

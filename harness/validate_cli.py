@@ -16,7 +16,8 @@ from reduced_model.stand import assemble_states
 from . import executors
 from . import options as opt
 from . import sweep
-from .mujoco_model import DEFAULT_PLANT, INTEGRATORS, PLANTS, ModelError, SimOptions
+from .mujoco_model import (DEFAULT_PLANT, INTEGRATORS, PLANTS, ModelError, SimOptions,
+                           build_model)
 from .perturb import PerturbationError, parse_perturbation
 from .options import CLIError
 from .perturb import Perturbation
@@ -166,12 +167,22 @@ def _config(args) -> ValidateConfig:
             at_fault = "--dt" if iname.startswith("--dt") and args.dt else name
             raise CLIError(at_fault, str(exc)) from None
     try:
-        steps_per(args.control_period, reduced_step / 2, outer_name="--control-period",
-                  inner_name="half the reduced models' step, --reduced-step/2")
+        # The reduced models run at reduced_step and half of it: an integer number of
+        # reduced steps per control period makes both whole.
+        steps_per(args.control_period, reduced_step, outer_name="--control-period",
+                  inner_name="the reduced models' step, --reduced-step")
     except ValueError as exc:
         raise CLIError("--reduced-step" if getattr(args, "reduced_step", None)
                        else "--control-period", str(exc)) from None
-    # Design now, before anything is written: a failure names the argument at fault.
+    # Build the MuJoCo model and design now, before anything is written: a failure
+    # names the argument at fault (and the callback is built once, here).
+    try:
+        build_model(params, SimOptions(timestep=dt, integrator=integrator, ball=args.ball,
+                                       motor=setup.motor))
+    except ModelError as exc:
+        at_fault = "--plant" if "motor=" in str(exc) else ("--params" if args.params
+                                                          else "--preset")
+        raise CLIError(at_fault, " ".join(str(exc).split())) from None
     eq, _ = opt.run_design(params, choice, ball=args.ball)
     ics = None
     if args.ics:
@@ -293,7 +304,8 @@ class Progress:
 def _run_dir(args, config) -> Path:
     if args.out:
         out = Path(args.out)
-        if out.is_dir() and any(out.iterdir()):
+        # A lone .partial is what a killed run into this directory left: not content.
+        if out.is_dir() and any(p.name != ".partial" for p in out.iterdir()):
             raise CLIError("--out", f"{args.out!r} exists and is not empty")
         return out
     source = (f"csv-{Path(config.ics_label).stem}" if config.ics is not None
@@ -360,10 +372,20 @@ def make_pool(args, config) -> executors.Pool:
 def study_dir(args, prefix: str) -> Path:
     """The run directory of a study (power, roa): --out, or logs/<prefix>-<time>; an
     existing one must be an empty directory."""
-    out = Path(args.out) if args.out else DEFAULT_LOGS / (f"{prefix}-"
-                                                          + time.strftime("%Y%m%d-%H%M%S"))
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise CLIError("--out", f"{str(out)!r} exists and is not an empty directory")
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise CLIError("--out", f"{str(out)!r} exists and is not an empty directory")
+    else:
+        stem = DEFAULT_LOGS / f"{prefix}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out, k = stem, 1
+        while out.exists():
+            out, k = stem.with_name(f"{stem.name}-{k}"), k + 1
+    try:                     # refuse an unwritable place now, not after the study
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CLIError("--out" if args.out else "logs/",
+                       f"cannot write {str(out)!r}: {exc.strerror or exc}") from None
     return out
 
 

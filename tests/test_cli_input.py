@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 QUICK = ("--cases", "2", "--duration", "0.1")
@@ -29,6 +30,8 @@ def _inputs(tmp_path):
     (tmp_path / "input_tight.toml").write_text("d = 0.1\nl = 0.101\n")
     (tmp_path / "input_tight.csv").write_text("r,theta\n0.2,0.0\n0.2,-3.0\n")
     (tmp_path / "input_afile").write_text("")
+    (tmp_path / "input_nobeam.toml").write_text("beam_mass = 0.0\n")
+    (tmp_path / "input_k.toml").write_text("k1 = 0.6\n")
 
 
 CASES = [
@@ -60,6 +63,12 @@ CASES = [
     (("validate", "--cases", "abc"), "--cases"),                  # an argparse error
     (("validate", "--nope"), "--nope"),
     (("simulate",), "--ic"),
+    (("validate", "--reduced-step", "0.0004", *QUICK), "--reduced-step"),   # 2.5 per period
+    (("validate", "--reduced-step", "0.002", *QUICK), "--reduced-step"),
+    (("validate", "--params", "input_nobeam.toml", *QUICK), "--params"),    # MuJoCo refuses
+    (("validate", "--params", "input_k.toml", "--plant", "dcmotor-euler", *QUICK), "--params"),
+    (("power", "--cases", "100000", "--duration", "4"), "--cases"),          # memory
+    (("roa", "--horizon", "600", "--rays", "1024"), "--horizon"),            # memory
 ]
 
 
@@ -97,3 +106,32 @@ def test_ics_run_is_named_after_its_file(tmp_path):
     assert res.returncode == 0, res.stderr
     runs = list((tmp_path / "logs").iterdir())
     assert len(runs) == 1 and runs[0].name.endswith("-csv-input_ok"), runs
+
+
+def test_blank_optional_ics_cells_are_zero(tmp_path):
+    from harness.sweep import read_ics
+    f = tmp_path / "ics.csv"
+    f.write_text("r,theta,i\n0.2,0.1,\n0.25,-0.1,0.3\n")
+    np.testing.assert_array_equal(read_ics(f), [[0.2, 0, 0.1, 0, 0], [0.25, 0, -0.1, 0, 0.3]])
+    f.write_text("r,theta\n0.2,\n")
+    with pytest.raises(ValueError, match="not a number"):      # r and theta are required
+        read_ics(f)
+
+
+def test_an_unfinished_study_never_fails_a_run(tmp_path):
+    """A power or roa directory whose .md was never written (interrupted study) is
+    skipped by the report's lookup instead of failing the validate run."""
+    import json
+
+    from harness import power, power_cli, roa_cli
+    from harness.roa import RoaConfig
+    from harness.validate import ValidateConfig
+    from reduced_model.params import PRESETS
+    vc = ValidateConfig(params=PRESETS["quanser"], params_label="quanser")
+    (tmp_path / "power-x").mkdir()
+    (tmp_path / "power-x" / "power.json").write_text(json.dumps({"settings": power.settings(vc)}))
+    (tmp_path / "roa-x").mkdir()
+    (tmp_path / "roa-x" / "roa.json").write_text(
+        json.dumps({"settings": roa_cli.settings(RoaConfig(validate=vc))}))
+    assert power_cli.latest_table(vc, logs=tmp_path) is None
+    assert roa_cli.latest(vc, logs=tmp_path) is None

@@ -145,3 +145,24 @@ def test_documented_dask_commands_listen_on_loopback():
     for line in lines:
         assert "--host 127.0.0.1" in line, line
         assert "--dashboard-address 127.0.0.1" in line or "--no-dashboard" in line, line
+
+
+def test_reported_progress_never_goes_back():
+    """Every fraction the sweep reports, within chunks and at their completion, in order."""
+    from harness.executors import local_pool
+    from harness.validate import ValidateConfig, run_validation
+    from reduced_model.params import PRESETS
+    config = ValidateConfig(params=PRESETS["quanser"], params_label="quanser", cases=6,
+                            duration=0.3, models=("mujoco", "redundant"), chunk_size=2,
+                            nthread=1)
+    seen = []
+    pool = local_pool(2)
+    try:
+        result = run_validation(config, reporter=lambda stage, f: seen.append(f),
+                                executor=pool.executor, respawn=pool.respawn,
+                                worker_progress=pool.progress)
+    finally:
+        pool.shutdown()
+    assert result.done.all()
+    assert seen == sorted(seen) and seen[-1] == 1.0
+    assert any(0 < f < 1 and f not in (1 / 3, 2 / 3) for f in seen), seen   # within chunks
