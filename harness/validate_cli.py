@@ -350,6 +350,14 @@ def _staging(run_dir: Path, argument: str):
     return tmp, finish
 
 
+def _warm_models(config: ValidateConfig) -> None:
+    """Generate (first run) or load the reduced models' code in the parent, so the
+    workers find it cached instead of each deriving it at once (0.6 s when warm)."""
+    from reduced_model.stand import StandModel
+    for name in config.reduced_models:
+        StandModel(name, config.params, ball=config.ball)._period_kernel()
+
+
 def make_pool(args, config) -> executors.Pool:
     if getattr(args, "scheduler", None):
         try:
@@ -428,6 +436,7 @@ def run(args) -> int:
     from .validate import kept_cases
     config = _config(args)
     run_dir = _run_dir(args, config)
+    _warm_models(config)
     pool = make_pool(args, config)
     try:
         tmp, finish = _staging(run_dir, "--out" if args.out else "logs/")
