@@ -559,8 +559,8 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                     try:
                         part = fut.result()
                     except Exception as exc:
-                        if tries >= max_retries:
-                            raise
+                        if tries >= max_retries or not _lost_worker(exc):
+                            raise            # a bug or bad input: rerunning would repeat it
                         if isinstance(exc, BrokenExecutor) and respawn is not None:
                             requeue.append((ids, tries))
                             continue
@@ -594,6 +594,13 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
         _merge(result, parts, n, envelopes)
         result.timings["total"] = time.perf_counter() - t_start
     return result
+
+
+def _lost_worker(exc: BaseException) -> bool:
+    """Did the chunk fail because its worker was lost (killed, out of memory, cut off),
+    rather than because of what it computed?"""
+    return (isinstance(exc, (BrokenExecutor, ConnectionError, EOFError))
+            or type(exc).__name__ in ("KilledWorker", "CommClosedError"))
 
 
 def _merge(result: ValidationResult, parts: list[dict], n: int, envelopes: dict) -> None:

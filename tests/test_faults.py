@@ -166,3 +166,29 @@ def test_reported_progress_never_goes_back():
     assert result.done.all()
     assert seen == sorted(seen) and seen[-1] == 1.0
     assert any(0 < f < 1 and f not in (1 / 3, 2 / 3) for f in seen), seen   # within chunks
+
+
+def test_a_failing_chunk_is_not_rerun():
+    """A chunk that fails for what it computes (here a state whose loop cannot close,
+    smuggled past the CLI's checks) raises at once: a rerun would only repeat it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numpy as np
+
+    from harness.validate import ValidateConfig, run_validation
+    from reduced_model.params import PRESETS
+    p = PRESETS["quanser"].replace(d=0.1, l=0.101)
+    config = ValidateConfig(params=p, params_label="tight", ics=np.array([[0.2, 0, -3.0, 0, 0]]),
+                            duration=0.1, models=("mujoco", "redundant"))
+
+    class Counting(ThreadPoolExecutor):
+        submitted = 0
+
+        def submit(self, *args, **kwargs):
+            Counting.submitted += 1
+            return super().submit(*args, **kwargs)
+
+    with Counting(max_workers=1) as ex:
+        with pytest.raises(ValueError, match="loop cannot close"):
+            run_validation(config, executor=ex)
+    assert Counting.submitted == 1
