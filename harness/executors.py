@@ -19,7 +19,7 @@ import threading
 from dataclasses import dataclass
 from typing import Callable
 
-__all__ = ["Pool", "ChunkProgress", "inline", "local_pool", "dask_pool"]
+__all__ = ["Pool", "ChunkProgress", "submit", "inline", "local_pool", "dask_pool"]
 
 
 @dataclass
@@ -36,6 +36,21 @@ class Pool:
 
 def inline() -> Pool:
     return Pool()
+
+
+class _Done:
+    """The future of a call already made inline."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+def submit(executor, fn, *args):
+    """`executor.submit(fn, *args)`, or the call made now when there is no executor."""
+    return executor.submit(fn, *args) if executor is not None else _Done(fn(*args))
 
 
 _progress_queue = None     # in a local worker: where chunk progress goes

@@ -30,6 +30,7 @@ from reduced_model.params import StandParameters
 from reduced_model.stand import assemble_states
 from reduced_model.stand_control import LQRController
 
+from . import executors
 from .perturb import PARAMETER_NAMES, Change, Perturbation, PerturbationError
 from .validate import (FAILURES, Design, ValidateConfig, _compare, _outcome, chunks, mujoco_error,
                        mujoco_levels, prepare, reduced_error, reduced_levels, safety_factor)
@@ -146,15 +147,7 @@ def run_power(config: PowerConfig, *, executor: Executor | None = None,
     result = PowerResult(config=config, cases=len(x5))
 
     def submit(fn, *args):
-        if executor is None:
-            class _Done:
-                def __init__(self, v):
-                    self.v = v
-
-                def result(self):
-                    return self.v
-            return _Done(fn(*args))
-        return executor.submit(fn, *args)
+        return executors.submit(executor, fn, *args)
 
     pieces = chunks(len(x5), vc.chunk_size)
     futures = [submit(_mujoco_chunk, vc, design_, x5[ids]) for ids in pieces]

@@ -14,7 +14,7 @@ from .perturb import PerturbationError
 from .power import (DEFAULT_PARAMETERS, LADDER, SMALLEST, PowerConfig, PowerResult,
                     check_parameter, run_power, settings)
 
-DEFAULT_LOGS = Path("logs")
+DEFAULT_LOGS = validate_cli.DEFAULT_LOGS
 
 
 def add_parser(sub) -> None:

@@ -39,7 +39,7 @@ import numpy as np
 from reduced_model.stand_control import LQRController
 from reduced_model.stand_control import design as stand_design
 
-from . import sweep
+from . import executors, sweep
 from .validate import Design, ValidateConfig, _outcome, chunks, simulate_mujoco
 
 __all__ = ["PLANE_COORDINATES", "RoaConfig", "RoaResult", "run_roa", "horizon_for"]
@@ -195,8 +195,7 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None) -> RoaResult:
             x5 = eq.state[:5] + s[:, None] * direction[rays]
             for ids in chunks(len(s), max(1, -(-len(s) // 2)) if m == "mujoco" else len(s)):
                 args = (vc, design_, m, x5[ids], horizon)
-                futures.append((m, ids, executor.submit(_converges, *args) if executor
-                                else _Done(_converges(*args))))
+                futures.append((m, ids, executors.submit(executor, _converges, *args)))
         out = {m: np.zeros(len(s), dtype=bool) for m, (_, s) in points.items()}
         for m, ids, f in futures:
             out[m][ids] = f.result()
@@ -230,10 +229,3 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None) -> RoaResult:
     result.timings["total"] = time.perf_counter() - t0
     return result
 
-
-class _Done:
-    def __init__(self, value):
-        self.value = value
-
-    def result(self):
-        return self.value

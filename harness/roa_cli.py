@@ -16,7 +16,7 @@ from .options import CLIError
 from .roa import PLANE_COORDINATES, RoaConfig, RoaResult, run_roa
 from .validate import MODEL_NAMES
 
-DEFAULT_LOGS = Path("logs")
+DEFAULT_LOGS = validate_cli.DEFAULT_LOGS
 _COLOURS = {"mujoco": "black", "redundant": "tab:blue", "multipliers": "tab:green",
             "linearized": "tab:red"}
 
