@@ -79,7 +79,8 @@ def _parser() -> argparse.ArgumentParser:
     opt.add_parameter_options(p)
     p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
-    from . import bench, power_cli, roa_cli, validate_cli, view
+    from . import bench, power_cli, roa_cli, sensors_cli, validate_cli, view
+    sensors_cli.add_parser(sub)
     validate_cli.add_parser(sub)
     power_cli.add_parser(sub)
     roa_cli.add_parser(sub)
@@ -208,7 +209,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     handlers = {"params": _cmd_params, "simulate": _cmd_simulate, "design": _cmd_design,
                 "audit": _cmd_audit}
-    from . import bench, power_cli, roa_cli, validate_cli, view
+    from . import bench, power_cli, roa_cli, sensors_cli, validate_cli, view
+    handlers["sensors"] = sensors_cli.run
     handlers["validate"] = validate_cli.run
     handlers["power"] = power_cli.run
     handlers["roa"] = roa_cli.run

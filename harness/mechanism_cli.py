@@ -21,7 +21,7 @@ from .options import CLIError, positive_float
 
 __all__ = ["main", "list_mechanisms", "CLOSED_LOOP_ONLY"]
 
-CLOSED_LOOP_ONLY = ("design", "audit", "power", "roa", "view", "bench")
+CLOSED_LOOP_ONLY = ("design", "audit", "sensors", "power", "roa", "view", "bench")
 
 
 def list_mechanisms(as_json: bool) -> int:

@@ -131,6 +131,11 @@ class SimOptions:
     integrator: str = "rk4"
     ball: str = "paper"
     motor: str = "current-ode"
+    #: Delay of every sensor of mjcf/ballbeam.xml, s (MuJoCo's history buffer; a
+    #: multiple of the timestep), and each sensor's noise standard deviation, kept in
+    #: MuJoCo's ``sensor_noise`` as a record (MuJoCo does not apply it; the harness does).
+    sensor_delay: float = 0.0
+    sensor_noise: tuple = ()
 
     def __post_init__(self):
         if not (0 < self.timestep <= 2e-3):
@@ -146,6 +151,11 @@ class SimOptions:
         object.__setattr__(self, "integrator", integrator)
         if self.ball not in ("paper", "rolling"):
             raise ModelError(f"ball={self.ball!r}: valid variants paper, rolling")
+        if self.sensor_delay:
+            k = self.sensor_delay / self.timestep
+            if not (self.sensor_delay > 0 and abs(k - round(k)) <= 1e-9 * max(1.0, k)):
+                raise ModelError(f"delay={self.sensor_delay!r}: must be a positive multiple "
+                                 f"of the timestep dt={self.timestep!r}")
 
 
 def build_spec(params: StandParameters, options: SimOptions = SimOptions(), *,
@@ -211,6 +221,14 @@ def build_spec(params: StandParameters, options: SimOptions = SimOptions(), *,
 
     for eq in spec.equalities:
         eq.solref = [2 * options.timestep, 1.0]
+
+    noise = dict(options.sensor_noise)
+    for sensor in spec.sensors:
+        sensor.noise = float(noise.get(sensor.name, 0.0))
+        if options.sensor_delay:
+            nsample = int(round(options.sensor_delay / options.timestep))
+            sensor.nsample = nsample
+            sensor.delay = nsample * options.timestep
 
     act = spec.actuator("motor")
     if not motor:

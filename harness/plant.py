@@ -141,6 +141,12 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
     qpos[:], qvel[:] = q0, v0
     if model.na:
         act[:] = a0
+    sensors = SensorReader.of(model, sim, controller, control_period)
+    step_kwargs = {}
+    if sensors is not None:
+        # Sensors describe the state the controller acts on, not the one a substep before.
+        step_kwargs = {"stage": mujoco.mjtStage.mjSTAGE_VEL}
+        sim.forward()
     nsample = periods // per_sample + 1
     Z = np.empty((n, nsample, 6))
     E = np.empty((n, nsample))
@@ -149,15 +155,20 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
     alive = np.ones(n, dtype=bool)
     z = sm.reduced(qpos, qvel, act)
     Z[:, 0] = z
+    def control(t, z):
+        if sensors is None:
+            return np.asarray(controller(t, z), dtype=float)
+        return np.asarray(controller(t, z, measured=sensors.read(t, act)), dtype=float)
+
     for k in range(periods):
         t = k * control_period
-        u = np.asarray(controller(t, z), dtype=float)
+        u = control(t, z)
         if k % per_sample == 0:
             E[:, k // per_sample] = u[:, 0]
         if model.nu:
             ctrl[:] = u
         if alive.any():
-            sim.step(alive if not alive.all() else None, substeps)
+            sim.step(alive if not alive.all() else None, substeps, **step_kwargs)
         z = sm.reduced(qpos, qvel, act)
         if (k + 1) % per_sample == 0 or k + 1 == periods:
             # Health checks once per sample period (not per control period): they
@@ -167,11 +178,58 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
             Z[:, (k + 1) // per_sample] = z
         if progress is not None and (k + 1) % max(1, periods // 100) == 0:
             progress((k + 1) / periods)
-    E[:, -1] = np.asarray(controller(duration, z), dtype=float)[:, 0]
+    E[:, -1] = control(duration, z)[:, 0]
     residual = bb.constraint_residual(params, Z[..., 2], Z[..., 5])
     return StandTrajectories(model="mujoco", t=np.arange(nsample) * sample_period, z=Z, e=E,
                              residual=residual, failure=failure, failed_at=failed_at,
                              steps=periods * substeps)
+
+
+class SensorReader:
+    """The true readings of an output-feedback controller's sensors, from MuJoCo.
+
+    Joint sensors come from ``sensordata`` (``jointpos``/``jointvel`` of
+    mjcf/ballbeam.xml), delayed by MuJoCo itself when the model was built with a
+    sensor delay (``SimOptions.sensor_delay``: MuJoCo's history buffer, read at
+    t - delay). The armature current has no MuJoCo sensor: it is the motor's
+    activation, delayed here by the same number of control periods. Noise and
+    quantization are the controller's (the same sensor model on every model).
+    """
+
+    def __init__(self, names, sensordata, columns, act_column, delay_periods):
+        self.names = names
+        self.sensordata = sensordata
+        self.columns = columns
+        self.act_column = act_column
+        self.delay = delay_periods
+        self._current = []
+
+    @classmethod
+    def of(cls, model, sim, controller, control_period):
+        names = getattr(controller, "sensors", None)
+        if not names:
+            return None
+        columns = {}
+        for s in names:
+            if s == "i":
+                continue
+            if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, s) < 0:
+                raise ValueError(f"sensor {s!r}: the MuJoCo model has no such sensor")
+            columns[s] = int(model.sensor(s).adr[0])
+        act_column = int(model.actuator("motor").actadr[0]) if "i" in names else -1
+        delay = int(round(float(model.sensor_delay.max(initial=0.0)) / control_period))
+        return cls(tuple(names), sim.bind("sensordata"), columns, act_column, delay)
+
+    def read(self, t, act) -> np.ndarray:
+        out = np.empty((self.sensordata.shape[0], len(self.names)))
+        for j, s in enumerate(self.names):
+            if s == "i":
+                self._current.append(np.array(act[:, self.act_column]))
+                out[:, j] = (self._current.pop(0) if len(self._current) > self.delay
+                             else 0.0)
+            else:
+                out[:, j] = self.sensordata[:, self.columns[s]]
+        return out
 
 
 def _mark_failures(sim, z, alive, failure, failed_at, t, length) -> None:

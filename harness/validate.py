@@ -52,9 +52,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reduced_model.estimation import SensorModel
 from reduced_model.params import StandParameters
 from reduced_model.stand import StandModel, StandTrajectories, assemble_states
 from reduced_model.stand_control import LQRController, StandEquilibrium, design
+from reduced_model.stand_observer import ObserverController, ObserverDesign, design_observer
 
 from . import sweep
 from .mujoco_model import DEFAULT_PLANT, NOMINAL_ORDER, PLANTS, SimOptions
@@ -114,6 +116,11 @@ class ValidateConfig:
     plant: str = DEFAULT_PLANT
     motor: str = PLANTS[DEFAULT_PLANT].motor
     perturb: Perturbation = Perturbation()
+    #: "state": the LQR reads the full state; "observer": it reads an observer's estimate
+    #: from the sensors of `sensor_model` (see reduced_model.stand_observer).
+    feedback: str = "state"
+    sensor_model: SensorModel | None = None
+    observer: str = "kalman"
 
     @property
     def reduced_params(self) -> StandParameters:
@@ -122,8 +129,12 @@ class ValidateConfig:
 
     @property
     def sim_options(self) -> list[SimOptions]:
+        sensors = {}
+        if self.feedback == "observer":
+            sensors = {"sensor_delay": self.sensor_model.delay,
+                       "sensor_noise": tuple(self.sensor_model.noise.items())}
         return [SimOptions(timestep=dt, integrator=self.integrator, ball=self.ball,
-                           motor=self.motor) for dt in self.mujoco_timesteps]
+                           motor=self.motor, **sensors) for dt in self.mujoco_timesteps]
 
     @property
     def mujoco_timesteps(self) -> list[float]:
@@ -150,7 +161,10 @@ class ValidateConfig:
                 "control_period": self.control_period, "sample_period": self.sample_period,
                 "reduced_steps": [self.reduced_step, self.reduced_step / 2],
                 "models": list(self.models), "ball": self.ball, "integrator": self.integrator,
-                "plant": self.plant, "motor": self.motor, "perturb": self.perturb.as_dict()}
+                "plant": self.plant, "motor": self.motor, "perturb": self.perturb.as_dict(),
+                "feedback": self.feedback,
+                **({"observer": self.observer, "sensors": self.sensor_model.as_dict()}
+                   if self.feedback == "observer" else {})}
 
 
 def safety_factor(levels: int) -> float:
@@ -260,6 +274,9 @@ class Design:
     K: np.ndarray
     region_r: float
     typical: int = 0
+    observer: ObserverDesign | None = None
+    q_weights: np.ndarray | None = None
+    r_weight: float = 0.0
 
 
 def _no_progress(level: int):
@@ -267,26 +284,51 @@ def _no_progress(level: int):
 
 
 def mujoco_levels(config: ValidateConfig, controller, initial: np.ndarray,
-                  progress_for=_no_progress) -> list[StandTrajectories]:
-    """MuJoCo (true parameters) on `initial` (batch x 6) at every timestep level;
-    `progress_for(level)` gives each level's progress callback (or None)."""
+                  progress_for=_no_progress, levels: int | None = None
+                  ) -> list[StandTrajectories]:
+    """MuJoCo (true parameters) on `initial` (batch x 6) at every timestep level (or
+    the first `levels`); `progress_for(level)` gives each level's progress callback."""
+    options = config.sim_options[:levels]
     return [simulate_mujoco(config.params, initial, controller, duration=config.duration,
                             control_period=config.control_period,
-                            sample_period=config.sample_period, options=options,
+                            sample_period=config.sample_period, options=o,
                             nthread=config.nthread, progress=progress_for(k))
-            for k, options in enumerate(config.sim_options)]
+            for k, o in enumerate(options)]
 
 
 def reduced_levels(config: ValidateConfig, name: str, params: StandParameters, x5: np.ndarray,
-                   controller, progress_for=_no_progress) -> list[StandTrajectories]:
-    """A reduced model with `params` on `x5` (batch x 5) at its two steps, h and h/2."""
+                   controller, progress_for=_no_progress, levels: int = 2
+                   ) -> list[StandTrajectories]:
+    """A reduced model with `params` on `x5` (batch x 5) at its two steps, h and h/2
+    (or the first `levels` of them)."""
     substeps = int(round(config.control_period / config.reduced_step))
     model = StandModel(name, params, ball=config.ball)
     z0 = model.assemble(x5)
     return [model.simulate(z0, controller, duration=config.duration,
                            control_period=config.control_period, substeps=sub,
                            sample_period=config.sample_period, progress=progress_for(k))
-            for k, sub in enumerate((substeps, 2 * substeps))]
+            for k, sub in enumerate((substeps, 2 * substeps)[:levels])]
+
+
+def _performance(tr: StandTrajectories, outcome: dict, eq: StandEquilibrium,
+                 q_weights: np.ndarray, r_weight: float) -> dict:
+    """Per case: LQ cost, control effort and overshoot of a run (coarsest level).
+
+    LQ cost: the design's own integral of x^T W_x x + W_u (e - e0)^2 over the horizon
+    (trapezoidal on the samples; x the five controlled deviations). Effort: the
+    integral of (e - e0)^2, V^2 s. Overshoot: how far the ball passes beyond r0 on
+    the side opposite its start, m (0 when it never does).
+    """
+    dx = tr.z[:, :, :5] - eq.state[None, None, :5]
+    du = tr.e - eq.e
+    running = np.einsum("bsk,k->bs", dx * dx, q_weights) + r_weight * du * du
+    cost = np.trapezoid(running, tr.t, axis=1)
+    effort = np.trapezoid(du * du, tr.t, axis=1)
+    side = np.sign(dx[:, :1, 0])
+    overshoot = np.maximum(0.0, np.max(-side * dx[:, :, 0], axis=1))
+    return {"lq_cost": cost, "effort": effort, "overshoot": overshoot,
+            "converged": outcome["outcome"] == "converged",
+            "settling_time": outcome["settling_time"]}
 
 
 def mujoco_error(config: ValidateConfig, runs: list[StandTrajectories]) -> np.ndarray:
@@ -308,7 +350,14 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
     """
     p = config.params
     eq = design_.equilibrium
-    controller = LQRController(eq, design_.K, p.voltage_limit)
+    full_state = LQRController(eq, design_.K, p.voltage_limit)
+    if config.feedback == "observer":
+        # One observer per model run (it resets at t = 0); its noise streams are
+        # those of the cases `ids`, whatever chunk they run in.
+        controller = ObserverController(p, eq, design_.K, design_.observer, ids,
+                                        config.duration, ball=config.ball)
+    else:
+        controller = full_state
     initial = assemble_states(p, x5)
     # Relative cost of each stage, by steps taken: MuJoCo's levels double, and so do
     # the reduced models' (whose step is a fraction `share` of MuJoCo's cost).
@@ -333,6 +382,23 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
         timings[name] = time.perf_counter() - t0
     t = runs["mujoco"][-1].t
     outcomes = {name: _outcome(r[-1], eq.state, p) for name, r in runs.items()}
+    performance = {}
+    if config.feedback == "observer":
+        # The same cases under full-state feedback, each model at its coarsest level,
+        # for the cost of reading fewer sensors.
+        t0 = time.perf_counter()
+        state_runs = {"mujoco": mujoco_levels(config, full_state, initial, levels=1)[0]}
+        for name in config.reduced_models:
+            state_runs[name] = reduced_levels(config, name, reduced_params, x5, full_state,
+                                              levels=1)[0]
+        timings["full_state_reference"] = time.perf_counter() - t0
+        for name, r in runs.items():
+            sr = state_runs[name]
+            performance[name] = {
+                "observer": _performance(r[0], _outcome(r[0], eq.state, p), eq,
+                                         design_.q_weights, design_.r_weight),
+                "state": _performance(sr, _outcome(sr, eq.state, p), eq, design_.q_weights,
+                                      design_.r_weight)}
     errors = {"mujoco": mujoco_error(config, runs["mujoco"])}
     errors.update({m: reduced_error(runs[m]) for m in config.reduced_models})
     pairs, envelopes = {}, {}
@@ -373,7 +439,7 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
                           for name, r in runs.items()} for c in keep}
     return {"ids": np.asarray(ids), "initial": initial, "outcomes": outcomes, "pairs": pairs,
             "envelopes": envelopes, "orders": orders, "rms_levels": rms_levels, "kept": kept,
-            "t": t, "timings": timings}
+            "t": t, "timings": timings, "performance": performance}
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -397,6 +463,10 @@ class ValidationResult:
     retries: int = 0
     typical: int = 0
     timings: dict = field(default_factory=dict)
+    observer: ObserverDesign | None = None
+    performance: dict = field(default_factory=dict)  # model -> feedback -> per-case arrays
+    q_weights: np.ndarray | None = None          # the LQR's weights (for the LQ cost)
+    r_weight: float = 0.0
 
     @property
     def finished(self) -> np.ndarray:
@@ -436,9 +506,15 @@ def prepare(config: ValidateConfig) -> ValidationResult:
     scale = np.asarray(region.half_widths) if region else np.maximum(np.ptp(deviations, 0), 1e-12)
     norm = np.linalg.norm(deviations / scale, axis=1)
     typical = int(np.argsort(norm, kind="stable")[(len(norm) - 1) // 2])
-    return ValidationResult(config=config, equilibrium=eq, K=des.K, region=region,
-                            deviations=deviations, order_method=order_method(config.levels),
-                            typical=typical)
+    observer = None
+    if config.feedback == "observer":
+        observer = design_observer(p, des, config.sensor_model, config.control_period,
+                                   config.observer)
+    result = ValidationResult(config=config, equilibrium=eq, K=des.K, region=region,
+                              deviations=deviations, order_method=order_method(config.levels),
+                              typical=typical, observer=observer)
+    result.q_weights, result.r_weight = des.q_weights, des.r_weight
+    return result
 
 
 def chunks(n: int, size: int) -> list[np.ndarray]:
@@ -466,7 +542,9 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
     n = len(result.deviations)
     x5_all = result.equilibrium.state[:5] + result.deviations
     design_ = Design(result.equilibrium, result.K,
-                     result.region.half_widths[0] if result.region else 0.1, result.typical)
+                     result.region.half_widths[0] if result.region else 0.1, result.typical,
+                     observer=result.observer, q_weights=result.q_weights,
+                     r_weight=result.r_weight)
     parts: list[dict] = []
     pieces = chunks(n, config.chunk_size)
     done_cases = 0
@@ -614,6 +692,10 @@ def _merge(result: ValidationResult, parts: list[dict], n: int, envelopes: dict)
         result.outcomes[name] = _concat([p["outcomes"][name] for p in parts], n, order)
     for key in parts[0]["pairs"]:
         result.pairs[key] = _concat([p["pairs"][key] for p in parts], n, order)
+    for name, by_feedback in parts[0].get("performance", {}).items():
+        result.performance[name] = {
+            fb: _concat([p["performance"][name][fb] for p in parts], n, order)
+            for fb in by_feedback}
     if parts[0]["orders"] is not None:
         result.orders = _concat([{"o": p["orders"]} for p in parts], n, order)["o"]
         result.rms_levels = _concat([p["rms_levels"] for p in parts], n, order)
@@ -663,6 +745,29 @@ def kept_cases(result: ValidationResult) -> dict[str, list[int]]:
         out[f"worst {key}"] = candidates[np.argsort(-vals, kind="stable")[:KEEP_WORST]].tolist()
     if result.typical in result.kept:
         out["typical"] = [int(result.typical)]
+    return out
+
+
+def performance_summary(result: ValidationResult) -> dict:
+    """Per model, output against full-state feedback over the finished cases: region of
+    attraction share (converged), medians of settling time, overshoot, effort, LQ cost,
+    and the median per-case ratio of the LQ costs (observer / full state)."""
+    idx = result.finished
+    out = {}
+    for name, by_fb in result.performance.items():
+        row = {}
+        for fb, perf in by_fb.items():
+            conv = perf["converged"][idx].astype(bool)
+            settle = perf["settling_time"][idx]
+            row[fb] = {"roa_share": float(conv.mean()) if idx.size else None,
+                       "median_settling_time": float(np.nanmedian(settle))
+                       if np.any(np.isfinite(settle)) else None,
+                       **{f"median_{k}": float(np.median(perf[k][idx]))
+                          for k in ("overshoot", "effort", "lq_cost")}}
+        ratio = by_fb["observer"]["lq_cost"][idx] / by_fb["state"]["lq_cost"][idx]
+        row["median_lq_cost_ratio"] = float(np.median(ratio))
+        row["max_lq_cost_ratio"] = float(np.max(ratio))
+        out[name] = row
     return out
 
 

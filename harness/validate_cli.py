@@ -38,6 +38,8 @@ def add_parser(sub) -> None:
                    help="give the reduced models (only) a modified parameter set: a comma list "
                         "of name*factor or name=value, names as in `harness params --toml`, "
                         "e.g. m*1.001,La*0.99")
+    from .sensors_cli import add_feedback_options
+    add_feedback_options(p)
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run the chunks on a Dask distributed cluster (extra 'distributed')")
     p.add_argument("--log-cases", choices=("worst", "all"), default="worst",
@@ -184,6 +186,12 @@ def _config(args) -> ValidateConfig:
                                                           else "--preset")
         raise CLIError(at_fault, " ".join(str(exc).split())) from None
     eq, _ = opt.run_design(params, choice, ball=args.ball)
+    sensor_model = None
+    if hasattr(args, "feedback"):
+        from .sensors_cli import check_observable, sensor_model_from
+        sensor_model = sensor_model_from(args, args.control_period)
+        if sensor_model is not None:
+            check_observable(params, choice, sensor_model, args.ball)
     ics = None
     if args.ics:
         try:
@@ -216,6 +224,8 @@ def _config(args) -> ValidateConfig:
                           control_period=args.control_period, sample_period=args.sample,
                           reduced_step=reduced_step, plant=setup.name, motor=setup.motor,
                           perturb=perturb or Perturbation(),
+                          feedback=getattr(args, "feedback", "state"), sensor_model=sensor_model,
+                          observer=getattr(args, "observer", "kalman"),
                           models=models, ball=args.ball, integrator=integrator,
                           nthread=1 if workers > 1 or getattr(args, "scheduler", None) else 0,
                           chunk_size=chunk, keep_all=getattr(args, "log_cases", "") == "all")
@@ -234,7 +244,9 @@ def _check_memory(args, n_cases: int) -> None:
                                      "(raise --sample or shorten --duration)")
     chunk = args.chunk_size or max(1, min(128, -(-n_cases // _workers(args))))
     # Each chunk holds every model's trajectories at both levels (8 states, 8 bytes).
-    nbytes = min(chunk, n_cases) * samples * 8 * 8 * (args.levels + 2 * 3)
+    # Output feedback adds one full-state run per model (4).
+    extra = 4 if getattr(args, "feedback", "state") == "observer" else 0
+    nbytes = min(chunk, n_cases) * samples * 8 * 8 * (args.levels + 2 * 3 + extra)
     if nbytes > MAX_CHUNK_BYTES:
         raise CLIError("--duration", f"{args.duration!r} s: a chunk of {min(chunk, n_cases)} "
                                      f"cases would hold {nbytes / 2**30:.1f} GiB of "

@@ -88,4 +88,16 @@
     <dcmotor name="motor" joint="theta" resistance="2.6" motorconst="0.5369 0.5369"
              inductance="0.00018 0" ctrlrange="-10 10"/>
   </actuator>
+  <!-- What a real stand measures (issue 12): jointpos for the ball (resistive strip) and the
+       wheel (encoder), and for completeness the chute angle and the rates. Noise,
+       quantization and delay are set by the harness (harness/stand_sensors.py); the noise
+       attribute here is MuJoCo's record of the standard deviation only. -->
+  <sensor>
+    <jointpos name="r" joint="r"/>
+    <jointpos name="theta" joint="theta"/>
+    <jointpos name="alpha" joint="alpha"/>
+    <jointvel name="r_dot" joint="r"/>
+    <jointvel name="theta_dot" joint="theta"/>
+    <jointvel name="alpha_dot" joint="alpha"/>
+  </sensor>
 </mujoco>
