@@ -152,4 +152,32 @@ def write_all(result: ValidationResult, run_dir: Path) -> list[str]:
         names.append("error_vs_timestep.png")
     _region_of_attraction(result, run_dir / "region_of_attraction.png")
     names.append("region_of_attraction.png")
+    if result.performance:
+        _output_feedback(result, run_dir / "output_feedback.png")
+        names.append("output_feedback.png")
     return names
+
+
+def _output_feedback(result: ValidationResult, path: Path) -> None:
+    """Per model: LQ cost per case under observer vs full-state feedback, and its CDF ratio."""
+    idx = result.finished
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for name, by_fb in result.performance.items():
+        js = by_fb["state"]["lq_cost"][idx]
+        jo = by_fb["observer"]["lq_cost"][idx]
+        ax1.scatter(js, jo, s=10, label=name, alpha=0.7)
+        ratio = np.sort(jo / js)
+        ax2.step(ratio, np.arange(1, ratio.size + 1) / ratio.size, where="post", label=name)
+    lim = [min(ax1.get_xlim()[0], ax1.get_ylim()[0]), max(ax1.get_xlim()[1], ax1.get_ylim()[1])]
+    ax1.plot(lim, lim, "k:", lw=0.8, label="equal cost")
+    ax1.set(xscale="log", yscale="log", xlabel="LQ cost, full-state feedback",
+            ylabel="LQ cost, observer feedback",
+            title=f"{result.observer.kind} from {', '.join(result.observer.sensor_model.sensors)}")
+    ax2.set(xscale="log", xlabel="LQ cost ratio observer / full state", ylabel="share of cases",
+            title="what reading fewer sensors costs, per case")
+    for ax in (ax1, ax2):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

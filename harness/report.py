@@ -16,6 +16,7 @@ from reduced_model.params import parameters_to_toml
 from . import sweep
 from .mujoco_model import NOMINAL_ORDER, PLANTS
 from .validate import (COMPARED, FLOORS, ValidationResult, exit_code, kept_cases, pair_summary,
+                       performance_summary,
                        safety_factor)
 
 __all__ = ["write_run", "summary_dict", "console_table"]
@@ -94,6 +95,7 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
             **cfg.perturb.as_dict(), "relative": cfg.perturb.relative(cfg.params),
             "reduced_parameters": cfg.reduced_params.as_dict()},
         "kept_cases": kept_cases(result) if result.kept else {},
+        **({"output_feedback": _output_feedback(result)} if result.observer is not None else {}),
         "cases_finished": int(len(idx)),
         "chunk_retries": int(result.retries),
         "exit_code": 130 if interrupted else exit_code(result),
@@ -193,6 +195,50 @@ def console_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _output_feedback(result: ValidationResult) -> dict:
+    obs = result.observer
+    kal = obs.kalman
+    return {"observer": obs.kind, "sensors": list(obs.sensor_model.sensors),
+            "sensor_model": obs.sensor_model.as_dict(),
+            "observability_margin": obs.observability.margin,
+            "observer_rate_per_period": obs.rate,
+            "observer_time_constant": float(-obs.control_period / np.log(obs.rate)),
+            "kalman_gain": kal.L.tolist(),
+            "models": performance_summary(result)}
+
+
+def _feedback_section(summary: dict) -> list[str]:
+    fb = summary.get("output_feedback")
+    if fb is None:
+        return []
+    sm = fb["sensor_model"]
+    lines = ["## Output feedback", "",
+             f"The LQR acted on a **{fb['observer']}** observer's estimate from the sensors "
+             f"{', '.join(fb['sensors'])} (noise {sm['noise']}, quantization "
+             f"{ {k: float(f'{v:.4g}') for k, v in sm['quantization'].items()} }, delay "
+             f"{sm['delay']} s; {sm['model']}). Observability margin {fb['observability_margin']:.3g}"
+             f" (`harness sensors`); the design's error contracts by {fb['observer_rate_per_period']:.5f} "
+             f"per period (time constant {fb['observer_time_constant']:.3g} s). Against the same "
+             "cases under full-state feedback (each model at its coarsest step):", "",
+             "| model | feedback | region of attraction | median settling [s] | median overshoot [m] "
+             "| median effort [V^2 s] | median LQ cost | median cost ratio |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, row in fb["models"].items():
+        for kind in ("observer", "state"):
+            r = row[kind]
+            settle = "-" if r["median_settling_time"] is None else f"{r['median_settling_time']:.3g}"
+            ratio = f"{row['median_lq_cost_ratio']:.3g}" if kind == "observer" else "1"
+            lines.append(f"| {name} | {kind} | {r['roa_share']:.1%} | {settle} | "
+                         f"{r['median_overshoot']:.3g} | {r['median_effort']:.3g} | "
+                         f"{r['median_lq_cost']:.3g} | {ratio} |")
+    lines += ["", "With quantization on, two runs whose states differ by less than one count "
+              "can round a reading differently: the verdicts then compare trajectories that "
+              "no longer depend smoothly on the step, and `differs` at about one count times "
+              "the gain is expected. Without noise and quantization the verdicts are those of "
+              "full-state feedback.", ""]
+    return lines
+
+
 def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> str:
     cfg = summary["configuration"]
     eq = summary["equilibrium"]
@@ -281,6 +327,7 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
                          f"{pr['max_theta'][c]:.3g} | {pr['t_max_theta'][c]:.3g} | "
                          f"{pr['max_r'][c]:.3g} |")
         lines.append("")
+    lines += _feedback_section(summary)
     lines += _roa_section(result)
     lines += _power_section(result)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]

@@ -228,6 +228,11 @@ class ObserverController:
             feedback = feedback + dx[:, j] * self.K[0, j]
         return np.clip(self.eq.e - feedback, -self.voltage_limit, self.voltage_limit)
 
+    @property
+    def estimate(self) -> np.ndarray:
+        """The estimate (batch x 5, absolute) the last voltage was computed from."""
+        return self._x_now
+
     def reset(self, n: int) -> None:
         kal = self.design.kalman
         x0 = np.tile(self.reference, (n, 1))
@@ -255,6 +260,7 @@ class ObserverController:
         if y is not None:
             self._correct(y)
         x_now = self._x[-1]
+        self._x_now = x_now
         u = self._law(x_now)
         self._predict(x_now, u)
         self._u = u[:, None]
@@ -273,8 +279,8 @@ class ObserverController:
         kal = self.design.kalman
         x_old = self._x[0]
         if self._ekf is None:
-            innovation = y - (self.y_eq + (x_old - self.reference) @ kal.C.T)
-            delta = innovation @ kal.L.T
+            innovation = y - (self.y_eq + _matvec(kal.C, x_old - self.reference))
+            delta = _matvec(kal.L, innovation)
         else:
             H = self._jacobian(self._h, x_old, len(self.sensors))
             S0 = self._S[0]
@@ -288,14 +294,14 @@ class ObserverController:
                 self._S[j + 1] = F @ self._S[j] @ F.swapaxes(1, 2) + kal.W
         self._x[0] = x_old + delta
         for j, F in enumerate(self._F):
-            delta = delta @ F.T if F.ndim == 2 else np.einsum("bij,bj->bi", F, delta)
+            delta = _matvec(F, delta) if F.ndim == 2 else np.einsum("bij,bj->bi", F, delta)
             self._x[j + 1] = self._x[j + 1] + delta
 
     def _predict(self, x_now: np.ndarray, u: np.ndarray) -> None:
         kal = self.design.kalman
         if self._ekf is None:
             du = (u - self.eq.e)[:, None]
-            x_next = self.reference + (x_now - self.reference) @ kal.Ad.T + du @ kal.Bd.T
+            x_next = self.reference + _matvec(kal.Ad, x_now - self.reference) + _matvec(kal.Bd, du)
             F = kal.Ad
         else:
             x_next, F = self._step_and_jacobian(x_now, u)
@@ -323,6 +329,15 @@ class ObserverController:
         """Central differences of f (batch x rows) at x5, batch x rows x 5."""
         n = x5.shape[0]
         return _differences(f(_perturbed(x5)[n:]), n, rows)
+
+
+def _matvec(M: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Rows of X times M^T as explicit sums in a fixed order, not a BLAS product: each
+    row's result is then bit-identical whatever the batch size or chunking."""
+    out = X[:, :1] * M[:, 0]
+    for j in range(1, M.shape[1]):
+        out = out + X[:, j:j + 1] * M[:, j]
+    return out
 
 
 #: Central-difference steps of the EKF's Jacobians: 1e-6 of the LQR's tolerances.

@@ -1,0 +1,227 @@
+"""Output feedback: observability per sensor set, observers, MuJoCo's sensors, the sweep.
+
+References are independent of the code under test: exact rational ranks of the
+observability matrix (sympy), analytic visibilities of a diagonal system, the
+design's own predicted error contraction against a measured one on the
+nonlinear reduced model, and MuJoCo's qpos against its sensordata.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from reduced_model import params as P
+from reduced_model.estimation import SensorModel, SensorModelError
+from reduced_model.observability import SEEN_TOL, observability
+from reduced_model.stand import StandModel, assemble_states
+from reduced_model.stand_control import BRYSON_TOLERANCES, LQRController, design
+from reduced_model.stand_observer import (ObserverController, UnobservableError, check_sensors,
+                                          design_observer, output_rows, sensor_table)
+
+PARAMS = P.get_preset("quanser")
+ENCODER = 2 * math.pi / 4096
+
+
+@pytest.fixture(scope="module")
+def zero_design():
+    return design(PARAMS, "zero")
+
+
+def _exact_rank(P_, C):
+    """Rank over the rationals of [C; C P; ...; C P^(n-1)] with the given float entries."""
+    rows = [C]
+    for _ in range(P_.shape[0] - 1):
+        rows.append(rows[-1] @ P_)
+    O = np.vstack(rows)
+    return sp.Matrix([[sp.Rational(float(v)) for v in row] for row in O]).rank()
+
+
+def test_visibility_of_a_diagonal_system_is_the_sensor_selection():
+    # Diagonal P, unit scale: mode k is e_k, so a sensor of state j sees mode j with
+    # visibility 1 and the others with 0. Mode 2 (unstable) unseen -> not detectable.
+    P_ = np.diag([-3.0, -1.0, 2.0])
+    res = observability(P_, np.array([[1.0, 0, 0], [0, 1.0, 0]]), [1, 1, 1], ("a", "b"))
+    vis = {round(m.eigenvalue.real): m.visibility for m in res.modes}
+    assert vis[-3] == pytest.approx(1.0, abs=1e-14)
+    assert vis[-1] == pytest.approx(1.0, abs=1e-14)
+    assert vis[2] < 1e-30          # exactly zero up to the 50-digit arithmetic
+    assert not res.observable and not res.detectable
+    res = observability(P_, np.array([[0, 1.0, 1.0]]), [1, 1, 1])
+    assert not res.observable and res.detectable       # the unseen mode -3 is stable
+
+
+def test_stand_subsets_agree_with_the_exact_rank_and_the_stiff_pole(zero_design):
+    _, des = zero_design
+    table = sensor_table(des)
+    trans = des.transformed
+    rows = output_rows(trans.b_star)
+    by_set = {r.sensors: r for r in table["results"]}
+    assert len(by_set) == 15
+    for sensors, res in by_set.items():
+        C = np.array([rows[s] for s in sensors])
+        # Observable in the test => the exact Kalman rank is full (the converse fails only
+        # through modes below SEEN_TOL, checked next).
+        if res.observable:
+            assert _exact_rank(trans.P, C) == 5, sensors
+        # Double-precision and 50-digit eigenvectors give the same visibilities: the
+        # tiny ones are real couplings, not round-off (within 1 %; cond(V) <= 1e3).
+        for m in res.modes:
+            assert m.visibility_double == pytest.approx(m.visibility, rel=1e-2, abs=1e-15)
+    # r alone: the armature pole is seen only five integrations down the chain
+    # (i -> theta_dot -> theta -> r_dot -> r): visibility ~5e-13 < SEEN_TOL, so not
+    # observable in double precision, yet detectable (that pole is stable). A floating
+    # rank of the Kalman matrix could not tell this apart: the exact one is full.
+    r_only = by_set[("r",)]
+    assert r_only.margin < SEEN_TOL and not r_only.observable and r_only.detectable
+    assert _exact_rank(trans.P, np.array([rows["r"]])) == 5
+    assert by_set[("theta",)].observable and by_set[("r", "theta")].observable
+    assert table["minimal"] == [["theta"], ["alpha"], ["i"]]
+    with pytest.raises(UnobservableError, match="sensors=r: .*not observable"):
+        check_sensors(des, ("r",))
+
+
+@pytest.mark.parametrize("kind, tol", [
+    # The Kalman filter's error obeys the first approximation; at a 2 mm / 0.01 rad
+    # offset the nonlinear terms shift the measured contraction by < 3 % of log(rate).
+    ("kalman", 0.05),
+    # The EKF relinearizes at its estimate: its late error obeys the linearized error
+    # dynamics at the equilibrium, to the finite-difference Jacobian's accuracy.
+    ("ekf", 1e-3),
+])
+def test_observer_converges_at_the_designed_rate(zero_design, kind, tol):
+    eq, des = zero_design
+    od = design_observer(PARAMS, des, SensorModel(("r", "theta")), 1e-3, kind)
+    ctl = ObserverController(PARAMS, eq, des.K, od, [0, 1], 1.0)
+    true, est = [], []
+
+    def recording(t, z):
+        u = ctl(t, z)
+        if len(true) == int(round(t / 1e-3)):
+            true.append(z[:, :5].copy())
+            est.append(ctl.estimate.copy())
+        return u
+    model = StandModel("redundant", PARAMS)
+    # The estimate starts at the equilibrium, the plant 2 mm / 0.01 rad away.
+    x5 = eq.state[:5] + np.array([[2e-3, 0, 0, 0, 0], [0, 0, 0.01, 0, 0]])
+    model.simulate(model.assemble(x5), recording, duration=1.0, control_period=1e-3,
+                   substeps=16, sample_period=1e-3)
+    err = np.linalg.norm((np.array(est) - np.array(true)) / np.array(BRYSON_TOLERANCES), axis=2)
+    assert err[0].min() > 0.1 and err[-1].max() < 1e-3 * err[0].min()
+    k = np.arange(len(err))
+    for case in range(2):
+        slope = np.polyfit(k[200:500], np.log(err[200:500, case]), 1)[0]
+        assert slope / math.log(od.rate) == pytest.approx(1.0, abs=tol)
+
+
+def test_sensor_model_validation():
+    with pytest.raises(SensorModelError, match="noise theta=-1"):
+        SensorModel(("theta",), noise={"theta": -1.0})
+    with pytest.raises(SensorModelError, match="quantization r=.*not among the sensors"):
+        SensorModel(("theta",), quantization={"r": 1e-3})
+    with pytest.raises(SensorModelError, match="delay=0.0015: must be an integer multiple"):
+        SensorModel(("theta",), delay=0.0015).delay_periods(1e-3)
+    # A case's noise does not depend on the batch it is drawn with.
+    sm = SensorModel(("r", "theta"), noise={"r": 1e-3}, seed=3)
+    assert np.array_equal(sm.noise_samples([5, 9], 10)[1], sm.noise_samples([9], 10)[0])
+
+
+class _Recorder:
+    """A full-state LQR that also asks the plant for its sensor readings and keeps them."""
+
+    def __init__(self, eq, K, sensors):
+        self.law = LQRController(eq, K, PARAMS.voltage_limit)
+        self.sensors = sensors
+        self.readings, self.states = [], []
+
+    def __call__(self, t, z, measured=None):
+        if len(self.states) == int(round(t / 1e-3)):
+            self.readings.append(np.array(measured))
+            self.states.append(np.array(z))
+        return self.law(t, z)
+
+
+@pytest.mark.parametrize("delay_periods", [0, 3])
+def test_mujoco_sensors_read_the_true_state(zero_design, delay_periods):
+    from harness.mujoco_model import SimOptions
+    from harness.plant import simulate_mujoco
+    eq, des = zero_design
+    names = ("r", "theta", "alpha", "i", "theta_dot")
+    rec = _Recorder(eq, des.K, names)
+    z0 = assemble_states(PARAMS, eq.state[:5] + np.array([[0.03, 0, 0.1, 0, 0],
+                                                          [-0.05, 0.1, -0.2, 1.0, 0.5]]))
+    simulate_mujoco(PARAMS, z0, rec, duration=0.05, control_period=1e-3, sample_period=1e-3,
+                    options=SimOptions(sensor_delay=delay_periods * 1e-3))
+    y = np.array(rec.readings)                    # periods x cases x sensors
+    z = np.array(rec.states)
+    cols = [0, 2, 5, 4, 3]                        # r, theta, alpha, i, theta_dot in z
+    d = delay_periods
+    # jointpos/jointvel describe the state the controller acts on (stage=VEL after each
+    # step), d periods late through MuJoCo's history buffer: equal to round-off.
+    assert np.max(np.abs(y[d:] - z[:len(z) - d][:, :, cols])) <= 1e-12
+    # Quantized readings of the encoder: within half a count of the true angle.
+    sm = SensorModel(names, quantization={"theta": ENCODER})
+    q = sm.corrupt(y[d:, 0].copy(), np.zeros((len(y) - d, len(names))))
+    assert np.max(np.abs(q[:, 1] - z[:len(z) - d, 0, 2])) <= ENCODER / 2 + 1e-15
+
+
+def test_validate_rejects_an_unobservable_sensor_set(tmp_path, capsys):
+    from harness.cli import main
+    out = tmp_path / "run"
+    code = main(["validate", "--feedback", "observer", "--sensors", "r", "--cases", "2",
+                 "--duration", "0.1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "argument --sensors: sensors=r: the controlled subsystem is not observable" in err
+    assert not out.exists()
+    code = main(["validate", "--noise", "r=1e-3", "--cases", "2", "--out", str(out)])
+    assert code == 2 and "--noise: applies to --feedback observer only" in capsys.readouterr().err
+
+
+def test_observer_sweep_converges(tmp_path):
+    """The CI sweep: LQG from r (noisy strip) and theta (4096-count encoder) on every
+    model; every case converges within 4 s, as it does under full-state feedback."""
+    import subprocess
+    import sys
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--feedback",
+                           "observer", "--sensors", "r,theta", "--cases", "8", "--duration", "4",
+                           "--out", str(out), "--no-logs"], capture_output=True, text=True)
+    # Quantized readings may make verdicts differ (exit 1; report.md says why), no more.
+    assert proc.returncode in (0, 1), proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    for name, o in summary["outcomes"].items():
+        assert o["counts"] == {"converged": 8}, name
+    fb = summary["output_feedback"]
+    assert fb["sensors"] == ["r", "theta"] and fb["observer"] == "kalman"
+    assert fb["sensor_model"]["quantization"]["theta"] == pytest.approx(ENCODER)
+    for name, row in fb["models"].items():
+        assert row["observer"]["roa_share"] == 1.0 and row["state"]["roa_share"] == 1.0
+        # Estimating from noisy, quantized readings costs more than reading the state.
+        assert row["median_lq_cost_ratio"] > 1.0
+    assert "## Output feedback" in (out / "report.md").read_text()
+    assert (out / "output_feedback.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("observer", ["kalman", "ekf"])
+def test_observer_results_do_not_depend_on_chunking(observer):
+    from harness.validate import ValidateConfig, run_validation
+    sm = SensorModel(("r", "theta"), noise={"r": 5e-4}, quantization={"theta": ENCODER},
+                     delay=2e-3, seed=4)
+    runs = [run_validation(ValidateConfig(params=PARAMS, params_label="quanser", cases=4,
+                                          duration=0.5, models=("mujoco", "redundant"),
+                                          feedback="observer", sensor_model=sm,
+                                          observer=observer, chunk_size=size))
+            for size in (4, 1)]
+    a, b = runs
+    for key in a.pairs["mujoco~redundant"]:
+        va, vb = a.pairs["mujoco~redundant"][key], b.pairs["mujoco~redundant"][key]
+        assert np.array_equal(va, vb) if va.dtype == object else np.array_equal(va, vb,
+                                                                              equal_nan=True)
+    for name in a.performance:
+        assert np.array_equal(a.performance[name]["observer"]["lq_cost"],
+                              b.performance[name]["observer"]["lq_cost"])
