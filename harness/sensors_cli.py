@@ -18,8 +18,6 @@ import json
 import math
 import sys
 
-import numpy as np
-
 from reduced_model.estimation import SensorModel, SensorModelError
 from reduced_model.stand_observer import (OBSERVERS, POSITION_SENSORS, SENSOR_UNITS, SENSORS,
                                           UnobservableError, check_sensors, sensor_table)
@@ -183,4 +181,3 @@ def run(args) -> int:
 
 __all__ = ["add_parser", "add_feedback_options", "sensor_model_from", "check_observable",
            "run", "DEFAULT_NOISE", "DEFAULT_QUANTIZATION"]
-_ = np  # numpy is used by callers through this module's tables
