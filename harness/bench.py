@@ -10,10 +10,12 @@ even when the machine is noisy:
 * the reduced models' throughput (case-seconds of simulated time per second);
 * the whole validate throughput (case-seconds per wall second, all models, both
   timestep levels, metrics);
-* a plain baseline doing the same work on a subset: one MjData per case stepped
-  in a Python loop with the controller in Python, and each reduced model
-  integrated case by case, period by period, with ``scipy.integrate.solve_ivp``
-  (Radau, rtol 1e-8, atol 1e-10: the harness's reduced-model accuracy);
+* a competent plain baseline doing the same work (:mod:`harness.baseline`): one
+  MjData per case in a Python loop, and per reduced model the faster of
+  ``solve_ivp`` (LSODA or DOP853, per control period) and NumPy RK4 vectorized
+  over the cases at the harness's steps; timed on subsets, per case-second, and
+  granted the machine's cores with perfect scaling. Against it, the whole
+  ``harness validate`` as a new process (start to files written);
 * scaling: time per case-second at three case counts and three horizons.
 """
 
@@ -27,14 +29,12 @@ import time
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
-from scipy.integrate import solve_ivp
 
 from reduced_model.params import PRESETS
 from reduced_model.stand import StandModel
 
 from .mujoco_model import SimOptions, build_model
-from .plant import StateMap, mujoco_initial_state
-from .validate import ValidateConfig, prepare, run_validation
+from .validate import ValidateConfig, run_validation
 
 
 def add_parser(sub) -> None:
@@ -44,9 +44,10 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="horizon, s (2; with --precision 1)")
     p.add_argument("--baseline-cases", type=int, default=2, metavar="N",
-                   help="cases of the plain baseline (2)")
+                   help="cases of the plain baseline's MuJoCo loop (2)")
     p.add_argument("--baseline-duration", type=float, default=0.25, metavar="S",
-                   help="horizon of the plain baseline (0.25 s; compared per case-second)")
+                   help="horizon of the plain baseline's MuJoCo loop (0.25 s; compared per "
+                        "case-second)")
     p.add_argument("--no-scaling", action="store_true", help="skip the scaling measurements")
     p.add_argument("--precision", action="store_true",
                    help="instead: MuJoCo's work-precision diagram (error against a reference "
@@ -97,43 +98,17 @@ def _sweep(cases, duration, workers, executor):
     return config, result, time.perf_counter() - t0
 
 
-def _baseline(config: ValidateConfig, n: int, duration: float) -> float:
-    """Wall seconds of the plain baseline for `n` cases of `config` over `duration`."""
-    from dataclasses import replace
-    config = replace(config, duration=duration)
-    prep = prepare(config)
-    from reduced_model.stand_control import LQRController
-    ctrl = LQRController(prep.equilibrium, prep.K, config.params.voltage_limit)
-    x5 = prep.equilibrium.state[:5] + prep.deviations[:n]
-    periods = int(round(config.duration / config.control_period))
-    t0 = time.perf_counter()
-    for dt in config.mujoco_timesteps:
-        model = build_model(config.params, SimOptions(timestep=dt, integrator=config.integrator,
-                                                      motor=config.motor))
-        sm = StateMap.of(model)
-        q, v, a = mujoco_initial_state(config.params, model, StandModel("redundant", config.params).assemble(x5))
-        sub = int(round(config.control_period / dt))
-        for k in range(n):
-            data = mujoco.MjData(model)
-            data.qpos[:], data.qvel[:], data.act[:] = q[k], v[k], a[k]
-            for _ in range(periods):
-                z = sm.reduced(data.qpos[None], data.qvel[None], data.act[None])
-                data.ctrl[:] = ctrl(0.0, z)[0]
-                for _ in range(sub):
-                    mujoco.mj_step(model, data)
-    for name in config.reduced_models:
-        model = StandModel(name, config.params)
-        z0 = model.internal_state(model.assemble(x5))
-        for rtol in (1e-8, 1e-9):       # two accuracy levels, as the harness's two steps
-            for k in range(n):
-                z = z0[k].copy()
-                for p in range(periods):
-                    u = ctrl(0.0, z[None, :6])
-                    sol = solve_ivp(lambda t, y: model.rhs(y[None, :], u)[0],
-                                    (0.0, config.control_period), z, method="Radau",
-                                    rtol=rtol, atol=rtol * 1e-2)
-                    z = sol.y[:, -1]
-    return time.perf_counter() - t0
+def _end_to_end(cases: int, duration: float) -> float:
+    """Wall seconds of `harness validate --cases N --duration S` as a new process, from
+    process start to files written (code caches warm, as on a second run)."""
+    import subprocess
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--cases", str(cases),
+                        "--duration", str(duration), "--out", f"{tmp}/run"],
+                       check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - t0
 
 
 def _run_precision(args) -> int:
@@ -216,14 +191,23 @@ def run(args) -> int:
         out["reduced_over_mujoco_wall"] = red_seconds / mj_seconds
         out["validate_case_seconds_per_wall_s"] = case_seconds / wall
         print(f"bench: sweep of {args.cases} cases x {args.duration} s in {wall:.1f} s", file=sys.stderr)
+        from .baseline import measure_baseline
         n = max(1, args.baseline_cases)
-        base = _baseline(config, n, args.baseline_duration)
-        per_cs_base = base / (n * args.baseline_duration)
-        per_cs_harness = wall / case_seconds
-        out["baseline"] = {"cases": n, "duration": args.baseline_duration, "wall_s": base,
-                           "s_per_case_second": per_cs_base}
-        out["speedup_over_baseline_per_case"] = per_cs_base / per_cs_harness
-        print(f"bench: plain baseline {per_cs_base:.2f} s per case-second", file=sys.stderr)
+        base = measure_baseline(config, mujoco_cases=n, mujoco_duration=args.baseline_duration,
+                                progress=lambda text: print(f"bench: {text}", file=sys.stderr))
+        print(f"bench: harness validate --cases {args.cases} --duration {args.duration} as a "
+              "new process", file=sys.stderr)
+        e2e = _end_to_end(args.cases, args.duration)
+        per_case_base = base.total * args.duration / cores      # perfect scaling on all cores
+        per_case_harness = e2e / args.cases
+        out["baseline"] = {**base.as_dict(), "cores_granted": cores,
+                           "s_per_case": per_case_base,
+                           "s_per_case_second": base.total / cores}
+        out["validate_end_to_end"] = {"cases": args.cases, "duration": args.duration,
+                                      "wall_s": e2e, "s_per_case": per_case_harness}
+        out["speedup_over_baseline_per_case"] = per_case_base / per_case_harness
+        print(f"bench: plain baseline {base.total / cores:.3f} s per case-second on {cores} "
+              "cores", file=sys.stderr)
         if not args.no_scaling:
             scaling = {"cases": [], "duration": []}
             for n_cases in (32, 64, 128):
@@ -257,9 +241,21 @@ def run(args) -> int:
         print("reduced models: " + ", ".join(f"{m} {v:,.0f} case-s/s"
                                               for m, v in out["reduced_case_seconds_per_s"].items())
               + f"; reduced side / MuJoCo side wall time = {out['reduced_over_mujoco_wall']:.2f}")
-        print(f"validate: {out['validate_case_seconds_per_wall_s']:.1f} case-seconds per wall "
-              f"second; {out['speedup_over_baseline_per_case']:.0f}x faster per case-second than "
-              f"the plain baseline ({out['baseline']['s_per_case_second']:.1f} s per case-second)")
+        b = out["baseline"]
+        print(f"validate (in-process sweep): {out['validate_case_seconds_per_wall_s']:.1f} "
+              "case-seconds per wall second")
+        print(f"plain baseline per case-second, one core: MuJoCo loop "
+              f"{b['mujoco_s_per_case_second']:.3f} s; "
+              + ", ".join(f"{m} {r['s_per_case_second']:.3f} s ({r['method']})"
+                          for m, r in b["reduced"].items())
+              + "; solve_ivp: " + ", ".join(
+                  f"{m} " + "/".join(f"{k} {v:.2f} s" for k, v in d.items())
+                  for m, d in b["solve_ivp_s_per_case_second"].items()))
+        e = out["validate_end_to_end"]
+        print(f"whole harness validate ({e['cases']} cases x {e['duration']} s, new process, "
+              f"files written): {e['wall_s']:.1f} s = {e['s_per_case']:.3f} s per case; the "
+              f"baseline on {cores} cores (perfect scaling): {b['s_per_case']:.3f} s per case; "
+              f"validate is {out['speedup_over_baseline_per_case']:.2f}x faster per case")
         if "scaling" in out:
             for key in ("cases", "duration"):
                 rows = ", ".join(f"{r[key]}: {r['s_per_case_second'] * 1e3:.2f} ms"
