@@ -162,12 +162,17 @@ def _output_feedback(result: ValidationResult, path: Path) -> None:
     """Per model: LQ cost per case under observer vs full-state feedback, and its CDF ratio."""
     idx = result.finished
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for name, by_fb in result.performance.items():
+    # Models that agree draw on top of each other: decreasing sizes, hollow markers and
+    # dash patterns keep every one visible.
+    styles = [("o", 60, "-"), ("s", 34, "--"), ("^", 16, ":"), ("D", 8, "-.")]
+    for (name, by_fb), (marker, size, dash) in zip(result.performance.items(), styles * 4):
         js = by_fb["state"]["lq_cost"][idx]
         jo = by_fb["observer"]["lq_cost"][idx]
-        ax1.scatter(js, jo, s=10, label=name, alpha=0.7)
+        ax1.scatter(js, jo, s=size, marker=marker, facecolors="none", linewidths=1.1,
+                    edgecolors=f"C{list(result.performance).index(name)}", label=name)
         ratio = np.sort(jo / js)
-        ax2.step(ratio, np.arange(1, ratio.size + 1) / ratio.size, where="post", label=name)
+        ax2.step(ratio, np.arange(1, ratio.size + 1) / ratio.size, where="post", label=name,
+                 linestyle=dash, lw=1.6)
     lim = [min(ax1.get_xlim()[0], ax1.get_ylim()[0]), max(ax1.get_xlim()[1], ax1.get_ylim()[1])]
     ax1.plot(lim, lim, "k:", lw=0.8, label="equal cost")
     ax1.set(xscale="log", yscale="log", xlabel="LQ cost, full-state feedback",

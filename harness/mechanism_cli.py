@@ -257,6 +257,13 @@ def main(mechanism: Mechanism, argv: list[str]) -> int:
               "ballbeam); open-loop mechanisms have params, simulate, validate",
               file=sys.stderr)
         return 2
+    feedback = [a.split("=")[0] for a in argv if a.split("=")[0] in (
+        "--feedback", "--sensors", "--observer", "--noise", "--quantization", "--delay")]
+    if command == "validate" and feedback:
+        print(f"harness validate: error: argument {feedback[0]}: output feedback needs the "
+              f"Ball-and-Beam's controller (mechanism ballbeam); {mechanism.name!r} runs open "
+              "loop", file=sys.stderr)
+        return 2
     parser = _parser(mechanism)
     args = parser.parse_args(argv)
     try:

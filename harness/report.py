@@ -192,6 +192,14 @@ def console_table(summary: dict) -> str:
     roa = ", ".join(f"{m} {o['region_of_attraction_fraction']:.0%}"
                     for m, o in summary["outcomes"].items())
     lines.append(f"converged (region of attraction share of the sampled region): {roa}")
+    fb = summary.get("output_feedback")
+    if fb is not None:
+        ratios = ", ".join(f"{m} {row['median_lq_cost_ratio']:.3g}"
+                           for m, row in fb["models"].items())
+        lines.append(f"output feedback ({fb['observer']} from {', '.join(fb['sensors'])}): "
+                     f"median LQ cost / full-state LQ cost: {ratios}"
+                     + ("; quantized readings: verdicts compare runs that round differently "
+                        "(report.md)" if _quantized(summary) else ""))
     return "\n".join(lines)
 
 
@@ -207,16 +215,31 @@ def _output_feedback(result: ValidationResult) -> dict:
             "models": performance_summary(result)}
 
 
+def _sensor_text(sm: dict) -> str:
+    """'r: noise 0.0005, theta: step 0.001534' (units of each sensor), or 'exact'."""
+    parts = []
+    for s in sm["sensors"]:
+        bits = ([f"noise sd {sm['noise'][s]:.4g}"] if sm["noise"][s] else []) + (
+            [f"step {sm['quantization'][s]:.4g}"] if sm["quantization"][s] else [])
+        parts.append(f"{s}: {', '.join(bits) if bits else 'exact'}")
+    return "; ".join(parts)
+
+
+def _quantized(summary: dict) -> bool:
+    sm = summary.get("configuration", {}).get("sensors")
+    return bool(sm) and any(sm["quantization"].values())
+
+
 def _feedback_section(summary: dict) -> list[str]:
     fb = summary.get("output_feedback")
     if fb is None:
         return []
     sm = fb["sensor_model"]
+    article = "an" if fb["observer"][0] in "aeiou" else "a"
     lines = ["## Output feedback", "",
-             f"The LQR acted on a **{fb['observer']}** observer's estimate from the sensors "
-             f"{', '.join(fb['sensors'])} (noise {sm['noise']}, quantization "
-             f"{ {k: float(f'{v:.4g}') for k, v in sm['quantization'].items()} }, delay "
-             f"{sm['delay']} s; {sm['model']}). Observability margin {fb['observability_margin']:.3g}"
+             f"The LQR acted on {article} **{fb['observer']}** observer's estimate from the "
+             f"sensors {', '.join(fb['sensors'])} ({_sensor_text(sm)}; delay {sm['delay']:g} s; "
+             f"{sm['model']}). Observability margin {fb['observability_margin']:.3g}"
              f" (`harness sensors`); the design's error contracts by {fb['observer_rate_per_period']:.5f} "
              f"per period (time constant {fb['observer_time_constant']:.3g} s). Against the same "
              "cases under full-state feedback (each model at its coarsest step):", "",
@@ -231,11 +254,15 @@ def _feedback_section(summary: dict) -> list[str]:
             lines.append(f"| {name} | {kind} | {r['roa_share']:.1%} | {settle} | "
                          f"{r['median_overshoot']:.3g} | {r['median_effort']:.3g} | "
                          f"{r['median_lq_cost']:.3g} | {ratio} |")
-    lines += ["", "With quantization on, two runs whose states differ by less than one count "
-              "can round a reading differently: the verdicts then compare trajectories that "
-              "no longer depend smoothly on the step, and `differs` at about one count times "
-              "the gain is expected. Without noise and quantization the verdicts are those of "
-              "full-state feedback.", ""]
+    if any(sm["quantization"].values()):
+        lines += ["", "Quantization is on: two runs whose states differ by less than one count "
+                  "can round a reading differently, so the verdicts compare trajectories that "
+                  "no longer depend smoothly on the step (`differs` at about one count times "
+                  "the gain is expected), and the observed order and error estimates of "
+                  "\"Numerical error\" do not measure integration error. Rerun with "
+                  "`--quantization theta=0` (and `--noise r=0`) for verdicts on the physics.", ""]
+    else:
+        lines += [""]
     return lines
 
 
@@ -287,8 +314,11 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
                      f"{_g(agg['theta']['max_extrapolated'])} | "
                      f"{_g(agg['theta']['max_numerical_error_a'])} |")
     order = summary["observed_order"]
-    lines += ["", "## Numerical error", "",
-              f"Observed MuJoCo order ({order['method']}): median {order['median']:.3f}, "
+    lines += ["", "## Numerical error", ""]
+    if _quantized(summary):
+        lines += ["**Quantized sensors: the figures below are not integration errors** (see "
+                  "\"Output feedback\").", ""]
+    lines += [f"Observed MuJoCo order ({order['method']}): median {order['median']:.3f}, "
               f"range {order['min']:.3f} .. {order['max']:.3f} (nominal {order['nominal']:g}; "
               f"{order['within_0.2_of_nominal']} of {order['cases']} cases within 0.2 of it)."
               if order["median"] is not None else "Observed order: not available.", ""]

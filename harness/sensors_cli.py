@@ -29,6 +29,9 @@ from .options import CLIError
 DEFAULT_NOISE = {"r": 5e-4}
 #: The Quanser encoder, 4096 counts per revolution.
 DEFAULT_QUANTIZATION = {"theta": 2 * math.pi / 4096}
+#: Longest measurement delay accepted, s.
+MAX_DELAY = 0.1
+ANGLES = ("theta", "alpha")
 
 
 def add_parser(sub) -> None:
@@ -37,7 +40,13 @@ def add_parser(sub) -> None:
                                    "with --rates, the velocities) the LQR's controlled "
                                    "subsystem is observable from, at one equilibrium.")
     opt.add_parameter_options(p)
-    opt.add_design_options(p)
+    # The equilibrium matters; the LQR weights do not (observability is a property of the
+    # first approximation and the sensors), so --q/--r are not offered here.
+    from reduced_model.stand_control import EQUILIBRIA
+    p.add_argument("--equilibrium", choices=EQUILIBRIA, default="zero",
+                   help="equilibrium to examine (default zero)")
+    p.add_argument("--r0", type=float, metavar="M", help="ball set point r0, m (default L/2)")
+    p.set_defaults(q=None, r=None)
     p.add_argument("--ball", choices=("paper", "rolling"), default="paper",
                    help="ball model: paper (the paper's kinetic energy (10)) or rolling (paper)")
     p.add_argument("--rates", action="store_true",
@@ -52,17 +61,20 @@ def add_feedback_options(p) -> None:
     p.add_argument("--sensors", metavar="LIST", default=None,
                    help=f"measured quantities, comma-separated from {','.join(SENSORS)} "
                         "(with --feedback observer; default r,theta)")
-    p.add_argument("--observer", choices=OBSERVERS, default="kalman",
+    p.add_argument("--observer", choices=OBSERVERS, default=None,
                    help="kalman: steady-state filter on the first approximation; ekf: extended "
                         "filter on the nonlinear redundant model (kalman)")
     p.add_argument("--noise", metavar="NAME=SD,..", default=None,
-                   help="white noise standard deviation per sensor, in its unit (default "
-                        "r=5e-4 m: a resistive strip)")
+                   help="white noise standard deviation per sensor, in its unit, >= 0; given, "
+                        "it replaces the whole default table (r=5e-4 m: a resistive strip; "
+                        "unlisted sensors noiseless)")
     p.add_argument("--quantization", metavar="NAME=STEP,..", default=None,
-                   help="quantization step per sensor, in its unit or N/rev for an encoder "
-                        "(default theta=4096/rev)")
+                   help="quantization step per sensor, in its unit, or N/rev (an encoder of N "
+                        "counts per revolution, integer N >= 1; angles theta, alpha only); "
+                        "given, it replaces the whole default table (theta=4096/rev)")
     p.add_argument("--delay", type=float, default=0.0, metavar="S",
-                   help="measurement delay, s, a multiple of the control period (0)")
+                   help=f"measurement delay, s: a multiple of the control period in "
+                        f"[0, {MAX_DELAY:g}] and shorter than --duration (0)")
 
 
 def _parse_table(text: str | None, argument: str, sensors, *, encoder: bool) -> dict:
@@ -78,19 +90,29 @@ def _parse_table(text: str | None, argument: str, sensors, *, encoder: bool) -> 
         if name not in sensors:
             raise CLIError(argument, f"{part!r}: {name} is not among --sensors "
                                      f"{','.join(sensors)}")
-        try:
-            if encoder and value.endswith("/rev"):
+        if name in out:
+            raise CLIError(argument, f"{part!r}: {name} given twice")
+        if encoder and value.endswith("/rev"):
+            if name not in ANGLES:
+                raise CLIError(argument, f"{part!r}: N/rev (an encoder) applies to the angles "
+                                         f"{', '.join(ANGLES)} only; give {name}'s step in "
+                                         f"{SENSOR_UNITS[name]}")
+            try:
                 counts = float(value[:-4])
-                if not (math.isfinite(counts) and counts >= 1):
-                    raise ValueError
-                number = 2 * math.pi / counts
-            else:
-                number = float(value)
+            except ValueError:
+                counts = math.nan
+            if not (math.isfinite(counts) and counts >= 1 and counts == int(counts)):
+                raise CLIError(argument, f"{part!r}: N/rev needs an integer N >= 1 counts per "
+                                         "revolution")
+            out[name] = 2 * math.pi / counts
+            continue
+        try:
+            number = float(value)
         except ValueError:
-            raise CLIError(argument, f"{part!r}: {value!r} is not a number"
-                                     + (" or N/rev" if encoder else "")) from None
+            raise CLIError(argument, f"{part!r}: {value!r} is not a number >= 0"
+                                     + (" (or N/rev for an angle)" if encoder else "")) from None
         if not (math.isfinite(number) and number >= 0):
-            raise CLIError(argument, f"{part!r}: must be finite and >= 0")
+            raise CLIError(argument, f"{part!r}: must be a finite number >= 0")
         out[name] = number
     return out
 
@@ -101,14 +123,15 @@ def sensor_model_from(args, control_period: float) -> SensorModel | None:
     given = [name for name, value in (("--sensors", args.sensors), ("--noise", args.noise),
                                        ("--quantization", args.quantization))
              if value is not None] + (["--delay"] if args.delay else [])
-    if args.observer != "kalman":
+    if args.observer is not None:
         given.append("--observer")
     if args.feedback == "state":
         if given:
             raise CLIError(given[0], "applies to --feedback observer only (the default "
                                      "--feedback state reads the full state)")
         return None
-    sensors = tuple(s.strip() for s in (args.sensors or "r,theta").split(",") if s.strip())
+    sensors = tuple(s.strip() for s in ("r,theta" if args.sensors is None else args.sensors)
+                    .split(",") if s.strip())
     unknown = [s for s in sensors if s not in SENSORS]
     if not sensors or unknown or len(set(sensors)) != len(sensors):
         raise CLIError("--sensors", f"{args.sensors!r}: distinct names from {', '.join(SENSORS)}")
@@ -118,14 +141,21 @@ def sensor_model_from(args, control_period: float) -> SensorModel | None:
         noise = {k: v for k, v in DEFAULT_NOISE.items() if k in sensors}
     if args.quantization is None:
         quant = {k: v for k, v in DEFAULT_QUANTIZATION.items() if k in sensors}
-    if not (math.isfinite(args.delay) and 0 <= args.delay <= 0.1):
-        raise CLIError("--delay", f"{args.delay!r}: must lie in [0, 0.1] s")
+    valid = (f"a multiple of --control-period {control_period:g} s in [0, {MAX_DELAY:g}] s, "
+             "shorter than --duration")
+    if not (math.isfinite(args.delay) and 0 <= args.delay <= MAX_DELAY
+            and args.delay < args.duration):
+        raise CLIError("--delay", f"{args.delay!r}: must be {valid}")
     try:
-        model = SensorModel(sensors, noise=noise, quantization=quant, delay=args.delay,
-                            seed=args.seed)
-        model.delay_periods(control_period)
+        periods = SensorModel(sensors, delay=args.delay).delay_periods(control_period)
+        if args.delay and periods == 0:
+            raise SensorModelError(f"delay={args.delay!r}: shorter than one control period")
+        model = SensorModel(sensors, noise=noise, quantization=quant,
+                            delay=periods * control_period, seed=args.seed)
     except SensorModelError as exc:
-        raise CLIError("--delay" if "delay" in str(exc) else "--sensors", str(exc)) from None
+        if "delay" in str(exc):
+            raise CLIError("--delay", f"{args.delay!r}: must be {valid}") from None
+        raise CLIError("--sensors", str(exc)) from None
     return model
 
 
@@ -136,6 +166,7 @@ def check_observable(params, choice, sensor_model: SensorModel, ball: str) -> No
         check_sensors(des, sensor_model.sensors)
     except UnobservableError as exc:
         raise CLIError("--sensors", str(exc)) from None
+    return des
 
 
 def run(args) -> int:
@@ -159,16 +190,17 @@ def run(args) -> int:
         sys.stdout.write("\n")
         return 0
     lam = [complex(*e) for e in doc["eigenvalues"]]
-    print(f"equilibrium {eq.kind}: r0={eq.r:.4g} m, theta={eq.theta:.4g} rad; controlled "
-          "subsystem (r, r_dot, theta, theta_dot, i), critical variable of the zero root "
-          "excluded")
+    print(f"equilibrium {eq.kind}: r0={eq.r:.4g} m, theta={eq.theta:.4g} rad")
+    print("states estimated: r, r_dot, theta, theta_dot, i (the subsystem the LQR is designed "
+          "on; alpha follows from the loop constraint)")
     print(f"test: {doc['method']}")
-    print("modes (1/s): " + ", ".join(f"{z.real:.4g}{z.imag:+.3g}j" if z.imag else
-                                      f"{z.real:.4g}" for z in lam))
+    labels = [f"{z.real:.4g}{z.imag:+.2g}j" if z.imag else f"{z.real:.4g}" for z in lam]
+    print("modes (eigenvalues, 1/s): " + ", ".join(f"m{k + 1} = {v}" for k, v in enumerate(labels)))
     width = max(len(",".join(s["sensors"])) for s in doc["subsets"]) + 2
-    print(f"{'sensors':<{width}} observable detectable margin    visibility per mode")
+    print(f"{'sensors':<{width}} observable detectable margin    visibility of "
+          + " ".join(f"{'m' + str(k + 1):<7}" for k in range(len(lam))))
     for s in doc["subsets"]:
-        vis = " ".join(f"{v:.1e}" for v in s["visibility"])
+        vis = " ".join(f"{v:<7.1e}" for v in s["visibility"])
         print(f"{','.join(s['sensors']):<{width}} {str(s['observable']):<10} "
               f"{str(s['detectable']):<10} {s['margin']:<9.2e} {vis}")
     print("smallest sets that suffice (observable): "

@@ -47,7 +47,8 @@ def add_parser(sub) -> None:
                         "pair and a typical one (default), or all")
     p.add_argument("--no-logs", action="store_true", help="write no run.mcap / run.rrd")
     p.add_argument("--out", metavar="DIR", help="run directory (default logs/<run-id>)")
-    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument("--json", action="store_true",
+                   help="print summary.json (without its timing key) to stdout")
 
 
 def add_sweep_options(p) -> None:
@@ -59,7 +60,8 @@ def add_sweep_options(p) -> None:
     p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
                    help="sampling of the IC region (sobol, scrambled)")
     p.add_argument("--seed", type=int, default=0, metavar="S",
-                   help="seed of the sampler (0)")
+                   help="seed of the sampler (0); with --feedback observer also of the sensor "
+                        "noise (one stream per case)")
     p.add_argument("--ics", metavar="FILE.csv",
                    help="cases from a CSV with columns r,rdot,theta,thetadot,i (absolute values)")
     p.add_argument("--duration", type=opt.positive_float("--duration"), default=2.0, metavar="S",
@@ -225,7 +227,7 @@ def _config(args) -> ValidateConfig:
                           reduced_step=reduced_step, plant=setup.name, motor=setup.motor,
                           perturb=perturb or Perturbation(),
                           feedback=getattr(args, "feedback", "state"), sensor_model=sensor_model,
-                          observer=getattr(args, "observer", "kalman"),
+                          observer=getattr(args, "observer", None) or "kalman",
                           models=models, ball=args.ball, integrator=integrator,
                           nthread=1 if workers > 1 or getattr(args, "scheduler", None) else 0,
                           chunk_size=chunk, keep_all=getattr(args, "log_cases", "") == "all")
@@ -498,7 +500,8 @@ def run(args) -> int:
     else:
         print(console_table(summary))
         print(f"wall time {result.timings['total']:.1f} s; run written to {run_dir}/ "
-              f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if loggers else ''})")
+              f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if loggers else ''}"
+              f"{', output_feedback.png' if config.feedback == 'observer' else ''})")
     if interrupted:
         print(f"harness validate: interrupted; {summary['cases_finished']} of {config.cases} "
               "cases finished and reported", file=sys.stderr)

@@ -66,6 +66,10 @@ MEASUREMENT_FLOOR = 1e-4
 EKF_SUBSTEPS = 4
 
 
+_DETECTABLE_NOTE = ("; the set is detectable (the unseen modes are stable), but an observer "
+                    "is designed only from an observable set")
+
+
 class UnobservableError(ValueError):
     """A sensor set from which the controlled subsystem cannot be estimated."""
 
@@ -125,7 +129,8 @@ def check_sensors(design: LinearDesign, sensors) -> ObservabilityResult:
         raise UnobservableError(
             f"sensors={','.join(sensors)}: the controlled subsystem is not observable from "
             f"them (modes at {', '.join(unseen)} 1/s unseen, visibility {res.margin:.2g} <= "
-            f"1e-9); `harness sensors` lists the sets that are")
+            f"1e-9){_DETECTABLE_NOTE if res.detectable else ''}; `harness sensors` lists "
+            "the sets that are")
     return res
 
 

@@ -180,6 +180,14 @@ def test_validate_rejects_an_unobservable_sensor_set(tmp_path, capsys):
     assert not out.exists()
     code = main(["validate", "--noise", "r=1e-3", "--cases", "2", "--out", str(out)])
     assert code == 2 and "--noise: applies to --feedback observer only" in capsys.readouterr().err
+    for extra, message in ((["--sensors", ""], "argument --sensors: '': distinct names"),
+                           (["--quantization", "r=4096/rev"], "applies to the angles"),
+                           (["--noise", "r=1e-3,r=2e-3"], "r given twice"),
+                           (["--delay", "0.1", "--duration", "0.05"], "shorter than --duration")):
+        code = main(["validate", "--feedback", "observer", *extra, "--cases", "2",
+                     "--out", str(out)])
+        assert code == 2 and message in capsys.readouterr().err, extra
+    assert not out.exists()
 
 
 def test_observer_sweep_converges(tmp_path):
