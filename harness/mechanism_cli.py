@@ -98,6 +98,9 @@ def _parser(mechanism: Mechanism):
     p.add_argument("--reduced-step", type=positive_float("--reduced-step"), default=None,
                    metavar="S", help=f"reduced models' coarse RK4 step ({mechanism.reduced_step:g})")
     p.add_argument("--out", metavar="DIR", help="run directory (default logs/<mechanism>-<time>)")
+    p.add_argument("--no-logs", action="store_true",
+                   help="write no run.mcap / run.rrd (the kept cases' trajectories, poses from "
+                        "MuJoCo's kinematics)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p = sub.add_parser("mechanisms", help="list the mechanisms")
     p.add_argument("--json", action="store_true")
@@ -234,7 +237,7 @@ def _cmd_validate(mechanism, args) -> int:
     progress = Progress(sys.stderr)
     result = mv.run(config, reporter=progress)
     progress.close()
-    summ = mv.write_run(result, out)
+    summ = mv.write_run(result, out, logs=not args.no_logs)
     if args.json:
         json.dump(summ, sys.stdout)
         sys.stdout.write("\n")

@@ -271,8 +271,9 @@ def exit_code(result: OpenLoopResult) -> int:
     return 0 if ok.all() else 1
 
 
-def write_run(result: OpenLoopResult, run_dir: Path) -> dict:
-    """summary.json, cases.csv, report.md and trajectories.png in `run_dir`."""
+def write_run(result: OpenLoopResult, run_dir: Path, *, logs: bool = True) -> dict:
+    """summary.json, cases.csv, report.md, trajectories.png and (with `logs`, for a
+    mechanism with an MJCF) run.mcap and run.rrd in `run_dir`."""
     run_dir.mkdir(parents=True, exist_ok=True)
     m = result.config.mechanism
     summ = summary(result)
@@ -295,6 +296,13 @@ def write_run(result: OpenLoopResult, run_dir: Path) -> dict:
                 row.append(f"{result.orders[c]:.4f}")
             w.writerow(row)
     figures = _figures(result, run_dir)
+    if logs and result.config.mechanism.build_model is not None:
+        from .mechanism_logs import kept_cases, write_mcap, write_rrd
+        kept = kept_cases(result)
+        write_mcap(result, run_dir / "run.mcap", kept)
+        write_rrd(result, run_dir / "run.rrd", kept)
+        summ["kept_cases"] = kept
+        (run_dir / "summary.json").write_text(json.dumps(summ, indent=2) + "\n")
     (run_dir / "report.md").write_text(_report(result, summ, figures))
     return summ
 

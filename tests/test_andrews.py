@@ -209,3 +209,65 @@ def test_cli_validate_and_bad_input(tmp_path):
         assert argument in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     bad = _harness("simulate", "--mechanism", "nope")
     assert bad.returncode == 2 and "ballbeam, andrews" in bad.stderr
+
+
+def test_validate_logs_poses_from_mujoco_kinematics(tmp_path):
+    """run.mcap / run.rrd of `validate --mechanism andrews`: every kept case and model,
+    the bodies placed by MuJoCo's kinematics from each model's coordinates. Independent
+    check of those poses: the three loop closures (sites P2 = P3 = P4 = P6) rebuilt from the
+    logged frames and the MJCF's site offsets. The models close them to their constraint
+    residual (<= 1e-9 m); rerun stores poses in float32 (6e-8 relative of ~0.15 m), so the
+    bound is 1e-6 m, far below the millimetres a wrong joint mapping would open."""
+    import mujoco
+    import rerun.chunk as rc
+    from mcap.reader import make_reader
+
+    out = tmp_path / "run"
+    res = _harness("validate", "--mechanism", "andrews", "--cases", "3", "--duration", "0.01",
+                   "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    kept = sorted({c for ids in summary["kept_cases"].values() for c in ids})
+    models = ("mujoco", "redundant", "multipliers")
+    with open(out / "run.mcap", "rb") as fh:
+        reader = make_reader(fh)
+        info = reader.get_summary()
+        topics = {ch.topic: info.schemas[ch.schema_id].name for ch in info.channels.values()}
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        tf_messages = sum(1 for _ in reader.iter_messages(topics=["/tf"]))
+    assert topics["/tf"] == "foxglove.FrameTransforms" and topics["/scene"] == "foxglove.SceneUpdate"
+    for case in kept:
+        for model in models:
+            assert topics[f"/case{case}/{model}/signals"] == "andrews.Signals"
+    assert tf_messages == len(kept) * len(models) * 101       # 0.01 s at 1e-4 s samples
+    assert metadata["status"]["status"] == "complete"
+    assert json.loads(metadata["status"]["cases_written"]) == kept
+
+    from harness.mechanisms import get_mechanism
+    mech = get_mechanism("andrews")
+    mj = mech.build_model(mech.preset(), mech.dt)
+    sites = {name: (mj.body(int(mj.site(name).bodyid[0])).name, mj.site(name).pos.copy())
+             for name in ("P2", "P3", "P4", "P6")}
+    store = rc.RrdReader(str(out / "run.rrd")).stream().collect()
+
+    def frames(case, model, body):
+        e = f"/case{case}/mechanism/{model}/{body}"
+        df = store.reader(index="sim_time", contents=[e]).to_pandas()
+        pos = np.stack([v[0] for v in df[f"{e}:Transform3D:translation"]]).astype(float)
+        xyzw = np.stack([v[0] for v in df[f"{e}:Transform3D:quaternion"]]).astype(float)
+        return pos, xyzw[:, [3, 0, 1, 2]]
+
+    for case in kept:
+        for model in models:
+            world = {}
+            for name, (body, local) in sites.items():
+                pos, wxyz = frames(case, model, body)
+                assert len(pos) == 101
+                rotated = np.zeros((len(pos), 3))
+                for n in range(len(pos)):
+                    mujoco.mju_rotVecQuat(rotated[n], local, wxyz[n] / np.linalg.norm(wxyz[n]))
+                world[name] = rotated + pos
+            gap = max(np.abs(world["P2"] - world[o]).max() for o in ("P3", "P4", "P6"))
+            assert gap < 1e-6, (case, model, gap)
+    entity = f"/case{kept[0]}/series/beta/redundant"
+    assert len(store.reader(index="sim_time", contents=[entity]).to_pandas()) == 101
