@@ -21,7 +21,7 @@ from .options import CLIError, positive_float
 
 __all__ = ["main", "list_mechanisms", "CLOSED_LOOP_ONLY"]
 
-CLOSED_LOOP_ONLY = ("design", "audit", "sensors", "power", "roa", "view", "bench")
+CLOSED_LOOP_ONLY = ("design", "audit", "sensors", "power", "roa", "bench")
 
 
 def list_mechanisms(as_json: bool) -> int:
@@ -106,6 +106,10 @@ def _parser(mechanism: Mechanism):
     p.add_argument("--json", action="store_true")
     p.add_argument("--mechanism", metavar="NAME")
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE")
+    from . import view
+    view.add_parser(sub)
+    sub.choices["view"].add_argument("--mechanism", required=True, metavar="NAME")
+    sub.choices["view"].add_argument("--plugin", action="append", default=[], metavar="MODULE")
     return parser
 
 
@@ -272,8 +276,10 @@ def main(mechanism: Mechanism, argv: list[str]) -> int:
     try:
         if args.command == "mechanisms":
             return list_mechanisms(args.json)
+        from . import view
         handler = {"params": _cmd_params, "simulate": _cmd_simulate,
-                   "validate": _cmd_validate}[args.command]
+                   "validate": _cmd_validate,
+                   "view": lambda mech, a: view.run(a)}[args.command]
         return handler(mechanism, args)
     except CLIError as exc:
         print(f"harness {args.command}: error: {exc}", file=sys.stderr)

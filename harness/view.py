@@ -70,9 +70,20 @@ def incomplete_reason(run_dir: Path) -> str | None:
     return None
 
 
-def latest_run(root: Path = DEFAULT_LOGS) -> Path:
-    """The newest finished run under `root`; the incomplete ones are named on stderr."""
-    runs = sorted((p.parent for p in Path(root).glob("*/run.rrd")),
+def run_mechanism(run_dir: Path) -> str | None:
+    """The mechanism a finished run is of (its summary.json; Ball-and-Beam runs predate the key)."""
+    try:
+        return json.loads((Path(run_dir) / "summary.json").read_text()).get("mechanism",
+                                                                             "ballbeam")
+    except (OSError, ValueError):
+        return None
+
+
+def latest_run(root: Path = DEFAULT_LOGS, mechanism: str = "ballbeam") -> Path:
+    """The newest finished run of `mechanism` under `root`; the incomplete ones are named
+    on stderr."""
+    runs = sorted((p.parent for p in Path(root).glob("*/run.rrd")
+                   if run_mechanism(p.parent) in (mechanism, None)),
                   key=lambda d: (d / "run.rrd").stat().st_mtime, reverse=True)
     skipped = [d for d in runs if incomplete_reason(d)]
     done = [d for d in runs if d not in skipped]
@@ -81,8 +92,9 @@ def latest_run(root: Path = DEFAULT_LOGS) -> Path:
               f"{'s' if len(skipped) > 1 else ''} (killed or still going): "
               f"{', '.join(str(d) for d in skipped)}", file=sys.stderr)
     if not done:
-        raise CLIError("RUN", f"no finished run with a run.rrd under {str(root)!r}; run "
-                              "`harness validate` first")
+        flag = "" if mechanism == "ballbeam" else f" --mechanism {mechanism}"
+        raise CLIError("RUN", f"no finished {mechanism} run with a run.rrd under "
+                              f"{str(root)!r}; run `harness validate{flag}` first")
     return done[0]
 
 
@@ -319,7 +331,7 @@ def run(args) -> int:
             raise CLIError("RUN", f"{str(run_dir)!r} is an incomplete run ({reason}); "
                                   "nothing to show")
     else:
-        run_dir = latest_run()
+        run_dir = latest_run(mechanism=getattr(args, "mechanism", None) or "ballbeam")
     rrd = run_dir / "run.rrd"
     if not rrd.exists():
         raise CLIError("RUN", f"{str(run_dir)!r} has no run.rrd (run with --no-logs?)")
@@ -330,6 +342,10 @@ def run(args) -> int:
     if args.screenshot and args.case is None and kept:
         # The worst MuJoCo/redundant case, unless one is asked for.
         args.case = kept_groups.get("worst mujoco~redundant", kept)[0]
+    if run_mechanism(run_dir) != "ballbeam" and args.case is not None:
+        raise CLIError("--case", f"{args.case}: runs of {run_mechanism(run_dir)} open whole "
+                                 "(every kept case under /case<N> of run.rrd); --case is "
+                                 "the Ball-and-Beam's")
     files = [str(rrd)]
     at = None
     with tempfile.TemporaryDirectory(prefix="harness-view-") as tmp:

@@ -271,3 +271,23 @@ def test_validate_logs_poses_from_mujoco_kinematics(tmp_path):
             assert gap < 1e-6, (case, model, gap)
     entity = f"/case{kept[0]}/series/beta/redundant"
     assert len(store.reader(index="sim_time", contents=[entity]).to_pandas()) == 101
+
+
+def test_view_picks_the_latest_run_of_the_mechanism(tmp_path):
+    """`harness view [--mechanism NAME]` without RUN: the newest finished run of that
+    mechanism, whatever other mechanisms ran later (Ball-and-Beam runs carry no key)."""
+    import os
+
+    from harness.options import CLIError
+    from harness.view import latest_run
+    for k, (name, mech) in enumerate((("bb-old", None), ("andrews-1", "andrews"),
+                                      ("bb-new", None))):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "summary.json").write_text(json.dumps({"mechanism": mech} if mech else {}))
+        (d / "run.rrd").write_bytes(b"")
+        os.utime(d / "run.rrd", (1000 + k, 1000 + k))
+    assert latest_run(tmp_path).name == "bb-new"
+    assert latest_run(tmp_path, "andrews").name == "andrews-1"
+    with pytest.raises(CLIError, match="no finished toy run .* --mechanism toy"):
+        latest_run(tmp_path, "toy")
