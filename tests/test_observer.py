@@ -85,6 +85,11 @@ def test_stand_subsets_agree_with_the_exact_rank_and_the_stiff_pole(zero_design)
         check_sensors(des, ("r",))
 
 
+@pytest.mark.parametrize("delay", [
+    0.0,
+    # Three periods late: the correction is carried forward through the stored one-period
+    # maps, so the error contracts at the same rate (only its constant grows).
+    0.003])
 @pytest.mark.parametrize("kind, tol", [
     # The Kalman filter's error obeys the first approximation; at a 2 mm / 0.01 rad
     # offset the nonlinear terms shift the measured contraction by < 3 % of log(rate).
@@ -93,9 +98,9 @@ def test_stand_subsets_agree_with_the_exact_rank_and_the_stiff_pole(zero_design)
     # dynamics at the equilibrium, to the finite-difference Jacobian's accuracy.
     ("ekf", 1e-3),
 ])
-def test_observer_converges_at_the_designed_rate(zero_design, kind, tol):
+def test_observer_converges_at_the_designed_rate(zero_design, kind, tol, delay):
     eq, des = zero_design
-    od = design_observer(PARAMS, des, SensorModel(("r", "theta")), 1e-3, kind)
+    od = design_observer(PARAMS, des, SensorModel(("r", "theta"), delay=delay), 1e-3, kind)
     ctl = ObserverController(PARAMS, eq, des.K, od, [0, 1], 1.0)
     true, est = [], []
 
