@@ -116,7 +116,9 @@ def test_observer_converges_at_the_designed_rate(zero_design, kind, tol, delay):
     model.simulate(model.assemble(x5), recording, duration=1.0, control_period=1e-3,
                    substeps=16, sample_period=1e-3)
     err = np.linalg.norm((np.array(est) - np.array(true)) / np.array(BRYSON_TOLERANCES), axis=2)
-    assert err[0].min() > 0.1 and err[-1].max() < 1e-3 * err[0].min()
+    # At least the initial offset (0.01 rad over theta's tolerance 0.2: 0.05) at the start,
+    # a thousandth of it after 1 s.
+    assert err[0].min() >= 0.05 * (1 - 1e-9) and err[-1].max() < 1e-3 * err[0].min()
     k = np.arange(len(err))
     for case in range(2):
         slope = np.polyfit(k[200:500], np.log(err[200:500, case]), 1)[0]
