@@ -66,6 +66,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="ball model: paper (the paper's kinetic energy (10)) or rolling (paper)")
     from .validate_cli import add_plant_options
     add_plant_options(p, reduced=False)
+    from .sensors_cli import add_feedback_options
+    add_feedback_options(p, seed=True)
     p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
     p = sub.add_parser("design", help="equilibrium, first approximation, controllability, LQR")
@@ -134,15 +136,22 @@ def _cmd_simulate(args) -> int:
                                      f"{args.duration / args.sample:.3g} samples; at most 1e6 "
                                      "samples and 1e7 control periods")
     choice = opt.design_choice(args)
-    controller, _ = make_controller(params, args.voltage, choice, ball=args.ball)
+    from .sensors_cli import sensor_model_from
+    sensor_model = sensor_model_from(args, args.control_period)
+    controller, _ = make_controller(params, args.voltage, choice, ball=args.ball,
+                                    sensor_model=sensor_model,
+                                    observer=args.observer or "kalman",
+                                    control_period=args.control_period, duration=args.duration)
     if args.model == "mujoco":
         from .plant import run_mujoco_single
         rec = run_mujoco_single(params, x5, controller, duration=args.duration,
                                 sample=args.sample, control_period=args.control_period,
-                                plant_args=args)
+                                plant_args=args, sensor_model=sensor_model)
     else:
         rec = run_reduced(args.model, params, x5, controller, duration=args.duration,
                           sample=args.sample, control_period=args.control_period, ball=args.ball)
+    if sensor_model is not None:
+        rec.estimate = controller.at(rec.t)
     if args.json:
         json.dump(rec.as_json(params), sys.stdout)
         sys.stdout.write("\n")

@@ -248,7 +248,8 @@ def _mark_failures(sim, z, alive, failure, failed_at, t, length) -> None:
     alive &= ~bad
 
 
-def run_mujoco_single(params, x5, controller, *, duration, sample, control_period, plant_args):
+def run_mujoco_single(params, x5, controller, *, duration, sample, control_period, plant_args,
+                      sensor_model=None):
     """`harness simulate --model mujoco`: one run, same record as the reduced models."""
     from .options import CLIError
     from .simulate import RunRecord
@@ -256,8 +257,10 @@ def run_mujoco_single(params, x5, controller, *, duration, sample, control_perio
     from .validate_cli import plant_choice
     setup, integrator, dt, _ = plant_choice(plant_args, params)
     try:
+        sensors = {} if sensor_model is None else {
+            "sensor_delay": sensor_model.delay, "sensor_noise": tuple(sensor_model.noise.items())}
         options = SimOptions(timestep=dt, integrator=integrator, ball=plant_args.ball,
-                             motor=setup.motor)
+                             motor=setup.motor, **sensors)
         model = build_model(params, options)
     except ModelError as exc:
         raise CLIError("--plant" if "motor=" in str(exc) else "--params", str(exc)) from None

@@ -54,7 +54,11 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
 
-def add_feedback_options(p) -> None:
+def add_feedback_options(p, *, seed: bool = False) -> None:
+    """The output-feedback options; `seed` adds --seed (validate has its sampler's)."""
+    if seed:
+        p.add_argument("--seed", type=int, default=0, metavar="S",
+                       help="seed of the sensor noise (0)")
     p.add_argument("--feedback", choices=("state", "observer"), default="state",
                    help="what the LQR reads: the full state (default) or an observer's "
                         "estimate from --sensors")
@@ -150,6 +154,8 @@ def sensor_model_from(args, control_period: float) -> SensorModel | None:
         periods = SensorModel(sensors, delay=args.delay).delay_periods(control_period)
         if args.delay and periods == 0:
             raise SensorModelError(f"delay={args.delay!r}: shorter than one control period")
+        if args.seed < 0:
+            raise CLIError("--seed", f"{args.seed}: must be >= 0")
         model = SensorModel(sensors, noise=noise, quantization=quant,
                             delay=periods * control_period, seed=args.seed)
     except SensorModelError as exc:

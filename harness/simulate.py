@@ -32,26 +32,67 @@ class RunRecord:
     failure: str
     warnings: list
 
+    #: With output feedback: the observer's estimate at the samples, nsample x 5
+    #: (r, r_dot, theta, theta_dot, i).
+    estimate: np.ndarray | None = None
+
     def as_json(self, params: StandParameters) -> dict:
         z = self.z
+        extra = {}
+        if self.estimate is not None:
+            extra["estimate"] = {name: self.estimate[:, k].tolist() for k, name in
+                                 enumerate(("r", "rdot", "theta", "thetadot", "i"))}
         return {
             "model": self.model,
             "params": params.as_dict(),
             "t": self.t.tolist(), "r": z[:, 0].tolist(), "theta": z[:, 2].tolist(),
             "alpha": z[:, 5].tolist(), "rdot": z[:, 1].tolist(), "thetadot": z[:, 3].tolist(),
             "i": z[:, 4].tolist(), "e": self.e.tolist(), "residual": self.residual.tolist(),
-            "failure": self.failure, "warnings": self.warnings,
+            "failure": self.failure, "warnings": self.warnings, **extra,
         }
 
 
-def make_controller(params: StandParameters, voltage: float | None, choice, *, ball="paper"):
+def make_controller(params: StandParameters, voltage: float | None, choice, *, ball="paper",
+                    sensor_model=None, observer: str = "kalman", control_period: float = 1e-3,
+                    duration: float = 1.0):
+    """The law of one run: a held voltage, the LQR on the full state, or (with
+    `sensor_model`) the LQR on an observer's estimate (an :class:`EstimateRecorder`)."""
     if voltage is not None:
+        if sensor_model is not None:
+            raise CLIError("--voltage", f"{voltage!r}: a held voltage is open loop; drop "
+                                        "--voltage for --feedback observer")
         if abs(voltage) > params.voltage_limit:
             raise CLIError("--voltage", f"{voltage!r}: must lie within the voltage limit "
                                         f"+-{params.voltage_limit} V")
         return HeldVoltage(voltage), None
     eq, des = run_design(params, choice, ball=ball)
-    return LQRController(eq, des.K, params.voltage_limit), eq
+    if sensor_model is None:
+        return LQRController(eq, des.K, params.voltage_limit), eq
+    from reduced_model.stand_observer import (ObserverController, UnobservableError,
+                                              design_observer)
+    try:
+        od = design_observer(params, des, sensor_model, control_period, observer)
+    except UnobservableError as exc:
+        raise CLIError("--sensors", str(exc)) from None
+    return EstimateRecorder(ObserverController(params, eq, des.K, od, [0], duration,
+                                               ball=ball)), eq
+
+
+class EstimateRecorder:
+    """An observer-based law that also keeps its estimate at every control instant."""
+
+    def __init__(self, law):
+        self.law = law
+        self.sensors = law.sensors
+        self.estimates: dict[int, np.ndarray] = {}
+
+    def __call__(self, t, z, measured=None):
+        u = self.law(t, z, measured=measured)
+        self.estimates[int(round(t / self.law.h))] = self.law.estimate[0].copy()
+        return u
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        return np.array([self.estimates[int(round(s / self.law.h))] for s in t])
 
 
 def run_reduced(kind: str, params: StandParameters, x5: np.ndarray, controller, *,

@@ -240,3 +240,29 @@ def test_observer_results_do_not_depend_on_chunking(observer):
     for name in a.performance:
         assert np.array_equal(a.performance[name]["observer"]["lq_cost"],
                               b.performance[name]["observer"]["lq_cost"])
+
+
+def test_simulate_with_output_feedback_reports_the_estimate():
+    """`harness simulate --feedback observer`: the same LQG run on MuJoCo and the redundant
+    model (same noise stream), the estimate alongside the state."""
+    import subprocess
+    import sys
+    runs = {}
+    for model in ("redundant", "mujoco"):
+        proc = subprocess.run([sys.executable, "-m", "harness.cli", "simulate", "--model", model,
+                               "--ic", "r=0.25,theta=0.05", "--duration", "1",
+                               "--feedback", "observer", "--sensors", "r,theta",
+                               "--delay", "0.002", "--json"], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        runs[model] = json.loads(proc.stdout)
+    for d in runs.values():
+        assert set(d["estimate"]) == {"r", "rdot", "theta", "thetadot", "i"}
+        r, est = np.array(d["r"]), np.array(d["estimate"]["r"])
+        assert len(est) == len(r) == 101
+        # The estimate starts at the set point (3.7 cm off) and closes on the ball: within
+        # the strip's noise (0.5 mm) after 1 s (94 ms error time constant).
+        assert abs(est[0] - r[0]) > 0.03 and abs(est[-1] - r[-1]) < 5e-4
+    # Same physics, same readings: MuJoCo and the redundant model agree to MuJoCo's error
+    # at its default step (~1e-8 m here) unless a quantized reading rounds differently
+    # (one encoder count, 1.5e-3 rad, moves the ball by ~1e-5 m within a second).
+    assert np.abs(np.subtract(runs["mujoco"]["r"], runs["redundant"]["r"])).max() < 1e-4
