@@ -98,6 +98,30 @@ def _sweep(cases, duration, workers, executor):
     return config, result, time.perf_counter() - t0
 
 
+def _fixed_costs(config, result, pool_start: float) -> dict:
+    """Seconds of what does not scale with cases x horizon: interpreter start and imports,
+    the worker pool (start and warm-up), the control design, writing the run's files."""
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from .report import write_run
+    from .validate import prepare
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import harness.cli, harness.validate, harness.report"],
+                   check=True)
+    start = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    prepare(config)
+    design = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        write_run(result, Path(tmp))
+        files = time.perf_counter() - t0
+    return {"process_start_and_imports": start, "pool_start": pool_start, "design": design,
+            "writing_files": files}
+
+
 def _end_to_end(cases: int, duration: float) -> float:
     """Wall seconds of `harness validate --cases N --duration S` as a new process, from
     process start to files written (code caches warm, as on a second run)."""
@@ -175,9 +199,12 @@ def run(args) -> int:
     out["machine_limit_steps_per_s"] = cores / cost
     print(f"bench: raw mj_step {cost * 1e6:.2f} us -> machine limit "
           f"{cores / cost:,.0f} steps/s on {cores} cores", file=sys.stderr)
+    t0 = time.perf_counter()
     executor, shutdown = _executor(cores)
+    pool_start = time.perf_counter() - t0
     try:
         config, result, wall = _sweep(args.cases, args.duration, cores, executor)
+        out["fixed_costs_s"] = _fixed_costs(config, result, pool_start)
         mj_steps = args.cases * sum(int(round(args.duration / dt)) for dt in config.mujoco_timesteps)
         mj_seconds = result.timings["mujoco"] / cores        # worker-seconds spread on cores
         red_seconds = sum(result.timings[m] for m in config.reduced_models) / cores
@@ -251,6 +278,8 @@ def run(args) -> int:
               + "; solve_ivp: " + ", ".join(
                   f"{m} " + "/".join(f"{k} {v:.2f} s" for k, v in d.items())
                   for m, d in b["solve_ivp_s_per_case_second"].items()))
+        f = out["fixed_costs_s"]
+        print("fixed costs: " + ", ".join(f"{k.replace('_', ' ')} {v:.2f} s" for k, v in f.items()))
         e = out["validate_end_to_end"]
         print(f"whole harness validate ({e['cases']} cases x {e['duration']} s, new process, "
               f"files written): {e['wall_s']:.1f} s = {e['s_per_case']:.3f} s per case; the "
