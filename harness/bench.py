@@ -129,10 +129,14 @@ def _end_to_end(cases: int, duration: float) -> float:
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--cases", str(cases),
-                        "--duration", str(duration), "--out", f"{tmp}/run"],
-                       check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        return time.perf_counter() - t0
+        proc = subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--cases",
+                               str(cases), "--duration", str(duration), "--out", f"{tmp}/run"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        wall = time.perf_counter() - t0
+        if proc.returncode not in (0, 1):       # 1: some case differs, still a whole run
+            raise RuntimeError(f"harness validate failed (exit {proc.returncode}): "
+                               f"{proc.stderr.strip().splitlines()[-1:]}")
+        return wall
 
 
 def _run_precision(args) -> int:

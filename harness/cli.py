@@ -137,6 +137,9 @@ def _cmd_simulate(args) -> int:
                                      "samples and 1e7 control periods")
     choice = opt.design_choice(args)
     from .sensors_cli import sensor_model_from
+    if args.seed and args.feedback == "state":
+        raise CLIError("--seed", f"{args.seed}: seeds the sensor noise, which only "
+                                 "--feedback observer has")
     sensor_model = sensor_model_from(args, args.control_period)
     controller, _ = make_controller(params, args.voltage, choice, ball=args.ball,
                                     sensor_model=sensor_model,

@@ -158,7 +158,7 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
     def control(t, z):
         if sensors is None:
             return np.asarray(controller(t, z), dtype=float)
-        return np.asarray(controller(t, z, measured=sensors.read(t, act)), dtype=float)
+        return np.asarray(controller(t, z, measured=sensors.read(act)), dtype=float)
 
     for k in range(periods):
         t = k * control_period
@@ -220,7 +220,7 @@ class SensorReader:
         delay = int(round(float(model.sensor_delay.max(initial=0.0)) / control_period))
         return cls(tuple(names), sim.bind("sensordata"), columns, act_column, delay)
 
-    def read(self, t, act) -> np.ndarray:
+    def read(self, act) -> np.ndarray:
         out = np.empty((self.sensordata.shape[0], len(self.names)))
         for j, s in enumerate(self.names):
             if s == "i":

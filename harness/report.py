@@ -194,10 +194,10 @@ def console_table(summary: dict) -> str:
     lines.append(f"converged (region of attraction share of the sampled region): {roa}")
     fb = summary.get("output_feedback")
     if fb is not None:
-        ratios = ", ".join(f"{m} {row['median_lq_cost_ratio']:.3g}"
+        ratios = ", ".join(f"{m} {_g(row['median_lq_cost_ratio'])}"
                            for m, row in fb["models"].items())
         lines.append(f"output feedback ({fb['observer']} from {', '.join(fb['sensors'])}): "
-                     f"median LQ cost / full-state LQ cost: {ratios}"
+                     f"median per-case LQ cost ratio to full-state feedback: {ratios}"
                      + ("; quantized readings: verdicts compare runs that round differently "
                         "(report.md)" if _quantized(summary) else ""))
     return "\n".join(lines)
@@ -246,14 +246,18 @@ def _feedback_section(summary: dict) -> list[str]:
              "| model | feedback | region of attraction | median settling [s] | median overshoot [m] "
              "| median effort [V^2 s] | median LQ cost | median cost ratio |",
              "|---|---|---|---|---|---|---|---|"]
+    def g(v):
+        return "-" if v is None else f"{v:.3g}"
     for name, row in fb["models"].items():
         for kind in ("observer", "state"):
             r = row[kind]
-            settle = "-" if r["median_settling_time"] is None else f"{r['median_settling_time']:.3g}"
-            ratio = f"{row['median_lq_cost_ratio']:.3g}" if kind == "observer" else "1"
-            lines.append(f"| {name} | {kind} | {r['roa_share']:.1%} | {settle} | "
-                         f"{r['median_overshoot']:.3g} | {r['median_effort']:.3g} | "
-                         f"{r['median_lq_cost']:.3g} | {ratio} |")
+            ratio = g(row["median_lq_cost_ratio"]) if kind == "observer" else "1"
+            lines.append(f"| {name} | {kind} | {r['roa_share']:.1%} | "
+                         f"{g(r['median_settling_time'])} | {g(r['median_overshoot'])} | "
+                         f"{g(r['median_effort'])} | {g(r['median_lq_cost'])} | {ratio} |")
+    lines += ["", "Medians over the cases; the cost ratio is the median of the per-case ratios "
+              "(observer / full state); regions of attraction here are at the coarsest step, "
+              "the outcome counts above at the finest."]
     if any(sm["quantization"].values()):
         lines += ["", "Quantization is on: two runs whose states differ by less than one count "
                   "can round a reading differently, so the verdicts compare trajectories that "
@@ -358,8 +362,14 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
                          f"{pr['max_r'][c]:.3g} |")
         lines.append("")
     lines += _feedback_section(summary)
-    lines += _roa_section(result)
-    lines += _power_section(result)
+    if result.config.feedback == "observer":
+        # Both studies are made under full-state feedback: they do not describe this run.
+        lines += ["## Region of attraction along rays, power of the verdict", "",
+                  "Not quoted: `harness roa` and `harness power` studies are made under "
+                  "full-state feedback, and this run used output feedback.", ""]
+    else:
+        lines += _roa_section(result)
+        lines += _power_section(result)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]
     lines += ["", f"Exit code: {summary['exit_code']} (0 when every MuJoCo/redundant case is "
               "consistent or both sides fail alike)."]

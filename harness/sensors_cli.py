@@ -172,7 +172,6 @@ def check_observable(params, choice, sensor_model: SensorModel, ball: str) -> No
         check_sensors(des, sensor_model.sensors)
     except UnobservableError as exc:
         raise CLIError("--sensors", str(exc)) from None
-    return des
 
 
 def run(args) -> int:

@@ -122,6 +122,12 @@ class ValidateConfig:
     sensor_model: SensorModel | None = None
     observer: str = "kalman"
 
+    def __post_init__(self):
+        if self.feedback not in ("state", "observer"):
+            raise ValueError(f"feedback={self.feedback!r}: valid values state, observer")
+        if self.feedback == "observer" and self.sensor_model is None:
+            raise ValueError("feedback='observer' needs a sensor_model")
+
     @property
     def reduced_params(self) -> StandParameters:
         """The reduced models' parameters: the true ones with the injected error, if any."""
@@ -314,18 +320,24 @@ def _performance(tr: StandTrajectories, outcome: dict, eq: StandEquilibrium,
                  q_weights: np.ndarray, r_weight: float) -> dict:
     """Per case: LQ cost, control effort and overshoot of a run (coarsest level).
 
-    LQ cost: the design's own integral of x^T W_x x + W_u (e - e0)^2 over the horizon
-    (trapezoidal on the samples; x the five controlled deviations). Effort: the
-    integral of (e - e0)^2, V^2 s. Overshoot: how far the ball passes beyond r0 on
-    the side opposite its start, m (0 when it never does).
+    LQ cost: the design's own x^T W_x x + W_u (e - e0)^2 integrated over the horizon
+    by the trapezoidal rule on the comparison samples (x the five controlled
+    deviations; the voltage as held from each sample, so between samples the noisy
+    law's other periods are not counted: a sampled estimate of the integral, the
+    same for both feedbacks). Effort: the same for (e - e0)^2, V^2 s. Overshoot: how
+    far the ball passes beyond r0 on the side opposite its first deviation, m (0
+    when it never does).
     """
     dx = tr.z[:, :, :5] - eq.state[None, None, :5]
     du = tr.e - eq.e
     running = np.einsum("bsk,k->bs", dx * dx, q_weights) + r_weight * du * du
     cost = np.trapezoid(running, tr.t, axis=1)
     effort = np.trapezoid(du * du, tr.t, axis=1)
-    side = np.sign(dx[:, :1, 0])
-    overshoot = np.maximum(0.0, np.max(-side * dx[:, :, 0], axis=1))
+    dr = dx[:, :, 0]
+    moved = np.abs(dr) > 0
+    first = np.argmax(moved, axis=1)                 # the first sample off r0
+    side = np.sign(dr[np.arange(len(dr)), first])
+    overshoot = np.maximum(0.0, np.max(-side[:, None] * dr, axis=1))
     return {"lq_cost": cost, "effort": effort, "overshoot": overshoot,
             "converged": outcome["outcome"] == "converged",
             "settling_time": outcome["settling_time"]}
@@ -363,7 +375,10 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
     # the reduced models' (whose step is a fraction `share` of MuJoCo's cost).
     mj_cost = [2.0**k for k in range(config.levels)]
     share = 0.08     # measured: one reduced model costs ~7 % of MuJoCo's two levels
-    total = sum(mj_cost) + 3.0 * share * len(config.reduced_models)
+    # Output feedback adds one full-state run per model (MuJoCo at its coarse level).
+    reference = (mj_cost[0] + share * len(config.reduced_models)
+                 if config.feedback == "observer" else 0.0)
+    total = sum(mj_cost) + 3.0 * share * len(config.reduced_models) + reference
 
     def stage(start, weight):
         return None if progress is None else (lambda f: progress((start + weight * f) / total))
@@ -756,17 +771,22 @@ def performance_summary(result: ValidationResult) -> dict:
     out = {}
     for name, by_fb in result.performance.items():
         row = {}
+        def med(values):
+            # Cases that failed (NaN states) have no cost: medians over the others.
+            values = values[np.isfinite(values)]
+            return float(np.median(values)) if values.size else None
         for fb, perf in by_fb.items():
             conv = perf["converged"][idx].astype(bool)
-            settle = perf["settling_time"][idx]
             row[fb] = {"roa_share": float(conv.mean()) if idx.size else None,
-                       "median_settling_time": float(np.nanmedian(settle))
-                       if np.any(np.isfinite(settle)) else None,
-                       **{f"median_{k}": float(np.median(perf[k][idx]))
+                       "median_settling_time": med(perf["settling_time"][idx]),
+                       **{f"median_{k}": med(perf[k][idx])
                           for k in ("overshoot", "effort", "lq_cost")}}
-        ratio = by_fb["observer"]["lq_cost"][idx] / by_fb["state"]["lq_cost"][idx]
-        row["median_lq_cost_ratio"] = float(np.median(ratio))
-        row["max_lq_cost_ratio"] = float(np.max(ratio))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = by_fb["observer"]["lq_cost"][idx] / by_fb["state"]["lq_cost"][idx]
+        row["median_lq_cost_ratio"] = med(ratio)
+        finite = ratio[np.isfinite(ratio)]
+        row["max_lq_cost_ratio"] = float(finite.max()) if finite.size else None
+        row["cases_with_cost"] = int(finite.size)
         out[name] = row
     return out
 

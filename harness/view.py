@@ -339,7 +339,7 @@ def run(args) -> int:
     kept_groups = summary.get("kept_cases", {})
     kept = sorted({c for ids in kept_groups.values() for c in ids})
     models = summary.get("configuration", {}).get("models", ["mujoco", "redundant"])
-    if args.screenshot and args.case is None and kept:
+    if args.screenshot and args.case is None and kept and run_mechanism(run_dir) == "ballbeam":
         # The worst MuJoCo/redundant case, unless one is asked for.
         args.case = kept_groups.get("worst mujoco~redundant", kept)[0]
     if run_mechanism(run_dir) != "ballbeam" and args.case is not None:

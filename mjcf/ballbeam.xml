@@ -90,8 +90,9 @@
   </actuator>
   <!-- What a real stand measures (issue 12): jointpos for the ball (resistive strip) and the
        wheel (encoder), and for completeness the chute angle and the rates. Noise,
-       quantization and delay are set by the harness (harness/stand_sensors.py); the noise
-       attribute here is MuJoCo's record of the standard deviation only. -->
+       quantization and delay come from the command line (harness/sensors_cli.py): the
+       harness sets each sensor's delay (MuJoCo's history buffer) and noise attribute (MuJoCo's
+       record of the standard deviation only; the harness applies the noise and quantization). -->
   <sensor>
     <jointpos name="r" joint="r"/>
     <jointpos name="theta" joint="theta"/>

@@ -1,7 +1,9 @@
 r"""Which sensors see which modes: a modal PBH test that survives a stiff pole.
 
 (P, C) is observable iff no eigenvector v of P has C v = 0 (Popov-Belevitch-
-Hautus). A floating-point rank of the Kalman matrix [C; CP; ...; CP^{n-1}] is no
+Hautus), for every vector of every eigenspace: with a repeated eigenvalue the
+test takes the smallest singular value of C times an orthonormal basis of its
+eigenspace, not each returned eigenvector alone. A floating-point rank of the Kalman matrix [C; CP; ...; CP^{n-1}] is no
 test here: with the armature pole at about -1.4e4 1/s its rows span ~1e17 in
 scale, so its numerical rank drops although every mode is seen (the same trap
 as for controllability). The test below works mode by mode instead:
@@ -79,6 +81,19 @@ class _Modes:
         self.scale = np.asarray(scale, dtype=float)
         Ps = P * self.scale[None, :] / self.scale[:, None]      # D^-1 P D
         self.eigenvalues, self.V = np.linalg.eig(Ps)
+        lam = self.eigenvalues
+        close = np.abs(lam[:, None] - lam[None, :]) <= 1e-8 * np.maximum(1.0, np.abs(lam))[:, None]
+        #: Per mode, an orthonormal basis of its eigenspace when the eigenvalue repeats
+        #: (null space of lambda I - P by SVD), else None.
+        self.spaces = []
+        for k in range(len(lam)):
+            if close[k].sum() == 1:
+                self.spaces.append(None)
+                continue
+            _, sv, Vh = np.linalg.svd(lam[k] * np.eye(len(lam)) - Ps)
+            tol = 1e-8 * max(1.0, sv[0])
+            self.spaces.append(Vh[sv <= tol].conj().T if np.any(sv <= tol) else
+                               Vh[-1:].conj().T)
         with mpmath.workdps(50):
             E, ER = mpmath.eig(mpmath.matrix(Ps.tolist()))
             lam = np.array([complex(e) for e in E])
@@ -95,7 +110,15 @@ class _Modes:
         out = []
         with mpmath.workdps(50):
             Cm = mpmath.matrix(Cs.tolist())
-            for v in self.mp_vectors:
+            for k, v in enumerate(self.mp_vectors):
+                if self.spaces[k] is not None:
+                    # A repeated eigenvalue: the least visible direction of its eigenspace
+                    # (double precision; the eigenspace is what it is to ~1e-8).
+                    sv = np.linalg.svd(Cs @ self.spaces[k], compute_uv=False)
+                    least = float(sv[-1]) if sv.size == self.spaces[k].shape[1] else 0.0
+                    dbl[k] = least
+                    out.append(least)
+                    continue
                 out.append(float(mpmath.norm(Cm * v) / mpmath.norm(v)))
         return np.array(out), dbl
 

@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import ballbeam as bb
-from .estimation import KalmanDesign, SensorModel, SensorModelError, kalman_design
+from .estimation import (KalmanDesign, SensorModel, SensorModelError, kalman_design,
+                         zoh_discretize)
 from .integrators import ETDRK4, steps_per
 from .linear_design import LinearDesign
 from .observability import ObservabilityResult, minimal_subsets, observability, sensor_subsets
@@ -90,7 +91,12 @@ def _floor() -> dict[str, float]:
 
 
 def true_readings(params: StandParameters, z6: np.ndarray, sensors) -> np.ndarray:
-    """Exact readings (batch x sensors) of full states in the paper's order (batch x 6)."""
+    """Exact readings (batch x sensors) of full states in the paper's order (batch x 6).
+
+    Every reading is a column of the state except alpha_dot, which the redundant state
+    does not hold: it is rebuilt with the exact constraint of `params` (for the
+    linearized-constraint model, or a perturbed reduced model, this is the true
+    stand's kinematics applied to that model's theta, alpha, theta_dot)."""
     cols = []
     for s in sensors:
         if s == "alpha_dot":
@@ -159,7 +165,6 @@ def design_observer(params: StandParameters, design: LinearDesign, sensor_model:
     rows = output_rows(trans.b_star)
     C = np.array([rows[s] for s in sensor_model.sensors])
     h = float(control_period)
-    from .estimation import zoh_discretize
     _, Bd = zoh_discretize(trans.P, trans.Q, h)
     tol = np.asarray(BRYSON_TOLERANCES)
     # A voltage disturbance held over each period (sigma_e^2 Bd Bd^T) and white state
@@ -260,7 +265,6 @@ class ObserverController:
         if k != self._k + 1:
             raise ValueError(f"t={t!r}: the observer runs once per control period "
                              f"({self.h!r} s), in order; last period {self._k}")
-        self._k = k
         y = self._readings(k, z, measured)
         if y is not None:
             self._correct(y)
@@ -269,6 +273,7 @@ class ObserverController:
         u = self._law(x_now)
         self._predict(x_now, u)
         self._u = u[:, None]
+        self._k = k            # only once the period is done: a failed call leaves no trace
         return self._u
 
     # ------------------------------------------------------------------ filters
@@ -276,9 +281,22 @@ class ObserverController:
         return true_readings(self.params, self._full(x5), self.sensors)
 
     def _full(self, x5: np.ndarray) -> np.ndarray:
+        """Full states on the constraint manifold; rows that cannot be assembled (a
+        diverged case's estimate: non-finite, or a wheel angle where the loop cannot
+        close) come back NaN instead of stopping the whole batch."""
         from .stand import assemble_states
-        return assemble_states(self.params, np.column_stack(
-            [np.clip(x5[:, 0], 0.0, self.params.L), x5[:, 1:]]))
+        x = np.column_stack([np.clip(x5[:, 0], 0.0, self.params.L), x5[:, 1:]])
+        ok = np.all(np.isfinite(x), axis=1)
+        out = np.full((len(x), 6), np.nan)
+        try:
+            out[ok] = assemble_states(self.params, x[ok])
+        except ValueError:
+            for row in np.flatnonzero(ok):
+                try:
+                    out[row] = assemble_states(self.params, x[row:row + 1])[0]
+                except ValueError:
+                    pass
+        return out
 
     def _correct(self, y: np.ndarray) -> None:
         kal = self.design.kalman

@@ -41,6 +41,19 @@ def _exact_rank(P_, C):
     return sp.Matrix([[sp.Rational(float(v)) for v in row] for row in O]).rank()
 
 
+def test_a_repeated_eigenvalue_needs_its_whole_eigenspace_seen():
+    # P = diag(-1, -1, 2): the eigenspace of -1 is a plane; one sensor row sees only one
+    # direction of it (PBH rank 2 < 3), two independent rows see all of it.
+    P_ = np.diag([-1.0, -1.0, 2.0])
+    one = observability(P_, np.array([[1.0, 1.0, 1.0]]), [1, 1, 1])
+    assert not one.observable and one.detectable
+    assert [m.visibility for m in one.modes if m.eigenvalue.real < 0] == [0.0, 0.0]
+    two = observability(P_, np.array([[1.0, 0, 1.0], [0, 1.0, 0]]), [1, 1, 1])
+    assert two.observable
+    np.testing.assert_allclose([m.visibility for m in two.modes], [math.sqrt(0.5)] * 3,
+                               rtol=1e-12)
+
+
 def test_visibility_of_a_diagonal_system_is_the_sensor_selection():
     # Diagonal P, unit scale: mode k is e_k, so a sensor of state j sees mode j with
     # visibility 1 and the others with 0. Mode 2 (unstable) unseen -> not detectable.
@@ -63,15 +76,21 @@ def test_stand_subsets_agree_with_the_exact_rank_and_the_stiff_pole(zero_design)
     by_set = {r.sensors: r for r in table["results"]}
     assert len(by_set) == 15
     for sensors, res in by_set.items():
-        C = np.array([rows[s] for s in sensors])
-        # Observable in the test => the exact Kalman rank is full (the converse fails only
-        # through modes below SEEN_TOL, checked next).
-        if res.observable:
-            assert _exact_rank(trans.P, C) == 5, sensors
         # Double-precision and 50-digit eigenvectors give the same visibilities: the
         # tiny ones are real couplings, not round-off (within 1 %; cond(V) <= 1e3).
         for m in res.modes:
             assert m.visibility_double == pytest.approx(m.visibility, rel=1e-2, abs=1e-15)
+    # A reference with a known answer on the stand's own P: a sensor reading the left
+    # eigenvector u_j of mode j sees mode j and no other (u_j^T v_k = 0 for k != j), so
+    # the test must find exactly one seen mode, whichever j.
+    lam, U = np.linalg.eig(trans.P.T)
+    for j in range(5):
+        if abs(lam[j].imag) > 0:
+            continue                      # a complex row is no real sensor
+        res = observability(trans.P, U[:, j].real[None, :], BRYSON_TOLERANCES)
+        seen = [abs(m.eigenvalue - lam[j]) < 1e-6 * max(1, abs(lam[j])) for m in res.modes
+                if m.seen]
+        assert seen == [True], (j, [m.visibility for m in res.modes])
     # r alone: the armature pole is seen only five integrations down the chain
     # (i -> theta_dot -> theta -> r_dot -> r): visibility ~5e-13 < SEEN_TOL, so not
     # observable in double precision, yet detectable (that pole is stable). A floating
@@ -116,8 +135,10 @@ def test_observer_converges_at_the_designed_rate(zero_design, kind, tol, delay):
     model.simulate(model.assemble(x5), recording, duration=1.0, control_period=1e-3,
                    substeps=16, sample_period=1e-3)
     err = np.linalg.norm((np.array(est) - np.array(true)) / np.array(BRYSON_TOLERANCES), axis=2)
-    # At least the initial offset (0.01 rad over theta's tolerance 0.2: 0.05) at the start,
-    # a thousandth of it after 1 s.
+    # A sizeable error at the start (without delay the first update has already moved the
+    # measured offset into the rates: 0.2 and 0.13 in tolerance units; with delay no
+    # reading has arrived: the offsets themselves, 0.2 and 0.05), a thousandth of it
+    # after 1 s.
     assert err[0].min() >= 0.05 * (1 - 1e-9) and err[-1].max() < 1e-3 * err[0].min()
     k = np.arange(len(err))
     for case in range(2):
