@@ -218,6 +218,11 @@ class SensorReader:
             columns[s] = int(model.sensor(s).adr[0])
         act_column = int(model.actuator("motor").actadr[0]) if "i" in names else -1
         delay = int(round(float(model.sensor_delay.max(initial=0.0)) / control_period))
+        wanted = getattr(controller, "delay", delay)
+        if wanted != delay:
+            raise ValueError(f"the MuJoCo model delays its sensors by {delay} control periods, "
+                             f"the controller's sensor model by {wanted}: build the model with "
+                             "SimOptions(sensor_delay=...) of the same sensor model")
         return cls(tuple(names), sim.bind("sensordata"), columns, act_column, delay)
 
     def read(self, act) -> np.ndarray:
