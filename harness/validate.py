@@ -402,10 +402,13 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
         # The same cases under full-state feedback, each model at its coarsest level,
         # for the cost of reading fewer sensors.
         t0 = time.perf_counter()
-        state_runs = {"mujoco": mujoco_levels(config, full_state, initial, levels=1)[0]}
-        for name in config.reduced_models:
-            state_runs[name] = reduced_levels(config, name, reduced_params, x5, full_state,
-                                              levels=1)[0]
+        start = sum(mj_cost) + 3.0 * share * len(config.reduced_models)
+        state_runs = {"mujoco": mujoco_levels(config, full_state, initial,
+                                              lambda k: stage(start, mj_cost[0]), levels=1)[0]}
+        for j, name in enumerate(config.reduced_models):
+            state_runs[name] = reduced_levels(
+                config, name, reduced_params, x5, full_state,
+                lambda k, s=start + mj_cost[0] + share * j: stage(s, share), levels=1)[0]
         timings["full_state_reference"] = time.perf_counter() - t0
         for name, r in runs.items():
             sr = state_runs[name]
