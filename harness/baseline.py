@@ -66,14 +66,8 @@ class BaselineFigures:
                 "rk4_cases": self.rk4_cases, "total_s_per_case_second": self.total}
 
 
-def _lqr(config: ValidateConfig):
-    prep = prepare(config)
-    return prep, LQRController(prep.equilibrium, prep.K, config.params.voltage_limit)
-
-
-def mujoco_loop(config: ValidateConfig, x5: np.ndarray, duration: float) -> float:
+def mujoco_loop(config: ValidateConfig, ctrl, x5: np.ndarray, duration: float) -> float:
     """Wall seconds: each case in its own MjData at every timestep level, Python loop."""
-    _, ctrl = _lqr(config)
     periods = int(round(duration / config.control_period))
     t0 = time.perf_counter()
     for dt in config.mujoco_timesteps:
@@ -94,10 +88,9 @@ def mujoco_loop(config: ValidateConfig, x5: np.ndarray, duration: float) -> floa
     return time.perf_counter() - t0
 
 
-def solve_ivp_loop(config: ValidateConfig, name: str, x5: np.ndarray, duration: float,
+def solve_ivp_loop(config: ValidateConfig, ctrl, name: str, x5: np.ndarray, duration: float,
                    method: str) -> float:
     """Wall seconds: `method` case by case, one call per control period, two tolerances."""
-    _, ctrl = _lqr(config)
     model = StandModel(name, config.params)
     z0 = model.internal_state(model.assemble(x5))
     periods = int(round(duration / config.control_period))
@@ -114,9 +107,9 @@ def solve_ivp_loop(config: ValidateConfig, name: str, x5: np.ndarray, duration: 
     return time.perf_counter() - t0
 
 
-def rk4_vectorized(config: ValidateConfig, name: str, x5: np.ndarray, duration: float) -> float:
+def rk4_vectorized(config: ValidateConfig, ctrl, name: str, x5: np.ndarray,
+                   duration: float) -> float:
     """Wall seconds: classical RK4 over all cases at once, at steps h and h/2."""
-    _, ctrl = _lqr(config)
     model = StandModel(name, config.params)
     z0 = model.internal_state(model.assemble(x5))
     periods = int(round(duration / config.control_period))
@@ -143,22 +136,23 @@ def measure_baseline(config: ValidateConfig, *, mujoco_cases: int = 2,
     """Time every part on a subset of `config`'s cases; figures per case-second."""
     prep = prepare(replace(config, duration=max(mujoco_duration, ivp_duration, rk4_duration)))
     x5_all = prep.equilibrium.state[:5] + prep.deviations
+    ctrl = LQRController(prep.equilibrium, prep.K, config.params.voltage_limit)
 
     def say(text):
         if progress is not None:
             progress(text)
     say(f"baseline: MuJoCo, {mujoco_cases} cases x {mujoco_duration} s in a Python loop")
-    mj = mujoco_loop(config, x5_all[:mujoco_cases], mujoco_duration) / (
+    mj = mujoco_loop(config, ctrl, x5_all[:mujoco_cases], mujoco_duration) / (
         mujoco_cases * mujoco_duration)
     ivp, rk4, best = {}, {}, {}
     for name in config.reduced_models:
         ivp[name] = {}
         for method in ("LSODA", "DOP853"):
             say(f"baseline: {name}, solve_ivp {method}, {ivp_cases} case x {ivp_duration} s")
-            ivp[name][method] = solve_ivp_loop(config, name, x5_all[:ivp_cases], ivp_duration,
-                                               method) / (ivp_cases * ivp_duration)
+            ivp[name][method] = solve_ivp_loop(config, ctrl, name, x5_all[:ivp_cases],
+                                               ivp_duration, method) / (ivp_cases * ivp_duration)
         say(f"baseline: {name}, NumPy RK4 over {len(x5_all)} cases x {rk4_duration} s")
-        rk4[name] = rk4_vectorized(config, name, x5_all, rk4_duration) / (
+        rk4[name] = rk4_vectorized(config, ctrl, name, x5_all, rk4_duration) / (
             len(x5_all) * rk4_duration)
         fastest = min(ivp[name], key=ivp[name].get)
         best[name] = (("rk4_vectorized", rk4[name]) if rk4[name] <= ivp[name][fastest]

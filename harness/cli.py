@@ -230,17 +230,7 @@ def main(argv=None) -> int:
     handlers["bench"] = bench.run
     from .mechanism_cli import list_mechanisms
     handlers["mechanisms"] = lambda a: list_mechanisms(a.json)
-    try:
-        return handlers[args.command](args)
-    except CLIError as exc:
-        print(f"harness {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"harness {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # e.g. `harness params | head`
-        sys.stderr.close()
-        return 0
+    return opt.run_command(args.command, handlers[args.command], args)
 
 
 if __name__ == "__main__":

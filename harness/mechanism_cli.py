@@ -17,7 +17,7 @@ from reduced_model.params import ParameterError
 
 from . import mechanism_params
 from .mechanisms import Mechanism, get_mechanism, mechanism_names
-from .options import CLIError, positive_float
+from .options import CLIError, positive_float, run_command
 
 __all__ = ["main", "list_mechanisms", "CLOSED_LOOP_ONLY"]
 
@@ -273,20 +273,9 @@ def main(mechanism: Mechanism, argv: list[str]) -> int:
         return 2
     parser = _parser(mechanism)
     args = parser.parse_args(argv)
-    try:
-        if args.command == "mechanisms":
-            return list_mechanisms(args.json)
-        from . import view
-        handler = {"params": _cmd_params, "simulate": _cmd_simulate,
-                   "validate": _cmd_validate,
-                   "view": lambda mech, a: view.run(a)}[args.command]
-        return handler(mechanism, args)
-    except CLIError as exc:
-        print(f"harness {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"harness {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # e.g. `harness params --mechanism andrews | head`
-        sys.stderr.close()
-        return 0
+    if args.command == "mechanisms":
+        return run_command("mechanisms", list_mechanisms, args.json)
+    from . import view
+    handler = {"params": _cmd_params, "simulate": _cmd_simulate, "validate": _cmd_validate,
+               "view": lambda mech, a: view.run(a)}[args.command]
+    return run_command(args.command, handler, mechanism, args)

@@ -23,25 +23,22 @@ Models of one case stand side by side along x, one colour per model.
 from __future__ import annotations
 
 import json
+from functools import cached_property
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from .mechanisms import Mechanism
+from .stand_poses import model_color as _color
 
-__all__ = ["KEEP_WORST", "kept_cases", "Kinematics", "write_mcap", "write_rrd"]
+__all__ = ["KEEP_WORST", "kept_cases", "Kinematics", "KeptPoses", "write_mcap", "write_rrd"]
 
 KEEP_WORST = 3
-COLORS = {"mujoco": (230, 60, 50), "redundant": (70, 150, 255), "multipliers": (60, 200, 110)}
 _GEOM_KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
                int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
                int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
                int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid"}
-
-
-def _color(model: str) -> tuple[int, int, int]:
-    return COLORS.get(model, (150, 150, 150))
 
 
 def kept_cases(result) -> dict[str, list[int]]:
@@ -91,6 +88,7 @@ class Kinematics:
             quat[k] = _xyzw(self.data.xquat[1:])
         return pos, quat
 
+    @cached_property
     def geoms(self) -> list[dict]:
         """The drawable geoms: body index (0-based among moving and fixed bodies), kind,
         centre and orientation (wxyz) in the body frame, MuJoCo size."""
@@ -110,8 +108,25 @@ class Kinematics:
         """Distance along x between the models of a case: 1.3 times the mechanism's width."""
         pos, _ = self.poses(z0[None, :])
         xs = pos[0, :, 0]
-        reach = max(float(np.max(g["size"][:2])) for g in self.geoms()) if self.geoms() else 0.0
+        reach = max((float(np.max(g["size"][:2])) for g in self.geoms), default=0.0)
         return 1.3 * (float(np.ptp(xs)) + 2 * reach) or 0.1
+
+
+class KeptPoses:
+    """The kept cases' body poses, every model side by side along x, computed once for
+    both logs: ``poses[(case, model)] = (positions, quaternions)``."""
+
+    def __init__(self, result, kept: dict[str, list[int]]):
+        self.kin = Kinematics(result.config.mechanism, result.config.params)
+        self.cases = sorted({c for ids in kept.values() for c in ids})
+        self.models = list(result.finest)
+        dx = self.kin.spacing(result.initial[self.cases[0]]) if self.cases else 0.0
+        self.poses = {}
+        for case in self.cases:
+            for j, model in enumerate(self.models):
+                pos, quat = self.kin.poses(result.finest[model].z[case])
+                pos[..., 0] += j * dx
+                self.poses[(case, model)] = (pos, quat)
 
 
 def _case_metrics(result, case: int) -> dict:
@@ -121,14 +136,14 @@ def _case_metrics(result, case: int) -> dict:
             for key, pr in result.pairs.items()}
 
 
-def write_mcap(result, path: Path, kept: dict[str, list[int]]) -> None:
+def write_mcap(result, path: Path, kept: dict[str, list[int]], poses: KeptPoses) -> None:
     import foxglove
     from foxglove import channels as fch
     from foxglove import messages as fm
 
     from .mcap_log import _ns, _pose, _stamp
     m = result.config.mechanism
-    kin = Kinematics(m, result.config.params)
+    kin = poses.kin
     ctx = foxglove.Context()
     writer = foxglove.open_mcap(str(path), allow_overwrite=True, context=ctx)
     tf = fch.FrameTransformsChannel("/tf", context=ctx)
@@ -137,15 +152,13 @@ def write_mcap(result, path: Path, kept: dict[str, list[int]]) -> None:
                                                ("t", *m.state_names, "residual")}}
     writer.write_metadata("configuration", {"mechanism": m.name,
                                             "summary_keys": json.dumps(sorted(result.pairs))})
-    models = list(result.finest)
-    cases = sorted({c for ids in kept.values() for c in ids})
-    dx = kin.spacing(result.initial[cases[0]]) if cases else 0.0
+    models, cases = poses.models, poses.cases
     for case in cases:
         entities = []
-        for j, model in enumerate(models):
+        for model in models:
             rgb = [c / 255 for c in _color(model)]
             color = fm.Color(r=rgb[0], g=rgb[1], b=rgb[2], a=1.0 if model == "mujoco" else 0.8)
-            for g in kin.geoms():
+            for g in kin.geoms:
                 s = g["size"]
                 frame = f"case{case}/{model}/{kin.bodies[g['body']]}"
                 pose = _pose(g["pos"], _xyzw(g["quat"]))
@@ -166,11 +179,10 @@ def write_mcap(result, path: Path, kept: dict[str, list[int]]) -> None:
                                                id=f"{frame}/{g['name']}", frame_locked=True,
                                                **prim))
         scene.log(fm.SceneUpdate(entities=entities), log_time=0)
-        for j, model in enumerate(models):
+        for model in models:
             tr = result.finest[model]
             z = tr.z[case]
-            pos, quat = kin.poses(z)
-            pos[..., 0] += j * dx
+            pos, quat = poses.poses[(case, model)]
             signals = foxglove.Channel(
                 f"/case{case}/{model}/signals", message_encoding="json", context=ctx,
                 schema=foxglove.Schema(name=f"{m.name}.Signals", encoding="jsonschema",
@@ -198,21 +210,17 @@ def write_mcap(result, path: Path, kept: dict[str, list[int]]) -> None:
     writer.close()
 
 
-def write_rrd(result, path: Path, kept: dict[str, list[int]]) -> None:
+def write_rrd(result, path: Path, poses: KeptPoses) -> None:
     import rerun as rr
     m = result.config.mechanism
-    kin = Kinematics(m, result.config.params)
+    kin = poses.kin
     rec = rr.RecordingStream(f"{m.name}_harness")
     rec.save(str(path))
-    models = list(result.finest)
-    cases = sorted({c for ids in kept.values() for c in ids})
-    dx = kin.spacing(result.initial[cases[0]]) if cases else 0.0
-    for case in cases:
-        for j, model in enumerate(models):
+    for case in poses.cases:
+        for model in poses.models:
             tr = result.finest[model]
             z = tr.z[case]
-            pos, quat = kin.poses(z)
-            pos[..., 0] += j * dx
+            pos, quat = poses.poses[(case, model)]
             index = [rr.TimeColumn("sim_time", duration=tr.t)]
             color = _color(model)
             for b, body in enumerate(kin.bodies):
@@ -220,7 +228,7 @@ def write_rrd(result, path: Path, kept: dict[str, list[int]]) -> None:
                 rr.send_columns(entity, indexes=index, recording=rec,
                                 columns=rr.Transform3D.columns(translation=pos[:, b],
                                                                quaternion=quat[:, b]))
-                for g in (g for g in kin.geoms() if g["body"] == b):
+                for g in (g for g in kin.geoms if g["body"] == b):
                     rr.log(f"{entity}/{g['name']}", _rerun_shape(rr, g, color), static=True,
                            recording=rec)
             for k, name in enumerate(m.state_names):

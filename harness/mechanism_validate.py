@@ -45,7 +45,7 @@ class Verdict(str, enum.Enum):
 
 
 @dataclass(frozen=True)
-class OpenLoopConfig:
+class OpenLoopConfig(sweep.LevelsAndPairs):
     mechanism: Mechanism
     params: object
     params_label: str
@@ -66,21 +66,6 @@ class OpenLoopConfig:
                               ("dt", m.dt), ("reduced_step", m.reduced_step)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, default)
-
-    @property
-    def mujoco_timesteps(self) -> list[float]:
-        return [self.dt / 2**k for k in range(self.levels)]
-
-    @property
-    def reduced_models(self) -> list[str]:
-        return [m for m in self.models if m != "mujoco"]
-
-    @property
-    def pair_keys(self) -> list[str]:
-        keys = [f"mujoco~{m}" for m in self.reduced_models] if "mujoco" in self.models else []
-        if "redundant" in self.models and "multipliers" in self.models:
-            keys.append("redundant~multipliers")
-        return keys
 
     def as_dict(self) -> dict:
         m = self.mechanism
@@ -297,10 +282,11 @@ def write_run(result: OpenLoopResult, run_dir: Path, *, logs: bool = True) -> di
             w.writerow(row)
     figures = _figures(result, run_dir)
     if logs and result.config.mechanism.build_model is not None:
-        from .mechanism_logs import kept_cases, write_mcap, write_rrd
+        from .mechanism_logs import KeptPoses, kept_cases, write_mcap, write_rrd
         kept = kept_cases(result)
-        write_mcap(result, run_dir / "run.mcap", kept)
-        write_rrd(result, run_dir / "run.rrd", kept)
+        poses = KeptPoses(result, kept)
+        write_mcap(result, run_dir / "run.mcap", kept, poses)
+        write_rrd(result, run_dir / "run.rrd", poses)
         summ["kept_cases"] = kept
         (run_dir / "summary.json").write_text(json.dumps(summ, indent=2) + "\n")
     (run_dir / "report.md").write_text(_report(result, summ, figures))

@@ -21,6 +21,23 @@ class CLIError(Exception):
         self.argument = argument
 
 
+def run_command(command: str, handler, *args) -> int:
+    """Run a subcommand's handler with the CLI's exits: bad input one line and 2, an
+    interrupt 130, a closed pipe (``harness params | head``) quietly 0."""
+    import sys
+    try:
+        return handler(*args)
+    except CLIError as exc:
+        print(f"harness {command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"harness {command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        sys.stderr.close()
+        return 0
+
+
 def positive_float(name: str):
     def parse(text: str) -> float:
         try:

@@ -19,12 +19,33 @@ from scipy.stats import qmc
 
 from reduced_model.params import StandParameters
 
-__all__ = ["Region", "default_region", "sample", "read_ics", "SAMPLERS", "IC_COLUMNS"]
+__all__ = ["Region", "default_region", "sample", "read_ics", "SAMPLERS", "IC_COLUMNS",
+           "LevelsAndPairs"]
 
 SAMPLERS = ("grid", "sobol", "lhs", "random")
 IC_COLUMNS = ("r", "rdot", "theta", "thetadot", "i")
 DEVIATION_NAMES = ("r - r0", "r_dot", "theta - theta_eq", "theta_dot", "i - i0")
 UNITS = ("m", "m/s", "rad", "rad/s", "A")
+
+
+class LevelsAndPairs:
+    """What a sweep configuration derives from ``dt``, ``levels`` and ``models``: MuJoCo's
+    timestep levels, the reduced models, and the model pairs compared."""
+
+    @property
+    def mujoco_timesteps(self) -> list[float]:
+        return [self.dt / 2**k for k in range(self.levels)]
+
+    @property
+    def reduced_models(self) -> list[str]:
+        return [m for m in self.models if m != "mujoco"]
+
+    @property
+    def pair_keys(self) -> list[str]:
+        keys = [f"mujoco~{m}" for m in self.reduced_models] if "mujoco" in self.models else []
+        if "redundant" in self.models and "multipliers" in self.models:
+            keys.append("redundant~multipliers")
+        return keys
 
 
 @dataclass(frozen=True)

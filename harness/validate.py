@@ -89,7 +89,7 @@ KEEP_WORST = 3
 
 
 @dataclass(frozen=True)
-class ValidateConfig:
+class ValidateConfig(sweep.LevelsAndPairs):
     params: StandParameters
     params_label: str
     equilibrium: str = "zero"
@@ -141,21 +141,6 @@ class ValidateConfig:
                        "sensor_noise": tuple(self.sensor_model.noise.items())}
         return [SimOptions(timestep=dt, integrator=self.integrator, ball=self.ball,
                            motor=self.motor, **sensors) for dt in self.mujoco_timesteps]
-
-    @property
-    def mujoco_timesteps(self) -> list[float]:
-        return [self.dt / 2**k for k in range(self.levels)]
-
-    @property
-    def reduced_models(self) -> list[str]:
-        return [m for m in self.models if m != "mujoco"]
-
-    @property
-    def pair_keys(self) -> list[str]:
-        keys = [f"mujoco~{m}" for m in self.reduced_models]
-        if "redundant" in self.models and "multipliers" in self.models:
-            keys.append("redundant~multipliers")
-        return keys
 
     def as_dict(self) -> dict:
         """The configuration as reported (independent of executor and chunking)."""

@@ -46,7 +46,6 @@ the fixed point C = (xc, yc).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 
@@ -54,6 +53,7 @@ import numpy as np
 import sympy as sp
 
 from .constrained_system import ConstrainedSystem
+from .params import ParameterError, ParameterSet, check_real_fields
 
 __all__ = ["AndrewsParameters", "COORDINATES", "RATES", "PRESETS", "DEFAULT_PRESET",
            "andrews_system", "parameter_vector", "STATE_SYMBOLS", "CONSISTENT_INITIAL_ANGLES"]
@@ -71,7 +71,7 @@ def _f(unit: str, text: str):
 
 
 @dataclass(frozen=True)
-class AndrewsParameters:
+class AndrewsParameters(ParameterSet):
     """Parameters of Andrews' squeezer under the test set's names (SI units)."""
 
     m1: float = _f("kg", "mass of crank 1")
@@ -118,7 +118,6 @@ class AndrewsParameters:
     mom: float = _f("N m", "constant motor torque on crank 1")
 
     def __post_init__(self) -> None:
-        from .params import ParameterError, check_real_fields
         check_real_fields(self)
         positive = [f"m{k}" for k in range(1, 8)] + [f"i{k}" for k in range(1, 8)] + [
             "c0", "l0", "rr", "d", "ss", "e", "zt", "zf", "u"]
@@ -126,16 +125,6 @@ class AndrewsParameters:
             if getattr(self, name) <= 0.0:
                 raise ParameterError(f"{name}={getattr(self, name)!r}: must be > 0")
 
-    def replace(self, **changes: float) -> "AndrewsParameters":
-        return dataclasses.replace(self, **changes)
-
-    def as_dict(self) -> dict[str, float]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    @classmethod
-    def field_table(cls) -> list[tuple[str, str, str, str]]:
-        """(name, symbol, unit, description) for every field."""
-        return [(f.name, f.name, f.metadata["unit"], f.metadata["doc"]) for f in fields(cls)]
 
 
 #: The test set's values (CWI/Bari Test Set for IVP Solvers, problem `andrews`;

@@ -49,6 +49,13 @@ def _flat(m):
     return [m[i, j] for i in range(m.rows) for j in range(m.cols)]
 
 
+def _store(name, rows, cols, values, indent):
+    """Lines ``name[i, j] = <next value>`` (row-major; ``name[i]`` when cols is None)."""
+    if cols is None:
+        return [f"{indent}{name}[{i}] = {next(values)}" for i in range(rows)]
+    return [f"{indent}{name}[{i}, {j}] = {next(values)}" for i in range(rows) for j in range(cols)]
+
+
 def _symbolic_redundant(s, der, pr, pos, params, unpack, ind):
     n, m, k = s.n, s.m, len(s.actuator_states)
     B = der.dependent_velocity_matrix
@@ -62,11 +69,7 @@ def _symbolic_redundant(s, der, pr, pos, params, unpack, ind):
     red += [f"{ind}{pr.doprint(sym)} = u[b, {j}]" for j, sym in enumerate(s.inputs)]
     red += body
     it = iter(res)
-    for i in range(n):
-        for j in range(n):
-            red.append(f"{ind}_M[{i}, {j}] = {next(it)}")
-    for i in range(n):
-        red.append(f"{ind}_f[{i}] = {next(it)}")
+    red += _store("_M", n, n, it, ind) + _store("_f", n, None, it, ind)
     Bexpr = [[next(it) for _ in range(n)] for _ in range(m)]
     rates = [next(it) for _ in range(k)]
     red.append(f"{ind}_solve(_M, _f, {n})")
@@ -99,10 +102,7 @@ def _projected_redundant(s, der, pr, pos, params, unpack, ind):
     red += [f"{ind}{pr.doprint(sym)} = u[b, {j}]" for j, sym in enumerate(s.inputs)]
     body, res = _lines_for(_flat(der.constraint_jacobian), pr, ind)
     red += body
-    it = iter(res)
-    for i in range(m):
-        for j in range(nm):
-            red.append(f"{ind}_Fq[{i}, {j}] = {next(it)}")
+    red += _store("_Fq", m, nm, iter(res), ind)
     vel_i = [pr.doprint(v) for v in s.independent_velocities]
     red += [
         f"{ind}# B = -F_qd^-1 F_qi, column by column",
@@ -123,13 +123,8 @@ def _projected_redundant(s, der, pr, pos, params, unpack, ind):
     body, res = _lines_for(exprs, pr, ind)
     red += body
     it = iter(res)
-    for i in range(nm):
-        for j in range(nm):
-            red.append(f"{ind}_M[{i}, {j}] = {next(it)}")
-    for i in range(nm):
-        red.append(f"{ind}_h[{i}] = {next(it)}")
-    for i in range(m):
-        red.append(f"{ind}_gam[{i}] = {next(it)}")
+    red += (_store("_M", nm, nm, it, ind) + _store("_h", nm, None, it, ind)
+            + _store("_gam", m, None, it, ind))
     rates = [next(it) for _ in range(k)]
     red += [
         f"{ind}# c = [0; F_qd^-1 gamma], qdd = S qdd_i - c",
@@ -238,16 +233,8 @@ def _source(system, state_order) -> str:
     mul += [f"{ind}{pr.doprint(sym)} = u[b, {j}]" for j, sym in enumerate(s.inputs)]
     mul += body
     it = iter(res)
-    for i in range(nm):
-        for j in range(nm):
-            mul.append(f"{ind}_M[{i}, {j}] = {next(it)}")
-    for i in range(nm):
-        mul.append(f"{ind}_h[{i}] = {next(it)}")
-    for i in range(m):
-        for j in range(nm):
-            mul.append(f"{ind}_Fq[{i}, {j}] = {next(it)}")
-    for i in range(m):
-        mul.append(f"{ind}_gam[{i}] = {next(it)}")
+    mul += (_store("_M", nm, nm, it, ind) + _store("_h", nm, None, it, ind)
+            + _store("_Fq", m, nm, it, ind) + _store("_gam", m, None, it, ind))
     rates = [next(it) for _ in range(k)]
     mul += [
         f"{ind}# 1. M^-1 h and M^-1 Fq^T",

@@ -67,8 +67,25 @@ def _doc(symbol: str, unit: str, text: str) -> dict[str, str]:
     return {"symbol": symbol, "unit": unit, "doc": text}
 
 
+class ParameterSet:
+    """What every frozen parameter dataclass offers: its fields with units and docs
+    (``symbol``/``unit``/``doc`` metadata; the symbol defaults to the field's name)."""
+
+    def replace(self, **changes: float):
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def field_table(cls) -> list[tuple[str, str, str, str]]:
+        """(name, symbol, unit, description) for every field."""
+        return [(f.name, f.metadata.get("symbol") or f.name, f.metadata["unit"],
+                 f.metadata["doc"]) for f in fields(cls)]
+
+
 @dataclass(frozen=True)
-class StandParameters:
+class StandParameters(ParameterSet):
     """Physical parameters of the Ball-and-Beam stand (SI units).
 
     The TOML keys are the field names, which are the paper's symbols.
@@ -122,17 +139,6 @@ class StandParameters:
         """J / R^2 (kg): the ball's rolling inertia on the slide."""
         return self.J / self.R**2
 
-    def replace(self, **changes: float) -> "StandParameters":
-        return dataclasses.replace(self, **changes)
-
-    def as_dict(self) -> dict[str, float]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    @classmethod
-    def field_table(cls) -> list[tuple[str, str, str, str]]:
-        """(name, paper symbol, unit, description) for every field."""
-        return [(f.name, f.metadata["symbol"], f.metadata["unit"], f.metadata["doc"])
-                for f in fields(cls)]
 
 
 # --------------------------------------------------------------------------- presets
