@@ -126,6 +126,13 @@ def _region_of_attraction(result: ValidationResult, path: Path) -> None:
             sel = outcome == kind
             if sel.any():
                 ax.scatter(dev[sel, i], dev[sel, j], s=14, c=color, label=f"{kind} ({sel.sum()})")
+        if name != "mujoco" and "mujoco" in result.outcomes:
+            # Where this model's closed loop and MuJoCo's end differently.
+            apart = outcome != result.outcomes["mujoco"]["outcome"][idx].astype(str)
+            if apart.any():
+                ax.scatter(dev[apart, i], dev[apart, j], s=60, facecolors="none",
+                           edgecolors="black", linewidths=0.9,
+                           label=f"outcome differs from MuJoCo ({apart.sum()})")
         ax.set_title(name)
         ax.set_xlabel(_label(i))
         ax.legend(fontsize=7, loc="best")

@@ -29,7 +29,7 @@ import numpy as np
 from . import mechanism_runs as mr
 from . import sweep
 from .mechanisms.base import Mechanism, Trajectories
-from .validate import safety_factor
+from .validate import running_samples, safety_factor
 
 __all__ = ["Verdict", "OpenLoopConfig", "OpenLoopResult", "run", "write_run", "MODELS"]
 
@@ -113,23 +113,34 @@ def _initial_states(config: OpenLoopConfig, deviations: np.ndarray) -> np.ndarra
     return mr.assemble(m, p, qi, vi)
 
 
-def _compare(za, zb, ea, eb, fa, fb, mechanism, fs) -> dict:
+def _compare(za, zb, ea, eb, fa, fb, mechanism, fs, running, ta=None, tb=None, slack=0.0) -> dict:
+    """Per-case metrics of a pair over the samples where both are `running` (the
+    same rule as the Ball-and-Beam's validate: harness.validate._compare)."""
     out = {}
     ok = np.ones(za.shape[0], dtype=bool)
     for name, floor in mechanism.compared.items():
         k = mechanism.column[name]
-        d = za[:, :, k] - zb[:, :, k]
+        d = np.where(running, za[:, :, k] - zb[:, :, k], 0.0)
+        ea_k = np.where(running, ea[:, :, k], 0.0)
+        eb_k = np.where(running, eb[:, :, k], 0.0)
         absd = np.abs(d)
         out[f"max_{name}"] = absd.max(axis=1)
-        out[f"extrap_max_{name}"] = np.abs(d + ea[:, :, k] - eb[:, :, k]).max(axis=1)
-        out[f"numerr_a_{name}"] = np.abs(ea[:, :, k]).max(axis=1)
-        out[f"numerr_b_{name}"] = np.abs(eb[:, :, k]).max(axis=1)
+        out[f"extrap_max_{name}"] = np.abs(d + ea_k - eb_k).max(axis=1)
+        out[f"numerr_a_{name}"] = np.abs(ea_k).max(axis=1)
+        out[f"numerr_b_{name}"] = np.abs(eb_k).max(axis=1)
         out[f"allowance_{name}"] = (fs * out[f"numerr_a_{name}"] + 2 * out[f"numerr_b_{name}"]
                                     + floor)
         ok &= out[f"max_{name}"] <= out[f"allowance_{name}"]
     verdict = np.where(ok, Verdict.CONSISTENT.value, Verdict.DIFFERS.value).astype(object)
     failed_a, failed_b = fa != "", fb != ""
-    verdict[failed_a & failed_b & (fa == fb)] = Verdict.SAME_FAILURE.value
+    # Both fail alike: the samples before the first failure decide; with nothing to
+    # compare (a failure by the first sample) the case is same_failure.
+    nothing = running.sum(axis=1) < 2
+    verdict[failed_a & failed_b & (fa == fb) & nothing] = Verdict.SAME_FAILURE.value
+    if ta is not None:
+        # The same failure, but more than a sample period apart (failure times `ta`, `tb`).
+        verdict[failed_a & failed_b & (fa == fb) & (np.abs(ta - tb) > slack)] = \
+            Verdict.DIFFERS.value
     verdict[failed_a & failed_b & (fa != fb)] = Verdict.DIFFERS.value
     verdict[failed_a & ~failed_b] = fa[failed_a & ~failed_b]
     verdict[failed_b & ~failed_a] = fb[failed_b & ~failed_a]
@@ -188,7 +199,9 @@ def run(config: OpenLoopConfig, reporter=None) -> OpenLoopResult:
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
         result.pairs[key] = _compare(finest[a].z, finest[b].z, errors[a], errors[b],
                                      finest[a].failure.astype(str), finest[b].failure.astype(str),
-                                     m, fs)
+                                     m, fs, running_samples(runs[a]) & running_samples(runs[b]),
+                                     finest[a].failed_at, finest[b].failed_at,
+                                     config.sample_period * (1 + 1e-9))
     if "mujoco" in runs and "redundant" in runs:
         ref = finest["redundant"].z + errors["redundant"]
         cols = [m.column[c] for c in m.compared]

@@ -33,7 +33,8 @@ from reduced_model.stand_control import LQRController
 from . import executors
 from .perturb import PARAMETER_NAMES, Change, Perturbation, PerturbationError
 from .validate import (FAILURES, Design, ValidateConfig, _compare, _outcome, chunks, mujoco_error,
-                       mujoco_levels, prepare, reduced_error, reduced_levels, safety_factor)
+                       mujoco_levels, prepare, reduced_error, reduced_levels, running_samples,
+                       safety_factor, warm_up)
 
 __all__ = ["LADDER", "DEFAULT_PARAMETERS", "PowerConfig", "PowerResult", "run_power",
            "parameter_changes"]
@@ -99,7 +100,8 @@ def _mujoco_chunk(config: ValidateConfig, design_: Design, x5: np.ndarray) -> di
     controller = LQRController(design_.equilibrium, design_.K, p.voltage_limit)
     runs = mujoco_levels(config, controller, assemble_states(p, x5))
     return {"z": runs[-1].z, "err": mujoco_error(config, runs),
-            "outcome": _outcome(runs[-1], design_.equilibrium.state, p), "t": runs[-1].t}
+            "outcome": _outcome(runs[-1], design_.equilibrium.state, p), "t": runs[-1].t,
+            "running": running_samples(runs)}
 
 
 def _flagged(config: ValidateConfig, design_: Design, x5: np.ndarray, mj: dict,
@@ -109,7 +111,7 @@ def _flagged(config: ValidateConfig, design_: Design, x5: np.ndarray, mj: dict,
     runs = reduced_levels(config, "redundant", params, x5, controller)
     ob = _outcome(runs[-1], design_.equilibrium.state, config.params)
     pr = _compare(mj["z"], runs[-1].z, mj["err"], reduced_error(runs), mj["outcome"], ob,
-                  mj["t"], safety_factor(config.levels))
+                  mj["t"], safety_factor(config.levels), mj["running"] & running_samples(runs))
     return ~np.isin(pr["verdict"].astype(str), ["consistent", "same_failure"])
 
 
@@ -130,6 +132,7 @@ def _evaluate(config, design_, x5, mj, name, sign, eps) -> tuple:
 def _merge_mujoco(parts: list[dict]) -> dict:
     out = {"z": np.concatenate([p["z"] for p in parts]),
            "err": np.concatenate([p["err"] for p in parts]), "t": parts[0]["t"],
+           "running": np.concatenate([p["running"] for p in parts]),
            "outcome": {k: np.concatenate([p["outcome"][k] for p in parts])
                        for k in parts[0]["outcome"]}}
     return out
@@ -145,6 +148,7 @@ def run_power(config: PowerConfig, *, executor: Executor | None = None,
     design_ = Design(prepared.equilibrium, prepared.K, prepared.region.half_widths[0]
                      if prepared.region else 0.1, prepared.typical)
     result = PowerResult(config=config, cases=len(x5))
+    warm_up(executor, vc, design_, ["redundant"])
 
     def submit(fn, *args):
         return executors.submit(executor, fn, *args)
@@ -177,8 +181,9 @@ def run_power(config: PowerConfig, *, executor: Executor | None = None,
     t1 = time.perf_counter()
     (_, _, _, true_flagged), = run_round([(None, "+", 0.0)])
     result.true_model_flagged = int(true_flagged)
-    # Cases where MuJoCo fails (diverges, leaves the chute): a model error there can
-    # at most be 'same_failure', never flagged, so they cap the reachable share.
+    # Cases where MuJoCo fails (diverges, leaves the chute): counted and reported. A
+    # model error there is still flagged by the trajectories up to the failure, unless
+    # the case fails by the first sample (then 'same_failure', never flagged).
     result.mujoco_failures = int(np.sum(np.isin(mj["outcome"]["outcome"].astype(str),
                                                 FAILURES)))
     for name, sign, eps, share in run_round([(n, s, e) for n in config.parameters

@@ -95,8 +95,8 @@ def table(result: PowerResult) -> list[str]:
     rows.append(f"Flagged: the MuJoCo/redundant verdict is not `consistent` (nor "
                 f"`same_failure`) in >= {share:.0%} of {result.cases} cases. True model "
                 f"flagged in {result.true_model_flagged} of {result.cases} cases."
-                + (f" MuJoCo fails in {result.mujoco_failures} cases, where a model error can "
-                   "only be `same_failure`: they cap the reachable share."
+                + (f" MuJoCo fails in {result.mujoco_failures} cases; there the verdict "
+                   "compares the trajectories up to the failure."
                    if result.mujoco_failures else ""))
     return rows
 

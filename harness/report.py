@@ -74,6 +74,8 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
         "equilibrium": result.equilibrium.as_dict(),
         "K": result.K.tolist(),
         "region_half_widths": None if result.region is None else list(result.region.half_widths),
+        "region_bounds": None if result.region is None else
+        {"low": result.region.bounds()[0].tolist(), "high": result.region.bounds()[1].tolist()},
         "region_coordinates": list(sweep.DEVIATION_NAMES),
         "outcomes": outcomes,
         "pairs": {key: pair_summary(result, key) for key in result.pairs},
@@ -296,18 +298,21 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
                   f"(relative change {rel}); MuJoCo and the controller keep the true "
                   "parameters.", ""]
     if summary["region_half_widths"]:
-        lines += ["Sampled region (deviations from the equilibrium, +- half-width):", "",
-                  "| " + " | ".join(summary["region_coordinates"]) + " |",
-                  "|" + "---|" * 5,
-                  "| " + " | ".join(f"{v:.4g}" for v in summary["region_half_widths"]) + " |", ""]
+        bounds = summary["region_bounds"]
+        lines += ["Sampled region (deviations from the equilibrium, lowest and highest):", "",
+                  "| | " + " | ".join(summary["region_coordinates"]) + " |",
+                  "|" + "---|" * 6,
+                  "| low | " + " | ".join(f"{v:.4g}" for v in bounds["low"]) + " |",
+                  "| high | " + " | ".join(f"{v:.4g}" for v in bounds["high"]) + " |", ""]
     lines += ["## Verdicts", "",
               "A pair is `consistent` when every compared variable's largest discrepancy is "
               f"within Fs = {summary['verdict_rule']['safety_factor']} times MuJoCo's measured "
               "numerical error (Richardson, two timesteps) plus twice the reduced model's, plus "
               "a floor (" + ", ".join(f"{k} {v:g}" for k, v in
                                       summary["verdict_rule"]["floors"].items())
-              + "; Roache's grid-convergence index). `same_failure`: both sides fail "
-              "the same way.", "",
+              + "; Roache's grid-convergence index). Where a side fails (the ball leaves "
+              "the chute, ...), the pair is compared up to the first failure; both failing "
+              "alike with nothing to compare (by the first sample) is `same_failure`.", "",
               "| pair | verdicts | max raw dr [m] | max raw dtheta [rad] | max raw dalpha [rad] | "
               "max raw di [A] | extrapolated dtheta [rad] | MuJoCo num. err. dtheta |",
               "|---|---|---|---|---|---|---|---|"]
@@ -346,6 +351,13 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
         if agg["disagree_on_convergence"]:
             lines.append(f"- {key}: the two disagree on convergence in "
                          f"{agg['disagree_on_convergence']} cases")
+        a, b = key.split("~")
+        for side, lost, kept in (("a", a, b), ("b", b, a)):
+            n = agg.get("failed_only", {}).get(side, 0)
+            if n:
+                lines.append(f"- {key}: {lost} fails in {n} cases where {kept} does not"
+                             + (f" (a controller judged on {kept} would be trusted where the "
+                                "stand fails)" if lost == "mujoco" else ""))
     lines += ["", "## Worst cases", ""]
     idx = result.finished
     for key, pr in result.pairs.items():
@@ -372,7 +384,8 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
         lines += _power_section(result)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]
     lines += ["", f"Exit code: {summary['exit_code']} (0 when every MuJoCo/redundant case is "
-              "consistent or both sides fail alike)."]
+              "consistent, compared up to the failure where both fail alike, or "
+              "`same_failure`)."]
     return "\n".join(lines) + "\n"
 
 

@@ -40,7 +40,7 @@ from reduced_model.stand_control import LQRController
 from reduced_model.stand_control import design as stand_design
 
 from . import executors, sweep
-from .validate import Design, ValidateConfig, _outcome, chunks, simulate_mujoco
+from .validate import Design, ValidateConfig, _outcome, chunks, simulate_mujoco, warm_up
 
 __all__ = ["PLANE_COORDINATES", "RoaConfig", "RoaResult", "run_roa", "horizon_for"]
 
@@ -160,6 +160,7 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None) -> RoaResult:
                            q_weights=None if vc.q is None else np.asarray(vc.q),
                            r_weight=vc.r, ball=vc.ball)
     design_ = Design(eq, des.K, 0.1, 0)
+    warm_up(executor, vc, design_, vc.models)
     horizon, slowest = horizon_for(des.closed_loop_eigenvalues)
     if config.horizon is not None:
         horizon = config.horizon

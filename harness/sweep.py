@@ -50,21 +50,37 @@ class LevelsAndPairs:
 
 @dataclass(frozen=True)
 class Region:
-    """Half-widths of the deviation box (r - r0, r_dot, theta - theta_eq, theta_dot, i - i0)."""
+    """The deviation box (r - r0, r_dot, theta - theta_eq, theta_dot, i - i0): from
+    ``-below`` to ``+half_widths`` per coordinate (``below`` defaults to the half-widths,
+    a symmetric box). The half-widths are also the region's scales (units of the
+    typical case and of `harness roa`'s plane)."""
 
     half_widths: tuple[float, float, float, float, float]
+    below: tuple[float, float, float, float, float] | None = None
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         h = np.asarray(self.half_widths, dtype=float)
-        return -h, h
+        lo = h if self.below is None else np.asarray(self.below, dtype=float)
+        return -lo, h
 
 
 def default_region(params: StandParameters, r0: float) -> Region:
-    """Large deviations: the ball anywhere in the middle 80 % of the chute (within
-    0.3 L of r0), up to 0.1 L per second, the wheel up to 0.6 rad (far outside the
-    textbook linearization alpha = d/L theta) at up to 4 rad/s, 0.3 A of current."""
-    reach = min(0.3 * params.L, r0 - 0.1 * params.L, 0.9 * params.L - r0)
-    return Region((max(reach, 0.02 * params.L), 0.1 * params.L, 0.6, 4.0, 0.3))
+    """Large deviations: the ball anywhere from 0.3 L short of r0 to the last 3 % of
+    the chute, up to 0.1 L per second, the wheel up to 0.6 rad (far outside the
+    textbook linearization alpha = d/L theta) at up to 4 rad/s, 0.3 A of current.
+
+    The region reaches the boundary of the closed loop's region of attraction, which
+    lies toward the chute's far end: there some cases lose the ball on MuJoCo and the
+    exact models while the linearized-constraint model (whose region is larger,
+    `harness roa`) holds it. Toward the hinge the closed loop recovers the ball from
+    r = 0 on every model (`harness roa`), so the box stops at 0.3 L short of r0
+    there: closer to the hinge the loop constraint carries little load, MuJoCo's
+    O(dt^2) constraint bias no longer dominates its RK4 error, and its observed order
+    would drift above 2 with nothing to learn about the region."""
+    low = max(min(0.3 * params.L, r0 - 0.1 * params.L), 0.02 * params.L)
+    high = max(min(0.47 * params.L, 0.97 * params.L - r0), 0.02 * params.L)
+    rest = (0.1 * params.L, 0.6, 4.0, 0.3)
+    return Region((high, *rest), below=(low, *rest))
 
 
 def sample(region: Region, n: int, sampler: str, seed: int) -> np.ndarray:

@@ -32,9 +32,14 @@ its end-of-step value, an error that does not scale with dt until dt < La/Ra.
 Outcomes per model: ``converged``, ``unsettled`` (healthy and approaching,
 not yet within the band at the horizon), and the failures ``diverged`` (no
 closer to the equilibrium than at the start), ``left_beam``, ``nan``,
-``mujoco_warning``. When both sides fail the same way the case is
-``same_failure`` (they agree on the outcome, counted apart); when one side
-fails, the verdict is that failure.
+``mujoco_warning``. A failed case is frozen at its failure, so a pair is
+compared over the samples before the first failure of either side (any level):
+when both sides fail the same way, their trajectories up to it decide between
+``consistent`` and ``differs`` (two models agreeing on the way to the same
+failure are consistent, if the failures come within a sample period of each
+other; farther apart they differ); ``same_failure`` is left for a failure by the
+first sample, when there is nothing to compare. When one side fails, the verdict
+is that failure.
 
 The sweep runs in chunks of cases (:func:`run_chunk`, one MuJoCo batch and one
 batch per reduced model each), on any ``concurrent.futures.Executor``. A chunk
@@ -46,9 +51,10 @@ every per-case computation is row-wise and bit-reproducible.
 
 from __future__ import annotations
 
+import sys
 import time
 from concurrent.futures import BrokenExecutor, Executor, Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -193,17 +199,31 @@ def _self_error(runs: list[StandTrajectories], order: float) -> np.ndarray:
     return (runs[-1].z - runs[-2].z) / (2.0**order - 1.0)
 
 
-def _compare(za, zb, a_err, b_err, oa, ob, t, fs):
-    """Per-case metrics of pair (a, b) from their finest trajectories and error estimates."""
+def running_samples(runs: list[StandTrajectories]) -> np.ndarray:
+    """Cases x samples: True before the first failure of any of a model's levels.
+
+    A failed case is frozen at its failure state; after that its samples (and any
+    error estimate built from them) are no longer the model's physics. Until then
+    they are, so a pair is compared over the samples both sides are still running."""
+    first = np.fmin.reduce([r.failed_at for r in runs])
+    first = np.where(np.isnan(first), np.inf, first)
+    return runs[-1].t[None, :] < first[:, None]
+
+
+def _compare(za, zb, a_err, b_err, oa, ob, t, fs, running):
+    """Per-case metrics of pair (a, b) from their finest trajectories and error
+    estimates, over the samples where both are `running` (cases x samples)."""
     out = {}
     consistent = np.ones(za.shape[0], dtype=bool)
+    count = running.sum(axis=1)
     for name, k in COMPARED.items():
-        d = za[:, :, k] - zb[:, :, k]
-        ea, eb = a_err[:, :, k], b_err[:, :, k]
+        d = np.where(running, za[:, :, k] - zb[:, :, k], 0.0)
+        ea = np.where(running, a_err[:, :, k], 0.0)
+        eb = np.where(running, b_err[:, :, k], 0.0)
         absd = np.abs(d)
         out[f"max_{name}"] = absd.max(axis=1)
         out[f"t_max_{name}"] = t[np.argmax(absd, axis=1)]
-        out[f"rms_{name}"] = np.sqrt(np.mean(d * d, axis=1))
+        out[f"rms_{name}"] = np.sqrt(np.sum(d * d, axis=1) / np.maximum(count, 1))
         # Both sides extrapolated to zero step: (a_fine + ea) - (b_fine + eb).
         out[f"extrap_max_{name}"] = np.abs(d + ea - eb).max(axis=1)
         out[f"numerr_a_{name}"] = np.abs(ea).max(axis=1)
@@ -217,7 +237,15 @@ def _compare(za, zb, a_err, b_err, oa, ob, t, fs):
     side = np.full(len(verdict), "", dtype=object)
     both = fa & fb
     same = both & (oa["outcome"] == ob["outcome"])
-    verdict[same] = "same_failure"
+    # Both fail alike: the trajectories up to the first failure decide (two models
+    # that agree on the way to the same failure are consistent); only when there is
+    # nothing to compare (a failure by the first sample) is the case same_failure.
+    # Either way the failures must come within a sample period of each other (each
+    # side notices at its next check: MuJoCo per sample, a reduced model per control
+    # period); a ball lost at once on one side and late on the other differs.
+    verdict[same & (count < 2)] = "same_failure"
+    slack = (t[1] - t[0]) * (1 + 1e-9) if len(t) > 1 else 0.0
+    verdict[same & (np.abs(oa["failed_at"] - ob["failed_at"]) > slack)] = "differs"
     verdict[both & ~same] = "differs"
     for mask, label, o in ((fa & ~fb, "a", oa), (fb & ~fa, "b", ob)):
         verdict[mask] = o["outcome"][mask]
@@ -233,15 +261,17 @@ def _order_scales(config: ValidateConfig, region_r: float) -> np.ndarray:
     return np.array([max(region_r, 1e-3), 0.1, 0.1 * p.d / p.L])
 
 
-def _observed_orders(mj_runs, ref_z, scales) -> np.ndarray:
+def _observed_orders(mj_runs, ref_z, scales, running) -> np.ndarray:
     """Per case, from three levels MuJoCo's own order; from two, its order of approach
     to `ref_z`, the redundant model extrapolated to zero step (whose own remaining
-    error is then far below MuJoCo's, so it does not bend the observed order)."""
+    error is then far below MuJoCo's, so it does not bend the observed order). Over
+    the `running` samples (cases x samples) only."""
     # The mechanical variables only: the armature current's error is dominated by
     # its fast transients, whose convergence follows another rate.
     idx = [COMPARED["r"], COMPARED["theta"], COMPARED["alpha"]]
     def norm(dz):
-        return np.sqrt(np.mean(np.sum((dz[:, :, idx] / scales) ** 2, axis=2), axis=1))
+        sq = np.where(running, np.sum((dz[:, :, idx] / scales) ** 2, axis=2), 0.0)
+        return np.sqrt(np.sum(sq, axis=1) / np.maximum(running.sum(axis=1), 1))
     if len(mj_runs) >= 3:
         e1, e2 = norm(mj_runs[-2].z - mj_runs[-3].z), norm(mj_runs[-1].z - mj_runs[-2].z)
     else:
@@ -294,11 +324,58 @@ def reduced_levels(config: ValidateConfig, name: str, params: StandParameters, x
     (or the first `levels` of them)."""
     substeps = int(round(config.control_period / config.reduced_step))
     model = StandModel(name, params, ball=config.ball)
-    z0 = model.assemble(x5)
-    return [model.simulate(z0, controller, duration=config.duration,
+    # A perturbed chute (`--perturb L*0.9`) can be shorter than a case's start: that
+    # model has lost the ball at t = 0. It runs from the chute's end and is then
+    # frozen at its true start, failed at t = 0 (so the case is flagged, not refused).
+    off = (x5[:, 0] < 0) | (x5[:, 0] > params.L)
+    z0 = model.assemble(np.where(off[:, None] & (np.arange(5) == 0),
+                                 np.clip(x5, 0.0, params.L), x5))
+    runs = [model.simulate(z0, controller, duration=config.duration,
                            control_period=config.control_period, substeps=sub,
                            sample_period=config.sample_period, progress=progress_for(k))
             for k, sub in enumerate((substeps, 2 * substeps)[:levels])]
+    if off.any():
+        for tr in runs:
+            tr.z[off] = tr.z[off, :1]
+            tr.z[off, :, 0] = x5[off, 0, None]
+            tr.e[off] = tr.e[off, :1]
+            tr.residual[off] = tr.residual[off, :1]
+            tr.failure[off] = "left_beam"
+            tr.failed_at[off] = 0.0
+    return runs
+
+
+def compile_reduced(config: ValidateConfig, design_: Design, name: str) -> str:
+    """One sample period of reduced model `name` on one case: in the worker this runs
+    on, it compiles that model's kernel (first run) or loads it from numba's cache."""
+    controller = LQRController(design_.equilibrium, design_.K, config.params.voltage_limit)
+    short = replace(config, duration=config.sample_period)
+    reduced_levels(short, name, config.params, design_.equilibrium.state[None, :5], controller,
+                   levels=1)
+    return name
+
+
+def warm_up(executor, config: ValidateConfig, design_: Design, models=None) -> None:
+    """Before a sweep on a pool of workers: compile the reduced models' kernels (of
+    `models`, default all of the config's) one per task, and wait. On a first run the
+    workers then share the compile work (numba's on-disk cache hands each kernel to
+    the others) instead of every worker compiling every kernel at once; with warm
+    caches it only loads them. Says so when it compiles. A failure here is left to the
+    sweep, whose chunks meet it again with their retries."""
+    models = [m for m in (config.reduced_models if models is None else models) if m != "mujoco"]
+    if executor is None or not models:
+        return
+    cold = [m for m in models
+            if not StandModel(m, config.params, ball=config.ball).kernel_compiled()]
+    if cold:
+        print(f"harness: compiling the reduced models' kernels ({', '.join(cold)}; numba, "
+              "first run on this machine, shared among the workers)", file=sys.stderr,
+              flush=True)
+    try:
+        for f in [executor.submit(compile_reduced, config, design_, m) for m in models]:
+            f.result()
+    except Exception:
+        pass
 
 
 def _performance(tr: StandTrajectories, outcome: dict, eq: StandEquilibrium,
@@ -404,30 +481,34 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
                                       design_.r_weight)}
     errors = {"mujoco": mujoco_error(config, runs["mujoco"])}
     errors.update({m: reduced_error(runs[m]) for m in config.reduced_models})
+    running = {name: running_samples(r) for name, r in runs.items()}
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
         a, b = key.split("~")
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
+        both = running[a] & running[b]
         pairs[key] = _compare(runs[a][-1].z, runs[b][-1].z, errors[a], errors[b],
-                              outcomes[a], outcomes[b], t, fs)
-        d = np.abs(runs[a][-1].z - runs[b][-1].z)
+                              outcomes[a], outcomes[b], t, fs, both)
+        d = np.where(both[:, :, None], np.abs(runs[a][-1].z - runs[b][-1].z), 0.0)
         envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0)}
-    envelopes["mujoco_numerical_error"] = {"max": np.abs(errors["mujoco"]).max(axis=0),
-                                           "sum": np.abs(errors["mujoco"]).sum(axis=0)}
+    mj_err = np.where(running["mujoco"][:, :, None], np.abs(errors["mujoco"]), 0.0)
+    envelopes["mujoco_numerical_error"] = {"max": mj_err.max(axis=0), "sum": mj_err.sum(axis=0)}
     orders = None
     rms_levels = {}
     if "redundant" in runs:
         ref = runs["redundant"][-1].z
+        both = running["mujoco"] & running["redundant"]
         orders = _observed_orders(runs["mujoco"], ref + errors["redundant"],
-                                  _order_scales(config, design_.region_r))
+                                  _order_scales(config, design_.region_r), both)
+        def rms(dz):
+            return np.sqrt(np.sum(np.where(both, dz, 0.0) ** 2, axis=1)
+                           / np.maximum(both.sum(axis=1), 1))
         for name in ("r", "theta", "alpha"):
             k = COMPARED[name]
             rms_levels[f"mujoco_{name}"] = np.array(
-                [np.sqrt(np.mean((r.z[:, :, k] - ref[:, :, k]) ** 2, axis=1))
-                 for r in runs["mujoco"]]).T                        # cases x levels
+                [rms(r.z[:, :, k] - ref[:, :, k]) for r in runs["mujoco"]]).T  # cases x levels
             red = runs["redundant"]
-            rms_levels[f"redundant_{name}"] = (np.sqrt(np.mean(
-                (red[-1].z[:, :, k] - red[-2].z[:, :, k]) ** 2, axis=1)) / 15.0)
+            rms_levels[f"redundant_{name}"] = rms(red[-1].z[:, :, k] - red[-2].z[:, :, k]) / 15.0
     # Candidates to keep: the chunk's worst per pair, and the run's typical case.
     if config.keep_all:
         keep = np.arange(len(ids))
@@ -548,6 +629,7 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                      result.region.half_widths[0] if result.region else 0.1, result.typical,
                      observer=result.observer, q_weights=result.q_weights,
                      r_weight=result.r_weight)
+    warm_up(executor, config, design_)
     parts: list[dict] = []
     pieces = chunks(n, config.chunk_size)
     done_cases = 0
@@ -723,7 +805,9 @@ def pair_summary(result: ValidationResult, key: str) -> dict:
     sel = idx[ok] if ok.any() else idx
     agg = {"verdicts": {str(v): int(c) for v, c in zip(kinds, counts)},
            "cases": int(len(idx)),
-           "disagree_on_convergence": int(np.sum(pr["disagree_on_convergence"][idx]))}
+           "disagree_on_convergence": int(np.sum(pr["disagree_on_convergence"][idx])),
+           # Cases where one side fails and the other does not ("a" the pair's first model).
+           "failed_only": {side: int(np.sum(pr["failed_side"][idx] == side)) for side in "ab"}}
     for name in COMPARED:
         raw = pr[f"max_{name}"][sel]
         agg[name] = {

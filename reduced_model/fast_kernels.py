@@ -308,6 +308,14 @@ def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
     return "\n".join(head + red + [""] + mul + [""]) + step
 
 
+def is_compiled(system, state_order: tuple, function: str) -> bool:
+    """Whether numba's on-disk cache already holds machine code for `function` of the
+    system's kernel module (False too when the module was never generated)."""
+    key = f"kernels:{KERNEL_VERSION}:{system.fingerprint()}:{[str(s) for s in state_order]}"
+    digest = hashlib.sha256((codegen.CODEGEN_VERSION + key).encode()).hexdigest()[:24]
+    return any((codegen.cache_dir() / "__pycache__").glob(f"{digest}.{function}-*.nbi"))
+
+
 @lru_cache(maxsize=None)
 def kernels_for(system, state_order: tuple):
     """The compiled module of `system` (attributes redundant_rhs, multiplier_rhs,

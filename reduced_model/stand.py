@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import ballbeam as bb
-from .fast_kernels import kernels_for
+from .fast_kernels import is_compiled, kernels_for
 from .integrators import INTEGRATOR_ORDER, ZOHResult, integrate_zoh
 from .numeric import NumericModel
 from .params import StandParameters
@@ -146,6 +146,11 @@ class StandModel:
         return StandTrajectories(model=self.kind, t=res.t, z=z, e=res.u[..., 0],
                                  residual=residual, failure=res.failure,
                                  failed_at=res.failed_at, steps=res.steps)
+
+    def kernel_compiled(self) -> bool:
+        """Whether this model's compiled period is in numba's on-disk cache."""
+        name = "multiplier_period" if self.multiplier_form else "redundant_period"
+        return is_compiled(self.system, bb.STATE_SYMBOLS, name)
 
     def _period_kernel(self):
         """The compiled ETDRK4 period of this model's form, or None (NumPy path).

@@ -175,7 +175,7 @@ def test_a_failing_chunk_is_not_rerun():
 
     import numpy as np
 
-    from harness.validate import ValidateConfig, run_validation
+    from harness.validate import ValidateConfig, run_chunk, run_validation
     from reduced_model.params import PRESETS
     p = PRESETS["quanser"].replace(d=0.1, l=0.101)
     config = ValidateConfig(params=p, params_label="tight", ics=np.array([[0.2, 0, -3.0, 0, 0]]),
@@ -184,9 +184,10 @@ def test_a_failing_chunk_is_not_rerun():
     class Counting(ThreadPoolExecutor):
         submitted = 0
 
-        def submit(self, *args, **kwargs):
-            Counting.submitted += 1
-            return super().submit(*args, **kwargs)
+        def submit(self, fn, *args, **kwargs):
+            # Chunks only (the sweep's kernel warm-up is submitted too, once per model).
+            Counting.submitted += fn is run_chunk
+            return super().submit(fn, *args, **kwargs)
 
     with Counting(max_workers=1) as ex:
         with pytest.raises(ValueError, match="loop cannot close"):

@@ -220,7 +220,9 @@ def test_validate_rejects_an_unobservable_sensor_set(tmp_path, capsys):
 
 def test_observer_sweep_converges(tmp_path):
     """The CI sweep: LQG from r (noisy strip) and theta (4096-count encoder) on every
-    model; every case converges within 4 s, as it does under full-state feedback."""
+    model; every case converges within 4 s. Under full-state feedback 7 of the 8 do:
+    one case starts near the chute's far end (the default region reaches the region
+    of attraction's boundary there) and is still settling at 4 s (observed)."""
     import subprocess
     import sys
     out = tmp_path / "run"
@@ -236,7 +238,7 @@ def test_observer_sweep_converges(tmp_path):
     assert fb["sensors"] == ["r", "theta"] and fb["observer"] == "kalman"
     assert fb["sensor_model"]["quantization"]["theta"] == pytest.approx(ENCODER)
     for name, row in fb["models"].items():
-        assert row["observer"]["roa_share"] == 1.0 and row["state"]["roa_share"] == 1.0
+        assert row["observer"]["roa_share"] == 1.0 and row["state"]["roa_share"] >= 7 / 8
         # Estimating from noisy, quantized readings costs more than reading the state.
         assert row["median_lq_cost_ratio"] > 1.0
     assert "## Output feedback" in (out / "report.md").read_text()

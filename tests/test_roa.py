@@ -73,3 +73,73 @@ def test_bad_input(tmp_path, args, arg):
     res = subprocess.run([sys.executable, "-m", "harness.cli", "roa", *args], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and arg in res.stderr and not list(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------------------- validate at the boundary
+#: Three initial states (r, r_dot, theta, theta_dot, i) of the default validate sweep
+#: (128 Sobol cases, seed 0: cases 40, 120 and 88) near the chute's far end, where
+#: MuJoCo and the exact models lose the ball and the linearized-constraint model
+#: holds it (observed failures at 0.57-0.81 s).
+AT_THE_BOUNDARY = np.array([
+    [0.391753983994741, 0.03906066411836073, -0.3778109785169364, 2.5552682280540466,
+     0.027891778873325307],
+    [0.4025271805266337, 0.03316924980515615, 0.5862516425549982, 1.9219070672988892,
+     -0.009298681912898094],
+    [0.3991185129579948, 0.015715402921196074, -0.3609296802431346, -1.3347095996141434,
+     -0.08755493953633217]])
+
+
+def test_default_region_reaches_where_the_stand_loses_the_ball():
+    """Issue 15 point 3 with issue 10 point 1: the default region holds cases that fail
+    on MuJoCo; MuJoCo and the redundant model agree up to the failure (consistent, by
+    the same allowance), the linearized model does not fail there."""
+    from harness import sweep
+    from harness.validate import run_validation
+    eq, _ = design(P, "zero")
+    lo, hi = sweep.default_region(P, eq.r).bounds()
+    dev = AT_THE_BOUNDARY - eq.state[:5]
+    assert np.all((dev >= lo) & (dev <= hi))
+    vc = ValidateConfig(params=P, params_label="quanser", ics=AT_THE_BOUNDARY, ics_label="test",
+                        duration=1.0, models=("mujoco", "redundant", "linearized"))
+    res = run_validation(vc)
+    mj, red = res.outcomes["mujoco"], res.outcomes["redundant"]
+    assert list(mj["outcome"]) == ["left_beam"] * 3 == list(red["outcome"])
+    # MuJoCo checks the chute once per 5 ms sample, the reduced model once per 1 ms
+    # control period: the two failure times agree within a sample period.
+    assert np.all(np.abs(mj["failed_at"] - red["failed_at"]) <= 5e-3 + 1e-12)
+    pr = res.pairs["mujoco~redundant"]
+    assert list(pr["verdict"]) == ["consistent"] * 3
+    # Compared before the failure only: the largest theta discrepancy lies before it,
+    # and is of MuJoCo's numerical error (observed 1.5e-7..3.8e-7 rad), far below the
+    # frozen states' difference after it (observed 1e-2 rad when compared there).
+    assert np.all(pr["t_max_theta"] < mj["failed_at"])
+    assert np.all(pr["max_theta"] <= pr["allowance_theta"]) and pr["max_theta"].max() < 1e-6
+    assert np.all(pr["extrap_max_theta"] <= 1e-6)
+    lin = res.pairs["mujoco~linearized"]
+    assert list(res.outcomes["linearized"]["outcome"]) != ["left_beam"] * 3
+    assert np.all((lin["verdict"] == "left_beam") == (lin["failed_side"] == "a"))
+    assert (lin["failed_side"] == "a").sum() >= 1
+
+
+def test_a_failed_pair_is_compared_up_to_its_first_failure():
+    """Synthetic: after the failure each side is frozen at a different state; only the
+    samples before it count. A difference before it is `differs`; a failure by the
+    first sample leaves nothing to compare (`same_failure`)."""
+    from harness.validate import FLOORS, _compare
+    t = np.arange(5) * 0.1
+    za = np.zeros((3, 5, 6))
+    zb = np.zeros((3, 5, 6))
+    za[:, 3:, 2], zb[:, 3:, 2] = 1.0, -1.0           # frozen apart after the failure
+    zb[1, 1, 2] = 10 * FLOORS["theta"]                # case 1 differs before it
+    err = np.zeros_like(za)
+    running = t[None, :] < np.array([0.25, 0.25, 0.05])[:, None]
+    fail = {"outcome": np.array(["left_beam"] * 3, dtype=object),
+            "failed_at": np.array([0.3, 0.3, 0.1])}
+    out = _compare(za, zb, err, err, fail, fail, t, 3.0, running)
+    assert list(out["verdict"]) == ["consistent", "differs", "same_failure"]
+    assert out["max_theta"][0] == 0.0 and out["max_theta"][1] == 10 * FLOORS["theta"]
+    # The same failure more than a sample period (0.1 s here) apart differs, however
+    # well the trajectories agree before the first of them.
+    late = {"outcome": fail["outcome"], "failed_at": np.array([0.41, 0.3, 0.3])}
+    out = _compare(za, zb, err, err, fail, late, t, 3.0, running)
+    assert list(out["verdict"]) == ["differs", "differs", "differs"]

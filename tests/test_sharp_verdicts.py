@@ -61,6 +61,23 @@ def test_small_model_errors_are_flagged_on_every_case(spec, true_model):
     assert np.all(pr["max_theta"] > 2 * ref["allowance_theta"])
 
 
+def test_a_perturbed_chute_shorter_than_the_start_loses_the_ball_at_once():
+    """`--perturb L*0.9` on a case that starts beyond the shortened chute: that model
+    has lost the ball at t = 0 (frozen there), so the case is flagged `left_beam` on
+    its side; a case on both chutes is compared as usual."""
+    ics = np.array([[0.40616, -0.0094, -0.528, -0.6085, -0.267], [0.2, 0.0, 0.1, 0.0, 0.0]])
+    config = ValidateConfig(params=P, params_label="quanser", ics=ics, ics_label="test",
+                            duration=0.3, models=("mujoco", "redundant"),
+                            perturb=parse_perturbation("L*0.9", P))
+    assert 0.9 * P.L < ics[0, 0] < P.L
+    result = run_validation(config)
+    pr = result.pairs["mujoco~redundant"]
+    assert list(pr["verdict"]) == ["left_beam", "differs"]
+    assert list(pr["failed_side"]) == ["b", ""]
+    red = result.outcomes["redundant"]
+    assert red["failed_at"][0] == 0.0 and np.isnan(red["failed_at"][1])
+
+
 def test_perturbation_specs():
     pert = parse_perturbation("m*1.001, La=2e-4,d*0.99", P)
     p = pert.apply(P)
@@ -105,8 +122,8 @@ def test_perturbed_run_says_so_and_legacy_plant_is_labelled(tmp_path):
 def test_power_bisection_brackets_the_threshold(tmp_path):
     """`harness power` on a tiny sweep: the reported threshold is flagged in >= share
     of the cases, and the largest evaluated error below it is not (the bracket).
-    0.5 s: long enough that no case 'diverges' (both sides failing alike would be
-    `same_failure`, which no model error can flag)."""
+    0.5 s: long enough that no case 'diverges' (a failure would only shorten the
+    compared window)."""
     out = tmp_path / "logs" / "power-test"
     sweep = ("--cases", "8", "--duration", "0.5")
     res = _harness("power", *sweep, "--parameters", "La,m",

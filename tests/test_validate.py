@@ -18,8 +18,9 @@ P = PRESETS["quanser"]
 @pytest.fixture(scope="module")
 def sweep_result():
     # 24 Sobol cases of the default region (large deviations: theta up to 0.6 rad
-    # off, the ball up to 0.13 m off), 3 s each: the slowest closed-loop pair
-    # (-2.1 +- 2.0j) has decayed by exp(-6) at the end.
+    # off, the ball from 0.13 m short of r0 to 0.2 m beyond it, near the chute's far
+    # end), 3 s each: the slowest closed-loop pair (-2.1 +- 2.0j) has decayed by
+    # exp(-6) at the end.
     config = ValidateConfig(params=P, params_label="quanser", cases=24, duration=3.0, seed=1)
     return run_validation(config)
 
@@ -28,8 +29,11 @@ def test_mujoco_and_redundant_model_are_consistent(sweep_result):
     pr = sweep_result.pairs["mujoco~redundant"]
     assert list(pr["verdict"]) == ["consistent"] * 24
     assert exit_code(sweep_result) == 0
+    # The same outcome case by case (where the ball is lost, on both; compared up
+    # to the failure), and most cases settle within 3 s.
     outcomes = sweep_result.outcomes
-    assert np.all(outcomes["mujoco"]["outcome"] == "converged")
+    assert list(outcomes["mujoco"]["outcome"]) == list(outcomes["redundant"]["outcome"])
+    assert np.mean(outcomes["mujoco"]["outcome"] == "converged") >= 0.75
 
 
 def test_observed_mujoco_order_is_the_nominal_one(sweep_result):
@@ -43,12 +47,26 @@ def test_observed_mujoco_order_is_the_nominal_one(sweep_result):
 
 def test_allowance_is_below_the_smallest_error_to_detect(sweep_result):
     """The verdict's allowance in theta (3 eps_mujoco + 2 eps_reduced + floor) must
-    stay below 2e-7 rad: the quietest case's theta shift from a 0.5 % La error
-    (64 Sobol cases x 2 s, between exact reduced models). Observed at most 2.4e-7
-    over 128 cases x 2 s; 1.6e-7 on these 24 x 3 s. The extrapolated discrepancy
-    of the same-physics pair stays within the sharp-verdict bounds."""
+    stay below what a 0.5 % La error (the hardest target of the sharp-verdicts
+    issue but l) does to theta, case by case: that shift is computed here between
+    two exact redundant models (true and La*1.005, no MuJoCo). Required in >= 95 %
+    of the cases, as `harness power` requires (observed: in all 24, by a factor
+    of at least 6.3). The allowance is largest (up to 7e-7 rad) near the chute's far
+    end, where the voltage saturates hardest, and so is the La shift there. The
+    extrapolated discrepancy of the same-physics pair stays within the
+    sharp-verdict bounds."""
+    from harness.validate import reduced_levels
+    from reduced_model.stand_control import LQRController
+    config = sweep_result.config
+    eq = sweep_result.equilibrium
+    controller = LQRController(eq, sweep_result.K, P.voltage_limit)
+    x5 = eq.state[:5] + sweep_result.deviations
+    true, = reduced_levels(config, "redundant", P, x5, controller, levels=1)
+    wrong, = reduced_levels(config, "redundant", P.replace(La=P.La * 1.005), x5, controller,
+                            levels=1)
+    shift = np.abs(wrong.z[:, :, 2] - true.z[:, :, 2]).max(axis=1)
     pr = sweep_result.pairs["mujoco~redundant"]
-    assert np.quantile(pr["allowance_theta"], 0.95) < 2e-7, np.sort(pr["allowance_theta"])
+    assert np.mean(pr["allowance_theta"] < shift) >= 0.95, np.sort(shift / pr["allowance_theta"])
     assert pr["extrap_max_theta"].max() <= 1e-6
     assert pr["extrap_max_r"].max() <= 1e-7
     assert pr["extrap_max_i"].max() <= 1e-5
@@ -71,7 +89,9 @@ def test_linearized_constraint_model_differs_on_large_amplitudes(sweep_result):
     pr = sweep_result.pairs["mujoco~linearized"]
     large = np.abs(sweep_result.deviations[:, 2]) > 0.3      # |theta - theta_eq| > 0.3 rad
     assert large.sum() >= 5
-    assert np.all(pr["verdict"][large] == "differs")
+    # differs, or left_beam where MuJoCo loses the ball and the textbook model does not
+    assert np.all(np.isin(pr["verdict"][large], ["differs", "left_beam"]))
+    assert np.all((pr["verdict"] == "left_beam") <= (pr["failed_side"] == "a"))
     # There the textbook model misses by far more than MuJoCo's numerical error:
     # the discrepancy in units of that error, for the worst mechanical variable
     # (observed 17..540; alpha, the angle the textbook constraint gets wrong,
