@@ -96,7 +96,7 @@ def _error_vs_timestep(result: ValidationResult, path: Path) -> None:
         ax.loglog(dts, rms.max(axis=0), "s-", label="max over cases")
         ax.loglog(dts, med[0] * dts / dts[0], "k:", label="slope 1")
         own = np.median(result.rms_levels[f"redundant_{name}"][idx])
-        ax.loglog(hs, [16 * own, own], "^-", label="redundant model's own error (ETDRK4)")
+        ax.loglog(hs, [16 * own, own], "^-", label="redundant model's own error")
         ax.set_xlabel("timestep [s]")
         ax.set_ylabel(f"RMS error of {name}")
         ax.set_title(name)

@@ -9,6 +9,7 @@ Ball-and-Beam's controller and plant and say so.
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -97,6 +98,13 @@ def _parser(mechanism: Mechanism):
                    help="MuJoCo timestep levels dt, dt/2, ... (2)")
     p.add_argument("--reduced-step", type=positive_float("--reduced-step"), default=None,
                    metavar="S", help=f"reduced models' coarse RK4 step ({mechanism.reduced_step:g})")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="worker processes (1: this process, MuJoCo's batch on every core; "
+                        "0: one per core); the results do not depend on it")
+    p.add_argument("--chunk-size", type=int, default=0, metavar="N",
+                   help="cases per task on the workers (default: an equal share each)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run the chunks on a Dask cluster (needs the 'distributed' extra)")
     p.add_argument("--out", metavar="DIR", help="run directory (default logs/<mechanism>-<time>)")
     p.add_argument("--no-logs", action="store_true",
                    help="write no run.mcap / run.rrd (the kept cases' trajectories, poses from "
@@ -218,7 +226,7 @@ def _cmd_simulate(mechanism, args) -> int:
 
 def _cmd_validate(mechanism, args) -> int:
     from . import mechanism_validate as mv
-    from .validate_cli import Progress, study_dir
+    from .validate_cli import Progress, make_pool, study_dir
     params, label = _params(mechanism, args)
     if mechanism.build_model is None:
         raise CLIError("--mechanism", f"{mechanism.name!r} has no MuJoCo model to validate")
@@ -226,10 +234,18 @@ def _cmd_validate(mechanism, args) -> int:
         raise CLIError("--cases", f"{args.cases!r}: must be in 1..100000")
     if not 2 <= args.levels <= 5:
         raise CLIError("--levels", f"{args.levels!r}: must be in 2..5")
+    if args.workers < 0 or args.workers > 256:
+        raise CLIError("--workers", f"{args.workers!r}: must be in 0..256 (0: one per core)")
+    if args.chunk_size < 0:
+        raise CLIError("--chunk-size", f"{args.chunk_size!r}: must be >= 1 (0: automatic)")
+    workers = args.workers or (os.cpu_count() or 1)
+    pooled = workers > 1 or bool(args.scheduler)
+    chunk = args.chunk_size or (-(-args.cases // workers) if pooled else 0)
     config = mv.OpenLoopConfig(mechanism=mechanism, params=params, params_label=label,
                                cases=args.cases, sampler=args.sampler, seed=args.seed,
                                duration=args.duration, sample_period=args.sample, dt=args.dt,
-                               levels=args.levels, reduced_step=args.reduced_step)
+                               levels=args.levels, reduced_step=args.reduced_step,
+                               chunk_size=chunk, nthread=1 if pooled else 0)
     finest = config.dt / 2 ** (config.levels - 1)
     _steps(mechanism.name, config.duration, config.sample_period, finest)
     _steps(mechanism.name, config.duration, config.sample_period, config.reduced_step / 2)
@@ -238,9 +254,14 @@ def _cmd_validate(mechanism, args) -> int:
     except ValueError as exc:
         raise CLIError("--mechanism", str(exc)) from None
     out = study_dir(args, mechanism.name)
+    pool = make_pool(args, config) if pooled else None
     progress = Progress(sys.stderr)
-    result = mv.run(config, reporter=progress)
-    progress.close()
+    try:
+        result = mv.run(config, reporter=progress, executor=pool.executor if pool else None)
+    finally:
+        progress.close()
+        if pool is not None:
+            pool.shutdown()
     summ = mv.write_run(result, out, logs=not args.no_logs)
     if args.json:
         json.dump(summ, sys.stdout)

@@ -31,7 +31,8 @@ from . import sweep
 from .mechanisms.base import Mechanism, Trajectories
 from .validate import running_samples, safety_factor
 
-__all__ = ["Verdict", "OpenLoopConfig", "OpenLoopResult", "run", "write_run", "MODELS"]
+__all__ = ["Verdict", "OpenLoopConfig", "OpenLoopResult", "run", "run_cases", "write_run",
+           "MODELS"]
 
 MODELS = ("mujoco", "redundant", "multipliers")
 
@@ -59,6 +60,8 @@ class OpenLoopConfig(sweep.LevelsAndPairs):
     reduced_step: float | None = None
     models: tuple = MODELS
     nthread: int = 0
+    #: Cases per task on an executor (0: all in one); results do not depend on it.
+    chunk_size: int = 0
 
     def __post_init__(self):
         m = self.mechanism
@@ -148,16 +151,12 @@ def _compare(za, zb, ea, eb, fa, fb, mechanism, fs, running, ta=None, tb=None, s
     return out
 
 
-def run(config: OpenLoopConfig, reporter=None) -> OpenLoopResult:
-    """The whole sweep in this process (MuJoCo's batch uses `nthread` threads)."""
+def run_cases(config: OpenLoopConfig, z0: np.ndarray, reporter=None) -> dict:
+    """Every model at every level on the cases `z0` (batch x state): the finest runs,
+    the error estimates, the pair metrics and MuJoCo's observed orders. Row-wise: a
+    case's results do not depend on the batch it runs in, so any chunking and any
+    executor give the same numbers. `reporter(stage, fraction)` hears progress."""
     m = config.mechanism
-    t_start = time.perf_counter()
-    region = sweep.Region(tuple(a.half_width for a in m.region))
-    deviations = sweep.sample(region, config.cases, config.sampler, config.seed)
-    z0 = _initial_states(config, deviations)
-    scale = np.asarray(region.half_widths)
-    norm = np.linalg.norm(deviations / scale, axis=1)
-    typical = int(np.argsort(norm, kind="stable")[(len(norm) - 1) // 2])
     steps = {"mujoco": sum(2**k for k in range(config.levels))}
     steps.update({r: 0.3 * 3 for r in config.reduced_models})
     total = sum(steps.values())
@@ -191,17 +190,16 @@ def run(config: OpenLoopConfig, reporter=None) -> OpenLoopResult:
         order = m.mujoco_order if name == "mujoco" else mr.REDUCED_ORDER
         errors[name] = (levels[-1].z - levels[-2].z) / (2.0**order - 1.0)
     finest = {name: levels[-1] for name, levels in runs.items()}
-    t = next(iter(finest.values())).t
-    result = OpenLoopResult(config=config, deviations=deviations, initial=finest[
-        next(iter(finest))].z[:, 0], t=t, finest=finest, errors=errors, typical=typical)
+    pairs = {}
     for key in config.pair_keys:
         a, b = key.split("~")
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
-        result.pairs[key] = _compare(finest[a].z, finest[b].z, errors[a], errors[b],
-                                     finest[a].failure.astype(str), finest[b].failure.astype(str),
-                                     m, fs, running_samples(runs[a]) & running_samples(runs[b]),
-                                     finest[a].failed_at, finest[b].failed_at,
-                                     config.sample_period * (1 + 1e-9))
+        pairs[key] = _compare(finest[a].z, finest[b].z, errors[a], errors[b],
+                              finest[a].failure.astype(str), finest[b].failure.astype(str),
+                              m, fs, running_samples(runs[a]) & running_samples(runs[b]),
+                              finest[a].failed_at, finest[b].failed_at,
+                              config.sample_period * (1 + 1e-9))
+    orders = None
     if "mujoco" in runs and "redundant" in runs:
         ref = finest["redundant"].z + errors["redundant"]
         cols = [m.column[c] for c in m.compared]
@@ -212,11 +210,61 @@ def run(config: OpenLoopConfig, reporter=None) -> OpenLoopResult:
         src = (mj[-2].z - mj[-3].z, mj[-1].z - mj[-2].z) if len(mj) >= 3 else None
         with np.errstate(divide="ignore", invalid="ignore"):
             if src is None:
-                result.orders = np.log2(dist(mj[-2].z) / dist(mj[-1].z))
+                orders = np.log2(dist(mj[-2].z) / dist(mj[-1].z))
             else:
                 e1 = np.sqrt(np.mean(src[0][:, :, cols] ** 2, axis=(1, 2)))
                 e2 = np.sqrt(np.mean(src[1][:, :, cols] ** 2, axis=(1, 2)))
-                result.orders = np.log2(e1 / e2)
+                orders = np.log2(e1 / e2)
+    return {"finest": finest, "errors": errors, "pairs": pairs, "orders": orders,
+            "timings": timings}
+
+
+def _concat_trajectories(parts: list[Trajectories]) -> Trajectories:
+    first = parts[0]
+    return Trajectories(model=first.model, t=first.t,
+                        z=np.concatenate([p.z for p in parts]),
+                        residual=np.concatenate([p.residual for p in parts]),
+                        failure=np.concatenate([p.failure for p in parts]),
+                        failed_at=np.concatenate([p.failed_at for p in parts]),
+                        steps=first.steps)
+
+
+def run(config: OpenLoopConfig, reporter=None, *, executor=None) -> OpenLoopResult:
+    """The whole sweep: in this process (MuJoCo's batch uses `nthread` threads), or in
+    chunks of `config.chunk_size` cases on `executor` (a process pool, Dask). The
+    results are the same whatever the executor and the chunking."""
+    from . import executors
+    m = config.mechanism
+    t_start = time.perf_counter()
+    region = sweep.Region(tuple(a.half_width for a in m.region))
+    deviations = sweep.sample(region, config.cases, config.sampler, config.seed)
+    z0 = _initial_states(config, deviations)
+    scale = np.asarray(region.half_widths)
+    norm = np.linalg.norm(deviations / scale, axis=1)
+    typical = int(np.argsort(norm, kind="stable")[(len(norm) - 1) // 2])
+    size = config.chunk_size or len(z0)
+    pieces = [np.arange(s, min(s + size, len(z0))) for s in range(0, len(z0), size)]
+    if executor is None and len(pieces) == 1:
+        parts = [run_cases(config, z0, reporter)]
+    else:
+        futures = [executors.submit(executor, run_cases, config, z0[ids]) for ids in pieces]
+        parts = []
+        for k, fut in enumerate(futures):
+            parts.append(fut.result())
+            if reporter is not None:
+                reporter("sweep", (k + 1) / len(futures))
+    finest = {name: _concat_trajectories([p["finest"][name] for p in parts])
+              for name in parts[0]["finest"]}
+    errors = {name: np.concatenate([p["errors"][name] for p in parts]) for name in finest}
+    t = next(iter(finest.values())).t
+    result = OpenLoopResult(config=config, deviations=deviations, initial=finest[
+        next(iter(finest))].z[:, 0], t=t, finest=finest, errors=errors, typical=typical)
+    for key in parts[0]["pairs"]:
+        result.pairs[key] = {k: np.concatenate([p["pairs"][key][k] for p in parts])
+                             for k in parts[0]["pairs"][key]}
+    if parts[0]["orders"] is not None:
+        result.orders = np.concatenate([p["orders"] for p in parts])
+    timings = {name: sum(p["timings"][name] for p in parts) for name in parts[0]["timings"]}
     timings["total"] = time.perf_counter() - t_start
     result.timings = timings
     return result

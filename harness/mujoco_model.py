@@ -74,7 +74,7 @@ class PlantSetup:
     """A named MuJoCo setup for `harness validate`: motor model, integrator and steps.
 
     ``dt`` is MuJoCo's coarse timestep (the levels halve it); ``reduced_step`` the
-    reduced models' coarse ETDRK4 step (they run at it and at half of it).
+    reduced models' coarse step (they run at it and at half of it).
     """
 
     name: str
@@ -93,15 +93,14 @@ class PlantSetup:
 #: pole only below ~2.8 La/Ra = 193 us (NaN at 200 us), and 125 / 62.5 us is the
 #: largest pair of control-period divisors that is in the asymptotic range
 #: (observed order 1.93-2.08; at 142.9 / 71.4 us it scatters 2.1-3.8). The
-#: reduced models' ETDRK4 takes 32 / 64 steps per 1 ms period: at 16 / 32 its own
-#: error (6e-7 / 4e-8 rad in theta, 16 Sobol cases x 2 s) sits below MuJoCo's, but
-#: in the quiet cases of the default region it is half of MuJoCo's, and the
-#: reference it gives the two-level observed order bends that order to 1.798;
-#: at 32 / 64 steps (16x smaller error, +7 s of the default run's 53 s) the
-#: orders are 1.83-2.08.
+#: reduced models take 16 / 32 steps per 1 ms period with classical RK4 (h times the
+#: armature pole 0.90, within RK4's accurate range): their own error, 7e-11 rad in
+#: theta over the default sweep, is far below MuJoCo's, so the reference of the
+#: two-level observed order does not bend it (ETDRK4 at these steps: 4e-8 rad, half of
+#: MuJoCo's in the quiet cases, which bent the order to 1.798).
 PLANTS = {
     "rk4-current": PlantSetup(
-        "rk4-current", "current-ode", "rk4", 1.25e-4, 3.125e-5,
+        "rk4-current", "current-ode", "rk4", 1.25e-4, 6.25e-5,
         "RK4, armature current as an ordinary MuJoCo state (user dynamics, C callback); "
         "second order, asymptotic at the default steps"),
     "dcmotor-euler": PlantSetup(

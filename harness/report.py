@@ -16,8 +16,7 @@ from reduced_model.params import parameters_to_toml
 from . import sweep
 from .mujoco_model import NOMINAL_ORDER, PLANTS
 from .validate import (COMPARED, FLOORS, ValidationResult, exit_code, kept_cases, pair_summary,
-                       performance_summary,
-                       safety_factor)
+                       performance_summary, reduced_integrators, safety_factor)
 
 __all__ = ["write_run", "summary_dict", "console_table"]
 
@@ -73,6 +72,7 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
         "versions": _versions(),
         "equilibrium": result.equilibrium.as_dict(),
         "K": result.K.tolist(),
+        "reduced_integrators": reduced_integrators(cfg),
         "region_half_widths": None if result.region is None else list(result.region.half_widths),
         "region_bounds": None if result.region is None else
         {"low": result.region.bounds()[0].tolist(), "high": result.region.bounds()[1].tolist()},
@@ -289,7 +289,8 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
              + (" **(legacy setup: verdicts are coarse)**" if summary["plant"]["legacy"] else ""),
              f"- MuJoCo ({cfg['integrator']}, motor `{cfg['motor']}`) at dt = "
              + ", ".join(f"{dt:.4g}" for dt in cfg["mujoco_timesteps"]) + " s; reduced models "
-             "(ETDRK4) at h = " + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s",
+             "(" + ", ".join(f"{m} {k}" for m, k in summary["reduced_integrators"].items())
+             + ") at h = " + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s",
              f"- models: {', '.join(cfg['models'])}", ""]
     pert = summary.get("perturbation")
     if pert:

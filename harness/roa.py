@@ -149,7 +149,8 @@ def _converges(config: ValidateConfig, design_: Design, model: str, x5: np.ndarr
     else:
         m = StandModel(model, p, ball=config.ball)
         substeps = 2 * int(round(config.control_period / config.reduced_step))
-        tr = m.simulate(m.assemble(x5), controller, substeps=substeps, **kw)
+        tr = m.simulate(m.assemble(x5), controller, substeps=substeps,
+                        integrator=m.integrator_for(config.reduced_step), **kw)
     return _outcome(tr, design_.equilibrium.state, p)["outcome"] == "converged"
 
 

@@ -12,9 +12,10 @@ from reduced_model.stand_control import HeldVoltage, LQRController
 
 from .options import CLIError, run_design
 
-#: Integration steps of the reduced models per control period (ETDRK4). With
-#: the default 1 ms period this is h = 31.25 us, the finer of the two steps
-#: `harness validate` uses with the default plant (error on theta ~4e-8 rad).
+#: Integration steps of the reduced models per control period (classical RK4 at
+#: this step, see StandModel.integrator_for). With the default 1 ms period this is
+#: h = 31.25 us, the finer of the two steps `harness validate` uses with the
+#: default plant.
 REDUCED_SUBSTEPS = 32
 
 OUTPUT_KEYS = ("t", "r", "theta", "alpha", "rdot", "thetadot", "i", "e", "residual")

@@ -11,7 +11,9 @@ voltage limit on every model. Numerical error is measured, not assumed:
   O(dt^2); 1 for the legacy ``dcmotor-euler``). The observed order is reported:
   from three or more levels, MuJoCo's own; from two, the rate at which MuJoCo
   approaches the redundant reduced model (extrapolated to zero step itself).
-* Each reduced model runs at two steps, ``h`` and ``h/2`` (ETDRK4, order 4), and
+* Each reduced model runs at two steps, ``h`` and ``h/2`` (classical RK4 while
+  ``h`` is within RK4's accurate range on the armature pole, ETDRK4 beyond it;
+  order 4 either way: :meth:`reduced_model.stand.StandModel.integrator_for`), and
   its error is estimated the same way. The extrapolated discrepancy of a pair
   compares both sides extrapolated to zero step.
 * ``perturb`` gives the reduced models (only) a modified parameter set: an
@@ -330,9 +332,12 @@ def reduced_levels(config: ValidateConfig, name: str, params: StandParameters, x
     off = (x5[:, 0] < 0) | (x5[:, 0] > params.L)
     z0 = model.assemble(np.where(off[:, None] & (np.arange(5) == 0),
                                  np.clip(x5, 0.0, params.L), x5))
+    # One scheme for both steps (chosen at the coarse one), or Richardson is meaningless.
+    scheme = model.integrator_for(config.reduced_step)
     runs = [model.simulate(z0, controller, duration=config.duration,
                            control_period=config.control_period, substeps=sub,
-                           sample_period=config.sample_period, progress=progress_for(k))
+                           sample_period=config.sample_period, progress=progress_for(k),
+                           integrator=scheme)
             for k, sub in enumerate((substeps, 2 * substeps)[:levels])]
     if off.any():
         for tr in runs:
@@ -407,6 +412,12 @@ def _performance(tr: StandTrajectories, outcome: dict, eq: StandEquilibrium,
 
 def mujoco_error(config: ValidateConfig, runs: list[StandTrajectories]) -> np.ndarray:
     return _self_error(runs, NOMINAL_ORDER[config.integrator])
+
+
+def reduced_integrators(config: ValidateConfig) -> dict[str, str]:
+    """Model -> the scheme its two steps use ("rk4" or "etdrk4"), as reported."""
+    return {m: StandModel(m, config.reduced_params, ball=config.ball).integrator_for(
+        config.reduced_step) for m in config.reduced_models}
 
 
 def reduced_error(runs: list[StandTrajectories]) -> np.ndarray:

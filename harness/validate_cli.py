@@ -96,8 +96,8 @@ def add_plant_options(p, *, reduced: bool = True) -> None:
     if not reduced:
         return
     p.add_argument("--reduced-step", type=opt.positive_float("--reduced-step"), default=None,
-                   metavar="S", help="reduced models' coarse ETDRK4 step, they also run at half "
-                                     "of it (the plant's: "
+                   metavar="S", help="reduced models' coarse step (classical RK4; ETDRK4 where "
+                                     "RK4 would be stiff); they also run at half of it (the plant's: "
                         + ", ".join(f"{k} {v.reduced_step:g}" for k, v in PLANTS.items()) + ")")
 
 

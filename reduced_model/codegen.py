@@ -96,7 +96,7 @@ def cached_module(key: str, build: Callable[[], str]) -> str:
         # The first run on a machine derives the equations symbolically: say so, or a
         # minute of silence looks like a hang.
         print("reduced_model: deriving and generating the models' code (first run on this "
-              f"machine, about a minute; cached in {cache_dir()})", file=sys.stderr, flush=True)
+              f"machine, once; cached in {cache_dir()})", file=sys.stderr, flush=True)
         _announced.append(True)
     source = build()
     try:

@@ -55,6 +55,12 @@ class ETDRK4:
         self.f1 = self.h * mean((-4 - lr + np.exp(lr) * (4 - 3 * lr + lr**2)) / lr**3)
         self.f2 = self.h * mean((2 + lr + np.exp(lr) * (-2 + lr)) / lr**3)
         self.f3 = self.h * mean((-4 - 3 * lr - lr**2 + np.exp(lr) * (4 - lr)) / lr**3)
+        # Where c = 0 the scheme is classical RK4: its coefficients exactly (the contour
+        # means equal them only to round-off).
+        zero = self.c == 0
+        self.E[zero], self.E2[zero] = 1.0, 1.0
+        self.Q[zero] = self.h / 2
+        self.f1[zero] = self.f2[zero] = self.f3[zero] = self.h / 6
 
     def nonlinear(self, z, u):
         return self.rhs(z, u) - self.c * z

@@ -35,6 +35,12 @@ __all__ = ["MODEL_KINDS", "StandModel", "StateError", "assemble_states"]
 MODEL_KINDS = ("redundant", "multipliers", "linearized")
 
 
+#: Classical RK4 is used while h * max|c| stays within this (its stability limit on
+#: the negative real axis is 2.785; within 1.2 it is accurate on the armature pole,
+#: which the default 62.5 us step puts at 0.90, and a 10 % smaller La at 1.00).
+RK4_STIFFNESS = 1.2
+
+
 class StateError(ValueError):
     """An initial state that cannot be assembled; the message names the value."""
 
@@ -129,15 +135,32 @@ class StandModel:
         r = z[:, 0]
         return np.where((r < 0) | (r > self.params.L), "left_beam", "").astype(object)
 
+    def integrator_for(self, h: float) -> str:
+        """The scheme for step `h`: classical RK4 ("rk4") while h times the stiffest
+        linear coefficient (the armature pole, -Ra/La) is within RK4_STIFFNESS, else
+        ETDRK4 ("etdrk4", which integrates that pole exactly at any step). Both are
+        fourth order; at the stand's default steps RK4 is the more accurate (its own
+        error on theta 7e-11 rad at 62.5/31.25 us, ETDRK4's 2e-8 rad at half those
+        steps, 128 cases x 2 s)."""
+        return "rk4" if float(np.max(np.abs(self.linear))) * h <= RK4_STIFFNESS else "etdrk4"
+
     def simulate(self, z0: np.ndarray, controller, *, duration: float, control_period: float,
-                 substeps: int, sample_period: float, progress=None) -> StandTrajectories:
+                 substeps: int, sample_period: float, progress=None,
+                 integrator: str | None = None) -> StandTrajectories:
         """Integrate a batch of full states (batch x 6) under a ZOH controller.
 
-        `controller(t, z6)` returns drive voltages, ``batch x 1``.
+        `controller(t, z6)` returns drive voltages, ``batch x 1``. `integrator` is
+        "rk4" or "etdrk4" (default: :meth:`integrator_for` this step; a study at two
+        steps passes the coarse step's choice to both, so both use one scheme).
         """
+        integrator = integrator or self.integrator_for(control_period / substeps)
+        if integrator not in ("rk4", "etdrk4"):
+            raise ValueError(f"integrator={integrator!r}: valid values rk4, etdrk4")
+        # Classical RK4 is ETDRK4 with no linear part.
+        linear = np.zeros_like(self.linear) if integrator == "rk4" else self.linear
         zi = self.internal_state(z0)
         ctrl = (lambda t, z: controller(t, z[:, :6])) if self.multiplier_form else controller
-        res: ZOHResult = integrate_zoh(self.rhs, self.linear, zi, ctrl, duration=duration,
+        res: ZOHResult = integrate_zoh(self.rhs, linear, zi, ctrl, duration=duration,
                                        control_period=control_period, substeps=substeps,
                                        sample_period=sample_period, check=self.check,
                                        progress=progress, period_kernel=self._period_kernel())

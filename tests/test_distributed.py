@@ -90,3 +90,22 @@ def test_dask_reruns_after_a_lost_worker_are_counted():
                                 lost_worker_retries=pool.lost_worker_retries)
         assert killed and sorted(seen) == list(range(12)) and result.done.all()
         assert result.retries >= 1
+
+
+def test_a_mechanism_sweep_on_dask_equals_the_inline_one(cluster):
+    """Andrews' squeezer through the generic pipeline: chunks of 3 cases on the Dask
+    cluster against one inline batch, bit for bit (trajectories and verdict metrics)."""
+    from harness import mechanism_validate as mv
+    from harness.mechanisms import get_mechanism
+    _, client = cluster
+    m = get_mechanism("andrews")
+    base = dict(mechanism=m, params=m.preset(), params_label="test", cases=7,
+                duration=0.005, nthread=1)
+    inline = mv.run(mv.OpenLoopConfig(**base))
+    on_dask = mv.run(mv.OpenLoopConfig(**base, chunk_size=3), executor=client.get_executor())
+    for key, pr in inline.pairs.items():
+        for field, va in pr.items():
+            np.testing.assert_array_equal(va, on_dask.pairs[key][field], err_msg=f"{key}:{field}")
+    for name, tr in inline.finest.items():
+        np.testing.assert_array_equal(tr.z, on_dask.finest[name].z, err_msg=name)
+    np.testing.assert_array_equal(inline.orders, on_dask.orders)

@@ -155,3 +155,23 @@ def test_validate_runs_with_no_harness_edit(tmp_path):
     # Three levels: MuJoCo's own observed order, nominal 2 (soft rod, solref = 2 dt).
     assert abs(summary["observed_order"]["median"] - 2.0) < 0.3
     assert (tmp_path / "run" / "report.md").read_text().startswith("# planar pendulum")
+
+
+def test_validate_results_do_not_depend_on_workers_or_chunking(tmp_path):
+    """The generic pipeline on a process pool in chunks of 3 cases (the last one 2)
+    gives the same cases.csv, byte for byte, and the same summary (less timing) as one
+    batch in this process: every per-case computation is row-wise."""
+    runs = {}
+    for label, extra in (("inline", ()), ("pool", ("--workers", "2", "--chunk-size", "3"))):
+        out = tmp_path / label
+        res = _harness("validate", "--mechanism", "pendulum", "--cases", "8", "--no-logs",
+                       "--out", str(out), *extra, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        summary = json.loads((out / "summary.json").read_text())
+        summary.pop("timings_s")
+        runs[label] = ((out / "cases.csv").read_bytes(), summary)
+    assert runs["pool"][0] == runs["inline"][0]
+    assert runs["pool"][1] == runs["inline"][1]
+    res = _harness("validate", "--mechanism", "pendulum", "--workers", "-1",
+                   "--out", str(tmp_path / "bad"), cwd=tmp_path)
+    assert res.returncode == 2 and "--workers" in res.stderr and not (tmp_path / "bad").exists()

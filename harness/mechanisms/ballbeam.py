@@ -39,7 +39,7 @@ MECHANISM = Mechanism(
     # The sweep region scales with the chute and the equilibrium (harness.sweep.default_region);
     # the compared variables and floors are harness.validate's COMPARED and FLOORS.
     duration=2.0, sample_period=5e-3, dt=1.25e-4, mujoco_integrator="RK4", mujoco_order=2.0,
-    reduced_step=3.125e-5, dedicated=True,
+    reduced_step=6.25e-5, dedicated=True,
     notes="closed loop (LQR, voltage limit, 1 ms zero-order hold); the armature current i "
           "is an actuator state (A); see harness validate --help",
 )
