@@ -8,6 +8,9 @@ mechanism defined elsewhere (a user's module, a test) joins with
 
 from __future__ import annotations
 
+import importlib
+import sys
+
 from .base import Mechanism, RegionAxis, Role, StateVariable, Trajectories
 
 __all__ = ["Mechanism", "RegionAxis", "Role", "StateVariable", "Trajectories", "register",
@@ -20,11 +23,25 @@ _REGISTRY: dict[str, Mechanism] = {}
 _LOADED: list[bool] = []
 
 
+#: Name -> the module that registered it: a worker process imports that module and
+#: looks the mechanism up by name, so a mechanism travels to workers by reference
+#: (its callables need not be picklable; see Mechanism.__reduce__).
+_ORIGIN: dict[str, str] = {}
+
+
 def register(mechanism: Mechanism) -> Mechanism:
     """Make `mechanism` available under its name (a later one of the same name replaces it)."""
     _builtin()
     _REGISTRY[mechanism.name] = mechanism
+    _ORIGIN[mechanism.name] = sys._getframe(1).f_globals.get("__name__", "")
     return mechanism
+
+
+def by_reference(name: str, module: str) -> Mechanism:
+    """In a worker: import `module` (which registers `name`), then the mechanism."""
+    if module and module != "__main__":
+        importlib.import_module(module)
+    return get_mechanism(name)
 
 
 def _builtin() -> None:
@@ -33,6 +50,8 @@ def _builtin() -> None:
         from . import andrews, ballbeam
         _REGISTRY.setdefault("ballbeam", ballbeam.MECHANISM)
         _REGISTRY.setdefault("andrews", andrews.MECHANISM)
+        _ORIGIN.setdefault("ballbeam", __name__)
+        _ORIGIN.setdefault("andrews", __name__)
 
 
 def mechanism_names() -> list[str]:

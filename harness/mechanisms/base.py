@@ -136,6 +136,14 @@ class Mechanism:
     dedicated: bool = False
     notes: str = ""
 
+    def __reduce__(self):
+        # To a worker process by reference: the module that registered it, and its
+        # name (the declaration's callables may be lambdas, which do not pickle).
+        from . import _ORIGIN, _REGISTRY, by_reference
+        if _REGISTRY.get(self.name) is self:
+            return by_reference, (self.name, _ORIGIN.get(self.name, ""))
+        return object.__reduce__(self)
+
     @property
     def state_names(self) -> tuple[str, ...]:
         """Names of the reported trajectory columns: coordinates then rates."""
