@@ -15,7 +15,7 @@ not the orchestration this baseline measures) and MuJoCo's Python API.
     call per control period (the input jumps there), at rtol 1e-9 / 1e-10 and
     atol 1e-12 (the two accuracy levels);
   - classical RK4 vectorized over all cases in NumPy at the harness's own two
-    steps (h, h/2), which is at least as accurate as the harness's ETDRK4 there.
+    steps (h, h/2), the harness's own scheme there (StandModel.integrator_for).
 
 Each part is timed on a subset (cases, horizon) and scaled per case and per
 simulated second: every part's cost is affine in both with no start-up worth

@@ -159,7 +159,7 @@ def _run_precision(args) -> int:
         sys.stdout.write("\n")
         return 0
     print(f"MuJoCo work-precision: {cases} cases x {duration} s under LQR; error = max |theta - "
-          "reference| (redundant model, ETDRK4 at 128 steps per ms); cost relative to "
+          "reference| (redundant model, RK4 at 128 steps per ms); cost relative to "
           "dcmotor + Euler at 500 us, measured in this run")
     print(f"{'setup':<34} {'dt [us]':>8} {'err theta':>10} {'err r':>10} {'order':>6} "
           f"{'cost':>7}")

@@ -8,6 +8,7 @@ Ball-and-Beam's controller and plant and say so.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -237,7 +238,7 @@ def _cmd_validate(mechanism, args) -> int:
     if args.workers < 0 or args.workers > 256:
         raise CLIError("--workers", f"{args.workers!r}: must be in 0..256 (0: one per core)")
     if args.chunk_size < 0:
-        raise CLIError("--chunk-size", f"{args.chunk_size!r}: must be >= 1 (0: automatic)")
+        raise CLIError("--chunk-size", f"{args.chunk_size!r}: must be >= 0 (0: an equal share per worker)")
     workers = args.workers or (os.cpu_count() or 1)
     pooled = workers > 1 or bool(args.scheduler)
     chunk = args.chunk_size or (-(-args.cases // workers) if pooled else 0)
@@ -245,7 +246,7 @@ def _cmd_validate(mechanism, args) -> int:
                                cases=args.cases, sampler=args.sampler, seed=args.seed,
                                duration=args.duration, sample_period=args.sample, dt=args.dt,
                                levels=args.levels, reduced_step=args.reduced_step,
-                               chunk_size=chunk, nthread=1 if pooled else 0)
+                               chunk_size=chunk)
     finest = config.dt / 2 ** (config.levels - 1)
     _steps(mechanism.name, config.duration, config.sample_period, finest)
     _steps(mechanism.name, config.duration, config.sample_period, config.reduced_step / 2)
@@ -255,6 +256,9 @@ def _cmd_validate(mechanism, args) -> int:
         raise CLIError("--mechanism", str(exc)) from None
     out = study_dir(args, mechanism.name)
     pool = make_pool(args, config) if pooled else None
+    if pool is not None and pool.executor is not None:
+        # One thread per worker process; inline, MuJoCo's batch keeps every core.
+        config = dataclasses.replace(config, nthread=1)
     progress = Progress(sys.stderr)
     try:
         result = mv.run(config, reporter=progress, executor=pool.executor if pool else None)

@@ -203,18 +203,18 @@ def run_cases(config: OpenLoopConfig, z0: np.ndarray, reporter=None) -> dict:
     if "mujoco" in runs and "redundant" in runs:
         ref = finest["redundant"].z + errors["redundant"]
         cols = [m.column[c] for c in m.compared]
+        # Over the samples both are running (a failed run is frozen), as the verdict.
+        live = (running_samples(runs["mujoco"]) & running_samples(runs["redundant"]))[:, :, None]
+        n_live = np.maximum(live.sum(axis=(1, 2)) * len(cols), 1)
 
-        def dist(z):
-            return np.sqrt(np.mean((z[:, :, cols] - ref[:, :, cols]) ** 2, axis=(1, 2)))
+        def rms(dz):
+            return np.sqrt(np.sum(np.where(live, dz[:, :, cols], 0.0) ** 2, axis=(1, 2)) / n_live)
         mj = runs["mujoco"]
-        src = (mj[-2].z - mj[-3].z, mj[-1].z - mj[-2].z) if len(mj) >= 3 else None
         with np.errstate(divide="ignore", invalid="ignore"):
-            if src is None:
-                orders = np.log2(dist(mj[-2].z) / dist(mj[-1].z))
+            if len(mj) < 3:
+                orders = np.log2(rms(mj[-2].z - ref) / rms(mj[-1].z - ref))
             else:
-                e1 = np.sqrt(np.mean(src[0][:, :, cols] ** 2, axis=(1, 2)))
-                e2 = np.sqrt(np.mean(src[1][:, :, cols] ** 2, axis=(1, 2)))
-                orders = np.log2(e1 / e2)
+                orders = np.log2(rms(mj[-2].z - mj[-3].z) / rms(mj[-1].z - mj[-2].z))
     return {"finest": finest, "errors": errors, "pairs": pairs, "orders": orders,
             "timings": timings}
 

@@ -4,7 +4,7 @@ Each MuJoCo setup (motor model x integrator) runs the same closed-loop cases (th
 default validate region's first Sobol cases, under the default LQR law with
 zero-order hold at 1 ms) at a ladder of timesteps. Its error is the largest
 deviation in theta (and r) from a reference: the redundant reduced model with
-ETDRK4 at 128 steps per control period (h = 7.8 us; 64 against 128 steps differ
+classical RK4 at 128 steps per control period (h = 7.8 us; 64 against 128 steps differ
 by ~3e-9 rad, far below every setup's error here). Its cost is the wall time per
 simulated case-second of the batched run on one thread, all setups measured in
 the same process, one after another, so their ratios are comparable.

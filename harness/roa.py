@@ -5,7 +5,7 @@ theta - theta_eq, the others at the equilibrium), each ray at angle
 :math:`\varphi` is the family of initial states
 :math:`s\,(h_a\cos\varphi,\ h_b\sin\varphi)`, with :math:`h_a, h_b` the default
 validate region's half-widths in those coordinates (so s = 1 is the edge of the
-validate sweep). For every model, under the same LQR law, voltage limit and
+validate sweep; for r its reach beyond r0, the box being shorter on the hinge side). For every model, under the same LQR law, voltage limit and
 control period as `harness validate`, the largest s from which the closed loop
 still converges is found by bisection to ``tolerance`` in s. A case that leaves
 the chute, diverges, or has not settled (``CONVERGED_WITHIN``) by the horizon

@@ -212,6 +212,13 @@ def running_samples(runs: list[StandTrajectories]) -> np.ndarray:
     return runs[-1].t[None, :] < first[:, None]
 
 
+def levels_disagree(runs: list[StandTrajectories]) -> np.ndarray:
+    """Per case: some timestep level of a model failed and another did not, so the
+    step decides the outcome and the error estimate is not a model's physics."""
+    failed = np.array([~np.isnan(r.failed_at) for r in runs])
+    return failed.any(axis=0) & ~failed.all(axis=0)
+
+
 def _compare(za, zb, a_err, b_err, oa, ob, t, fs, running):
     """Per-case metrics of pair (a, b) from their finest trajectories and error
     estimates, over the samples where both are `running` (cases x samples)."""
@@ -332,8 +339,7 @@ def reduced_levels(config: ValidateConfig, name: str, params: StandParameters, x
     off = (x5[:, 0] < 0) | (x5[:, 0] > params.L)
     z0 = model.assemble(np.where(off[:, None] & (np.arange(5) == 0),
                                  np.clip(x5, 0.0, params.L), x5))
-    # One scheme for both steps (chosen at the coarse one), or Richardson is meaningless.
-    scheme = model.integrator_for(config.reduced_step)
+    scheme = reduced_scheme(config, name, model)
     runs = [model.simulate(z0, controller, duration=config.duration,
                            control_period=config.control_period, substeps=sub,
                            sample_period=config.sample_period, progress=progress_for(k),
@@ -360,16 +366,17 @@ def compile_reduced(config: ValidateConfig, design_: Design, name: str) -> str:
     return name
 
 
-def warm_up(executor, config: ValidateConfig, design_: Design, models=None) -> None:
+def warm_up(executor, config: ValidateConfig, design_: Design, models=None) -> bool:
     """Before a sweep on a pool of workers: compile the reduced models' kernels (of
     `models`, default all of the config's) one per task, and wait. On a first run the
     workers then share the compile work (numba's on-disk cache hands each kernel to
     the others) instead of every worker compiling every kernel at once; with warm
-    caches it only loads them. Says so when it compiles. A failure here is left to the
+    caches it only loads them. Says so when it compiles. Returns False when a worker
+    died and broke the pool (the caller respawns it); any other failure is left to the
     sweep, whose chunks meet it again with their retries."""
     models = [m for m in (config.reduced_models if models is None else models) if m != "mujoco"]
     if executor is None or not models:
-        return
+        return True
     cold = [m for m in models
             if not StandModel(m, config.params, ball=config.ball).kernel_compiled()]
     if cold:
@@ -379,8 +386,11 @@ def warm_up(executor, config: ValidateConfig, design_: Design, models=None) -> N
     try:
         for f in [executor.submit(compile_reduced, config, design_, m) for m in models]:
             f.result()
+    except BrokenExecutor:
+        return False
     except Exception:
         pass
+    return True
 
 
 def _performance(tr: StandTrajectories, outcome: dict, eq: StandEquilibrium,
@@ -414,10 +424,27 @@ def mujoco_error(config: ValidateConfig, runs: list[StandTrajectories]) -> np.nd
     return _self_error(runs, NOMINAL_ORDER[config.integrator])
 
 
+#: Beyond this h * max|c| classical RK4 is close to its stability limit (2.785 on the
+#: negative real axis): a perturbed model there runs ETDRK4 whatever the true one uses.
+RK4_UNSTABLE = 2.5
+
+
+def reduced_scheme(config: ValidateConfig, name: str, model: StandModel) -> str:
+    """The scheme of reduced model `name` (built as `model`, maybe perturbed) at both of
+    its steps: one scheme for both, or Richardson is meaningless, chosen at the coarse
+    step from the true stand, so that an injected model error does not switch it (and
+    the allowance with it) mid-study; ETDRK4 only when the perturbed model would take
+    RK4 near its stability limit."""
+    scheme = StandModel(name, config.params, ball=config.ball).integrator_for(config.reduced_step)
+    if scheme == "rk4" and float(np.max(np.abs(model.linear))) * config.reduced_step > RK4_UNSTABLE:
+        scheme = "etdrk4"
+    return scheme
+
+
 def reduced_integrators(config: ValidateConfig) -> dict[str, str]:
     """Model -> the scheme its two steps use ("rk4" or "etdrk4"), as reported."""
-    return {m: StandModel(m, config.reduced_params, ball=config.ball).integrator_for(
-        config.reduced_step) for m in config.reduced_models}
+    return {m: reduced_scheme(config, m, StandModel(m, config.reduced_params, ball=config.ball))
+            for m in config.reduced_models}
 
 
 def reduced_error(runs: list[StandTrajectories]) -> np.ndarray:
@@ -498,12 +525,17 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
         a, b = key.split("~")
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
         both = running[a] & running[b]
-        pairs[key] = _compare(runs[a][-1].z, runs[b][-1].z, errors[a], errors[b],
-                              outcomes[a], outcomes[b], t, fs, both)
+        pairs[key] = pr = _compare(runs[a][-1].z, runs[b][-1].z, errors[a], errors[b],
+                                   outcomes[a], outcomes[b], t, fs, both)
+        # A case whose levels disagree on failing is decided by the step: never consistent.
+        unresolved = (levels_disagree(runs[a]) | levels_disagree(runs[b])) \
+            & np.isin(pr["verdict"], ["consistent", "same_failure"])
+        pr["verdict"][unresolved] = "differs"
         d = np.where(both[:, :, None], np.abs(runs[a][-1].z - runs[b][-1].z), 0.0)
-        envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0)}
+        envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0), "count": both.sum(axis=0)}
     mj_err = np.where(running["mujoco"][:, :, None], np.abs(errors["mujoco"]), 0.0)
-    envelopes["mujoco_numerical_error"] = {"max": mj_err.max(axis=0), "sum": mj_err.sum(axis=0)}
+    envelopes["mujoco_numerical_error"] = {"max": mj_err.max(axis=0), "sum": mj_err.sum(axis=0),
+                                           "count": running["mujoco"].sum(axis=0)}
     orders = None
     rms_levels = {}
     if "redundant" in runs:
@@ -640,7 +672,8 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                      result.region.half_widths[0] if result.region else 0.1, result.typical,
                      observer=result.observer, q_weights=result.q_weights,
                      r_weight=result.r_weight)
-    warm_up(executor, config, design_)
+    if not warm_up(executor, config, design_) and respawn is not None:
+        executor = respawn()
     parts: list[dict] = []
     pieces = chunks(n, config.chunk_size)
     done_cases = 0
@@ -689,9 +722,11 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
                     del p["kept"][c]
         # Running envelopes instead of one per chunk.
         for key, env in part.pop("envelopes").items():
-            acc = envelopes.setdefault(key, {"max": env["max"], "sum": np.zeros_like(env["sum"])})
+            acc = envelopes.setdefault(key, {"max": env["max"], "sum": np.zeros_like(env["sum"]),
+                                             "count": np.zeros_like(env["count"])})
             acc["max"] = np.maximum(acc["max"], env["max"])
             acc["sum"] = acc["sum"] + env["sum"]
+            acc["count"] = acc["count"] + env["count"]
         parts.append(part)
         if on_chunk is not None:
             on_chunk(result, part)
@@ -795,8 +830,9 @@ def _merge(result: ValidationResult, parts: list[dict], n: int, envelopes: dict)
     if parts[0]["orders"] is not None:
         result.orders = _concat([{"o": p["orders"]} for p in parts], n, order)["o"]
         result.rms_levels = _concat([p["rms_levels"] for p in parts], n, order)
-    count = len(order)
     for key, env in envelopes.items():
+        # The mean over the cases still running at each sample (a failed one is frozen).
+        count = np.maximum(env["count"], 1)[:, None]
         result.envelopes[key] = {"max": env["max"], "mean": env["sum"] / count}
     result.t = parts[0]["t"]
     for p in parts:
@@ -811,7 +847,8 @@ def pair_summary(result: ValidationResult, key: str) -> dict:
     idx = result.finished
     verdict = pr["verdict"][idx].astype(str)
     kinds, counts = np.unique(verdict, return_counts=True)
-    # Discrepancies over the cases both sides finished healthy; all cases when none did.
+    # Discrepancies over the compared cases (both healthy, or both failing alike and
+    # compared up to the failure); all cases when none is.
     ok = np.isin(verdict, ["consistent", "differs"])
     sel = idx[ok] if ok.any() else idx
     agg = {"verdicts": {str(v): int(c) for v, c in zip(kinds, counts)},
