@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import sys
 
 import numpy as np
@@ -227,7 +226,7 @@ def _cmd_simulate(mechanism, args) -> int:
 
 def _cmd_validate(mechanism, args) -> int:
     from . import mechanism_validate as mv
-    from .validate_cli import Progress, make_pool, study_dir
+    from .validate_cli import Progress, _workers, make_pool, study_dir
     params, label = _params(mechanism, args)
     if mechanism.build_model is None:
         raise CLIError("--mechanism", f"{mechanism.name!r} has no MuJoCo model to validate")
@@ -239,7 +238,7 @@ def _cmd_validate(mechanism, args) -> int:
         raise CLIError("--workers", f"{args.workers!r}: must be in 0..256 (0: one per core)")
     if args.chunk_size < 0:
         raise CLIError("--chunk-size", f"{args.chunk_size!r}: must be >= 0 (0: an equal share per worker)")
-    workers = args.workers or (os.cpu_count() or 1)
+    workers = _workers(args)
     pooled = workers > 1 or bool(args.scheduler)
     chunk = args.chunk_size or (-(-args.cases // workers) if pooled else 0)
     config = mv.OpenLoopConfig(mechanism=mechanism, params=params, params_label=label,

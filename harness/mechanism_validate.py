@@ -29,7 +29,7 @@ import numpy as np
 from . import mechanism_runs as mr
 from . import sweep
 from .mechanisms.base import Mechanism, Trajectories
-from .validate import running_samples, safety_factor
+from .validate import chunks, failure_verdicts, running_samples, safety_factor
 
 __all__ = ["Verdict", "OpenLoopConfig", "OpenLoopResult", "run", "run_cases", "write_run",
            "MODELS"]
@@ -116,7 +116,7 @@ def _initial_states(config: OpenLoopConfig, deviations: np.ndarray) -> np.ndarra
     return mr.assemble(m, p, qi, vi)
 
 
-def _compare(za, zb, ea, eb, fa, fb, mechanism, fs, running, ta=None, tb=None, slack=0.0) -> dict:
+def _compare(za, zb, ea, eb, fa, fb, mechanism, fs, running, ta, tb, slack) -> dict:
     """Per-case metrics of a pair over the samples where both are `running` (the
     same rule as the Ball-and-Beam's validate: harness.validate._compare)."""
     out = {}
@@ -135,18 +135,8 @@ def _compare(za, zb, ea, eb, fa, fb, mechanism, fs, running, ta=None, tb=None, s
                                     + floor)
         ok &= out[f"max_{name}"] <= out[f"allowance_{name}"]
     verdict = np.where(ok, Verdict.CONSISTENT.value, Verdict.DIFFERS.value).astype(object)
-    failed_a, failed_b = fa != "", fb != ""
-    # Both fail alike: the samples before the first failure decide; with nothing to
-    # compare (a failure by the first sample) the case is same_failure.
-    nothing = running.sum(axis=1) < 2
-    verdict[failed_a & failed_b & (fa == fb) & nothing] = Verdict.SAME_FAILURE.value
-    if ta is not None:
-        # The same failure, but more than a sample period apart (failure times `ta`, `tb`).
-        verdict[failed_a & failed_b & (fa == fb) & (np.abs(ta - tb) > slack)] = \
-            Verdict.DIFFERS.value
-    verdict[failed_a & failed_b & (fa != fb)] = Verdict.DIFFERS.value
-    verdict[failed_a & ~failed_b] = fa[failed_a & ~failed_b]
-    verdict[failed_b & ~failed_a] = fb[failed_b & ~failed_a]
+    failure_verdicts(verdict, fa.astype(object), fb.astype(object), ta, tb,
+                     running.sum(axis=1), slack)
     out["verdict"] = verdict
     return out
 
@@ -243,7 +233,7 @@ def run(config: OpenLoopConfig, reporter=None, *, executor=None) -> OpenLoopResu
     norm = np.linalg.norm(deviations / scale, axis=1)
     typical = int(np.argsort(norm, kind="stable")[(len(norm) - 1) // 2])
     size = config.chunk_size or len(z0)
-    pieces = [np.arange(s, min(s + size, len(z0))) for s in range(0, len(z0), size)]
+    pieces = chunks(len(z0), size)
     if executor is None and len(pieces) == 1:
         parts = [run_cases(config, z0, reporter)]
     else:

@@ -75,7 +75,7 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
         "reduced_integrators": reduced_integrators(cfg),
         "region_half_widths": None if result.region is None else list(result.region.half_widths),
         "region_bounds": None if result.region is None else
-        {"low": result.region.bounds()[0].tolist(), "high": result.region.bounds()[1].tolist()},
+        dict(zip(("low", "high"), (b.tolist() for b in result.region.bounds()))),
         "region_coordinates": list(sweep.DEVIATION_NAMES),
         "outcomes": outcomes,
         "pairs": {key: pair_summary(result, key) for key in result.pairs},

@@ -219,6 +219,31 @@ def levels_disagree(runs: list[StandTrajectories]) -> np.ndarray:
     return failed.any(axis=0) & ~failed.all(axis=0)
 
 
+def failure_verdicts(verdict, fa, fb, ta, tb, count, slack) -> np.ndarray:
+    """Apply the failure rules to `verdict` (per case, from the trajectories) in place;
+    `fa`, `fb` the failure labels ('' healthy), `ta`, `tb` their times, `count` the
+    samples compared. Returns the failed side per case ('a', 'b' or '').
+
+    Both fail alike: the trajectories up to the first failure decide (two models that
+    agree on the way to the same failure are consistent); only when there is nothing
+    to compare (a failure by the first sample) is the case same_failure. Either way
+    the failures must come within `slack` (a sample period) of each other: each side
+    notices at its next check (MuJoCo per sample, a reduced model per control period),
+    and a ball lost at once on one side and late on the other differs. Different
+    failures differ; one side failing gives that failure."""
+    failed_a, failed_b = fa != "", fb != ""
+    both = failed_a & failed_b
+    same = both & (fa == fb)
+    verdict[same & (count < 2)] = "same_failure"
+    verdict[same & (np.abs(ta - tb) > slack)] = "differs"
+    verdict[both & ~same] = "differs"
+    side = np.full(len(verdict), "", dtype=object)
+    for mask, label, f in ((failed_a & ~failed_b, "a", fa), (failed_b & ~failed_a, "b", fb)):
+        verdict[mask] = f[mask]
+        side[mask] = label
+    return side
+
+
 def _compare(za, zb, a_err, b_err, oa, ob, t, fs, running):
     """Per-case metrics of pair (a, b) from their finest trajectories and error
     estimates, over the samples where both are `running` (cases x samples)."""
@@ -240,27 +265,13 @@ def _compare(za, zb, a_err, b_err, oa, ob, t, fs, running):
         allowance = fs * out[f"numerr_a_{name}"] + 2.0 * out[f"numerr_b_{name}"] + FLOORS[name]
         out[f"allowance_{name}"] = allowance
         consistent &= out[f"max_{name}"] <= allowance
-    fa = np.isin(oa["outcome"], FAILURES)
-    fb = np.isin(ob["outcome"], FAILURES)
+    labels = [np.where(np.isin(o["outcome"], FAILURES), o["outcome"], "").astype(object)
+              for o in (oa, ob)]
     verdict = np.where(consistent, "consistent", "differs").astype(object)
-    side = np.full(len(verdict), "", dtype=object)
-    both = fa & fb
-    same = both & (oa["outcome"] == ob["outcome"])
-    # Both fail alike: the trajectories up to the first failure decide (two models
-    # that agree on the way to the same failure are consistent); only when there is
-    # nothing to compare (a failure by the first sample) is the case same_failure.
-    # Either way the failures must come within a sample period of each other (each
-    # side notices at its next check: MuJoCo per sample, a reduced model per control
-    # period); a ball lost at once on one side and late on the other differs.
-    verdict[same & (count < 2)] = "same_failure"
     slack = (t[1] - t[0]) * (1 + 1e-9) if len(t) > 1 else 0.0
-    verdict[same & (np.abs(oa["failed_at"] - ob["failed_at"]) > slack)] = "differs"
-    verdict[both & ~same] = "differs"
-    for mask, label, o in ((fa & ~fb, "a", oa), (fb & ~fa, "b", ob)):
-        verdict[mask] = o["outcome"][mask]
-        side[mask] = label
+    out["failed_side"] = failure_verdicts(verdict, *labels, oa["failed_at"], ob["failed_at"],
+                                          count, slack)
     out["verdict"] = verdict
-    out["failed_side"] = side
     out["disagree_on_convergence"] = (oa["outcome"] == "converged") != (ob["outcome"] == "converged")
     return out
 
@@ -436,7 +447,7 @@ def reduced_scheme(config: ValidateConfig, name: str, model: StandModel) -> str:
     the allowance with it) mid-study; ETDRK4 only when the perturbed model would take
     RK4 near its stability limit."""
     scheme = StandModel(name, config.params, ball=config.ball).integrator_for(config.reduced_step)
-    if scheme == "rk4" and float(np.max(np.abs(model.linear))) * config.reduced_step > RK4_UNSTABLE:
+    if scheme == "rk4" and model.stiffness(config.reduced_step) > RK4_UNSTABLE:
         scheme = "etdrk4"
     return scheme
 

@@ -84,10 +84,14 @@ def compile_source(source: str, name: str) -> Callable[..., np.ndarray]:
 _announced: list = []
 
 
+def cache_digest(key: str) -> str:
+    """The file stem of the source cached under `key` (and of numba's cache of it)."""
+    return hashlib.sha256((CODEGEN_VERSION + key).encode()).hexdigest()[:24]
+
+
 def cached_module(key: str, build: Callable[[], str]) -> str:
     """The source text cached under `key`, built (and stored atomically) on a miss."""
-    digest = hashlib.sha256((CODEGEN_VERSION + key).encode()).hexdigest()[:24]
-    path = cache_dir() / f"{digest}.py"
+    path = cache_dir() / f"{cache_digest(key)}.py"
     try:
         return path.read_text()
     except OSError:

@@ -16,7 +16,6 @@ own on-disk cache (``cache=True``) keeps the machine code between processes.
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import sys
 from functools import lru_cache
@@ -308,11 +307,14 @@ def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
     return "\n".join(head + red + [""] + mul + [""]) + step
 
 
+def _kernel_key(system, state_order: tuple) -> str:
+    return f"kernels:{KERNEL_VERSION}:{system.fingerprint()}:{[str(s) for s in state_order]}"
+
+
 def is_compiled(system, state_order: tuple, function: str) -> bool:
     """Whether numba's on-disk cache already holds machine code for `function` of the
     system's kernel module (False too when the module was never generated)."""
-    key = f"kernels:{KERNEL_VERSION}:{system.fingerprint()}:{[str(s) for s in state_order]}"
-    digest = hashlib.sha256((codegen.CODEGEN_VERSION + key).encode()).hexdigest()[:24]
+    digest = codegen.cache_digest(_kernel_key(system, state_order))
     return any((codegen.cache_dir() / "__pycache__").glob(f"{digest}.{function}-*.nbi"))
 
 
@@ -324,9 +326,9 @@ def kernels_for(system, state_order: tuple):
         import numba  # noqa: F401
     except ImportError:
         return None
-    key = f"kernels:{KERNEL_VERSION}:{system.fingerprint()}:{[str(s) for s in state_order]}"
+    key = _kernel_key(system, state_order)
     source = codegen.cached_module(key, lambda: _source(system, state_order))
-    digest = hashlib.sha256((codegen.CODEGEN_VERSION + key).encode()).hexdigest()[:24]
+    digest = codegen.cache_digest(key)
     path = codegen.cache_dir() / f"{digest}.py"
     if not path.exists():  # read-only cache: fall back to a private temporary copy
         import tempfile

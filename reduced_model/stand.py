@@ -142,7 +142,11 @@ class StandModel:
         fourth order; at the stand's default steps RK4 is the more accurate (its own
         error on theta 7e-11 rad at 62.5/31.25 us, ETDRK4's 2e-8 rad at half those
         steps, 128 cases x 2 s)."""
-        return "rk4" if float(np.max(np.abs(self.linear))) * h <= RK4_STIFFNESS else "etdrk4"
+        return "rk4" if self.stiffness(h) <= RK4_STIFFNESS else "etdrk4"
+
+    def stiffness(self, h: float) -> float:
+        """h times the stiffest linear coefficient (RK4 is stable up to 2.785)."""
+        return float(np.max(np.abs(self.linear))) * h
 
     def simulate(self, z0: np.ndarray, controller, *, duration: float, control_period: float,
                  substeps: int, sample_period: float, progress=None,
