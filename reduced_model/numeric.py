@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 import sympy as sp
 
-from . import codegen
+from . import codegen, rhs_program
 from .constrained_system import ConstrainedSystem, Derivation
 
 __all__ = ["NumericModel"]
@@ -72,6 +72,11 @@ class NumericModel:
                                    shulgin_mass=self._projected_mass,
                                    shulgin_forcing=self._projected_forcing,
                                    actuator_rates_reduced=self._projected_actuator_rates)
+        key = (f"numpy-rhs:{rhs_program.PROGRAM_VERSION}:{s.fingerprint()}:"
+               f"{[str(sym) for sym in state_order]}")
+        rhs_source = codegen.cached_module(key, lambda: rhs_program.numpy_source(s, state_order))
+        self._rhs = {name: codegen.compile_source(rhs_source, name)
+                     for name in ("redundant_rhs", "multiplier_rhs")}
         header = source.split("\n", 1)[0]
         coeff_src = header.removeprefix("# linear: ")
         self._linear_coeff_fn = codegen.compile_source(
@@ -176,20 +181,9 @@ class NumericModel:
 
     # -- right-hand sides ----------------------------------------------------------
     def redundant_rhs(self, z: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """dz/dt of Shulgin's form (8) for a batch of states ``batch x (2n+m+k)``."""
-        L = self.layout
-        q, v, x = z[:, L.coords], z[:, L.vel_ind], z[:, L.act]
-        B = self.dependent_velocity_matrix(q, p)
-        M = self.shulgin_mass(q, p)
-        f = self.shulgin_forcing(q, v, x, u, p)
-        acc = np.linalg.solve(M, f[..., None])[..., 0]
-        out = np.empty_like(z)
-        n = self.system.n
-        out[:, L.coords[:n]] = v
-        out[:, L.coords[n:]] = np.einsum("bij,bj->bi", B, v)
-        out[:, L.vel_ind] = acc
-        out[:, L.act] = self.actuator_rates_reduced(q, v, x, u, p)
-        return out
+        """dz/dt of Shulgin's form (8) for a batch of states ``batch x (2n+m+k)``
+        (the program of :mod:`reduced_model.rhs_program`, as the compiled kernels)."""
+        return self._rhs["redundant_rhs"](z, u, p)
 
     def multipliers(self, z: np.ndarray, u: np.ndarray, p: np.ndarray):
         """Accelerations (all n+m) and multipliers of (6), by Lyapunov's elimination."""
@@ -212,18 +206,10 @@ class NumericModel:
         return acc, lam[..., 0]
 
     def multiplier_rhs(self, z: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """dz/dt of the multiplier form, state ``batch x (2(n+m)+k)``."""
-        L = self.layout
-        n = self.system.n
-        acc, _ = self.multipliers(z, u, p)
-        q, x = z[:, L.coords], z[:, L.act]
-        w = np.concatenate([z[:, L.vel_ind], z[:, L.vel_dep]], axis=1)
-        out = np.empty_like(z)
-        out[:, L.coords] = w
-        out[:, L.vel_ind] = acc[:, :n]
-        out[:, L.vel_dep] = acc[:, n:]
-        out[:, L.act] = self.actuator_rates_full(q, w, x, u, p)
-        return out
+        """dz/dt of the multiplier form, state ``batch x (2(n+m)+k)`` (Lyapunov's
+        elimination as in :meth:`multipliers`, in the program of
+        :mod:`reduced_model.rhs_program`, as the compiled kernels)."""
+        return self._rhs["multiplier_rhs"](z, u, p)
 
     def all_velocities(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
         """All n+m velocities of a redundant-form state (dependent ones from (7))."""

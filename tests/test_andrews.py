@@ -68,6 +68,28 @@ def test_engine_equations_equal_the_published_ones(nm):
                       - R.constraint_jacobian(q[k])).max() <= 1e-16
 
 
+def test_kernels_equal_the_numpy_path(nm):
+    """The squeezer's right-hand sides (projected Shulgin form: B solved per row with
+    pivoting in 6x6 blocks; the multiplier form's 7x7 and 6x6 eliminations), kernels
+    against the NumPy path at arbitrary states: bit for bit (one program,
+    reduced_model.rhs_program; the expressions use only + - * /, sin and cos)."""
+    from reduced_model.fast_kernels import kernels_for
+    kernels = kernels_for(nm.system, nm.state_order)
+    if kernels is None:
+        pytest.skip("numba is not importable: there is no kernel path to compare")
+    q, v = _random_states(200, seed=4)
+    z = np.concatenate([q, v[:, :1]], axis=1)
+    u = np.zeros((len(z), 0))
+    red = np.empty_like(z)
+    kernels.redundant_rhs(z, u, P, red)
+    zm = nm.to_multiplier_state(z, P)
+    mul = np.empty_like(zm)
+    kernels.multiplier_rhs(zm, u, P, mul)
+    assert np.all(np.isfinite(red)) and np.all(np.isfinite(mul))
+    assert np.array_equal(red, nm.redundant_rhs(z, u, P))
+    assert np.array_equal(mul, nm.multiplier_rhs(zm, u, P))
+
+
 def test_initial_accelerations_and_multipliers(nm, z0):
     """At the published consistent initial values the engine's Lyapunov elimination
     gives the published accelerations and multipliers (ours carry the opposite sign:

@@ -330,34 +330,15 @@ def _random_states(count, seed):
 
 
 def test_kernels_match_numpy_path(system, numeric):
-    """The compiled kernels against the NumPy path, on 4000 random states.
+    """The compiled kernels against the NumPy path, bit for bit, on 4000 random states.
 
-    What is and is not bit-for-bit. tests/test_reduced_model.py does not compare
-    the kernels with the NumPy path at all; the project's bit-for-bit claims
-    (fast_kernels' docstring, the README's "bit-identical trajectories") are that
-    a row's result does not depend on the batch it runs in. That is asserted
-    exactly below. Kernel and NumPy path are *not* the same floating-point
-    program, so exact equality of the accelerations is not achievable by design:
-
-    * the kernel runs one ``sympy.cse`` over M*, f* and B together, the NumPy
-      path one per function, so the expression trees differ (for this pendulum
-      the kernel has ``y**(-2.0)`` times, NumPy ``/ y**2``);
-    * integer powers: numba expands ``x**3``, ``y**4`` into repeated
-      multiplications, NumPy's ``**`` calls its (SIMD) power loop; float
-      exponents go to libm's pow in the kernel;
-    * the 1x1 solve is ``f / M`` in both (LAPACK's 1x1 solve equals the division).
-
-    Only rows that are copies of state entries are identical by construction.
-
-    (Reproducing the kernel's tree with multiplication chains and libm pow in
-    NumPy matches the kernel bit for bit on all rows.) So the accelerations are
-    compared at round-off: the physical acceleration scale of a state is
-    S = g + |w|^2/l + c|w|/m + |tau|/(m l) (gravity, centripetal reaction,
-    drag, torque force, per unit mass). The multiplier form's intermediates are
-    these forces; Shulgin's f* resolves them through B = tan(phi), with terms up
-    to S / cos^2(phi). Each path is ~30 roundings of such terms. Observed: at most
-    2.4 eps S (multiplier form) and 1.0 eps S / cos^2 (Shulgin) over 10^4 states;
-    bound 16 eps. An error in either generator is O(S).
+    Both are renderings of one program (reduced_model.rhs_program): the same
+    expression trees (one CSE per form), integer powers as the same
+    multiplication chains, the same Gaussian elimination with the same per-row
+    pivoting, the same summation order. The pendulum's right-hand sides use only
+    + - * / (tau / l**2 is l*l), so every operation is correctly rounded and
+    equality is exact, not a tolerance. The multiplier form's 2x2 solve pivots
+    (|x| > |y| on part of the sample), so both branches of the pivot are covered.
     """
     kernels = pytest.importorskip("reduced_model.fast_kernels").kernels_for(system, STATE)
     if kernels is None:
@@ -365,6 +346,7 @@ def test_kernels_match_numpy_path(system, numeric):
     z, u = _random_states(4000, seed=11)
     p = P_DAMPED
     zm = numeric.to_multiplier_state(z, p)
+    assert np.any(np.abs(z[:, 0]) > np.abs(z[:, 1])) and np.any(np.abs(z[:, 0]) < np.abs(z[:, 1]))
 
     red_np = numeric.redundant_rhs(z, u, p)
     red_nb = np.empty_like(z)
@@ -372,30 +354,24 @@ def test_kernels_match_numpy_path(system, numeric):
     mul_np = numeric.multiplier_rhs(zm, u, p)
     mul_nb = np.empty_like(zm)
     kernels.multiplier_rhs(zm, u, p, mul_nb)
+    assert np.array_equal(red_nb, red_np)
+    assert np.array_equal(mul_nb, mul_np)
 
-    # Kinematic rows that are plain copies of state velocities in both paths
-    # (x' = x_dot; in the multiplier form also y' = y_dot): bit for bit.
-    assert np.array_equal(red_nb[:, 0], red_np[:, 0])
-    assert np.array_equal(mul_nb[:, :2], mul_np[:, :2])
-    # y' = B x_dot with B = -x/y: NumPy evaluates -x/y; the kernel evaluates
-    # whatever the joint CSE makes of it, -(x/y) here (then bit-equal, observed),
-    # but -(y**(-1.0) * x) for other force laws (checked by mutating the torque's
-    # sign). x/y is correctly rounded, pow + product within ~1.5 ulp, times x_dot
-    # 0.5 ulp each: 4 eps relative bounds the difference.
-    np.testing.assert_allclose(red_nb[:, 1], red_np[:, 1], rtol=4 * EPS, atol=0)
-
+    # The program is the engine's equations, not something merely self-consistent:
+    # against the per-function matrices and LAPACK's solve (the textbook route),
+    # at round-off. x_dd = f*/M*, whose terms reach S / cos^2(phi) (S the
+    # acceleration scale per unit mass: gravity, centripetal, drag, torque); each
+    # route is ~30 roundings of such terms, so 16 eps of that scale bounds it.
+    q, v = z[:, :2], z[:, 2:3]
+    M = numeric.shulgin_mass(q, p)
+    f = numeric.shulgin_forcing(q, v, np.zeros((len(z), 0)), u, p)
+    xdd = np.linalg.solve(M, f[..., None])[:, 0, 0]
     w2 = zm[:, 2] ** 2 + zm[:, 3] ** 2
     S = G_ + w2 / L_ + C_ * np.sqrt(w2) / M_ + np.abs(u[:, 0]) / (M_ * L_)
     cos2 = (z[:, 1] / L_) ** 2
-    d_red = np.abs(red_nb[:, 2] - red_np[:, 2]) / (S / cos2)
-    d_mul = np.abs(mul_nb[:, 2:] - mul_np[:, 2:]).max(axis=1) / S
-    assert d_red.max() < 16 * EPS, d_red.max() / EPS
-    assert d_mul.max() < 16 * EPS, d_mul.max() / EPS
-    # And they are not trivially equal by accident of this test (the paths differ):
-    assert not np.array_equal(red_nb[:, 2], red_np[:, 2])
-
-    # Both forms give the same accelerations of the mass (x_dd) on the manifold.
-    np.testing.assert_allclose(red_np[:, 2], mul_np[:, 2], rtol=0, atol=16 * EPS * (S / cos2).max())
+    assert (np.abs(red_np[:, 2] - xdd) / (S / cos2)).max() < 16 * EPS
+    acc, _ = numeric.multipliers(zm, u, p)
+    assert (np.abs(mul_np[:, 2:] - acc).max(axis=1) / S).max() < 16 * EPS
 
     # Row independence, exactly: a permuted batch, and rows one by one.
     perm = np.random.default_rng(5).permutation(len(z))
@@ -412,6 +388,41 @@ def test_kernels_match_numpy_path(system, numeric):
         one = np.empty((1, 4))
         kernels.multiplier_rhs(zm[row:row + 1], u[row:row + 1], p, one)
         assert np.array_equal(one[0], mul_nb[row])
+        assert np.array_equal(numeric.redundant_rhs(z[row:row + 1], u[row:row + 1], p)[0],
+                              red_np[row])
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_kernel_periods_match_numpy_integrator(system, numeric, form):
+    """Whole trajectories: the compiled RK4 periods against the NumPy integrator
+    (integrators.ETDRK4 with no linear part, the harness's reduced scheme), 2 s of
+    the damped, driven pendulum at 1 ms steps under a state feedback held per
+    10 ms period: bit for bit, every sample."""
+    from reduced_model.integrators import ETDRK4, integrate_zoh
+    kernels = pytest.importorskip("reduced_model.fast_kernels").kernels_for(system, STATE)
+    if kernels is None:
+        pytest.skip("numba is not importable: kernels_for returned None (NumPy path only)")
+    p = P_DAMPED
+    z0, _ = _random_states(16, seed=3)
+    multiplier = form == "multipliers"
+    if multiplier:
+        z0 = numeric.to_multiplier_state(z0, p)
+        rhs, kernel = (lambda z, u: numeric.multiplier_rhs(z, u, p)), kernels.multiplier_period
+    else:
+        rhs, kernel = (lambda z, u: numeric.redundant_rhs(z, u, p)), kernels.redundant_period
+    linear = np.zeros(z0.shape[1])
+
+    def period(z, u, nsteps, st: ETDRK4):
+        return kernel(z, u, p, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3)
+
+    def feedback(t, z):
+        return -0.8 * z[:, :1] - 0.2 * z[:, 2:3] + 0.1 * np.sin(3.0 * t)
+    runs = [integrate_zoh(rhs, linear, z0, feedback, duration=2.0, control_period=1e-2,
+                          substeps=10, sample_period=1e-2, period_kernel=k)
+            for k in (period, None)]
+    assert runs[0].z.shape == (16, 201, z0.shape[1])
+    assert np.all(np.isfinite(runs[0].z))
+    assert np.array_equal(runs[0].z, runs[1].z)
 
 
 # --------------------------------------------------------------------------------------

@@ -178,5 +178,37 @@ def test_projected_shulgin_evaluation_equals_the_symbolic_one(ball):
         oa, ob = np.empty_like(z), np.empty_like(z)
         ka.redundant_rhs(z, u, p, oa)
         kb.redundant_rhs(z, u, p, ob)
-        assert np.all(np.abs(oa - ob) <= 1e-12 * scale)
-        assert np.all(np.abs(ob - b) <= 1e-12 * scale)
+        # Kernels and NumPy path are one program (reduced_model.rhs_program) built
+        # from + - * /, sqrt, sin and cos: equal bit for bit, in both evaluations.
+        assert np.array_equal(oa, a) and np.array_equal(ob, b)
+        zm = NumericModel(sym, bb.STATE_SYMBOLS).to_multiplier_state(z, p)
+        om = np.empty_like(zm)
+        ka.multiplier_rhs(zm, u, p, om)
+        assert np.array_equal(om, NumericModel(sym, bb.STATE_SYMBOLS).multiplier_rhs(zm, u, p))
+
+
+@pytest.mark.parametrize("kind", ["redundant", "multipliers", "linearized"])
+def test_stand_trajectories_with_and_without_kernels_are_identical(kind, monkeypatch):
+    """The stand's closed loop (LQR under the voltage limit, 1 ms hold) over 0.3 s
+    for 8 assembled states, once on the compiled periods and once on the NumPy
+    path (REDUCED_MODEL_KERNELS=0): the same trajectories, bit for bit."""
+    from reduced_model.fast_kernels import kernels_for
+    from reduced_model.stand_control import LQRController, design
+    params = PRESETS["quanser"]
+    model = StandModel(kind, params)
+    if kernels_for(model.system, bb.STATE_SYMBOLS) is None:
+        pytest.skip("numba is not importable: there is no kernel path to compare")
+    eq, des = design(params, "zero")
+    controller = LQRController(eq, des.K, params.voltage_limit)
+    rng = np.random.default_rng(8)
+    x5 = eq.state[:5] + np.column_stack([rng.uniform(-0.05, 0.05, 8), rng.uniform(-0.1, 0.1, 8),
+                                         rng.uniform(-0.3, 0.3, 8), rng.uniform(-1, 1, 8),
+                                         rng.uniform(-0.1, 0.1, 8)])
+    z0 = model.assemble(x5)
+    kw = dict(duration=0.3, control_period=1e-3, substeps=16, sample_period=5e-3)
+    fast = model.simulate(z0, controller, **kw)
+    monkeypatch.setenv("REDUCED_MODEL_KERNELS", "0")
+    plain = model.simulate(z0, controller, **kw)
+    assert fast.z.shape == (8, 61, 6) and np.all(np.isfinite(fast.z))
+    assert np.ptp(fast.z[:, :, 2], axis=1).min() > 1e-3      # the wheel moves
+    assert np.array_equal(fast.z, plain.z) and np.array_equal(fast.e, plain.e)
