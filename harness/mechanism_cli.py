@@ -1,4 +1,5 @@
-"""The `harness` command for a mechanism other than the Ball-and-Beam (open loop).
+"""The `harness` command for a mechanism other than the Ball-and-Beam (open loop, or
+under the mechanism's own control law).
 
 ``harness SUBCOMMAND --mechanism NAME ...``: `params`, `simulate` and `validate`
 work for every registered mechanism through :mod:`harness.mechanisms`; the
@@ -48,7 +49,9 @@ def list_mechanisms(as_json: bool) -> int:
 def _parser(mechanism: Mechanism):
     from .cli import _Parser
     parser = _Parser(prog="harness", description=f"{mechanism.title}: MuJoCo against the "
-                                                 "engine's reduced models, open loop.")
+                                                 "engine's reduced models, "
+                                                 + ("open loop." if mechanism.controller is None
+                                                    else "under its control law."))
     parser.add_argument("--plugin", action="append", default=[], metavar="MODULE")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -66,7 +69,8 @@ def _parser(mechanism: Mechanism):
     common(p)
     p.add_argument("--toml", action="store_true", help="print as TOML, ready to edit and feed back")
 
-    p = sub.add_parser("simulate", help="one open-loop run of one model")
+    p = sub.add_parser("simulate", help="one run of one model (open loop, or under the "
+                       "mechanism's control law)")
     common(p)
     p.add_argument("--model", choices=("redundant", "multipliers", "mujoco"),
                    default="redundant", help="which model (redundant)")
@@ -177,6 +181,25 @@ def _steps(name, duration, sample, step):
                                      f"{duration / step:.3g} steps; at most 5e7")
 
 
+def _control_steps(mechanism, params, sample, steps) -> None:
+    """Under the mechanism's control law: the sample period a multiple of its control
+    period, and that a multiple of every (step, flag) in `steps`."""
+    from reduced_model.integrators import steps_per
+
+    from . import mechanism_runs as mr
+    law = mr.control_law(mechanism, params)
+    if law is None:
+        return
+    checks = [(sample, "--sample", law.control_period, "the control period", "--sample")]
+    checks += [(law.control_period, "the control period", step, flag, flag)
+               for step, flag in steps]
+    for outer, oname, inner, iname, flag in checks:
+        try:
+            steps_per(outer, inner, outer_name=oname, inner_name=iname)
+        except ValueError as exc:
+            raise CLIError(flag, str(exc)) from None
+
+
 def _cmd_simulate(mechanism, args) -> int:
     from . import mechanism_runs as mr
     params, _ = _params(mechanism, args)
@@ -186,6 +209,7 @@ def _cmd_simulate(mechanism, args) -> int:
     if sample > duration:
         raise CLIError("--sample", f"{sample!r}: must not exceed --duration={duration!r}")
     _steps(mechanism.name, duration, sample, step)
+    _control_steps(mechanism, params, sample, [(step, "--step")])
     ic = _parse_ic(mechanism, args.ic)
     q0, v0 = mechanism.nominal(params)
     n = mechanism.n_independent
@@ -249,6 +273,10 @@ def _cmd_validate(mechanism, args) -> int:
     finest = config.dt / 2 ** (config.levels - 1)
     _steps(mechanism.name, config.duration, config.sample_period, finest)
     _steps(mechanism.name, config.duration, config.sample_period, config.reduced_step / 2)
+    _control_steps(mechanism, params, config.sample_period,
+                   [(dt, "--dt") for dt in config.mujoco_timesteps]
+                   + [(h, "--reduced-step") for h in (config.reduced_step,
+                                                      config.reduced_step / 2)])
     try:       # a region that cannot be assembled fails now, before any file is written
         mv._initial_states(config, np.zeros((1, len(mechanism.region))))
     except ValueError as exc:
@@ -285,7 +313,7 @@ def main(mechanism: Mechanism, argv: list[str]) -> int:
     if command in CLOSED_LOOP_ONLY:
         print(f"harness {command}: error: argument --mechanism: {mechanism.name!r}: `harness "
               f"{command}` needs a controller design and the Ball-and-Beam's plant (mechanism "
-              "ballbeam); open-loop mechanisms have params, simulate, validate",
+              "ballbeam); other mechanisms have params, simulate, validate and view",
               file=sys.stderr)
         return 2
     feedback = [a.split("=")[0] for a in argv if a.split("=")[0] in (

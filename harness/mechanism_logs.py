@@ -1,4 +1,4 @@
-"""`run.mcap` and `run.rrd` of an open-loop validate run, for any mechanism with an MJCF.
+"""`run.mcap` and `run.rrd` of a generic validate run, for any mechanism with an MJCF.
 
 The bodies' poses come from MuJoCo's own kinematics: for every sample of every
 model's trajectory the coordinates go into ``qpos`` through the state table's

@@ -1,4 +1,5 @@
-"""Generic runs of any :class:`~harness.mechanisms.base.Mechanism`, open loop.
+"""Generic runs of any :class:`~harness.mechanisms.base.Mechanism`, open loop or under
+its control law (:func:`control_law`, held over each control period on every model).
 
 * :func:`assemble`: initial states on the constraint manifold F(q) = 0 by a
   Newton solve for the dependent coordinates on the engine's constraint
@@ -95,6 +96,37 @@ def _zero_input(nm: NumericModel):
     return lambda t, z: np.zeros((z.shape[0], nu))
 
 
+@lru_cache(maxsize=8)
+def control_law(mechanism: Mechanism, params):
+    """The mechanism's control law for `params` (its controller hook, designed once per
+    parameter set and process), or None when it runs open loop."""
+    if mechanism.controller is None:
+        return None
+    law = mechanism.controller(params)
+    period = getattr(law, "control_period", None)
+    if not (isinstance(period, (int, float)) and period > 0):
+        raise ValueError(f"{mechanism.name}: the controller hook's law has control_period="
+                         f"{period!r}; it must be a positive number of seconds")
+    return law
+
+
+def _inputs(law, t: float, z: np.ndarray, nu: int, name: str) -> np.ndarray:
+    u = np.asarray(law(t, z), dtype=float)
+    if u.shape != (z.shape[0], nu):
+        raise ValueError(f"{name}: the control law returned shape {u.shape}; expected "
+                         f"{(z.shape[0], nu)} (batch x inputs)")
+    return u
+
+
+def _check(mechanism: Mechanism, params, z: np.ndarray) -> np.ndarray:
+    """The mechanism's failure reasons on reported columns ('' healthy)."""
+    reason = np.asarray(mechanism.failure(params, z), dtype=object)
+    if reason.shape != (z.shape[0],):
+        raise ValueError(f"{mechanism.name}: the failure check returned shape {reason.shape}; "
+                         f"expected ({z.shape[0]},)")
+    return reason
+
+
 def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
                      duration: float, sample_period: float, step: float,
                      progress=None) -> Trajectories:
@@ -109,7 +141,18 @@ def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
     rhs = ((lambda z, u: nm.multiplier_rhs(z, u, p)) if multiplier_form
            else (lambda z, u: nm.redundant_rhs(z, u, p)))
     linear = nm.linear_coefficients(p, multiplier_form=multiplier_form)
-    substeps = steps_per(sample_period, step, outer_name="sample_period", inner_name="step")
+    law = control_law(mechanism, params)
+    period = law.control_period if law is not None else sample_period
+    substeps = steps_per(period, step, outer_name="control_period" if law else "sample_period",
+                         inner_name="step")
+
+    def columns(z):
+        return _columns(nm, z[:, None, :], p, multiplier_form)[:, 0]
+    nu = len(nm.system.inputs)
+    controller = (_zero_input(nm) if law is None else
+                  (lambda t, z: _inputs(law, t, columns(z), nu, mechanism.name)))
+    check = (None if mechanism.failure is None else
+             (lambda z: _check(mechanism, params, columns(z))))
     period_kernel = None
     module = (kernels_for(nm.system, nm.state_order)
               if os.environ.get("REDUCED_MODEL_KERNELS", "1") != "0" else None)
@@ -118,9 +161,9 @@ def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
 
         def period_kernel(z, u, nsteps, st: ETDRK4):
             return fn(z, u, p, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3)
-    res = integrate_zoh(rhs, linear, zi, _zero_input(nm), duration=duration,
-                        control_period=sample_period, substeps=substeps,
-                        sample_period=sample_period, progress=progress, period_kernel=period_kernel)
+    res = integrate_zoh(rhs, linear, zi, controller, duration=duration,
+                        control_period=period, substeps=substeps, sample_period=sample_period,
+                        check=check, progress=progress, period_kernel=period_kernel)
     z = _columns(nm, res.z, p, multiplier_form)
     return Trajectories(model=form, t=res.t, z=z, residual=_residual(nm, z, p),
                         failure=res.failure, failed_at=res.failed_at, steps=res.steps)
@@ -147,14 +190,28 @@ def joint_addresses(mechanism: Mechanism, model) -> tuple[np.ndarray, np.ndarray
     return np.array(qadr), np.array(vadr)
 
 
+def _actuator_ids(mechanism: Mechanism, model, nu: int) -> np.ndarray:
+    import mujoco
+    if len(mechanism.actuators) != nu:
+        raise ValueError(f"{mechanism.name}: {len(mechanism.actuators)} MuJoCo actuators named "
+                         f"for {nu} engine inputs")
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in mechanism.actuators]
+    missing = [a for a, i in zip(mechanism.actuators, ids) if i < 0]
+    if missing:
+        raise ValueError(f"{mechanism.name}: the MJCF has no actuator {missing[0]!r}")
+    return np.array(ids)
+
+
 def simulate_mujoco(mechanism: Mechanism, params, z0: np.ndarray, *, duration: float,
                     sample_period: float, dt: float, integrator: str | None = None,
                     nthread: int = 0, progress=None) -> Trajectories:
     """Run redundant-form states `z0` on the mechanism's MJCF (mujoco.batch.Batch).
 
     MuJoCo's joints start at the assembled coordinates and at every rate (the
-    dependent ones from (7)); cases that produce NaN or a MuJoCo warning are
-    frozen and marked.
+    dependent ones from (7)). Under a control law, the actuators' ``ctrl`` is set
+    from MuJoCo's own state at the start of every control period and held. Cases
+    that produce NaN, a MuJoCo warning or the mechanism's failure are frozen and
+    marked.
     """
     from mujoco import batch as mjbatch
     nm = numeric_model(mechanism)
@@ -164,39 +221,62 @@ def simulate_mujoco(mechanism: Mechanism, params, z0: np.ndarray, *, duration: f
     start = _columns(nm, np.atleast_2d(z0)[:, None, :], p, False)[:, 0]
     ncoord = len(mechanism.coordinates)
     n = start.shape[0]
-    substeps = steps_per(sample_period, dt, outer_name="sample_period", inner_name="dt")
-    samples = steps_per(duration, sample_period, outer_name="duration",
-                        inner_name="sample_period")
+    law = control_law(mechanism, params)
+    period = law.control_period if law is not None else sample_period
+    substeps = steps_per(period, dt, outer_name="control_period" if law else "sample_period",
+                         inner_name="dt")
+    per_sample = steps_per(sample_period, period, outer_name="sample_period",
+                           inner_name="control_period")
+    periods = steps_per(duration, period, outer_name="duration", inner_name="control_period")
     sim = mjbatch.Batch(model, n, nthread=nthread)
     qpos, qvel = sim.bind("qpos"), sim.bind("qvel")
+    if law is not None:
+        nu = len(nm.system.inputs)
+        act = _actuator_ids(mechanism, model, nu)
+        ctrl = sim.bind("ctrl")
     q0 = np.tile(model.qpos0, (n, 1))
     q0[:, qadr] = start[:, :ncoord]
     v0 = np.zeros((n, model.nv))
     v0[:, vadr] = start[:, ncoord:]
     qpos[:], qvel[:] = q0, v0
-    Z = np.empty((n, samples + 1, 2 * ncoord))
+    Z = np.empty((n, periods // per_sample + 1, 2 * ncoord))
     Z[:, 0] = start
+    z = start.copy()
     failure = np.full(n, "", dtype=object)
     failed_at = np.full(n, np.nan)
     alive = np.ones(n, dtype=bool)
-    for k in range(samples):
+    for k in range(periods):
         if alive.any():
+            if law is not None:
+                u = np.array(ctrl)
+                u[:, act] = _inputs(law, k * period, z, nu, mechanism.name)
+                ctrl[:] = u
             sim.step(alive if not alive.all() else None, substeps)
-        z = np.concatenate([np.asarray(qpos)[:, qadr], np.asarray(qvel)[:, vadr]], axis=1)
-        bad = alive & ~np.all(np.isfinite(z), axis=1)
+        now = np.concatenate([np.asarray(qpos)[:, qadr], np.asarray(qvel)[:, vadr]], axis=1)
+        bad = alive & ~np.all(np.isfinite(now), axis=1)
         warned = alive & _warned(sim, model, n)
-        for mask, reason in ((bad, "nan"), (warned & ~bad, "mujoco_warning")):
-            failure[mask] = reason
-            failed_at[mask] = (k + 1) * sample_period
-        newly = bad | warned
+        marks = [(bad, "nan"), (warned & ~bad, "mujoco_warning")]
+        if mechanism.failure is not None:
+            reason = np.full(n, "", dtype=object)
+            ok = alive & ~bad & ~warned
+            if ok.any():
+                reason[ok] = _check(mechanism, params, now[ok])
+            marks.append((reason != "", None))
+        for mask, label in marks:
+            failure[mask] = reason[mask] if label is None else label
+            failed_at[mask] = (k + 1) * period
+        newly = np.zeros(n, dtype=bool)
+        for mask, _ in marks:
+            newly |= mask
         alive &= ~newly
-        z[newly | ~alive] = Z[newly | ~alive, k]
-        Z[:, k + 1] = z
-        if progress is not None:
-            progress((k + 1) / samples)
-    return Trajectories(model="mujoco", t=np.arange(samples + 1) * sample_period, z=Z,
+        z[alive] = now[alive]                  # a failed case stays at its last healthy state
+        if (k + 1) % per_sample == 0:
+            Z[:, (k + 1) // per_sample] = z
+        if progress is not None and (k + 1) % per_sample == 0:
+            progress((k + 1) / periods)
+    return Trajectories(model="mujoco", t=np.arange(Z.shape[1]) * sample_period, z=Z,
                         residual=_residual(nm, Z, p), failure=failure, failed_at=failed_at,
-                        steps=samples * substeps)
+                        steps=periods * substeps)
 
 
 def _warned(sim, model, n) -> np.ndarray:

@@ -1,5 +1,7 @@
-r"""`harness validate --mechanism NAME` for an open-loop mechanism: MuJoCo against
-the engine's two forms over a region of initial states.
+r"""`harness validate --mechanism NAME` for any mechanism but the Ball-and-Beam:
+MuJoCo against the engine's two forms over a region of initial states, open loop
+or under the mechanism's control law (its controller hook), held alike on every
+model.
 
 The same verdict as the Ball-and-Beam's (:mod:`harness.validate`): MuJoCo runs at
 ``dt, dt/2, ...`` (nominal order p of the setup, 2 for RK4 with the loop
@@ -80,7 +82,13 @@ class OpenLoopConfig(sweep.LevelsAndPairs):
                 "reduced_steps": [self.reduced_step, self.reduced_step / 2],
                 "reduced_order": mr.REDUCED_ORDER, "models": list(self.models),
                 "region": {a.name: a.half_width for a in m.region},
-                "floors": dict(m.compared)}
+                "floors": dict(m.compared), "control_period": self.control_period}
+
+    @property
+    def control_period(self) -> float | None:
+        """The control law's period (s), None when open loop."""
+        law = mr.control_law(self.mechanism, self.params)
+        return None if law is None else float(law.control_period)
 
 
 @dataclass
@@ -389,7 +397,11 @@ def _report(result: OpenLoopResult, summ: dict, figures: list[str]) -> str:
              + " about the nominal state. MuJoCo "
              f"{m.mujoco_integrator} at " + ", ".join(f"{dt:g}" for dt in cfg.mujoco_timesteps)
              + f" s (nominal order {m.mujoco_order:g}); reduced models RK4 at "
-             f"{cfg.reduced_step:g} and {cfg.reduced_step / 2:g} s. {m.notes}.", "",
+             f"{cfg.reduced_step:g} and {cfg.reduced_step / 2:g} s. "
+             + ("" if cfg.control_period is None else
+                f"Closed loop: the mechanism's control law, held over {cfg.control_period:g} s "
+                "periods, on every model. ")
+             + f"{m.notes}.", "",
              "| pair | verdicts | variable | max raw | max extrapolated | max error est. a | "
              "max error est. b |", "|---|---|---|---|---|---|---|"]
     for key, entry in summ["pairs"].items():

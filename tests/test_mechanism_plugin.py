@@ -101,6 +101,98 @@ PENDULUM = register(Mechanism(
     notes="test plugin: no actuator, no input"))
 
 
+# -- a closed-loop variant: a horizontal force on the bob, an LQR from the engine ---------
+#
+# The same pendulum with a horizontal force F on the bob (generalized forces Q_px = F,
+# Q_py = 0; in MuJoCo a motor on the px slide) held at the angle PHI_STAR. The
+# controller hook designs the law with the engine's own method (equilibrium, first
+# approximation in redundant coordinates, Aizerman-Gantmacher substitution, PBH test,
+# LQR): everything a user writes for a controlled mechanism, in this file.
+
+_F = sp.Symbol("F", real=True)
+PHI_STAR = 0.4
+CONTROL_PERIOD = 2e-3
+
+
+def _forced_system() -> ConstrainedSystem:
+    return dataclasses.replace(_system(), name="cartesian-pendulum-forced",
+                               forces={_px: _F, _py: sp.Integer(0)}, inputs=(_F,))
+
+
+@dataclass(frozen=True)
+class _Law:
+    """F = F* - k_x (px - px*) - k_v px_dot, row by row, on the reported columns."""
+    px_star: float
+    f_star: float
+    k_x: float
+    k_v: float
+    control_period: float = CONTROL_PERIOD
+
+    def __call__(self, t, z):
+        return (self.f_star - self.k_x * (z[:, 0] - self.px_star) - self.k_v * z[:, 2])[:, None]
+
+
+def _design(params) -> _Law:
+    from reduced_model.linear_design import (aizerman_gantmacher, controllability,
+                                             find_equilibrium, linearize, lqr)
+    system = _forced_system()
+    p = np.array([params.m, params.l, params.g])
+    f_star = params.m * params.g * math.tan(PHI_STAR)      # F l cos(phi) = m g l sin(phi)
+    eq = find_equilibrium(system, p, fixed={_F: f_star},
+                          guess={_px: 0.9 * params.l * math.sin(PHI_STAR), _py: -0.9 * params.l})
+    lin = linearize(system, p, eq, (_px, _py, _vx))
+    ag = aizerman_gantmacher(system, lin, p, eq)
+    assert ag.controlled == (_px, _vx) and controllability(ag.P, ag.Q).controllable
+    K, _ = lqr(ag.P, ag.Q, np.diag([1 / 0.01**2, 1 / 0.1**2]), np.array([[1 / 0.5**2]]))
+    return _Law(px_star=float(eq[_px]), f_star=f_star, k_x=float(K[0, 0]), k_v=float(K[0, 1]))
+
+
+def _forced_model(params, dt, integrator="RK4"):
+    import mujoco
+    spec = mujoco.MjSpec.from_string(_MJCF.format(dt=dt, g=params.g, m=params.m, l=params.l,
+                                                  tc=2 * dt).replace(
+        "</mujoco>", '<actuator><motor name="push" joint="px" gear="1"/></actuator></mujoco>'))
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+    return spec.compile()
+
+
+def _fell(params, z):
+    """Failure: the bob within 5 degrees of the horizontal (condition (3), dF/dpy = 2 py,
+    degenerates at py = 0)."""
+    return np.where(np.abs(z[:, 0]) > params.l * math.cos(math.radians(5)), "fell", "")
+
+
+def _forced_nominal(params):
+    return (np.array([params.l * math.sin(PHI_STAR), -params.l * math.cos(PHI_STAR)]), np.zeros(2))
+
+
+FORCED = register(dataclasses.replace(
+    PENDULUM, name="pendulum_lqr", title="planar pendulum held at 0.4 rad by an LQR (test plugin)",
+    system=_forced_system, nominal=_forced_nominal, build_model=_forced_model,
+    controller=_design, actuators=("push",), failure=_fell,
+    region=(RegionAxis("px", 0.08), RegionAxis("px_dot", 0.6)), duration=1.0,
+    notes="a horizontal force on the bob, LQR from the engine's AG design"))
+
+
+def _minimal_closed_loop(law: _Law, phi0: float, phi_dot0: float, t_end: float):
+    """The reference: the minimal model m l phi'' = -m g sin(phi) + F cos(phi), the law
+    applied to px = l sin(phi), px_dot = l cos(phi) phi_dot at the start of every control
+    period and held, each period integrated tightly by DOP853."""
+    from scipy.integrate import solve_ivp
+    p = PendulumParameters()
+    y = np.array([phi0, phi_dot0])
+    out = [y]
+    for k in range(int(round(t_end / law.control_period))):
+        zc = np.array([[p.l * math.sin(y[0]), 0.0, p.l * math.cos(y[0]) * y[1], 0.0]])
+        force = float(law(k * law.control_period, zc)[0, 0])
+        sol = solve_ivp(lambda _, s: [s[1], (-p.m * p.g * math.sin(s[0])
+                                             + force * math.cos(s[0])) / (p.m * p.l)],
+                        (0.0, law.control_period), y, rtol=1e-12, atol=1e-13, method="DOP853")
+        y = sol.y[:, -1]
+        out.append(y)
+    return np.array(out)
+
+
 def _harness(*args, cwd):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(Path(__file__).parent)] + [p for p in os.environ.get("PYTHONPATH", "").split(
@@ -175,3 +267,65 @@ def test_validate_results_do_not_depend_on_workers_or_chunking(tmp_path):
     res = _harness("validate", "--mechanism", "pendulum", "--workers", "-1",
                    "--out", str(tmp_path / "bad"), cwd=tmp_path)
     assert res.returncode == 2 and "--workers" in res.stderr and not (tmp_path / "bad").exists()
+
+
+def test_closed_loop_simulate_against_the_minimal_model(tmp_path):
+    """The controller hook on every model. From 0.3 rad (0.1 rad off the set point) the
+    law brings the bob to phi* = 0.4 rad. The redundant and multiplier forms (RK4 at
+    1 ms, two steps per held period) follow the minimal closed loop with the same
+    held law to 1e-9 m at every sample (observed 1.4e-13 m: RK4's h^4 error on a
+    4.7 rad/s pendulum is ~1e-11 per second, and the law sees the same state at the
+    same instants; the law applied one period late is off by 3e-4 m). MuJoCo
+    (soft rod, solref 2 dt, order 2) to 1e-6 m (observed 4e-8 m; the decaying
+    closed loop keeps it below the open-loop test's 1e-5)."""
+    law = _design(PendulumParameters())
+    ref = _minimal_closed_loop(law, 0.3, 0.0, 1.0)
+    px_ref = PendulumParameters().l * np.sin(ref[::5, 0])          # every 10 ms sample
+    assert abs(ref[-1, 0] - PHI_STAR) < 1e-3 and abs(ref[0, 0] - PHI_STAR) > 0.09
+    x0 = PendulumParameters().l * math.sin(0.3)
+    for model, tol in (("redundant", 1e-9), ("multipliers", 1e-9), ("mujoco", 1e-6)):
+        res = _harness("simulate", "--mechanism", "pendulum_lqr", "--model", model,
+                       "--ic", f"px={x0!r}", "--json", cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        px = np.array(json.loads(res.stdout)["px"])
+        assert px.shape == px_ref.shape
+        err = np.abs(px - px_ref).max()
+        print(model, err)
+        assert err < tol, (model, err)
+    # A step that does not divide the control period is refused, naming the flag.
+    res = _harness("simulate", "--mechanism", "pendulum_lqr", "--step", "2.5e-3", cwd=tmp_path)
+    assert res.returncode == 2 and "--step" in res.stderr and "control period" in res.stderr
+
+
+def test_closed_loop_validate_and_the_failure_hook(tmp_path):
+    """validate under the law: MuJoCo and both forms consistent on all 8 cases, the
+    summary naming the control period. Then a region that pushes some cases past the
+    horizontal: the mechanism's failure check marks them `fell` on every model, at
+    times within a sample period, so the pairs stay consistent up to the failure."""
+    res = _harness("validate", "--mechanism", "pendulum_lqr", "--cases", "8", "--no-logs",
+                   "--out", str(tmp_path / "run"), "--json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["configuration"]["control_period"] == CONTROL_PERIOD
+    assert summary["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 8}
+    assert summary["pairs"]["redundant~multipliers"]["verdicts"] == {"consistent": 8}
+    assert summary["failures"] == {"mujoco": 0, "redundant": 0, "multipliers": 0}
+    assert "Closed loop" in (tmp_path / "run" / "report.md").read_text()
+
+    from harness import mechanism_runs as mr
+    params = PendulumParameters()
+    # Started at 1.45 rad moving outward fast, the bob passes 85 degrees before the law
+    # turns it back: every model must call it `fell`.
+    px0, v0 = params.l * math.sin(1.45), 1.5
+    z0 = mr.assemble(FORCED, params, [[px0], [0.1]], [[v0], [0.0]])
+    runs = [mr.simulate_reduced(FORCED, form, params, z0, duration=0.2, sample_period=1e-2,
+                                step=1e-3) for form in ("redundant", "multipliers")]
+    runs.append(mr.simulate_mujoco(FORCED, params, z0, duration=0.2, sample_period=1e-2,
+                                   dt=1e-3))
+    for tr in runs:
+        assert list(tr.failure) == ["fell", ""], (tr.model, tr.failure)
+        assert tr.failed_at[0] < 0.2 and np.isnan(tr.failed_at[1])
+        # Frozen at the last healthy state: still short of the limit.
+        assert abs(tr.z[0, -1, 0]) <= params.l * math.cos(math.radians(5))
+    times = [tr.failed_at[0] for tr in runs]
+    assert max(times) - min(times) <= CONTROL_PERIOD * (1 + 1e-9)

@@ -11,10 +11,10 @@ from __future__ import annotations
 import importlib
 import sys
 
-from .base import Mechanism, RegionAxis, Role, StateVariable, Trajectories
+from .base import ControlLaw, Mechanism, RegionAxis, Role, StateVariable, Trajectories
 
-__all__ = ["Mechanism", "RegionAxis", "Role", "StateVariable", "Trajectories", "register",
-           "get_mechanism", "mechanism_names", "DEFAULT_MECHANISM"]
+__all__ = ["ControlLaw", "Mechanism", "RegionAxis", "Role", "StateVariable", "Trajectories",
+           "register", "get_mechanism", "mechanism_names", "DEFAULT_MECHANISM"]
 
 DEFAULT_MECHANISM = "ballbeam"
 _REGISTRY: dict[str, Mechanism] = {}

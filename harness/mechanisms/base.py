@@ -23,11 +23,12 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
-__all__ = ["Role", "StateVariable", "RegionAxis", "Mechanism", "Trajectories", "mjcf_file"]
+__all__ = ["Role", "StateVariable", "RegionAxis", "Mechanism", "ControlLaw", "Trajectories",
+           "mjcf_file"]
 
 
 def mjcf_file(stem: str):
@@ -84,6 +85,18 @@ class Trajectories:
     steps: int = 0
 
 
+class ControlLaw(Protocol):
+    """What a mechanism's controller hook returns: a batched law on the reported
+    state columns (coordinates then rates, batch x len(state_names)) giving the
+    engine's inputs (batch x len(inputs)), evaluated at the start of every control
+    period and held over it (zero-order hold). It must act on each row alone, so
+    that a case's result does not depend on its batch."""
+
+    control_period: float
+
+    def __call__(self, t: float, z: np.ndarray) -> np.ndarray: ...
+
+
 @dataclass(frozen=True, eq=False)
 class Mechanism:
     """A mechanism the harness can simulate and validate.
@@ -109,8 +122,17 @@ class Mechanism:
     dt, mujoco_integrator, mujoco_order : MuJoCo's default coarsest step,
         integrator and the nominal order of that setup.
     reduced_step : the reduced models' coarser step (RK4), s.
+    controller : the controller design hook, params -> a control law (see
+        :class:`ControlLaw`) applied alike to every model, held over each of its
+        control periods; None: open loop (the engine's inputs held at zero).
+    actuators : MuJoCo actuator names, one per engine input in the engine's order;
+        the law's outputs are their ``ctrl``.
+    failure : (params, z) -> per case '' (healthy) or a reason, on the reported
+        columns (batch x (coordinates + rates)); checked on every model after every
+        control period (every sample period when open loop); a failed case is frozen
+        and its pair verdicts follow the failure rules of harness.validate.
     dedicated : the Ball-and-Beam's own closed-loop pipeline handles it (True
-        only for ``ballbeam``); otherwise the generic open-loop pipeline does.
+        only for ``ballbeam``); otherwise the generic pipeline does.
     """
 
     name: str
@@ -133,6 +155,9 @@ class Mechanism:
     mujoco_integrator: str = "RK4"
     mujoco_order: float = 2.0
     reduced_step: float = 1e-4
+    controller: Callable[[Any], "ControlLaw"] | None = None
+    actuators: tuple[str, ...] = ()
+    failure: Callable[[Any, np.ndarray], np.ndarray] | None = None
     dedicated: bool = False
     notes: str = ""
 
