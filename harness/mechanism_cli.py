@@ -33,8 +33,10 @@ def list_mechanisms(as_json: bool) -> int:
         rows.append({"name": m.name, "title": m.title, "coordinates": [c.name for c in
                                                                         m.coordinates],
                      "presets": sorted(m.presets), "default_preset": m.default_preset,
-                     "closed_loop": m.dedicated, "mjcf": m.build_model is not None or
-                     m.dedicated})
+                     "closed_loop": m.dedicated or m.controller is not None,
+                     "mjcf": m.build_model is not None or m.dedicated,
+                     "actuator_states": [a.name for a in m.actuator_states],
+                     "pipeline": "ballbeam" if m.dedicated else "generic"})
     if as_json:
         json.dump({"mechanisms": rows}, sys.stdout)
         sys.stdout.write("\n")
@@ -136,6 +138,7 @@ def _params(mechanism, args):
 
 def _parse_ic(mechanism, text):
     allowed = {v.name: v for v in mechanism.coordinates + mechanism.rates if v.independent}
+    allowed.update({v.name: v for v in mechanism.actuator_states})
     out = {}
     for item in (text or "").split(","):
         if not item.strip():
@@ -211,14 +214,16 @@ def _cmd_simulate(mechanism, args) -> int:
     _steps(mechanism.name, duration, sample, step)
     _control_steps(mechanism, params, sample, [(step, "--step")])
     ic = _parse_ic(mechanism, args.ic)
-    q0, v0 = mechanism.nominal(params)
+    q0, v0, x0 = mechanism.nominal_state(params)
     n = mechanism.n_independent
-    qi, vi = np.array(q0[:n], dtype=float), np.array(v0[:n], dtype=float)
+    qi, vi, xi = q0[:n].copy(), v0[:n].copy(), x0.copy()
     for k in range(n):
         qi[k] = ic.get(mechanism.coordinates[k].name, qi[k])
         vi[k] = ic.get(mechanism.rates[k].name, vi[k])
+    for k, var in enumerate(mechanism.actuator_states):
+        xi[k] = ic.get(var.name, xi[k])
     try:
-        z0 = mr.assemble(mechanism, params, qi[None], vi[None])
+        z0 = mr.assemble(mechanism, params, qi[None], vi[None], actuators=xi[None])
     except mr.StateError as exc:
         raise CLIError("--ic", str(exc)) from None
     if args.model == "mujoco":

@@ -45,11 +45,13 @@ def numeric_model(mechanism: Mechanism) -> NumericModel:
 
 
 def assemble(mechanism: Mechanism, params, q_independent, rates_independent,
-             guess=None, *, tol: float = 1e-14, iterations: int = 60) -> np.ndarray:
-    """Redundant-form states (batch x (2n+m)) from the independent coordinates and
-    rates (batch x n each). The dependent coordinates solve F(q) = 0 by Newton's
-    method from `guess` (batch x m; default the mechanism's nominal state), so the
-    branch of assembly is the guess's."""
+             guess=None, *, actuators=None, tol: float = 1e-14,
+             iterations: int = 60) -> np.ndarray:
+    """Redundant-form states (batch x (2n+m+k)) from the independent coordinates and
+    rates (batch x n each) and the actuator states (batch x k; default the nominal
+    state's). The dependent coordinates solve F(q) = 0 by Newton's method from
+    `guess` (batch x m; default the mechanism's nominal state), so the branch of
+    assembly is the guess's."""
     nm = numeric_model(mechanism)
     s = nm.system
     n, m = s.n, s.m
@@ -57,9 +59,11 @@ def assemble(mechanism: Mechanism, params, q_independent, rates_independent,
     qi = np.atleast_2d(np.asarray(q_independent, dtype=float))
     vi = np.atleast_2d(np.asarray(rates_independent, dtype=float))
     batch = qi.shape[0]
+    q0, _, x0 = mechanism.nominal_state(params)
     if guess is None:
-        q0, _ = mechanism.nominal(params)
-        guess = np.broadcast_to(np.asarray(q0, dtype=float)[n:], (batch, m))
+        guess = np.broadcast_to(q0[n:], (batch, m))
+    x = (np.broadcast_to(x0, (batch, len(x0))) if actuators is None
+         else np.atleast_2d(np.asarray(actuators, dtype=float)))
     q = np.concatenate([qi, np.array(guess, dtype=float)], axis=1)
     for _ in range(iterations):
         F = nm.constraints(q, p)
@@ -76,11 +80,12 @@ def assemble(mechanism: Mechanism, params, q_independent, rates_independent,
                          + ", ".join(f"{c.name}={v!r}" for c, v in
                                      zip(mechanism.coordinates, qi[k]))
                          + f" (residual {F[k]:.3g} after Newton's method)")
-    return np.concatenate([q, vi], axis=1)
+    return np.concatenate([q, vi, x], axis=1)
 
 
 def _columns(nm: NumericModel, z: np.ndarray, p, multiplier_form: bool) -> np.ndarray:
-    """Every coordinate then every rate, from a form's state (batch x nsample x dim)."""
+    """Every coordinate, every rate, every actuator state, from a form's state
+    (batch x nsample x dim)."""
     lay = nm.layout
     flat = z.reshape(-1, z.shape[-1])
     q = flat[:, lay.coords]
@@ -88,7 +93,7 @@ def _columns(nm: NumericModel, z: np.ndarray, p, multiplier_form: bool) -> np.nd
         w = np.concatenate([flat[:, lay.vel_ind], flat[:, lay.vel_dep]], axis=1)
     else:
         w = nm.all_velocities(flat, p)
-    return np.concatenate([q, w], axis=1).reshape(z.shape[:-1] + (-1,))
+    return np.concatenate([q, w, flat[:, lay.act]], axis=1).reshape(z.shape[:-1] + (-1,))
 
 
 def _zero_input(nm: NumericModel):
@@ -140,7 +145,9 @@ def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
     zi = nm.to_multiplier_state(z0, p) if multiplier_form else z0.copy()
     rhs = ((lambda z, u: nm.multiplier_rhs(z, u, p)) if multiplier_form
            else (lambda z, u: nm.redundant_rhs(z, u, p)))
-    linear = nm.linear_coefficients(p, multiplier_form=multiplier_form)
+    # Classical RK4: ETDRK4's scheme with no linear part, even where an actuator state
+    # has one (REDUCED_ORDER; the step must then resolve its pole).
+    linear = np.zeros(zi.shape[1])
     law = control_law(mechanism, params)
     period = law.control_period if law is not None else sample_period
     substeps = steps_per(period, step, outer_name="control_period" if law else "sample_period",
@@ -190,6 +197,36 @@ def joint_addresses(mechanism: Mechanism, model) -> tuple[np.ndarray, np.ndarray
     return np.array(qadr), np.array(vadr)
 
 
+def act_addresses(mechanism: Mechanism, model) -> np.ndarray:
+    """``act`` addresses of every actuator state's MuJoCo actuator in `model`."""
+    import mujoco
+    out = []
+    for var in mechanism.actuator_states:
+        aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, var.actuator or "")
+        if aid < 0 or model.actuator_actadr[aid] < 0:
+            raise ValueError(f"{mechanism.name}: the MJCF has no actuator with an activation "
+                             f"named {var.actuator!r} for actuator state {var.name}")
+        out.append(model.actuator_actadr[aid])
+    return np.array(out, dtype=int)
+
+
+def mujoco_state(mechanism: Mechanism, params, model, z: np.ndarray):
+    """qpos, qvel, act (batch rows) of reported states `z`: the mechanism's own
+    mapping when it has one, else each coordinate's joint and actuator state's act."""
+    if mechanism.mujoco_state is not None:
+        return mechanism.mujoco_state(params, model, z)
+    qadr, vadr = joint_addresses(mechanism, model)
+    ncoord = len(mechanism.coordinates)
+    n = z.shape[0]
+    qpos = np.tile(model.qpos0, (n, 1))
+    qpos[:, qadr] = z[:, :ncoord]
+    qvel = np.zeros((n, model.nv))
+    qvel[:, vadr] = z[:, ncoord:2 * ncoord]
+    act = np.zeros((n, model.na))
+    act[:, act_addresses(mechanism, model)] = z[:, 2 * ncoord:]
+    return qpos, qvel, act
+
+
 def _actuator_ids(mechanism: Mechanism, model, nu: int) -> np.ndarray:
     import mujoco
     if len(mechanism.actuators) != nu:
@@ -218,8 +255,8 @@ def simulate_mujoco(mechanism: Mechanism, params, z0: np.ndarray, *, duration: f
     p = mechanism.parameter_vector(params)
     model = mechanism.build_model(params, dt, integrator or mechanism.mujoco_integrator)
     qadr, vadr = joint_addresses(mechanism, model)
+    aadr = act_addresses(mechanism, model)
     start = _columns(nm, np.atleast_2d(z0)[:, None, :], p, False)[:, 0]
-    ncoord = len(mechanism.coordinates)
     n = start.shape[0]
     law = control_law(mechanism, params)
     period = law.control_period if law is not None else sample_period
@@ -229,17 +266,20 @@ def simulate_mujoco(mechanism: Mechanism, params, z0: np.ndarray, *, duration: f
                            inner_name="control_period")
     periods = steps_per(duration, period, outer_name="duration", inner_name="control_period")
     sim = mjbatch.Batch(model, n, nthread=nthread)
-    qpos, qvel = sim.bind("qpos"), sim.bind("qvel")
+    qpos, qvel, act = sim.bind("qpos"), sim.bind("qvel"), sim.bind("act")
     if law is not None:
         nu = len(nm.system.inputs)
-        act = _actuator_ids(mechanism, model, nu)
+        inputs = _actuator_ids(mechanism, model, nu)
         ctrl = sim.bind("ctrl")
-    q0 = np.tile(model.qpos0, (n, 1))
-    q0[:, qadr] = start[:, :ncoord]
-    v0 = np.zeros((n, model.nv))
-    v0[:, vadr] = start[:, ncoord:]
+    q0, v0, a0 = mujoco_state(mechanism, params, model, start)
     qpos[:], qvel[:] = q0, v0
-    Z = np.empty((n, periods // per_sample + 1, 2 * ncoord))
+    if model.na:
+        act[:] = a0
+
+    def state():
+        return np.concatenate([np.asarray(qpos)[:, qadr], np.asarray(qvel)[:, vadr],
+                               np.asarray(act)[:, aadr]], axis=1)
+    Z = np.empty((n, periods // per_sample + 1, start.shape[1]))
     Z[:, 0] = start
     z = start.copy()
     failure = np.full(n, "", dtype=object)
@@ -249,10 +289,10 @@ def simulate_mujoco(mechanism: Mechanism, params, z0: np.ndarray, *, duration: f
         if alive.any():
             if law is not None:
                 u = np.array(ctrl)
-                u[:, act] = _inputs(law, k * period, z, nu, mechanism.name)
+                u[:, inputs] = _inputs(law, k * period, z, nu, mechanism.name)
                 ctrl[:] = u
             sim.step(alive if not alive.all() else None, substeps)
-        now = np.concatenate([np.asarray(qpos)[:, qadr], np.asarray(qvel)[:, vadr]], axis=1)
+        now = state()
         bad = alive & ~np.all(np.isfinite(now), axis=1)
         warned = alive & _warned(sim, model, n)
         marks = [(bad, "nan"), (warned & ~bad, "mujoco_warning")]

@@ -95,7 +95,7 @@ class OpenLoopConfig(sweep.LevelsAndPairs):
 class OpenLoopResult:
     config: OpenLoopConfig
     deviations: np.ndarray                  # cases x len(region)
-    initial: np.ndarray                     # cases x (coordinates + rates)
+    initial: np.ndarray                     # cases x state_names
     t: np.ndarray
     finest: dict[str, Trajectories]         # model -> finest run
     errors: dict[str, np.ndarray]           # model -> error estimate of its finest run
@@ -107,21 +107,26 @@ class OpenLoopResult:
 
 def _initial_states(config: OpenLoopConfig, deviations: np.ndarray) -> np.ndarray:
     m, p = config.mechanism, config.params
-    q0, v0 = m.nominal(p)
+    q0, v0, x0 = m.nominal_state(p)
     n = m.n_independent
-    qi = np.tile(np.asarray(q0, dtype=float)[:n], (len(deviations), 1))
-    vi = np.tile(np.asarray(v0, dtype=float)[:n], (len(deviations), 1))
+    qi = np.tile(q0[:n], (len(deviations), 1))
+    vi = np.tile(v0[:n], (len(deviations), 1))
+    xi = np.tile(x0, (len(deviations), 1))
     names = [c.name for c in m.coordinates[:n]]
     rates = [r.name for r in m.rates[:n]]
+    acts = [a.name for a in m.actuator_states]
     for k, axis in enumerate(m.region):
         if axis.name in names:
             qi[:, names.index(axis.name)] += deviations[:, k]
         elif axis.name in rates:
             vi[:, rates.index(axis.name)] += deviations[:, k]
+        elif axis.name in acts:
+            xi[:, acts.index(axis.name)] += deviations[:, k]
         else:
             raise ValueError(f"{m.name}: region axis {axis.name!r} is not an independent "
-                             f"coordinate or rate ({', '.join(names + rates)})")
-    return mr.assemble(m, p, qi, vi)
+                             f"coordinate, rate or actuator state "
+                             f"({', '.join(names + rates + acts)})")
+    return mr.assemble(m, p, qi, vi, actuators=xi)
 
 
 def _compare(za, zb, ea, eb, fa, fb, mechanism, fs, running, ta, tb, slack) -> dict:
@@ -364,7 +369,8 @@ def _figures(result: OpenLoopResult, run_dir: Path) -> list[str]:
     colours = {"mujoco": "tab:red", "redundant": "tab:blue", "multipliers": "tab:green"}
     for row, name in enumerate(names):
         k = m.column[name]
-        unit = next(v.unit for v in m.coordinates + m.rates if v.name == name)
+        unit = next(v.unit for v in m.coordinates + m.rates + m.actuator_states
+                    if v.name == name)
         for model, tr in result.finest.items():
             axes[row, 0].plot(result.t, tr.z[c, :, k], color=colours.get(model), lw=1.2,
                               ls="-" if model == "mujoco" else "--", label=model)

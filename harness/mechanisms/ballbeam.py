@@ -1,21 +1,88 @@
-"""The Ball-and-Beam stand: declared here, run by its own closed-loop pipeline.
+"""The Ball-and-Beam stand: declared here in full; its CLI runs its own closed-loop pipeline.
 
-The stand has a controller (the LQR of the paper's section 5 under a voltage
-limit), an actuator state (the armature current) and a MuJoCo plant with a C
-callback, which :mod:`harness.validate`, :mod:`harness.plant` and the
-``design``/``audit``/``power``/``roa``/``view``/``bench`` commands handle;
-``dedicated=True`` sends every subcommand there. The state table below is the
-one those modules use (:data:`reduced_model.ballbeam.STATE_NAMES`).
+The declaration says everything the generic runners (:mod:`harness.mechanism_runs`)
+need: the state table with the armature current as an actuator state, the LQR
+of the paper's section 5 under the voltage limit as the controller hook (1 ms
+zero-order hold), the ball leaving the chute as the failure check, the MuJoCo
+model with its armature-current callback, and the mapping of a reduced state to
+MuJoCo's (the lever's hinge, which closes the loop, and the rolling ball's spin
+are not engine coordinates). The generic runners reproduce the closed-loop
+pipeline's runs of the stand bit for bit (tests/test_ballbeam_mechanism.py).
+
+``dedicated=True`` still sends every subcommand to that pipeline
+(:mod:`harness.validate`, :mod:`harness.plant`, the ``design``/``audit``/
+``power``/``roa``/``sensors``/``view``/``bench`` commands), which adds what the
+generic one does not have: output feedback through an observer, the closed
+loop's performance figures, the LQ cost, power and regions of attraction.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
 
 from reduced_model import ballbeam as bb
 from reduced_model import params as P
 
 from .base import Mechanism, Role, StateVariable
 
-_UNITS = dict(zip(bb.STATE_NAMES, bb.STATE_UNITS))
+#: Reported columns (coordinates, rates, actuator state) -> the paper's x1..x6 order
+#: (r, r_dot, theta, theta_dot, i, alpha) of reduced_model.ballbeam.STATE_NAMES.
+_PAPER = np.array([0, 3, 1, 4, 6, 2])
+
+CONTROL_PERIOD = 1e-3
+
+
+def paper_state(z: np.ndarray) -> np.ndarray:
+    """The paper's state (batch x 6) from reported columns (batch x 7)."""
+    return z[:, _PAPER]
+
+
+@lru_cache(maxsize=8)
+def _design(params: P.StandParameters):
+    from reduced_model.stand_control import design
+    return design(params, "zero")
+
+
+@dataclass(frozen=True)
+class StandLaw:
+    """The validate default's law, e = clip(e* - K (x - x*), -e_max, e_max), on reported
+    columns, held over 1 ms."""
+
+    lqr: object
+    control_period: float = CONTROL_PERIOD
+
+    def __call__(self, t: float, z: np.ndarray) -> np.ndarray:
+        return self.lqr(t, paper_state(z))
+
+
+def _controller(params: P.StandParameters) -> StandLaw:
+    from reduced_model.stand_control import LQRController
+    eq, des = _design(params)
+    return StandLaw(LQRController(eq, des.K, params.voltage_limit))
+
+
+def _nominal(params: P.StandParameters):
+    eq, _ = _design(params)
+    return (np.array([eq.r, eq.theta, eq.alpha]), np.zeros(3), np.array([eq.i]))
+
+
+def _left_beam(params: P.StandParameters, z: np.ndarray) -> np.ndarray:
+    r = z[:, 0]
+    return np.where((r < 0) | (r > params.L), "left_beam", "").astype(object)
+
+
+def _build_model(params: P.StandParameters, timestep: float, integrator: str = "RK4"):
+    from harness.mujoco_model import SimOptions, build_model
+    return build_model(params, SimOptions(timestep=timestep, integrator=integrator.lower()))
+
+
+def _mujoco_state(params: P.StandParameters, model, z: np.ndarray):
+    from harness.plant import mujoco_initial_state
+    return mujoco_initial_state(params, model, paper_state(z))
+
 
 MECHANISM = Mechanism(
     name="ballbeam",
@@ -36,6 +103,11 @@ MECHANISM = Mechanism(
         StateVariable("theta_dot", "rad/s", Role.RATE, "theta", True),
         StateVariable("alpha_dot", "rad/s", Role.RATE, "alpha", False),
     ),
+    actuator_states=(
+        StateVariable("i", "A", Role.ACTUATOR, doc="armature current", actuator="motor"),
+    ),
+    nominal=_nominal, build_model=_build_model, mujoco_state=_mujoco_state,
+    controller=_controller, actuators=("motor",), failure=_left_beam,
     # The sweep region scales with the chute and the equilibrium (harness.sweep.default_region);
     # the compared variables and floors are harness.validate's COMPARED and FLOORS.
     duration=2.0, sample_period=5e-3, dt=1.25e-4, mujoco_integrator="RK4", mujoco_order=2.0,

@@ -11,11 +11,12 @@ steps). Everything generic in the harness (:mod:`harness.mechanism_runs`,
 file under ``harness/mechanisms/`` (or any module that calls
 :func:`harness.mechanisms.register`) plus its engine statement and its MJCF.
 
-State vectors: the redundant (Shulgin) form's state is ``Mechanism.state``,
-every coordinate followed by the independent rates (the engine's
-``state_order``); the multiplier form appends the dependent rates. Trajectories
-the harness reports carry every coordinate and every rate, in the order of
-:attr:`Mechanism.coordinates` then :attr:`Mechanism.rates`, whatever the form.
+State vectors: the redundant (Shulgin) form's state is every coordinate, the
+independent rates, then the actuator states (the engine's ``state_order``); the
+multiplier form appends the dependent rates. Trajectories the harness reports
+carry every coordinate, every rate and every actuator state, in the order of
+:attr:`Mechanism.coordinates`, :attr:`Mechanism.rates`,
+:attr:`Mechanism.actuator_states` (:attr:`Mechanism.state_names`), whatever the form.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ class StateVariable:
     joint: str | None = None          # MuJoCo joint whose qpos (coordinate) / qvel (rate) it is
     independent: bool = False         # an independent coordinate (or its rate)
     doc: str = ""
+    actuator: str | None = None       # MuJoCo actuator whose act it is (an actuator state)
 
 
 @dataclass(frozen=True)
@@ -69,9 +71,9 @@ class RegionAxis:
 
 @dataclass
 class Trajectories:
-    """Sampled trajectories of a batch: every coordinate then every rate.
+    """Sampled trajectories of a batch: every coordinate, every rate, every actuator state.
 
-    ``z`` is batch x nsample x (len(coordinates) + len(rates)); ``residual`` the
+    ``z`` is batch x nsample x len(state_names); ``residual`` the
     largest constraint residual |F(q)| per sample (batch x nsample); ``failure``
     '' or a reason per case; ``failed_at`` its time (NaN when healthy).
     """
@@ -112,10 +114,17 @@ class Mechanism:
     parameter_vector : params -> values of ``system().parameters``, in order.
     coordinates, rates : the state table's coordinate and rate entries, in the
         engine's coordinate order (independent first).
-    nominal : params -> (q, qdot): the nominal initial state (consistent), which
-        also seeds the Newton assembly of every other initial state.
+    actuator_states : entries for the engine's actuator states (an armature
+        current), in its order, each with the MuJoCo actuator whose ``act`` it is.
+    nominal : params -> (q, qdot) or (q, qdot, x): the nominal initial state
+        (consistent; x the actuator states, zero when left out), which also seeds
+        the Newton assembly of every other initial state.
     build_model : (params, timestep, integrator) -> mujoco.MjModel; None when
         the mechanism has no MuJoCo model.
+    mujoco_state : (params, model, z) -> (qpos, qvel, act), batch rows of MuJoCo's
+        state from reported states z, for a model with degrees of freedom the
+        engine does not have (a joint closing the loop, a ball's spin); None: each
+        coordinate's joint and each actuator state's act, the rest at qpos0 and rest.
     region : the default sweep region (deviations of independent variables).
     compared : variable name -> absolute floor of the verdict's allowance.
     duration, sample_period : default horizon and output sample period, s.
@@ -145,8 +154,10 @@ class Mechanism:
     parameter_vector: Callable[[Any], np.ndarray]
     coordinates: tuple[StateVariable, ...]
     rates: tuple[StateVariable, ...]
+    actuator_states: tuple[StateVariable, ...] = ()
     nominal: Callable[[Any], tuple[np.ndarray, np.ndarray]] | None = None
     build_model: Callable[..., Any] | None = None
+    mujoco_state: Callable[..., Any] | None = None
     region: tuple[RegionAxis, ...] = ()
     compared: Mapping[str, float] = field(default_factory=dict)
     duration: float = 1.0
@@ -171,8 +182,8 @@ class Mechanism:
 
     @property
     def state_names(self) -> tuple[str, ...]:
-        """Names of the reported trajectory columns: coordinates then rates."""
-        return tuple(v.name for v in self.coordinates + self.rates)
+        """Names of the reported trajectory columns: coordinates, rates, actuator states."""
+        return tuple(v.name for v in self.coordinates + self.rates + self.actuator_states)
 
     @cached_property
     def column(self) -> dict[str, int]:
@@ -181,6 +192,14 @@ class Mechanism:
     @property
     def n_independent(self) -> int:
         return sum(v.independent for v in self.coordinates)
+
+    def nominal_state(self, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qdot, x) of :attr:`nominal` (x: the actuator states, zero when not given)."""
+        start = self.nominal(params)
+        q, qd = (np.asarray(v, dtype=float) for v in start[:2])
+        x = (np.asarray(start[2], dtype=float) if len(start) > 2
+             else np.zeros(len(self.actuator_states)))
+        return q, qd, x
 
     def preset(self, name: str | None = None):
         from reduced_model.params import ParameterError
