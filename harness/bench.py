@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 import time
 
@@ -54,6 +55,11 @@ def add_parser(sub) -> None:
                         "vs cost per simulated second, per setup and timestep)")
     p.add_argument("--figure", metavar="FILE.png", default="docs/work_precision.png",
                    help="where --precision writes its figure (docs/work_precision.png)")
+    p.add_argument("--memory", metavar="N,N,..", default=None,
+                   help="instead: peak memory (PSS, whole process tree) of `harness validate "
+                        "--cases N --duration S` as new processes, with an affine fit in N")
+    p.add_argument("--memory-duration", type=float, default=0.5, metavar="S",
+                   help="horizon of the --memory runs (0.5 s)")
     p.add_argument("--json", action="store_true", help="print JSON to stdout")
 
 
@@ -101,7 +107,6 @@ def _sweep(cases, duration, workers, executor):
 def _fixed_costs(config, result, pool_start: float) -> dict:
     """Seconds of what does not scale with cases x horizon: interpreter start and imports,
     the worker pool (start and warm-up), the control design, writing the run's files."""
-    import subprocess
     import tempfile
     from pathlib import Path
 
@@ -125,7 +130,6 @@ def _fixed_costs(config, result, pool_start: float) -> dict:
 def _end_to_end(cases: int, duration: float) -> float:
     """Wall seconds of `harness validate --cases N --duration S` as a new process, from
     process start to files written (code caches warm, as on a second run)."""
-    import subprocess
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -185,8 +189,69 @@ def _check(args) -> None:
             raise CLIError(name, f"{value!r}: must lie in (0, 60] s")
 
 
+def _memory_cases(text: str) -> list[int]:
+    from .options import CLIError
+    try:
+        cases = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise CLIError("--memory", f"{text!r}: expected case counts N,N,.. (integers)") from None
+    if len(cases) < 2 or any(not 1 <= n <= 100_000 for n in cases) or len(set(cases)) < 2:
+        raise CLIError("--memory", f"{text!r}: give at least two different case counts in "
+                                   "1..100000")
+    return cases
+
+
+def _run_memory(args) -> int:
+    """Peak PSS of whole validate runs at several case counts; the fit says what grows
+    with the cases (per-case results kept for the files) and what does not (the
+    models, the workers, one chunk's trajectories)."""
+    import tempfile
+
+    from .memory import run_sampled
+    cases = _memory_cases(args.memory)
+    if not 0 < args.memory_duration <= 10:
+        from .options import CLIError
+        raise CLIError("--memory-duration", f"{args.memory_duration!r}: must be in (0, 10] s")
+    rows = []
+    for n in cases:
+        print(f"bench: harness validate --cases {n} --duration {args.memory_duration} "
+              "(memory sampled every 0.2 s)", file=sys.stderr)
+        with tempfile.TemporaryDirectory() as tmp:
+            m = run_sampled([sys.executable, "-m", "harness.cli", "validate", "--cases", str(n),
+                             "--duration", str(args.memory_duration), "--out", f"{tmp}/run"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if m.returncode not in (0, 1):
+            raise RuntimeError(f"harness validate --cases {n} failed (exit {m.returncode})")
+        rows.append({"cases": n, "duration": args.memory_duration, "wall_s": m.wall_s,
+                     "peak_pss_mib": m.peak_pss_mib, "peak_rss_mib": m.peak_rss_mib})
+    x = np.array([r["cases"] for r in rows], dtype=float)
+    y = np.array([r["peak_pss_mib"] for r in rows])
+    slope, intercept = np.polyfit(x, y, 1)
+    w = np.array([r["wall_s"] for r in rows])
+    wslope, wintercept = np.polyfit(x, w, 1)
+    out = {"memory": rows, "pss_affine_fit": {"fixed_mib": float(intercept),
+                                              "kib_per_case": float(slope * 1024)},
+           "wall_affine_fit": {"fixed_s": float(wintercept), "s_per_case": float(wslope)},
+           "extrapolated_1e5_cases": {"peak_pss_mib": float(intercept + slope * 1e5),
+                                      "wall_s": float(wintercept + wslope * 1e5)}}
+    if args.json:
+        json.dump(out, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    for r in rows:
+        print(f"{r['cases']:>7} cases x {r['duration']} s: peak PSS {r['peak_pss_mib']:.0f} MiB "
+              f"(summed RSS {r['peak_rss_mib']:.0f} MiB), {r['wall_s']:.1f} s")
+    e = out["extrapolated_1e5_cases"]
+    print(f"affine fit: {intercept:.0f} MiB + {slope * 1024:.2f} KiB per case; "
+          f"{wintercept:.1f} s + {wslope * 1e3:.1f} ms per case; at 1e5 cases: "
+          f"{e['peak_pss_mib']:.0f} MiB, {e['wall_s'] / 3600:.2f} h")
+    return 0
+
+
 def run(args) -> int:
     _check(args)
+    if args.memory is not None:
+        return _run_memory(args)
     if args.precision:
         args.cases = 8 if args.cases is None else args.cases
         args.duration = 1.0 if args.duration is None else args.duration

@@ -55,6 +55,9 @@ CASES = [
     (("bench", "--cases", "0"), "--cases"),
     (("bench", "--duration", "0"), "--duration"),
     (("bench", "--duration", "nan"), "--duration"),
+    (("bench", "--memory", "5"), "--memory"),                      # one count: no fit
+    (("bench", "--memory", "5,x"), "--memory"),
+    (("bench", "--memory", "4,8", "--memory-duration", "0"), "--memory-duration"),
     (("validate", "--sample", "1", "--duration", "0.2", "--cases", "2"), "--sample"),
     (("validate", "--ics", "input_short.csv", "--duration", "0.1"), "--ics"),
     (("validate", "--ics", "input_long.csv", "--duration", "0.1"), "--ics"),
