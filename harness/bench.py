@@ -216,12 +216,15 @@ def _run_memory(args) -> int:
     for n in cases:
         print(f"bench: harness validate --cases {n} --duration {args.memory_duration} "
               "(memory sampled every 0.2 s)", file=sys.stderr)
-        with tempfile.TemporaryDirectory() as tmp:
+        with tempfile.TemporaryDirectory() as tmp, open(f"{tmp}/stderr", "w+") as err:
             m = run_sampled([sys.executable, "-m", "harness.cli", "validate", "--cases", str(n),
                              "--duration", str(args.memory_duration), "--out", f"{tmp}/run"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        if m.returncode not in (0, 1):
-            raise RuntimeError(f"harness validate --cases {n} failed (exit {m.returncode})")
+                            stdout=subprocess.DEVNULL, stderr=err)
+            if m.returncode not in (0, 1):      # 1: some case differs, still a whole run
+                err.seek(0)
+                last = [ln for ln in err.read().splitlines() if ln.strip()][-1:]
+                raise RuntimeError(f"harness validate --cases {n} failed (exit "
+                                   f"{m.returncode}): {' '.join(last)}")
         rows.append({"cases": n, "duration": args.memory_duration, "wall_s": m.wall_s,
                      "peak_pss_mib": m.peak_pss_mib, "peak_rss_mib": m.peak_rss_mib})
     x = np.array([r["cases"] for r in rows], dtype=float)

@@ -77,9 +77,12 @@ def _parser(mechanism: Mechanism):
     p.add_argument("--model", choices=("redundant", "multipliers", "mujoco"),
                    default="redundant", help="which model (redundant)")
     p.add_argument("--ic", metavar="NAME=V,..",
-                   help="independent coordinates/rates to change from the nominal state ("
-                        + ", ".join(v.name for v in mechanism.coordinates + mechanism.rates
-                                    if v.independent) + "); the rest from the constraints")
+                   help="independent coordinates/rates (and actuator states) to change from "
+                        "the nominal state ("
+                        + ", ".join([v.name for v in mechanism.coordinates + mechanism.rates
+                                     if v.independent]
+                                    + [v.name for v in mechanism.actuator_states])
+                        + "); the rest from the constraints")
     p.add_argument("--duration", type=positive_float("--duration"), default=None, metavar="S",
                    help=f"simulated time, s ({mechanism.duration:g})")
     p.add_argument("--sample", type=positive_float("--sample"), default=None, metavar="S",
@@ -190,7 +193,11 @@ def _control_steps(mechanism, params, sample, steps) -> None:
     from reduced_model.integrators import steps_per
 
     from . import mechanism_runs as mr
-    law = mr.control_law(mechanism, params)
+    try:
+        law = mr.control_law(mechanism, params)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise CLIError("--params", f"{mechanism.name}: the controller design failed for this "
+                                   f"parameter set: {exc}") from None
     if law is None:
         return
     checks = [(sample, "--sample", law.control_period, "the control period", "--sample")]
@@ -213,6 +220,11 @@ def _cmd_simulate(mechanism, args) -> int:
         raise CLIError("--sample", f"{sample!r}: must not exceed --duration={duration!r}")
     _steps(mechanism.name, duration, sample, step)
     _control_steps(mechanism, params, sample, [(step, "--step")])
+    if args.model != "mujoco":
+        try:
+            mr.check_reduced_step(mechanism, params, step)
+        except ValueError as exc:
+            raise CLIError("--step", str(exc)) from None
     ic = _parse_ic(mechanism, args.ic)
     q0, v0, x0 = mechanism.nominal_state(params)
     n = mechanism.n_independent
@@ -254,6 +266,7 @@ def _cmd_simulate(mechanism, args) -> int:
 
 
 def _cmd_validate(mechanism, args) -> int:
+    from . import mechanism_runs as mr
     from . import mechanism_validate as mv
     from .validate_cli import Progress, _workers, make_pool, study_dir
     params, label = _params(mechanism, args)
@@ -278,6 +291,10 @@ def _cmd_validate(mechanism, args) -> int:
     finest = config.dt / 2 ** (config.levels - 1)
     _steps(mechanism.name, config.duration, config.sample_period, finest)
     _steps(mechanism.name, config.duration, config.sample_period, config.reduced_step / 2)
+    try:
+        mr.check_reduced_step(mechanism, params, config.reduced_step)
+    except ValueError as exc:
+        raise CLIError("--reduced-step", str(exc)) from None
     _control_steps(mechanism, params, config.sample_period,
                    [(dt, "--dt") for dt in config.mujoco_timesteps]
                    + [(h, "--reduced-step") for h in (config.reduced_step,
@@ -325,8 +342,9 @@ def main(mechanism: Mechanism, argv: list[str]) -> int:
         "--feedback", "--sensors", "--observer", "--noise", "--quantization", "--delay")]
     if command == "validate" and feedback:
         print(f"harness validate: error: argument {feedback[0]}: output feedback needs the "
-              f"Ball-and-Beam's controller (mechanism ballbeam); {mechanism.name!r} runs open "
-              "loop", file=sys.stderr)
+              f"Ball-and-Beam's observer (mechanism ballbeam); {mechanism.name!r} runs "
+              + ("open loop" if mechanism.controller is None else "its own state feedback"),
+              file=sys.stderr)
         return 2
     parser = _parser(mechanism)
     args = parser.parse_args(argv)

@@ -9,7 +9,8 @@ its control law (:func:`control_law`, held over each control period on every mod
 * :func:`simulate_mujoco`: the mechanism's MJCF on ``mujoco.batch.Batch``.
 
 All return :class:`~harness.mechanisms.base.Trajectories` with every
-coordinate then every rate, so the models compare column by column.
+coordinate, every rate and every actuator state (``Mechanism.state_names``), so the
+models compare column by column.
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ __all__ = ["numeric_model", "assemble", "simulate_reduced", "simulate_mujoco", "
 REDUCED_FORMS = ("redundant", "multipliers")
 #: Classical RK4 (ETDRK4 with no linear part).
 REDUCED_ORDER = 4
+#: The largest h |c| allowed on an actuator state's linear pole (RK4's real-axis
+#: stability limit is 2.785; the margin keeps the pole's error small).
+RK4_STABLE = 2.5
 
 
 class StateError(ValueError):
@@ -59,7 +63,8 @@ def assemble(mechanism: Mechanism, params, q_independent, rates_independent,
     qi = np.atleast_2d(np.asarray(q_independent, dtype=float))
     vi = np.atleast_2d(np.asarray(rates_independent, dtype=float))
     batch = qi.shape[0]
-    q0, _, x0 = mechanism.nominal_state(params)
+    if guess is None or actuators is None:
+        q0, _, x0 = mechanism.nominal_state(params)
     if guess is None:
         guess = np.broadcast_to(q0[n:], (batch, m))
     x = (np.broadcast_to(x0, (batch, len(x0))) if actuators is None
@@ -132,10 +137,22 @@ def _check(mechanism: Mechanism, params, z: np.ndarray) -> np.ndarray:
     return reason
 
 
+def check_reduced_step(mechanism: Mechanism, params, step: float) -> None:
+    """A ValueError when RK4 at `step` is beyond RK4_STABLE on an actuator state's pole."""
+    nm = numeric_model(mechanism)
+    poles = np.abs(nm.linear_coefficients(mechanism.parameter_vector(params)))
+    if poles.size and step * poles.max() > RK4_STABLE:
+        raise ValueError(f"step={step!r}: an actuator state's pole {poles.max():.4g} 1/s puts "
+                         f"RK4 at h|c| = {step * poles.max():.3g}, beyond {RK4_STABLE} (its "
+                         f"stability limit is 2.785); take a step <= "
+                         f"{RK4_STABLE / poles.max():.3g} s")
+
+
 def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
                      duration: float, sample_period: float, step: float,
                      progress=None) -> Trajectories:
-    """Integrate redundant-form states `z0` (batch x (2n+m)) in `form` by RK4 at `step`."""
+    """Integrate redundant-form states `z0` (batch x (2n+m+k)) in `form` by RK4 at `step`,
+    open loop or under the mechanism's control law."""
     if form not in REDUCED_FORMS:
         raise ValueError(f"model={form!r}: valid reduced models {', '.join(REDUCED_FORMS)}")
     nm = numeric_model(mechanism)
@@ -148,6 +165,7 @@ def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
     # Classical RK4: ETDRK4's scheme with no linear part, even where an actuator state
     # has one (REDUCED_ORDER; the step must then resolve its pole).
     linear = np.zeros(zi.shape[1])
+    check_reduced_step(mechanism, params, step)
     law = control_law(mechanism, params)
     period = law.control_period if law is not None else sample_period
     substeps = steps_per(period, step, outer_name="control_period" if law else "sample_period",
@@ -158,8 +176,13 @@ def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
     nu = len(nm.system.inputs)
     controller = (_zero_input(nm) if law is None else
                   (lambda t, z: _inputs(law, t, columns(z), nu, mechanism.name)))
-    check = (None if mechanism.failure is None else
-             (lambda z: _check(mechanism, params, columns(z))))
+    def check(z):
+        # The mechanism's check on the finite rows (a NaN row is failed already).
+        reason = np.full(z.shape[0], "", dtype=object)
+        ok = np.all(np.isfinite(z), axis=1)
+        if ok.any():
+            reason[ok] = _check(mechanism, params, columns(z[ok]))
+        return reason
     period_kernel = None
     module = (kernels_for(nm.system, nm.state_order)
               if os.environ.get("REDUCED_MODEL_KERNELS", "1") != "0" else None)
@@ -170,7 +193,8 @@ def simulate_reduced(mechanism: Mechanism, form: str, params, z0: np.ndarray, *,
             return fn(z, u, p, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3)
     res = integrate_zoh(rhs, linear, zi, controller, duration=duration,
                         control_period=period, substeps=substeps, sample_period=sample_period,
-                        check=check, progress=progress, period_kernel=period_kernel)
+                        check=None if mechanism.failure is None else check,
+                        progress=progress, period_kernel=period_kernel)
     z = _columns(nm, res.z, p, multiplier_form)
     return Trajectories(model=form, t=res.t, z=z, residual=_residual(nm, z, p),
                         failure=res.failure, failed_at=res.failed_at, steps=res.steps)
@@ -264,6 +288,7 @@ def simulate_mujoco(mechanism: Mechanism, params, z0: np.ndarray, *, duration: f
                          inner_name="dt")
     per_sample = steps_per(sample_period, period, outer_name="sample_period",
                            inner_name="control_period")
+    steps_per(duration, sample_period, outer_name="duration", inner_name="sample_period")
     periods = steps_per(duration, period, outer_name="duration", inner_name="control_period")
     sim = mjbatch.Batch(model, n, nthread=nthread)
     qpos, qvel, act = sim.bind("qpos"), sim.bind("qvel"), sim.bind("act")

@@ -173,7 +173,8 @@ def simulate_mujoco(params: StandParameters, z0: np.ndarray, controller, *, dura
         if (k + 1) % per_sample == 0 or k + 1 == periods:
             # Health checks once per sample period (not per control period): they
             # cost as much as the physics of a small batch.
-            _mark_failures(sim, z, alive, failure, failed_at, t + control_period, params.L)
+            _mark_failures(sim, z, alive, failure, failed_at, (k + 1) * control_period,
+                           params.L)
         if (k + 1) % per_sample == 0:
             Z[:, (k + 1) // per_sample] = z
         if progress is not None and (k + 1) % max(1, periods // 100) == 0:

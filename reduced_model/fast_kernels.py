@@ -25,14 +25,14 @@ from . import codegen, rhs_program
 
 __all__ = ["kernels_for"]
 
-KERNEL_VERSION = "4"
+KERNEL_VERSION = "5"
 
 
 def _source(system, state_order) -> str:
     # The right-hand sides (reduced_model.rhs_program, the same program as the NumPy
     # path's), then whole periods of ETDRK4 steps over them.
     template = """
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
     # nsteps ETDRK4 steps with u held: dz/dt = c z + N(z), N = rhs - c z.
     nb, dim = z.shape
@@ -64,7 +64,7 @@ def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
 """
     step = (template.replace("NAME", "redundant_period").replace("RHS", "redundant_rhs")
             + template.replace("NAME", "multiplier_period").replace("RHS", "multiplier_rhs"))
-    return rhs_program.kernel_source(system, state_order) + step
+    return rhs_program.renderings(system, state_order)[0] + step
 
 
 def _kernel_key(system, state_order: tuple) -> str:

@@ -147,7 +147,9 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
             bad = reason != ""
             if np.any(bad):
                 failure[idx[bad]] = reason[bad]
-                failed_at[idx[bad]] = t + control_period
+                # (k + 1) * period, as the samples' times are j * sample_period: t +
+                # control_period can round an ulp past the sample it coincides with.
+                failed_at[idx[bad]] = (k + 1) * control_period
                 alive[idx[bad]] = False
                 zi[bad] = z[idx[bad]]
             z[idx] = zi

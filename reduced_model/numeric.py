@@ -72,9 +72,7 @@ class NumericModel:
                                    shulgin_mass=self._projected_mass,
                                    shulgin_forcing=self._projected_forcing,
                                    actuator_rates_reduced=self._projected_actuator_rates)
-        key = (f"numpy-rhs:{rhs_program.PROGRAM_VERSION}:{s.fingerprint()}:"
-               f"{[str(sym) for sym in state_order]}")
-        rhs_source = codegen.cached_module(key, lambda: rhs_program.numpy_source(s, state_order))
+        rhs_source = rhs_program.renderings(s, state_order)[1]
         self._rhs = {name: codegen.compile_source(rhs_source, name)
                      for name in ("redundant_rhs", "multiplier_rhs")}
         header = source.split("\n", 1)[0]
@@ -206,9 +204,10 @@ class NumericModel:
         return acc, lam[..., 0]
 
     def multiplier_rhs(self, z: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """dz/dt of the multiplier form, state ``batch x (2(n+m)+k)`` (Lyapunov's
-        elimination as in :meth:`multipliers`, in the program of
-        :mod:`reduced_model.rhs_program`, as the compiled kernels)."""
+        """dz/dt of the multiplier form, state ``batch x (2(n+m)+k)``: Lyapunov's
+        elimination, the steps of :meth:`multipliers` (which uses LAPACK and agrees to
+        round-off) in the program of :mod:`reduced_model.rhs_program`, as the
+        compiled kernels."""
         return self._rhs["multiplier_rhs"](z, u, p)
 
     def all_velocities(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -29,15 +29,21 @@ import re
 
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.precedence import PRECEDENCE
 
+from . import codegen
 from .constrained_system import Derivation
 
-__all__ = ["kernel_source", "numpy_source", "PROGRAM_VERSION"]
+__all__ = ["renderings", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "2"
+PROGRAM_VERSION = "3"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
+
+#: numba's decorator for every kernel: IEEE semantics for a division by zero (inf or
+#: NaN, as NumPy), not Python's ZeroDivisionError, so a singular case fails alone.
+_NJIT = '@njit(cache=True, error_model="numpy")'
 
 
 class _Printer(NumPyPrinter):
@@ -48,12 +54,12 @@ class _Printer(NumPyPrinter):
         super().__init__({"fully_qualified_modules": False, "inline": True})
 
     def _chain(self, base, n: int) -> str:
-        b = self._print(base)
+        """base**n, n >= 1, as one parenthesized factor."""
         if n == 1:
-            return b
+            return self.parenthesize(base, PRECEDENCE["Atom"])
         if base.is_Symbol:
-            return "(" + "*".join([b] * n) + ")"
-        return f"_ipow({b}, {n})"
+            return "(" + "*".join([self._print(base)] * n) + ")"
+        return f"_ipow({self._print(base)}, {n})"
 
     def _print_Pow(self, expr, rational=False):
         base, e = expr.base, expr.exp
@@ -76,7 +82,7 @@ def _flat(m):
 class _Render:
     """How one rendering spells the program's pieces.
 
-    ``scalar``: the numba kernel, one row ``b`` at a time, work arrays per row.
+    ``scalar``: the numba kernel, one row ``_b`` at a time, work arrays per row.
     Otherwise NumPy: every name is a column over the batch, work arrays carry the
     batch as their first axis.
     """
@@ -92,7 +98,7 @@ class _Render:
 
     def row(self, array: str, j) -> str:
         """Entry j of the current row of z, u or out."""
-        return f"{array}[b, {j}]" if self.scalar else f"{array}[:, {j}]"
+        return f"{array}[_b, {j}]" if self.scalar else f"{array}[:, {j}]"
 
     def alloc(self, name: str, shape: tuple[int, ...], zero: bool = False) -> str:
         fn = "np.zeros" if zero else "np.empty"
@@ -102,24 +108,29 @@ class _Render:
     def copy(self, expr: str) -> str:
         return expr if self.scalar else f"{expr}.copy()"
 
-    def whole(self, name: str) -> str:
-        """All of a work array (for a copy into it)."""
-        return f"{name}[:, :]" if self.scalar else f"{name}[...]"
 
 
 class _Program:
-    def __init__(self, system, state_order, render: _Render):
+    """Both forms' right-hand sides of one system; `r` chooses the rendering. The
+    common subexpressions are computed once and shared by the renderings."""
+
+    def __init__(self, system, state_order):
+        _check_names(system)
         self.s = system
         self.der = Derivation(system)
         self.pr = _Printer()
-        self.r = render
+        self.r = _Render(scalar=True)
         self.pos = {sym: j for j, sym in enumerate(state_order)}
         self.mpos = {sym: j for j, sym in enumerate(tuple(state_order) + system.dependent_velocities)}
+        self._cse: dict = {}
 
     # -- pieces -------------------------------------------------------------------
     def cse(self, exprs):
-        reps, reduced = sp.cse(list(exprs), symbols=sp.numbered_symbols("_c"),
-                               optimizations="basic")
+        key = tuple(exprs)
+        if key not in self._cse:
+            self._cse[key] = sp.cse(list(exprs), symbols=sp.numbered_symbols("_c"),
+                                    optimizations="basic")
+        reps, reduced = self._cse[key]
         ind, pr = self.r.ind, self.pr
         lines = [f"{ind}{pr.doprint(s)} = {pr.doprint(e)}" for s, e in reps]
         return lines, iter([pr.doprint(e) for e in reduced])
@@ -133,20 +144,21 @@ class _Program:
     def head(self, name, allocs, order):
         r, s, pr = self.r, self.s, self.pr
         if r.scalar:
-            lines = ["@njit(cache=True)", f"def {name}(z, u, p, out):"]
+            lines = [_NJIT, f"def {name}(_z, _u, _p, _out):"]
             lines += [r.alloc(*spec) for spec in allocs]
-            lines.append("    for b in range(z.shape[0]):")
+            lines.append("    for _b in range(_z.shape[0]):")
         else:
-            lines = [f"def {name}(z, u, p):", "    _nb = z.shape[0]",
-                     "    out = np.empty(z.shape)"]
+            lines = [f"def {name}(_z, _u, _p):", "    _nb = _z.shape[0]",
+                     "    _out = np.empty(_z.shape)"]
             lines += [r.alloc(*spec) for spec in allocs]
-        lines += [f"{r.ind}{pr.doprint(sym)} = p[{j}]" for j, sym in enumerate(s.parameters)]
-        lines += [f"{r.ind}{pr.doprint(sym)} = {r.row('z', j)}" for sym, j in order.items()]
-        lines += [f"{r.ind}{pr.doprint(sym)} = {r.row('u', j)}" for j, sym in enumerate(s.inputs)]
+        lines += [f"{r.ind}{pr.doprint(sym)} = _p[{j}]" for j, sym in enumerate(s.parameters)]
+        lines += [f"{r.ind}{pr.doprint(sym)} = {r.row('_z', j)}" for sym, j in order.items()]
+        lines += [f"{r.ind}{pr.doprint(sym)} = {r.row('_u', j)}"
+                  for j, sym in enumerate(s.inputs)]
         return lines
 
     def tail(self):
-        return [] if self.r.scalar else ["    return out"]
+        return [] if self.r.scalar else ["    return _out"]
 
     def loops(self, text: str):
         """Structural code written once with A(name, i, j) for work-array elements."""
@@ -171,14 +183,14 @@ class _Program:
         rates = [next(it) for _ in range(k)]
         lines.append(f"{r.ind}_solve(_M, _f, {n})")
         for j, q in enumerate(s.independent):
-            lines.append(f"{r.ind}{r.row('out', self.pos[q])} = {pr.doprint(s.velocities[q])}")
-            lines.append(f"{r.ind}{r.row('out', self.pos[s.velocities[q]])} = {r.a('_f', j)}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[q])} = {pr.doprint(s.velocities[q])}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[s.velocities[q]])} = {r.a('_f', j)}")
         for sig, q in enumerate(s.dependent):
             terms = " + ".join(f"({Bexpr[sig][j]}) * {pr.doprint(v)}"
                                for j, v in enumerate(s.independent_velocities))
-            lines.append(f"{r.ind}{r.row('out', self.pos[q])} = {terms}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[q])} = {terms}")
         for j, x in enumerate(s.actuator_states):
-            lines.append(f"{r.ind}{r.row('out', self.pos[x])} = {rates[j]}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[x])} = {rates[j]}")
         return lines + self.tail()
 
     def _projected(self):
@@ -230,33 +242,33 @@ for _r in range({m}):
         A(_S, {n} + _r, _j) = A(_B, _r, _j)
 # M* = S^T M S, f* = S^T (h + M c)
 for _a in range({nm}):
-    acc = COPY(A(_h, _a))
+    _acc = COPY(A(_h, _a))
     for _e in range({nm}):
-        acc = acc + A(_M, _a, _e) * A(_c, _e)
-    A(_h, _a) = acc
+        _acc = _acc + A(_M, _a, _e) * A(_c, _e)
+    A(_h, _a) = _acc
 for _i in range({n}):
-    acc = 0.0
+    _acc = 0.0
     for _a in range({nm}):
-        acc = acc + A(_S, _a, _i) * A(_h, _a)
-    A(_f, _i) = acc
+        _acc = _acc + A(_S, _a, _i) * A(_h, _a)
+    A(_f, _i) = _acc
     for _j in range({n}):
-        acc2 = 0.0
+        _acc2 = 0.0
         for _a in range({nm}):
-            row = 0.0
+            _row = 0.0
             for _e in range({nm}):
-                row = row + A(_M, _a, _e) * A(_S, _e, _j)
-            acc2 = acc2 + A(_S, _a, _i) * row
-        A(_Ms, _i, _j) = acc2
+                _row = _row + A(_M, _a, _e) * A(_S, _e, _j)
+            _acc2 = _acc2 + A(_S, _a, _i) * _row
+        A(_Ms, _i, _j) = _acc2
 _solve(_Ms, _f, {n})
 """)
         for j, q in enumerate(s.independent):
-            lines.append(f"{r.ind}{r.row('out', self.pos[q])} = {pr.doprint(s.velocities[q])}")
-            lines.append(f"{r.ind}{r.row('out', self.pos[s.velocities[q]])} = {r.a('_f', j)}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[q])} = {pr.doprint(s.velocities[q])}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[s.velocities[q]])} = {r.a('_f', j)}")
         for sig, q in enumerate(s.dependent):
-            lines.append(f"{r.ind}{r.row('out', self.pos[q])} = "
+            lines.append(f"{r.ind}{r.row('_out', self.pos[q])} = "
                          f"{pr.doprint(s.dependent_velocities[sig])}")
         for j, x in enumerate(s.actuator_states):
-            lines.append(f"{r.ind}{r.row('out', self.pos[x])} = {rates[j]}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[x])} = {rates[j]}")
         return lines + self.tail()
 
     # -- the multiplier form (Lyapunov's elimination) ------------------------------
@@ -284,36 +296,35 @@ for _j in range({nm}):
 _solve_cols(_M, _R, {nm}, {m + 1})
 # 2-4. Fq qdd + gamma = 0 solved for lambda
 for _i in range({m}):
-    acc = -A(_gam, _i)
+    _acc = -A(_gam, _i)
     for _j in range({nm}):
-        acc = acc - A(_Fq, _i, _j) * A(_R, _j, 0)
-    A(_lam, _i) = acc
+        _acc = _acc - A(_Fq, _i, _j) * A(_R, _j, 0)
+    A(_lam, _i) = _acc
     for _s in range({m}):
-        acc2 = 0.0
+        _acc2 = 0.0
         for _j in range({nm}):
-            acc2 = acc2 + A(_Fq, _i, _j) * A(_R, _j, 1 + _s)
-        A(_S, _i, _s) = acc2
+            _acc2 = _acc2 + A(_Fq, _i, _j) * A(_R, _j, 1 + _s)
+        A(_S, _i, _s) = _acc2
 _solve(_S, _lam, {m})
 # 5. accelerations
 for _j in range({nm}):
-    acc = COPY(A(_R, _j, 0))
+    _acc = COPY(A(_R, _j, 0))
     for _s in range({m}):
-        acc = acc + A(_R, _j, 1 + _s) * A(_lam, _s)
-    A(_col, _j) = acc
+        _acc = _acc + A(_R, _j, 1 + _s) * A(_lam, _s)
+    A(_col, _j) = _acc
 """)
         for j, q in enumerate(s.coordinates):
-            lines.append(f"{r.ind}{r.row('out', self.mpos[q])} = {pr.doprint(s.velocities[q])}")
-            lines.append(f"{r.ind}{r.row('out', self.mpos[s.velocities[q]])} = {r.a('_col', j)}")
+            lines.append(f"{r.ind}{r.row('_out', self.mpos[q])} = {pr.doprint(s.velocities[q])}")
+            lines.append(f"{r.ind}{r.row('_out', self.mpos[s.velocities[q]])} = {r.a('_col', j)}")
         for j, x in enumerate(s.actuator_states):
-            lines.append(f"{r.ind}{r.row('out', self.mpos[x])} = {rates[j]}")
+            lines.append(f"{r.ind}{r.row('_out', self.mpos[x])} = {rates[j]}")
         return lines + self.tail()
 
 
 def _expand(line: str, r: _Render) -> str:
-    """A(name, i, j) -> r.a(name, i, j); COPY(x) -> r.copy(x); WHOLE(name) -> r.whole(name)."""
+    """A(name, i, j) -> r.a(name, i, j); COPY(x) -> r.copy(x) (one per line)."""
     line = re.sub(r"\bA\((\w+), ([^()]*?)\)", lambda mo: r.a(mo.group(1), mo.group(2)), line)
-    line = re.sub(r"COPY\((.*)\)$", lambda mo: r.copy(mo.group(1)), line)
-    return re.sub(r"WHOLE\((\w+)\)", lambda mo: r.whole(mo.group(1)), line)
+    return re.sub(r"COPY\((.*)\)$", lambda mo: r.copy(mo.group(1)), line)
 
 
 # Gaussian elimination with partial pivoting, in place, for nn x nn systems (nn small):
@@ -321,7 +332,7 @@ def _expand(line: str, r: _Render) -> str:
 # once, with the same operations on each column as _solve. The pivot is the first row of
 # largest |A[r, c]| from the diagonal down (a NaN never wins).
 _SOLVE_SCALAR = """
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _solve_cols(A, X, nn, nc):
     for c in range(nn):
         piv = c
@@ -347,12 +358,12 @@ def _solve_cols(A, X, nn, nc):
             X[c, k] = acc / A[c, c]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _solve(A, b, nn):
     _solve_cols(A, b.reshape((nn, 1)), nn, 1)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ipow(x, n):
     r = x
     for _ in range(n - 1):
@@ -406,21 +417,55 @@ _NAMES = ("sin, cos, tan, sqrt, exp, log = {m}.sin, {m}.cos, {m}.tan, {m}.sqrt, 
           "arcsin, arccos, arctan, arctan2 = {m}.{asin}, {m}.{acos}, {m}.{atan}, {m}.{atan2}\n")
 
 
-def kernel_source(system, state_order) -> str:
-    """The numba rendering: ``redundant_rhs(z, u, p, out)``, ``multiplier_rhs(z, u, p, out)``
-    (njit, one row at a time) and their helpers, as module source."""
-    prog = _Program(system, state_order, _Render(scalar=True))
-    head = ["import math", "import numpy as np", "from numba import njit", "",
-            _NAMES.format(m="math", asin="asin", acos="acos", atan="atan", atan2="atan2"),
-            _SOLVE_SCALAR]
-    return "\n".join(head + prog.redundant() + [""] + prog.multipliers() + [""])
+_SEPARATOR = "\n# ---- numpy rendering ----\n"
 
 
-def numpy_source(system, state_order) -> str:
-    """The NumPy rendering: ``redundant_rhs(z, u, p)``, ``multiplier_rhs(z, u, p)``
-    returning new batch arrays, as module source."""
-    prog = _Program(system, state_order, _Render(scalar=False))
-    head = ["import numpy as np", "",
-            _NAMES.format(m="np", asin="arcsin", acos="arccos", atan="arctan", atan2="arctan2"),
-            _SOLVE_NUMPY]
-    return "\n".join(head + prog.redundant() + [""] + prog.multipliers() + [""])
+def _renderings(system, state_order) -> tuple[str, str]:
+    prog = _Program(system, state_order)
+    out = []
+    for scalar in (True, False):
+        prog.r = _Render(scalar=scalar)
+        if scalar:
+            head = ["import math", "import numpy as np", "from numba import njit", "",
+                    _NAMES.format(m="math", asin="asin", acos="acos", atan="atan",
+                                  atan2="atan2"), _SOLVE_SCALAR]
+        else:
+            head = ["import numpy as np", "",
+                    _NAMES.format(m="np", asin="arcsin", acos="arccos", atan="arctan",
+                                  atan2="arctan2"), _SOLVE_NUMPY]
+        out.append("\n".join(head + prog.redundant() + [""] + prog.multipliers() + [""]))
+    return out[0], out[1]
+
+
+def renderings(system, state_order) -> tuple[str, str]:
+    """(numba rendering, NumPy rendering) of the system's right-hand sides, as module
+    sources, from one derivation and one CSE, cached together (one code-cache entry
+    keyed by the program's version, sympy's, the system and the state order), so the
+    two can never come from different derivations.
+
+    numba: ``redundant_rhs(z, u, p, out)``, ``multiplier_rhs(z, u, p, out)``, one row
+    at a time. NumPy: ``redundant_rhs(z, u, p)``, ``multiplier_rhs(z, u, p)`` returning
+    new batch arrays."""
+    key = (f"rhs-program:{PROGRAM_VERSION}:sympy {sp.__version__}:{system.fingerprint()}:"
+           f"{[str(sym) for sym in state_order]}")
+    text = codegen.cached_module(key, lambda: _SEPARATOR.join(_renderings(system, state_order)))
+    kernel, numpy_ = text.split(_SEPARATOR)
+    return kernel, numpy_
+
+
+#: Names the generated functions use for their own variables and helpers.
+_RESERVED = {"np", "math", "njit", "sin", "cos", "tan", "sqrt", "exp", "log", "arcsin", "arccos",
+             "arctan", "arctan2", "abs"}
+
+
+def _check_names(system) -> None:
+    """Every symbol of the system becomes a local name of the generated code: none may
+    start with an underscore (the generated names do) or shadow a function it calls."""
+    symbols = (system.coordinates + system.all_velocities + tuple(system.actuator_states)
+               + tuple(system.inputs) + tuple(system.parameters))
+    for sym in symbols:
+        name = str(sym)
+        if name.startswith("_") or name in _RESERVED:
+            raise ValueError(f"{system.name}: symbol {name!r} cannot be a name in the generated "
+                             "code (it starts with '_' or is one of "
+                             f"{', '.join(sorted(_RESERVED))}); rename it")

@@ -337,8 +337,9 @@ def test_kernels_match_numpy_path(system, numeric):
     multiplication chains, the same Gaussian elimination with the same per-row
     pivoting, the same summation order. The pendulum's right-hand sides use only
     + - * / (tau / l**2 is l*l), so every operation is correctly rounded and
-    equality is exact, not a tolerance. The multiplier form's 2x2 solve pivots
-    (|x| > |y| on part of the sample), so both branches of the pivot are covered.
+    equality is exact, not a tolerance. (The pendulum's mass matrix is diagonal,
+    so no row swap happens here; tests/test_rhs_program.py checks the pivoted
+    elimination on its own, tests/test_andrews.py on the squeezer's 7x7 systems.)
     """
     kernels = pytest.importorskip("reduced_model.fast_kernels").kernels_for(system, STATE)
     if kernels is None:
@@ -346,7 +347,6 @@ def test_kernels_match_numpy_path(system, numeric):
     z, u = _random_states(4000, seed=11)
     p = P_DAMPED
     zm = numeric.to_multiplier_state(z, p)
-    assert np.any(np.abs(z[:, 0]) > np.abs(z[:, 1])) and np.any(np.abs(z[:, 0]) < np.abs(z[:, 1]))
 
     red_np = numeric.redundant_rhs(z, u, p)
     red_nb = np.empty_like(z)

@@ -299,9 +299,9 @@ def test_closed_loop_simulate_against_the_minimal_model(tmp_path):
 
 def test_closed_loop_validate_and_the_failure_hook(tmp_path):
     """validate under the law: MuJoCo and both forms consistent on all 8 cases, the
-    summary naming the control period. Then a region that pushes some cases past the
-    horizontal: the mechanism's failure check marks them `fell` on every model, at
-    times within a sample period, so the pairs stay consistent up to the failure."""
+    summary naming the control period. Then a bob started fast toward the horizontal
+    (next to a quiet one): the mechanism's failure check marks it `fell` on every model,
+    within one control period of each other, and leaves the other case alone."""
     res = _harness("validate", "--mechanism", "pendulum_lqr", "--cases", "8", "--no-logs",
                    "--out", str(tmp_path / "run"), "--json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr

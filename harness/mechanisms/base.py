@@ -89,10 +89,12 @@ class Trajectories:
 
 class ControlLaw(Protocol):
     """What a mechanism's controller hook returns: a batched law on the reported
-    state columns (coordinates then rates, batch x len(state_names)) giving the
-    engine's inputs (batch x len(inputs)), evaluated at the start of every control
-    period and held over it (zero-order hold). It must act on each row alone, so
-    that a case's result does not depend on its batch."""
+    state columns (coordinates, rates, actuator states: batch x len(state_names))
+    giving the engine's inputs (batch x len(inputs)), evaluated at the start of every
+    control period and held over it (zero-order hold). It must be a pure function of
+    (t, z) acting on each row alone: one law serves every model, level and chunk, and
+    may be called more than once for the same period, so a law with internal state
+    (an integrator, a filter) would make the models see different inputs."""
 
     control_period: float
 
