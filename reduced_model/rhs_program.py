@@ -37,7 +37,7 @@ from .constrained_system import Derivation
 __all__ = ["renderings", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "3"
+PROGRAM_VERSION = "4"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
 
@@ -360,7 +360,27 @@ def _solve_cols(A, X, nn, nc):
 
 @njit(cache=True, error_model="numpy")
 def _solve(A, b, nn):
-    _solve_cols(A, b.reshape((nn, 1)), nn, 1)
+    # _solve_cols with one column, written out (a reshaped view costs more than the
+    # elimination of these small systems): the same operations in the same order.
+    for c in range(nn):
+        piv = c
+        for r in range(c + 1, nn):
+            if abs(A[r, c]) > abs(A[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(nn):
+                A[c, j], A[piv, j] = A[piv, j], A[c, j]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, nn):
+            f = A[r, c] / A[c, c]
+            for j in range(c, nn):
+                A[r, j] = A[r, j] - f * A[c, j]
+            b[r] = b[r] - f * b[c]
+    for c in range(nn - 1, -1, -1):
+        acc = b[c]
+        for j in range(c + 1, nn):
+            acc = acc - A[c, j] * b[j]
+        b[c] = acc / A[c, c]
 
 
 @njit(cache=True, error_model="numpy")

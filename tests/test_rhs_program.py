@@ -56,11 +56,11 @@ def test_cse_of_a_shared_reciprocal_of_a_sum():
     assert got == pytest.approx([1.3 / 2.6, 0.4 / 2.6], rel=1e-15)
 
 
-def _scalar_solver():
+def _scalar_solver(name="_solve_cols"):
     numba = pytest.importorskip("numba")
     ns = {"np": np, "njit": numba.njit}
     exec(rp._SOLVE_SCALAR.replace("cache=True", "cache=False"), ns)
-    return ns["_solve_cols"]
+    return ns[name]
 
 
 def test_numba_and_numpy_elimination_agree_bit_for_bit():
@@ -88,3 +88,22 @@ def test_numba_and_numpy_elimination_agree_bit_for_bit():
     ok[5] = False
     ref = np.linalg.solve(A[ok], X[ok])
     assert np.abs(Xn[ok] - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
+def test_single_column_solve_is_the_same_elimination():
+    """The kernels' `_solve` (one right-hand side, written out) against the NumPy
+    `_solve` (`_solve_cols` on one column), with swaps and a NaN row: bit for bit."""
+    solve_row = _scalar_solver("_solve")
+    ns = _namespace()
+    rng = np.random.default_rng(23)
+    nb, nn = 300, 5
+    A = rng.normal(size=(nb, nn, nn))
+    A[::9, 0, 0] = 0.0
+    A[4, 1, 1] = np.nan
+    b = rng.normal(size=(nb, nn))
+    An, bn = A.copy(), b.copy()
+    ns["_solve"](An, bn, nn)
+    bs = b.copy()
+    for k in range(nb):
+        solve_row(A[k].copy(), bs[k], nn)
+    assert np.array_equal(bn, bs, equal_nan=True) and np.isnan(bn[4]).any()
