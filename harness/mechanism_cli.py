@@ -76,7 +76,7 @@ def _parser(mechanism: Mechanism):
     common(p)
     p.add_argument("--model", choices=("redundant", "multipliers", "mujoco"),
                    default="redundant", help="which model (redundant)")
-    p.add_argument("--ic", metavar="NAME=V,..",
+    p.add_argument("--ic", metavar="NAME=V,..", action="append",
                    help="independent coordinates/rates (and actuator states) to change from "
                         "the nominal state ("
                         + ", ".join([v.name for v in mechanism.coordinates + mechanism.rates
@@ -143,14 +143,17 @@ def _parse_ic(mechanism, text):
     allowed = {v.name: v for v in mechanism.coordinates + mechanism.rates if v.independent}
     allowed.update({v.name: v for v in mechanism.actuator_states})
     out = {}
-    for item in (text or "").split(","):
+    items = [i for t in (text or []) for i in t.split(",")]     # --ic may repeat
+    for item in items:
         if not item.strip():
-            continue
+            raise CLIError("--ic", f"{','.join(text)!r}: an empty item; expected NAME=VALUE,..")
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep or name not in allowed:
             raise CLIError("--ic", f"{item!r}: expected NAME=VALUE with NAME one of "
                                    f"{', '.join(allowed)}")
+        if name in out:
+            raise CLIError("--ic", f"{item!r}: {name} is given twice")
         try:
             out[name] = float(value)
         except ValueError:
@@ -174,14 +177,18 @@ def _cmd_params(mechanism, args) -> int:
     return 0
 
 
-def _steps(name, duration, sample, step):
+def _steps(name, duration, sample, step, step_name="--step"):
+    """--duration a multiple of --sample, and that of the step (`step_name` describes it:
+    the flag first, the one an error names)."""
     from reduced_model.integrators import steps_per
-    for outer, oname, inner, iname in ((duration, "--duration", sample, "--sample"),
-                                       (sample, "--sample", step, "--step")):
+    flag = step_name.split()[0]
+    for outer, oname, inner, iname, blame in (
+            (duration, "--duration", sample, "--sample", "--duration"),
+            (sample, "--sample", step, step_name, flag)):
         try:
             steps_per(outer, inner, outer_name=oname, inner_name=iname)
         except ValueError as exc:
-            raise CLIError(oname, str(exc)) from None
+            raise CLIError(blame, str(exc)) from None
     if duration / step > 5e7:
         raise CLIError("--duration", f"{duration!r} s at step {step!r} s is "
                                      f"{duration / step:.3g} steps; at most 5e7")
@@ -210,6 +217,15 @@ def _control_steps(mechanism, params, sample, steps) -> None:
             raise CLIError(flag, str(exc)) from None
 
 
+def _check_mujoco(mechanism, params, dt) -> None:
+    """MuJoCo compiles the model with these parameters (a negative mass does not)."""
+    try:
+        mechanism.build_model(params, dt, mechanism.mujoco_integrator)
+    except ValueError as exc:
+        raise CLIError("--params", f"MuJoCo refuses this parameter set: "
+                                   f"{' '.join(str(exc).split())}") from None
+
+
 def _cmd_simulate(mechanism, args) -> int:
     from . import mechanism_runs as mr
     params, _ = _params(mechanism, args)
@@ -218,8 +234,8 @@ def _cmd_simulate(mechanism, args) -> int:
     step = args.step or (mechanism.dt if args.model == "mujoco" else mechanism.reduced_step)
     if sample > duration:
         raise CLIError("--sample", f"{sample!r}: must not exceed --duration={duration!r}")
-    _steps(mechanism.name, duration, sample, step)
     _control_steps(mechanism, params, sample, [(step, "--step")])
+    _steps(mechanism.name, duration, sample, step)
     if args.model != "mujoco":
         try:
             mr.check_reduced_step(mechanism, params, step)
@@ -238,7 +254,11 @@ def _cmd_simulate(mechanism, args) -> int:
         z0 = mr.assemble(mechanism, params, qi[None], vi[None], actuators=xi[None])
     except mr.StateError as exc:
         raise CLIError("--ic", str(exc)) from None
+    except ValueError as exc:           # e.g. a singular constraint Jacobian (l = 0)
+        raise CLIError("--params", f"the initial state cannot be assembled with this "
+                                   f"parameter set: {exc}") from None
     if args.model == "mujoco":
+        _check_mujoco(mechanism, params, step)
         tr = mr.simulate_mujoco(mechanism, params, z0, duration=duration, sample_period=sample,
                                 dt=step)
     else:
@@ -288,30 +308,54 @@ def _cmd_validate(mechanism, args) -> int:
                                duration=args.duration, sample_period=args.sample, dt=args.dt,
                                levels=args.levels, reduced_step=args.reduced_step,
                                chunk_size=chunk)
-    finest = config.dt / 2 ** (config.levels - 1)
-    _steps(mechanism.name, config.duration, config.sample_period, finest)
-    _steps(mechanism.name, config.duration, config.sample_period, config.reduced_step / 2)
-    try:
-        mr.check_reduced_step(mechanism, params, config.reduced_step)
-    except ValueError as exc:
-        raise CLIError("--reduced-step", str(exc)) from None
+    if args.seed < 0:
+        raise CLIError("--seed", f"{args.seed}: must be >= 0")
     _control_steps(mechanism, params, config.sample_period,
                    [(dt, "--dt") for dt in config.mujoco_timesteps]
                    + [(h, "--reduced-step") for h in (config.reduced_step,
                                                       config.reduced_step / 2)])
+    finest = config.dt / 2 ** (config.levels - 1)
+    _steps(mechanism.name, config.duration, config.sample_period, finest,
+           f"--dt (its finest level, dt/2^{config.levels - 1})")
+    _steps(mechanism.name, config.duration, config.sample_period, config.reduced_step / 2,
+           "--reduced-step (its half step)")
+    try:
+        mr.check_reduced_step(mechanism, params, config.reduced_step)
+    except ValueError as exc:
+        raise CLIError("--reduced-step", str(exc)) from None
+    _check_mujoco(mechanism, params, config.dt)
     try:       # a region that cannot be assembled fails now, before any file is written
         mv._initial_states(config, np.zeros((1, len(mechanism.region))))
     except ValueError as exc:
-        raise CLIError("--mechanism", str(exc)) from None
-    out = study_dir(args, mechanism.name)
+        raise CLIError("--params" if args.params else "--mechanism", str(exc)) from None
     pool = make_pool(args, config) if pooled else None
+    try:
+        out = study_dir(args, mechanism.name)
+    except BaseException:
+        if pool is not None:
+            pool.shutdown()
+        raise
     if pool is not None and pool.executor is not None:
         # One thread per worker process; inline, MuJoCo's batch keeps every core.
         config = dataclasses.replace(config, nthread=1)
     progress = Progress(sys.stderr)
+    import signal
+
+    def terminated(signum, frame):
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGTERM, terminated)
     try:
         result = mv.run(config, reporter=progress, executor=pool.executor if pool else None)
+    except KeyboardInterrupt:
+        # The generic pipeline writes its files when the sweep ends: an interrupted run
+        # leaves nothing, not an empty directory.
+        if out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        print("harness validate: interrupted; nothing written (this mechanism's validate "
+              "writes its files when the sweep ends)", file=sys.stderr)
+        return 130
     finally:
+        signal.signal(signal.SIGTERM, previous)
         progress.close()
         if pool is not None:
             pool.shutdown()
@@ -334,7 +378,7 @@ def main(mechanism: Mechanism, argv: list[str]) -> int:
     command = next((a for a in argv if not a.startswith("-")), "")
     if command in CLOSED_LOOP_ONLY:
         print(f"harness {command}: error: argument --mechanism: {mechanism.name!r}: `harness "
-              f"{command}` needs a controller design and the Ball-and-Beam's plant (mechanism "
+              f"{command}` works on the Ball-and-Beam's own plant and design (mechanism "
               "ballbeam); other mechanisms have params, simulate, validate and view",
               file=sys.stderr)
         return 2

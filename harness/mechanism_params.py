@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields
 from pathlib import Path
 
@@ -30,7 +31,11 @@ def from_mapping(mechanism: Mechanism, data, *, source: str = "parameters"):
     if unknown:
         raise ParameterError(f"{source}: unknown key(s) {', '.join(unknown)} for mechanism "
                              f"{mechanism.name}; valid keys: preset, {', '.join(names)}")
-    return base.replace(**data)
+    for key, value in data.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise ParameterError(f"{source}: {key} = {value!r}: must be a finite number")
+    return base.replace(**{k: float(v) for k, v in data.items()})
 
 
 def load(mechanism: Mechanism, path: str | Path):

@@ -82,7 +82,7 @@ def assemble(mechanism: Mechanism, params, q_independent, rates_independent,
     if bad.size:
         k = int(bad[0])
         raise StateError(f"{mechanism.name}: the constraints cannot be closed at "
-                         + ", ".join(f"{c.name}={v!r}" for c, v in
+                         + ", ".join(f"{c.name}={float(v)!r}" for c, v in
                                      zip(mechanism.coordinates, qi[k]))
                          + f" (residual {F[k]:.3g} after Newton's method)")
     return np.concatenate([q, vi, x], axis=1)

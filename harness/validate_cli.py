@@ -381,7 +381,7 @@ def make_pool(args, config) -> executors.Pool:
                                           "pip install -e '.[distributed]'") from None
         try:
             client = Client(args.scheduler, timeout=10)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise CLIError("--scheduler", f"{args.scheduler!r}: cannot connect ({exc})") from None
         return executors.dask_pool(client)
     workers = _workers(args)

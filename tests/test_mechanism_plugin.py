@@ -329,3 +329,31 @@ def test_closed_loop_validate_and_the_failure_hook(tmp_path):
         assert abs(tr.z[0, -1, 0]) <= params.l * math.cos(math.radians(5))
     times = [tr.failed_at[0] for tr in runs]
     assert max(times) - min(times) <= CONTROL_PERIOD * (1 + 1e-9)
+
+
+def test_bad_input_on_a_plugin_mechanism_is_one_line_and_exit_2(tmp_path):
+    """What a user mistypes on a plugin mechanism: one line naming the argument, exit 2,
+    no run directory left behind."""
+    (tmp_path / "bad.toml").write_text('l = "abc"\n')
+    (tmp_path / "neg.toml").write_text("m = -1\n")
+    quick = ("--cases", "2", "--duration", "0.02", "--no-logs")
+    for args, flag in (
+            (("validate", "--mechanism", "pendulum_lqr", *quick, "--seed", "-1"), "--seed"),
+            (("validate", "--mechanism", "pendulum_lqr", *quick, "--scheduler", "foo"),
+             "--scheduler"),
+            (("validate", "--mechanism", "pendulum_lqr", *quick, "--dt", "3e-3"), "--dt"),
+            (("simulate", "--mechanism", "pendulum_lqr", "--params", "bad.toml"), "--params"),
+            (("simulate", "--mechanism", "pendulum_lqr", "--params", "neg.toml", "--model",
+              "mujoco"), "--params"),
+            (("simulate", "--mechanism", "pendulum_lqr", "--ic", "px=0.1", "--ic", "px=0.2"),
+             "--ic")):
+        res = _harness(*args, "--out", str(tmp_path / "run"), cwd=tmp_path) \
+            if args[0] == "validate" else _harness(*args, cwd=tmp_path)
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.returncode == 2 and len(lines) == 1 and flag in lines[0], (args, res.stderr)
+        assert not (tmp_path / "run").exists()
+    # Repeated --ic options merge.
+    res = _harness("simulate", "--mechanism", "pendulum_lqr", "--ic", "px=0.1", "--ic",
+                   "px_dot=0.2", "--json", cwd=tmp_path)
+    out = json.loads(res.stdout)
+    assert (out["px"][0], out["px_dot"][0]) == (0.1, 0.2)
