@@ -13,8 +13,9 @@ sums, written once and rendered
 Both renderings perform the same IEEE-754 operations on every row in the same
 order, so they agree bit for bit, provided each elementary function is the same
 in both. It is for ``+ - * /``, ``sqrt`` (correctly rounded everywhere) and for
-``sin``/``cos`` (NumPy's float64 loops call libm's, as numba does; checked by
-tests/test_engine_pendulum.py). Powers with integer exponents are printed as
+``sin``/``cos`` (NumPy's float64 loops give libm's results, as numba does; the
+stand's right-hand sides use them and are checked bit for bit in
+tests/test_reduced_model.py). Powers with integer exponents are printed as
 multiplication chains (``x*x*x``), the same in both, instead of ``pow`` (NumPy's
 vectorized ``power`` and libm's differ in the last bit); half-integer exponents
 as chains of ``sqrt``. Other elementary functions (exp, log, tan, the inverse
@@ -107,7 +108,6 @@ class _Render:
 
     def copy(self, expr: str) -> str:
         return expr if self.scalar else f"{expr}.copy()"
-
 
 
 class _Program:
