@@ -69,15 +69,8 @@ def assemble(mechanism: Mechanism, params, q_independent, rates_independent,
         guess = np.broadcast_to(q0[n:], (batch, m))
     x = (np.broadcast_to(x0, (batch, len(x0))) if actuators is None
          else np.atleast_2d(np.asarray(actuators, dtype=float)))
-    q = np.concatenate([qi, np.array(guess, dtype=float)], axis=1)
-    for _ in range(iterations):
-        F = nm.constraints(q, p)
-        J = nm.constraint_jacobian(q, p)[:, :, n:]
-        step = np.linalg.solve(J, F[..., None])[..., 0]
-        q[:, n:] -= step
-        if np.all(np.abs(step) <= tol * np.maximum(1.0, np.abs(q[:, n:]))):
-            break
-    F = np.abs(nm.constraints(q, p)).max(axis=1)
+    q, F = nm.close_constraints(np.concatenate([qi, np.array(guess, dtype=float)], axis=1), p,
+                                tol=tol, iterations=iterations)
     bad = np.flatnonzero(~np.isfinite(F) | (F > 1e-10))
     if bad.size:
         k = int(bad[0])

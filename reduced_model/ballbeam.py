@@ -59,7 +59,7 @@ __all__ = [
     "STATE_NAMES", "STATE_UNITS", "STATE_INDEX", "MULTIPLIER_STATE_NAMES",
     "BALL_SPIN_OPTIONS", "CONSTRAINT_OPTIONS",
     "stand_system", "parameter_vector", "constraint_residual",
-    "chute_angle_closed_form", "solve_chute_angle", "dependent_velocity_coefficient",
+    "chute_angle_closed_form", "dependent_velocity_coefficient",
     "crank_pin", "chute_tip", "upper_equilibrium_angle",
 ]
 
@@ -177,22 +177,6 @@ def chute_angle_closed_form(params: StandParameters, theta_v):
     cos_gap = (params.L**2 + rho**2 - params.l**2) / (2 * params.L * rho)
     with np.errstate(invalid="ignore"):
         return np.arctan2(B[..., 1], B[..., 0]) + np.arccos(cos_gap)
-
-
-def solve_chute_angle(params: StandParameters, theta_v, guess=None, *, tol=1e-15, iters=50):
-    """alpha with F(theta, alpha) = 0 by Newton's method (vectorized), from `guess`."""
-    t = np.asarray(theta_v, dtype=float)
-    a = chute_angle_closed_form(params, t) if guess is None else np.array(guess, dtype=float)
-    for _ in range(iters):
-        A = chute_tip(params, a)
-        diff = A - crank_pin(params, t)
-        F = np.sum(diff * diff, axis=-1) - params.l**2
-        dF = 2 * (diff[..., 0] * (-A[..., 1]) + diff[..., 1] * A[..., 0])
-        step = F / dF
-        a = a - step
-        if np.all(np.abs(step) < tol):
-            break
-    return a
 
 
 def dependent_velocity_coefficient(params: StandParameters, theta_v, alpha_v):

@@ -170,6 +170,23 @@ class NumericModel:
             return functions[name]
         raise AttributeError(name)
 
+    def close_constraints(self, q: np.ndarray, p: np.ndarray, *, tol: float = 1e-14,
+                          iterations: int = 60) -> tuple[np.ndarray, np.ndarray]:
+        """Coordinates (batch x (n+m)) on F(q) = 0: the dependent ones by Newton's method
+        on the constraint Jacobian dF/dq_dependent, from the given values (which choose
+        the branch of assembly); the independent ones as given. Returns (q, |F|max per
+        row); the caller decides what residual is too large."""
+        n = self.system.n
+        q = np.array(q, dtype=float)
+        for _ in range(iterations):
+            F = self.constraints(q, p)
+            J = self.constraint_jacobian(q, p)[:, :, n:]
+            step = np.linalg.solve(J, F[..., None])[..., 0]
+            q[:, n:] -= step
+            if np.all(np.abs(step) <= tol * np.maximum(1.0, np.abs(q[:, n:]))):
+                break
+        return q, np.abs(self.constraints(q, p)).max(axis=1)
+
     def linear_coefficients(self, p: np.ndarray, *, multiplier_form: bool = False) -> np.ndarray:
         """Per-state diagonal linear coefficient c (dz_k/dt = c_k z_k + ...), for ETD integration."""
         dim = len(self.multiplier_state_order if multiplier_form else self.state_order)

@@ -69,11 +69,15 @@ def assemble_states(params: StandParameters, x5: np.ndarray, *,
     if constraint == "linearized":
         alpha = params.d / params.L * theta
     else:
+        # The branch from the closed form, then the engine's generic Newton on F(q) = 0
+        # (the same assembly every mechanism gets, harness.mechanism_runs.assemble).
         alpha = bb.chute_angle_closed_form(params, theta)
         bad = np.flatnonzero(~np.isfinite(alpha))
         if bad.size:
             raise StateError(f"theta={float(theta[bad[0]])!r}: the loop cannot close at this wheel angle")
-        alpha = bb.solve_chute_angle(params, theta, alpha)
+        q, _ = _numeric("paper", "exact").close_constraints(
+            np.column_stack([r, theta, alpha]), bb.parameter_vector(params, "paper"))
+        alpha = q[:, 2]
     z = np.empty((x5.shape[0], 6))
     z[:, [0, 1, 2, 3, 4]] = x5
     z[:, 5] = alpha
