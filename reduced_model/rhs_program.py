@@ -38,7 +38,7 @@ from .constrained_system import Derivation
 __all__ = ["renderings", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "4"
+PROGRAM_VERSION = "5"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
 
@@ -177,14 +177,14 @@ class _Program:
         exprs = (_flat(der.shulgin_mass_matrix) + list(der.shulgin_forcing)
                  + _flat(der.dependent_velocity_matrix) + list(der.actuator_rates_reduced))
         body, it = self.cse(exprs)
-        lines = self.head("redundant_rhs", [("_M", (n, n)), ("_f", (n,))], self.pos)
-        lines += body + self.store("_M", n, n, it) + self.store("_f", n, None, it)
+        lines = self.head("redundant_rhs", [("_M", (n, n)), ("_f", (n, 1))], self.pos)
+        lines += body + self.store("_M", n, n, it) + self.store("_f", n, 1, it)
         Bexpr = [[next(it) for _ in range(n)] for _ in range(m)]
         rates = [next(it) for _ in range(k)]
-        lines.append(f"{r.ind}_solve(_M, _f, {n})")
+        lines.append(f"{r.ind}_solve_cols(_M, _f, {n}, 1)")
         for j, q in enumerate(s.independent):
             lines.append(f"{r.ind}{r.row('_out', self.pos[q])} = {pr.doprint(s.velocities[q])}")
-            lines.append(f"{r.ind}{r.row('_out', self.pos[s.velocities[q]])} = {r.a('_f', j)}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[s.velocities[q]])} = {r.a('_f', j, 0)}")
         for sig, q in enumerate(s.dependent):
             terms = " + ".join(f"({Bexpr[sig][j]}) * {pr.doprint(v)}"
                                for j, v in enumerate(s.independent_velocities))
@@ -199,9 +199,9 @@ class _Program:
         s, der, pr, r = self.s, self.der, self.pr, self.r
         n, m, k = s.n, s.m, len(s.actuator_states)
         nm = n + m
-        allocs = [("_Fq", (m, nm)), ("_Fd", (m, m)), ("_B", (m, n)), ("_col", (m,)),
+        allocs = [("_Fq", (m, nm)), ("_Fd", (m, m)), ("_B", (m, n)), ("_col", (m, 1)),
                   ("_M", (nm, nm)), ("_h", (nm,)), ("_gam", (m,)), ("_c", (nm,)),
-                  ("_Ms", (n, n)), ("_f", (n,)), ("_S", (nm, n), True)]
+                  ("_Ms", (n, n)), ("_f", (n, 1)), ("_S", (nm, n), True)]
         lines = self.head("redundant_rhs", allocs, self.pos)
         body, it = self.cse(_flat(der.constraint_jacobian))
         lines += body + self.store("_Fq", m, nm, it)
@@ -229,15 +229,15 @@ _solve_cols(_Fd, _B, {m}, {n})
         lines += self.loops(f"""
 # c = [0; F_qd^-1 gamma], qdd = S qdd_i - c
 for _r in range({m}):
-    A(_col, _r) = A(_gam, _r)
+    A(_col, _r, 0) = A(_gam, _r)
     for _s in range({m}):
         A(_Fd, _r, _s) = A(_Fq, _r, {n} + _s)
-_solve(_Fd, _col, {m})
+_solve_cols(_Fd, _col, {m}, 1)
 for _j in range({n}):
     A(_c, _j) = 0.0
     A(_S, _j, _j) = 1.0
 for _r in range({m}):
-    A(_c, {n} + _r) = A(_col, _r)
+    A(_c, {n} + _r) = A(_col, _r, 0)
     for _j in range({n}):
         A(_S, {n} + _r, _j) = A(_B, _r, _j)
 # M* = S^T M S, f* = S^T (h + M c)
@@ -250,7 +250,7 @@ for _i in range({n}):
     _acc = 0.0
     for _a in range({nm}):
         _acc = _acc + A(_S, _a, _i) * A(_h, _a)
-    A(_f, _i) = _acc
+    A(_f, _i, 0) = _acc
     for _j in range({n}):
         _acc2 = 0.0
         for _a in range({nm}):
@@ -259,11 +259,11 @@ for _i in range({n}):
                 _row = _row + A(_M, _a, _e) * A(_S, _e, _j)
             _acc2 = _acc2 + A(_S, _a, _i) * _row
         A(_Ms, _i, _j) = _acc2
-_solve(_Ms, _f, {n})
+_solve_cols(_Ms, _f, {n}, 1)
 """)
         for j, q in enumerate(s.independent):
             lines.append(f"{r.ind}{r.row('_out', self.pos[q])} = {pr.doprint(s.velocities[q])}")
-            lines.append(f"{r.ind}{r.row('_out', self.pos[s.velocities[q]])} = {r.a('_f', j)}")
+            lines.append(f"{r.ind}{r.row('_out', self.pos[s.velocities[q]])} = {r.a('_f', j, 0)}")
         for sig, q in enumerate(s.dependent):
             lines.append(f"{r.ind}{r.row('_out', self.pos[q])} = "
                          f"{pr.doprint(s.dependent_velocities[sig])}")
@@ -280,7 +280,7 @@ _solve(_Ms, _f, {n})
                  + _flat(der.constraint_jacobian) + list(der.constraint_acceleration_bias)
                  + [sp.sympify(x) for x in s.actuator_rates])
         allocs = [("_M", (nm, nm)), ("_h", (nm,)), ("_Fq", (m, nm)), ("_gam", (m,)),
-                  ("_R", (nm, m + 1)), ("_col", (nm,)), ("_S", (m, m)), ("_lam", (m,))]
+                  ("_R", (nm, m + 1)), ("_col", (nm,)), ("_S", (m, m)), ("_lam", (m, 1))]
         lines = self.head("multiplier_rhs", allocs, self.mpos)
         body, it = self.cse(exprs)
         lines += body
@@ -299,18 +299,18 @@ for _i in range({m}):
     _acc = -A(_gam, _i)
     for _j in range({nm}):
         _acc = _acc - A(_Fq, _i, _j) * A(_R, _j, 0)
-    A(_lam, _i) = _acc
+    A(_lam, _i, 0) = _acc
     for _s in range({m}):
         _acc2 = 0.0
         for _j in range({nm}):
             _acc2 = _acc2 + A(_Fq, _i, _j) * A(_R, _j, 1 + _s)
         A(_S, _i, _s) = _acc2
-_solve(_S, _lam, {m})
+_solve_cols(_S, _lam, {m}, 1)
 # 5. accelerations
 for _j in range({nm}):
     _acc = COPY(A(_R, _j, 0))
     for _s in range({m}):
-        _acc = _acc + A(_R, _j, 1 + _s) * A(_lam, _s)
+        _acc = _acc + A(_R, _j, 1 + _s) * A(_lam, _s, 0)
     A(_col, _j) = _acc
 """)
         for j, q in enumerate(s.coordinates):
@@ -327,10 +327,10 @@ def _expand(line: str, r: _Render) -> str:
     return re.sub(r"COPY\((.*)\)$", lambda mo: r.copy(mo.group(1)), line)
 
 
-# Gaussian elimination with partial pivoting, in place, for nn x nn systems (nn small):
-# _solve for one right-hand side b (nn), _solve_cols for the nc columns of X (nn x nc) at
-# once, with the same operations on each column as _solve. The pivot is the first row of
-# largest |A[r, c]| from the diagonal down (a NaN never wins).
+# Gaussian elimination with partial pivoting, in place, for nn x nn systems (nn small),
+# on the nc columns of X (nn x nc) at once (a single right-hand side is a one-column X).
+# The pivot is the first row of largest |A[r, c]| from the diagonal down (a NaN never
+# wins).
 _SOLVE_SCALAR = """
 @njit(cache=True, error_model="numpy")
 def _solve_cols(A, X, nn, nc):
@@ -356,31 +356,6 @@ def _solve_cols(A, X, nn, nc):
             for j in range(c + 1, nn):
                 acc = acc - A[c, j] * X[j, k]
             X[c, k] = acc / A[c, c]
-
-
-@njit(cache=True, error_model="numpy")
-def _solve(A, b, nn):
-    # _solve_cols with one column, written out (a reshaped view costs more than the
-    # elimination of these small systems): the same operations in the same order.
-    for c in range(nn):
-        piv = c
-        for r in range(c + 1, nn):
-            if abs(A[r, c]) > abs(A[piv, c]):
-                piv = r
-        if piv != c:
-            for j in range(nn):
-                A[c, j], A[piv, j] = A[piv, j], A[c, j]
-            b[c], b[piv] = b[piv], b[c]
-        for r in range(c + 1, nn):
-            f = A[r, c] / A[c, c]
-            for j in range(c, nn):
-                A[r, j] = A[r, j] - f * A[c, j]
-            b[r] = b[r] - f * b[c]
-    for c in range(nn - 1, -1, -1):
-        acc = b[c]
-        for j in range(c + 1, nn):
-            acc = acc - A[c, j] * b[j]
-        b[c] = acc / A[c, c]
 
 
 @njit(cache=True, error_model="numpy")
@@ -420,10 +395,6 @@ def _solve_cols(A, X, nn, nc):
         for j in range(c + 1, nn):
             acc = acc - A[:, c, j, None] * X[:, j, :]
         X[:, c, :] = acc / A[:, c, c, None]
-
-
-def _solve(A, b, nn):
-    _solve_cols(A, b[:, :, None], nn, 1)
 
 
 def _ipow(x, n):

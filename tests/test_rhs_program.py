@@ -56,18 +56,19 @@ def test_cse_of_a_shared_reciprocal_of_a_sum():
     assert got == pytest.approx([1.3 / 2.6, 0.4 / 2.6], rel=1e-15)
 
 
-def _scalar_solver(name="_solve_cols"):
+def _scalar_solver():
     numba = pytest.importorskip("numba")
     ns = {"np": np, "njit": numba.njit}
     exec(rp._SOLVE_SCALAR.replace("cache=True", "cache=False"), ns)
-    return ns[name]
+    return ns["_solve_cols"]
 
 
-def test_numba_and_numpy_elimination_agree_bit_for_bit():
+@pytest.mark.parametrize("nc", [1, 3])        # one right-hand side (a 1-column X), several
+def test_numba_and_numpy_elimination_agree_bit_for_bit(nc):
     solve_row = _scalar_solver()
     ns = _namespace()
     rng = np.random.default_rng(17)
-    nb, nn, nc = 400, 7, 3
+    nb, nn = 400, 7
     A = rng.normal(size=(nb, nn, nn)) + 3 * np.eye(nn) * rng.uniform(0, 1, (nb, 1, 1))
     A[::7, :, 0] = A[::7, :1, 0]                  # ties in the first pivot column
     A[::11, 0, 0] = 0.0                           # a zero on the diagonal: must swap
@@ -89,21 +90,3 @@ def test_numba_and_numpy_elimination_agree_bit_for_bit():
     ref = np.linalg.solve(A[ok], X[ok])
     assert np.abs(Xn[ok] - ref).max() <= 1e-12 * np.abs(ref).max()
 
-
-def test_single_column_solve_is_the_same_elimination():
-    """The kernels' `_solve` (one right-hand side, written out) against the NumPy
-    `_solve` (`_solve_cols` on one column), with swaps and a NaN row: bit for bit."""
-    solve_row = _scalar_solver("_solve")
-    ns = _namespace()
-    rng = np.random.default_rng(23)
-    nb, nn = 300, 5
-    A = rng.normal(size=(nb, nn, nn))
-    A[::9, 0, 0] = 0.0
-    A[4, 1, 1] = np.nan
-    b = rng.normal(size=(nb, nn))
-    An, bn = A.copy(), b.copy()
-    ns["_solve"](An, bn, nn)
-    bs = b.copy()
-    for k in range(nb):
-        solve_row(A[k].copy(), bs[k], nn)
-    assert np.array_equal(bn, bs, equal_nan=True) and np.isnan(bn[4]).any()
