@@ -68,10 +68,8 @@ class NumericModel:
                 continue
             self._functions[name] = codegen.compile_source(source, name)
         if s.shulgin == "projected":
-            self._functions.update(dependent_velocity_matrix=self._projected_B,
-                                   shulgin_mass=self._projected_mass,
-                                   shulgin_forcing=self._projected_forcing,
-                                   actuator_rates_reduced=self._projected_actuator_rates)
+            # Shulgin's form itself is the program's (rhs_program); only B is needed here.
+            self._functions.update(dependent_velocity_matrix=self._projected_B)
         rhs_source = rhs_program.renderings(s, state_order)[1]
         self._rhs = {name: codegen.compile_source(rhs_source, name)
                      for name in ("redundant_rhs", "multiplier_rhs")}
@@ -131,38 +129,6 @@ class NumericModel:
         n = self.system.n
         Fq = self.constraint_jacobian(q, p)
         return -np.linalg.solve(Fq[:, :, n:], Fq[:, :, :n])
-
-    def _projected_parts(self, q, v, x, u, p):
-        n = self.system.n
-        Fq = self.constraint_jacobian(q, p)
-        B = -np.linalg.solve(Fq[:, :, n:], Fq[:, :, :n])
-        w = np.concatenate([v, np.einsum("bij,bj->bi", B, v)], axis=1)
-        S = np.concatenate([np.broadcast_to(np.eye(n), (q.shape[0], n, n)), B], axis=1)
-        return Fq, B, w, S
-
-    def _projected_mass(self, q, p):
-        """M* = S^T M S."""
-        n = self.system.n
-        S = np.concatenate([np.broadcast_to(np.eye(n), (q.shape[0], n, n)),
-                            self._projected_B(q, p)], axis=1)
-        M = self.full_mass(q, p)
-        return np.swapaxes(S, 1, 2) @ M @ S
-
-    def _projected_forcing(self, q, v, x, u, p):
-        """f* = S^T (h + M c), c = [0; F_qd^-1 gamma]: from S^T (M qdd - h) = 0 with
-        qdd = S qdd_i - c (the constraints at the acceleration level)."""
-        n = self.system.n
-        Fq, B, w, S = self._projected_parts(q, v, x, u, p)
-        gamma = self.constraint_bias(q, w, p)
-        c = np.zeros_like(w)
-        c[:, n:] = np.linalg.solve(Fq[:, :, n:], gamma[..., None])[..., 0]
-        h = self.full_forcing(q, w, x, u, p)
-        M = self.full_mass(q, p)
-        return np.einsum("bji,bj->bi", S, h + np.einsum("bij,bj->bi", M, c))
-
-    def _projected_actuator_rates(self, q, v, x, u, p):
-        _, _, w, _ = self._projected_parts(q, v, x, u, p)
-        return self.actuator_rates_full(q, w, x, u, p)
 
     def __getattr__(self, name):
         functions = self.__dict__.get("_functions", {})
