@@ -279,7 +279,7 @@ def run(args) -> int:
         out["fixed_costs_s"] = _fixed_costs(config, result, pool_start)
         # Steps MuJoCo actually took: a case that fails (the ball leaves the chute) is
         # frozen from then on (its finest level's failure time, for every level).
-        failed_at = result.outcomes["mujoco"]["failed_at"][result.finished]
+        failed_at = result.outcomes["mujoco"].failed_at[result.finished]
         ran = np.where(np.isnan(failed_at), args.duration, failed_at).sum()
         mj_steps = sum(ran / dt for dt in config.mujoco_timesteps)
         mj_seconds = result.timings["mujoco"] / cores        # worker-seconds spread on cores

@@ -12,7 +12,8 @@ import numpy as np  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
 from . import sweep  # noqa: E402
-from .validate import COMPARED, ValidationResult  # noqa: E402
+from .comparison import Verdict  # noqa: E402
+from .validate import COMPARED, Outcome, ValidationResult  # noqa: E402
 
 __all__ = ["write_all", "influential_coordinates"]
 
@@ -41,12 +42,12 @@ def _label(k: int) -> str:
 def _discrepancy(result: ValidationResult, key: str, path: Path) -> None:
     idx = result.finished
     pr = result.pairs[key]
-    values = np.log10(np.maximum(pr["max_theta"][idx], 1e-16))
+    values = np.log10(np.maximum(pr.variables["theta"].max[idx], 1e-16))
     dev = result.deviations[idx]
     i, j = influential_coordinates(dev, values)
     fig, ax = plt.subplots(figsize=(6.4, 5))
     sc = ax.scatter(dev[:, i], dev[:, j], c=values, cmap="viridis", s=28, edgecolors="none")
-    bad = pr["verdict"][idx] != "consistent"
+    bad = pr.verdict[idx] != Verdict.CONSISTENT.value
     ax.scatter(dev[bad, i], dev[bad, j], facecolors="none", edgecolors="tab:red", s=60,
                linewidths=1.0, label="not consistent")
     fig.colorbar(sc, ax=ax, label="log10 max |d theta| [rad]")
@@ -90,12 +91,12 @@ def _error_vs_timestep(result: ValidationResult, path: Path) -> None:
     hs = np.array([cfg.reduced_step, cfg.reduced_step / 2])
     fig, axes = plt.subplots(1, 3, figsize=(12, 4))
     for ax, name in zip(axes, ("r", "theta", "alpha")):
-        rms = result.rms_levels[f"mujoco_{name}"][idx]            # cases x levels
+        rms = result.rms_levels.mujoco[name][idx]            # cases x levels
         med = np.median(rms, axis=0)
         ax.loglog(dts, med, "o-", label="MuJoCo vs redundant, median")
         ax.loglog(dts, rms.max(axis=0), "s-", label="max over cases")
         ax.loglog(dts, med[0] * dts / dts[0], "k:", label="slope 1")
-        own = np.median(result.rms_levels[f"redundant_{name}"][idx])
+        own = np.median(result.rms_levels.redundant[name][idx])
         ax.loglog(hs, [16 * own, own], "^-", label="redundant model's own error")
         ax.set_xlabel("timestep [s]")
         ax.set_ylabel(f"RMS error of {name}")
@@ -111,8 +112,8 @@ def _region_of_attraction(result: ValidationResult, path: Path) -> None:
     idx = result.finished
     models = list(result.outcomes)
     dev = result.deviations[idx]
-    converged = np.array([result.outcomes[m]["outcome"][idx] == "converged" for m in models],
-                         float)
+    converged = np.array([result.outcomes[m].outcome[idx] == Outcome.CONVERGED.value
+                          for m in models], float)
     score = converged.mean(axis=0)
     if np.ptp(score):
         i, j = influential_coordinates(dev, score)
@@ -121,14 +122,14 @@ def _region_of_attraction(result: ValidationResult, path: Path) -> None:
     fig, axes = plt.subplots(1, len(models), figsize=(3.6 * len(models), 3.6), sharey=True)
     axes = np.atleast_1d(axes)
     for ax, name in zip(axes, models):
-        outcome = result.outcomes[name]["outcome"][idx].astype(str)
+        outcome = result.outcomes[name].outcome[idx].astype(str)
         for kind, color in _OUTCOME_COLORS.items():
             sel = outcome == kind
             if sel.any():
                 ax.scatter(dev[sel, i], dev[sel, j], s=14, c=color, label=f"{kind} ({sel.sum()})")
         if name != "mujoco" and "mujoco" in result.outcomes:
             # Where this model's closed loop and MuJoCo's end differently.
-            apart = outcome != result.outcomes["mujoco"]["outcome"][idx].astype(str)
+            apart = outcome != result.outcomes["mujoco"].outcome[idx].astype(str)
             if apart.any():
                 ax.scatter(dev[apart, i], dev[apart, j], s=60, facecolors="none",
                            edgecolors="black", linewidths=0.9,
@@ -154,7 +155,7 @@ def write_all(result: ValidationResult, run_dir: Path) -> list[str]:
     if result.envelopes:
         _envelopes(result, run_dir / "error_envelopes.png")
         names.append("error_envelopes.png")
-    if result.rms_levels:
+    if result.rms_levels is not None:
         _error_vs_timestep(result, run_dir / "error_vs_timestep.png")
         names.append("error_vs_timestep.png")
     _region_of_attraction(result, run_dir / "region_of_attraction.png")
@@ -173,8 +174,8 @@ def _output_feedback(result: ValidationResult, path: Path) -> None:
     # dash patterns keep every one visible.
     styles = [("o", 60, "-"), ("s", 34, "--"), ("^", 16, ":"), ("D", 8, "-.")]
     for (name, by_fb), (marker, size, dash) in zip(result.performance.items(), styles * 4):
-        js = by_fb["state"]["lq_cost"][idx]
-        jo = by_fb["observer"]["lq_cost"][idx]
+        js = by_fb["state"].lq_cost[idx]
+        jo = by_fb["observer"].lq_cost[idx]
         ax1.scatter(js, jo, s=size, marker=marker, facecolors="none", linewidths=1.1,
                     edgecolors=f"C{list(result.performance).index(name)}", label=name)
         ratio = np.sort(jo / js)

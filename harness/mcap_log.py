@@ -41,7 +41,6 @@ from foxglove import messages as fm
 from reduced_model.params import StandParameters
 
 from .stand_poses import BODIES, body_poses, model_color, shapes
-from .validate import COMPARED
 
 MODEL_SPACING = 0.12   # m between the models of a case in the 3D panel
 SIGNAL_SCHEMA = {
@@ -211,6 +210,6 @@ def case_metrics(part: dict, case: int) -> dict:
     local = int(np.flatnonzero(part["ids"] == case)[0])
     out = {}
     for key, pr in part["pairs"].items():
-        out[key] = {"verdict": str(pr["verdict"][local]),
-                    **{f"max_{v}": float(pr[f"max_{v}"][local]) for v in COMPARED}}
+        out[key] = {"verdict": str(pr.verdict[local]),
+                    **{f"max_{v}": float(m.max[local]) for v, m in pr.variables.items()}}
     return out

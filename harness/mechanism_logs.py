@@ -47,7 +47,7 @@ def kept_cases(result) -> dict[str, list[int]]:
     out = {}
     for key, pr in result.pairs.items():
         if key.startswith("mujoco~"):
-            order = np.argsort(-pr[f"max_{first}"], kind="stable")
+            order = np.argsort(-pr.variables[first].max, kind="stable")
             out[f"worst {key}"] = [int(c) for c in order[:KEEP_WORST]]
     out["typical"] = [int(result.typical)]
     return out
@@ -130,9 +130,8 @@ class KeptPoses:
 
 
 def _case_metrics(result, case: int) -> dict:
-    return {key: {"verdict": str(pr["verdict"][case]),
-                  **{f"max_{v}": float(pr[f"max_{v}"][case])
-                     for v in result.config.mechanism.compared}}
+    return {key: {"verdict": str(pr.verdict[case]),
+                  **{f"max_{v}": float(m.max[case]) for v, m in pr.variables.items()}}
             for key, pr in result.pairs.items()}
 
 

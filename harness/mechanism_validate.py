@@ -20,7 +20,6 @@ approach to the redundant model extrapolated to zero step.
 from __future__ import annotations
 
 import csv
-import enum
 import json
 import time
 from dataclasses import dataclass, field
@@ -30,21 +29,14 @@ import numpy as np
 
 from . import mechanism_runs as mr
 from . import sweep
+from .comparison import (PairMetrics, Verdict, chunks, compare_pair, concatenate,
+                         levels_disagree, running_samples, safety_factor)
 from .mechanisms.base import Mechanism, Trajectories
-from .validate import chunks, failure_verdicts, running_samples, safety_factor
 
 __all__ = ["Verdict", "OpenLoopConfig", "OpenLoopResult", "run", "run_cases", "write_run",
            "MODELS"]
 
 MODELS = ("mujoco", "redundant", "multipliers")
-
-
-class Verdict(str, enum.Enum):
-    CONSISTENT = "consistent"
-    DIFFERS = "differs"
-    SAME_FAILURE = "same_failure"
-    NAN = "nan"
-    MUJOCO_WARNING = "mujoco_warning"
 
 
 @dataclass(frozen=True)
@@ -99,7 +91,7 @@ class OpenLoopResult:
     t: np.ndarray
     finest: dict[str, Trajectories]         # model -> finest run
     errors: dict[str, np.ndarray]           # model -> error estimate of its finest run
-    pairs: dict[str, dict] = field(default_factory=dict)
+    pairs: dict[str, PairMetrics] = field(default_factory=dict)
     orders: np.ndarray | None = None
     timings: dict = field(default_factory=dict)
     typical: int = 0
@@ -127,31 +119,6 @@ def _initial_states(config: OpenLoopConfig, deviations: np.ndarray) -> np.ndarra
                              f"coordinate, rate or actuator state "
                              f"({', '.join(names + rates + acts)})")
     return mr.assemble(m, p, qi, vi, actuators=xi)
-
-
-def _compare(za, zb, ea, eb, fa, fb, mechanism, fs, running, ta, tb, slack) -> dict:
-    """Per-case metrics of a pair over the samples where both are `running` (the
-    same rule as the Ball-and-Beam's validate: harness.validate._compare)."""
-    out = {}
-    ok = np.ones(za.shape[0], dtype=bool)
-    for name, floor in mechanism.compared.items():
-        k = mechanism.column[name]
-        d = np.where(running, za[:, :, k] - zb[:, :, k], 0.0)
-        ea_k = np.where(running, ea[:, :, k], 0.0)
-        eb_k = np.where(running, eb[:, :, k], 0.0)
-        absd = np.abs(d)
-        out[f"max_{name}"] = absd.max(axis=1)
-        out[f"extrap_max_{name}"] = np.abs(d + ea_k - eb_k).max(axis=1)
-        out[f"numerr_a_{name}"] = np.abs(ea_k).max(axis=1)
-        out[f"numerr_b_{name}"] = np.abs(eb_k).max(axis=1)
-        out[f"allowance_{name}"] = (fs * out[f"numerr_a_{name}"] + 2 * out[f"numerr_b_{name}"]
-                                    + floor)
-        ok &= out[f"max_{name}"] <= out[f"allowance_{name}"]
-    verdict = np.where(ok, Verdict.CONSISTENT.value, Verdict.DIFFERS.value).astype(object)
-    failure_verdicts(verdict, fa.astype(object), fb.astype(object), ta, tb,
-                     running.sum(axis=1), slack)
-    out["verdict"] = verdict
-    return out
 
 
 def run_cases(config: OpenLoopConfig, z0: np.ndarray, reporter=None) -> dict:
@@ -197,11 +164,13 @@ def run_cases(config: OpenLoopConfig, z0: np.ndarray, reporter=None) -> dict:
     for key in config.pair_keys:
         a, b = key.split("~")
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
-        pairs[key] = _compare(finest[a].z, finest[b].z, errors[a], errors[b],
-                              finest[a].failure.astype(str), finest[b].failure.astype(str),
-                              m, fs, running_samples(runs[a]) & running_samples(runs[b]),
-                              finest[a].failed_at, finest[b].failed_at,
-                              config.sample_period * (1 + 1e-9))
+        pairs[key] = compare_pair(
+            finest[a].z, finest[b].z, errors[a], errors[b],
+            columns={name: m.column[name] for name in m.compared}, floors=m.compared,
+            t=finest[a].t, fs=fs, running=running_samples(runs[a]) & running_samples(runs[b]),
+            fail_a=finest[a].failure.astype(str), fail_b=finest[b].failure.astype(str),
+            failed_at_a=finest[a].failed_at, failed_at_b=finest[b].failed_at,
+            undecided=levels_disagree(runs[a]) | levels_disagree(runs[b]))
     orders = None
     if "mujoco" in runs and "redundant" in runs:
         ref = finest["redundant"].z + errors["redundant"]
@@ -263,8 +232,7 @@ def run(config: OpenLoopConfig, reporter=None, *, executor=None) -> OpenLoopResu
     result = OpenLoopResult(config=config, deviations=deviations, initial=finest[
         next(iter(finest))].z[:, 0], t=t, finest=finest, errors=errors, typical=typical)
     for key in parts[0]["pairs"]:
-        result.pairs[key] = {k: np.concatenate([p["pairs"][key][k] for p in parts])
-                             for k in parts[0]["pairs"][key]}
+        result.pairs[key] = concatenate([p["pairs"][key] for p in parts])
     if parts[0]["orders"] is not None:
         result.orders = np.concatenate([p["orders"] for p in parts])
     timings = {name: sum(p["timings"][name] for p in parts) for name in parts[0]["timings"]}
@@ -285,17 +253,17 @@ def summary(result: OpenLoopResult) -> dict:
     cfg, m = result.config, result.config.mechanism
     pairs = {}
     for key, pr in result.pairs.items():
-        kinds, counts = np.unique(pr["verdict"].astype(str), return_counts=True)
+        kinds, counts = np.unique(pr.verdict.astype(str), return_counts=True)
         entry = {"verdicts": {str(k): int(c) for k, c in zip(kinds, counts)},
-                 "cases": int(len(pr["verdict"]))}
-        for name in m.compared:
+                 "cases": int(len(pr.verdict))}
+        for name, v in pr.variables.items():
             entry[name] = {
-                "max_raw": float(pr[f"max_{name}"].max()),
-                "median_raw": float(np.median(pr[f"max_{name}"])),
-                "case_max_raw": int(np.argmax(pr[f"max_{name}"])),
-                "max_extrapolated": float(pr[f"extrap_max_{name}"].max()),
-                "max_numerical_error_a": float(pr[f"numerr_a_{name}"].max()),
-                "max_numerical_error_b": float(pr[f"numerr_b_{name}"].max()),
+                "max_raw": float(v.max.max()),
+                "median_raw": float(np.median(v.max)),
+                "case_max_raw": int(np.argmax(v.max)),
+                "max_extrapolated": float(v.extrap_max.max()),
+                "max_numerical_error_a": float(v.numerr_a.max()),
+                "max_numerical_error_b": float(v.numerr_b.max()),
             }
         pairs[key] = entry
     out = {"mechanism": m.name, "configuration": cfg.as_dict(), "pairs": pairs,
@@ -315,9 +283,7 @@ def exit_code(result: OpenLoopResult) -> int:
     pr = result.pairs.get("mujoco~redundant")
     if pr is None:
         return 0
-    ok = np.isin(pr["verdict"].astype(str), [Verdict.CONSISTENT.value,
-                                              Verdict.SAME_FAILURE.value])
-    return 0 if ok.all() else 1
+    return 0 if pr.agrees().all() else 1
 
 
 def write_run(result: OpenLoopResult, run_dir: Path, *, logs: bool = True) -> dict:
@@ -340,7 +306,7 @@ def write_run(result: OpenLoopResult, run_dir: Path, *, logs: bool = True) -> di
             row = [c] + [repr(float(v)) for v in result.deviations[c]]
             row += [repr(float(v)) for v in result.initial[c]]
             for key, pr in result.pairs.items():
-                row += [pr["verdict"][c]] + [f"{pr[f'max_{n}'][c]:.6g}" for n in m.compared]
+                row += [pr.verdict[c]] + [f"{pr.variables[n].max[c]:.6g}" for n in m.compared]
             if result.orders is not None:
                 row.append(f"{result.orders[c]:.4f}")
             w.writerow(row)

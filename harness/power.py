@@ -32,9 +32,9 @@ from reduced_model.stand_control import LQRController
 
 from . import executors
 from .perturb import PARAMETER_NAMES, Change, Perturbation, PerturbationError
-from .validate import (FAILURES, Design, ValidateConfig, _compare, _outcome, chunks, mujoco_error,
-                       mujoco_levels, prepare, reduced_error, reduced_levels, running_samples,
-                       safety_factor, warm_up)
+from .comparison import chunks, concatenate, running_samples, safety_factor
+from .validate import (FAILURES, Design, ValidateConfig, _compare, _outcome, mujoco_error,
+                       mujoco_levels, prepare, reduced_error, reduced_levels, warm_up)
 
 __all__ = ["LADDER", "DEFAULT_PARAMETERS", "PowerConfig", "PowerResult", "run_power",
            "parameter_changes"]
@@ -112,7 +112,7 @@ def _flagged(config: ValidateConfig, design_: Design, x5: np.ndarray, mj: dict,
     ob = _outcome(runs[-1], design_.equilibrium.state, config.params)
     pr = _compare(mj["z"], runs[-1].z, mj["err"], reduced_error(runs), mj["outcome"], ob,
                   mj["t"], safety_factor(config.levels), mj["running"] & running_samples(runs))
-    return ~np.isin(pr["verdict"].astype(str), ["consistent", "same_failure"])
+    return ~pr.agrees()
 
 
 def _evaluate(config, design_, x5, mj, name, sign, eps) -> tuple:
@@ -133,8 +133,7 @@ def _merge_mujoco(parts: list[dict]) -> dict:
     out = {"z": np.concatenate([p["z"] for p in parts]),
            "err": np.concatenate([p["err"] for p in parts]), "t": parts[0]["t"],
            "running": np.concatenate([p["running"] for p in parts]),
-           "outcome": {k: np.concatenate([p["outcome"][k] for p in parts])
-                       for k in parts[0]["outcome"]}}
+           "outcome": concatenate([p["outcome"] for p in parts])}
     return out
 
 
@@ -184,8 +183,7 @@ def run_power(config: PowerConfig, *, executor: Executor | None = None,
     # Cases where MuJoCo fails (diverges, leaves the chute): counted and reported. A
     # model error there is still flagged by the trajectories up to the failure, unless
     # the case fails by the first sample (then 'same_failure', never flagged).
-    result.mujoco_failures = int(np.sum(np.isin(mj["outcome"]["outcome"].astype(str),
-                                                FAILURES)))
+    result.mujoco_failures = int(np.sum(np.isin(mj["outcome"].outcome.astype(str), FAILURES)))
     for name, sign, eps, share in run_round([(n, s, e) for n in config.parameters
                                              for s in "+-" for e in LADDER]):
         evals[name][sign][eps] = share

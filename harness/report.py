@@ -7,6 +7,7 @@ import importlib.metadata
 import json
 import platform
 import shutil
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +16,9 @@ from reduced_model.params import parameters_to_toml
 
 from . import sweep
 from .mujoco_model import NOMINAL_ORDER, PLANTS
-from .validate import (COMPARED, FLOORS, ValidationResult, exit_code, kept_cases, pair_summary,
-                       performance_summary, reduced_integrators, safety_factor)
+from .comparison import safety_factor
+from .validate import (FLOORS, ValidationResult, exit_code, kept_cases, pair_summary,
+                       performance_summary, reduced_integrators)
 
 __all__ = ["write_run", "summary_dict", "console_table"]
 
@@ -55,13 +57,13 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
     idx = result.finished
     outcomes = {}
     for name, o in result.outcomes.items():
-        oc = o["outcome"][idx]
+        oc = o.outcome[idx]
         kinds, counts = np.unique(oc.astype(str), return_counts=True)
-        settle = o["settling_time"][idx]
+        settle = o.settling_time[idx]
         outcomes[name] = {"counts": {str(k): int(c) for k, c in zip(kinds, counts)},
                           "region_of_attraction_fraction": float(np.mean(oc == "converged")),
-                          "saturated_cases": int(np.sum(o["saturated"][idx])),
-                          "max_residual": float(np.max(o["max_residual"][idx])),
+                          "saturated_cases": int(np.sum(o.saturated[idx])),
+                          "max_residual": float(np.max(o.max_residual[idx])),
                           "median_settling_time": float(np.nanmedian(settle))
                           if np.any(np.isfinite(settle)) else None}
     orders = result.orders[idx] if result.orders is not None else None
@@ -105,9 +107,6 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
     })
 
 
-_METRICS = ("max", "t_max", "rms", "extrap_max", "numerr_a", "numerr_b", "allowance")
-
-
 def _part_rows(part: dict, pair_keys: list[str]):
     """Rows of one finished chunk, case by case (then pair by pair): the order of
     cases.csv, which therefore does not depend on how the sweep was chunked."""
@@ -120,16 +119,16 @@ def _part_rows(part: dict, pair_keys: list[str]):
             row = {"case": int(case), "pair": key,
                    "r0": x0[local, 0], "rdot0": x0[local, 1], "theta0": x0[local, 2],
                    "thetadot0": x0[local, 3], "i0": x0[local, 4], "alpha0": x0[local, 5],
-                   "verdict": pr["verdict"][local], "failed_side": pr["failed_side"][local],
-                   "outcome_a": oa["outcome"][local], "outcome_b": ob["outcome"][local]}
-            for name in COMPARED:
-                for metric in _METRICS:
-                    row[f"{metric}_{name}"] = pr[f"{metric}_{name}"][local]
+                   "verdict": pr.verdict[local], "failed_side": pr.failed_side[local],
+                   "outcome_a": oa.outcome[local], "outcome_b": ob.outcome[local]}
+            for name, v in pr.variables.items():
+                for metric in fields(v):
+                    row[f"{metric.name}_{name}"] = getattr(v, metric.name)[local]
             for side, o in (("a", oa), ("b", ob)):
-                row[f"final_distance_{side}"] = o["final_distance"][local]
-                row[f"settling_time_{side}"] = o["settling_time"][local]
-                row[f"max_residual_{side}"] = o["max_residual"][local]
-                row[f"saturated_{side}"] = bool(o["saturated"][local])
+                row[f"final_distance_{side}"] = o.final_distance[local]
+                row[f"settling_time_{side}"] = o.settling_time[local]
+                row[f"max_residual_{side}"] = o.max_residual[local]
+                row[f"saturated_{side}"] = bool(o.saturated[local])
             row["observed_order"] = part["orders"][local] if part["orders"] is not None else ""
             yield row
 
@@ -362,7 +361,8 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
     lines += ["", "## Worst cases", ""]
     idx = result.finished
     for key, pr in result.pairs.items():
-        worst = idx[np.argsort(-pr["max_theta"][idx], kind="stable")[:5]]
+        theta = pr.variables["theta"]
+        worst = idx[np.argsort(-theta.max[idx], kind="stable")[:5]]
         lines.append(f"**{key}** (largest theta discrepancy):")
         lines.append("")
         lines.append("| case | r(0) | theta(0) | theta_dot(0) | verdict | max dtheta | at t [s] | "
@@ -370,9 +370,9 @@ def _report_md(result: ValidationResult, summary: dict, figures: list[str]) -> s
         lines.append("|---|---|---|---|---|---|---|---|")
         for c in worst:
             x0 = result.initial[c]
-            lines.append(f"| {c} | {x0[0]:.4g} | {x0[2]:.4g} | {x0[3]:.4g} | {pr['verdict'][c]} | "
-                         f"{pr['max_theta'][c]:.3g} | {pr['t_max_theta'][c]:.3g} | "
-                         f"{pr['max_r'][c]:.3g} |")
+            lines.append(f"| {c} | {x0[0]:.4g} | {x0[2]:.4g} | {x0[3]:.4g} | {pr.verdict[c]} | "
+                         f"{theta.max[c]:.3g} | {theta.t_max[c]:.3g} | "
+                         f"{pr.variables['r'].max[c]:.3g} |")
         lines.append("")
     lines += _feedback_section(summary)
     if result.config.feedback == "observer":

@@ -40,7 +40,8 @@ from reduced_model.stand_control import LQRController
 from reduced_model.stand_control import design as stand_design
 
 from . import executors, sweep
-from .validate import Design, ValidateConfig, _outcome, chunks, simulate_mujoco, warm_up
+from .comparison import chunks
+from .validate import Design, Outcome, ValidateConfig, _outcome, simulate_mujoco, warm_up
 
 __all__ = ["PLANE_COORDINATES", "RoaConfig", "RoaResult", "run_roa", "horizon_for"]
 
@@ -151,7 +152,7 @@ def _converges(config: ValidateConfig, design_: Design, model: str, x5: np.ndarr
         substeps = 2 * int(round(config.control_period / config.reduced_step))
         tr = m.simulate(m.assemble(x5), controller, substeps=substeps,
                         integrator=m.integrator_for(config.reduced_step), **kw)
-    return _outcome(tr, design_.equilibrium.state, p)["outcome"] == "converged"
+    return _outcome(tr, design_.equilibrium.state, p).outcome == Outcome.CONVERGED.value
 
 
 def run_roa(config: RoaConfig, *, executor=None, reporter=None) -> RoaResult:

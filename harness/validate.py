@@ -53,6 +53,7 @@ every per-case computation is row-wise and bit-reproducible.
 
 from __future__ import annotations
 
+import enum
 import sys
 import time
 from concurrent.futures import BrokenExecutor, Executor, Future
@@ -67,12 +68,15 @@ from reduced_model.stand_control import LQRController, StandEquilibrium, design
 from reduced_model.stand_observer import ObserverController, ObserverDesign, design_observer
 
 from . import sweep
+from .comparison import (CaseArrays, PairMetrics, Verdict, chunks, compare_pair,
+                         concatenate, levels_disagree, running_samples, safety_factor, scatter)
 from .mujoco_model import DEFAULT_PLANT, NOMINAL_ORDER, PLANTS, SimOptions
 from .perturb import Perturbation
 from .plant import simulate_mujoco
 
 __all__ = ["ValidateConfig", "ValidationResult", "run_validation", "run_chunk", "COMPARED",
-           "FLOORS", "MODEL_NAMES", "pair_summary", "exit_code", "safety_factor"]
+           "FLOORS", "MODEL_NAMES", "Outcome", "CaseOutcomes", "Performance", "ApproachLevels",
+           "pair_summary", "exit_code"]
 
 MODEL_NAMES = ("mujoco", "redundant", "multipliers", "linearized")
 #: Compared variables: name -> index in the paper-order state.
@@ -91,7 +95,21 @@ FLOORS = {"r": 1e-9, "theta": 1e-8, "alpha": 1e-9, "i": 1e-7}
 #: (r - r0 [m], r_dot [m/s], theta - theta_eq [rad], theta_dot [rad/s], i - i0 [A]).
 CONVERGED_WITHIN = np.array([2e-3, 2e-2, 4e-2, 0.5, 0.1])
 REDUCED_ORDER = 4
-FAILURES = ("diverged", "left_beam", "nan", "mujoco_warning")
+
+
+class Outcome(str, enum.Enum):
+    """A closed-loop run's end, per case and model."""
+
+    CONVERGED = "converged"        # within CONVERGED_WITHIN of the equilibrium at the end
+    UNSETTLED = "unsettled"        # healthy and closer than at the start, not yet within
+    DIVERGED = "diverged"          # no closer to the equilibrium than at the start
+    LEFT_BEAM = "left_beam"
+    NAN = "nan"
+    MUJOCO_WARNING = "mujoco_warning"
+
+
+FAILURES = tuple(o.value for o in (Outcome.DIVERGED, Outcome.LEFT_BEAM, Outcome.NAN,
+                                   Outcome.MUJOCO_WARNING))
 #: Candidates a chunk keeps per model pair (largest theta discrepancy).
 KEEP_WORST = 3
 
@@ -166,13 +184,25 @@ class ValidateConfig(sweep.LevelsAndPairs):
                    if self.feedback == "observer" else {})}
 
 
-def safety_factor(levels: int) -> float:
-    """Roache's GCI safety factor: 3 for two levels, 1.25 when the order is observed."""
-    return 3.0 if levels <= 2 else 1.25
-
-
 # ----------------------------------------------------------------------------- one chunk
-def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameters) -> dict:
+@dataclass
+class CaseOutcomes(CaseArrays):
+    """How each case of one model's run ends (see :class:`Outcome`)."""
+
+    outcome: np.ndarray          # object array of Outcome values
+    final_distance: np.ndarray   # max_k |x_k - x_eq,k| / CONVERGED_WITHIN_k at the horizon
+    settling_time: np.ndarray    # s; NaN unless converged
+    saturated: np.ndarray        # the voltage reached its limit
+    max_residual: np.ndarray     # max_t |F(q)|
+    failed_at: np.ndarray        # s; NaN when healthy
+
+    def failure_labels(self) -> np.ndarray:
+        """The failure per case ('' when none), as the verdict rules take it."""
+        return np.where(np.isin(self.outcome, FAILURES), self.outcome, "").astype(object)
+
+
+def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameters
+             ) -> CaseOutcomes:
     """Per case: converged (within CONVERGED_WITHIN at the end), unsettled (healthy,
     closer than at the start but not yet within), or a failure: diverged (no closer
     than at the start), left_beam, nan, mujoco_warning."""
@@ -180,8 +210,9 @@ def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameter
     dev = np.abs(z[:, :, :5] - eq_state[None, None, :5]) / CONVERGED_WITHIN
     dist = dev.max(axis=2)                         # cases x samples
     final = dist[:, -1]
-    healthy = np.where(final <= 1.0, "converged",
-                       np.where(final < dist[:, 0], "unsettled", "diverged"))
+    healthy = np.where(final <= 1.0, Outcome.CONVERGED.value,
+                       np.where(final < dist[:, 0], Outcome.UNSETTLED.value,
+                                Outcome.DIVERGED.value))
     outcome = np.where(tr.failure != "", tr.failure, healthy).astype(object)
     outcome = np.array([o.split(":")[0] for o in outcome], dtype=object)
     inside = dist <= 1.0
@@ -189,11 +220,11 @@ def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameter
     tail_ok = np.flip(np.logical_and.accumulate(np.flip(inside, axis=1), axis=1), axis=1)
     first = np.argmax(tail_ok, axis=1)
     settled = tail_ok[np.arange(len(first)), first]
-    settling = np.where(settled & (outcome == "converged"), tr.t[first], np.nan)
+    settling = np.where(settled & (outcome == Outcome.CONVERGED.value), tr.t[first], np.nan)
     saturated = np.any(np.abs(tr.e) >= params.voltage_limit * (1 - 1e-12), axis=1)
-    return {"outcome": outcome, "final_distance": final, "settling_time": settling,
-            "saturated": saturated, "max_residual": np.nanmax(np.abs(tr.residual), axis=1),
-            "failed_at": tr.failed_at}
+    return CaseOutcomes(outcome=outcome, final_distance=final, settling_time=settling,
+                        saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
+                        failed_at=tr.failed_at)
 
 
 def _self_error(runs: list[StandTrajectories], order: float) -> np.ndarray:
@@ -201,79 +232,18 @@ def _self_error(runs: list[StandTrajectories], order: float) -> np.ndarray:
     return (runs[-1].z - runs[-2].z) / (2.0**order - 1.0)
 
 
-def running_samples(runs: list[StandTrajectories]) -> np.ndarray:
-    """Cases x samples: True before the first failure of any of a model's levels.
-
-    A failed case is frozen at its failure state; after that its samples (and any
-    error estimate built from them) are no longer the model's physics. Until then
-    they are, so a pair is compared over the samples both sides are still running."""
-    first = np.fmin.reduce([r.failed_at for r in runs])
-    first = np.where(np.isnan(first), np.inf, first)
-    return runs[-1].t[None, :] < first[:, None]
-
-
-def levels_disagree(runs: list[StandTrajectories]) -> np.ndarray:
-    """Per case: some timestep level of a model failed and another did not, so the
-    step decides the outcome and the error estimate is not a model's physics."""
-    failed = np.array([~np.isnan(r.failed_at) for r in runs])
-    return failed.any(axis=0) & ~failed.all(axis=0)
-
-
-def failure_verdicts(verdict, fa, fb, ta, tb, count, slack) -> np.ndarray:
-    """Apply the failure rules to `verdict` (per case, from the trajectories) in place;
-    `fa`, `fb` the failure labels ('' healthy), `ta`, `tb` their times, `count` the
-    samples compared. Returns the failed side per case ('a', 'b' or '').
-
-    Both fail alike: the trajectories up to the first failure decide (two models that
-    agree on the way to the same failure are consistent); only when there is nothing
-    to compare (a failure by the first sample) is the case same_failure. Either way
-    the failures must come within `slack` (a sample period) of each other: each side
-    notices at its next check (MuJoCo per sample, a reduced model per control period),
-    and a ball lost at once on one side and late on the other differs. Different
-    failures differ; one side failing gives that failure."""
-    failed_a, failed_b = fa != "", fb != ""
-    both = failed_a & failed_b
-    same = both & (fa == fb)
-    verdict[same & (count < 2)] = "same_failure"
-    verdict[same & (np.abs(ta - tb) > slack)] = "differs"
-    verdict[both & ~same] = "differs"
-    side = np.full(len(verdict), "", dtype=object)
-    for mask, label, f in ((failed_a & ~failed_b, "a", fa), (failed_b & ~failed_a, "b", fb)):
-        verdict[mask] = f[mask]
-        side[mask] = label
-    return side
-
-
-def _compare(za, zb, a_err, b_err, oa, ob, t, fs, running):
-    """Per-case metrics of pair (a, b) from their finest trajectories and error
-    estimates, over the samples where both are `running` (cases x samples)."""
-    out = {}
-    consistent = np.ones(za.shape[0], dtype=bool)
-    count = running.sum(axis=1)
-    for name, k in COMPARED.items():
-        d = np.where(running, za[:, :, k] - zb[:, :, k], 0.0)
-        ea = np.where(running, a_err[:, :, k], 0.0)
-        eb = np.where(running, b_err[:, :, k], 0.0)
-        absd = np.abs(d)
-        out[f"max_{name}"] = absd.max(axis=1)
-        out[f"t_max_{name}"] = t[np.argmax(absd, axis=1)]
-        out[f"rms_{name}"] = np.sqrt(np.sum(d * d, axis=1) / np.maximum(count, 1))
-        # Both sides extrapolated to zero step: (a_fine + ea) - (b_fine + eb).
-        out[f"extrap_max_{name}"] = np.abs(d + ea - eb).max(axis=1)
-        out[f"numerr_a_{name}"] = np.abs(ea).max(axis=1)
-        out[f"numerr_b_{name}"] = np.abs(eb).max(axis=1)
-        allowance = fs * out[f"numerr_a_{name}"] + 2.0 * out[f"numerr_b_{name}"] + FLOORS[name]
-        out[f"allowance_{name}"] = allowance
-        consistent &= out[f"max_{name}"] <= allowance
-    labels = [np.where(np.isin(o["outcome"], FAILURES), o["outcome"], "").astype(object)
-              for o in (oa, ob)]
-    verdict = np.where(consistent, "consistent", "differs").astype(object)
-    slack = (t[1] - t[0]) * (1 + 1e-9) if len(t) > 1 else 0.0
-    out["failed_side"] = failure_verdicts(verdict, *labels, oa["failed_at"], ob["failed_at"],
-                                          count, slack)
-    out["verdict"] = verdict
-    out["disagree_on_convergence"] = (oa["outcome"] == "converged") != (ob["outcome"] == "converged")
-    return out
+def _compare(za, zb, a_err, b_err, oa: CaseOutcomes, ob: CaseOutcomes, t, fs, running,
+             undecided=None) -> PairMetrics:
+    """Pair (a, b) from their finest trajectories, error estimates and outcomes, over
+    the samples where both are `running` (cases x samples): the shared rules
+    (:func:`harness.comparison.compare_pair`) on COMPARED with FLOORS, and where the
+    two disagree on convergence."""
+    pr = compare_pair(za, zb, a_err, b_err, columns=COMPARED, floors=FLOORS, t=t, fs=fs,
+                      running=running, fail_a=oa.failure_labels(), fail_b=ob.failure_labels(),
+                      failed_at_a=oa.failed_at, failed_at_b=ob.failed_at, undecided=undecided)
+    pr.disagree_on_convergence = ((oa.outcome == Outcome.CONVERGED.value)
+                                  != (ob.outcome == Outcome.CONVERGED.value))
+    return pr
 
 
 def _order_scales(config: ValidateConfig, region_r: float) -> np.ndarray:
@@ -404,8 +374,29 @@ def warm_up(executor, config: ValidateConfig, design_: Design, models=None) -> b
     return True
 
 
-def _performance(tr: StandTrajectories, outcome: dict, eq: StandEquilibrium,
-                 q_weights: np.ndarray, r_weight: float) -> dict:
+@dataclass
+class Performance(CaseArrays):
+    """A closed loop's performance per case (see :func:`_performance`)."""
+
+    lq_cost: np.ndarray
+    effort: np.ndarray           # V^2 s
+    overshoot: np.ndarray        # m
+    converged: np.ndarray
+    settling_time: np.ndarray    # s
+
+
+@dataclass
+class ApproachLevels(CaseArrays):
+    """RMS discrepancies behind the observed order, per case, for r, theta, alpha:
+    `mujoco[v]` each MuJoCo level's against the redundant model extrapolated to zero
+    step (cases x levels), `redundant[v]` that model's own error estimate (cases)."""
+
+    mujoco: dict[str, np.ndarray]
+    redundant: dict[str, np.ndarray]
+
+
+def _performance(tr: StandTrajectories, outcome: CaseOutcomes, eq: StandEquilibrium,
+                 q_weights: np.ndarray, r_weight: float) -> Performance:
     """Per case: LQ cost, control effort and overshoot of a run (coarsest level).
 
     LQ cost: the design's own x^T W_x x + W_u (e - e0)^2 integrated over the horizon
@@ -426,9 +417,9 @@ def _performance(tr: StandTrajectories, outcome: dict, eq: StandEquilibrium,
     first = np.argmax(moved, axis=1)                 # the first sample off r0
     side = np.sign(dr[np.arange(len(dr)), first])
     overshoot = np.maximum(0.0, np.max(-side[:, None] * dr, axis=1))
-    return {"lq_cost": cost, "effort": effort, "overshoot": overshoot,
-            "converged": outcome["outcome"] == "converged",
-            "settling_time": outcome["settling_time"]}
+    return Performance(lq_cost=cost, effort=effort, overshoot=overshoot,
+                       converged=outcome.outcome == Outcome.CONVERGED.value,
+                       settling_time=outcome.settling_time)
 
 
 def mujoco_error(config: ValidateConfig, runs: list[StandTrajectories]) -> np.ndarray:
@@ -536,19 +527,16 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
         a, b = key.split("~")
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
         both = running[a] & running[b]
-        pairs[key] = pr = _compare(runs[a][-1].z, runs[b][-1].z, errors[a], errors[b],
-                                   outcomes[a], outcomes[b], t, fs, both)
         # A case whose levels disagree on failing is decided by the step: never consistent.
-        unresolved = (levels_disagree(runs[a]) | levels_disagree(runs[b])) \
-            & np.isin(pr["verdict"], ["consistent", "same_failure"])
-        pr["verdict"][unresolved] = "differs"
+        pairs[key] = _compare(runs[a][-1].z, runs[b][-1].z, errors[a], errors[b],
+                              outcomes[a], outcomes[b], t, fs, both,
+                              undecided=levels_disagree(runs[a]) | levels_disagree(runs[b]))
         d = np.where(both[:, :, None], np.abs(runs[a][-1].z - runs[b][-1].z), 0.0)
         envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0), "count": both.sum(axis=0)}
     mj_err = np.where(running["mujoco"][:, :, None], np.abs(errors["mujoco"]), 0.0)
     envelopes["mujoco_numerical_error"] = {"max": mj_err.max(axis=0), "sum": mj_err.sum(axis=0),
                                            "count": running["mujoco"].sum(axis=0)}
-    orders = None
-    rms_levels = {}
+    orders = rms_levels = None
     if "redundant" in runs:
         ref = runs["redundant"][-1].z
         both = running["mujoco"] & running["redundant"]
@@ -557,19 +545,21 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
         def rms(dz):
             return np.sqrt(np.sum(np.where(both, dz, 0.0) ** 2, axis=1)
                            / np.maximum(both.sum(axis=1), 1))
+        rms_levels = ApproachLevels(mujoco={}, redundant={})
+        red = runs["redundant"]
         for name in ("r", "theta", "alpha"):
             k = COMPARED[name]
-            rms_levels[f"mujoco_{name}"] = np.array(
+            rms_levels.mujoco[name] = np.array(
                 [rms(r.z[:, :, k] - ref[:, :, k]) for r in runs["mujoco"]]).T  # cases x levels
-            red = runs["redundant"]
-            rms_levels[f"redundant_{name}"] = rms(red[-1].z[:, :, k] - red[-2].z[:, :, k]) / 15.0
+            rms_levels.redundant[name] = rms(red[-1].z[:, :, k] - red[-2].z[:, :, k]) / 15.0
     # Candidates to keep: the chunk's worst per pair, and the run's typical case.
     if config.keep_all:
         keep = np.arange(len(ids))
     else:
         keep = set()
         for key, pr in pairs.items():
-            keep.update(np.argsort(-pr["max_theta"], kind="stable")[:KEEP_WORST].tolist())
+            keep.update(np.argsort(-pr.variables["theta"].max, kind="stable")[:KEEP_WORST]
+                        .tolist())
         keep.update(np.flatnonzero(np.asarray(ids) == design_.typical).tolist())
         keep = np.array(sorted(keep))
     kept = {int(ids[c]): {name: {"t": t, "z": r[-1].z[c], "e": r[-1].e[c],
@@ -589,12 +579,12 @@ class ValidationResult:
     region: sweep.Region | None
     deviations: np.ndarray                       # cases x 5
     initial: np.ndarray | None = None            # cases x 6 (exact-constraint assembly)
-    outcomes: dict = field(default_factory=dict)  # model -> per-case arrays
-    pairs: dict = field(default_factory=dict)    # "a~b" -> per-case arrays
+    outcomes: dict[str, CaseOutcomes] = field(default_factory=dict)   # by model
+    pairs: dict[str, PairMetrics] = field(default_factory=dict)       # by "a~b"
     envelopes: dict = field(default_factory=dict)
     orders: np.ndarray | None = None
     order_method: str = ""
-    rms_levels: dict = field(default_factory=dict)
+    rms_levels: ApproachLevels | None = None
     kept: dict = field(default_factory=dict)     # case -> model -> trajectory
     t: np.ndarray | None = None
     done: np.ndarray | None = None               # cases finished (all, unless interrupted)
@@ -602,29 +592,13 @@ class ValidationResult:
     typical: int = 0
     timings: dict = field(default_factory=dict)
     observer: ObserverDesign | None = None
-    performance: dict = field(default_factory=dict)  # model -> feedback -> per-case arrays
+    performance: dict[str, dict[str, Performance]] = field(default_factory=dict)  # model, feedback
     q_weights: np.ndarray | None = None          # the LQR's weights (for the LQ cost)
     r_weight: float = 0.0
 
     @property
     def finished(self) -> np.ndarray:
         return np.flatnonzero(self.done)
-
-
-def _concat(parts: list[dict], n: int, order: np.ndarray) -> dict:
-    out = {}
-    for key in parts[0]:
-        vals = np.concatenate([p[key] for p in parts])
-        full = np.empty((n,) + vals.shape[1:], dtype=vals.dtype)
-        if vals.dtype == object:
-            full[:] = ""
-        elif np.issubdtype(vals.dtype, np.floating):
-            full[:] = np.nan
-        else:
-            full[:] = 0
-        full[order] = vals
-        out[key] = full
-    return out
 
 
 def prepare(config: ValidateConfig) -> ValidationResult:
@@ -653,10 +627,6 @@ def prepare(config: ValidateConfig) -> ValidationResult:
                               typical=typical, observer=observer)
     result.q_weights, result.r_weight = des.q_weights, des.r_weight
     return result
-
-
-def chunks(n: int, size: int) -> list[np.ndarray]:
-    return [np.arange(s, min(s + size, n)) for s in range(0, n, size)]
 
 
 def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor | None = None,
@@ -723,8 +693,8 @@ def run_validation(config: ValidateConfig, reporter=None, *, executor: Executor 
             # set no new record adds no trajectory.
             for key, pr in part["pairs"].items():
                 rows = best.setdefault(key, [])
-                rows.extend((float(pr["max_theta"][k]), int(c)) for k, c in enumerate(part["ids"])
-                            if int(c) in part["kept"])
+                rows.extend((float(pr.variables["theta"].max[k]), int(c))
+                            for k, c in enumerate(part["ids"]) if int(c) in part["kept"])
                 rows.sort(key=lambda sc: (-sc[0], sc[1]))
                 del rows[KEEP_WORST:]
             keep = {c for rows in best.values() for _, c in rows} | {design_.typical}
@@ -829,18 +799,16 @@ def _merge(result: ValidationResult, parts: list[dict], n: int, envelopes: dict)
         return
     order = np.concatenate([p["ids"] for p in parts])
     result.done[order] = True
-    result.initial = _concat([{"x": p["initial"]} for p in parts], n, order)["x"]
-    for name in parts[0]["outcomes"]:
-        result.outcomes[name] = _concat([p["outcomes"][name] for p in parts], n, order)
-    for key in parts[0]["pairs"]:
-        result.pairs[key] = _concat([p["pairs"][key] for p in parts], n, order)
-    for name, by_feedback in parts[0].get("performance", {}).items():
-        result.performance[name] = {
-            fb: _concat([p["performance"][name][fb] for p in parts], n, order)
-            for fb in by_feedback}
+
+    def merged(get):
+        return scatter(concatenate([get(p) for p in parts]), n, order)
+    result.initial = merged(lambda p: p["initial"])
+    result.outcomes = merged(lambda p: p["outcomes"])
+    result.pairs = merged(lambda p: p["pairs"])
+    result.performance = merged(lambda p: p.get("performance", {}))
     if parts[0]["orders"] is not None:
-        result.orders = _concat([{"o": p["orders"]} for p in parts], n, order)["o"]
-        result.rms_levels = _concat([p["rms_levels"] for p in parts], n, order)
+        result.orders = merged(lambda p: p["orders"])
+        result.rms_levels = merged(lambda p: p["rms_levels"])
     for key, env in envelopes.items():
         # The mean over the cases still running at each sample (a failed one is frozen).
         count = np.maximum(env["count"], 1)[:, None]
@@ -856,26 +824,26 @@ def pair_summary(result: ValidationResult, key: str) -> dict:
     """Aggregates of one model pair over the finished cases."""
     pr = result.pairs[key]
     idx = result.finished
-    verdict = pr["verdict"][idx].astype(str)
+    verdict = pr.verdict[idx].astype(str)
     kinds, counts = np.unique(verdict, return_counts=True)
     # Discrepancies over the compared cases (both healthy, or both failing alike and
     # compared up to the failure); all cases when none is.
-    ok = np.isin(verdict, ["consistent", "differs"])
+    ok = np.isin(verdict, [Verdict.CONSISTENT.value, Verdict.DIFFERS.value])
     sel = idx[ok] if ok.any() else idx
     agg = {"verdicts": {str(v): int(c) for v, c in zip(kinds, counts)},
            "cases": int(len(idx)),
-           "disagree_on_convergence": int(np.sum(pr["disagree_on_convergence"][idx])),
+           "disagree_on_convergence": int(np.sum(pr.disagree_on_convergence[idx])),
            # Cases where one side fails and the other does not ("a" the pair's first model).
-           "failed_only": {side: int(np.sum(pr["failed_side"][idx] == side)) for side in "ab"}}
-    for name in COMPARED:
-        raw = pr[f"max_{name}"][sel]
+           "failed_only": {side: int(np.sum(pr.failed_side[idx] == side)) for side in "ab"}}
+    for name, v in pr.variables.items():
+        raw = v.max[sel]
         agg[name] = {
             "max_raw": float(raw.max()) if raw.size else None,
             "case_max_raw": int(sel[np.argmax(raw)]) if raw.size else None,
             "median_raw": float(np.median(raw)) if raw.size else None,
-            "max_extrapolated": float(pr[f"extrap_max_{name}"][sel].max()) if raw.size else None,
-            "max_numerical_error_a": float(pr[f"numerr_a_{name}"][sel].max()) if raw.size else None,
-            "max_numerical_error_b": float(pr[f"numerr_b_{name}"][sel].max()) if raw.size else None,
+            "max_extrapolated": float(v.extrap_max[sel].max()) if raw.size else None,
+            "max_numerical_error_a": float(v.numerr_a[sel].max()) if raw.size else None,
+            "max_numerical_error_b": float(v.numerr_b[sel].max()) if raw.size else None,
         }
     return agg
 
@@ -887,7 +855,7 @@ def kept_cases(result: ValidationResult) -> dict[str, list[int]]:
     out = {}
     candidates = np.array(sorted(result.kept))
     for key, pr in result.pairs.items():
-        vals = pr["max_theta"][candidates]
+        vals = pr.variables["theta"].max[candidates]
         out[f"worst {key}"] = candidates[np.argsort(-vals, kind="stable")[:KEEP_WORST]].tolist()
     if result.typical in result.kept:
         out["typical"] = [int(result.typical)]
@@ -907,13 +875,14 @@ def performance_summary(result: ValidationResult) -> dict:
             values = values[np.isfinite(values)]
             return float(np.median(values)) if values.size else None
         for fb, perf in by_fb.items():
-            conv = perf["converged"][idx].astype(bool)
+            conv = perf.converged[idx].astype(bool)
             row[fb] = {"roa_share": float(conv.mean()) if idx.size else None,
-                       "median_settling_time": med(perf["settling_time"][idx]),
-                       **{f"median_{k}": med(perf[k][idx])
-                          for k in ("overshoot", "effort", "lq_cost")}}
+                       "median_settling_time": med(perf.settling_time[idx]),
+                       "median_overshoot": med(perf.overshoot[idx]),
+                       "median_effort": med(perf.effort[idx]),
+                       "median_lq_cost": med(perf.lq_cost[idx])}
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = by_fb["observer"]["lq_cost"][idx] / by_fb["state"]["lq_cost"][idx]
+            ratio = by_fb["observer"].lq_cost[idx] / by_fb["state"].lq_cost[idx]
         row["median_lq_cost_ratio"] = med(ratio)
         finite = ratio[np.isfinite(ratio)]
         row["max_lq_cost_ratio"] = float(finite.max()) if finite.size else None
@@ -926,5 +895,4 @@ def exit_code(result: ValidationResult) -> int:
     key = "mujoco~redundant"
     if key not in result.pairs:
         return 0
-    verdict = result.pairs[key]["verdict"][result.finished]
-    return 0 if np.all(np.isin(verdict, ["consistent", "same_failure"])) else 1
+    return 0 if np.all(result.pairs[key].agrees()[result.finished]) else 1

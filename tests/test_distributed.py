@@ -31,8 +31,9 @@ def cluster():
 
 def _same(a, b):
     for key in a.pairs:
-        for field, va in a.pairs[key].items():
-            np.testing.assert_array_equal(va, b.pairs[key][field], err_msg=f"{key}:{field}")
+        for field, va in a.pairs[key].columns().items():
+            np.testing.assert_array_equal(va, b.pairs[key].columns()[field],
+                                          err_msg=f"{key}:{field}")
 
 
 def test_results_do_not_depend_on_executor_or_chunking(cluster):
@@ -104,8 +105,9 @@ def test_a_mechanism_sweep_on_dask_equals_the_inline_one(cluster):
     inline = mv.run(mv.OpenLoopConfig(**base))
     on_dask = mv.run(mv.OpenLoopConfig(**base, chunk_size=3), executor=client.get_executor())
     for key, pr in inline.pairs.items():
-        for field, va in pr.items():
-            np.testing.assert_array_equal(va, on_dask.pairs[key][field], err_msg=f"{key}:{field}")
+        for field, va in pr.columns().items():
+            np.testing.assert_array_equal(va, on_dask.pairs[key].columns()[field],
+                                          err_msg=f"{key}:{field}")
     for name, tr in inline.finest.items():
         np.testing.assert_array_equal(tr.z, on_dask.finest[name].z, err_msg=name)
     np.testing.assert_array_equal(inline.orders, on_dask.orders)

@@ -59,7 +59,7 @@ def test_mcap_channels_schemas_and_metadata(logged):
     assert metadata["status"]["status"] == "complete"
     for case in result.kept:
         verdict = json.loads(metadata[f"case{case}"]["mujoco~redundant"])["verdict"]
-        assert verdict == result.pairs["mujoco~redundant"]["verdict"][case]
+        assert verdict == result.pairs["mujoco~redundant"].verdict[case]
 
 
 def test_mcap_series_equal_the_in_memory_trajectories(logged):

@@ -256,13 +256,14 @@ def test_observer_results_do_not_depend_on_chunking(observer):
                                           observer=observer, chunk_size=size))
             for size in (4, 1)]
     a, b = runs
-    for key in a.pairs["mujoco~redundant"]:
-        va, vb = a.pairs["mujoco~redundant"][key], b.pairs["mujoco~redundant"][key]
+    cols_a, cols_b = (r.pairs["mujoco~redundant"].columns() for r in (a, b))
+    for key in cols_a:
+        va, vb = cols_a[key], cols_b[key]
         assert np.array_equal(va, vb) if va.dtype == object else np.array_equal(va, vb,
                                                                               equal_nan=True)
     for name in a.performance:
-        assert np.array_equal(a.performance[name]["observer"]["lq_cost"],
-                              b.performance[name]["observer"]["lq_cost"])
+        assert np.array_equal(a.performance[name]["observer"].lq_cost,
+                              b.performance[name]["observer"].lq_cost)
 
 
 def test_simulate_with_output_feedback_reports_the_estimate():

@@ -103,29 +103,30 @@ def test_default_region_reaches_where_the_stand_loses_the_ball():
                         duration=1.0, models=("mujoco", "redundant", "linearized"))
     res = run_validation(vc)
     mj, red = res.outcomes["mujoco"], res.outcomes["redundant"]
-    assert list(mj["outcome"]) == ["left_beam"] * 3 == list(red["outcome"])
+    assert list(mj.outcome) == ["left_beam"] * 3 == list(red.outcome)
     # MuJoCo checks the chute once per 5 ms sample, the reduced model once per 1 ms
     # control period: the two failure times agree within a sample period.
-    assert np.all(np.abs(mj["failed_at"] - red["failed_at"]) <= 5e-3 + 1e-12)
+    assert np.all(np.abs(mj.failed_at - red.failed_at) <= 5e-3 + 1e-12)
     pr = res.pairs["mujoco~redundant"]
-    assert list(pr["verdict"]) == ["consistent"] * 3
+    assert list(pr.verdict) == ["consistent"] * 3
+    theta = pr.variables["theta"]
     # Compared before the failure only: the largest theta discrepancy lies before it,
     # and is of MuJoCo's numerical error (observed 1.5e-7..3.8e-7 rad), far below the
     # frozen states' difference after it (observed 1e-2 rad when compared there).
-    assert np.all(pr["t_max_theta"] < mj["failed_at"])
-    assert np.all(pr["max_theta"] <= pr["allowance_theta"]) and pr["max_theta"].max() < 1e-6
-    assert np.all(pr["extrap_max_theta"] <= 1e-6)
+    assert np.all(theta.t_max < mj.failed_at)
+    assert np.all(theta.max <= theta.allowance) and theta.max.max() < 1e-6
+    assert np.all(theta.extrap_max <= 1e-6)
     lin = res.pairs["mujoco~linearized"]
-    assert list(res.outcomes["linearized"]["outcome"]) != ["left_beam"] * 3
-    assert np.all((lin["verdict"] == "left_beam") == (lin["failed_side"] == "a"))
-    assert (lin["failed_side"] == "a").sum() >= 1
+    assert list(res.outcomes["linearized"].outcome) != ["left_beam"] * 3
+    assert np.all((lin.verdict == "left_beam") == (lin.failed_side == "a"))
+    assert (lin.failed_side == "a").sum() >= 1
 
 
 def test_a_failed_pair_is_compared_up_to_its_first_failure():
     """Synthetic: after the failure each side is frozen at a different state; only the
     samples before it count. A difference before it is `differs`; a failure by the
     first sample leaves nothing to compare (`same_failure`)."""
-    from harness.validate import FLOORS, _compare
+    from harness.validate import FLOORS, CaseOutcomes, _compare
     t = np.arange(5) * 0.1
     za = np.zeros((3, 5, 6))
     zb = np.zeros((3, 5, 6))
@@ -133,13 +134,22 @@ def test_a_failed_pair_is_compared_up_to_its_first_failure():
     zb[1, 1, 2] = 10 * FLOORS["theta"]                # case 1 differs before it
     err = np.zeros_like(za)
     running = t[None, :] < np.array([0.25, 0.25, 0.05])[:, None]
-    fail = {"outcome": np.array(["left_beam"] * 3, dtype=object),
-            "failed_at": np.array([0.3, 0.3, 0.1])}
+
+    def left_beam(at):
+        nan = np.full(3, np.nan)
+        return CaseOutcomes(outcome=np.array(["left_beam"] * 3, dtype=object),
+                            final_distance=nan, settling_time=nan, saturated=np.zeros(3, bool),
+                            max_residual=nan, failed_at=np.array(at))
+    fail = left_beam([0.3, 0.3, 0.1])
     out = _compare(za, zb, err, err, fail, fail, t, 3.0, running)
-    assert list(out["verdict"]) == ["consistent", "differs", "same_failure"]
-    assert out["max_theta"][0] == 0.0 and out["max_theta"][1] == 10 * FLOORS["theta"]
+    assert list(out.verdict) == ["consistent", "differs", "same_failure"]
+    theta = out.variables["theta"]
+    assert theta.max[0] == 0.0 and theta.max[1] == 10 * FLOORS["theta"]
     # The same failure more than a sample period (0.1 s here) apart differs, however
     # well the trajectories agree before the first of them.
-    late = {"outcome": fail["outcome"], "failed_at": np.array([0.41, 0.3, 0.3])}
-    out = _compare(za, zb, err, err, fail, late, t, 3.0, running)
-    assert list(out["verdict"]) == ["differs", "differs", "differs"]
+    out = _compare(za, zb, err, err, fail, left_beam([0.41, 0.3, 0.3]), t, 3.0, running)
+    assert list(out.verdict) == ["differs", "differs", "differs"]
+    # A case whose timestep levels disagree on failing is never consistent.
+    out = _compare(za, zb, err, err, fail, fail, t, 3.0, running,
+                   undecided=np.array([True, False, True]))
+    assert list(out.verdict) == ["differs", "differs", "differs"]

@@ -36,12 +36,12 @@ def true_model():
 
 def test_true_model_is_consistent_with_tight_bounds(true_model):
     pr = true_model.pairs["mujoco~redundant"]
-    assert list(pr["verdict"]) == ["consistent"] * CASES
+    assert list(pr.verdict) == ["consistent"] * CASES
     # The issue's bounds on the discrepancy extrapolated to zero step (both sides).
     # Observed here: 1.2e-8 rad, 2e-10 m, 1.5e-6 A.
-    assert pr["extrap_max_theta"].max() <= 1e-6
-    assert pr["extrap_max_r"].max() <= 1e-7
-    assert pr["extrap_max_i"].max() <= 1e-5
+    assert pr.variables["theta"].extrap_max.max() <= 1e-6
+    assert pr.variables["r"].extrap_max.max() <= 1e-7
+    assert pr.variables["i"].extrap_max.max() <= 1e-5
     # Second order (O(dt^2) constraint softness), within the required 0.2.
     assert np.all(np.abs(true_model.orders - 2.0) <= 0.2), true_model.orders
 
@@ -53,12 +53,12 @@ def test_small_model_errors_are_flagged_on_every_case(spec, true_model):
     of m, over 2 s; less over 1 s but far above the ~1e-7 rad allowance)."""
     result = _sweep(spec)
     pr = result.pairs["mujoco~redundant"]
-    assert list(pr["verdict"]) == ["differs"] * CASES, pr["verdict"]
+    assert list(pr.verdict) == ["differs"] * CASES, pr.verdict
     # What flags it is the model error, not MuJoCo: the same cases, the same
     # MuJoCo error estimates as the true-model sweep, bit for bit.
     ref = true_model.pairs["mujoco~redundant"]
-    np.testing.assert_array_equal(pr["numerr_a_theta"], ref["numerr_a_theta"])
-    assert np.all(pr["max_theta"] > 2 * ref["allowance_theta"])
+    np.testing.assert_array_equal(pr.variables["theta"].numerr_a, ref.variables["theta"].numerr_a)
+    assert np.all(pr.variables["theta"].max > 2 * ref.variables["theta"].allowance)
 
 
 def test_a_perturbed_chute_shorter_than_the_start_loses_the_ball_at_once():
@@ -72,10 +72,10 @@ def test_a_perturbed_chute_shorter_than_the_start_loses_the_ball_at_once():
     assert 0.9 * P.L < ics[0, 0] < P.L
     result = run_validation(config)
     pr = result.pairs["mujoco~redundant"]
-    assert list(pr["verdict"]) == ["left_beam", "differs"]
-    assert list(pr["failed_side"]) == ["b", ""]
+    assert list(pr.verdict) == ["left_beam", "differs"]
+    assert list(pr.failed_side) == ["b", ""]
     red = result.outcomes["redundant"]
-    assert red["failed_at"][0] == 0.0 and np.isnan(red["failed_at"][1])
+    assert red.failed_at[0] == 0.0 and np.isnan(red.failed_at[1])
 
 
 def test_perturbation_specs():

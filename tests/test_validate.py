@@ -27,13 +27,13 @@ def sweep_result():
 
 def test_mujoco_and_redundant_model_are_consistent(sweep_result):
     pr = sweep_result.pairs["mujoco~redundant"]
-    assert list(pr["verdict"]) == ["consistent"] * 24
+    assert list(pr.verdict) == ["consistent"] * 24
     assert exit_code(sweep_result) == 0
     # The same outcome case by case (where the ball is lost, on both; compared up
     # to the failure), and most cases settle within 3 s.
     outcomes = sweep_result.outcomes
-    assert list(outcomes["mujoco"]["outcome"]) == list(outcomes["redundant"]["outcome"])
-    assert np.mean(outcomes["mujoco"]["outcome"] == "converged") >= 0.75
+    assert list(outcomes["mujoco"].outcome) == list(outcomes["redundant"].outcome)
+    assert np.mean(outcomes["mujoco"].outcome == "converged") >= 0.75
 
 
 def test_observed_mujoco_order_is_the_nominal_one(sweep_result):
@@ -66,23 +66,23 @@ def test_allowance_is_below_the_smallest_error_to_detect(sweep_result):
                             levels=1)
     shift = np.abs(wrong.z[:, :, 2] - true.z[:, :, 2]).max(axis=1)
     pr = sweep_result.pairs["mujoco~redundant"]
-    assert np.mean(pr["allowance_theta"] < shift) >= 0.95, np.sort(shift / pr["allowance_theta"])
-    assert pr["extrap_max_theta"].max() <= 1e-6
-    assert pr["extrap_max_r"].max() <= 1e-7
-    assert pr["extrap_max_i"].max() <= 1e-5
+    assert np.mean(pr.variables["theta"].allowance < shift) >= 0.95, np.sort(shift / pr.variables["theta"].allowance)
+    assert pr.variables["theta"].extrap_max.max() <= 1e-6
+    assert pr.variables["r"].extrap_max.max() <= 1e-7
+    assert pr.variables["i"].extrap_max.max() <= 1e-5
 
 
 def test_multiplier_form_agrees_with_redundant_form(sweep_result):
     pr = sweep_result.pairs["redundant~multipliers"]
-    assert list(pr["verdict"]) == ["consistent"] * 24
+    assert list(pr.verdict) == ["consistent"] * 24
     for name in COMPARED:
         # The two forms are integrated by the same ETDRK4 at the same steps; their
         # difference must lie within the reduced integrator's own error estimates,
         # with the GCI safety factor 3 of a two-level estimate (the stiff current
         # pole reduces ETDRK4's observed order below 4, so (x_h/2 - x_h)/15 alone
         # can underestimate the error).
-        bound = 3 * (pr[f"numerr_a_{name}"] + pr[f"numerr_b_{name}"]) + 1e-12
-        assert np.all(pr[f"max_{name}"] <= bound), name
+        bound = 3 * (pr.variables[name].numerr_a + pr.variables[name].numerr_b) + 1e-12
+        assert np.all(pr.variables[name].max <= bound), name
 
 
 def test_linearized_constraint_model_differs_on_large_amplitudes(sweep_result):
@@ -90,13 +90,13 @@ def test_linearized_constraint_model_differs_on_large_amplitudes(sweep_result):
     large = np.abs(sweep_result.deviations[:, 2]) > 0.3      # |theta - theta_eq| > 0.3 rad
     assert large.sum() >= 5
     # differs, or left_beam where MuJoCo loses the ball and the textbook model does not
-    assert np.all(np.isin(pr["verdict"][large], ["differs", "left_beam"]))
-    assert np.all((pr["verdict"] == "left_beam") <= (pr["failed_side"] == "a"))
+    assert np.all(np.isin(pr.verdict[large], ["differs", "left_beam"]))
+    assert np.all((pr.verdict == "left_beam") <= (pr.failed_side == "a"))
     # There the textbook model misses by far more than MuJoCo's numerical error:
     # the discrepancy in units of that error, for the worst mechanical variable
     # (observed 17..540; alpha, the angle the textbook constraint gets wrong,
     # is the worst one in most cases).
-    ratio = np.max([pr[f"max_{v}"][large] / pr[f"numerr_a_{v}"][large]
+    ratio = np.max([pr.variables[v].max[large] / pr.variables[v].numerr_a[large]
                     for v in ("r", "theta", "alpha")], axis=0)
     assert np.all(ratio >= 10), ratio
 

@@ -1,0 +1,218 @@
+r"""How two models are compared, case by case: the verdict rules every mechanism's
+`validate` shares, and the typed per-case records they produce.
+
+A pair (a, b) is compared over the samples where both are still running (a failed
+run is frozen at its failure). Per compared variable v it is ``consistent`` when
+the largest discrepancy over those samples is within
+
+.. math:: F_s \max_t|\varepsilon_a| + 2\max_t|\varepsilon_b| + \tau_v ,
+
+:math:`\varepsilon` each side's Richardson error estimate, :math:`F_s` Roache's
+safety factor (:func:`safety_factor`) and :math:`\tau_v` the mechanism's floor;
+``differs`` otherwise. Failures (:func:`failure_verdicts`) then override that, and
+a case whose timestep levels disagree on failing is never consistent.
+
+Every record here is a :class:`CaseArrays`: per-case arrays (first axis: cases)
+that a sweep concatenates over its chunks and scatters into case order.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, fields
+from typing import Mapping, TypeVar
+
+import numpy as np
+
+__all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "compare_pair",
+           "safety_factor", "running_samples", "levels_disagree", "failure_verdicts", "chunks",
+           "concatenate", "scatter"]
+
+
+class Verdict(str, enum.Enum):
+    """A pair's verdict on one case. When exactly one side fails, the verdict is that
+    failure's label instead (the mechanism's: ``left_beam``, ``fell``, ``nan``, ...),
+    so verdict arrays hold plain strings: these values or a failure label."""
+
+    CONSISTENT = "consistent"
+    DIFFERS = "differs"
+    SAME_FAILURE = "same_failure"
+
+
+#: The verdicts under which a pair agrees on a case.
+AGREE = (Verdict.CONSISTENT.value, Verdict.SAME_FAILURE.value)
+
+R = TypeVar("R", bound="CaseArrays")
+
+
+class CaseArrays:
+    """Mixin of a dataclass whose fields are per-case arrays (first axis: cases), or
+    dicts of them, or nested records, or None."""
+
+    def take(self: R, idx) -> R:
+        return _map(lambda v: v[idx], self)
+
+
+def _map(fn, record):
+    if record is None:
+        return None
+    if isinstance(record, dict):
+        return {k: _map(fn, v) for k, v in record.items()}
+    if isinstance(record, CaseArrays):
+        return type(record)(**{f.name: _map(fn, getattr(record, f.name))
+                               for f in fields(record)})
+    return fn(record)
+
+
+def concatenate(parts: list):
+    """The records (or dicts, or arrays) of consecutive chunks, as one."""
+    first = parts[0]
+    if first is None:
+        return None
+    if isinstance(first, dict):
+        return {k: concatenate([p[k] for p in parts]) for k in first}
+    if isinstance(first, CaseArrays):
+        return type(first)(**{f.name: concatenate([getattr(p, f.name) for p in parts])
+                              for f in fields(first)})
+    return np.concatenate(parts)
+
+
+def scatter(record, n: int, order: np.ndarray):
+    """`record`'s rows placed at case ids `order` of `n` cases; the cases not in it
+    (an interrupted sweep) hold '' (text), NaN (floats) or 0."""
+    def place(vals):
+        full = np.empty((n,) + vals.shape[1:], dtype=vals.dtype)
+        if vals.dtype == object:
+            full[:] = ""
+        elif np.issubdtype(vals.dtype, np.floating):
+            full[:] = np.nan
+        else:
+            full[:] = 0
+        full[order] = vals
+        return full
+    return _map(place, record)
+
+
+@dataclass
+class VariableMetrics(CaseArrays):
+    """One compared variable of one pair, per case, over the samples both run. The
+    field names are the stems of cases.csv's columns (``max_theta``, ...)."""
+
+    max: np.ndarray          # max_t |a - b|
+    t_max: np.ndarray        # the time of that maximum, s
+    rms: np.ndarray          # RMS of a - b
+    extrap_max: np.ndarray   # max_t |(a + eps_a) - (b + eps_b)|: both extrapolated to zero step
+    numerr_a: np.ndarray     # max_t |eps_a|, a's error estimate
+    numerr_b: np.ndarray     # max_t |eps_b|
+    allowance: np.ndarray    # Fs numerr_a + 2 numerr_b + floor
+
+
+@dataclass
+class PairMetrics(CaseArrays):
+    """A model pair's comparison, per case."""
+
+    verdict: np.ndarray                   # object array of str: a Verdict or a failure label
+    failed_side: np.ndarray               # 'a' or 'b' when only that side failed, else ''
+    variables: dict[str, VariableMetrics]
+    #: Where one side converges and the other does not (mechanisms with an outcome).
+    disagree_on_convergence: np.ndarray | None = None
+
+    def agrees(self) -> np.ndarray:
+        return np.isin(self.verdict.astype(str), AGREE)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every array under its flat name (``verdict``, ``max_theta``, ...)."""
+        out = {"verdict": self.verdict, "failed_side": self.failed_side}
+        for name, v in self.variables.items():
+            out.update({f"{f.name}_{name}": getattr(v, f.name) for f in fields(v)})
+        if self.disagree_on_convergence is not None:
+            out["disagree_on_convergence"] = self.disagree_on_convergence
+        return out
+
+
+def safety_factor(levels: int) -> float:
+    """Roache's GCI safety factor: 3 for two levels, 1.25 when the order is observed."""
+    return 3.0 if levels <= 2 else 1.25
+
+
+def running_samples(runs) -> np.ndarray:
+    """Cases x samples: True before the first failure of any of a model's levels
+    (`runs`, each with ``t`` and ``failed_at``, NaN when healthy).
+
+    A failed case is frozen at its failure state; after that its samples (and any
+    error estimate built from them) are no longer the model's physics. Until then
+    they are, so a pair is compared over the samples both sides are still running."""
+    first = np.fmin.reduce([r.failed_at for r in runs])
+    first = np.where(np.isnan(first), np.inf, first)
+    return runs[-1].t[None, :] < first[:, None]
+
+
+def levels_disagree(runs) -> np.ndarray:
+    """Per case: some timestep level of a model failed and another did not, so the
+    step decides the outcome and the error estimate is not a model's physics."""
+    failed = np.array([~np.isnan(r.failed_at) for r in runs])
+    return failed.any(axis=0) & ~failed.all(axis=0)
+
+
+def failure_verdicts(verdict, fa, fb, ta, tb, count, slack) -> np.ndarray:
+    """Apply the failure rules to `verdict` (per case, from the trajectories) in place;
+    `fa`, `fb` the failure labels ('' healthy), `ta`, `tb` their times, `count` the
+    samples compared. Returns the failed side per case ('a', 'b' or '').
+
+    Both fail alike: the trajectories up to the first failure decide (two models that
+    agree on the way to the same failure are consistent); only when there is nothing
+    to compare (a failure by the first sample) is the case same_failure. Either way
+    the failures must come within `slack` (a sample period) of each other: each side
+    notices at its next check, and a failure at once on one side and late on the
+    other differs. Different failures differ; one side failing gives that failure."""
+    failed_a, failed_b = fa != "", fb != ""
+    both = failed_a & failed_b
+    same = both & (fa == fb)
+    verdict[same & (count < 2)] = Verdict.SAME_FAILURE.value
+    verdict[same & (np.abs(ta - tb) > slack)] = Verdict.DIFFERS.value
+    verdict[both & ~same] = Verdict.DIFFERS.value
+    side = np.full(len(verdict), "", dtype=object)
+    for mask, label, f in ((failed_a & ~failed_b, "a", fa), (failed_b & ~failed_a, "b", fb)):
+        verdict[mask] = f[mask]
+        side[mask] = label
+    return side
+
+
+def compare_pair(za, zb, ea, eb, *, columns: Mapping[str, int], floors: Mapping[str, float],
+                 t: np.ndarray, fs: float, running: np.ndarray, fail_a, fail_b, failed_at_a,
+                 failed_at_b, undecided: np.ndarray | None = None) -> PairMetrics:
+    """The comparison of pair (a, b) from their finest trajectories `za`, `zb`
+    (cases x samples x states) and error estimates `ea`, `eb`, over the samples where
+    both are `running` (cases x samples); `columns` name -> state column of each
+    compared variable, `floors` its floor; `fail_*` the failure labels per case ('' when
+    healthy) and `failed_at_*` their times; `undecided` the cases whose levels
+    disagree on failing (never consistent)."""
+    count = running.sum(axis=1)
+    consistent = np.ones(za.shape[0], dtype=bool)
+    variables = {}
+    for name, k in columns.items():
+        d = np.where(running, za[:, :, k] - zb[:, :, k], 0.0)
+        ea_k = np.where(running, ea[:, :, k], 0.0)
+        eb_k = np.where(running, eb[:, :, k], 0.0)
+        absd = np.abs(d)
+        numerr_a, numerr_b = np.abs(ea_k).max(axis=1), np.abs(eb_k).max(axis=1)
+        v = VariableMetrics(
+            max=absd.max(axis=1), t_max=t[np.argmax(absd, axis=1)],
+            rms=np.sqrt(np.sum(d * d, axis=1) / np.maximum(count, 1)),
+            extrap_max=np.abs(d + ea_k - eb_k).max(axis=1), numerr_a=numerr_a,
+            numerr_b=numerr_b, allowance=fs * numerr_a + 2.0 * numerr_b + floors[name])
+        consistent &= v.max <= v.allowance
+        variables[name] = v
+    verdict = np.where(consistent, Verdict.CONSISTENT.value, Verdict.DIFFERS.value).astype(object)
+    slack = (t[1] - t[0]) * (1 + 1e-9) if len(t) > 1 else 0.0
+    side = failure_verdicts(verdict, np.asarray(fail_a, dtype=object),
+                            np.asarray(fail_b, dtype=object), failed_at_a, failed_at_b, count,
+                            slack)
+    if undecided is not None:
+        verdict[undecided & np.isin(verdict.astype(str), AGREE)] = Verdict.DIFFERS.value
+    return PairMetrics(verdict=verdict, failed_side=side, variables=variables)
+
+
+def chunks(n: int, size: int) -> list[np.ndarray]:
+    """Case ids 0..n-1 in consecutive chunks of `size`."""
+    return [np.arange(s, min(s + size, n)) for s in range(0, n, size)]
