@@ -134,7 +134,8 @@ def _one_case_recording(run_dir: Path, case: int, models: list[str], groups: lis
     """A recording of one kept case, re-logged from run.mcap (its blueprint fitted to it);
     returns the case's trajectories."""
     from reduced_model.params import load_parameters
-    from .rerun_log import RerunLog
+
+    from .mechanisms.ballbeam.rerun_log import RerunLog
     params = load_parameters(run_dir / "params.toml")
     trajectories = read_case_from_mcap(run_dir / "run.mcap", case, models)
     log = RerunLog(dest, params, models)

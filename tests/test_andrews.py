@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import andrews_reference as R
-from harness import mechanism_runs as mr
+from harness import runs as mr
 from harness.mechanisms import get_mechanism
 
 MECH = get_mechanism("andrews")

@@ -2,7 +2,7 @@
 (harness/mechanisms/ballbeam.py: state table with the armature current, the LQR as
 the controller hook, left_beam as the failure check, the MuJoCo model and state
 mapping) run by the generic runners reproduces the closed-loop pipeline's runs of
-the stand (harness.plant, reduced_model.stand) bit for bit.
+the stand (harness.mechanisms.ballbeam.plant, reduced_model.stand) bit for bit.
 
 Both sides integrate the same equations with the same operations: the reduced
 models are the same program (reduced_model.rhs_program) in another state order,
@@ -16,11 +16,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness import mechanism_runs as mr
+from harness import runs as mr
 from harness.mechanisms import get_mechanism
 from harness.mechanisms.ballbeam import CONTROL_PERIOD, paper_state
-from harness.mujoco_model import SimOptions
-from harness.plant import simulate_mujoco
+from harness.mechanisms.ballbeam.mujoco_model import SimOptions
+from harness.mechanisms.ballbeam.plant import simulate_mujoco
 from reduced_model.params import PRESETS
 from reduced_model.stand import StandModel, assemble_states
 from reduced_model.stand_control import LQRController, design

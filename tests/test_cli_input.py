@@ -112,7 +112,7 @@ def test_ics_run_is_named_after_its_file(tmp_path):
 
 
 def test_blank_optional_ics_cells_are_zero(tmp_path):
-    from harness.sweep import read_ics
+    from harness.mechanisms.ballbeam.initial_states import read_ics
     f = tmp_path / "ics.csv"
     f.write_text("r,theta,i\n0.2,0.1,\n0.25,-0.1,0.3\n")
     np.testing.assert_array_equal(read_ics(f), [[0.2, 0, 0.1, 0, 0], [0.25, 0, -0.1, 0, 0.3]])
@@ -126,9 +126,11 @@ def test_an_unfinished_study_never_fails_a_run(tmp_path):
     skipped by the report's lookup instead of failing the validate run."""
     import json
 
-    from harness import power, power_cli, roa_cli
-    from harness.roa import RoaConfig
-    from harness.validate import ValidateConfig
+    from harness.mechanisms.ballbeam import power
+    from harness.mechanisms.ballbeam import power_cli
+    from harness.mechanisms.ballbeam import roa_cli
+    from harness.mechanisms.ballbeam.roa import RoaConfig
+    from harness.mechanisms.ballbeam.validate import ValidateConfig
     from reduced_model.params import PRESETS
     vc = ValidateConfig(params=PRESETS["quanser"], params_label="quanser")
     (tmp_path / "power-x").mkdir()

@@ -10,7 +10,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed", reason="the 'distributed' extra is not installed")
 
-from harness.validate import ValidateConfig, run_validation  # noqa: E402
+from harness.mechanisms.ballbeam.validate import ValidateConfig, run_validation  # noqa: E402
 from reduced_model.params import PRESETS  # noqa: E402
 
 CONFIG = ValidateConfig(params=PRESETS["quanser"], params_label="quanser", cases=12,
@@ -96,7 +96,7 @@ def test_dask_reruns_after_a_lost_worker_are_counted():
 def test_a_mechanism_sweep_on_dask_equals_the_inline_one(cluster):
     """Andrews' squeezer through the generic pipeline: chunks of 3 cases on the Dask
     cluster against one inline batch, bit for bit (trajectories and verdict metrics)."""
-    from harness import mechanism_validate as mv
+    from harness import validate as mv
     from harness.mechanisms import get_mechanism
     _, client = cluster
     m = get_mechanism("andrews")

@@ -150,7 +150,7 @@ def test_documented_dask_commands_listen_on_loopback():
 def test_reported_progress_never_goes_back():
     """Every fraction the sweep reports, within chunks and at their completion, in order."""
     from harness.executors import local_pool
-    from harness.validate import ValidateConfig, run_validation
+    from harness.mechanisms.ballbeam.validate import ValidateConfig, run_validation
     from reduced_model.params import PRESETS
     config = ValidateConfig(params=PRESETS["quanser"], params_label="quanser", cases=6,
                             duration=0.3, models=("mujoco", "redundant"), chunk_size=2,
@@ -175,7 +175,7 @@ def test_a_failing_chunk_is_not_rerun():
 
     import numpy as np
 
-    from harness.validate import ValidateConfig, run_chunk, run_validation
+    from harness.mechanisms.ballbeam.validate import ValidateConfig, run_chunk, run_validation
     from reduced_model.params import PRESETS
     p = PRESETS["quanser"].replace(d=0.1, l=0.101)
     config = ValidateConfig(params=p, params_label="tight", ics=np.array([[0.2, 0, -3.0, 0, 0]]),

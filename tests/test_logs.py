@@ -13,9 +13,9 @@ import pytest
 import rerun.chunk as rc
 from mcap.reader import make_reader
 
-from harness.mcap_log import McapLog
-from harness.rerun_log import RerunLog
-from harness.validate import ValidateConfig, kept_cases, run_validation
+from harness.mechanisms.ballbeam.mcap_log import McapLog
+from harness.mechanisms.ballbeam.rerun_log import RerunLog
+from harness.mechanisms.ballbeam.validate import ValidateConfig, kept_cases, run_validation
 from harness.view import read_case_from_mcap
 from reduced_model.params import PRESETS
 
@@ -194,8 +194,8 @@ def test_identical_runs_write_identical_logs_whatever_the_chunking(tmp_path):
 def test_logs_hold_only_the_kept_cases_while_the_run_goes_on():
     """The logs write at close, so they hold trajectories meanwhile: only the running kept
     set (run_validation prunes the chunks' candidates in place), never every candidate."""
-    from harness.mcap_log import KeptBuffer
-    from harness.validate import KEEP_WORST
+    from harness.mechanisms.ballbeam.mcap_log import KeptBuffer
+    from harness.mechanisms.ballbeam.validate import KEEP_WORST
     config = ValidateConfig(params=P, params_label="quanser", cases=8, duration=0.2,
                             models=("mujoco", "redundant"), chunk_size=1)
     buffer, held = KeptBuffer(), []

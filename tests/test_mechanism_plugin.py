@@ -312,7 +312,7 @@ def test_closed_loop_validate_and_the_failure_hook(tmp_path):
     assert summary["failures"] == {"mujoco": 0, "redundant": 0, "multipliers": 0}
     assert "Closed loop" in (tmp_path / "run" / "report.md").read_text()
 
-    from harness import mechanism_runs as mr
+    from harness import runs as mr
     params = PendulumParameters()
     # Started at 1.45 rad moving outward fast, the bob passes 85 degrees before the law
     # turns it back: every model must call it `fell`.

@@ -10,8 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from harness import mujoco_model as mm
-from harness.plant import StateMap, mujoco_initial_state, simulate_mujoco
+from harness.mechanisms.ballbeam import mujoco_model as mm
+from harness.mechanisms.ballbeam.plant import StateMap, mujoco_initial_state, simulate_mujoco
 from reduced_model.params import PRESETS
 from reduced_model.stand import StandModel, assemble_states
 from reduced_model.stand_control import HeldVoltage, LQRController, design
@@ -262,7 +262,8 @@ def test_callback_builds_from_source_and_fails_clearly_without_a_compiler(tmp_pa
                                                                           capsys):
     """The C callback compiles on a fresh cache (as on a new machine) and works; with no
     compiler the error says what is missing and what to do, and the CLI exits 2."""
-    from harness import cli, native
+    from harness import cli
+    from harness.mechanisms.ballbeam import native
     original = native._installed
     try:
         monkeypatch.setattr(native, "library_path", lambda: tmp_path / "cb.so")

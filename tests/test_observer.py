@@ -175,8 +175,8 @@ class _Recorder:
 
 @pytest.mark.parametrize("delay_periods", [0, 3])
 def test_mujoco_sensors_read_the_true_state(zero_design, delay_periods):
-    from harness.mujoco_model import SimOptions
-    from harness.plant import simulate_mujoco
+    from harness.mechanisms.ballbeam.mujoco_model import SimOptions
+    from harness.mechanisms.ballbeam.plant import simulate_mujoco
     eq, des = zero_design
     names = ("r", "theta", "alpha", "i", "theta_dot")
     rec = _Recorder(eq, des.K, names)
@@ -247,7 +247,7 @@ def test_observer_sweep_converges(tmp_path):
 
 @pytest.mark.parametrize("observer", ["kalman", "ekf"])
 def test_observer_results_do_not_depend_on_chunking(observer):
-    from harness.validate import ValidateConfig, run_validation
+    from harness.mechanisms.ballbeam.validate import ValidateConfig, run_validation
     sm = SensorModel(("r", "theta"), noise={"r": 5e-4}, quantization={"theta": ENCODER},
                      delay=2e-3, seed=4)
     runs = [run_validation(ValidateConfig(params=PARAMS, params_label="quanser", cases=4,

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from harness.roa import RoaConfig, _converges, run_roa
-from harness.validate import Design, ValidateConfig
+from harness.mechanisms.ballbeam.roa import RoaConfig, _converges, run_roa
+from harness.mechanisms.ballbeam.validate import Design, ValidateConfig
 from reduced_model.params import PRESETS
 from reduced_model.stand_control import design
 
@@ -93,10 +93,10 @@ def test_default_region_reaches_where_the_stand_loses_the_ball():
     """Issue 15 point 3 with issue 10 point 1: the default region holds cases that fail
     on MuJoCo; MuJoCo and the redundant model agree up to the failure (consistent, by
     the same allowance), the linearized model does not fail there."""
-    from harness import sweep
-    from harness.validate import run_validation
+    from harness.mechanisms.ballbeam.initial_states import default_region
+    from harness.mechanisms.ballbeam.validate import run_validation
     eq, _ = design(P, "zero")
-    lo, hi = sweep.default_region(P, eq.r).bounds()
+    lo, hi = default_region(P, eq.r).bounds()
     dev = AT_THE_BOUNDARY - eq.state[:5]
     assert np.all((dev >= lo) & (dev <= hi))
     vc = ValidateConfig(params=P, params_label="quanser", ics=AT_THE_BOUNDARY, ics_label="test",
@@ -126,7 +126,7 @@ def test_a_failed_pair_is_compared_up_to_its_first_failure():
     """Synthetic: after the failure each side is frozen at a different state; only the
     samples before it count. A difference before it is `differs`; a failure by the
     first sample leaves nothing to compare (`same_failure`)."""
-    from harness.validate import FLOORS, CaseOutcomes, _compare
+    from harness.mechanisms.ballbeam.validate import FLOORS, CaseOutcomes, _compare
     t = np.arange(5) * 0.1
     za = np.zeros((3, 5, 6))
     zb = np.zeros((3, 5, 6))

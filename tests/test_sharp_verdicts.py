@@ -14,8 +14,8 @@ import sys
 import numpy as np
 import pytest
 
-from harness.perturb import PerturbationError, parse_perturbation
-from harness.validate import ValidateConfig, run_validation
+from harness.mechanisms.ballbeam.perturb import PerturbationError, parse_perturbation
+from harness.mechanisms.ballbeam.validate import ValidateConfig, run_validation
 from reduced_model.params import PRESETS
 
 P = PRESETS["quanser"]

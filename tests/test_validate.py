@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from harness.validate import COMPARED, ValidateConfig, exit_code, run_validation
+from harness.mechanisms.ballbeam.validate import COMPARED, ValidateConfig, exit_code, run_validation
 from reduced_model.params import PRESETS
 
 P = PRESETS["quanser"]
@@ -55,7 +55,7 @@ def test_allowance_is_below_the_smallest_error_to_detect(sweep_result):
     end, where the voltage saturates hardest, and so is the La shift there. The
     extrapolated discrepancy of the same-physics pair stays within the
     sharp-verdict bounds."""
-    from harness.validate import reduced_levels
+    from harness.mechanisms.ballbeam.validate import reduced_levels
     from reduced_model.stand_control import LQRController
     config = sweep_result.config
     eq = sweep_result.equilibrium
@@ -66,7 +66,8 @@ def test_allowance_is_below_the_smallest_error_to_detect(sweep_result):
                             levels=1)
     shift = np.abs(wrong.z[:, :, 2] - true.z[:, :, 2]).max(axis=1)
     pr = sweep_result.pairs["mujoco~redundant"]
-    assert np.mean(pr.variables["theta"].allowance < shift) >= 0.95, np.sort(shift / pr.variables["theta"].allowance)
+    allowance = pr.variables["theta"].allowance
+    assert np.mean(allowance < shift) >= 0.95, np.sort(shift / allowance)
     assert pr.variables["theta"].extrap_max.max() <= 1e-6
     assert pr.variables["r"].extrap_max.max() <= 1e-7
     assert pr.variables["i"].extrap_max.max() <= 1e-5

@@ -445,7 +445,7 @@ def _count_near(img: np.ndarray, rgb, tol=40) -> int:
 
 
 def _model_rgb(model):
-    from harness.stand_poses import model_color
+    from harness.log_encoding import model_color
     return model_color(model)
 
 

@@ -1,9 +1,10 @@
 """The mechanisms the harness knows, by name (``--mechanism NAME``).
 
-Each is declared once, in a module of its own name here, next to its engine
-statement (``reduced_model/<name>.py``) and its MJCF (``mjcf/<name>.xml``). A
-mechanism defined elsewhere (a user's module, a test) joins with
-:func:`register`; ``harness --plugin MODULE ...`` imports such a module first.
+Each is declared once, in a module (or a package, when it brings code of its own,
+as the Ball-and-Beam does) of its own name here, next to its engine statement
+(``reduced_model/<name>.py``) and its MJCF (``mjcf/<name>.xml``). A mechanism
+defined elsewhere (a user's module, a test) joins with :func:`register`;
+``harness --plugin MODULE ...`` imports such a module first.
 """
 
 from __future__ import annotations

@@ -73,7 +73,7 @@ def build_model(params: an.AndrewsParameters, timestep: float, integrator: str =
 
 def nominal(params: an.AndrewsParameters):
     """The test set's consistent initial state (at rest); for other parameters the
-    dependent angles are re-closed by :func:`harness.mechanism_runs.assemble`."""
+    dependent angles are re-closed by :func:`harness.runs.assemble`."""
     return np.array(an.CONSISTENT_INITIAL_ANGLES), np.zeros(7)
 
 

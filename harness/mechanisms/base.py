@@ -6,8 +6,8 @@ mechanism: the modeller's statement for the engine (a
 MuJoCo model (an MJCF file of the same stem under ``mjcf/`` and a builder that
 applies a parameter set to it), and the harness's choices (the state table,
 the default sweep region, the variables compared and their floors, the default
-steps). Everything generic in the harness (:mod:`harness.mechanism_runs`,
-:mod:`harness.mechanism_validate`) works through it; a new mechanism is one
+steps). Everything generic in the harness (:mod:`harness.runs`,
+:mod:`harness.validate`) works through it; a new mechanism is one
 file under ``harness/mechanisms/`` (or any module that calls
 :func:`harness.mechanisms.register`) plus its engine statement and its MJCF.
 
@@ -141,9 +141,10 @@ class Mechanism:
     failure : (params, z) -> per case '' (healthy) or a reason, on the reported
         columns (batch x (coordinates + rates)); checked on every model after every
         control period (every sample period when open loop); a failed case is frozen
-        and its pair verdicts follow the failure rules of harness.validate.
-    dedicated : the Ball-and-Beam's own closed-loop pipeline handles it (True
-        only for ``ballbeam``); otherwise the generic pipeline does.
+        and its pair verdicts follow the failure rules of :mod:`harness.comparison`.
+    commands : argv -> exit code, the mechanism's own command line (the
+        Ball-and-Beam's: :mod:`harness.mechanisms.ballbeam.cli`), which then gets every
+        subcommand; None: the generic ones (:mod:`harness.commands`).
     """
 
     name: str
@@ -171,7 +172,7 @@ class Mechanism:
     controller: Callable[[Any], "ControlLaw"] | None = None
     actuators: tuple[str, ...] = ()
     failure: Callable[[Any, np.ndarray], np.ndarray] | None = None
-    dedicated: bool = False
+    commands: Callable[[list[str]], int] | None = None
     notes: str = ""
 
     def __reduce__(self):

@@ -30,9 +30,9 @@ from reduced_model.params import StandParameters
 from reduced_model.stand import assemble_states
 from reduced_model.stand_control import LQRController
 
-from . import executors
+from ... import executors
+from ...comparison import chunks, concatenate, running_samples, safety_factor
 from .perturb import PARAMETER_NAMES, Change, Perturbation, PerturbationError
-from .comparison import chunks, concatenate, running_samples, safety_factor
 from .validate import (FAILURES, Design, ValidateConfig, _compare, _outcome, mujoco_error,
                        mujoco_levels, prepare, reduced_error, reduced_levels, warm_up)
 

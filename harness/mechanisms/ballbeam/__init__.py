@@ -1,6 +1,6 @@
-"""The Ball-and-Beam stand: declared here in full; its CLI runs its own closed-loop pipeline.
+"""The Ball-and-Beam stand: declared here in full; its command line runs its own pipeline.
 
-The declaration says everything the generic runners (:mod:`harness.mechanism_runs`)
+The declaration says everything the generic runners (:mod:`harness.runs`)
 need: the state table with the armature current as an actuator state, the LQR
 of the paper's section 5 under the voltage limit as the controller hook (1 ms
 zero-order hold), the ball leaving the chute as the failure check, the MuJoCo
@@ -9,11 +9,12 @@ MuJoCo's (the lever's hinge, which closes the loop, and the rolling ball's spin
 are not engine coordinates). The generic runners reproduce the closed-loop
 pipeline's runs of the stand bit for bit (tests/test_ballbeam_mechanism.py).
 
-``dedicated=True`` still sends every subcommand to that pipeline
-(:mod:`harness.validate`, :mod:`harness.plant`, the ``design``/``audit``/
+Its ``commands`` hook (:mod:`.cli`) sends every subcommand to the stand's own
+pipeline in this package (:mod:`.validate`, :mod:`.plant`, the ``design``/``audit``/
 ``power``/``roa``/``sensors``/``view``/``bench`` commands), which adds what the
 generic one does not have: output feedback through an observer, the closed
-loop's performance figures, the LQ cost, power and regions of attraction.
+loop's performance figures, the LQ cost, the textbook linearized-constraint model,
+the legacy dcmotor plant, the power of the verdict and regions of attraction.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 from reduced_model import ballbeam as bb
 from reduced_model import params as P
 
-from .base import Mechanism, Role, StateVariable
+from ..base import Mechanism, Role, StateVariable
 
 #: Reported columns (coordinates, rates, actuator state) -> the paper's x1..x6 order
 #: (r, r_dot, theta, theta_dot, i, alpha) of reduced_model.ballbeam.STATE_NAMES.
@@ -75,13 +76,18 @@ def _left_beam(params: P.StandParameters, z: np.ndarray) -> np.ndarray:
 
 
 def _build_model(params: P.StandParameters, timestep: float, integrator: str = "RK4"):
-    from harness.mujoco_model import SimOptions, build_model
+    from .mujoco_model import SimOptions, build_model
     return build_model(params, SimOptions(timestep=timestep, integrator=integrator.lower()))
 
 
 def _mujoco_state(params: P.StandParameters, model, z: np.ndarray):
-    from harness.plant import mujoco_initial_state
+    from .plant import mujoco_initial_state
     return mujoco_initial_state(params, model, paper_state(z))
+
+
+def _commands(argv: list[str]) -> int:
+    from .cli import main
+    return main(argv)
 
 
 MECHANISM = Mechanism(
@@ -108,10 +114,10 @@ MECHANISM = Mechanism(
     ),
     nominal=_nominal, build_model=_build_model, mujoco_state=_mujoco_state,
     controller=_controller, actuators=("motor",), failure=_left_beam,
-    # The sweep region scales with the chute and the equilibrium (harness.sweep.default_region);
-    # the compared variables and floors are harness.validate's COMPARED and FLOORS.
+    # The sweep region scales with the chute and the equilibrium (.region.default_region);
+    # the compared variables and floors are .validate's COMPARED and FLOORS.
     duration=2.0, sample_period=5e-3, dt=1.25e-4, mujoco_integrator="RK4", mujoco_order=2.0,
-    reduced_step=6.25e-5, dedicated=True,
+    reduced_step=6.25e-5, commands=_commands,
     notes="closed loop (LQR, voltage limit, 1 ms zero-order hold); the armature current i "
           "is an actuator state (A); see harness validate --help",
 )

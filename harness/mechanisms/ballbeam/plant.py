@@ -257,9 +257,9 @@ def _mark_failures(sim, z, alive, failure, failed_at, t, length) -> None:
 def run_mujoco_single(params, x5, controller, *, duration, sample, control_period, plant_args,
                       sensor_model=None):
     """`harness simulate --model mujoco`: one run, same record as the reduced models."""
-    from .options import CLIError
-    from .simulate import RunRecord
+    from ...options import CLIError
     from .mujoco_model import ModelError
+    from .simulate import RunRecord
     from .validate_cli import plant_choice
     setup, integrator, dt, _ = plant_choice(plant_args, params)
     try:

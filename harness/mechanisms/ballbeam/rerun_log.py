@@ -11,14 +11,14 @@ Entity tree, one subtree per kept case ``/case<N>``:
 * ``/case<N>/info``: a markdown text: the colour key, why the case is kept, its verdicts.
 
 The timeline is ``sim_time`` (simulation seconds). One colour per model
-everywhere (:data:`harness.stand_poses.MODEL_COLORS`). The blueprint has one tab
+everywhere (:data:`harness.log_encoding.MODEL_COLORS`). The blueprint has one tab
 per kept case: the 3D view framed on the whole stand, the key, and ten time
 series (each variable above its discrepancy, then the voltage and the residual),
 each with its y range fitted to its data and no legend over the curves.
 
 The recording is opened when the run starts; the kept cases are written when it
 closes, in case order, so that the file's content does not depend on which chunk
-finished first (see :class:`harness.mcap_log.KeptBuffer`).
+finished first (see :class:`harness.mechanisms.ballbeam.mcap_log.KeptBuffer`).
 """
 
 from __future__ import annotations
@@ -32,9 +32,9 @@ import rerun.blueprint as rrb
 
 from reduced_model.params import StandParameters
 
+from ...log_encoding import model_color
 from .mcap_log import KeptBuffer
-from .stand_poses import (BODIES, FRAME_COLOR, body_poses, frame_shapes, model_color, shapes,
-                          stand_extent)
+from .poses import BODIES, FRAME_COLOR, body_poses, frame_shapes, shapes, stand_extent
 
 APP_ID = "ballbeam_harness"
 SERIES = {"r": 0, "theta": 2, "alpha": 5, "i": 4}

@@ -10,13 +10,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import options as opt
-from . import sweep, validate_cli
-from .options import CLIError
+from ... import options as opt
+from ... import sweep
+from ...console import DEFAULT_LOGS, study_dir
+from ...options import CLIError
+from . import initial_states
+from . import options as stand_opt
+from . import validate_cli
 from .roa import PLANE_COORDINATES, RoaConfig, RoaResult, run_roa
 from .validate import MODEL_NAMES
 
-DEFAULT_LOGS = validate_cli.DEFAULT_LOGS
 _COLOURS = {"mujoco": "black", "redundant": "tab:blue", "multipliers": "tab:green",
             "linearized": "tab:red"}
 
@@ -27,8 +30,8 @@ def add_parser(sub) -> None:
         description="Along rays in a plane of initial deviations, the largest amplitude from "
                     "which each model's closed loop (the validate LQR law, voltage limit and "
                     "control period) still converges, by bisection.")
-    opt.add_parameter_options(p)
-    opt.add_design_options(p)
+    stand_opt.add_parameter_options(p)
+    stand_opt.add_design_options(p)
     validate_cli.add_plant_options(p)
     p.add_argument("--ball", choices=("paper", "rolling"), default="paper",
                    help="ball model: paper (the paper's kinetic energy (10)) or rolling (paper)")
@@ -93,7 +96,7 @@ def _figure(result: RoaResult, path: Path) -> None:
     a, b = cfg.axes
     fig, ax = plt.subplots(figsize=(7, 6))
     vc = cfg.validate
-    region = sweep.default_region(vc.params, vc.r0)
+    region = initial_states.default_region(vc.params, vc.r0)
     cases = sweep.sample(region, vc.cases, vc.sampler, vc.seed)
     ax.scatter(cases[:, a], cases[:, b], s=8, c="0.6", label=f"validate cases ({len(cases)})",
                zorder=1)
@@ -110,9 +113,9 @@ def _figure(result: RoaResult, path: Path) -> None:
                 lw=4 if m == "mujoco" else 1.5, alpha=0.45 if m == "mujoco" else 1.0,
                 label=f"{m} (area {result.area(m):.3g})", zorder=2 if m == "mujoco" else 3,
                 ls="-" if m == "mujoco" else "--")
-    units = dict(zip(PLANE_COORDINATES, sweep.UNITS))
-    ax.set_xlabel(f"{sweep.DEVIATION_NAMES[a]} [{units[cfg.plane[0]]}]")
-    ax.set_ylabel(f"{sweep.DEVIATION_NAMES[b]} [{units[cfg.plane[1]]}]")
+    units = dict(zip(PLANE_COORDINATES, initial_states.UNITS))
+    ax.set_xlabel(f"{initial_states.DEVIATION_NAMES[a]} [{units[cfg.plane[0]]}]")
+    ax.set_ylabel(f"{initial_states.DEVIATION_NAMES[b]} [{units[cfg.plane[1]]}]")
     ax.set_title(f"region of attraction along {len(result.angles)} rays "
                  f"(horizon {result.horizon:.3g} s)", fontsize=10)
     ax.grid(alpha=0.3)
@@ -183,7 +186,7 @@ def latest(config, logs: Path = DEFAULT_LOGS):
 
 def run(args) -> int:
     config = _config(args)
-    out = validate_cli.study_dir(args, "roa")
+    out = study_dir(args, "roa")
     result = validate_cli.run_study(args, config.validate, run_roa, config, "roa")
     doc = write(result, out)
     if args.json:

@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ...console import DEFAULT_LOGS, study_dir
+from ...options import CLIError
 from . import validate_cli
-from .options import CLIError
 from .perturb import PerturbationError
-from .power import (DEFAULT_PARAMETERS, LADDER, SMALLEST, PowerConfig, PowerResult,
-                    check_parameter, run_power, settings)
-
-DEFAULT_LOGS = validate_cli.DEFAULT_LOGS
+from .power import (DEFAULT_PARAMETERS, LADDER, SMALLEST, PowerConfig, PowerResult, check_parameter,
+                    run_power, settings)
 
 
 def add_parser(sub) -> None:
@@ -180,7 +179,7 @@ def latest_table(config, logs: Path = DEFAULT_LOGS) -> tuple[Path, list[str]] | 
 
 def run(args) -> int:
     config = _power_config(args)
-    out = validate_cli.study_dir(args, "power")
+    out = study_dir(args, "power")
     result = validate_cli.run_study(args, config.validate, run_power, config, "power")
     doc = write(result, out)
     if args.json:

@@ -54,16 +54,7 @@ def shapes(params: StandParameters) -> dict:
     }
 
 
-#: One colour per model (RGB 0-255), the same in every panel of every viewer: the
-#: 3D stand, the time series, the discrepancy of the pair (mujoco vs that model).
-MODEL_COLORS = {"mujoco": (230, 60, 50), "redundant": (70, 150, 255),
-                "multipliers": (60, 200, 110), "linearized": (255, 170, 40)}
-OTHER_COLOR = (170, 170, 170)
 FRAME_COLOR = (120, 120, 130)
-
-
-def model_color(model: str) -> tuple[int, int, int]:
-    return MODEL_COLORS.get(model, OTHER_COLOR)
 
 
 def frame_shapes(params: StandParameters) -> dict:

@@ -17,7 +17,7 @@ import numpy as np
 
 from reduced_model.params import ParameterError
 
-from . import mechanism_params
+from . import parameters
 from .mechanisms import Mechanism, get_mechanism, mechanism_names
 from .options import CLIError, positive_float, run_command
 
@@ -33,10 +33,11 @@ def list_mechanisms(as_json: bool) -> int:
         rows.append({"name": m.name, "title": m.title, "coordinates": [c.name for c in
                                                                         m.coordinates],
                      "presets": sorted(m.presets), "default_preset": m.default_preset,
-                     "closed_loop": m.dedicated or m.controller is not None,
-                     "mjcf": m.build_model is not None or m.dedicated,
+                     "closed_loop": m.controller is not None,
+                     "mjcf": m.build_model is not None,
                      "actuator_states": [a.name for a in m.actuator_states],
-                     "pipeline": "ballbeam" if m.dedicated else "generic"})
+                     # A mechanism with its own command line runs its own pipeline.
+                     "pipeline": "generic" if m.commands is None else m.name})
     if as_json:
         json.dump({"mechanisms": rows}, sys.stdout)
         sys.stdout.write("\n")
@@ -49,8 +50,8 @@ def list_mechanisms(as_json: bool) -> int:
 
 
 def _parser(mechanism: Mechanism):
-    from .cli import _Parser
-    parser = _Parser(prog="harness", description=f"{mechanism.title}: MuJoCo against the "
+    from .options import Parser
+    parser = Parser(prog="harness", description=f"{mechanism.title}: MuJoCo against the "
                                                  "engine's reduced models, "
                                                  + ("open loop." if mechanism.controller is None
                                                     else "under its control law."))
@@ -133,7 +134,7 @@ def _parser(mechanism: Mechanism):
 def _params(mechanism, args):
     try:
         if args.params:
-            return mechanism_params.load(mechanism, args.params), args.params
+            return parameters.load(mechanism, args.params), args.params
         return mechanism.preset(args.preset), args.preset or mechanism.default_preset
     except ParameterError as exc:
         raise CLIError("--params" if args.params else "--preset", str(exc)) from None
@@ -166,7 +167,7 @@ def _parse_ic(mechanism, text):
 def _cmd_params(mechanism, args) -> int:
     params, label = _params(mechanism, args)
     if args.toml:
-        sys.stdout.write(mechanism_params.to_toml(
+        sys.stdout.write(parameters.to_toml(
             mechanism, params, preset=None if args.params else label))
         return 0
     print(f"mechanism: {mechanism.name}; parameter set: {label}")
@@ -199,7 +200,7 @@ def _control_steps(mechanism, params, sample, steps) -> None:
     period, and that a multiple of every (step, flag) in `steps`."""
     from reduced_model.integrators import steps_per
 
-    from . import mechanism_runs as mr
+    from . import runs as mr
     try:
         law = mr.control_law(mechanism, params)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
@@ -227,7 +228,7 @@ def _check_mujoco(mechanism, params, dt) -> None:
 
 
 def _cmd_simulate(mechanism, args) -> int:
-    from . import mechanism_runs as mr
+    from . import runs as mr
     params, _ = _params(mechanism, args)
     duration = args.duration or mechanism.duration
     sample = args.sample or mechanism.sample_period
@@ -286,9 +287,9 @@ def _cmd_simulate(mechanism, args) -> int:
 
 
 def _cmd_validate(mechanism, args) -> int:
-    from . import mechanism_runs as mr
-    from . import mechanism_validate as mv
-    from .validate_cli import Progress, _workers, make_pool, study_dir
+    from . import runs as mr
+    from . import validate as mv
+    from .console import Progress, make_pool, study_dir, worker_count
     params, label = _params(mechanism, args)
     if mechanism.build_model is None:
         raise CLIError("--mechanism", f"{mechanism.name!r} has no MuJoCo model to validate")
@@ -300,7 +301,7 @@ def _cmd_validate(mechanism, args) -> int:
         raise CLIError("--workers", f"{args.workers!r}: must be in 0..256 (0: one per core)")
     if args.chunk_size < 0:
         raise CLIError("--chunk-size", f"{args.chunk_size!r}: must be >= 0 (0: an equal share per worker)")
-    workers = _workers(args)
+    workers = worker_count(args)
     pooled = workers > 1 or bool(args.scheduler)
     chunk = args.chunk_size or (-(-args.cases // workers) if pooled else 0)
     config = mv.OpenLoopConfig(mechanism=mechanism, params=params, params_label=label,
@@ -359,7 +360,8 @@ def _cmd_validate(mechanism, args) -> int:
         progress.close()
         if pool is not None:
             pool.shutdown()
-    summ = mv.write_run(result, out, logs=not args.no_logs)
+    from .outputs import write_run
+    summ = write_run(result, out, logs=not args.no_logs)
     if args.json:
         json.dump(summ, sys.stdout)
         sys.stdout.write("\n")

@@ -19,7 +19,7 @@ Motors (the armature circuit (14), :math:`L_a \\dot i = e - R_a i - k_1\\dot\\th
 torque :math:`k_2 i`; the current is the actuator's activation):
 
 * ``current-ode`` (default): a ``general`` actuator with ``dyntype="user"``, gain
-  k2 and the rate computed by the C callback of :mod:`harness.native` from
+  k2 and the rate computed by the C callback of :mod:`harness.mechanisms.ballbeam.native` from
   ``dynprm = (La, Ra, k1)``. MuJoCo integrates the current like any other state,
   so RK4 is consistent and k1 != k2 is representable.
 * ``dcmotor`` (legacy): MuJoCo's ``dcmotor`` with one constant
@@ -123,9 +123,8 @@ def mjcf_path() -> Path:
     env = os.environ.get("BALLBEAM_MJCF")
     if env:
         return Path(env)
-    here = Path(__file__).resolve().parent
-    installed = here / "mjcf" / "ballbeam.xml"          # a wheel: harness/mjcf/
-    return installed if installed.exists() else here.parent / "mjcf" / "ballbeam.xml"
+    from ..base import mjcf_file
+    return mjcf_file("ballbeam")
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import csv
-import importlib.metadata
 import json
-import platform
 import shutil
 from dataclasses import fields
 from pathlib import Path
@@ -14,26 +12,14 @@ import numpy as np
 
 from reduced_model.params import parameters_to_toml
 
-from . import sweep
+from ...comparison import safety_factor
+from ...outputs import versions
+from . import initial_states
 from .mujoco_model import NOMINAL_ORDER, PLANTS
-from .comparison import safety_factor
 from .validate import (FLOORS, ValidationResult, exit_code, kept_cases, pair_summary,
                        performance_summary, reduced_integrators)
 
 __all__ = ["write_run", "summary_dict", "console_table"]
-
-_PACKAGES = ("mujoco", "numpy", "scipy", "sympy", "control", "matplotlib")
-
-
-def _versions() -> dict:
-    out = {"python": platform.python_version()}
-    for name in _PACKAGES:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = None
-    return out
-
 
 def _clean(value):
     """JSON-safe: NaN -> None, numpy scalars -> Python."""
@@ -71,14 +57,14 @@ def summary_dict(result: ValidationResult, *, interrupted: bool = False) -> dict
     return _clean({
         "configuration": cfg.as_dict(),
         "parameters": cfg.params.as_dict(),
-        "versions": _versions(),
+        "versions": versions(),
         "equilibrium": result.equilibrium.as_dict(),
         "K": result.K.tolist(),
         "reduced_integrators": reduced_integrators(cfg),
         "region_half_widths": None if result.region is None else list(result.region.half_widths),
         "region_bounds": None if result.region is None else
         dict(zip(("low", "high"), (b.tolist() for b in result.region.bounds()))),
-        "region_coordinates": list(sweep.DEVIATION_NAMES),
+        "region_coordinates": list(initial_states.DEVIATION_NAMES),
         "outcomes": outcomes,
         "pairs": {key: pair_summary(result, key) for key in result.pairs},
         "observed_order": {"method": result.order_method,

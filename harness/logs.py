@@ -29,8 +29,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from .log_encoding import model_color as _color
 from .mechanisms import Mechanism
-from .stand_poses import model_color as _color
 
 __all__ = ["KEEP_WORST", "kept_cases", "Kinematics", "KeptPoses", "write_mcap", "write_rrd"]
 
@@ -140,7 +140,9 @@ def write_mcap(result, path: Path, kept: dict[str, list[int]], poses: KeptPoses)
     from foxglove import channels as fch
     from foxglove import messages as fm
 
-    from .mcap_log import _ns, _pose, _stamp
+    from .log_encoding import ns as _ns
+    from .log_encoding import pose as _pose
+    from .log_encoding import stamp as _stamp
     m = result.config.mechanism
     kin = poses.kin
     ctx = foxglove.Context()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import sys
@@ -13,17 +12,16 @@ from pathlib import Path
 from reduced_model.integrators import steps_per
 from reduced_model.stand import assemble_states
 
-from . import executors
-from . import options as opt
-from . import sweep
-from .mujoco_model import (DEFAULT_PLANT, INTEGRATORS, PLANTS, ModelError, SimOptions,
-                           build_model)
-from .perturb import PerturbationError, parse_perturbation
-from .options import CLIError
-from .perturb import Perturbation
+from ... import options as opt
+from ... import sweep
+from ...console import DEFAULT_LOGS, Progress, make_pool, worker_count
+from ...options import CLIError
+from . import initial_states
+from . import options as stand_opt
+from .mujoco_model import DEFAULT_PLANT, INTEGRATORS, PLANTS, ModelError, SimOptions, build_model
+from .perturb import Perturbation, PerturbationError, parse_perturbation
 from .validate import MODEL_NAMES, ValidateConfig, exit_code, run_validation
 
-DEFAULT_LOGS = Path("logs")
 DEFAULT_CASES = 128
 
 
@@ -53,8 +51,8 @@ def add_parser(sub) -> None:
 
 def add_sweep_options(p) -> None:
     """The options that define a sweep (validate and power share them)."""
-    opt.add_parameter_options(p)
-    opt.add_design_options(p)
+    stand_opt.add_parameter_options(p)
+    stand_opt.add_design_options(p)
     p.add_argument("--cases", type=int, default=None, metavar="N",
                    help=f"number of cases ({DEFAULT_CASES}; not with --ics)")
     p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
@@ -123,7 +121,7 @@ def plant_choice(args, params=None):
 
 
 def _config(args) -> ValidateConfig:
-    params = opt.load_params(args)
+    params = stand_opt.load_params(args)
     perturb = None
     if getattr(args, "perturb", None) is not None:
         try:
@@ -131,7 +129,7 @@ def _config(args) -> ValidateConfig:
         except PerturbationError as exc:
             raise CLIError("--perturb", str(exc)) from None
     setup, integrator, dt, reduced_step = plant_choice(args, params)
-    choice = opt.design_choice(args)
+    choice = stand_opt.design_choice(args)
     if args.ics and args.cases is not None:
         raise CLIError("--cases", f"{args.cases}: --ics gives the cases (one per row); "
                                   "drop --cases")
@@ -187,7 +185,7 @@ def _config(args) -> ValidateConfig:
         at_fault = "--plant" if "motor=" in str(exc) else ("--params" if args.params
                                                           else "--preset")
         raise CLIError(at_fault, " ".join(str(exc).split())) from None
-    eq, _ = opt.run_design(params, choice, ball=args.ball)
+    eq, _ = stand_opt.run_design(params, choice, ball=args.ball)
     sensor_model = None
     if hasattr(args, "feedback"):
         from .sensors_cli import check_observable, sensor_model_from
@@ -197,7 +195,7 @@ def _config(args) -> ValidateConfig:
     ics = None
     if args.ics:
         try:
-            ics = sweep.read_ics(args.ics)
+            ics = initial_states.read_ics(args.ics)
         except ValueError as exc:
             raise CLIError("--ics", str(exc)) from None
         bad = (ics[:, 0] <= 0) | (ics[:, 0] >= params.L)
@@ -216,7 +214,7 @@ def _config(args) -> ValidateConfig:
     label = args.params or (args.preset or "quanser")
     n_cases = len(ics) if ics is not None else cases
     _check_memory(args, n_cases)
-    workers = _workers(args)
+    workers = worker_count(args)
     chunk = args.chunk_size or max(1, min(128, -(-n_cases // workers)))
     return ValidateConfig(params=params, params_label=label, equilibrium=choice.equilibrium,
                           r0=eq.r, q=tuple(choice.q), r=choice.r,
@@ -244,7 +242,7 @@ def _check_memory(args, n_cases: int) -> None:
         raise CLIError("--duration", f"{args.duration!r} s at --sample {args.sample!r} s is "
                                      f"{samples:.3g} samples per case; at most {MAX_SAMPLES:.0e} "
                                      "(raise --sample or shorten --duration)")
-    chunk = args.chunk_size or max(1, min(128, -(-n_cases // _workers(args))))
+    chunk = args.chunk_size or max(1, min(128, -(-n_cases // worker_count(args))))
     # Each chunk holds every model's trajectories at both levels (8 states, 8 bytes).
     # Output feedback adds one full-state run per model (4).
     extra = 4 if getattr(args, "feedback", "state") == "observer" else 0
@@ -272,47 +270,6 @@ def _check_stability(setup, integrator, dt, params, args) -> None:
         raise CLIError("--dt", f"{dt!r}: {integrator} on the armature current is unstable at "
                                f"dt >= {limit:.3g} s ({'2.785' if integrator == 'rk4' else '2'}"
                                f" La/Ra); use a smaller --dt or --plant dcmotor-euler")
-
-
-def _workers(args) -> int:
-    return args.workers or (os.cpu_count() or 1)
-
-
-class Progress:
-    """A bar on a terminal; plain lines every 10 % of each stage elsewhere (CI logs)."""
-
-    def __init__(self, stream=sys.stderr, label: str = "validate"):
-        self.stream = stream
-        self.tty = stream.isatty()
-        self.label = label
-        self.start = time.perf_counter()
-        self.stage = None
-        self.stage_start = self.start
-        self.last_decile = -1
-
-    def __call__(self, stage: str, fraction: float) -> None:
-        now = time.perf_counter()
-        if stage != self.stage:
-            self.stage, self.stage_start, self.last_decile = stage, now, -1
-        elapsed = now - self.start
-        in_stage = now - self.stage_start
-        eta = in_stage / fraction * (1 - fraction) if fraction > 0 else float("nan")
-        if self.tty:
-            width = 30
-            filled = int(width * fraction)
-            self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {fraction:5.1%} "
-                              f"{stage:<22} {elapsed:6.1f}s, ~{eta:5.0f}s left ")
-            self.stream.flush()
-        else:
-            decile = int(fraction * 10)
-            if decile > self.last_decile:
-                self.last_decile = decile
-                print(f"{self.label}: {fraction:4.0%} done ({stage}), {elapsed:.1f} s elapsed",
-                      file=self.stream, flush=True)
-
-    def close(self):
-        if self.tty:
-            self.stream.write("\n")
 
 
 def _run_dir(args, config) -> Path:
@@ -370,45 +327,6 @@ def _warm_models(config: ValidateConfig) -> None:
     from reduced_model.stand import StandModel
     for name in config.reduced_models:
         StandModel(name, config.params, ball=config.ball)._period_kernel()
-
-
-def make_pool(args, config) -> executors.Pool:
-    if getattr(args, "scheduler", None):
-        try:
-            from distributed import Client
-        except ImportError:
-            raise CLIError("--scheduler", "needs the 'distributed' extra: "
-                                          "pip install -e '.[distributed]'") from None
-        try:
-            client = Client(args.scheduler, timeout=10)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise CLIError("--scheduler", f"{args.scheduler!r}: cannot connect ({exc})") from None
-        return executors.dask_pool(client)
-    workers = _workers(args)
-    chunks = -(-config.cases // config.chunk_size)
-    if workers <= 1 or chunks <= 1:
-        return executors.inline()
-    return executors.local_pool(min(workers, chunks))
-
-
-def study_dir(args, prefix: str) -> Path:
-    """The run directory of a study (power, roa): --out, or logs/<prefix>-<time>; an
-    existing one must be an empty directory."""
-    if args.out:
-        out = Path(args.out)
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise CLIError("--out", f"{str(out)!r} exists and is not an empty directory")
-    else:
-        stem = DEFAULT_LOGS / f"{prefix}-{time.strftime('%Y%m%d-%H%M%S')}"
-        out, k = stem, 1
-        while out.exists():
-            out, k = stem.with_name(f"{stem.name}-{k}"), k + 1
-    try:                     # refuse an unwritable place now, not after the study
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CLIError("--out" if args.out else "logs/",
-                       f"cannot write {str(out)!r}: {exc.strerror or exc}") from None
-    return out
 
 
 def run_study(args, validate_config: ValidateConfig, study, config, label: str):

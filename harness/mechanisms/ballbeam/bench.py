@@ -10,7 +10,7 @@ even when the machine is noisy:
 * the reduced models' throughput (case-seconds of simulated time per second);
 * the whole validate throughput (case-seconds per wall second, all models, both
   timestep levels, metrics);
-* a competent plain baseline doing the same work (:mod:`harness.baseline`): one
+* a competent plain baseline doing the same work (:mod:`harness.mechanisms.ballbeam.baseline`): one
   MjData per case in a Python loop, and per reduced model the faster of
   ``solve_ivp`` (LSODA or DOP853, per control period) and NumPy RK4 vectorized
   over the cases at the harness's steps; timed on subsets, per case-second, and
@@ -113,8 +113,9 @@ def _fixed_costs(config, result, pool_start: float) -> dict:
     from .report import write_run
     from .validate import prepare
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import harness.cli, harness.validate, harness.report"],
-                   check=True)
+    modules = ("harness.cli, harness.mechanisms.ballbeam.validate, "
+               "harness.mechanisms.ballbeam.report")
+    subprocess.run([sys.executable, "-c", f"import {modules}"], check=True)
     start = time.perf_counter() - t0
     t0 = time.perf_counter()
     prepare(config)
@@ -178,7 +179,7 @@ def _run_precision(args) -> int:
 
 
 def _check(args) -> None:
-    from .options import CLIError
+    from ...options import CLIError
     for name, value, lo, hi in (("--cases", args.cases, 1, 100_000),
                                 ("--baseline-cases", args.baseline_cases, 1, 64)):
         if value is not None and not lo <= value <= hi:
@@ -190,7 +191,7 @@ def _check(args) -> None:
 
 
 def _memory_cases(text: str) -> list[int]:
-    from .options import CLIError
+    from ...options import CLIError
     try:
         cases = [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
@@ -207,10 +208,10 @@ def _run_memory(args) -> int:
     models, the workers, one chunk's trajectories)."""
     import tempfile
 
-    from .memory import run_sampled
+    from ...memory import run_sampled
     cases = _memory_cases(args.memory)
     if not 0 < args.memory_duration <= 10:
-        from .options import CLIError
+        from ...options import CLIError
         raise CLIError("--memory-duration", f"{args.memory_duration!r}: must be in (0, 10] s")
     rows = []
     for n in cases:

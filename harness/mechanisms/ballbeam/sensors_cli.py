@@ -22,8 +22,8 @@ from reduced_model.estimation import SensorModel, SensorModelError
 from reduced_model.stand_observer import (OBSERVERS, POSITION_SENSORS, SENSOR_UNITS, SENSORS,
                                           UnobservableError, check_sensors, sensor_table)
 
-from . import options as opt
-from .options import CLIError
+from ...options import CLIError
+from . import options as stand_opt
 
 #: A resistive strip's noise, m (standard deviation; an assumption, stated in the report).
 DEFAULT_NOISE = {"r": 5e-4}
@@ -39,7 +39,7 @@ def add_parser(sub) -> None:
                        description="Which subsets of the sensors r, theta, alpha, i (and, "
                                    "with --rates, the velocities) the LQR's controlled "
                                    "subsystem is observable from, at one equilibrium.")
-    opt.add_parameter_options(p)
+    stand_opt.add_parameter_options(p)
     # The equilibrium matters; the LQR weights do not (observability is a property of the
     # first approximation and the sensors), so --q/--r are not offered here.
     from reduced_model.stand_control import EQUILIBRIA
@@ -167,7 +167,7 @@ def sensor_model_from(args, control_period: float) -> SensorModel | None:
 
 def check_observable(params, choice, sensor_model: SensorModel, ball: str) -> None:
     """Reject an unobservable --sensors set before anything is written."""
-    _, des = opt.run_design(params, choice, ball=ball)
+    _, des = stand_opt.run_design(params, choice, ball=ball)
     try:
         check_sensors(des, sensor_model.sensors)
     except UnobservableError as exc:
@@ -175,9 +175,9 @@ def check_observable(params, choice, sensor_model: SensorModel, ball: str) -> No
 
 
 def run(args) -> int:
-    params = opt.load_params(args)
-    choice = opt.design_choice(args)
-    eq, des = opt.run_design(params, choice, ball=args.ball)
+    params = stand_opt.load_params(args)
+    choice = stand_opt.design_choice(args)
+    eq, des = stand_opt.run_design(params, choice, ball=args.ball)
     names = SENSORS if args.rates else POSITION_SENSORS
     table = sensor_table(des, names)
     doc = {"equilibrium": {"kind": eq.kind, **eq.as_dict()},

@@ -39,8 +39,9 @@ import numpy as np
 from reduced_model.stand_control import LQRController
 from reduced_model.stand_control import design as stand_design
 
-from . import executors, sweep
-from .comparison import chunks
+from ... import executors
+from ...comparison import chunks
+from . import initial_states
 from .validate import Design, Outcome, ValidateConfig, _outcome, simulate_mujoco, warm_up
 
 __all__ = ["PLANE_COORDINATES", "RoaConfig", "RoaResult", "run_roa", "horizon_for"]
@@ -168,7 +169,7 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None) -> RoaResult:
         horizon = config.horizon
     horizon = vc.control_period * max(1, round(horizon / vc.control_period))
     horizon = vc.sample_period * max(1, round(horizon / vc.sample_period))
-    region = sweep.default_region(vc.params, eq.r)
+    region = initial_states.default_region(vc.params, eq.r)
     a, b = config.axes
     scales = np.array([region.half_widths[a], region.half_widths[b]])
     angles = config.angles

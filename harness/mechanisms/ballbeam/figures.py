@@ -11,8 +11,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
-from . import sweep  # noqa: E402
-from .comparison import Verdict  # noqa: E402
+from ...comparison import Verdict  # noqa: E402
+from . import initial_states  # noqa: E402
 from .validate import COMPARED, Outcome, ValidationResult  # noqa: E402
 
 __all__ = ["write_all", "influential_coordinates"]
@@ -36,7 +36,7 @@ def influential_coordinates(deviations: np.ndarray, values: np.ndarray) -> tuple
 
 
 def _label(k: int) -> str:
-    return f"{sweep.DEVIATION_NAMES[k]} [{sweep.UNITS[k]}]"
+    return f"{initial_states.DEVIATION_NAMES[k]} [{initial_states.UNITS[k]}]"
 
 
 def _discrepancy(result: ValidationResult, key: str, path: Path) -> None:

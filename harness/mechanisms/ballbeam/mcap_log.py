@@ -17,7 +17,7 @@ topic                                   schema                     content
 ======================================  =========================  ==============================
 
 Models of one case stand side by side along y (``MODEL_SPACING`` apart) in the
-3D panel, one colour per model (:data:`harness.stand_poses.MODEL_COLORS`).
+3D panel, one colour per model (:data:`harness.log_encoding.MODEL_COLORS`).
 Metadata records: ``configuration`` (the run's settings), one ``case<N>`` per
 kept case (its per-pair metrics), and at the end ``kept`` and ``status``
 (complete or interrupted). Log times are simulation time.
@@ -40,7 +40,11 @@ from foxglove import messages as fm
 
 from reduced_model.params import StandParameters
 
-from .stand_poses import BODIES, body_poses, model_color, shapes
+from ...log_encoding import model_color
+from ...log_encoding import ns as _ns
+from ...log_encoding import pose as _pose
+from ...log_encoding import stamp as _stamp
+from .poses import BODIES, body_poses, shapes
 
 MODEL_SPACING = 0.12   # m between the models of a case in the 3D panel
 SIGNAL_SCHEMA = {
@@ -49,21 +53,6 @@ SIGNAL_SCHEMA = {
                    ("t", "r", "r_dot", "theta", "theta_dot", "i", "alpha", "e", "residual")},
 }
 GHOST_ALPHA = 0.8          # the reduced models' opacity in the 3D panel (MuJoCo: 1)
-
-
-def _ns(t: float) -> int:
-    return int(round(t * 1e9))
-
-
-def _stamp(t: float) -> fm.Timestamp:
-    ns = _ns(t)
-    return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-
-
-def _pose(pos, quat) -> fm.Pose:
-    return fm.Pose(position=fm.Vector3(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
-                   orientation=fm.Quaternion(x=float(quat[0]), y=float(quat[1]),
-                                             z=float(quat[2]), w=float(quat[3])))
 
 
 class KeptBuffer:

@@ -10,7 +10,8 @@ from reduced_model import stand
 from reduced_model.params import StandParameters
 from reduced_model.stand_control import HeldVoltage, LQRController
 
-from .options import CLIError, run_design
+from ...options import CLIError
+from .options import run_design
 
 #: Integration steps of the reduced models per control period (classical RK4 at
 #: this step, see StandModel.integrator_for). With the default 1 ms period this is
@@ -69,8 +70,7 @@ def make_controller(params: StandParameters, voltage: float | None, choice, *, b
     eq, des = run_design(params, choice, ball=ball)
     if sensor_model is None:
         return LQRController(eq, des.K, params.voltage_limit), eq
-    from reduced_model.stand_observer import (ObserverController, UnobservableError,
-                                              design_observer)
+    from reduced_model.stand_observer import ObserverController, UnobservableError, design_observer
     try:
         od = design_observer(params, des, sensor_model, control_period, observer)
     except UnobservableError as exc:
