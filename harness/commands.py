@@ -59,7 +59,8 @@ def _parser(mechanism: Mechanism):
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p):
-        p.add_argument("--mechanism", required=True, metavar="NAME")
+        p.add_argument("--mechanism", required=True, metavar="NAME",
+                       help=f"the mechanism ({mechanism.name}; see `harness mechanisms`)")
         p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                        help="import MODULE first (it registers more mechanisms)")
         g = p.add_mutually_exclusive_group()
@@ -96,8 +97,9 @@ def _parser(mechanism: Mechanism):
     p = sub.add_parser("validate", help="MuJoCo against the reduced models over a region")
     common(p)
     p.add_argument("--cases", type=int, default=32, metavar="N", help="number of cases (32)")
-    p.add_argument("--sampler", choices=("grid", "sobol", "lhs", "random"), default="sobol")
-    p.add_argument("--seed", type=int, default=0, metavar="S")
+    p.add_argument("--sampler", choices=("grid", "sobol", "lhs", "random"), default="sobol",
+                   help="sampling of the region of initial states (sobol, scrambled)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the sampler (0)")
     p.add_argument("--duration", type=positive_float("--duration"), default=None, metavar="S",
                    help=f"simulated time per case, s ({mechanism.duration:g})")
     p.add_argument("--sample", type=positive_float("--sample"), default=None, metavar="S",
@@ -107,7 +109,8 @@ def _parser(mechanism: Mechanism):
     p.add_argument("--levels", type=int, default=2, metavar="K",
                    help="MuJoCo timestep levels dt, dt/2, ... (2)")
     p.add_argument("--reduced-step", type=positive_float("--reduced-step"), default=None,
-                   metavar="S", help=f"reduced models' coarse RK4 step ({mechanism.reduced_step:g})")
+                   metavar="S",
+                   help=f"reduced models' coarse RK4 step ({mechanism.reduced_step:g})")
     p.add_argument("--workers", type=int, default=1, metavar="N",
                    help="worker processes (1: this process, MuJoCo's batch on every core; "
                         "0: one per core); the results do not depend on it")
@@ -121,13 +124,17 @@ def _parser(mechanism: Mechanism):
                         "MuJoCo's kinematics)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p = sub.add_parser("mechanisms", help="list the mechanisms")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--mechanism", metavar="NAME")
-    p.add_argument("--plugin", action="append", default=[], metavar="MODULE")
+    p.add_argument("--json", action="store_true", help="print JSON to stdout")
+    p.add_argument("--mechanism", metavar="NAME", help="ignored: every mechanism is listed")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="import MODULE first (it registers more mechanisms)")
     from . import view
     view.add_parser(sub)
-    sub.choices["view"].add_argument("--mechanism", required=True, metavar="NAME")
-    sub.choices["view"].add_argument("--plugin", action="append", default=[], metavar="MODULE")
+    viewer = sub.choices["view"]
+    viewer.add_argument("--mechanism", required=True, metavar="NAME",
+                        help=f"the mechanism ({mechanism.name}; see `harness mechanisms`)")
+    viewer.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                        help="import MODULE first (it registers more mechanisms)")
     return parser
 
 
@@ -300,7 +307,8 @@ def _cmd_validate(mechanism, args) -> int:
     if args.workers < 0 or args.workers > 256:
         raise CLIError("--workers", f"{args.workers!r}: must be in 0..256 (0: one per core)")
     if args.chunk_size < 0:
-        raise CLIError("--chunk-size", f"{args.chunk_size!r}: must be >= 0 (0: an equal share per worker)")
+        raise CLIError("--chunk-size",
+                       f"{args.chunk_size!r}: must be >= 0 (0: an equal share per worker)")
     workers = worker_count(args)
     pooled = workers > 1 or bool(args.scheduler)
     chunk = args.chunk_size or (-(-args.cases // workers) if pooled else 0)

@@ -89,11 +89,16 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, arg):
     assert _files(tmp_path) == [], _files(tmp_path)
 
 
-def test_help_lists_exit_codes_and_every_option_has_help():
+@pytest.mark.parametrize("mechanism", ["ballbeam", "andrews"])
+def test_help_lists_exit_codes_and_every_option_has_help(mechanism):
+    """The stand's own command line and the generic one every other mechanism gets."""
     import argparse
 
-    from harness import cli
-    parser = cli._parser()
+    from harness import commands
+    from harness.mechanisms import get_mechanism
+    from harness.mechanisms.ballbeam import cli as stand_cli
+    parser = (stand_cli._parser() if mechanism == "ballbeam"
+              else commands._parser(get_mechanism(mechanism)))
     assert "exit codes" in parser.format_help() and "130" in parser.format_help()
     subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     missing = [f"{name} {a.option_strings}" for name, sp in subs.choices.items()

@@ -45,7 +45,8 @@ def test_wheel_contents(installed):
     wheel, *_ = installed
     names = set(zipfile.ZipFile(wheel).namelist())
     for path in ("harness/mjcf/ballbeam.xml", "harness/mjcf/andrews.xml",
-                 "harness/native/armature_current.c", "harness/mechanisms/andrews.py",
+                 "harness/mechanisms/ballbeam/native/armature_current.c",
+                 "harness/mechanisms/ballbeam/cli.py", "harness/mechanisms/andrews.py",
                  "reduced_model/andrews.py"):
         assert path in names, path
 
