@@ -334,7 +334,7 @@ def _cmd_validate(mechanism, args) -> int:
         raise CLIError("--reduced-step", str(exc)) from None
     _check_mujoco(mechanism, params, config.dt)
     try:       # a region that cannot be assembled fails now, before any file is written
-        mv._initial_states(config, np.zeros((1, len(mechanism.region))))
+        mv._initial_states(config, np.zeros((1, len(config.region))))
     except ValueError as exc:
         raise CLIError("--params" if args.params else "--mechanism", str(exc)) from None
     pool = make_pool(args, config) if pooled else None

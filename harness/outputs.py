@@ -85,7 +85,7 @@ def write_run(result: OpenLoopResult, run_dir: Path, *, logs: bool = True) -> di
     (run_dir / "summary.json").write_text(json.dumps(summ, indent=2) + "\n")
     with (run_dir / "cases.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        axes = [a.name for a in m.region]
+        axes = [a.name for a in result.config.region]
         head = ["case"] + [f"d_{a}" for a in axes] + [f"{n}0" for n in m.state_names]
         for key in result.pairs:
             head += [f"{key}:verdict"] + [f"{key}:max_{c}" for c in m.compared]
@@ -155,7 +155,8 @@ def _report(result: OpenLoopResult, summ: dict, figures: list[str]) -> str:
     cfg, m = result.config, result.config.mechanism
     lines = [f"# {m.title}", "",
              f"{cfg.cases} cases ({cfg.sampler}, seed {cfg.seed}) x {cfg.duration} s; region: "
-             + ", ".join(f"{a.name} +-{a.half_width:g}" for a in m.region)
+             + ", ".join(f"{a.name} +-{a.half_width:g}" if a.below is None
+                         else f"{a.name} -{a.below:g}..+{a.half_width:g}" for a in cfg.region)
              + " about the nominal state. MuJoCo "
              f"{m.mujoco_integrator} at " + ", ".join(f"{dt:g}" for dt in cfg.mujoco_timesteps)
              + f" s (nominal order {m.mujoco_order:g}); reduced models RK4 at "

@@ -71,8 +71,15 @@ class OpenLoopConfig(sweep.LevelsAndPairs):
                 m.mujoco_integrator, "mujoco_order": m.mujoco_order,
                 "reduced_steps": [self.reduced_step, self.reduced_step / 2],
                 "reduced_order": mr.REDUCED_ORDER, "models": list(self.models),
-                "region": {a.name: a.half_width for a in m.region},
+                "region": {a.name: a.half_width for a in self.region},
+                **({"region_below": {a.name: a.low for a in self.region}}
+                   if any(a.below is not None for a in self.region) else {}),
                 "floors": dict(m.compared), "control_period": self.control_period}
+
+    @property
+    def region(self):
+        """The sweep region's axes (the mechanism's default for these parameters)."""
+        return self.mechanism.region_axes(self.params)
 
     @property
     def control_period(self) -> float | None:
@@ -105,7 +112,7 @@ def _initial_states(config: OpenLoopConfig, deviations: np.ndarray) -> np.ndarra
     names = [c.name for c in m.coordinates[:n]]
     rates = [r.name for r in m.rates[:n]]
     acts = [a.name for a in m.actuator_states]
-    for k, axis in enumerate(m.region):
+    for k, axis in enumerate(config.region):
         if axis.name in names:
             qi[:, names.index(axis.name)] += deviations[:, k]
         elif axis.name in rates:
@@ -172,13 +179,16 @@ def run_cases(config: OpenLoopConfig, z0: np.ndarray, reporter=None) -> dict:
     orders = None
     if "mujoco" in runs and "redundant" in runs:
         ref = finest["redundant"].z + errors["redundant"]
-        cols = [m.column[c] for c in m.compared]
+        scales = m.order_scales_for(config.params)
+        cols = [m.column[c] for c in scales]
+        unit = np.array(list(scales.values()), dtype=float)
         # Over the samples both are running (a failed run is frozen), as the verdict.
         live = (running_samples(runs["mujoco"]) & running_samples(runs["redundant"]))[:, :, None]
         n_live = np.maximum(live.sum(axis=(1, 2)) * len(cols), 1)
 
         def rms(dz):
-            return np.sqrt(np.sum(np.where(live, dz[:, :, cols], 0.0) ** 2, axis=(1, 2)) / n_live)
+            return np.sqrt(np.sum(np.where(live, dz[:, :, cols] / unit, 0.0) ** 2, axis=(1, 2))
+                           / n_live)
         mj = runs["mujoco"]
         with np.errstate(divide="ignore", invalid="ignore"):
             if len(mj) < 3:
@@ -204,9 +214,11 @@ def run(config: OpenLoopConfig, reporter=None, *, executor=None) -> OpenLoopResu
     chunks of `config.chunk_size` cases on `executor` (a process pool, Dask). The
     results are the same whatever the executor and the chunking."""
     from . import executors
-    m = config.mechanism
     t_start = time.perf_counter()
-    region = sweep.Region(tuple(a.half_width for a in m.region))
+    axes = config.region
+    region = sweep.Region(tuple(a.half_width for a in axes),
+                          below=tuple(a.low for a in axes)
+                          if any(a.below is not None for a in axes) else None)
     deviations = sweep.sample(region, config.cases, config.sampler, config.seed)
     z0 = _initial_states(config, deviations)
     scale = np.asarray(region.half_widths)

@@ -1,5 +1,5 @@
 """The Ball-and-Beam through the mechanism interface: its declaration
-(harness/mechanisms/ballbeam.py: state table with the armature current, the LQR as
+(harness/mechanisms/ballbeam/__init__.py: state table with the armature current, the LQR as
 the controller hook, left_beam as the failure check, the MuJoCo model and state
 mapping) run by the generic runners reproduces the closed-loop pipeline's runs of
 the stand (harness.mechanisms.ballbeam.plant, reduced_model.stand) bit for bit.
@@ -96,3 +96,60 @@ def test_generic_mujoco_run_equals_the_stand_plant(stand):
     w = nm.all_velocities(flat[:, [0, 1, 2, 3, 4, 6]], BB.parameter_vector(PARAMS))
     gap = np.abs(w[:, 2] - flat[:, 5])
     assert gap.max() < 1e-5 * np.abs(flat[:, 5]).max()
+
+
+#: Four initial states (r, r_dot, theta, theta_dot, i) of the default validate sweep
+#: (cases 7, 24, 0, 1): the first two lose the ball on every model within 2 s.
+SWEEP_CASES = np.array([
+    [0.40616027649900405, -0.009430652818549427, -0.5284462463110686, -0.6085188686847687,
+     -0.2672538318465939],
+    [0.3936415958288498, 0.024958746499009435, 0.1893930930644273, 3.205650493502617,
+     0.2720640675370106],
+    [0.36378156954020724, 0.03670924702389167, -0.1647388916462661, -1.083598718047142,
+     -0.20048545028823522],
+    [0.09604940462987405, -0.018287024906929586, 0.1536982264369725, 1.9626450538635254,
+     0.15031541634541842]])
+
+
+def test_the_stands_validate_comes_out_the_same_through_the_interface():
+    """The generic validate (harness.validate) on the stand's declaration alone (its
+    region, compared variables and floors, order scales, controller and failure hooks)
+    against the stand's own pipeline, on the same four initial states over 2 s.
+
+    Same verdicts and failures, case by case. The numbers agree to round-off, not bit
+    for bit: each pipeline closes the loop at t = 0 by the same Newton solve but from
+    another start (the nominal state; the closed-form branch), so the initial states
+    differ in the last bits, and that is all (measured on 64 cases x 2 s: max
+    discrepancies within 2e-6 relative, allowances 1.2e-7, observed orders 1e-7). The
+    stand's pipeline notices a lost ball at the next 5 ms sample, the generic one at the
+    next 1 ms control period, so the failure times differ by less than a sample period.
+    """
+    from harness import validate as generic
+    from harness.mechanisms.ballbeam.validate import ValidateConfig, run_validation
+    models = ("mujoco", "redundant")
+    own = run_validation(ValidateConfig(params=PARAMS, params_label="quanser", ics=SWEEP_CASES,
+                                        ics_label="test", duration=2.0, models=models))
+    config = generic.OpenLoopConfig(mechanism=BB, params=PARAMS, params_label="quanser",
+                                    cases=len(SWEEP_CASES), duration=2.0, models=models,
+                                    nthread=1)
+    q0, v0, x0 = BB.nominal_state(PARAMS)
+    nominal = np.array([q0[0], v0[0], q0[1], v0[1], x0[0]])   # the region's axes' order
+    assert [a.name for a in config.region] == ["r", "r_dot", "theta", "theta_dot", "i"]
+    out = generic.run_cases(config, generic._initial_states(config, SWEEP_CASES - nominal))
+
+    pg, po = out["pairs"]["mujoco~redundant"], own.pairs["mujoco~redundant"]
+    assert list(pg.verdict) == list(po.verdict) == ["consistent"] * 4
+    for model in models:
+        assert list(out["finest"][model].failure) == ["left_beam"] * 2 + [""] * 2, model
+        assert list(own.outcomes[model].outcome[:2]) == ["left_beam"] * 2
+        lag = out["finest"][model].failed_at[:2] - own.outcomes[model].failed_at[:2]
+        assert np.all(np.abs(lag) < SAMPLE), (model, lag)
+    for name in ("r", "theta", "alpha", "i"):
+        g, o = pg.variables[name], po.variables[name]
+        np.testing.assert_allclose(g.max, o.max, rtol=1e-5, err_msg=name)
+        np.testing.assert_allclose(g.allowance, o.allowance, rtol=1e-6, err_msg=name)
+    # Observed orders: with explicit initial states (--ics) the stand's pipeline has no
+    # region and scales r by 0.1 m instead of the region's reach (0.2 m here, as the
+    # declaration does); that weighting moves them by up to 4e-5. With the same scales
+    # (a sampled sweep) they agree to 1e-7 (measured on the 64 cases above).
+    np.testing.assert_allclose(out["orders"], own.orders, atol=1e-4)

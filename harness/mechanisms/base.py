@@ -63,10 +63,17 @@ class StateVariable:
 @dataclass(frozen=True)
 class RegionAxis:
     """One axis of the default sweep region: a deviation of an independent state
-    variable from the nominal initial state, uniformly within +-half_width."""
+    variable from the nominal initial state, uniformly within +-half_width (from
+    -below to +half_width when `below` is given)."""
 
     name: str
     half_width: float
+    below: float | None = None
+
+    @property
+    def low(self) -> float:
+        """How far below the nominal value the axis reaches (> 0)."""
+        return self.half_width if self.below is None else self.below
 
 
 @dataclass
@@ -127,8 +134,14 @@ class Mechanism:
         state from reported states z, for a model with degrees of freedom the
         engine does not have (a joint closing the loop, a ball's spin); None: each
         coordinate's joint and each actuator state's act, the rest at qpos0 and rest.
-    region : the default sweep region (deviations of independent variables).
+    region : the default sweep region (deviations of independent variables), or
+        params -> that region, for a region that scales with the parameters.
     compared : variable name -> absolute floor of the verdict's allowance.
+    order_scales : variable name -> scale (a typical size of its deviations), or
+        params -> that mapping: the variables whose discrepancies measure MuJoCo's
+        observed order, each divided by its scale, so that variables of different
+        units weigh alike; None: every compared variable, unscaled (right when they
+        share a unit, as the squeezer's angles do).
     duration, sample_period : default horizon and output sample period, s.
     dt, mujoco_integrator, mujoco_order : MuJoCo's default coarsest step,
         integrator and the nominal order of that setup.
@@ -161,8 +174,9 @@ class Mechanism:
     nominal: Callable[[Any], tuple[np.ndarray, np.ndarray]] | None = None
     build_model: Callable[..., Any] | None = None
     mujoco_state: Callable[..., Any] | None = None
-    region: tuple[RegionAxis, ...] = ()
+    region: tuple[RegionAxis, ...] | Callable[[Any], tuple[RegionAxis, ...]] = ()
     compared: Mapping[str, float] = field(default_factory=dict)
+    order_scales: Mapping[str, float] | Callable[[Any], Mapping[str, float]] | None = None
     duration: float = 1.0
     sample_period: float = 1e-2
     dt: float = 1e-4
@@ -203,6 +217,17 @@ class Mechanism:
         x = (np.asarray(start[2], dtype=float) if len(start) > 2
              else np.zeros(len(self.actuator_states)))
         return q, qd, x
+
+    def region_axes(self, params) -> tuple[RegionAxis, ...]:
+        """The default sweep region for `params`."""
+        return tuple(self.region(params) if callable(self.region) else self.region)
+
+    def order_scales_for(self, params) -> dict[str, float]:
+        """The variables of the observed order and their scales, for `params`."""
+        if self.order_scales is None:
+            return {name: 1.0 for name in self.compared}
+        return dict(self.order_scales(params) if callable(self.order_scales)
+                    else self.order_scales)
 
     def preset(self, name: str | None = None):
         from reduced_model.params import ParameterError

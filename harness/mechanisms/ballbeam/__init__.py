@@ -27,13 +27,24 @@ import numpy as np
 from reduced_model import ballbeam as bb
 from reduced_model import params as P
 
-from ..base import Mechanism, Role, StateVariable
+from ..base import Mechanism, RegionAxis, Role, StateVariable
 
 #: Reported columns (coordinates, rates, actuator state) -> the paper's x1..x6 order
 #: (r, r_dot, theta, theta_dot, i, alpha) of reduced_model.ballbeam.STATE_NAMES.
 _PAPER = np.array([0, 3, 1, 4, 6, 2])
 
 CONTROL_PERIOD = 1e-3
+
+#: Absolute floors of the allowance (m, rad, rad, A). The measured error
+#: estimates carry the allowance; the floor only guards a case where they vanish
+#: by accident (the two levels cross, or a variable is barely excited), so it
+#: must sit well below the smallest model error the verdict is to see and well
+#: above round-off. The smallest such effects, quietest case of 64 x 2 s between
+#: exact reduced models: a 0.5 % La error moves theta by 1.9e-7 rad and i by
+#: 3.3e-6 A, a 0.05 % m error r by 1.2e-7 m. The floors are about 1/20 of those:
+#: theta 1e-8 rad, alpha d/L of it (1e-9), r 1e-9 m, i 1e-7 A; the same-physics
+#: pair's extrapolated discrepancy is 2e-8 rad, 3e-10 m at the default settings.
+FLOORS = {"r": 1e-9, "theta": 1e-8, "alpha": 1e-9, "i": 1e-7}
 
 
 def paper_state(z: np.ndarray) -> np.ndarray:
@@ -85,6 +96,25 @@ def _mujoco_state(params: P.StandParameters, model, z: np.ndarray):
     return mujoco_initial_state(params, model, paper_state(z))
 
 
+def _region(params: P.StandParameters) -> tuple[RegionAxis, ...]:
+    """The default sweep region (.initial_states.default_region): it scales with the
+    chute and reaches from the equilibrium toward both of its ends unequally."""
+    from .initial_states import default_region
+    eq, _ = _design(params)
+    box = default_region(params, eq.r)
+    return tuple(RegionAxis(name, high, below=low) for name, high, low in
+                 zip(("r", "r_dot", "theta", "theta_dot", "i"), box.half_widths, box.below))
+
+
+def _order_scales(params: P.StandParameters) -> dict[str, float]:
+    """MuJoCo's observed order from the mechanical variables, each in units of its
+    deviations' size (the region's reach in r, 0.1 rad of the wheel, the chute's d/L
+    of that). Not the armature current: its error is dominated by its fast
+    transients, whose convergence follows another rate."""
+    reach = _region(params)[0].half_width
+    return {"r": max(reach, 1e-3), "theta": 0.1, "alpha": 0.1 * params.d / params.L}
+
+
 def _commands(argv: list[str]) -> int:
     from .cli import main
     return main(argv)
@@ -114,8 +144,7 @@ MECHANISM = Mechanism(
     ),
     nominal=_nominal, build_model=_build_model, mujoco_state=_mujoco_state,
     controller=_controller, actuators=("motor",), failure=_left_beam,
-    # The sweep region scales with the chute and the equilibrium (.region.default_region);
-    # the compared variables and floors are .validate's COMPARED and FLOORS.
+    region=_region, compared=FLOORS, order_scales=_order_scales,
     duration=2.0, sample_period=5e-3, dt=1.25e-4, mujoco_integrator="RK4", mujoco_order=2.0,
     reduced_step=6.25e-5, commands=_commands,
     notes="closed loop (LQR, voltage limit, 1 ms zero-order hold); the armature current i "

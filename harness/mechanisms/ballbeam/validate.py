@@ -68,6 +68,7 @@ from reduced_model.stand_control import LQRController, StandEquilibrium, design
 from reduced_model.stand_observer import ObserverController, ObserverDesign, design_observer
 
 from ... import sweep
+from . import FLOORS
 from ...comparison import (CaseArrays, PairMetrics, Verdict, chunks, compare_pair, concatenate,
                            levels_disagree, running_samples, safety_factor, scatter)
 from . import initial_states
@@ -82,16 +83,6 @@ __all__ = ["ValidateConfig", "ValidationResult", "run_validation", "run_chunk", 
 MODEL_NAMES = ("mujoco", "redundant", "multipliers", "linearized")
 #: Compared variables: name -> index in the paper-order state.
 COMPARED = {"r": 0, "theta": 2, "alpha": 5, "i": 4}
-#: Absolute floors of the allowance (m, rad, rad, A). The measured error
-#: estimates carry the allowance; the floor only guards a case where they vanish
-#: by accident (the two levels cross, or a variable is barely excited), so it
-#: must sit well below the smallest model error the verdict is to see and well
-#: above round-off. The smallest such effects, quietest case of 64 x 2 s between
-#: exact reduced models: a 0.5 % La error moves theta by 1.9e-7 rad and i by
-#: 3.3e-6 A, a 0.05 % m error r by 1.2e-7 m. The floors are about 1/20 of those:
-#: theta 1e-8 rad, alpha d/L of it (1e-9), r 1e-9 m, i 1e-7 A; the same-physics
-#: pair's extrapolated discrepancy is 2e-8 rad, 3e-10 m at the default settings.
-FLOORS = {"r": 1e-9, "theta": 1e-8, "alpha": 1e-9, "i": 1e-7}
 #: Convergence: every deviation within these at the end of the horizon
 #: (r - r0 [m], r_dot [m/s], theta - theta_eq [rad], theta_dot [rad/s], i - i0 [A]).
 CONVERGED_WITHIN = np.array([2e-3, 2e-2, 4e-2, 0.5, 0.1])
