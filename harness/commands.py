@@ -293,6 +293,26 @@ def _cmd_simulate(mechanism, args) -> int:
     return 0
 
 
+#: What the generic validate may hold of trajectories: it keeps every case's finest run
+#: and error estimate of every model, and a chunk's levels while it runs.
+MAX_TRAJECTORY_BYTES = 8 * 2**30
+
+
+def _check_memory(mechanism, config, workers: int) -> None:
+    cols = len(mechanism.state_names) + 1                  # the states and |F(q)|
+    per_case = (config.samples + 1) * cols * 8
+    held = config.cases * per_case * 2 * len(config.models)
+    chunk = min(config.chunk_size or config.cases, config.cases)
+    running = min(workers, -(-config.cases // chunk)) * chunk * per_case * (
+        config.levels + 2 * len(config.reduced_models))
+    if held + running > MAX_TRAJECTORY_BYTES:
+        raise CLIError("--cases", f"{config.cases} cases x {config.samples + 1} samples would "
+                                  f"hold {(held + running) / 2**30:.1f} GiB of trajectories "
+                                  f"(at most {MAX_TRAJECTORY_BYTES / 2**30:.0f} GiB; this "
+                                  "pipeline keeps every case's): fewer --cases, a shorter "
+                                  "--duration or a longer --sample")
+
+
 def _cmd_validate(mechanism, args) -> int:
     from . import runs as mr
     from . import validate as mv
@@ -312,7 +332,7 @@ def _cmd_validate(mechanism, args) -> int:
     workers = worker_count(args)
     pooled = workers > 1 or bool(args.scheduler)
     chunk = args.chunk_size or (-(-args.cases // workers) if pooled else 0)
-    config = mv.OpenLoopConfig(mechanism=mechanism, params=params, params_label=label,
+    config = mv.SweepConfig(mechanism=mechanism, params=params, params_label=label,
                                cases=args.cases, sampler=args.sampler, seed=args.seed,
                                duration=args.duration, sample_period=args.sample, dt=args.dt,
                                levels=args.levels, reduced_step=args.reduced_step,
@@ -337,6 +357,7 @@ def _cmd_validate(mechanism, args) -> int:
         mv._initial_states(config, np.zeros((1, len(config.region))))
     except ValueError as exc:
         raise CLIError("--params" if args.params else "--mechanism", str(exc)) from None
+    _check_memory(mechanism, config, workers if pooled else 1)
     pool = make_pool(args, config) if pooled else None
     try:
         out = study_dir(args, mechanism.name)
@@ -344,6 +365,8 @@ def _cmd_validate(mechanism, args) -> int:
         if pool is not None:
             pool.shutdown()
         raise
+    for warning in config.warnings():       # also in summary.json
+        print(f"harness validate: warning: {warning}", file=sys.stderr)
     if pool is not None and pool.executor is not None:
         # One thread per worker process; inline, MuJoCo's batch keeps every core.
         config = dataclasses.replace(config, nthread=1)

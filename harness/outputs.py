@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .comparison import safety_factor
-from .validate import OpenLoopResult, exit_code
+from .validate import SweepResult, exit_code
 
 __all__ = ["summary", "write_run", "versions"]
 
@@ -39,7 +39,7 @@ def _stats(values: np.ndarray) -> dict:
     return {"min": float(v.min()), "median": float(np.median(v)), "max": float(v.max())}
 
 
-def summary(result: OpenLoopResult) -> dict:
+def summary(result: SweepResult) -> dict:
     cfg, m = result.config, result.config.mechanism
     pairs = {}
     for key, pr in result.pairs.items():
@@ -68,7 +68,7 @@ def summary(result: OpenLoopResult) -> dict:
            "verdict_rule": {"safety_factor": safety_factor(cfg.levels),
                             "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor",
                             "floors": dict(m.compared)},
-           "exit_code": exit_code(result)}
+           "exit_code": exit_code(result), "warnings": cfg.warnings()}
     if result.orders is not None:
         out["observed_order"] = {**_stats(result.orders), "nominal": m.mujoco_order,
                                  "method": "MuJoCo's own levels" if cfg.levels >= 3 else
@@ -76,7 +76,7 @@ def summary(result: OpenLoopResult) -> dict:
     return out
 
 
-def write_run(result: OpenLoopResult, run_dir: Path, *, logs: bool = True) -> dict:
+def write_run(result: SweepResult, run_dir: Path, *, logs: bool = True) -> dict:
     """summary.json, cases.csv, report.md, trajectories.png and (with `logs`, for a
     mechanism with an MJCF) run.mcap and run.rrd in `run_dir`."""
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -113,7 +113,7 @@ def write_run(result: OpenLoopResult, run_dir: Path, *, logs: bool = True) -> di
     return summ
 
 
-def _figures(result: OpenLoopResult, run_dir: Path) -> list[str]:
+def _figures(result: SweepResult, run_dir: Path) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -151,7 +151,7 @@ def _figures(result: OpenLoopResult, run_dir: Path) -> list[str]:
     return ["trajectories.png"]
 
 
-def _report(result: OpenLoopResult, summ: dict, figures: list[str]) -> str:
+def _report(result: SweepResult, summ: dict, figures: list[str]) -> str:
     cfg, m = result.config, result.config.mechanism
     lines = [f"# {m.title}", "",
              f"{cfg.cases} cases ({cfg.sampler}, seed {cfg.seed}) x {cfg.duration} s; region: "

@@ -31,14 +31,18 @@ from .comparison import (PairMetrics, Verdict, chunks, compare_pair, concatenate
                          running_samples, safety_factor)
 from .mechanisms.base import Mechanism, Trajectories
 
-__all__ = ["Verdict", "OpenLoopConfig", "OpenLoopResult", "run", "run_cases",
+__all__ = ["Verdict", "SweepConfig", "SweepResult", "CasesRun", "run", "run_cases",
            "MODELS"]
 
 MODELS = ("mujoco", "redundant", "multipliers")
+#: Below this many samples over the horizon the error estimates, taken pointwise at
+#: the samples, can miss the error between them: a probe saw 4 samples over 0.2 s
+#: give `differs` where 20 gave `consistent`, with observed orders down to -0.6.
+MIN_SAMPLES = 20
 
 
 @dataclass(frozen=True)
-class OpenLoopConfig(sweep.LevelsAndPairs):
+class SweepConfig(sweep.LevelsAndPairs):
     mechanism: Mechanism
     params: object
     params_label: str
@@ -77,6 +81,21 @@ class OpenLoopConfig(sweep.LevelsAndPairs):
                 "floors": dict(m.compared), "control_period": self.control_period}
 
     @property
+    def samples(self) -> int:
+        """Samples over the horizon, after t = 0."""
+        return int(round(self.duration / self.sample_period))
+
+    def warnings(self) -> list[str]:
+        """What makes this configuration's verdicts less trustworthy than they look."""
+        out = []
+        if self.samples < MIN_SAMPLES:
+            out.append(f"only {self.samples} samples over the horizon (--duration "
+                       f"{self.duration:g} / --sample {self.sample_period:g}): the error "
+                       f"estimates are taken at the samples and can miss the error between "
+                       f"them; at least {MIN_SAMPLES} are advised")
+        return out
+
+    @property
     def region(self):
         """The sweep region's axes (the mechanism's default for these parameters)."""
         return self.mechanism.region_axes(self.params)
@@ -89,8 +108,8 @@ class OpenLoopConfig(sweep.LevelsAndPairs):
 
 
 @dataclass
-class OpenLoopResult:
-    config: OpenLoopConfig
+class SweepResult:
+    config: SweepConfig
     deviations: np.ndarray                  # cases x len(region)
     initial: np.ndarray                     # cases x state_names
     t: np.ndarray
@@ -102,7 +121,18 @@ class OpenLoopResult:
     typical: int = 0
 
 
-def _initial_states(config: OpenLoopConfig, deviations: np.ndarray) -> np.ndarray:
+@dataclass
+class CasesRun:
+    """Every model at every level on some cases (:func:`run_cases`)."""
+
+    finest: dict[str, Trajectories]         # model -> its finest run
+    errors: dict[str, np.ndarray]           # model -> error estimate of that run
+    pairs: dict[str, PairMetrics]
+    orders: np.ndarray | None               # MuJoCo's observed order per case
+    timings: dict[str, float]               # model -> seconds
+
+
+def _initial_states(config: SweepConfig, deviations: np.ndarray) -> np.ndarray:
     m, p = config.mechanism, config.params
     q0, v0, x0 = m.nominal_state(p)
     n = m.n_independent
@@ -126,7 +156,7 @@ def _initial_states(config: OpenLoopConfig, deviations: np.ndarray) -> np.ndarra
     return mr.assemble(m, p, qi, vi, actuators=xi)
 
 
-def run_cases(config: OpenLoopConfig, z0: np.ndarray, reporter=None) -> dict:
+def run_cases(config: SweepConfig, z0: np.ndarray, reporter=None) -> CasesRun:
     """Every model at every level on the cases `z0` (batch x state): the finest runs,
     the error estimates, the pair metrics and MuJoCo's observed orders. Row-wise: a
     case's results do not depend on the batch it runs in, so any chunking and any
@@ -195,8 +225,7 @@ def run_cases(config: OpenLoopConfig, z0: np.ndarray, reporter=None) -> dict:
                 orders = np.log2(rms(mj[-2].z - ref) / rms(mj[-1].z - ref))
             else:
                 orders = np.log2(rms(mj[-2].z - mj[-3].z) / rms(mj[-1].z - mj[-2].z))
-    return {"finest": finest, "errors": errors, "pairs": pairs, "orders": orders,
-            "timings": timings}
+    return CasesRun(finest=finest, errors=errors, pairs=pairs, orders=orders, timings=timings)
 
 
 def _concat_trajectories(parts: list[Trajectories]) -> Trajectories:
@@ -209,7 +238,7 @@ def _concat_trajectories(parts: list[Trajectories]) -> Trajectories:
                         steps=first.steps)
 
 
-def run(config: OpenLoopConfig, reporter=None, *, executor=None) -> OpenLoopResult:
+def run(config: SweepConfig, reporter=None, *, executor=None) -> SweepResult:
     """The whole sweep: in this process (MuJoCo's batch uses `nthread` threads), or in
     chunks of `config.chunk_size` cases on `executor` (a process pool, Dask). The
     results are the same whatever the executor and the chunking."""
@@ -235,23 +264,23 @@ def run(config: OpenLoopConfig, reporter=None, *, executor=None) -> OpenLoopResu
             parts.append(fut.result())
             if reporter is not None:
                 reporter("sweep", (k + 1) / len(futures))
-    finest = {name: _concat_trajectories([p["finest"][name] for p in parts])
-              for name in parts[0]["finest"]}
-    errors = {name: np.concatenate([p["errors"][name] for p in parts]) for name in finest}
+    finest = {name: _concat_trajectories([p.finest[name] for p in parts])
+              for name in parts[0].finest}
+    errors = {name: np.concatenate([p.errors[name] for p in parts]) for name in finest}
     t = next(iter(finest.values())).t
-    result = OpenLoopResult(config=config, deviations=deviations, initial=finest[
+    result = SweepResult(config=config, deviations=deviations, initial=finest[
         next(iter(finest))].z[:, 0], t=t, finest=finest, errors=errors, typical=typical)
-    for key in parts[0]["pairs"]:
-        result.pairs[key] = concatenate([p["pairs"][key] for p in parts])
-    if parts[0]["orders"] is not None:
-        result.orders = np.concatenate([p["orders"] for p in parts])
-    timings = {name: sum(p["timings"][name] for p in parts) for name in parts[0]["timings"]}
+    for key in parts[0].pairs:
+        result.pairs[key] = concatenate([p.pairs[key] for p in parts])
+    if parts[0].orders is not None:
+        result.orders = np.concatenate([p.orders for p in parts])
+    timings = {name: sum(p.timings[name] for p in parts) for name in parts[0].timings}
     timings["total"] = time.perf_counter() - t_start
     result.timings = timings
     return result
 
 
-def exit_code(result: OpenLoopResult) -> int:
+def exit_code(result: SweepResult) -> int:
     pr = result.pairs.get("mujoco~redundant")
     if pr is None:
         return 0

@@ -129,7 +129,7 @@ def test_the_stands_validate_comes_out_the_same_through_the_interface():
     models = ("mujoco", "redundant")
     own = run_validation(ValidateConfig(params=PARAMS, params_label="quanser", ics=SWEEP_CASES,
                                         ics_label="test", duration=2.0, models=models))
-    config = generic.OpenLoopConfig(mechanism=BB, params=PARAMS, params_label="quanser",
+    config = generic.SweepConfig(mechanism=BB, params=PARAMS, params_label="quanser",
                                     cases=len(SWEEP_CASES), duration=2.0, models=models,
                                     nthread=1)
     q0, v0, x0 = BB.nominal_state(PARAMS)
@@ -137,12 +137,12 @@ def test_the_stands_validate_comes_out_the_same_through_the_interface():
     assert [a.name for a in config.region] == ["r", "r_dot", "theta", "theta_dot", "i"]
     out = generic.run_cases(config, generic._initial_states(config, SWEEP_CASES - nominal))
 
-    pg, po = out["pairs"]["mujoco~redundant"], own.pairs["mujoco~redundant"]
+    pg, po = out.pairs["mujoco~redundant"], own.pairs["mujoco~redundant"]
     assert list(pg.verdict) == list(po.verdict) == ["consistent"] * 4
     for model in models:
-        assert list(out["finest"][model].failure) == ["left_beam"] * 2 + [""] * 2, model
+        assert list(out.finest[model].failure) == ["left_beam"] * 2 + [""] * 2, model
         assert list(own.outcomes[model].outcome[:2]) == ["left_beam"] * 2
-        lag = out["finest"][model].failed_at[:2] - own.outcomes[model].failed_at[:2]
+        lag = out.finest[model].failed_at[:2] - own.outcomes[model].failed_at[:2]
         assert np.all(np.abs(lag) < SAMPLE), (model, lag)
     for name in ("r", "theta", "alpha", "i"):
         g, o = pg.variables[name], po.variables[name]
@@ -152,4 +152,4 @@ def test_the_stands_validate_comes_out_the_same_through_the_interface():
     # region and scales r by 0.1 m instead of the region's reach (0.2 m here, as the
     # declaration does); that weighting moves them by up to 4e-5. With the same scales
     # (a sampled sweep) they agree to 1e-7 (measured on the 64 cases above).
-    np.testing.assert_allclose(out["orders"], own.orders, atol=1e-4)
+    np.testing.assert_allclose(out.orders, own.orders, atol=1e-4)

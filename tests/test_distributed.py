@@ -102,8 +102,8 @@ def test_a_mechanism_sweep_on_dask_equals_the_inline_one(cluster):
     m = get_mechanism("andrews")
     base = dict(mechanism=m, params=m.preset(), params_label="test", cases=7,
                 duration=0.005, nthread=1)
-    inline = mv.run(mv.OpenLoopConfig(**base))
-    on_dask = mv.run(mv.OpenLoopConfig(**base, chunk_size=3), executor=client.get_executor())
+    inline = mv.run(mv.SweepConfig(**base))
+    on_dask = mv.run(mv.SweepConfig(**base, chunk_size=3), executor=client.get_executor())
     for key, pr in inline.pairs.items():
         for field, va in pr.columns().items():
             np.testing.assert_array_equal(va, on_dask.pairs[key].columns()[field],

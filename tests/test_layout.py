@@ -37,7 +37,7 @@ def test_a_generic_validate_loads_only_the_stands_declaration():
         "from harness.mechanisms import get_mechanism\n"
         "from harness import validate\n"
         "m = get_mechanism('andrews')\n"
-        "r = validate.run(validate.OpenLoopConfig(mechanism=m, params=m.preset(), "
+        "r = validate.run(validate.SweepConfig(mechanism=m, params=m.preset(), "
         "params_label='t', cases=2, duration=2e-4, sample_period=1e-4, nthread=1))\n"
         "assert set(r.pairs) == {'mujoco~redundant', 'mujoco~multipliers', "
         "'redundant~multipliers'}")

@@ -247,6 +247,14 @@ def test_validate_runs_with_no_harness_edit(tmp_path):
     # Three levels: MuJoCo's own observed order, nominal 2 (soft rod, solref = 2 dt).
     assert abs(summary["observed_order"]["median"] - 2.0) < 0.3
     assert (tmp_path / "run" / "report.md").read_text().startswith("# planar pendulum")
+    # 100 samples over the default 1 s: nothing to warn of. Over 0.05 s, 5 samples are
+    # too few for pointwise error estimates: said on stderr and in summary.json.
+    assert summary["warnings"] == [] and "warning" not in res.stderr
+    res = _harness("validate", "--mechanism", "pendulum", "--cases", "2", "--duration", "0.05",
+                   "--no-logs", "--out", str(tmp_path / "short"), "--json", cwd=tmp_path)
+    assert res.returncode in (0, 1), res.stderr
+    (warning,) = json.loads(res.stdout)["warnings"]
+    assert warning.startswith("only 5 samples") and "only 5 samples" in res.stderr
 
 
 def test_validate_results_do_not_depend_on_workers_or_chunking(tmp_path):
@@ -342,6 +350,9 @@ def test_bad_input_on_a_plugin_mechanism_is_one_line_and_exit_2(tmp_path):
             (("validate", "--mechanism", "pendulum_lqr", *quick, "--scheduler", "foo"),
              "--scheduler"),
             (("validate", "--mechanism", "pendulum_lqr", *quick, "--dt", "3e-3"), "--dt"),
+            # 1e5 cases x 10001 samples: far more trajectories than memory holds.
+            (("validate", "--mechanism", "pendulum_lqr", "--cases", "100000", "--duration",
+              "100", "--no-logs"), "--cases"),
             (("simulate", "--mechanism", "pendulum_lqr", "--params", "bad.toml"), "--params"),
             (("simulate", "--mechanism", "pendulum_lqr", "--params", "neg.toml", "--model",
               "mujoco"), "--params"),
