@@ -1,10 +1,10 @@
-"""The `harness` command for a mechanism other than the Ball-and-Beam (open loop, or
-under the mechanism's own control law).
+"""The generic `harness` subcommands, for every mechanism without a command line of
+its own (open loop, or under the mechanism's control law).
 
-``harness SUBCOMMAND --mechanism NAME ...``: `params`, `simulate` and `validate`
-work for every registered mechanism through :mod:`harness.mechanisms`; the
-closed-loop subcommands (design, audit, power, roa, view, bench) need the
-Ball-and-Beam's controller and plant and say so.
+``harness SUBCOMMAND --mechanism NAME ...``: `params`, `simulate`, `validate`,
+`view` and `mechanisms` work for every registered mechanism through
+:mod:`harness.mechanisms`; the Ball-and-Beam's own studies (design, audit, sensors,
+power, roa, bench: :data:`CLOSED_LOOP_ONLY`) say that they are its own.
 """
 
 from __future__ import annotations

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, fields
-from typing import Mapping, TypeVar
+from typing import Mapping
 
 import numpy as np
 
 __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "compare_pair",
            "safety_factor", "running_samples", "levels_disagree", "failure_verdicts", "chunks",
-           "concatenate", "scatter"]
+           "concatenate", "scatter", "observed_orders"]
 
 
 class Verdict(str, enum.Enum):
@@ -42,15 +42,9 @@ class Verdict(str, enum.Enum):
 #: The verdicts under which a pair agrees on a case.
 AGREE = (Verdict.CONSISTENT.value, Verdict.SAME_FAILURE.value)
 
-R = TypeVar("R", bound="CaseArrays")
-
-
 class CaseArrays:
     """Mixin of a dataclass whose fields are per-case arrays (first axis: cases), or
-    dicts of them, or nested records, or None."""
-
-    def take(self: R, idx) -> R:
-        return _map(lambda v: v[idx], self)
+    dicts of them, or nested records, or None (see :func:`concatenate`, :func:`scatter`)."""
 
 
 def _map(fn, record):
@@ -82,7 +76,7 @@ def scatter(record, n: int, order: np.ndarray):
     (an interrupted sweep) hold '' (text), NaN (floats) or 0."""
     def place(vals):
         full = np.empty((n,) + vals.shape[1:], dtype=vals.dtype)
-        if vals.dtype == object:
+        if vals.dtype == object or vals.dtype.kind in "US":
             full[:] = ""
         elif np.issubdtype(vals.dtype, np.floating):
             full[:] = np.nan
@@ -214,5 +208,25 @@ def compare_pair(za, zb, ea, eb, *, columns: Mapping[str, int], floors: Mapping[
 
 
 def chunks(n: int, size: int) -> list[np.ndarray]:
-    """Case ids 0..n-1 in consecutive chunks of `size`."""
+    """Case ids 0..n-1 in consecutive chunks of `size` (0: one chunk)."""
+    size = size or max(n, 1)
     return [np.arange(s, min(s + size, n)) for s in range(0, n, size)]
+
+
+def observed_orders(levels_z: list[np.ndarray], ref_z: np.ndarray, columns: list[int],
+                    scales: np.ndarray, running: np.ndarray) -> np.ndarray:
+    """MuJoCo's observed order per case from its levels' trajectories `levels_z` (dt,
+    dt/2, ...): from three or more, its own, log2(|x_h - x_h/2| / |x_h/2 - x_h/4|);
+    from two, its order of approach to `ref_z` (the redundant model extrapolated to zero
+    step, whose own remaining error is far below MuJoCo's, so it does not bend the
+    order). The norm is the RMS over the `running` samples (cases x samples) of the
+    state `columns`, each divided by its scale, so variables of other units weigh alike."""
+    def norm(dz):
+        sq = np.where(running, np.sum((dz[:, :, columns] / scales) ** 2, axis=2), 0.0)
+        return np.sqrt(np.sum(sq, axis=1) / np.maximum(running.sum(axis=1), 1))
+    if len(levels_z) >= 3:
+        e1, e2 = norm(levels_z[-2] - levels_z[-3]), norm(levels_z[-1] - levels_z[-2])
+    else:
+        e1, e2 = norm(levels_z[-2] - ref_z), norm(levels_z[-1] - ref_z)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.log2(e1 / e2)

@@ -8,6 +8,7 @@ import csv
 import importlib.metadata
 import json
 import platform
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,8 @@ def summary(result: SweepResult) -> dict:
            "max_constraint_residual": {name: float(np.nanmax(tr.residual)) for name, tr in
                                        result.finest.items()},
            "timings_s": result.timings, "typical_case": result.typical,
-           "parameters": cfg.params.as_dict(), "versions": versions(),
+           "parameters": {f.name: getattr(cfg.params, f.name) for f in fields(cfg.params)},
+           "versions": versions(),
            "verdict_rule": {"safety_factor": safety_factor(cfg.levels),
                             "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor",
                             "floors": dict(m.compared)},

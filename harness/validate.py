@@ -28,7 +28,7 @@ import numpy as np
 from . import runs as mr
 from . import sweep
 from .comparison import (PairMetrics, Verdict, chunks, compare_pair, concatenate, levels_disagree,
-                         running_samples, safety_factor)
+                         observed_orders, running_samples, safety_factor)
 from .mechanisms.base import Mechanism, Trajectories
 
 __all__ = ["Verdict", "SweepConfig", "SweepResult", "CasesRun", "run", "run_cases",
@@ -208,23 +208,14 @@ def run_cases(config: SweepConfig, z0: np.ndarray, reporter=None) -> CasesRun:
             undecided=levels_disagree(runs[a]) | levels_disagree(runs[b]))
     orders = None
     if "mujoco" in runs and "redundant" in runs:
-        ref = finest["redundant"].z + errors["redundant"]
         scales = m.order_scales_for(config.params)
-        cols = [m.column[c] for c in scales]
-        unit = np.array(list(scales.values()), dtype=float)
         # Over the samples both are running (a failed run is frozen), as the verdict.
-        live = (running_samples(runs["mujoco"]) & running_samples(runs["redundant"]))[:, :, None]
-        n_live = np.maximum(live.sum(axis=(1, 2)) * len(cols), 1)
-
-        def rms(dz):
-            return np.sqrt(np.sum(np.where(live, dz[:, :, cols] / unit, 0.0) ** 2, axis=(1, 2))
-                           / n_live)
-        mj = runs["mujoco"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if len(mj) < 3:
-                orders = np.log2(rms(mj[-2].z - ref) / rms(mj[-1].z - ref))
-            else:
-                orders = np.log2(rms(mj[-2].z - mj[-3].z) / rms(mj[-1].z - mj[-2].z))
+        orders = observed_orders([r.z for r in runs["mujoco"]],
+                                 finest["redundant"].z + errors["redundant"],
+                                 [m.column[c] for c in scales],
+                                 np.array(list(scales.values()), dtype=float),
+                                 running_samples(runs["mujoco"])
+                                 & running_samples(runs["redundant"]))
     return CasesRun(finest=finest, errors=errors, pairs=pairs, orders=orders, timings=timings)
 
 

@@ -25,11 +25,10 @@ import time
 from pathlib import Path
 from urllib.parse import quote
 
-import numpy as np
-
+from .console import DEFAULT_LOGS
+from .mechanisms import DEFAULT_MECHANISM, get_mechanism
 from .options import CLIError
 
-DEFAULT_LOGS = Path("logs")
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: Seconds to wait for the web viewer's ports, and for the headless viewer to load.
 START_TIMEOUT = 30.0
@@ -71,15 +70,16 @@ def incomplete_reason(run_dir: Path) -> str | None:
 
 
 def run_mechanism(run_dir: Path) -> str | None:
-    """The mechanism a finished run is of (its summary.json; Ball-and-Beam runs predate the key)."""
+    """The mechanism a finished run is of (its summary.json; the Ball-and-Beam's runs,
+    the default mechanism's, have no such key)."""
     try:
         return json.loads((Path(run_dir) / "summary.json").read_text()).get("mechanism",
-                                                                             "ballbeam")
+                                                                             DEFAULT_MECHANISM)
     except (OSError, ValueError):
         return None
 
 
-def latest_run(root: Path = DEFAULT_LOGS, mechanism: str = "ballbeam") -> Path:
+def latest_run(root: Path = DEFAULT_LOGS, mechanism: str = DEFAULT_MECHANISM) -> Path:
     """The newest finished run of `mechanism` under `root`; the incomplete ones are named
     on stderr."""
     runs = sorted((p.parent for p in Path(root).glob("*/run.rrd")
@@ -92,71 +92,10 @@ def latest_run(root: Path = DEFAULT_LOGS, mechanism: str = "ballbeam") -> Path:
               f"{'s' if len(skipped) > 1 else ''} (killed or still going): "
               f"{', '.join(str(d) for d in skipped)}", file=sys.stderr)
     if not done:
-        flag = "" if mechanism == "ballbeam" else f" --mechanism {mechanism}"
+        flag = "" if mechanism == DEFAULT_MECHANISM else f" --mechanism {mechanism}"
         raise CLIError("RUN", f"no finished {mechanism} run with a run.rrd under "
                               f"{str(root)!r}; run `harness validate{flag}` first")
     return done[0]
-
-
-def read_case_from_mcap(path: Path, case: int, models: list[str]) -> dict:
-    """model -> {t, z (nsample x 6), e, residual} of one case, from its signal channels."""
-    from mcap.reader import make_reader
-    topics = {f"/case{case}/{m}/signals": m for m in models}
-    rows: dict[str, list] = {m: [] for m in models}
-    with open(path, "rb") as fh:
-        for _schema, channel, message in make_reader(fh).iter_messages(topics=list(topics)):
-            rows[topics[channel.topic]].append(json.loads(message.data))
-    out = {}
-    for model, msgs in rows.items():
-        if not msgs:
-            raise CLIError("--case", f"{case}: no signals of model {model!r} in {str(path)!r}")
-        msgs.sort(key=lambda m: m["t"])
-        out[model] = {
-            "t": np.array([m["t"] for m in msgs]),
-            "z": np.array([[m["r"], m["r_dot"], m["theta"], m["theta_dot"], m["i"], m["alpha"]]
-                           for m in msgs]),
-            "e": np.array([m["e"] for m in msgs]),
-            "residual": np.array([m["residual"] for m in msgs])}
-    return out
-
-
-def _case_metrics_from_mcap(path: Path, case: int) -> dict:
-    from mcap.reader import make_reader
-    with open(path, "rb") as fh:
-        for m in make_reader(fh).iter_metadata():
-            if m.name == f"case{case}":
-                return {k: json.loads(v) for k, v in m.metadata.items()}
-    return {}
-
-
-def _one_case_recording(run_dir: Path, case: int, models: list[str], groups: list[str],
-                        dest: Path) -> dict:
-    """A recording of one kept case, re-logged from run.mcap (its blueprint fitted to it);
-    returns the case's trajectories."""
-    from reduced_model.params import load_parameters
-
-    from .mechanisms.ballbeam.rerun_log import RerunLog
-    params = load_parameters(run_dir / "params.toml")
-    trajectories = read_case_from_mcap(run_dir / "run.mcap", case, models)
-    log = RerunLog(dest, params, models)
-    log.write_case(case, trajectories, _case_metrics_from_mcap(run_dir / "run.mcap", case),
-                   groups)
-    log.close(kept={})
-    return trajectories
-
-
-def screenshot_time(trajectories: dict) -> float:
-    """When the reduced models differ most from MuJoCo in theta (the middle if none)."""
-    mj = trajectories.get("mujoco")
-    t = next(iter(trajectories.values()))["t"]
-    best, when = -1.0, float(t[len(t) // 2])
-    for model, tr in trajectories.items():
-        if mj is None or model == "mujoco":
-            continue
-        d = np.abs(tr["z"][:, 2] - mj["z"][:, 2])
-        if np.isfinite(d).any() and np.nanmax(d) > best:
-            best, when = float(np.nanmax(d)), float(t[int(np.nanargmax(d))])
-    return when
 
 
 # ----------------------------------------------------------------------------- the viewer
@@ -332,7 +271,7 @@ def run(args) -> int:
             raise CLIError("RUN", f"{str(run_dir)!r} is an incomplete run ({reason}); "
                                   "nothing to show")
     else:
-        run_dir = latest_run(mechanism=getattr(args, "mechanism", None) or "ballbeam")
+        run_dir = latest_run(mechanism=getattr(args, "mechanism", None) or DEFAULT_MECHANISM)
     rrd = run_dir / "run.rrd"
     if not rrd.exists():
         raise CLIError("RUN", f"{str(run_dir)!r} has no run.rrd (run with --no-logs?)")
@@ -340,13 +279,18 @@ def run(args) -> int:
     kept_groups = summary.get("kept_cases", {})
     kept = sorted({c for ids in kept_groups.values() for c in ids})
     models = summary.get("configuration", {}).get("models", ["mujoco", "redundant"])
-    if args.screenshot and args.case is None and kept and run_mechanism(run_dir) == "ballbeam":
+    name = run_mechanism(run_dir)
+    try:
+        view_case = get_mechanism(name).view_case
+    except ValueError:          # a plugin's run, the plugin not loaded: it opens whole
+        view_case = None
+    if args.screenshot and args.case is None and kept and view_case is not None:
         # The worst MuJoCo/redundant case, unless one is asked for.
         args.case = kept_groups.get("worst mujoco~redundant", kept)[0]
-    if run_mechanism(run_dir) != "ballbeam" and args.case is not None:
-        raise CLIError("--case", f"{args.case}: runs of {run_mechanism(run_dir)} open whole "
-                                 "(every kept case under /case<N> of run.rrd); --case is "
-                                 "the Ball-and-Beam's")
+    if view_case is None and args.case is not None:
+        raise CLIError("--case", f"{args.case}: runs of {name} open whole (every kept case "
+                                 "under /case<N> of run.rrd); --case needs a mechanism that "
+                                 "re-logs one case (the Ball-and-Beam)")
     files = [str(rrd)]
     at = None
     with tempfile.TemporaryDirectory(prefix="harness-view-") as tmp:
@@ -357,7 +301,7 @@ def run(args) -> int:
             # One case, re-logged from run.mcap, with a blueprint fitted to it.
             small = Path(tmp) / f"case{args.case}.rrd"
             groups = [g for g, ids in kept_groups.items() if args.case in ids]
-            at = screenshot_time(_one_case_recording(run_dir, args.case, models, groups, small))
+            at = view_case(run_dir, args.case, models, groups, small)
             files = [str(small)]
         if args.screenshot:
             code = _screenshot(files, args.screenshot, args.window_size, at)

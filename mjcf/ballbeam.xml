@@ -1,6 +1,6 @@
 <!--
   Ball-and-Beam stand (Krasinskiy), planar, in the x-z plane (z up).
-  Values are the "quanser" preset; harness/mujoco_model.py rebuilds this file
+  Values are the "quanser" preset; harness/mechanisms/ballbeam/mujoco_model.py rebuilds this file
   through mujoco.MjSpec for any parameter set (never by copying XML).
 
     O  = (0, 0, 0)                       chute hinge            joint "alpha"
@@ -90,7 +90,7 @@
   </actuator>
   <!-- What a real stand measures (issue 12): jointpos for the ball (resistive strip) and the
        wheel (encoder), and for completeness the chute angle and the rates. Noise,
-       quantization and delay come from the command line (harness/sensors_cli.py): the
+       quantization and delay come from the command line (harness/mechanisms/ballbeam/sensors_cli.py): the
        harness sets each sensor's delay (MuJoCo's history buffer) and noise attribute (MuJoCo's
        record of the standard deviation only; the harness applies the noise and quantization). -->
   <sensor>

@@ -70,7 +70,7 @@ def assemble_states(params: StandParameters, x5: np.ndarray, *,
         alpha = params.d / params.L * theta
     else:
         # The branch from the closed form, then the engine's generic Newton on F(q) = 0
-        # (the same assembly every mechanism gets, harness.mechanism_runs.assemble).
+        # (the same assembly every mechanism gets, harness.runs.assemble).
         alpha = bb.chute_angle_closed_form(params, theta)
         bad = np.flatnonzero(~np.isfinite(alpha))
         if bad.size:

@@ -43,3 +43,22 @@ def test_a_generic_validate_loads_only_the_stands_declaration():
         "'redundant~multipliers'}")
     assert {m for m in loaded if m.startswith("harness.mechanisms.ballbeam")} \
         == {"harness.mechanisms.ballbeam"}, loaded
+
+
+def test_no_shared_module_imports_the_stands_code_even_inside_a_function():
+    """The same boundary for imports made late (inside functions), read from the source."""
+    import ast
+    found = []
+    for stem in SHARED:
+        path = Path(harness.__file__).parent / f"{stem}.py"
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                module = ("harness." * (node.level > 0)) + (node.module or "") \
+                    if node.level <= 1 else "harness.?"
+                names = [f"{module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            found += [f"{stem}.py:{node.lineno}: {n}" for n in names if "ballbeam" in n]
+    assert not found, found

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from harness.mechanisms.ballbeam.mcap_log import McapLog
 from harness.mechanisms.ballbeam.rerun_log import RerunLog
 from harness.mechanisms.ballbeam.validate import ValidateConfig, kept_cases, run_validation
-from harness.view import read_case_from_mcap
+from harness.mechanisms.ballbeam.view_case import read_case_from_mcap
 from reduced_model.params import PRESETS
 
 P = PRESETS["quanser"]

@@ -155,6 +155,9 @@ class Mechanism:
         columns (batch x (coordinates + rates)); checked on every model after every
         control period (every sample period when open loop); a failed case is frozen
         and its pair verdicts follow the failure rules of :mod:`harness.comparison`.
+    view_case : (run_dir, case, models, groups, dest) -> time: re-log one kept case of
+        a run into a recording of its own at `dest` (``harness view --case N``), and
+        the time a screenshot should show; None: a run opens whole.
     commands : argv -> exit code, the mechanism's own command line (the
         Ball-and-Beam's: :mod:`harness.mechanisms.ballbeam.cli`), which then gets every
         subcommand; None: the generic ones (:mod:`harness.commands`).
@@ -186,6 +189,7 @@ class Mechanism:
     controller: Callable[[Any], "ControlLaw"] | None = None
     actuators: tuple[str, ...] = ()
     failure: Callable[[Any, np.ndarray], np.ndarray] | None = None
+    view_case: Callable[..., float] | None = None
     commands: Callable[[list[str]], int] | None = None
     notes: str = ""
 

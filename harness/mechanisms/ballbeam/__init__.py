@@ -106,13 +106,18 @@ def _region(params: P.StandParameters) -> tuple[RegionAxis, ...]:
                  zip(("r", "r_dot", "theta", "theta_dot", "i"), box.half_widths, box.below))
 
 
-def _order_scales(params: P.StandParameters) -> dict[str, float]:
+def order_scales(params: P.StandParameters, reach: float | None = None) -> dict[str, float]:
     """MuJoCo's observed order from the mechanical variables, each in units of its
-    deviations' size (the region's reach in r, 0.1 rad of the wheel, the chute's d/L
-    of that). Not the armature current: its error is dominated by its fast
-    transients, whose convergence follows another rate."""
-    reach = _region(params)[0].half_width
+    deviations' size: the region's `reach` in r (default: the default region's), 0.1 rad
+    of the wheel, the chute's d/L of that. Not the armature current: its error is
+    dominated by its fast transients, whose convergence follows another rate."""
+    reach = _region(params)[0].half_width if reach is None else reach
     return {"r": max(reach, 1e-3), "theta": 0.1, "alpha": 0.1 * params.d / params.L}
+
+
+def _view_case(run_dir, case, models, groups, dest) -> float:
+    from .view_case import view_case
+    return view_case(run_dir, case, models, groups, dest)
 
 
 def _commands(argv: list[str]) -> int:
@@ -144,7 +149,7 @@ MECHANISM = Mechanism(
     ),
     nominal=_nominal, build_model=_build_model, mujoco_state=_mujoco_state,
     controller=_controller, actuators=("motor",), failure=_left_beam,
-    region=_region, compared=FLOORS, order_scales=_order_scales,
+    region=_region, compared=FLOORS, order_scales=order_scales, view_case=_view_case,
     duration=2.0, sample_period=5e-3, dt=1.25e-4, mujoco_integrator="RK4", mujoco_order=2.0,
     reduced_step=6.25e-5, commands=_commands,
     notes="closed loop (LQR, voltage limit, 1 ms zero-order hold); the armature current i "

@@ -239,7 +239,7 @@ def build_spec(params: StandParameters, options: SimOptions = SimOptions(), *,
     if options.motor == "dcmotor":
         act.set_to_dcmotor(motorconst=[p.k1, p.k2], resistance=p.Ra, inductance=[p.La, 0.0])
     else:
-        # Current as activation; rate from harness/native/armature_current.c,
+        # Current as activation; rate from .native (armature_current.c),
         # torque k2 * i by MuJoCo's fixed gain, read at the start of each stage
         # (actearly off), so every RK4 stage sees a consistent state.
         act.dyntype = mujoco.mjtDyn.mjDYN_USER

@@ -26,7 +26,8 @@ alpha and i, the largest raw discrepancy over the horizon is within the allowanc
 
 Roache's grid-convergence index with safety factor :math:`F_s = 3` for a
 two-level study (1.25 with three or more levels); :data:`FLOORS` are far below
-what the error estimates leave (see the comment there). ``differs`` otherwise.
+what the error estimates leave (see the comment at FLOORS in the declaration,
+:mod:`harness.mechanisms.ballbeam`). ``differs`` otherwise.
 With the legacy dcmotor the safety factor matters most: with dt >> La/Ra (69 us
 for the Quanser figures) each voltage step's current transient is applied as
 its end-of-step value, an error that does not scale with dt until dt < La/Ra.
@@ -68,10 +69,10 @@ from reduced_model.stand_control import LQRController, StandEquilibrium, design
 from reduced_model.stand_observer import ObserverController, ObserverDesign, design_observer
 
 from ... import sweep
-from . import FLOORS
 from ...comparison import (CaseArrays, PairMetrics, Verdict, chunks, compare_pair, concatenate,
-                           levels_disagree, running_samples, safety_factor, scatter)
-from . import initial_states
+                           levels_disagree, observed_orders, running_samples, safety_factor,
+                           scatter)
+from . import FLOORS, initial_states, order_scales
 from .mujoco_model import DEFAULT_PLANT, NOMINAL_ORDER, PLANTS, SimOptions
 from .perturb import Perturbation
 from .plant import simulate_mujoco
@@ -238,28 +239,13 @@ def _compare(za, zb, a_err, b_err, oa: CaseOutcomes, ob: CaseOutcomes, t, fs, ru
     return pr
 
 
-def _order_scales(config: ValidateConfig, region_r: float) -> np.ndarray:
-    p = config.params
-    return np.array([max(region_r, 1e-3), 0.1, 0.1 * p.d / p.L])
-
-
-def _observed_orders(mj_runs, ref_z, scales, running) -> np.ndarray:
-    """Per case, from three levels MuJoCo's own order; from two, its order of approach
-    to `ref_z`, the redundant model extrapolated to zero step (whose own remaining
-    error is then far below MuJoCo's, so it does not bend the observed order). Over
-    the `running` samples (cases x samples) only."""
-    # The mechanical variables only: the armature current's error is dominated by
-    # its fast transients, whose convergence follows another rate.
-    idx = [COMPARED["r"], COMPARED["theta"], COMPARED["alpha"]]
-    def norm(dz):
-        sq = np.where(running, np.sum((dz[:, :, idx] / scales) ** 2, axis=2), 0.0)
-        return np.sqrt(np.sum(sq, axis=1) / np.maximum(running.sum(axis=1), 1))
-    if len(mj_runs) >= 3:
-        e1, e2 = norm(mj_runs[-2].z - mj_runs[-3].z), norm(mj_runs[-1].z - mj_runs[-2].z)
-    else:
-        e1, e2 = norm(mj_runs[-2].z - ref_z), norm(mj_runs[-1].z - ref_z)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.log2(e1 / e2)
+def _observed_orders(config: ValidateConfig, mj_runs, ref_z, region_r, running) -> np.ndarray:
+    """MuJoCo's observed order per case (:func:`harness.comparison.observed_orders`) on
+    the declaration's variables and scales (:func:`harness.mechanisms.ballbeam.order_scales`)
+    for the region's reach `region_r` in r."""
+    scales = order_scales(config.params, region_r)
+    return observed_orders([r.z for r in mj_runs], ref_z, [COMPARED[v] for v in scales],
+                           np.array(list(scales.values())), running)
 
 
 def order_method(levels: int) -> str:
@@ -532,8 +518,8 @@ def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.n
     if "redundant" in runs:
         ref = runs["redundant"][-1].z
         both = running["mujoco"] & running["redundant"]
-        orders = _observed_orders(runs["mujoco"], ref + errors["redundant"],
-                                  _order_scales(config, design_.region_r), both)
+        orders = _observed_orders(config, runs["mujoco"], ref + errors["redundant"],
+                                  design_.region_r, both)
         def rms(dz):
             return np.sqrt(np.sum(np.where(both, dz, 0.0) ** 2, axis=1)
                            / np.maximum(both.sum(axis=1), 1))
