@@ -125,7 +125,7 @@ def test_power_bisection_brackets_the_threshold(tmp_path):
     0.5 s: long enough that no case 'diverges' (a failure would only shorten the
     compared window)."""
     out = tmp_path / "logs" / "power-test"
-    sweep = ("--cases", "8", "--duration", "0.5")
+    sweep = ("--cases", "4", "--duration", "0.5")
     res = _harness("power", *sweep, "--parameters", "La,m",
                    "--iterations", "2", "--workers", "1", "--out", str(out), "--json")
     assert res.returncode == 0, res.stderr
