@@ -222,6 +222,9 @@ def test_cli_validate_and_bad_input(tmp_path):
     assert abs(summary["observed_order"]["median"] - 2.0) < 0.25
     for f in ("summary.json", "cases.csv", "report.md", "trajectories.png"):
         assert (tmp_path / "run" / f).exists()
+    # The squeezer has no view_case hook: its runs open whole, and --case says so.
+    view = _harness("view", str(tmp_path / "run"), "--case", "0", "--mechanism", "andrews")
+    assert view.returncode == 2 and "--case" in view.stderr and "open whole" in view.stderr
     for args, argument in ((("simulate", "--ic", "gamma=1"), "--ic"),
                            (("design",), "--mechanism"),
                            (("validate", "--cases", "0"), "--cases"),
