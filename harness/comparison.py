@@ -26,7 +26,7 @@ import numpy as np
 
 __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "compare_pair",
            "safety_factor", "running_samples", "levels_disagree", "failure_verdicts", "chunks",
-           "concatenate", "scatter", "observed_orders"]
+           "concatenate", "scatter", "observed_orders", "self_error"]
 
 
 class Verdict(str, enum.Enum):
@@ -114,6 +114,34 @@ class PairMetrics(CaseArrays):
     def agrees(self) -> np.ndarray:
         return np.isin(self.verdict.astype(str), AGREE)
 
+    def aggregates(self, idx: np.ndarray) -> dict:
+        """The pair over the cases `idx`, as summary.json reports it: verdict counts,
+        the cases where only one side fails, and per variable the raw discrepancy's max
+        (and its case), median, the extrapolated discrepancy's max and each side's
+        largest error estimate, over the compared cases (both healthy, or both failing
+        alike and compared up to the failure; all of `idx` when none is)."""
+        verdict = self.verdict[idx].astype(str)
+        kinds, counts = np.unique(verdict, return_counts=True)
+        ok = np.isin(verdict, [Verdict.CONSISTENT.value, Verdict.DIFFERS.value])
+        sel = idx[ok] if ok.any() else idx
+        agg = {"verdicts": {str(v): int(c) for v, c in zip(kinds, counts)},
+               "cases": int(len(idx))}
+        if self.disagree_on_convergence is not None:
+            agg["disagree_on_convergence"] = int(np.sum(self.disagree_on_convergence[idx]))
+        # Cases where one side fails and the other does not ("a" the pair's first model).
+        agg["failed_only"] = {side: int(np.sum(self.failed_side[idx] == side)) for side in "ab"}
+        for name, v in self.variables.items():
+            raw = v.max[sel]
+            agg[name] = {
+                "max_raw": float(raw.max()) if raw.size else None,
+                "case_max_raw": int(sel[np.argmax(raw)]) if raw.size else None,
+                "median_raw": float(np.median(raw)) if raw.size else None,
+                "max_extrapolated": float(v.extrap_max[sel].max()) if raw.size else None,
+                "max_numerical_error_a": float(v.numerr_a[sel].max()) if raw.size else None,
+                "max_numerical_error_b": float(v.numerr_b[sel].max()) if raw.size else None,
+            }
+        return agg
+
     def columns(self) -> dict[str, np.ndarray]:
         """Every array under its flat name (``verdict``, ``max_theta``, ...)."""
         out = {"verdict": self.verdict, "failed_side": self.failed_side}
@@ -127,6 +155,13 @@ class PairMetrics(CaseArrays):
 def safety_factor(levels: int) -> float:
     """Roache's GCI safety factor: 3 for two levels, 1.25 when the order is observed."""
     return 3.0 if levels <= 2 else 1.25
+
+
+def self_error(runs, order: float) -> np.ndarray:
+    """Richardson estimate of the error of a model's finest run from its two finest
+    levels (`runs`, each with ``z``; steps halving), for integration of order p:
+    (x_fine - x_coarse) / (2^p - 1)."""
+    return (runs[-1].z - runs[-2].z) / (2.0**order - 1.0)
 
 
 def running_samples(runs) -> np.ndarray:

@@ -42,23 +42,8 @@ def _stats(values: np.ndarray) -> dict:
 
 def summary(result: SweepResult) -> dict:
     cfg, m = result.config, result.config.mechanism
-    pairs = {}
-    for key, pr in result.pairs.items():
-        kinds, counts = np.unique(pr.verdict.astype(str), return_counts=True)
-        entry = {"verdicts": {str(k): int(c) for k, c in zip(kinds, counts)},
-                 "cases": int(len(pr.verdict)),
-                 # Cases where one side fails and the other does not ("a" the first model).
-                 "failed_only": {side: int(np.sum(pr.failed_side == side)) for side in "ab"}}
-        for name, v in pr.variables.items():
-            entry[name] = {
-                "max_raw": float(v.max.max()),
-                "median_raw": float(np.median(v.max)),
-                "case_max_raw": int(np.argmax(v.max)),
-                "max_extrapolated": float(v.extrap_max.max()),
-                "max_numerical_error_a": float(v.numerr_a.max()),
-                "max_numerical_error_b": float(v.numerr_b.max()),
-            }
-        pairs[key] = entry
+    every = np.arange(len(result.deviations))
+    pairs = {key: pr.aggregates(every) for key, pr in result.pairs.items()}
     out = {"mechanism": m.name, "configuration": cfg.as_dict(), "pairs": pairs,
            "failures": {name: int(np.sum(tr.failure != "")) for name, tr in
                         result.finest.items()},

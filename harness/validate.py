@@ -28,7 +28,7 @@ import numpy as np
 from . import runs as mr
 from . import sweep
 from .comparison import (PairMetrics, Verdict, chunks, compare_pair, concatenate, levels_disagree,
-                         observed_orders, running_samples, safety_factor)
+                         observed_orders, running_samples, safety_factor, self_error)
 from .mechanisms.base import Mechanism, Trajectories
 
 __all__ = ["Verdict", "SweepConfig", "SweepResult", "CasesRun", "run", "run_cases",
@@ -193,7 +193,7 @@ def run_cases(config: SweepConfig, z0: np.ndarray, reporter=None) -> CasesRun:
     errors = {}
     for name, levels in runs.items():
         order = m.mujoco_order if name == "mujoco" else mr.REDUCED_ORDER
-        errors[name] = (levels[-1].z - levels[-2].z) / (2.0**order - 1.0)
+        errors[name] = self_error(levels, order)
     finest = {name: levels[-1] for name, levels in runs.items()}
     pairs = {}
     for key in config.pair_keys:

@@ -69,9 +69,9 @@ from reduced_model.stand_control import LQRController, StandEquilibrium, design
 from reduced_model.stand_observer import ObserverController, ObserverDesign, design_observer
 
 from ... import sweep
-from ...comparison import (CaseArrays, PairMetrics, Verdict, chunks, compare_pair, concatenate,
+from ...comparison import (CaseArrays, PairMetrics, chunks, compare_pair, concatenate,
                            levels_disagree, observed_orders, running_samples, safety_factor,
-                           scatter)
+                           scatter, self_error)
 from . import FLOORS, initial_states, order_scales
 from .mujoco_model import DEFAULT_PLANT, NOMINAL_ORDER, PLANTS, SimOptions
 from .perturb import Perturbation
@@ -218,11 +218,6 @@ def _outcome(tr: StandTrajectories, eq_state: np.ndarray, params: StandParameter
     return CaseOutcomes(outcome=outcome, final_distance=final, settling_time=settling,
                         saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
                         failed_at=tr.failed_at)
-
-
-def _self_error(runs: list[StandTrajectories], order: float) -> np.ndarray:
-    """Richardson error estimate of the finest run: (x_fine - x_coarse) / (2^p - 1)."""
-    return (runs[-1].z - runs[-2].z) / (2.0**order - 1.0)
 
 
 def _compare(za, zb, a_err, b_err, oa: CaseOutcomes, ob: CaseOutcomes, t, fs, running,
@@ -401,7 +396,7 @@ def _performance(tr: StandTrajectories, outcome: CaseOutcomes, eq: StandEquilibr
 
 
 def mujoco_error(config: ValidateConfig, runs: list[StandTrajectories]) -> np.ndarray:
-    return _self_error(runs, NOMINAL_ORDER[config.integrator])
+    return self_error(runs, NOMINAL_ORDER[config.integrator])
 
 
 #: Beyond this h * max|c| classical RK4 is close to its stability limit (2.785 on the
@@ -428,7 +423,7 @@ def reduced_integrators(config: ValidateConfig) -> dict[str, str]:
 
 
 def reduced_error(runs: list[StandTrajectories]) -> np.ndarray:
-    return _self_error(runs, REDUCED_ORDER)
+    return self_error(runs, REDUCED_ORDER)
 
 
 def run_chunk(config: ValidateConfig, design_: Design, ids: np.ndarray, x5: np.ndarray,
@@ -800,30 +795,7 @@ def _merge(result: ValidationResult, parts: list[dict], n: int, envelopes: dict)
 
 def pair_summary(result: ValidationResult, key: str) -> dict:
     """Aggregates of one model pair over the finished cases."""
-    pr = result.pairs[key]
-    idx = result.finished
-    verdict = pr.verdict[idx].astype(str)
-    kinds, counts = np.unique(verdict, return_counts=True)
-    # Discrepancies over the compared cases (both healthy, or both failing alike and
-    # compared up to the failure); all cases when none is.
-    ok = np.isin(verdict, [Verdict.CONSISTENT.value, Verdict.DIFFERS.value])
-    sel = idx[ok] if ok.any() else idx
-    agg = {"verdicts": {str(v): int(c) for v, c in zip(kinds, counts)},
-           "cases": int(len(idx)),
-           "disagree_on_convergence": int(np.sum(pr.disagree_on_convergence[idx])),
-           # Cases where one side fails and the other does not ("a" the pair's first model).
-           "failed_only": {side: int(np.sum(pr.failed_side[idx] == side)) for side in "ab"}}
-    for name, v in pr.variables.items():
-        raw = v.max[sel]
-        agg[name] = {
-            "max_raw": float(raw.max()) if raw.size else None,
-            "case_max_raw": int(sel[np.argmax(raw)]) if raw.size else None,
-            "median_raw": float(np.median(raw)) if raw.size else None,
-            "max_extrapolated": float(v.extrap_max[sel].max()) if raw.size else None,
-            "max_numerical_error_a": float(v.numerr_a[sel].max()) if raw.size else None,
-            "max_numerical_error_b": float(v.numerr_b[sel].max()) if raw.size else None,
-        }
-    return agg
+    return result.pairs[key].aggregates(result.finished)
 
 
 def kept_cases(result: ValidationResult) -> dict[str, list[int]]:
