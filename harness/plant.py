@@ -124,6 +124,7 @@ class MujocoSetup:
 def setup_of(plant: PlantSetup, timestep: float | None = None,
              integrator: str | None = None, **kw) -> MujocoSetup:
     """The MujocoSetup of a named plant, at `timestep` and `integrator` if given."""
+    kw.setdefault("tie_solref", plant.tie_solref)
     return MujocoSetup(timestep=timestep or plant.dt, integrator=integrator or plant.integrator,
                        drive=plant.drive, **kw)
 
@@ -149,6 +150,8 @@ def mujoco_model(mechanism: Mechanism, params, setup):
     if setup.tie_solref:
         for eq in spec.equalities:
             eq.solref = [mechanism.solref_steps * setup.timestep, 1.0]
+        if mechanism.accurate_spec is not None:
+            mechanism.accurate_spec(spec, setup.timestep)
     if mechanism.drives:
         try:
             dr.apply_drives(spec, mechanism.drives, params, setup.drive or "current-ode")

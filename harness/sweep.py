@@ -20,6 +20,9 @@ from scipy.stats import qmc
 __all__ = ["Region", "sample", "SAMPLERS", "LevelsAndPairs", "read_ics"]
 
 SAMPLERS = ("grid", "sobol", "lhs", "random")
+#: The MuJoCo runs of a sweep: at the harness's accurate setup, and (a mechanism with a
+#: ``file_plant``) at its file's own settings.
+MUJOCO_MODELS = ("mujoco", "mujoco_file")
 
 
 class LevelsAndPairs:
@@ -32,11 +35,13 @@ class LevelsAndPairs:
 
     @property
     def reduced_models(self) -> list[str]:
-        return [m for m in self.models if m != "mujoco"]
+        return [m for m in self.models if m not in MUJOCO_MODELS]
 
     @property
     def pair_keys(self) -> list[str]:
         keys = [f"mujoco~{m}" for m in self.reduced_models] if "mujoco" in self.models else []
+        if "mujoco_file" in self.models and "redundant" in self.models:
+            keys.append("mujoco_file~redundant")
         if "redundant" in self.models and "multipliers" in self.models:
             keys.append("redundant~multipliers")
         return keys

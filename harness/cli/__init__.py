@@ -69,7 +69,32 @@ def build_parser(mechanism):
                             f"{mechanism.name}; see `harness mechanisms`)")
         p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                        help="import MODULE first (it registers more mechanisms)")
+        if name in MJCF_COMMANDS:
+            _add_mjcf_options(p)
     return parser
+
+
+#: The subcommands that take a closed-chain MJCF of the user's own (--mjcf FILE.xml).
+MJCF_COMMANDS = ("validate", "simulate", "params")
+
+
+def _add_mjcf_options(p) -> None:
+    g = p.add_argument_group("your own MJCF (instead of --mechanism)")
+    g.add_argument("--mjcf", metavar="FILE.xml",
+                   help="derive the exact model of this closed-chain MJCF and run it (hinge/"
+                        "slide joints, connect/weld/joint/tendon equalities, tendons, "
+                        "motor/position/general actuators)")
+    g.add_argument("--key", metavar="NAME",
+                   help="with --mjcf: the keyframe of the reference configuration (qpos0)")
+    g.add_argument("--independent", metavar="JOINT,..",
+                   help="with --mjcf: the joints of the independent coordinates (chosen by "
+                        "pivoted QR so that condition (3) holds at the reference)")
+    g.add_argument("--ctrl", metavar="NAME=V,..",
+                   help="with --mjcf: hold these actuators' controls (the others at 0)")
+    g.add_argument("--region", metavar="NAME=HALFWIDTH,..",
+                   help="with --mjcf: half-widths of the region about the reference, over the "
+                        "independent coordinates and rates (default +-0.1 rad / +-0.01 m "
+                        "within 90 %% of the joint ranges, +-0.2 rad/s / +-0.02 m/s)")
 
 
 def main(argv=None) -> int:
@@ -89,10 +114,35 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             return 2
     names = _peek(argv, "--mechanism")
+    from ..mechanisms import from_mjcf
+    imported = from_mjcf.mjcf_options(argv)
     try:
-        mechanism = get_mechanism(names[-1] if names else DEFAULT_MECHANISM)
+        if imported:
+            if "--mjcf" not in imported:
+                option = next(iter(imported))
+                print(f"harness {command}: error: argument {option}: needs --mjcf FILE.xml",
+                      file=sys.stderr)
+                return 2
+            if names:
+                print(f"harness {command}: error: argument --mjcf: give either --mjcf or "
+                      "--mechanism", file=sys.stderr)
+                return 2
+            if command not in MJCF_COMMANDS:
+                print(f"harness {command}: error: argument --mjcf: `harness {command}` does not "
+                      f"take an MJCF of your own (these do: {', '.join(MJCF_COMMANDS)})",
+                      file=sys.stderr)
+                return 2
+            mechanism = from_mjcf.from_argv(imported)
+            from ..mechanisms import register
+            register(mechanism)
+        else:
+            mechanism = get_mechanism(names[-1] if names else DEFAULT_MECHANISM)
+    except from_mjcf.MjcfError as exc:
+        print(f"harness {command}: error: argument {exc.argument}: {exc}", file=sys.stderr)
+        return 2
     except MechanismError as exc:
-        print(f"harness {command}: error: argument --mechanism: {exc}", file=sys.stderr)
+        option = "--mjcf" if imported else "--mechanism"
+        print(f"harness {command}: error: argument {option}: {exc}", file=sys.stderr)
         return 2
     parser = build_parser(mechanism)
     if not argv:

@@ -206,6 +206,13 @@ class PlantSetup:
     reduced_step: float
     description: str
     drive: str | None = None
+    #: The loops' solref tied to the timestep (``Mechanism.solref_steps`` dt) and the
+    #: mechanism's accurate-setting edits applied (``Mechanism.accurate_spec``); False: the
+    #: MJCF's own solref, solimp and solver (a file's own settings).
+    tie_solref: bool = True
+    #: Timestep levels of this setup when it runs beside the default one as
+    #: ``mujoco_file`` (``Mechanism.file_plant``): dt, dt/2, ... (its work-precision line).
+    levels: int = 4
 
     @property
     def order(self) -> float:
@@ -332,6 +339,14 @@ class Mechanism:
         the engine's generated F.
     parameter_groups : parameters `harness power` also perturbs together, ``a+b`` (one
         motor constant, as a data sheet gives it: ``k1+k2``).
+    file_plant : a second MuJoCo setup run beside the default one in every validate, as
+        the model ``mujoco_file`` (pair ``mujoco_file~redundant``, compared at its own
+        timestep, with its levels halving it for a work-precision line): an imported
+        MJCF's own timestep, integrator, solref/solimp and solver.
+    accurate_spec : (MjSpec, timestep) -> None, edits for the setups that tie solref (an
+        imported MJCF's loops made stiff and its solver tight); None: none.
+    rebuild : (callable, args) that builds this mechanism again in a worker process (a
+        mechanism made from a file is in no module's registry there).
     mujoco_checks : how often MuJoCo's run is checked for failures: every control
         ``period`` (as the reduced models are), or every ``sample`` period (cheaper: the
         checks cost as much as a small batch's physics; safe for a failure that cannot
@@ -386,11 +401,16 @@ class Mechanism:
     parameter_groups: tuple[str, ...] = ()
     mujoco_checks: str = "period"
     notes: str = ""
+    file_plant: PlantSetup | None = None
+    accurate_spec: Callable[[Any, float], None] | None = None
+    rebuild: tuple | None = None
 
     def __reduce__(self):
         # To a worker process by reference: the module that registered it, its name and
         # its chosen options (the declaration's callables may be lambdas, which do not
-        # pickle).
+        # pickle); a mechanism made from a file, by its recipe.
+        if self.rebuild is not None:
+            return self.rebuild
         from . import _ORIGIN, _REGISTRY, by_reference
         base = _REGISTRY.get(self.name)
         if base is not None and (base is self or self.chosen):

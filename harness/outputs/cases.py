@@ -113,7 +113,9 @@ class CaseTable:
                        "failed_at": _fmt(o.failed_at[local]),
                        "min_conditioning": _fmt(o.min_conditioning[local]),
                        "t_min_conditioning": _fmt(o.t_min_conditioning[local]),
-                       "max_residual": _fmt(o.max_residual[local])}
+                       "max_residual": _fmt(o.max_residual[local]),
+                       "failure_detail": (o.failure_detail[local]
+                                          if o.failure_detail is not None else "")}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:

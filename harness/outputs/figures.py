@@ -295,6 +295,9 @@ def write_all(result, run_dir: Path) -> list[str]:
     if result.rms_levels is not None:
         _error_vs_timestep(result, run_dir / "error_vs_timestep.png")
         names.append("error_vs_timestep.png")
+    if result.level_errors:
+        if _work_precision(result, run_dir / "work_precision.png"):
+            names.append("work_precision.png")
     if m.control is not None:
         _region_of_attraction(result, run_dir / "region_of_attraction.png")
         names.append("region_of_attraction.png")
@@ -308,3 +311,27 @@ def write_all(result, run_dir: Path) -> list[str]:
         _trajectories(result, run_dir / "trajectories.png")
         names.append("trajectories.png")
     return names
+
+
+def _work_precision(result, path: Path) -> bool:
+    """MuJoCo's discrepancy from the exact model against its steps per simulated second:
+    at the file's own solref (the ``mujoco_file`` levels) and at the harness's accurate
+    setup (solref tied to dt)."""
+    from ..studies.file_settings import file_settings_findings
+    found = file_settings_findings(result)
+    if found is None or not found.lines:
+        return False
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for line, style in zip(found.lines, ("o-", "s--")):
+        y = np.maximum(np.asarray(line.max_discrepancy, dtype=float), 1e-18)
+        ax.loglog(line.steps_per_second, y, style, label=f"{line.setup} ("
+                  + ", ".join(f"{h:g}" for h in line.timesteps) + " s)")
+    ax.set_xlabel("MuJoCo steps per simulated second")
+    ax.set_ylabel(f"max |d {found.variable}| vs exact [{found.unit}]")
+    ax.set_title("work-precision: file settings vs accurate", fontsize=10)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True

@@ -184,6 +184,7 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
                   "| high | " + " | ".join(f"{v:.4g}" for v in bounds["high"]) + " |", ""]
     for w in summary.get("warnings", []):
         lines += [f"**Warning**: {w}.", ""]
+    lines += _file_settings_section(summary)
     names = list(m.compared)
     rank = m.worst_by
     units = {v.name: v.unit for v in m.state_table}
@@ -277,6 +278,31 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
               "consistent, compared up to the failure where both fail alike, or "
               "`same_failure`)."]
     return "\n".join(lines) + "\n"
+
+
+def _file_settings_section(summary: dict) -> list[str]:
+    """An imported file's own settings against the accurate ones, in one sentence and a
+    work-precision table (summary["file_settings"])."""
+    found = summary.get("file_settings")
+    lines = []
+    if summary.get("imported"):
+        lines += ["## The imported model", "", summary["imported"]["notes"] + ".", ""]
+    if not found:
+        return lines
+    lines += ["## MuJoCo at the file's settings", "", f"**{found['sentence']}**", "",
+              f"- file settings (`mujoco_file`): {found['file_description']}; verdicts "
+              + ", ".join(f"{k} {v}" for k, v in found["file_verdicts"].items()),
+              f"- accurate settings (`mujoco`): {found['accurate_description']}; verdicts "
+              + ", ".join(f"{k} {v}" for k, v in found["accurate_verdicts"].items()), "",
+              f"Work-precision (max |d {found['variable']}| [{found['unit']}] against the exact "
+              "model extrapolated to zero step, over every case and sample; "
+              "`work_precision.png`):", "",
+              "| setup | dt [s] | steps per s | max discrepancy |", "|---|---|---|---|"]
+    for line in found["lines"]:
+        for h, w, d in zip(line["timesteps"], line["steps_per_second"],
+                           line["max_discrepancy"]):
+            lines.append(f"| {line['setup']} | {h:.4g} | {w:.4g} | {_g(d)} |")
+    return lines + [""]
 
 
 def _roa_section(config, run_dir: Path) -> list[str]:

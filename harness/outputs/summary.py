@@ -91,7 +91,7 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         "reduced_integrators": {name: cfg.reduced_scheme(name) for name in cfg.reduced_models},
         "region_half_widths": None if cfg.ics is not None else [a.half_width for a in axes],
         "region_bounds": None if cfg.ics is not None else
-        {"low": [-a.low for a in axes], "high": [a.half_width for a in axes]},
+        {"low": [0.0 - a.low for a in axes], "high": [a.half_width for a in axes]},
         "region_coordinates": [a.title for a in axes],
         "outcomes": outcomes,
         "pairs": {key: pr.aggregates(idx) for key, pr in result.pairs.items()},
@@ -134,6 +134,12 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         out["K"] = np.asarray(d.law.K).tolist()
     if result.prepared.observer is not None:
         out["output_feedback"] = _output_feedback(result)
+    from ..studies.file_settings import file_settings_findings
+    findings = file_settings_findings(result)
+    if findings is not None:
+        out["file_settings"] = findings.as_dict()
+    if m.rebuild is not None:
+        out["imported"] = {"source": m.provenance.get(m.default_preset, ""), "notes": m.notes}
     if out["observed_order"] is None:
         del out["observed_order"]
     return clean(out)

@@ -82,7 +82,8 @@ class SweepConfig(LevelsAndPairs):
         if self.control_period is None and m.control is not None:
             object.__setattr__(self, "control_period", m.control.control_period)
         if not self.models:
-            object.__setattr__(self, "models", ("mujoco",) + runs.reduced_models(m))
+            extra = ("mujoco_file",) if m.file_plant is not None else ()
+            object.__setattr__(self, "models", ("mujoco",) + extra + runs.reduced_models(m))
         if self.feedback not in ("state", "observer"):
             raise ValueError(f"feedback={self.feedback!r}: valid values state, observer")
         if self.feedback == "observer" and self.sensor_model is None:
@@ -102,6 +103,16 @@ class SweepConfig(LevelsAndPairs):
         return [MujocoSetup(timestep=dt, integrator=self.integrator,
                             drive=self.plant_setup.drive, **sensors)
                 for dt in self.mujoco_timesteps]
+
+    @property
+    def file_setups(self) -> list[MujocoSetup]:
+        """The ``mujoco_file`` model's setups (a mechanism with a file plant): its file's
+        timestep and the levels halving it, at the file's own solref and solver."""
+        fp = self.mechanism.file_plant
+        if fp is None or "mujoco_file" not in self.models:
+            return []
+        return [MujocoSetup(timestep=fp.dt / 2**k, integrator=fp.integrator, drive=fp.drive,
+                            tie_solref=False) for k in range(fp.levels)]
 
     @property
     def mujoco_order(self) -> float:
@@ -196,6 +207,11 @@ class SweepConfig(LevelsAndPairs):
                     "feedback": self.feedback,
                     "region": {a.name: a.half_width for a in self.region},
                     "floors": dict(m.compared)})
+        if self.file_setups:
+            fp = m.file_plant
+            out["file_plant"] = {"timesteps": [s.timestep for s in self.file_setups],
+                                 "integrator": fp.integrator.upper(),
+                                 "description": fp.description}
         if any(a.below is not None for a in self.region):
             out["region_below"] = {a.name: a.low for a in self.region}
         if self.feedback == "observer":

@@ -55,6 +55,9 @@ class CaseOutcomes(CaseArrays):
     failed_at: np.ndarray        # s; NaN when healthy
     min_conditioning: np.ndarray  # min_t sigma_min/sigma_max of dF/dq_d, condition (3)
     t_min_conditioning: np.ndarray
+    #: What failed, beyond the outcome's label: the part of the failure's reason after
+    #: ':' (the limit, contact or MuJoCo warning by name), '' when none.
+    failure_detail: np.ndarray | None = None
 
     def failure_labels(self) -> np.ndarray:
         """The failure per case ('' when none), as the verdict rules take it."""
@@ -82,6 +85,7 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
         final = np.full(n, np.nan)
         healthy = np.full(n, Outcome.COMPLETED.value, dtype=object)
     outcome = np.where(tr.failure != "", tr.failure, healthy).astype(object)
+    detail = np.array([o.partition(":")[2] for o in outcome], dtype=object)
     outcome = np.array([o.split(":")[0] for o in outcome], dtype=object)
     if dist is not None:
         inside = dist <= 1.0
@@ -111,7 +115,7 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
     return CaseOutcomes(outcome=outcome, final_distance=final, settling_time=settling,
                         saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
                         failed_at=tr.failed_at, min_conditioning=smallest,
-                        t_min_conditioning=t_smallest)
+                        t_min_conditioning=t_smallest, failure_detail=detail)
 
 
 @dataclass

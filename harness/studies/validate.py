@@ -92,6 +92,10 @@ class ChunkResult:
     t: np.ndarray
     timings: dict
     performance: dict
+    #: Each MuJoCo model's levels against the redundant model extrapolated to zero step:
+    #: model -> compared variable -> cases x levels, the largest |d| over the samples both
+    #: run (a mechanism with a file plant: its work-precision lines), else empty.
+    level_errors: dict = field(default_factory=dict)
 
 
 def order_method(levels: int) -> str:
@@ -120,14 +124,16 @@ def reported(config: SweepConfig, z0: np.ndarray, model: str = "redundant") -> n
 
 
 def mujoco_levels(config: SweepConfig, law, start: np.ndarray, progress_for=_no_progress,
-                  levels: int | None = None) -> list[Trajectories]:
+                  levels: int | None = None, setups=None) -> list[Trajectories]:
     """MuJoCo (true parameters) on reported states `start` at every timestep level (or the
-    first `levels`); `progress_for(level)` gives each level's progress callback."""
+    first `levels`) of `setups` (default the sweep's); `progress_for(level)` gives each
+    level's progress callback."""
+    setups = config.mujoco_setups if setups is None else setups
     return [simulate_mujoco(config.mechanism, config.params, start,
                             duration=config.duration, sample_period=config.sample_period,
                             setup=setup, law=law, nthread=config.nthread,
                             progress=progress_for(k))
-            for k, setup in enumerate(config.mujoco_setups[:levels])]
+            for k, setup in enumerate(setups[:levels])]
 
 
 def reduced_levels(config: SweepConfig, model: str, params, x: np.ndarray, law,
@@ -211,7 +217,9 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     share = 0.08     # measured on the stand: one reduced model costs ~7 % of MuJoCo's two levels
     reduced = config.reduced_models
     reference = mj_cost[0] + share * len(reduced) if config.feedback == "observer" else 0.0
-    total = sum(mj_cost) + 3.0 * share * len(reduced) + reference
+    file_setups = config.file_setups
+    file_cost = [config.dt / s.timestep for s in file_setups]
+    total = sum(mj_cost) + 3.0 * share * len(reduced) + reference + sum(file_cost)
 
     def stage(begin, weight):
         return None if progress is None else (lambda f: progress((begin + weight * f) / total))
@@ -221,6 +229,17 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     runs_ = {"mujoco": mujoco_levels(config, law, start,
                                      lambda k: stage(sum(mj_cost[:k]), mj_cost[k]))}
     timings["mujoco"] = time.perf_counter() - t0
+    file_levels = []
+    if file_setups:
+        # MuJoCo at the file's own settings: its pair compares the file's own timestep
+        # (level 0); the finer levels give its error estimate and work-precision line.
+        t0 = time.perf_counter()
+        begin = sum(mj_cost) + 3.0 * share * len(reduced) + reference
+        file_levels = mujoco_levels(
+            config, law, start, lambda k: stage(begin + sum(file_cost[:k]), file_cost[k]),
+            setups=file_setups)
+        runs_["mujoco_file"] = [file_levels[1], file_levels[0]]     # [-1]: the file's own
+        timings["mujoco_file"] = time.perf_counter() - t0
     params_r = config.reduced_params
     for j, name in enumerate(reduced):
         t0 = time.perf_counter()
@@ -252,6 +271,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                 for fb, tr in (("observer", r[0]), ("state", sr))}
     errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
     errors.update({n: self_error(runs_[n], runs.REDUCED_ORDER) for n in reduced})
+    if file_levels:
+        # The error of the coarse (the file's own) level: x - x_0 = (x_1 - x_0) 2^p/(2^p - 1).
+        p_file = file_setups[0].order
+        errors["mujoco_file"] = ((file_levels[1].z - file_levels[0].z)
+                                 * 2.0**p_file / (2.0**p_file - 1.0))
     running = {name: running_samples(r) for name, r in runs_.items()}
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
@@ -287,6 +311,15 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                 [rms(r.z[:, :, k] - ref[:, :, k]) for r in runs_["mujoco"]]).T
             rms_levels.redundant[name] = rms(red[-1].z[:, :, k] - red[-2].z[:, :, k]) / (
                 2.0**runs.REDUCED_ORDER - 1.0)
+    level_errors = {}
+    if file_levels and "redundant" in runs_:
+        ref = runs_["redundant"][-1].z + errors["redundant"]
+        for name, levels_ in (("mujoco", runs_["mujoco"]), ("mujoco_file", file_levels)):
+            both = running_samples(levels_) & running["redundant"]
+            level_errors[name] = {
+                v: np.stack([np.where(both, np.abs(r.z[:, :, m.column[v]] - ref[:, :, m.column[v]]),
+                                      0.0).max(axis=1) for r in levels_], axis=1)
+                for v in m.compared}
     # Candidates to keep: the chunk's worst per pair, and the run's typical case.
     if config.keep_all:
         keep = np.arange(len(ids))
@@ -302,7 +335,7 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                           for name, r in runs_.items()} for c in keep}
     return ChunkResult(ids=np.asarray(ids), initial=start, outcomes=outcomes, pairs=pairs,
                        envelopes=envelopes, orders=orders, rms_levels=rms_levels, kept=kept,
-                       t=t, timings=timings, performance=perf)
+                       t=t, timings=timings, performance=perf, level_errors=level_errors)
 
 
 def compile_reduced(config: SweepConfig, prepared: Prepared, name: str, progress=None,
@@ -366,6 +399,7 @@ class ValidationResult:
     retries: int = 0
     timings: dict = field(default_factory=dict)
     performance: dict[str, dict[str, Performance]] = field(default_factory=dict)
+    level_errors: dict = field(default_factory=dict)    # see ChunkResult.level_errors
 
     @property
     def finished(self) -> np.ndarray:
@@ -488,6 +522,7 @@ def _merge(result: ValidationResult, parts: list[ChunkResult], n: int, envelopes
     result.outcomes = merged(lambda p: p.outcomes)
     result.pairs = merged(lambda p: p.pairs)
     result.performance = merged(lambda p: p.performance) if parts[0].performance else {}
+    result.level_errors = merged(lambda p: p.level_errors) if parts[0].level_errors else {}
     if parts[0].orders is not None:
         result.orders = merged(lambda p: p.orders)
         result.rms_levels = merged(lambda p: p.rms_levels)

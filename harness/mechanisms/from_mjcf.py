@@ -1,0 +1,402 @@
+"""A mechanism made from a user's closed-chain MJCF (``harness validate --mjcf FILE.xml``).
+
+:func:`mjcf_mechanism` derives the engine's statement from the file alone
+(:func:`reduced_model.mjcf_import.derive_mjcf`: T, Pi, F(q) = 0 and Q from the
+compiled model's static data) and declares a :class:`~harness.mechanisms.base.Mechanism`
+from it, so every study of the harness that needs no designed controller runs on it.
+
+What the declaration chooses (stated in every run's summary and report):
+
+* The state table: the derived coordinates (independent first, as the derivation chose
+  them or ``--independent`` named them), their rates, the DC motors' currents. Each
+  coordinate is its joint's qpos; joints outside the mechanism (a free object left out)
+  stay at the reference configuration.
+* Initial states: the reference configuration (the keyframe ``--key NAME``, or qpos0),
+  at rest, plus a region over the independent coordinates and rates
+  (``--region NAME=HALFWIDTH,..``). Default: +-0.1 rad (hinge) or +-0.01 m (slide),
+  cut to 90 % of the way to the joint's limit on each side, and +-0.2 rad/s or
+  +-0.02 m/s for the rates.
+* Inputs: the actuators' controls held at ``--ctrl NAME=V,..`` (zero otherwise),
+  clamped to ``ctrlrange`` as MuJoCo clamps them.
+* Two MuJoCo setups. ``accurate`` (the model ``mujoco``): RK4 at an eighth of the
+  file's timestep, every equality's solref time constant tied to ``SOLREF_STEPS``
+  timesteps (its softness vanishes as dt -> 0, O(dt^2)), solimp
+  (0.9999, 0.9999, 0.001, 0.5, 2), Newton's solver at tolerance 1e-12 with at least
+  50 iterations. ``file`` (the model ``mujoco_file``): the file's own timestep,
+  integrator, solref/solimp and solver, at that timestep and three halvings of it (the
+  work-precision line at the file's solref).
+* Watched per case, at every check (each sample period), on every model alike: a joint
+  or tendon limit reached (``joint_limit:NAME``, ``tendon_limit:NAME``: MuJoCo's limit
+  then acts, the exact model has none), an actuator's forcerange reached
+  (``force_limit:NAME``: MuJoCo clamps, the exact model does not), a contact between a
+  mechanism geom and another (``contact:GEOM1/GEOM2``, by MuJoCo's own collision
+  detection on the run's configuration), and condition (3).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from reduced_model.parameters import ParameterSet
+
+from .base import Mechanism, PlantSetup, RegionAxis, Role, StateVariable
+
+__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "parse_assignments",
+           "SOLREF_STEPS", "DEFAULT_HALF_WIDTHS"]
+
+#: The accurate setup's solref time constant, in timesteps. 2 is the smallest refsafe
+#: allows; there RK4 meets the constraint's own fast mode at h/tau = 1/2 and leaves an
+#: O(dt) velocity error (the five-bar needed 4 or more), so the import takes 4.
+SOLREF_STEPS = 4.0
+#: The accurate setup's timestep as a fraction of the file's.
+ACCURATE_FRACTION = 8
+#: Default region half-widths: (coordinate, rate) per joint kind.
+DEFAULT_HALF_WIDTHS = {"hinge": (0.1, 0.2), "slide": (0.01, 0.02)}
+#: Default sweep: duration (s) and the sample period in file timesteps.
+DEFAULT_DURATION = 1.0
+SAMPLE_FILE_STEPS = 10
+#: Tight solimp and solver of the accurate setup (the notes' settings that keep a loop
+#: closed to dt^2).
+ACCURATE_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+
+
+class MjcfError(ValueError):
+    """A file, option or model the import cannot take; ``argument`` names the option at
+    fault (``--mjcf``, ``--key``, ``--independent``, ``--ctrl``, ``--region``)."""
+
+    def __init__(self, argument: str, message: str):
+        super().__init__(message)
+        self.argument = argument
+
+
+@dataclass(frozen=True)
+class MjcfParameters(ParameterSet):
+    """An imported file's parameters are its own numbers (masses, lengths, gains, ... as
+    the derivation reads them): this set has no field to change. Edit the file."""
+
+
+def parse_assignments(text: str | None, argument: str, allowed) -> dict[str, float]:
+    """'NAME=V,..' -> {name: value} with every name in `allowed` (MjcfError naming
+    `argument` otherwise)."""
+    out: dict[str, float] = {}
+    allowed = list(allowed)
+    for part in filter(None, (t.strip() for t in (text or "").split(","))):
+        name, sep, value = part.partition("=")
+        name = name.strip()
+        if not sep or name not in allowed:
+            raise MjcfError(argument, f"{part!r}: expected NAME=VALUE with NAME one of "
+                                      f"{', '.join(allowed) or '(none)'}")
+        if name in out:
+            raise MjcfError(argument, f"{part!r}: {name} is given twice")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise MjcfError(argument, f"{part!r}: {value!r} is not a number") from None
+        if not math.isfinite(out[name]):
+            raise MjcfError(argument, f"{part!r}: must be finite")
+    return out
+
+
+def _name_of(path: Path) -> str:
+    return "mjcf-" + (re.sub(r"[^A-Za-z0-9_]+", "_", path.stem).strip("_") or "model")
+
+
+def mjcf_mechanism(path: str | Path, *, key: str | None = None,
+                   independent: tuple[str, ...] | None = None, ctrl: str | None = None,
+                   region: str | None = None) -> Mechanism:
+    """The mechanism of the MJCF at `path` (cached per file and options; a file changed on
+    disk is read again). `key`: the keyframe of the reference configuration (None: qpos0);
+    `independent`: joint names of the independent coordinates (None: chosen by pivoted QR
+    so that condition (3) holds there); `ctrl`, `region`: the ``--ctrl`` and ``--region``
+    texts."""
+    p = Path(path).expanduser()
+    if not p.is_file():
+        raise MjcfError("--mjcf", f"{str(path)!r}: no such file")
+    p = p.resolve()
+    stamp = p.stat().st_mtime_ns
+    return _cached(str(p), stamp, key, tuple(independent) if independent else None, ctrl or "",
+                   region or "")
+
+
+@lru_cache(maxsize=8)
+def _cached(path: str, stamp: int, key, independent, ctrl: str, region: str) -> Mechanism:
+    from reduced_model.constrained_system import ConstraintConditionError
+    from reduced_model.mjcf_import import (IndependentChoiceError, UnsupportedModelError,
+                                           derive_mjcf)
+    try:
+        dm = derive_mjcf(path, reference=key, independent=independent)
+    except IndependentChoiceError as exc:
+        raise MjcfError("--independent", " ".join(str(exc).split())) from None
+    except UnsupportedModelError as exc:
+        raise MjcfError("--mjcf", f"{path!r}: {' '.join(str(exc).split())}") from None
+    except ConstraintConditionError as exc:
+        raise MjcfError("--mjcf", f"{path!r}: {' '.join(str(exc).split())}") from None
+    except ValueError as exc:
+        text = " ".join(str(exc).split())
+        if key is not None and ("key" in text.lower() or "reference" in text.lower()):
+            raise MjcfError("--key", text) from None
+        raise MjcfError("--mjcf", f"{path!r}: {text}") from None
+    return _declare(dm, Path(path), key, independent, ctrl, region,
+                    rebuild=(_rebuilt, (path, key, independent, ctrl, region)))
+
+
+def _rebuilt(path, key, independent, ctrl, region) -> Mechanism:
+    """In a worker process: the same mechanism, derived again (cheap; the generated code
+    is cached on disk)."""
+    return mjcf_mechanism(path, key=key, independent=independent, ctrl=ctrl, region=region)
+
+
+def _unit(kind: str) -> str:
+    return "rad" if kind == "hinge" else "m"
+
+
+def _state_table(dm):
+    coords, rates = [], []
+    for c in dm.coordinates:
+        u = _unit(c.kind)
+        coords.append(StateVariable(str(c.symbol), u, Role.COORDINATE, c.joint, c.independent,
+                                    f"{c.kind} joint {c.joint!r}"))
+        rates.append(StateVariable(str(c.velocity), f"{u}/s", Role.RATE, c.joint,
+                                   c.independent, f"rate of {c.kind} joint {c.joint!r}"))
+    acts = tuple(StateVariable(str(a.current), "A", Role.ACTUATOR, doc=f"armature current of "
+                               f"{a.name!r}", actuator=a.name)
+                 for a in dm.actuators if a.current is not None)
+    return tuple(coords), tuple(rates), acts
+
+
+def _region(dm, text: str) -> tuple[RegionAxis, ...]:
+    """The default region (module docstring) with --region's half-widths applied."""
+    limits = {lim.name: lim for lim in dm.limits if lim.kind == "joint"}
+    axes, names = [], []
+    for c in dm.coordinates:
+        if c.independent:
+            names.append(str(c.symbol))
+    names += [str(c.velocity) for c in dm.coordinates if c.independent]
+    given = parse_assignments(text, "--region", names)
+    for name, hw in given.items():
+        if not hw >= 0:
+            raise MjcfError("--region", f"{name}={hw!r}: a half-width must be >= 0")
+    for c in dm.coordinates:
+        if not c.independent:
+            continue
+        hw, rate_hw = DEFAULT_HALF_WIDTHS.get(c.kind, (0.1, 0.2))
+        name = str(c.symbol)
+        if name in given:
+            axes.append(RegionAxis(name, given[name]))
+        else:
+            lim = limits.get(c.joint)
+            below, above = hw, hw
+            if lim is not None:
+                q0 = float(dm.reference.coordinates[list(dm.coordinates).index(c)])
+                below = max(0.0, min(hw, 0.9 * (q0 - lim.range[0] - lim.margin)))
+                above = max(0.0, min(hw, 0.9 * (lim.range[1] - lim.margin - q0)))
+            axes.append(RegionAxis(name, above, below=None if below == above else below))
+    for c in dm.coordinates:
+        if c.independent:
+            name = str(c.velocity)
+            axes.append(RegionAxis(name, given.get(name,
+                                                   DEFAULT_HALF_WIDTHS.get(c.kind, (0.1, 0.2))[1])))
+    # An axis of zero width holds its variable at the reference: it is no axis.
+    axes = [a for a in axes if a.half_width > 0 or a.low > 0]
+    if not axes:
+        raise MjcfError("--region", f"{text!r}: every half-width is 0 (or the reference sits "
+                                    "on every joint limit): the region has no extent")
+    return tuple(axes)
+
+
+class _Watch:
+    """The per-case checks of an imported model (module docstring), on reported states."""
+
+    def __init__(self, dm, path: Path, held: np.ndarray):
+        import sympy as sp
+        s = dm.system
+        self.dm = dm
+        self.nc = len(dm.coordinates)
+        coords = [c.symbol for c in dm.coordinates]
+        vels = [c.velocity for c in dm.coordinates]
+        currents = list(s.actuator_states)
+        values = dict(zip(s.parameters, dm.parameters))
+        inputs = dict(zip(s.inputs, dm.clamp_inputs(held[None, :])[0] if len(held) else []))
+        args = coords + vels + currents
+
+        def compiled(expr):
+            e = sp.sympify(expr).subs(values).subs(inputs)
+            return sp.lambdify(args, e, "numpy")
+        self.limits = [(f"{lim.kind}_limit:{lim.name}", compiled(lim.value),
+                        lim.range[0] + lim.margin, lim.range[1] - lim.margin)
+                       for lim in dm.limits]
+        by_name = {a.name: a for a in dm.actuators}
+        self.forces = [(f"force_limit:{f.name}", compiled(by_name[f.name].force), *f.range)
+                       for f in dm.force_limits if f.kind == "actuator" and f.name in by_name]
+        self.contacts = None
+        if dm.contacts.enabled and dm.contacts.candidate_pairs:
+            import mujoco
+            self.model = mujoco.MjModel.from_xml_path(str(path))
+            self.data = mujoco.MjData(self.model)
+            pairs = set()
+            for a, b in dm.contacts.candidate_pairs:
+                ia = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, a)
+                ib = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, b)
+                pairs.add((min(ia, ib), max(ia, ib)))
+            self.contacts = pairs
+
+    def __call__(self, params, z: np.ndarray) -> np.ndarray:
+        z = np.asarray(z, dtype=float)
+        n = self.nc
+        cols = [z[:, k] for k in range(z.shape[1])]
+        reason = np.full(z.shape[0], "", dtype=object)
+        for label, fn, lo, hi in self.limits + self.forces:
+            value = np.broadcast_to(np.asarray(fn(*cols), dtype=float), (z.shape[0],))
+            hit = (reason == "") & ((value < lo) | (value > hi))
+            reason[hit] = label
+        if self.contacts:
+            import mujoco
+            qpos, _ = self.dm.to_mujoco(z[:, :n])
+            m, d = self.model, self.data
+            for k in np.flatnonzero(reason == ""):
+                d.qpos[:] = qpos[k]
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_collision(m, d)
+                for c in d.contact[:d.ncon]:
+                    g = (min(c.geom1, c.geom2), max(c.geom1, c.geom2))
+                    if g in self.contacts and c.dist < c.includemargin:
+                        reason[k] = (f"contact:{m.geom(g[0]).name or g[0]}/"
+                                     f"{m.geom(g[1]).name or g[1]}")
+                        break
+        return reason
+
+
+def _mujoco_state(dm, na: int):
+    currents = [(k, a.name) for k, a in enumerate(a for a in dm.actuators
+                                                   if a.current is not None)]
+
+    def state(params, model, z):
+        import mujoco
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        nc = len(dm.coordinates)
+        qpos, qvel = dm.to_mujoco(z[:, :nc], z[:, nc:2 * nc])
+        act = np.zeros((len(z), model.na))
+        for k, name in currents:
+            aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+            act[:, model.actuator_actadr[aid]] = z[:, 2 * nc + k]
+        return qpos, qvel, act
+    return state
+
+
+def _accurate(spec, timestep: float) -> None:
+    """The accurate setup's edits (module docstring); solref is tied by the plant."""
+    import mujoco
+    for eq in spec.equalities:
+        eq.solimp = list(ACCURATE_SOLIMP)
+    spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    spec.option.tolerance = 1e-12
+    spec.option.iterations = max(50, int(spec.option.iterations))
+
+
+def _declare(dm, path: Path, key, independent, ctrl: str, region: str, rebuild) -> Mechanism:
+    from reduced_model.control import HeldInputs
+    s = dm.system
+    coords, rates, acts = _state_table(dm)
+    actuator_names = [a.name for a in dm.actuators]
+    held_by_name = parse_assignments(ctrl, "--ctrl", actuator_names)
+    held = np.array([held_by_name.get(a, 0.0) for a in actuator_names])
+    clamped = dm.clamp_inputs(held[None, :])[0] if len(held) else held
+    settings = dm.settings
+    file_dt = float(settings.timestep)
+    integrator = settings.integrator.removeprefix("mjINT_").lower()
+    from .base import NOMINAL_ORDER
+    if integrator not in NOMINAL_ORDER:
+        raise MjcfError("--mjcf", f"{str(path)!r}: integrator {integrator!r} is not one the "
+                                  f"harness runs ({', '.join(NOMINAL_ORDER)})")
+    dt = file_dt / ACCURATE_FRACTION
+    sample = SAMPLE_FILE_STEPS * file_dt
+    needs_callback = any(a.kind == "harness-dcmotor" for a in dm.actuators)
+    accurate = PlantSetup(
+        "accurate", "rk4", dt, dt,
+        f"RK4 at dt = file timestep / {ACCURATE_FRACTION} = {dt:g} s (and its halvings), "
+        f"every equality's solref = ({SOLREF_STEPS:g} dt, 1), solimp = "
+        f"{ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
+    file_plant = PlantSetup(
+        "file", integrator, file_dt, dt,
+        f"the file's own: {integrator.upper()} at dt = {file_dt:g} s, its solref/solimp and "
+        f"{settings.solver.removeprefix('mjSOL_')} solver (tolerance {settings.tolerance:g}, "
+        f"{settings.iterations} iterations)", tie_solref=False)
+    law = None
+    if np.any(clamped != 0.0):
+        held_law = HeldInputs(np.asarray(clamped, dtype=float), sample)
+
+        def controller(params, _law=held_law):
+            return _law
+        law = controller
+    q_ref = np.asarray(dm.reference.coordinates, dtype=float)
+    watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
+    has_watch = bool(watch.limits or watch.forces or watch.contacts)
+
+    def spec_of(params):
+        import mujoco
+        if needs_callback:
+            from ..drives import install_callback
+            install_callback()
+        return mujoco.MjSpec.from_file(str(path))
+
+    independent_coords = [v.name for v in coords if v.independent]
+    held_text = ", ".join(f"{a}={v:g}" for a, v in zip(actuator_names, clamped)) or "none"
+    notes = (f"imported from {path.name}: reference {dm.reference.name!r}; independent "
+             f"coordinates {', '.join(dm.independent)} ({dm.independent_choice}; condition "
+             f"(3) sigma_min/sigma_max = {dm.condition:.3g}); controls held at {held_text}"
+             + "".join(f"; dropped row {d.row.label} of {d.row.kind} {d.row.equality!r} "
+                       f"({d.reason})" for d in dm.dropped_rows)
+             + "".join(f"; excluded {e}" for e in dm.excluded))
+    return Mechanism(
+        name=_name_of(path),
+        title=f"{path.name}: imported MJCF, n = {s.n}, m = {s.m}",
+        parameters=MjcfParameters,
+        presets={"file": MjcfParameters()},
+        default_preset="file",
+        provenance={"file": f"the numbers of {path}"},
+        system=lambda: s,
+        parameter_vector=lambda params: dm.parameters,
+        coordinates=coords, rates=rates, actuator_states=acts,
+        nominal=lambda params: (q_ref, np.zeros(len(q_ref)),
+                                np.zeros(len(acts))),
+        mjcf_spec=spec_of,
+        mujoco_state=_mujoco_state(dm, len(acts)),
+        region=_region(dm, region),
+        compared={v.name: 1e-9 for v in coords},
+        rank_by=independent_coords[0] if independent_coords else None,
+        duration=DEFAULT_DURATION, sample_period=sample, cases=32,
+        plants=(accurate,), file_plant=file_plant, accurate_spec=_accurate,
+        controller=law, actuators=tuple(actuator_names),
+        failure=watch if has_watch else None,
+        solref_steps=SOLREF_STEPS, mujoco_checks="period",
+        log_root="mechanism", notes=notes, rebuild=rebuild)
+
+
+def mjcf_options(argv) -> dict:
+    """The import's options from an argument list (``--mjcf``, ``--key``,
+    ``--independent``, ``--ctrl``, ``--region``), before parsing."""
+    from ..cli import _peek
+    out = {}
+    for opt in ("--mjcf", "--key", "--independent", "--ctrl", "--region"):
+        got = _peek(argv, opt)
+        if got:
+            out[opt] = got[-1]
+    return out
+
+
+def from_argv(options: Mapping[str, str]) -> Mechanism:
+    """The mechanism of the peeked options (MjcfError naming the option at fault)."""
+    independent = None
+    if options.get("--independent"):
+        independent = tuple(t.strip() for t in options["--independent"].split(",") if t.strip())
+    return mjcf_mechanism(options["--mjcf"], key=options.get("--key"),
+                          independent=independent, ctrl=options.get("--ctrl"),
+                          region=options.get("--region"))
+
