@@ -25,7 +25,7 @@ What the declaration chooses (stated in every run's summary and report):
   50 iterations. ``file`` (the model ``mujoco_file``): the file's own timestep,
   integrator, solref/solimp and solver, at that timestep and three halvings of it (the
   work-precision line at the file's solref).
-* Watched per case, at every check (each sample period), on every model alike: a joint
+* Watched per case, at every check (each file timestep), on every model alike: a joint
   or tendon limit reached (``joint_limit:NAME``, ``tendon_limit:NAME``: MuJoCo's limit
   then acts, the exact model has none), an actuator's forcerange reached
   (``force_limit:NAME``: MuJoCo clamps, the exact model does not), a contact between a
@@ -329,8 +329,10 @@ def _declare(dm, path: Path, key, independent, ctrl: str, region: str, rebuild) 
         f"{settings.solver.removeprefix('mjSOL_')} solver (tolerance {settings.tolerance:g}, "
         f"{settings.iterations} iterations)", tie_solref=False)
     law = None
-    if np.any(clamped != 0.0):
-        held_law = HeldInputs(np.asarray(clamped, dtype=float), sample)
+    if len(actuator_names):
+        # The controls held over the file's timestep: every model is checked for limits,
+        # contacts and forcerange at that period (MuJoCo at its own steps in between).
+        held_law = HeldInputs(np.asarray(clamped, dtype=float), file_dt)
 
         def controller(params, _law=held_law):
             return _law

@@ -144,7 +144,9 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
     m = config.mechanism
     lines = [f"# Validation run: {m.title}", "",
              "MuJoCo against the engine's reduced models"
-             + (", under one control law on every model." if m.closed_loop else ", open loop."),
+             + (", open loop with its inputs held." if _held(config)
+                else ", under one control law on every model." if m.closed_loop
+                else ", open loop."),
              "" if not summary["interrupted"] else "**The run was interrupted; the figures "
              "below cover the cases finished before the interruption.**", "",
              "## What was run", "",
@@ -280,6 +282,11 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _held(config) -> bool:
+    from reduced_model.control import HeldInputs
+    return config.design is None and isinstance(config.law, HeldInputs)
+
+
 def _file_settings_section(summary: dict) -> list[str]:
     """An imported file's own settings against the accurate ones, in one sentence and a
     work-precision table (summary["file_settings"])."""
@@ -294,6 +301,11 @@ def _file_settings_section(summary: dict) -> list[str]:
               + ", ".join(f"{k} {v}" for k, v in found["file_verdicts"].items()),
               f"- accurate settings (`mujoco`): {found['accurate_description']}; verdicts "
               + ", ".join(f"{k} {v}" for k, v in found["accurate_verdicts"].items()), "",
+              "A `consistent` verdict of `mujoco_file~redundant` is the usual test at the file's "
+              "own timestep: the discrepancy is within Fs times MuJoCo's step error there "
+              "(Richardson on its first two levels), so that step error can hide a model error; "
+              "the work-precision line below tells the two apart (a step error falls with dt, "
+              "the solref's softness stays).", "",
               f"Work-precision (max |d {found['variable']}| [{found['unit']}] against the exact "
               "model extrapolated to zero step, over every case and sample; "
               "`work_precision.png`):", "",

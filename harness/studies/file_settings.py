@@ -36,6 +36,7 @@ class FileSettingsFindings:
     unit: str
     horizon: float
     file_description: str
+    file_order: float
     file_loop_opening: float
     file_discrepancy: float
     accurate_description: str
@@ -66,10 +67,14 @@ class FileSettingsFindings:
                 f"({self.accurate_solref:g}, 1) it differs by {self.accurate_discrepancy:.3g} "
                 f"{u} (loops open by {self.accurate_loop_opening:.3g}).")
         floor, line = self.floor, next((ln for ln in self.lines if ln.setup == "file"), None)
-        if floor is not None and floor > 0.5:
-            text += (f" Refining the file's timestep {len(line.timesteps) - 1} times keeps "
-                     f"{floor:.0%} of that discrepancy: the file's solref, not its timestep, "
-                     "sets it.")
+        if floor is not None:
+            refined = 2 ** (len(line.timesteps) - 1)
+            pure = refined ** -self.file_order
+            text += (f" Refining the file's timestep {refined}x keeps {floor:.0%} of that "
+                     f"discrepancy (a pure timestep error of order {self.file_order:g} would "
+                     f"keep {pure:.0%})"
+                     + (": the file's solref, not its timestep, sets most of it."
+                        if floor > 2 * pure else "."))
         return text
 
     def as_dict(self) -> dict:
@@ -112,7 +117,7 @@ def file_settings_findings(result: ValidationResult) -> FileSettingsFindings | N
     acc_dt = cfg.mujoco_timesteps[-1]
     return FileSettingsFindings(
         variable=var, unit=unit, horizon=float(cfg.duration),
-        file_description=m.file_plant.description,
+        file_description=m.file_plant.description, file_order=m.file_plant.order,
         file_loop_opening=_largest(result.outcomes["mujoco_file"].max_residual[idx]),
         file_discrepancy=_largest(result.pairs[key_file].variables[var].max[idx]),
         accurate_description=cfg.plant_setup.description,
