@@ -1,0 +1,183 @@
+"""`harness validate --mjcf FILE` and `simulate --mjcf` (issue 25, points 1, 2 and 5): a
+user's closed-chain MJCF validated against the exact model derived from it, at the
+harness's accurate settings and at the file's own, with limits and contacts that become
+active mid-run reported per case.
+
+The file is `mjcf/examples/crank_rocker.xml`, written as a user would (a site-form
+connect at MuJoCo's default solref 0.02 s, implicitfast at 2 ms); its variants narrow the
+rocker's range or put an obstacle in the crank's way."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+from conftest import run_cli
+
+ROOT = Path(__file__).resolve().parent.parent
+CRANK_ROCKER = ROOT / "mjcf" / "examples" / "crank_rocker.xml"
+#: Eight cases over half a second, the crank driven by 0.05 N m: the crank swings through
+#: 1.5 rad and the rocker 0.6 rad (simulate shows it), so the loop works through a large
+#: part of its motion.
+QUICK = ("--ctrl", "drive=0.05", "--cases", "8", "--duration", "0.5", "--workers", "2",
+         "--no-logs", "--seed", "3")
+#: The limit and contact are met within 0.3 s; four cases show them.
+SHORT = ("--ctrl", "drive=0.05", "--cases", "4", "--duration", "0.3", "--workers", "1",
+         "--no-logs", "--seed", "3")
+
+
+@pytest.fixture(scope="module")
+def crank_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mjcf") / "run"
+    res = run_cli("validate", "--mjcf", CRANK_ROCKER, *QUICK, "--out", out, "--json")
+    assert res.returncode == 0, res.stderr
+    return out, json.loads(res.stdout)
+
+
+def _health(run: Path):
+    with open(run / "case_health.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_accurate_mujoco_agrees_with_the_derived_model_at_second_order(crank_run):
+    _, s = crank_run
+    assert set(s["pairs"]) == {"mujoco~redundant", "mujoco~multipliers",
+                               "mujoco_file~redundant", "redundant~multipliers"}
+    assert s["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 8}
+    # RK4 with every loop's solref tied to 4 dt: the constraint's softness is O(dt^2), so
+    # MuJoCo approaches the exact model at order 2 (the stand and the five-bar see
+    # 1.97..2.02); 0.2 is the harness's usual band.
+    order = s["observed_order"]
+    assert order["cases"] == 8 and order["within_0.2_of_nominal"] == 8
+    assert abs(order["median"] - 2.0) < 0.1
+    # The two exact forms are the same ODE on the constraint manifold, both integrated
+    # by RK4 at 1.25e-4 s: their difference is round-off and O(h^4) (measured 5e-13).
+    assert s["pairs"]["redundant~multipliers"]["crank"]["max_raw"] < 1e-10
+
+
+def test_file_settings_are_reported_in_one_sentence_with_a_work_precision_line(crank_run):
+    run, s = crank_run
+    found = s["file_settings"]
+    # The file's solref time constant (0.02 s) is 40x the accurate one at the finest level
+    # (4 x 1.25e-4 s); the loop's stiffness goes as 1/tau^2 (1600x), so the file's loops
+    # open by at least a thousand times more (measured 2e6: its softness also lets the
+    # motion differ, which loads the loop more).
+    assert found["file_loop_opening"] > 1e3 * found["accurate_loop_opening"]
+    assert found["accurate_loop_opening"] < 1e-8
+    lines = {ln["setup"]: ln for ln in found["lines"]}
+    file_line, acc = lines["file"]["max_discrepancy"], lines["accurate"]["max_discrepancy"]
+    assert lines["file"]["timesteps"] == [0.002, 0.001, 0.0005, 0.00025]
+    # implicitfast is first order: a halving of a pure step error keeps 1/2 of it (the
+    # measured ratios 0.49, 0.47 sit there; 0.45 allows for a maximum over cases and
+    # samples not being an asymptotic error). At the file's solref the error levels off
+    # at the softness of its loop: the last halving keeps more (measured 0.69 over 0.5 s,
+    # 0.89 over the default 1 s).
+    ratios = [b / a for a, b in zip(file_line, file_line[1:])]
+    assert all(r >= 0.45 for r in ratios) and ratios[-1] > 0.6
+    # At the accurate settings the line is second order: the error falls ~4x per halving.
+    assert 3.0 < acc[0] / acc[1] < 5.0
+    report = (run / "report.md").read_text()
+    assert "At the file's settings the loops open by" in report
+    assert "Refining the file's timestep 8x keeps" in report
+    assert (run / "work_precision.png").stat().st_size > 10_000
+    assert s["configuration"]["file_plant"]["integrator"] == "IMPLICITFAST"
+    assert "mujoco_file" in s["configuration"]["models"]
+
+
+def test_held_controls_are_clamped_as_mujoco_clamps_them():
+    res = run_cli("simulate", "--mjcf", CRANK_ROCKER, "--ctrl", "drive=1", "--duration", "0.01",
+                  "--sample", "0.002", "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert set(doc["u_drive"]) == {0.2}        # the file's ctrlrange is -0.2..0.2
+    both = {}
+    for model in ("redundant", "mujoco"):
+        res = run_cli("simulate", "--mjcf", CRANK_ROCKER, "--ctrl", "drive=0.05", "--model", model,
+                      "--duration", "0.1", "--sample", "0.05", "--json")
+        assert res.returncode == 0, res.stderr
+        both[model] = json.loads(res.stdout)["crank"]
+    # MuJoCo's RK4 at 1.25e-4 s with solref 5e-4 s against the exact model: the validate
+    # run above agrees to 2e-9 rad over 0.5 s; 1e-6 leaves room and still fails on any
+    # mapping error (the crank moves 0.38 rad in 0.1 s).
+    assert abs(both["mujoco"][-1] - both["redundant"][-1]) < 1e-6
+    assert both["redundant"][-1] > 0.3
+
+
+def _variant(tmp_path, old, new, name) -> Path:
+    text = CRANK_ROCKER.read_text()
+    assert old in text
+    path = tmp_path / name
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_a_joint_limit_reached_mid_run_is_a_per_case_outcome_on_every_model(tmp_path):
+    # The rocker swings to -0.59 rad by 0.2 s: a range of +-0.3 rad is reached mid-run.
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.3 0.3"', "narrow.xml")
+    out = tmp_path / "run"
+    res = run_cli("validate", "--mjcf", path, *SHORT, "--out", out, "--json")
+    assert res.returncode in (0, 1), res.stderr
+    rows = _health(out)
+    assert {r["model"] for r in rows} == {"mujoco", "mujoco_file", "redundant", "multipliers"}
+    for r in rows:
+        assert (r["outcome"], r["failure_detail"]) == ("joint_limit", "rocker"), r
+        assert 0.02 < float(r["failed_at"]) < 0.3, r
+    s = json.loads(res.stdout)
+    # Every model stops at the same limit, at the same check: alike, not a model error.
+    assert set(s["pairs"]["mujoco~redundant"]["verdicts"]) <= {"consistent", "same_failure"}
+
+
+def test_a_contact_made_mid_run_is_a_per_case_outcome(tmp_path):
+    # A sphere below the crank's pivot: the crank (0.1 m, capsule radius 8 mm) points
+    # straight down between 0.1 and 0.2 s and touches it (3 mm overlap); at t = 0 it is
+    # 0.1 m away.
+    obstacle = ('<geom name="stop" type="sphere" size="0.02" pos="0 0 -0.125" contype="1" '
+                'conaffinity="1"/>\n    <body name="crank" pos="0 0 0">')
+    path = _variant(tmp_path, '<body name="crank" pos="0 0 0">', obstacle, "stop.xml")
+    text = path.read_text().replace('<geom fromto="0 0 0 0.1 0 0"/>',
+                                    '<geom name="crank_bar" fromto="0 0 0 0.1 0 0" contype="1" '
+                                    'conaffinity="1"/>')
+    path.write_text(text)
+    out = tmp_path / "run"
+    res = run_cli("validate", "--mjcf", path, *SHORT, "--out", out, "--json")
+    assert res.returncode in (0, 1), res.stderr
+    hit = [r for r in _health(out) if r["outcome"] == "contact"]
+    assert hit and {r["failure_detail"] for r in hit} == {"stop/crank_bar"}
+    assert all(0.05 < float(r["failed_at"]) < 0.3 for r in hit)
+    assert {r["model"] for r in hit} >= {"mujoco", "redundant"}
+
+
+@pytest.mark.parametrize("args, argument, fragment", [
+    (("--key", "nope"), "--key", "nope"),
+    (("--ctrl", "motor=1"), "--ctrl", "drive"),
+    (("--ctrl", "drive=x"), "--ctrl", "not a number"),
+    (("--region", "rocker=0.1"), "--region", "crank"),
+    (("--region", "crank=0,crank_dot=0"), "--region", "no extent"),
+    (("--independent", "coupler,rocker"), "--independent", ""),
+    (("--mechanism", "andrews"), "--mjcf", "either --mjcf or --mechanism"),
+])
+def test_bad_import_options_are_one_line_exit_2_nothing_written(tmp_path, args, argument,
+                                                                  fragment):
+    out = tmp_path / "run"
+    res = run_cli("validate", "--mjcf", CRANK_ROCKER, *args, "--out", out)
+    assert res.returncode == 2, res.stderr
+    line = res.stderr.strip()
+    assert "\n" not in line and f"argument {argument}:" in line and fragment in line
+    assert not out.exists()
+
+
+def test_unsupported_elements_and_misplaced_options_are_refused(tmp_path):
+    path = _variant(tmp_path, '<joint name="rocker" type="hinge"',
+                    '<joint name="rocker" type="hinge" frictionloss="0.01"', "friction.xml")
+    res = run_cli("validate", "--mjcf", path, "--out", tmp_path / "run")
+    assert res.returncode == 2 and "argument --mjcf:" in res.stderr
+    assert "frictionloss" in res.stderr and "rocker" in res.stderr
+    assert not (tmp_path / "run").exists()
+    res = run_cli("validate", "--key", "home")
+    assert res.returncode == 2 and "argument --key: needs --mjcf" in res.stderr
+    res = run_cli("validate", "--mjcf", tmp_path / "missing.xml")
+    assert res.returncode == 2 and "no such file" in res.stderr
+    res = run_cli("roa", "--mjcf", CRANK_ROCKER)
+    assert res.returncode == 2 and "does not take an MJCF" in res.stderr
