@@ -97,6 +97,11 @@ def camera(low, high, normal, up, aspect: float = MIN_ASPECT):
                         for z in (low[2], high[2])])
     normal = np.asarray(normal, float) / np.linalg.norm(normal)
     up = np.asarray(up, float)
+    up = up - np.dot(up, normal) * normal      # "up" in the view plane
+    if np.linalg.norm(up) < 1e-9:               # looking along "up" (a model with no hinge
+        helper = np.array([0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        up = helper - np.dot(helper, normal) * normal   # and gravity along -normal)
+    up /= np.linalg.norm(up)
     right = np.cross(up, normal)
     direction = normal + TILT[0] * right + TILT[1] * up
     direction /= np.linalg.norm(direction)
