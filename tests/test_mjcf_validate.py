@@ -81,6 +81,8 @@ def test_file_settings_are_reported_in_one_sentence_with_a_work_precision_line(c
     report = (run / "report.md").read_text()
     assert "At the file's settings the loops open by" in report
     assert "Refining the file's timestep 8x keeps" in report
+    # No power study to point to: the file has no named parameters (power takes no --mjcf).
+    assert "Not measured: `harness power`" in report and "run `harness power`" not in report
     assert (run / "work_precision.png").stat().st_size > 10_000
     assert s["configuration"]["file_plant"]["integrator"] == "IMPLICITFAST"
     assert "mujoco_file" in s["configuration"]["models"]
@@ -125,6 +127,7 @@ def test_a_joint_limit_reached_mid_run_is_a_per_case_outcome_on_every_model(tmp_
         assert (r["outcome"], r["failure_detail"]) == ("joint_limit", "rocker"), r
         assert 0.02 < float(r["failed_at"]) < 0.3, r
     s = json.loads(res.stdout)
+    assert any("does not describe" in w and "joint_limit" in w for w in s["warnings"])
     # Every model stops at the same limit, at the same check: alike, not a model error.
     assert set(s["pairs"]["mujoco~redundant"]["verdicts"]) <= {"consistent", "same_failure"}
 
@@ -181,3 +184,14 @@ def test_unsupported_elements_and_misplaced_options_are_refused(tmp_path):
     assert res.returncode == 2 and "no such file" in res.stderr
     res = run_cli("roa", "--mjcf", CRANK_ROCKER)
     assert res.returncode == 2 and "does not take an MJCF" in res.stderr
+
+
+def test_params_prints_what_was_derived_and_the_state_table():
+    res = run_cli("params", "--mjcf", CRANK_ROCKER)
+    assert res.returncode == 0, res.stderr
+    # The planar loop closed by a 3D connect: the row along the hinges' axis (y) is zero.
+    assert "dropped row y of connect 'pin'" in res.stdout
+    rows = [ln.split() for ln in res.stdout.splitlines() if ln.startswith("   ")]
+    assert [r[1] for r in rows] == ["crank", "coupler", "rocker", "crank_dot", "coupler_dot",
+                                    "rocker_dot"]
+    assert rows[0][3:5] == ["coordinate", "(independent)"] and rows[1][3] == "coordinate"

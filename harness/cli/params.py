@@ -28,4 +28,18 @@ def run(args, mechanism) -> int:
         print(f"provenance: {mechanism.provenance.get(label, '')}")
     for name, unit, doc in mechanism.field_table():
         print(f"  {name:<12} {getattr(params, name):<14.6g} {unit:<10} {doc}")
+    if not mechanism.field_table():
+        # An imported MJCF: its numbers are the file's; what was derived is the news.
+        print(mechanism.notes + ".")
+        _print_state_table(mechanism)
     return 0
+
+
+def _print_state_table(mechanism) -> None:
+    """The state table: column, name, unit, role, where MuJoCo keeps it."""
+    print("state table:")
+    for k, var in enumerate(mechanism.state_table):
+        where = var.actuator and f"act[{var.actuator}]" or (
+            "+".join(var.joint) if isinstance(var.joint, tuple) else var.joint or "")
+        kind = var.role.value + (" (independent)" if var.independent else "")
+        print(f"  {k:>2} {var.name:<28} {var.unit:<6} {kind:<26} {where}")

@@ -347,6 +347,9 @@ class Mechanism:
         imported MJCF's loops made stiff and its solver tight); None: none.
     rebuild : (callable, args) that builds this mechanism again in a worker process (a
         mechanism made from a file is in no module's registry there).
+    outside_model : failure labels meaning the motion left what the engine's statement
+        describes (an imported MJCF's limits, contacts, clamped forces); validate warns
+        when cases end so, since their verdicts hold up to that moment only.
     mujoco_checks : how often MuJoCo's run is checked for failures: every control
         ``period`` (as the reduced models are), or every ``sample`` period (cheaper: the
         checks cost as much as a small batch's physics; safe for a failure that cannot
@@ -404,6 +407,7 @@ class Mechanism:
     file_plant: PlantSetup | None = None
     accurate_spec: Callable[[Any, float], None] | None = None
     rebuild: tuple | None = None
+    outside_model: tuple[str, ...] = ()
 
     def __reduce__(self):
         # To a worker process by reference: the module that registered it, its name and

@@ -378,7 +378,8 @@ def _declare(dm, path: Path, key, independent, ctrl: str, region: str, rebuild) 
         controller=law, actuators=tuple(actuator_names),
         failure=watch if has_watch else None,
         solref_steps=SOLREF_STEPS, mujoco_checks="period",
-        log_root="mechanism", notes=notes, rebuild=rebuild)
+        log_root="mechanism", notes=notes, rebuild=rebuild,
+        outside_model=("joint_limit", "tendon_limit", "force_limit", "contact"))
 
 
 def mjcf_options(argv) -> dict:

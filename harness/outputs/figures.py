@@ -124,13 +124,15 @@ def _error_vs_timestep(result, path: Path) -> None:
     names = list(result.rms_levels.mujoco)
     fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 4), squeeze=False)
     for ax, name in zip(axes[0], names):
-        rms = result.rms_levels.mujoco[name][idx]            # cases x levels
+        # Floored at 1e-16 like the envelopes: a run that fails by its first sample on
+        # every model has nothing but zeros to put on a log axis.
+        rms = np.maximum(result.rms_levels.mujoco[name][idx], 1e-16)     # cases x levels
         med = np.median(rms, axis=0)
         ax.loglog(dts, med, "o-", label="MuJoCo vs redundant, median")
         ax.loglog(dts, rms.max(axis=0), "s-", label="max over cases")
         ax.loglog(dts, med[0] * (dts / dts[0]) ** cfg.mujoco_order, "k:",
                   label=f"slope {cfg.mujoco_order:g}")
-        own = np.median(result.rms_levels.redundant[name][idx])
+        own = max(float(np.median(result.rms_levels.redundant[name][idx])), 1e-16)
         ax.loglog(hs, [16 * own, own], "^-", label="redundant model's own error")
         ax.set_xlabel("timestep [s]")
         ax.set_ylabel(f"RMS error of {name}")

@@ -273,7 +273,13 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
                       "full-state feedback, and this run used output feedback.", ""]
         else:
             lines += _roa_section(config, run_dir)
-    if config.feedback != "observer":
+    if summary.get("imported"):
+        # A file's model has no named parameters to perturb: its numbers are the file's.
+        lines += ["## Power of the verdict", "",
+                  "Not measured: `harness power` perturbs a declared mechanism's named "
+                  "parameters, and an imported file has none of its own (it takes no `--mjcf`).",
+                  ""]
+    elif config.feedback != "observer":
         lines += _power_section(config)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]
     lines += ["", f"Exit code: {summary['exit_code']} (0 when every MuJoCo/redundant case is "

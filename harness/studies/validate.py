@@ -603,6 +603,14 @@ def outcome_warnings(result: ValidationResult) -> list[str]:
             first = min(int(v[0]) for v in hits.values())
             counts = ", ".join(f"{k} {v.size}" for k, v in hits.items())
             out.append(f"cases {what} ({counts} cases; the first is case {int(idx[first])})")
+    ended = {name: np.flatnonzero(np.isin(o.outcome[idx], m.outside_model))
+             for name, o in result.outcomes.items()} if m.outside_model else {}
+    ended = {k: v for k, v in ended.items() if v.size}
+    if ended:
+        counts = ", ".join(f"{k} {v.size}" for k, v in ended.items())
+        out.append(f"cases reached what the derived model does not describe "
+                   f"({'/'.join(m.outside_model)}; {counts} cases): their verdicts hold up "
+                   "to that moment only; case_health.csv names the element and the time")
     return out
 
 
