@@ -29,7 +29,7 @@ from reduced_model.simulation import RK4_UNSTABLE, FormRunner
 
 from .mechanisms.base import Mechanism, Trajectories
 
-__all__ = ["numeric_model", "model_system", "assemble", "simulate_reduced", "REDUCED_FORMS",
+__all__ = ["numeric_model", "model_system", "assemble", "simulate_reduced", "REDUCED_FORMS", "all_models",
            "REDUCED_ORDER", "StateError", "HealthCheck", "constraint_measures",
            "reduced_models", "runner", "scheme_for", "drift_tolerance", "conditioning",
            "NEAR_SINGULAR", "DRIFTED", "columns_of"]
@@ -64,6 +64,13 @@ def model_system(mechanism: Mechanism, model: str = "redundant"):
 
 def reduced_models(mechanism: Mechanism) -> tuple[str, ...]:
     return REDUCED_FORMS + tuple(mechanism.variants)
+
+
+def all_models(mechanism: Mechanism) -> tuple[str, ...]:
+    """Every model a validate of `mechanism` can run: MuJoCo, MuJoCo at the file's own
+    settings (a mechanism with a ``file_plant``), the reduced models."""
+    extra = ("mujoco_file",) if mechanism.file_plant is not None else ()
+    return ("mujoco",) + extra + reduced_models(mechanism)
 
 
 def numeric_model(mechanism: Mechanism, model: str = "redundant") -> NumericModel:

@@ -477,8 +477,7 @@ def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None,
     scheduler = getattr(args, "scheduler", None)
     if scheduler and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
         raise CLIError("--scheduler", f"{scheduler!r}: expected tcp://HOST:PORT")
-    all_models = (("mujoco",) + (("mujoco_file",) if mechanism.file_plant is not None else ())
-                  + runs.reduced_models(mechanism))
+    all_models = runs.all_models(mechanism)
     if models is None:
         text = getattr(args, "models", None) or ",".join(all_models)
         models = tuple(m.strip() for m in text.split(",") if m.strip())

@@ -21,8 +21,7 @@ def add_parser(sub, mechanism) -> None:
                        description="Run every case on MuJoCo (two timesteps) and the reduced "
                                    "models under the same law, and say where they agree.")
     common.add_sweep_options(p, mechanism)
-    names = (("mujoco",) + (("mujoco_file",) if mechanism.file_plant is not None else ())
-             + runs.reduced_models(mechanism))
+    names = runs.all_models(mechanism)
     p.add_argument("--models", default=None, metavar="LIST",
                    help=f"comma-separated, from {','.join(names)} (all; mujoco required)")
     p.add_argument("--perturb", metavar="SPEC",

@@ -82,8 +82,7 @@ class SweepConfig(LevelsAndPairs):
         if self.control_period is None and m.control is not None:
             object.__setattr__(self, "control_period", m.control.control_period)
         if not self.models:
-            extra = ("mujoco_file",) if m.file_plant is not None else ()
-            object.__setattr__(self, "models", ("mujoco",) + extra + runs.reduced_models(m))
+            object.__setattr__(self, "models", runs.all_models(m))
         if self.feedback not in ("state", "observer"):
             raise ValueError(f"feedback={self.feedback!r}: valid values state, observer")
         if self.feedback == "observer" and self.sensor_model is None:
