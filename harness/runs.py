@@ -316,3 +316,70 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
     return Trajectories(model=model, t=res.t, z=z, u=res.u, residual=residual,
                         failure=failure, failed_at=failed_at, conditioning=cond,
                         own_residual=own, steps=res.steps, checked_conditioning=checked)
+
+
+def parameter_directions(mechanism: Mechanism, params, names, rel: float = 1e-7
+                         ) -> dict[str, np.ndarray]:
+    """d(engine parameter vector)/d(eps) for each named parameter (or ``a+b`` group)
+    scaled by 1 + eps: central differences of ``parameter_vector``, exact where it is
+    linear in the parameter (every declaration here) and O(rel^2) otherwise."""
+    from .perturb import Change, Perturbation
+    out = {}
+    for name in names:
+        def at(f):
+            pert = Perturbation(tuple(Change(n, "*", f) for n in name.split("+")))
+            return np.asarray(mechanism.parameter_vector(pert.apply(params)), dtype=float)
+        out[name] = (at(1.0 + rel) - at(1.0 - rel)) / (2.0 * rel)
+    return out
+
+
+def sensitivities(mechanism: Mechanism, model: str, params, z0: np.ndarray,
+                  directions: dict[str, np.ndarray], *, duration: float, sample_period: float,
+                  step: float, scheme: str, law) -> dict[str, np.ndarray]:
+    """d(reported trajectory)/d(eps) of reduced model `model` (batch x nsample x states)
+    for each direction (d(engine parameters)/d(eps), :func:`parameter_directions`), from
+    redundant-form states `z0` assembled with `params`, under `law` with its gain held
+    (the law is the one every model of a validate runs; the perturbed model does not
+    redesign it). One complex-step run per direction (:mod:`reduced_model.sensitivity`):
+    the derivative of the very discrete map :func:`simulate_reduced` integrates. The
+    dependent coordinates of the start follow the parameters (they close F(q, p) = 0):
+    one complex Newton step from the assembled state carries dq_d/deps = -F_qd^-1 F_eps.
+    A case frozen at a failure keeps the sensitivity it had there."""
+    from reduced_model.sensitivity import COMPLEX_STEP, complex_law
+    nm = numeric_model(mechanism, model)
+    s = nm.system
+    n, m = s.n, s.m
+    p = np.asarray(mechanism.parameter_vector(params), dtype=float)
+    z0 = np.atleast_2d(np.asarray(z0, dtype=float))
+    period = law.control_period if law is not None else sample_period
+    substeps = steps_per(period, step, outer_name="control_period", inner_name="step")
+    nu = len(s.inputs)
+    controller_c = complex_law(law) if law is not None else None
+    health = HealthCheck(mechanism, params)
+    multiplier_form = model == "multipliers"
+    real_cols = lambda z: columns_of(nm, z[:, None, :], p, multiplier_form)[:, 0]  # noqa: E731
+    out = {}
+    for name, dp in directions.items():
+        pc = p + 1j * COMPLEX_STEP * np.asarray(dp, dtype=float)
+        zc = z0.astype(complex)
+        if m:
+            q = z0[:, :n + m]
+            F = nm.constraints(q.astype(complex), pc)
+            J = nm.constraint_jacobian(q, p)[:, :, n:]
+            zc[:, n:n + m] -= 1j * np.linalg.solve(J, F.imag[..., None])[..., 0]
+        run = FormRunner(nm, pc, "multipliers" if multiplier_form else "redundant")
+        zi = run.internal_state(zc)
+
+        def cols(z, pc=pc):
+            return columns_of(nm, z[:, None, :], pc, multiplier_form)[:, 0]
+        if controller_c is None:
+            def controller(t, z):
+                return np.zeros((z.shape[0], nu), dtype=complex)
+        else:
+            def controller(t, z, cols=cols):
+                return controller_c(t, cols(z))
+        res = run.simulate(zi, controller, duration=duration, control_period=period,
+                           substeps=substeps, sample_period=sample_period, scheme=scheme,
+                           check=lambda z: health(real_cols(z)))
+        out[name] = columns_of(nm, res.z, pc, multiplier_form).imag / COMPLEX_STEP
+    return out

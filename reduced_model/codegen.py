@@ -27,7 +27,7 @@ from sympy.printing.numpy import NumPyPrinter
 __all__ = ["generate", "compile_source", "cache_dir", "store_atomically", "CODEGEN_VERSION"]
 
 #: Bump when the generated code's layout changes, to invalidate old caches.
-CODEGEN_VERSION = "3"
+CODEGEN_VERSION = "4"
 
 
 def cache_dir() -> Path:
@@ -63,7 +63,10 @@ def generate(name: str, arg_groups: Sequence[tuple[str, Sequence[sp.Symbol]]],
         lines.append(f"    {printer.doprint(s)} = p[{k}]")
     for sym, expr in replacements:
         lines.append(f"    {printer.doprint(sym)} = {printer.doprint(expr)}")
-    lines.append(f"    _out = np.empty((_batch, {len(exprs)}))")
+    # The arguments' dtype: float64, or complex128 for a complex-step derivative
+    # (reduced_model.sensitivity), which needs every operation to carry it.
+    dtypes = ", ".join(g for g, _ in arg_groups)
+    lines.append(f"    _out = np.empty((_batch, {len(exprs)}), dtype=np.result_type({dtypes}, p))")
     for k, expr in enumerate(reduced):
         lines.append(f"    _out[:, {k}] = {printer.doprint(expr)}")
     lines.append(f"    return _out.reshape((_batch,) + {tuple(shape)!r})")

@@ -28,7 +28,7 @@ __all__ = ["kernels_for"]
 KERNEL_VERSION = "5"
 
 
-def _source(system, state_order) -> str:
+def _source(system, state_order, complex_: bool = False) -> str:
     # The right-hand sides (reduced_model.rhs_program, the same program as the NumPy
     # path's), then whole periods of ETDRK4 steps over them.
     template = """
@@ -64,12 +64,17 @@ def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
 """
     step = (template.replace("NAME", "redundant_period").replace("RHS", "redundant_rhs")
             + template.replace("NAME", "multiplier_period").replace("RHS", "multiplier_rhs"))
+    if complex_:
+        # Complex-step derivatives (reduced_model.sensitivity): complex states, inputs and
+        # parameters through the same stages; the ETDRK4 coefficients stay real.
+        step = step.replace("np.empty((nb, dim))", "np.empty((nb, dim), dtype=np.complex128)")
+        return rhs_program.complex_rendering(system, state_order) + step
     return rhs_program.renderings(system, state_order)[0] + step
 
 
-def _kernel_key(system, state_order: tuple) -> str:
+def _kernel_key(system, state_order: tuple, complex_: bool = False) -> str:
     return (f"kernels:{KERNEL_VERSION}.{rhs_program.PROGRAM_VERSION}:{system.fingerprint()}:"
-            f"{[str(s) for s in state_order]}")
+            f"{[str(s) for s in state_order]}" + (":complex" if complex_ else ""))
 
 
 def is_compiled(system, state_order: tuple, function: str) -> bool:
@@ -80,15 +85,16 @@ def is_compiled(system, state_order: tuple, function: str) -> bool:
 
 
 @lru_cache(maxsize=None)
-def kernels_for(system, state_order: tuple):
+def kernels_for(system, state_order: tuple, complex_: bool = False):
     """The compiled module of `system` (attributes redundant_rhs, multiplier_rhs,
-    redundant_period, multiplier_period), or None when numba is unavailable."""
+    redundant_period, multiplier_period), or None when numba is unavailable;
+    `complex_`: the complex-step rendering (complex128 states, inputs, parameters)."""
     try:
         import numba  # noqa: F401
     except ImportError:
         return None
-    key = _kernel_key(system, state_order)
-    source = codegen.cached_module(key, lambda: _source(system, state_order))
+    key = _kernel_key(system, state_order, complex_)
+    source = codegen.cached_module(key, lambda: _source(system, state_order, complex_))
     digest = codegen.cache_digest(key)
     path = codegen.cache_dir() / f"{digest}.py"
     if not path.exists():  # read-only cache: fall back to a private temporary copy

@@ -112,7 +112,10 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     period_kernel : optional compiled ``(z, u, nsteps, stepper) -> z`` doing `nsteps`
         ETDRK4 steps of the same scheme in one call (see :mod:`reduced_model.fast_kernels`).
     """
-    z = np.array(z0, dtype=float)
+    # float64, or complex128 for a complex-step derivative (the controller's inputs
+    # then carry the step too; the failure check sees the real part).
+    dtype = complex if np.iscomplexobj(z0) else float
+    z = np.array(z0, dtype=dtype)
     nbatch = z.shape[0]
     periods = steps_per(duration, control_period, outer_name="duration",
                         inner_name="control_period")
@@ -120,16 +123,16 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                            inner_name="control_period")
     nsample = periods // per_sample + 1
     stepper = ETDRK4(rhs, linear, control_period / substeps)
-    u = np.asarray(controller(0.0, z), dtype=float)
-    Z = np.empty((nbatch, nsample, z.shape[1]))
-    U = np.empty((nbatch, nsample, u.shape[1]))
+    u = np.asarray(controller(0.0, z), dtype=dtype)
+    Z = np.empty((nbatch, nsample, z.shape[1]), dtype=dtype)
+    U = np.empty((nbatch, nsample, u.shape[1]), dtype=dtype)
     failed_at = np.full(nbatch, np.nan)
     failure = np.full(nbatch, "", dtype=object)
     alive = np.ones(nbatch, dtype=bool)
     Z[:, 0], U[:, 0] = z, u
     for k in range(periods):
         t = k * control_period
-        u = np.asarray(controller(t, z), dtype=float)
+        u = np.asarray(controller(t, z), dtype=dtype)
         if k % per_sample == 0:
             U[:, k // per_sample] = u
         idx = np.flatnonzero(alive)
@@ -142,7 +145,7 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                     zi = stepper.step(zi, ui)
             reason = np.where(np.all(np.isfinite(zi), axis=1), "", "nan").astype(object)
             if check is not None:
-                extra = check(zi)
+                extra = check(zi.real if dtype is complex else zi)
                 reason = np.where(reason == "", extra, reason)
             bad = reason != ""
             if np.any(bad):
@@ -157,6 +160,6 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
             Z[:, (k + 1) // per_sample] = z
         if progress is not None and (k + 1) % max(1, periods // 100) == 0:
             progress((k + 1) / periods)
-    U[:, -1] = np.asarray(controller(duration, z), dtype=float)
+    U[:, -1] = np.asarray(controller(duration, z), dtype=dtype)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps)

@@ -35,10 +35,10 @@ from sympy.printing.precedence import PRECEDENCE
 from . import codegen
 from .constrained_system import Derivation
 
-__all__ = ["renderings", "PROGRAM_VERSION"]
+__all__ = ["renderings", "complex_rendering", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "5"
+PROGRAM_VERSION = "6"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
 
@@ -88,8 +88,9 @@ class _Render:
     batch as their first axis.
     """
 
-    def __init__(self, scalar: bool):
+    def __init__(self, scalar: bool, complex_: bool = False):
         self.scalar = scalar
+        self.complex = complex_
         self.ind = " " * (8 if scalar else 4)
 
     def a(self, name: str, *idx) -> str:
@@ -104,7 +105,10 @@ class _Render:
     def alloc(self, name: str, shape: tuple[int, ...], zero: bool = False) -> str:
         fn = "np.zeros" if zero else "np.empty"
         dims = shape if self.scalar else ("_nb",) + shape
-        return f"    {name} = {fn}(({', '.join(str(d) for d in dims)},))"
+        # numba's kernels are typed: the complex-step rendering's work arrays are
+        # complex; NumPy's take the arguments' dtype (float64 in every run).
+        dtype = ("np.complex128" if self.complex else "np.float64") if self.scalar else "_dt"
+        return f"    {name} = {fn}(({', '.join(str(d) for d in dims)},), dtype={dtype})"
 
     def copy(self, expr: str) -> str:
         return expr if self.scalar else f"{expr}.copy()"
@@ -149,7 +153,7 @@ class _Program:
             lines.append("    for _b in range(_z.shape[0]):")
         else:
             lines = [f"def {name}(_z, _u, _p):", "    _nb = _z.shape[0]",
-                     "    _out = np.empty(_z.shape)"]
+                     "    _dt = np.result_type(_z, _u, _p)", "    _out = np.empty(_z.shape, dtype=_dt)"]
             lines += [r.alloc(*spec) for spec in allocs]
         lines += [f"{r.ind}{pr.doprint(sym)} = _p[{j}]" for j, sym in enumerate(s.parameters)]
         lines += [f"{r.ind}{pr.doprint(sym)} = {r.row('_z', j)}" for sym, j in order.items()]
@@ -409,6 +413,35 @@ _NAMES = ("sin, cos, tan, sqrt, exp, log = {m}.sin, {m}.cos, {m}.tan, {m}.sqrt, 
 
 
 _SEPARATOR = "\n# ---- numpy rendering ----\n"
+
+
+# cmath has no atan2: its value from the real parts' quadrant, its first-order
+# imaginary part the derivative of atan(y/x), all a complex step needs.
+_ATAN2_COMPLEX = """
+@njit(cache=True, error_model="numpy")
+def _atan2(y, x):
+    return complex(math.atan2(y.real, x.real),
+                   (x.real * y.imag - y.real * x.imag) / (x.real * x.real + y.real * y.real))
+"""
+
+
+def complex_rendering(system, state_order) -> str:
+    """The numba rendering on complex128 states, inputs and parameters (cmath's
+    functions, complex work arrays): the same program, for complex-step derivatives
+    (:mod:`reduced_model.sensitivity`). Cached as its own code-cache entry."""
+    key = (f"rhs-program-complex:{PROGRAM_VERSION}:sympy {sp.__version__}:"
+           f"{system.fingerprint()}:{[str(sym) for sym in state_order]}")
+
+    def build():
+        prog = _Program(system, state_order)
+        prog.r = _Render(scalar=True, complex_=True)
+        head = ["import cmath", "import math", "import numpy as np", "from numba import njit",
+                "", _ATAN2_COMPLEX,
+                _NAMES.format(m="cmath", asin="asin", acos="acos", atan="atan",
+                              atan2="atan2").replace("cmath.atan2", "_atan2"),
+                _SOLVE_SCALAR]
+        return "\n".join(head + prog.redundant() + [""] + prog.multipliers() + [""])
+    return codegen.cached_module(key, build)
 
 
 def _renderings(system, state_order) -> tuple[str, str]:

@@ -44,10 +44,15 @@ class FormRunner:
         if form not in FORMS:
             raise ValueError(f"form={form!r}: valid forms {', '.join(FORMS)}")
         self.numeric = numeric
-        self.p = np.asarray(p, dtype=float)
+        # A complex parameter vector carries a complex step (reduced_model.sensitivity):
+        # the runs are then complex throughout, on the complex kernels; the linear part
+        # ETDRK4 integrates exactly is the real one.
+        self.complex = bool(np.iscomplexobj(p))
+        self.p = np.asarray(p, dtype=complex if self.complex else float)
         self.form = form
         self.multiplier_form = form == "multipliers"
-        self.linear = numeric.linear_coefficients(self.p, multiplier_form=self.multiplier_form)
+        self.linear = numeric.linear_coefficients(self.p.real,
+                                                  multiplier_form=self.multiplier_form)
         self.order = INTEGRATOR_ORDER
 
     @property
@@ -82,7 +87,7 @@ class FormRunner:
         REDUCED_MODEL_KERNELS=0)."""
         if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0":
             return None
-        module = kernels_for(self.system, self.numeric.state_order)
+        module = kernels_for(self.system, self.numeric.state_order, self.complex)
         if module is None:
             return None
         kernel = module.multiplier_period if self.multiplier_form else module.redundant_period

@@ -129,7 +129,7 @@ def test_power_bisection_brackets_the_threshold(tmp_path):
     compared window)."""
     out = tmp_path / "logs" / "power-test"
     sweep = ("--cases", "4", "--duration", "0.5")
-    res = _harness("power", *sweep, "--parameters", "La,m",
+    res = _harness("power", *sweep, "--parameters", "La,m", "--method", "bisection",
                    "--iterations", "2", "--workers", "1", "--out", str(out), "--json")
     assert res.returncode == 0, res.stderr
     table = json.loads(res.stdout)

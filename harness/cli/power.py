@@ -21,14 +21,20 @@ def add_parser(sub, mechanism) -> None:
         "power", help="the smallest model error the validate verdict flags, per parameter",
         description="For each parameter and sign, the smallest relative error in the reduced "
                     "model (MuJoCo keeps the true parameters) that the MuJoCo/redundant verdict "
-                    "of the validate sweep flags in at least --share of the cases, by "
-                    "bisection on a log scale; plus the share flagged at 0.01, 0.1, 1 and 10 %%.")
+                    "of the validate sweep flags in at least --share of the cases: predicted "
+                    "from the forward sensitivities and confirmed by two evaluations each "
+                    "(--method sensitivity), or by bisection on a log scale; plus the share "
+                    "flagged at 0.01, 0.1, 1 and 10 %%.")
     common.add_sweep_options(p, mechanism)
     p.add_argument("--parameters", metavar="a,b,..",
                    help="parameters to study, names as in `harness params --toml`, a+b for a "
                         f"group (default: {','.join(default_parameters(mechanism))})")
     p.add_argument("--share", type=float, default=0.95, metavar="F",
                    help="share of cases that must be flagged, in (0, 1] (0.95)")
+    p.add_argument("--method", choices=("sensitivity", "bisection"), default="sensitivity",
+                   help="sensitivity (default): each threshold predicted from the forward "
+                        "sensitivities (one complex-step run per parameter) and confirmed by "
+                        "an evaluation at it and at half of it; bisection: evaluations alone")
     p.add_argument("--iterations", type=int, default=4, metavar="K",
                    help="bisection halvings of a decade on the log scale, 1..10 (4: within a "
                         "factor 10^(1/16) = 1.155)")
@@ -65,8 +71,11 @@ def _power_config(args, mechanism):
         raise CLIError("--cases", f"{vc.cases} cases x {samples} samples would hold "
                                   f"{nbytes / 2**30:.1f} GiB per evaluation (at most 4 GiB); "
                                   "fewer cases or a shorter --duration")
+    if args.method == "sensitivity" and vc.feedback == "observer":
+        raise CLIError("--method", "sensitivity: the observer's law carries no derivative; "
+                                   "use --method bisection with --feedback observer")
     return PowerConfig(validate=vc, parameters=names, share=args.share,
-                       iterations=args.iterations)
+                       iterations=args.iterations, method=args.method)
 
 
 def _pct(v) -> str:
@@ -96,6 +105,24 @@ def table(result) -> list[str]:
         rows.append(f"| {p} | {_threshold(th['+'])} | {_threshold(th['-'])} | "
                     + " | ".join(f"{_pct(lad['+'].get(e))} / {_pct(lad['-'].get(e))}"
                                  for e in LADDER) + " |")
+    if result.confirmation:
+        rows.append("")
+        rows.append("Predicted from the forward sensitivities (the ladder's shares too) and "
+                    "confirmed by the validate rule: share flagged at the threshold / at half "
+                    "of it:")
+        rows.append("")
+        rows.append("| parameter | + at / at half | - at / at half | confirmed |")
+        rows.append("|---|---|---|---|")
+        for p in result.config.parameters:
+            c = result.confirmation.get(p)
+            if c is None:
+                continue
+            rows.append(f"| {p} | " + " | ".join(
+                f"{_pct(c[s]['share_at'])} / {_pct(c[s]['share_at_half'])}" for s in "+-")
+                + " | " + ", ".join(f"{s} yes" if c[s]["confirmed"] else
+                                    f"{s} no, bisection: {_threshold(c[s].get('measured'))}"
+                                    if "measured" in c[s] else f"{s} no"
+                                    for s in "+-") + " |")
     rows.append("")
     rows.append(f"Flagged: the MuJoCo/redundant verdict is not `consistent` (nor "
                 f"`same_failure`) in >= {share:.0%} of {result.cases} cases. True model "
@@ -145,6 +172,7 @@ def write(result, out: Path) -> dict:
     doc = {"power": result.as_json(), "settings": settings(vc), "study": result.config.as_dict(),
            "true_model_flagged": result.true_model_flagged, "cases": result.cases,
            "mujoco_failures": result.mujoco_failures, "interrupted": result.interrupted,
+           "confirmation": result.confirmation,
            "chunk_retries": result.retries, "mechanism": vc.mechanism.name,
            "evaluations": {p: {s: {repr(e): v for e, v in sorted(d.items())}
                                for s, d in signs.items()}
@@ -161,8 +189,11 @@ def write(result, out: Path) -> dict:
           f"seed {cfg['seed']}) x {cfg['duration']} s, plant `{cfg['plant']}` at dt = "
           + ", ".join(f"{d:.4g}" for d in cfg["mujoco_timesteps"]) + " s, reduced steps "
           + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s; parameters "
-          f"`{cfg['params']}`. Bisection to a factor "
-          f"{result.config.as_dict()['resolution_factor']:.3g}.", ""] + table(result) + [
+          f"`{cfg['params']}`. "
+          + (f"Bisection to a factor {result.config.as_dict()['resolution_factor']:.3g}."
+             if result.config.method == "bisection" else
+             "Thresholds from the linear model of the forward sensitivities, each confirmed by "
+             "two evaluations."), ""] + table(result) + [
           "", "![power](power.png)", ""]
     (out / "power.md").write_text("\n".join(md))
     return doc
@@ -202,4 +233,10 @@ def _run(args, config, out) -> int:
         print("harness power: interrupted; the files hold the brackets found so far",
               file=sys.stderr)
         return 130
+    unconfirmed = [f"{p}{s}" for p, c in result.confirmation.items() for s in "+-"
+                   if c[s]["predicted"] is not None and not c[s]["confirmed"]]
+    if unconfirmed:
+        print("harness power: the linear prediction missed "
+              f"{', '.join(unconfirmed)} (a parameter entering beyond first order there); "
+              "their thresholds are measured by bisection from it (power.md)", file=sys.stderr)
     return 0

@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,7 @@ from .outcomes import HEALTHY
 from .validate import (Prepared, _compare, _outcomes, initial_states, mujoco_levels, prepare,
                        reduced_levels, reported, warm_up)
 
-__all__ = ["LADDER", "PowerConfig", "PowerResult", "run_power", "default_parameters",
+__all__ = ["LADDER", "METHODS", "PowerConfig", "PowerResult", "run_power", "default_parameters",
            "parameter_changes", "check_parameter", "latest_table", "SMALLEST", "LARGEST"]
 
 #: Relative errors at which the flagged share is always reported.
@@ -65,17 +65,28 @@ def check_parameter(mechanism, name: str) -> None:
                                 f"{', '.join(mechanism.parameter_names)}, or a+b for a group")
 
 
+#: How the thresholds are found: from the linear model of the forward sensitivities,
+#: confirmed by two evaluations each (:mod:`harness.studies.power_linear`), or by
+#: bisection over evaluations alone.
+METHODS = ("sensitivity", "bisection")
+
+
 @dataclass(frozen=True)
 class PowerConfig:
     validate: SweepConfig
     parameters: tuple[str, ...]
     share: float = 0.95
     iterations: int = 4          # bisection halvings of a decade on the log scale
+    method: str = "sensitivity"
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method={self.method!r}: valid methods {', '.join(METHODS)}")
 
     def as_dict(self) -> dict:
         return {"parameters": list(self.parameters), "share": self.share,
                 "iterations": self.iterations, "ladder": list(LADDER),
-                "resolution_factor": 10 ** (1 / 2**self.iterations), "method": "bisection"}
+                "resolution_factor": 10 ** (1 / 2**self.iterations), "method": self.method}
 
 
 @dataclass
@@ -90,6 +101,10 @@ class PowerResult:
     timings: dict = field(default_factory=dict)
     interrupted: bool = False
     retries: int = 0
+    #: The sensitivity method's linear prediction and its confirmation: param -> sign ->
+    #: {"predicted": eps or None, "share_at": share flagged there, "share_at_half": at
+    #: half of it, "confirmed": both as predicted}.
+    confirmation: dict = field(default_factory=dict)
 
     def as_json(self) -> dict:
         def key(e):
@@ -178,7 +193,8 @@ def run_power(config: PowerConfig, *, executor=None, reporter=None, stop=None, r
     evals = {p: {"+": {}, "-": {}} for p in config.parameters}
     done_count = [0]
     # Ladder, extension and bisection are rounds; each round's evaluations run at once.
-    expected = [len(config.parameters) * 2 * (len(LADDER) + config.iterations + 2) + 1]
+    expected = [len(config.parameters) * 2 * (len(LADDER) + config.iterations + 2) + 1
+                if config.method == "bisection" else 4 * len(config.parameters)]
 
     def run_round(points):
         out = {}
@@ -195,28 +211,60 @@ def run_power(config: PowerConfig, *, executor=None, reporter=None, stop=None, r
         return [out[k] for k in sorted(out)]
 
     t1 = time.perf_counter()
-    first = run_round([(None, "+", 0.0)])
-    if first:
-        result.true_model_flagged = int(first[0][3])
     # Cases where MuJoCo fails (diverges, leaves the chute): counted and reported. A model
     # error there is still flagged by the trajectories up to the failure, unless the case
     # fails by the first sample (then 'same_failure', never flagged).
     result.mujoco_failures = int(np.sum(~np.isin(mj["outcome"].outcome.astype(str), HEALTHY)))
+    if config.method == "sensitivity":
+        _by_sensitivity(config, result, prepared, x, mj, evals, run_round, schedule,
+                        executor=executor, reporter=reporter, stop=stop, respawn=respawn,
+                        lost_worker_retries=lost_worker_retries)
+        result.interrupted, result.retries = schedule.stopped, schedule.retries
+        result.timings["model_errors"] = time.perf_counter() - t1
+        result.timings["evaluations"] = done_count[0]
+        result.timings["total"] = time.perf_counter() - t0
+        return result
+    first = run_round([(None, "+", 0.0)])
+    if first:
+        result.true_model_flagged = int(first[0][3])
     for name, sign, eps, share in run_round([(n, s, e) for n in config.parameters
                                              for s in "+-" for e in LADDER]):
         evals[name][sign][eps] = share
 
+    brackets = _search(config, [(n, s) for n in config.parameters for s in "+-"], evals,
+                       run_round, schedule, step=10.0)
+    for name in config.parameters:
+        result.thresholds[name] = {}
+        result.ladder[name] = {}
+        for sign in "+-":
+            lo, hi = brackets[(name, sign)]
+            result.thresholds[name][sign] = hi
+            result.ladder[name][sign] = {e: evals[name][sign][e] for e in LADDER
+                                         if e in evals[name][sign]}
+    result.evaluations = evals
+    result.interrupted = schedule.stopped
+    result.retries = schedule.retries
+    result.timings["model_errors"] = time.perf_counter() - t1
+    result.timings["evaluations"] = done_count[0]
+    result.timings["total"] = time.perf_counter() - t0
+    return result
+
+
+def _search(config: PowerConfig, keys, evals, run_round, schedule, step: float) -> dict:
+    """Brackets (lo, hi) of each (parameter, sign) in `keys` from its evaluations so far:
+    extended by factors of `step` (10 near the ladder, up to LARGEST, down to SMALLEST)
+    until the share is crossed, then bisected on a log scale ``config.iterations`` times."""
     def passes(v):
         return v == v and v >= config.share    # NaN (invalid set) never passes
 
-    brackets = {(n, s): _bracket(evals[n][s], passes) for n in config.parameters for s in "+-"}
+    brackets = {key: _bracket(evals[key[0]][key[1]], passes) for key in keys}
     while not schedule.stopped:
         extend = []
         for (name, sign), (lo, hi) in brackets.items():
             if hi is None and lo is not None and lo < LARGEST:
-                extend.append((name, sign, min(LARGEST, lo * 10 if lo < 0.05 else LARGEST)))
+                extend.append((name, sign, min(LARGEST, lo * step if lo < 0.05 else LARGEST)))
             elif lo is None and hi is not None and hi > SMALLEST:
-                extend.append((name, sign, max(SMALLEST, hi / 10)))
+                extend.append((name, sign, max(SMALLEST, hi / step)))
         extend = [(n, s, e) for n, s, e in extend if e not in evals[n][s]]
         if not extend:
             break
@@ -233,21 +281,70 @@ def run_power(config: PowerConfig, *, executor=None, reporter=None, stop=None, r
         for name, sign, eps, share in run_round(points):
             evals[name][sign][eps] = share
             brackets[(name, sign)] = _bracket(evals[name][sign], passes)
+    return brackets
+
+
+def _by_sensitivity(config: PowerConfig, result: PowerResult, prepared, x, mj, evals,
+                    run_round, schedule, **scheduling) -> None:
+    """The thresholds from the linear model (:mod:`harness.studies.power_linear`), each
+    confirmed by an evaluation at it and one at half of it."""
+    from . import power_linear as lin
+    vc = config.validate
+    t0 = time.perf_counter()
+    margins = lin.nominal_margins(vc, prepared, x, mj)
+    result.true_model_flagged = int(margins.flagged.sum())
+    result.timings["true_model"] = time.perf_counter() - t0
+    # One task per parameter (its complex-step run over every case); the groups' own.
+    # First one sample of one case here: numba compiles the complex kernel once (about
+    # 10 s on a new machine) and the workers then load it from its cache.
+    t0 = time.perf_counter()
+    lin.sensitivity_chunk(replace(vc, duration=vc.sample_period), x[:1], config.parameters[:1])
+    sens = {}
+    reporter = scheduling.pop("reporter")
+    executor = scheduling.pop("executor")
+    tasks = [Task(k, lin.sensitivity_chunk, (vc, x, (name,)), 1)
+             for k, name in enumerate(config.parameters)]
+    run_tasks(tasks, lambda task, part: sens.update(part),
+              executor=schedule.executor or executor,
+              reporter=None if reporter is None else (lambda f: reporter("sensitivities", f)),
+              schedule=schedule, **scheduling)
+    result.timings["sensitivities"] = time.perf_counter() - t0
+    if schedule.stopped:
+        return
+    predicted = {}
     for name in config.parameters:
-        result.thresholds[name] = {}
-        result.ladder[name] = {}
+        result.thresholds[name], result.ladder[name] = {}, {}
         for sign in "+-":
-            lo, hi = brackets[(name, sign)]
-            result.thresholds[name][sign] = hi
-            result.ladder[name][sign] = {e: evals[name][sign][e] for e in LADDER
-                                         if e in evals[name][sign]}
+            eps_c = lin.case_thresholds(margins, sens[name], sign)
+            predicted[(name, sign)] = lin.predicted_threshold(eps_c, config.share, LARGEST)
+            # The ladder's shares from the linear model (a prediction; the evaluations
+            # below are the measured points).
+            result.ladder[name][sign] = {e: lin.predicted_share(eps_c, e) for e in LADDER}
+            result.thresholds[name][sign] = predicted[(name, sign)]
+    points = [(n, s, e * f) for (n, s), e in predicted.items() if e is not None
+              for f in (1.0, 0.5)]
+    t0 = time.perf_counter()
+    for name, sign, eps, share in run_round(points):
+        evals[name][sign][eps] = share
+    result.timings["confirmations"] = time.perf_counter() - t0
+    unconfirmed = []
+    for (name, sign), e in predicted.items():
+        at = evals[name][sign].get(e) if e is not None else None
+        half = evals[name][sign].get(e * 0.5) if e is not None else None
+        ok = (e is not None and at is not None and half is not None
+              and at >= config.share > half)
+        result.confirmation.setdefault(name, {})[sign] = {
+            "predicted": e, "share_at": at, "share_at_half": half, "confirmed": ok}
+        if e is not None and not ok:
+            unconfirmed.append((name, sign))
+    if unconfirmed and not schedule.stopped:
+        # Where the linear model misjudges (a parameter that enters at second order
+        # there), the evaluations decide: bisection from the two points already measured.
+        for key, (lo, hi) in _search(config, unconfirmed, evals, run_round, schedule,
+                                     step=2.0).items():
+            result.thresholds[key[0]][key[1]] = hi
+            result.confirmation[key[0]][key[1]]["measured"] = hi
     result.evaluations = evals
-    result.interrupted = schedule.stopped
-    result.retries = schedule.retries
-    result.timings["model_errors"] = time.perf_counter() - t1
-    result.timings["evaluations"] = done_count[0]
-    result.timings["total"] = time.perf_counter() - t0
-    return result
 
 
 def _bracket(points: dict, passes) -> tuple:
