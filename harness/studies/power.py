@@ -128,13 +128,21 @@ def _mujoco_chunk(config: SweepConfig, prepared: Prepared, x: np.ndarray, progre
 
 def _flagged(config: SweepConfig, prepared: Prepared, x: np.ndarray, mj: dict, params
              ) -> np.ndarray:
-    """Per case: does the MuJoCo/redundant verdict flag the model with `params`?"""
-    runs_ = reduced_levels(config, "redundant", params, x, config.law)
-    ob = _outcomes(config, runs_[-1], prepared.design)
+    """Per case: does the MuJoCo/redundant verdict flag the model with `params`?
+
+    With ``mj["reduced_error"]`` (the sensitivity method's confirmations) the model runs
+    at its finer step only and takes the true model's own error estimate: a relative
+    parameter error eps changes that estimate by O(eps) of itself, and the estimate is
+    about 1e-3 of MuJoCo's in the allowance, so the verdict is the validate rule's to
+    within 1e-3 eps of the allowance."""
     from .. import runs as engine_runs
+    own = mj.get("reduced_error")
+    steps = None if own is None else (config.reduced_step / 2,)
+    runs_ = reduced_levels(config, "redundant", params, x, config.law, steps=steps)
+    ob = _outcomes(config, runs_[-1], prepared.design)
     pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"],
-                  self_error(runs_, engine_runs.REDUCED_ORDER), safety_factor(config.levels),
-                  mj["running"] & running_samples(runs_), None)
+                  self_error(runs_, engine_runs.REDUCED_ORDER) if own is None else own,
+                  safety_factor(config.levels), mj["running"] & running_samples(runs_), None)
     return ~pr.agrees()
 
 
@@ -293,6 +301,7 @@ def _by_sensitivity(config: PowerConfig, result: PowerResult, prepared, x, mj, e
     t0 = time.perf_counter()
     margins = lin.nominal_margins(vc, prepared, x, mj)
     result.true_model_flagged = int(margins.flagged.sum())
+    mj = dict(mj, reduced_error=margins.reduced_error)
     result.timings["true_model"] = time.perf_counter() - t0
     # One task per parameter (its complex-step run over every case); the groups' own.
     # First one sample of one case here: numba compiles the complex kernel once (about

@@ -55,6 +55,7 @@ class Margins:
     running: np.ndarray  # cases x samples: both sides still running
     flagged: np.ndarray  # cases: the true model is flagged (a failure, or differs)
     never: np.ndarray    # cases: both fail alike by the first sample (never flagged)
+    reduced_error: np.ndarray  # the true model's own error estimate (cases x samples x states)
 
 
 def nominal_margins(config: SweepConfig, prepared, x: np.ndarray, mj: dict) -> Margins:
@@ -63,29 +64,31 @@ def nominal_margins(config: SweepConfig, prepared, x: np.ndarray, mj: dict) -> M
     runs_ = reduced_levels(config, "redundant", config.params, x, config.law)
     ob = _outcomes(config, runs_[-1], prepared.design)
     running = mj["running"] & running_samples(runs_)
-    pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"],
-                  self_error(runs_, runs.REDUCED_ORDER), safety_factor(config.levels),
-                  running, None)
+    own = self_error(runs_, runs.REDUCED_ORDER)
+    pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
+                  safety_factor(config.levels), running, None)
     verdict = pr.verdict.astype(str)
     d0 = {v: runs_[-1].z[:, :, m.column[v]] - mj["tr"].z[:, :, m.column[v]]
           for v in m.compared}
     return Margins(d0=d0, allowance={v: pr.variables[v].allowance for v in m.compared},
                    running=running, flagged=~pr.agrees(),
-                   never=verdict == Verdict.SAME_FAILURE.value)
+                   never=verdict == Verdict.SAME_FAILURE.value, reduced_error=own)
 
 
 def sensitivity_chunk(config: SweepConfig, x: np.ndarray, names: tuple[str, ...],
                       progress=None, attempt: int = 0) -> dict:
     """Per parameter (or ``a+b`` group) of `names`: d(compared variables)/d(eps) of the
-    redundant model at its finer step over the cases `x` (variable -> cases x samples)."""
+    redundant model over the cases `x` (variable -> cases x samples)."""
     m = config.mechanism
     z0 = initial_states(config, x)
     dirs = runs.parameter_directions(m, config.params, names)
     out = {}
     for k, name in enumerate(names):
+        # At the coarser of the model's two steps: the prediction needs S to a fraction
+        # of a per cent (the confirmations decide), RK4 gives it to ~1e-9 there.
         S = runs.sensitivities(m, "redundant", config.params, z0, {name: dirs[name]},
                                duration=config.duration, sample_period=config.sample_period,
-                               step=config.reduced_step / 2,
+                               step=config.reduced_step,
                                scheme=config.reduced_scheme("redundant"), law=config.law)[name]
         out[name] = {v: S[:, :, m.column[v]] for v in m.compared}
         if progress is not None:

@@ -137,9 +137,10 @@ def mujoco_levels(config: SweepConfig, law, start: np.ndarray, progress_for=_no_
 
 
 def reduced_levels(config: SweepConfig, model: str, params, x: np.ndarray, law,
-                   progress_for=_no_progress, levels: int = 2) -> list[Trajectories]:
+                   progress_for=_no_progress, levels: int = 2,
+                   steps: tuple[float, ...] | None = None) -> list[Trajectories]:
     """Reduced model `model` with `params` from absolute initial values `x` at its two
-    steps, h and h/2 (or the first `levels`). A case whose start already fails this
+    steps, h and h/2 (or the first `levels`, or `steps`). A case whose start already fails this
     model's check (a perturbed chute shorter than the start) has failed at t = 0: it is
     frozen there, so the case is flagged, not refused."""
     m = config.mechanism
@@ -148,7 +149,9 @@ def reduced_levels(config: SweepConfig, model: str, params, x: np.ndarray, law,
     start = reported(replace(config, params=params), z0, model)
     off = runs.HealthCheck(m, params)(start) != ""
     out = []
-    for k, h in enumerate((config.reduced_step, config.reduced_step / 2)[:levels]):
+    if steps is None:
+        steps = (config.reduced_step, config.reduced_step / 2)[:levels]
+    for k, h in enumerate(steps):
         tr = runs.simulate_reduced(m, model, params, z0, duration=config.duration,
                                    sample_period=config.sample_period, step=h, scheme=scheme,
                                    law=law, progress=progress_for(k))
