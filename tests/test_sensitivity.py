@@ -121,3 +121,24 @@ def test_power_by_sensitivity_is_confirmed_and_agrees_with_its_evaluations(tmp_p
             else:
                 assert table[name][sign] == c["measured"]
     assert "confirmed" in (out / "power.md").read_text()
+
+
+@pytest.mark.slow      # both methods on 32 cases x 1 s: ~3 min
+def test_power_by_sensitivity_agrees_with_bisection_on_the_stand(tmp_path):
+    """Issue 26 point 2: the linear prediction (confirmed) and today's bisection on the
+    same sweep agree within a factor 1.5 (bisection's own resolution at 4 iterations is
+    10^(1/16) = 1.155, and it reports the upper end of its bracket)."""
+    sweep = ("--cases", "32", "--duration", "1", "--parameters", "m,La,l,L,k1+k2", "--json")
+    got = {}
+    for method in ("sensitivity", "bisection"):
+        res = run_cli("power", *sweep, "--method", method, "--out", tmp_path / method)
+        assert res.returncode == 0, res.stderr
+        got[method] = json.loads(res.stdout)
+    ratios = {}
+    for name in ("m", "La", "l", "L", "k1+k2"):
+        for sign in "+-":
+            lin, bis = got["sensitivity"][name][sign], got["bisection"][name][sign]
+            assert lin is not None and bis is not None, (name, sign)
+            ratios[f"{name}{sign}"] = bis / lin
+    print(ratios)
+    assert all(1 / 1.5 < r < 1.5 for r in ratios.values()), ratios
