@@ -74,6 +74,11 @@ def _power_config(args, mechanism):
     if args.method == "sensitivity" and vc.feedback == "observer":
         raise CLIError("--method", "sensitivity: the observer's law carries no derivative; "
                                    "use --method bisection with --feedback observer")
+    if (args.method == "sensitivity" and vc.law is not None
+            and not hasattr(vc.law, "jacobian")):
+        raise CLIError("--method", f"sensitivity: {mechanism.name}'s own law has no "
+                                   "jacobian(t, z), so its derivative is unknown; use "
+                                   "--method bisection")
     return PowerConfig(validate=vc, parameters=names, share=args.share,
                        iterations=args.iterations, method=args.method)
 

@@ -4,9 +4,11 @@ For each parameter and each sign, the reduced model is given the relative error
 :math:`\epsilon` (factor :math:`1 \pm \epsilon`), MuJoCo keeps the true parameters, and
 the share of cases the MuJoCo/redundant verdict flags (anything but ``consistent`` or
 ``same_failure``) is measured over the validate sweep. The threshold is the smallest
-:math:`\epsilon` flagged in at least ``share`` of the cases, found by bisection on a log
-scale between the points of a fixed ladder (0.01 %, 0.1 %, 1 %, 10 %), which is also
-reported.
+:math:`\epsilon` flagged in at least ``share`` of the cases. ``method="sensitivity"``
+(the default) predicts it from the linear model of the forward sensitivities and
+confirms it by two evaluations (:mod:`harness.studies.power_linear`);
+``method="bisection"`` finds it by bisection on a log scale between the points of a
+fixed ladder (0.01 %, 0.1 %, 1 %, 10 %), whose shares are reported either way.
 
 Only the reduced models change between evaluations, so MuJoCo runs once (at every
 level, in chunks) and each evaluation is one task: the redundant model at its two steps
