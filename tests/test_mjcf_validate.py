@@ -195,3 +195,23 @@ def test_params_prints_what_was_derived_and_the_state_table():
     assert [r[1] for r in rows] == ["crank", "coupler", "rocker", "crank_dot", "coupler_dot",
                                     "rocker_dot"]
     assert rows[0][3:5] == ["coordinate", "(independent)"] and rows[1][3] == "coordinate"
+
+
+def test_a_keyframe_is_the_reference_and_its_loop_is_closed(tmp_path):
+    # The crank at 0.4 rad with the coupler and rocker angles to 8 digits (the loop
+    # closed to ~1e-9 m): the reference is the keyframe, its dependent angles refined on
+    # F(q) = 0, and a run starts there.
+    text = CRANK_ROCKER.read_text().replace(
+        "</mujoco>", '  <keyframe>\n    <key name="swung" qpos="0.4 -0.53677096 -0.182065"/>\n'
+                     "  </keyframe>\n</mujoco>")
+    path = tmp_path / "keyed.xml"
+    path.write_text(text)
+    res = run_cli("params", "--mjcf", path, "--key", "swung")
+    assert res.returncode == 0 and "reference 'swung'" in res.stdout, res.stderr
+    res = run_cli("simulate", "--mjcf", path, "--key", "swung", "--model", "redundant",
+                  "--duration", "0.02", "--sample", "0.01", "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["crank"][0] == 0.4
+    # Newton's refinement moves the rocker by less than the keyframe's last digit.
+    assert abs(doc["rocker"][0] - (-0.182065)) < 5e-9
