@@ -21,7 +21,7 @@ CRANK_ROCKER = ROOT / "mjcf" / "examples" / "crank_rocker.xml"
 #: Eight cases over half a second, the crank driven by 0.05 N m: the crank swings through
 #: 1.5 rad and the rocker 0.6 rad (simulate shows it), so the loop works through a large
 #: part of its motion.
-QUICK = ("--ctrl", "drive=0.05", "--cases", "8", "--duration", "0.5", "--workers", "2",
+QUICK = ("--ctrl", "drive=0.05", "--cases", "8", "--duration", "0.5", "--workers", "1",
          "--no-logs", "--seed", "3")
 #: The limit and contact are met within 0.3 s; four cases show them.
 SHORT = ("--ctrl", "drive=0.05", "--cases", "4", "--duration", "0.3", "--workers", "1",

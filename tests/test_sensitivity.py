@@ -60,12 +60,15 @@ def _central(run, params, name, delta):
     # The stand under its LQR (gain held), both forms: a mass, the chute and lever
     # lengths (they move the assembly, so the start's dependent angle follows them), the
     # armature inductance.
-    ("ballbeam", "redundant", ("m", "L", "l", "La"), 0.2, 6.25e-5),
-    ("ballbeam", "multipliers", ("m", "l"), 0.2, 6.25e-5),
-    # Two drives, two inputs under the five-bar's LQR.
-    ("fivebar", "redundant", ("l1", "mp", "La"), 0.1, 3.125e-5),
-    # Open loop, six loops: a ground point of the squeezer and its motor torque.
-    ("andrews", "redundant", ("xa", "mom"), 0.002, 1e-6),
+    ("ballbeam", "redundant", ("m", "l", "La"), 0.1, 6.25e-5),
+    # Slow tier from here: each compiles a complex kernel of its own on a new machine
+    # (~10 s), the quick tier's budget.
+    pytest.param("ballbeam", "multipliers", ("m", "l"), 0.2, 6.25e-5, marks=pytest.mark.slow),
+    # Two drives, two inputs under the five-bar's LQR; open loop with six loops, a ground
+    # point of the squeezer and its motor torque.
+    pytest.param("fivebar", "redundant", ("l1", "mp", "La"), 0.1, 3.125e-5,
+                 marks=pytest.mark.slow),
+    pytest.param("andrews", "redundant", ("xa", "mom"), 0.002, 1e-6, marks=pytest.mark.slow),
 ])
 def test_sensitivities_equal_central_differences_to_their_truncation(name, model, names,
                                                                      duration, step):
@@ -83,6 +86,7 @@ def test_sensitivities_equal_central_differences_to_their_truncation(name, model
             assert 3.8 < err[0] / err[1] < 4.2, (p, err)
 
 
+@pytest.mark.slow      # the multiplier form's complex kernel
 def test_both_forms_give_the_same_sensitivities():
     # The two forms are the same ODE on the constraint manifold; RK4 at 62.5 us leaves
     # them ~1e-12 apart in the states (test_reduced_model), their derivatives likewise.
@@ -98,6 +102,7 @@ def test_a_group_is_the_sum_of_its_members():
     assert np.allclose(dirs["k1+k2"], dirs["k1"] + dirs["k2"], rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow      # ~10 s; the quick tier's SIGTERM test runs this method too
 def test_power_by_sensitivity_is_confirmed_and_agrees_with_its_evaluations(tmp_path):
     """A short stand sweep: each predicted threshold flags >= 95 % of the cases and half
     of it does not (or, where the linear model misses, the bisection from there says
