@@ -26,6 +26,7 @@ def _run(*args, cwd=None):
 
 
 # ----------------------------------------------------------------------------- held inputs
+@pytest.mark.slow      # the DOP853 reference at rtol 1e-13 in Python: ~28 s on a new machine
 def test_simulate_holds_the_given_inputs_against_the_minimal_model():
     """`simulate --inputs e1=V,e2=V` runs open loop; --ic sets theta1, theta4, their rates
     and the currents, theta2 and theta3 come from the loop on the nominal branch. Over
@@ -107,6 +108,11 @@ def test_mujoco_and_the_redundant_model_agree_at_second_order(short_run):
     order = summary["observed_order"]
     assert order["within_0.2_of_nominal"] == order["cases"] == 16, order
     assert summary["condition_3"]["min"]["mujoco"] > 0.3
+    # The two exact forms, the same ODE on the loop, both RK4 at 31 and 62.5 us: they
+    # agree to the integrators' error (~1e-12 rad; 1e-10 leaves room for round-off).
+    forms = summary["pairs"]["redundant~multipliers"]
+    assert forms["verdicts"] == {"consistent": 16}, forms["verdicts"]
+    assert all(forms[name]["max_raw"] < 1e-10 for name in ("theta1", "theta4", "theta2"))
 
 
 def test_the_logs_draw_the_five_bar_from_its_mjcf(short_run):

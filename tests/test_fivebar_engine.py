@@ -220,7 +220,11 @@ def test_reference_is_converged(open_loop_cases):
         assert c.type1.min() > 0.45 and c.type2.min() > 0.45
 
 
-@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+@pytest.mark.parametrize("form", ["redundant",
+                                  # The second form against the same reference: slow tier
+                                  # (the quick tier's budget); the forms are also checked
+                                  # against each other in the quick tier.
+                                  pytest.param("multipliers", marks=pytest.mark.slow)])
 def test_open_loop_against_the_reference(nm, open_loop_cases, form, record_property):
     """Both engine forms over 0.1 s under held voltages, ETDRK4 at h = 25 us (exact on
     the armature pole -Ra/La = -1000 1/s, classical RK4 on the mechanics), against the
