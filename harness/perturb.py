@@ -100,3 +100,8 @@ def parse_perturbation(spec: str, params) -> Perturbation:
     pert = Perturbation(tuple(changes))
     pert.apply(params)
     return pert
+
+
+def parameter_changes(name: str, factor: float) -> Perturbation:
+    """The perturbation scaling parameter `name` (or a `a+b` group) by `factor`."""
+    return Perturbation(tuple(Change(n, "*", factor) for n in name.split("+")))

@@ -323,12 +323,12 @@ def parameter_directions(mechanism: Mechanism, params, names, rel: float = 1e-7
     """d(engine parameter vector)/d(eps) for each named parameter (or ``a+b`` group)
     scaled by 1 + eps: central differences of ``parameter_vector``, exact where it is
     linear in the parameter (every declaration here) and O(rel^2) otherwise."""
-    from .perturb import Change, Perturbation
+    from .perturb import parameter_changes
     out = {}
     for name in names:
         def at(f):
-            pert = Perturbation(tuple(Change(n, "*", f) for n in name.split("+")))
-            return np.asarray(mechanism.parameter_vector(pert.apply(params)), dtype=float)
+            return np.asarray(mechanism.parameter_vector(parameter_changes(name, f).apply(params)),
+                              dtype=float)
         out[name] = (at(1.0 + rel) - at(1.0 - rel)) / (2.0 * rel)
     return out
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..comparison import chunks, concatenate, running_samples, safety_factor, self_error
-from ..perturb import Change, Perturbation, PerturbationError
+from ..perturb import PerturbationError, parameter_changes
 from ..scheduler import Schedule, Task, run_tasks
 from .config import SweepConfig
 from .outcomes import HEALTHY
@@ -53,11 +53,6 @@ def default_parameters(mechanism) -> tuple[str, ...]:
     own = set(mechanism.control.controller_parameters) if mechanism.control else set()
     return tuple(n for n in mechanism.parameter_names if n not in own) + tuple(
         mechanism.parameter_groups)
-
-
-def parameter_changes(name: str, factor: float) -> Perturbation:
-    """The perturbation scaling parameter `name` (or a `a+b` group) by `factor`."""
-    return Perturbation(tuple(Change(n, "*", factor) for n in name.split("+")))
 
 
 def check_parameter(mechanism, name: str) -> None:
