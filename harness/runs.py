@@ -335,7 +335,8 @@ def parameter_directions(mechanism: Mechanism, params, names, rel: float = 1e-7
 
 def sensitivities(mechanism: Mechanism, model: str, params, z0: np.ndarray,
                   directions: dict[str, np.ndarray], *, duration: float, sample_period: float,
-                  step: float, scheme: str, law) -> dict[str, np.ndarray]:
+                  step: float, scheme: str, law, initial: dict[str, np.ndarray] | None = None,
+                  with_values: bool = False):
     """d(reported trajectory)/d(eps) of reduced model `model` (batch x nsample x states)
     for each direction (d(engine parameters)/d(eps), :func:`parameter_directions`), from
     redundant-form states `z0` assembled with `params`, under `law` with its gain held
@@ -344,7 +345,14 @@ def sensitivities(mechanism: Mechanism, model: str, params, z0: np.ndarray,
     the derivative of the very discrete map :func:`simulate_reduced` integrates. The
     dependent coordinates of the start follow the parameters (they close F(q, p) = 0):
     one complex Newton step from the assembled state carries dq_d/deps = -F_qd^-1 F_eps.
-    A case frozen at a failure keeps the sensitivity it had there."""
+    A case frozen at a failure keeps the sensitivity it had there.
+
+    `initial` adds directions of the start itself: name -> d(z0)/d(eps) over the
+    independent coordinates, rates and actuator states (a redundant-form vector; the
+    dependent coordinates follow the constraints as above). They share one run, every
+    direction a block of the batch, with the parameters real. With `with_values`, returns
+    (sensitivities, the real run's reported trajectory Z): the complex run's real part is
+    the real run to O(h^2), so a fit gets its residual from the same runs."""
     from reduced_model.sensitivity import COMPLEX_STEP, complex_law
     nm = numeric_model(mechanism, model)
     s = nm.system
@@ -358,28 +366,42 @@ def sensitivities(mechanism: Mechanism, model: str, params, z0: np.ndarray,
     health = HealthCheck(mechanism, params)
     multiplier_form = model == "multipliers"
     real_cols = lambda z: columns_of(nm, z[:, None, :], p, multiplier_form)[:, 0]  # noqa: E731
-    out = {}
-    for name, dp in directions.items():
-        pc = p + 1j * COMPLEX_STEP * np.asarray(dp, dtype=float)
-        zc = z0.astype(complex)
-        if m:
-            q = z0[:, :n + m]
-            F = nm.constraints(q.astype(complex), pc)
-            J = nm.constraint_jacobian(q, p)[:, :, n:]
+
+    def complex_run(pc, zc):
+        if m:       # the dependent coordinates close F(q, p) = 0 to first order in h
+            q = zc[:, :n + m]
+            F = nm.constraints(q, pc)
+            J = nm.constraint_jacobian(q.real, p)[:, :, n:]
+            zc = zc.copy()
             zc[:, n:n + m] -= 1j * np.linalg.solve(J, F.imag[..., None])[..., 0]
         run = FormRunner(nm, pc, "multipliers" if multiplier_form else "redundant")
         zi = run.internal_state(zc)
 
-        def cols(z, pc=pc):
+        def cols(z):
             return columns_of(nm, z[:, None, :], pc, multiplier_form)[:, 0]
         if controller_c is None:
             def controller(t, z):
                 return np.zeros((z.shape[0], nu), dtype=complex)
         else:
-            def controller(t, z, cols=cols):
+            def controller(t, z):
                 return controller_c(t, cols(z))
         res = run.simulate(zi, controller, duration=duration, control_period=period,
                            substeps=substeps, sample_period=sample_period, scheme=scheme,
                            check=lambda z: health(real_cols(z)))
-        out[name] = columns_of(nm, res.z, pc, multiplier_form).imag / COMPLEX_STEP
-    return out
+        return columns_of(nm, res.z, pc, multiplier_form)
+    out = {}
+    values = None
+    for name, dp in directions.items():
+        Z = complex_run(p + 1j * COMPLEX_STEP * np.asarray(dp, dtype=float), z0.astype(complex))
+        out[name] = Z.imag / COMPLEX_STEP
+        values = Z.real if values is None else values
+    if initial:
+        names = list(initial)
+        batch = z0.shape[0]
+        zc = np.concatenate([z0 + 1j * COMPLEX_STEP * np.asarray(initial[k], dtype=float)
+                             for k in names]).astype(complex)
+        Z = complex_run(p.astype(complex), zc)
+        for j, name in enumerate(names):
+            out[name] = Z[j * batch:(j + 1) * batch].imag / COMPLEX_STEP
+        values = Z[:batch].real if values is None else values
+    return (out, values) if with_values else out

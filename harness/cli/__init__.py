@@ -20,7 +20,7 @@ __all__ = ["main", "SUBCOMMANDS"]
 SUBCOMMANDS = {"validate": "validate", "simulate": "simulate", "params": "params",
                "power": "power", "roa": "roa", "sensors": "sensors", "design": "design",
                "audit": "audit", "bench": "bench", "view": "view", "mechanisms": "mechanisms",
-               "compare": "compare"}
+               "compare": "compare", "fit": "fit"}
 
 DESCRIPTION = ("A physics-validation harness for mechanisms with parallel kinematics modelled "
                "as systems with geometric constraints (after Krasinskiy): MuJoCo against the "

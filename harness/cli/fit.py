@@ -1,0 +1,111 @@
+"""`harness fit`: a mechanism's reduced-model parameters from a recorded trajectory."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from .. import runs
+from . import common
+from .console import staging, study_dir
+from .options import CLIError, positive_float
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub, mechanism) -> None:
+    p = sub.add_parser(
+        "fit", help="fit parameters of the reduced model to a recorded trajectory",
+        description="Levenberg-Marquardt on the forward sensitivities: the chosen parameters "
+                    "and the start's state, with standard errors, correlations and what the "
+                    "record cannot separate. The record's inputs are replayed.")
+    common.add_parameter_options(p, mechanism)
+    common.add_model_options(p, mechanism)
+    p.add_argument("--data", required=True, metavar="FILE",
+                   help="a CSV (header t, any state variables, the inputs "
+                        + ",".join(mechanism.inputs) + ") or a run's run.mcap")
+    p.add_argument("--parameters", required=True, metavar="NAME,..",
+                   help="the parameters to fit (from `harness params --toml`; a+b scales a "
+                        "group together)")
+    p.add_argument("--model", choices=runs.reduced_models(mechanism), default="redundant",
+                   help="the reduced model fitted (redundant)")
+    p.add_argument("--noise", metavar="NAME=STD,..",
+                   help="the measured columns' noise standard deviations, in their units "
+                        "(unlisted ones are estimated from the fit's residuals)")
+    p.add_argument("--hold", metavar="NAME,..", default=None,
+                   help="start states kept at the record's first sample (or the nominal "
+                        "state's) instead of fitted (default: the actuator states the record "
+                        "does not measure)")
+    p.add_argument("--case", type=int, default=None, metavar="N",
+                   help="with an MCAP: the kept case (default the first)")
+    p.add_argument("--source", default="mujoco", metavar="MODEL",
+                   help="with an MCAP: whose trajectory (mujoco)")
+    p.add_argument("--step", type=positive_float("--step"), default=None, metavar="S",
+                   help="the model's step (the largest divisor of the sample period not above "
+                        f"{mechanism.default_plant.reduced_step:g} s)")
+    p.add_argument("--max-iterations", type=int, default=40, metavar="N",
+                   help="Levenberg-Marquardt iterations, 1..1000 (40)")
+    p.add_argument("--out", metavar="DIR", help="run directory (default logs/fit-<time>)")
+    p.add_argument("--json", action="store_true", help="print fit.json to stdout")
+
+
+def run(args, mechanism) -> int:
+    from ..recorded import RecordingError, read_recording
+    from ..studies.fit import FitError, fit
+    from ..outputs.fit_files import fit_text, write_fit
+    params = common.load_params(args, mechanism)
+    if not 1 <= args.max_iterations <= 1000:
+        raise CLIError("--max-iterations", f"{args.max_iterations}: must lie in 1..1000")
+    if args.out and Path(args.out).exists() and (not Path(args.out).is_dir()
+                                                 or any(Path(args.out).iterdir())):
+        raise CLIError("--out", f"{args.out!r} exists and is not an empty directory")
+    try:
+        rec = read_recording(args.data, mechanism, case=args.case, model=args.source)
+    except RecordingError as exc:
+        raise CLIError("--data", str(exc)) from None
+    noise = common.parse_assignments(args.noise, "--noise", list(rec.measured))
+    hold = None
+    if args.hold is not None:
+        hold = tuple(h.strip() for h in args.hold.split(",") if h.strip())
+    names = [n.strip() for n in args.parameters.split(",")]
+    period = rec.period
+    control = mechanism.control.control_period if mechanism.control is not None else None
+    if control is not None and period > control * (1 + 1e-9):
+        print(f"harness fit: warning: the record's sample period {period:g} s is longer than "
+              f"the control period {control:g} s: its inputs are replayed held over each "
+              "sample, which only approximates what drove the motion", file=sys.stderr)
+    if args.step is not None:
+        from reduced_model.integrators import steps_per
+        try:
+            steps_per(period, args.step, outer_name="the record's sample period",
+                      inner_name="--step")
+        except ValueError as exc:
+            raise CLIError("--step", str(exc)) from None
+
+    def progress(it, cost, lam):
+        print(f"harness fit: iteration {it}: chi^2 {cost:.6g}", file=sys.stderr, flush=True)
+    try:
+        res = fit(mechanism, params, rec, names, model=args.model, step=args.step,
+                  noise=noise, hold=hold, max_iterations=args.max_iterations,
+                  progress=progress)
+    except FitError as exc:
+        raise CLIError(exc.argument, str(exc)) from None
+    doc = res.as_json()
+    out = study_dir(args, "fit")
+    tmp, finish = staging(out, "--out")
+    doc["run_dir"] = str(out)
+    write_fit(res, tmp, doc)
+    finish()
+    if args.json:
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(f"mechanism: {mechanism.name}  model: {args.model}  data: {rec.source} "
+              f"({res.samples} samples)")
+        print(fit_text(res))
+        if res.unidentifiable:
+            print("the record cannot separate: " + "; ".join(" and ".join(g) for g in res.groups))
+        print(f"{res.iterations} iterations, {'converged' if res.converged else 'NOT converged'}"
+              f", {res.runs} runs, {res.wall:.1f} s; report {out / 'fit.md'}")
+    return 0 if res.converged else 1

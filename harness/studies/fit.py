@@ -1,0 +1,457 @@
+r"""`harness fit`: a reduced model's parameters from recorded motion, with their uncertainty.
+
+The model of the record (an output-error model): the reduced model `model` of the
+mechanism, started from an unknown state s0 (its independent coordinates, rates and
+actuator states), driven by the recorded inputs held over each sample period
+(:class:`~harness.recorded.ReplayedInputs`), read at the sample times in the measured
+columns c with independent Gaussian errors of standard deviation sigma_c:
+
+.. math:: y_{c,k} = \hat y_c(t_k;\,\theta, s_0) + \sigma_c\,n_{c,k}.
+
+The unknowns are each chosen parameter's relative change eps_j (theta_j = theta_j0 (1 +
+eps_j), so that every column of the Jacobian is of the same kind) and s0. The weighted
+least-squares problem is solved by Levenberg-Marquardt (Marquardt's diagonal scaling:
+invariant to the units) on the forward sensitivities of :func:`harness.runs.
+sensitivities`: one complex-step run per parameter and one for all of s0, which give the
+real run as well. At the optimum the Fisher information is J^T J of the weighted
+residuals; its inverse is the estimates' covariance (Cramér-Rao; the Gauss-Newton
+linearization): standard errors, correlations. With sigma_c unknown (no ``noise``
+given for column c) it is estimated from the fit's own residuals, RSS_c / (N_c - p N_c
+/ N), and the fit repeated with it.
+
+Identifiability: the columns of the weighted Jacobian scaled to unit length; a right
+singular vector whose singular value is below :data:`SEPARATE_TOL` of the largest is a
+combination of unknowns the record cannot tell apart; its parameters (components above
+:data:`GROUP_COMPONENT`) are reported as ``unidentifiable`` with no standard error (the
+others' come from the pseudo-inverse). A parameter that the record does not depend on at
+all (a zero column: it does not enter the reduced model, or not this record) is refused
+before the fit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import runs
+from ..mechanisms.base import Mechanism
+from ..perturb import parameter_changes
+from ..recorded import Recording, ReplayedInputs
+
+__all__ = ["fit", "FitError", "FitResult", "Estimate", "SEPARATE_TOL", "GROUP_COMPONENT",
+           "fit_step", "initial_names"]
+
+#: Relative singular value below which a combination of unknowns is not separable:
+#: the complex-step columns are exact to round-off (1e-13 relative), so a true
+#: dependence sits far below it, and a merely weak one above.
+SEPARATE_TOL = 1e-7
+#: A parameter belongs to an inseparable combination when its (unit-scaled) component
+#: in that singular vector exceeds this.
+GROUP_COMPONENT = 0.1
+#: A parameter's sensitivity column below this fraction of the largest is a parameter
+#: the record does not see.
+BLIND_TOL = 1e-12
+#: Levenberg-Marquardt: stop when no unknown moves by more than this fraction of its
+#: own standard error, or the cost (chi^2) falls by less than COST_TOL relative or
+#: CHI2_TOL absolute (a fall of 1e-4 in chi^2 moves the estimates by ~1 % of a std).
+STEP_TOL = 1e-3
+COST_TOL = 1e-10
+CHI2_TOL = 1e-4
+#: Passes of the fit that re-estimate unknown sigmas from its residuals; they stop
+#: when no sigma changes by more than SIGMA_TOL relative.
+SIGMA_PASSES = 3
+SIGMA_TOL = 0.1
+#: Largest relative change of a parameter in one step (a guard, not a prior).
+MAX_RELATIVE_STEP = 0.5
+
+
+class FitError(ValueError):
+    """Parameters a fit cannot take: names the argument and what is wrong."""
+
+    def __init__(self, argument: str, message: str):
+        super().__init__(message)
+        self.argument = argument
+
+
+@dataclass(frozen=True)
+class Estimate:
+    name: str
+    start: float
+    value: float
+    std: float | None            # None: held, or not separable from others by this record
+    unit: str = ""
+    held: bool = False           # a start state kept at its starting value, not fitted
+
+    def as_dict(self) -> dict:
+        out = {"value": self.value, "std": self.std, "start": self.start}
+        if self.unit:
+            out["unit"] = self.unit
+        if self.held:
+            out["held"] = True
+        return out
+
+
+@dataclass
+class FitResult:
+    """A fit's estimates (parameters, then the initial state), their correlation, what
+    the record cannot separate, and how the fit went."""
+
+    mechanism: str
+    model: str
+    source: str
+    parameters: tuple[Estimate, ...]
+    initial: tuple[Estimate, ...]
+    correlation: np.ndarray              # parameters x parameters
+    unidentifiable: list[str]
+    groups: list[list[str]]
+    sigma: dict[str, float]
+    sigma_given: dict[str, bool]
+    rms: dict[str, float]                # residual RMS per column after the fit
+    singular_values: np.ndarray          # of the unit-scaled weighted Jacobian
+    iterations: int
+    converged: bool
+    cost: list[float]
+    runs: int
+    wall: float
+    step: float
+    scheme: str
+    samples: int
+    t: np.ndarray = field(repr=False)
+    measured: dict = field(repr=False)
+    fitted: dict = field(repr=False)     # column -> the fitted model's values
+    started: dict = field(repr=False)    # column -> the starting model's values
+
+    def as_json(self) -> dict:
+        return {"mechanism": self.mechanism, "model": self.model, "data": self.source,
+                "estimates": {e.name: e.as_dict() for e in self.parameters},
+                "initial_state": {e.name: e.as_dict() for e in self.initial},
+                "correlation": [[_finite(v) for v in row] for row in self.correlation],
+                "unidentifiable": self.unidentifiable,
+                "unidentifiable_groups": self.groups,
+                "sigma": {k: {"value": v, "given": self.sigma_given[k]}
+                          for k, v in self.sigma.items()},
+                "residual_rms": self.rms,
+                "singular_values": [float(s) for s in self.singular_values],
+                "iterations": self.iterations, "converged": self.converged,
+                "cost": self.cost, "runs": self.runs, "wall_s": self.wall,
+                "step": self.step, "scheme": self.scheme, "samples": self.samples}
+
+
+def _finite(v: float):
+    return float(v) if math.isfinite(v) else None
+
+
+def initial_names(mechanism: Mechanism) -> list[str]:
+    """The unknowns of the start: independent coordinates, their rates, actuator states."""
+    n = mechanism.n_independent
+    return ([v.name for v in mechanism.coordinates[:n]] + [v.name for v in mechanism.rates[:n]]
+            + [v.name for v in mechanism.actuator_states])
+
+
+def fit_step(mechanism: Mechanism, period: float, step: float | None) -> float:
+    """The reduced model's step: `step`, else the largest divisor of the sample period
+    not above the mechanism's reduced step (its own error then is far below any sensor's)."""
+    if step is not None:
+        return step
+    return period / math.ceil(period / mechanism.default_plant.reduced_step - 1e-9)
+
+
+def _check_names(mechanism, params, names) -> list[str]:
+    fields = set(params.as_dict())
+    out = []
+    for name in names:
+        parts = name.split("+")
+        unknown = [p for p in parts if p not in fields]
+        if not name or unknown:
+            raise FitError("--parameters", f"{name!r}: unknown parameter; valid: "
+                                           + ", ".join(params.as_dict()))
+        zero = [p for p in parts if getattr(params, p) == 0]
+        if zero:
+            raise FitError("--parameters", f"{name}: {zero[0]} = 0 at the start, and the fit "
+                                           "is relative to the starting value; start from a "
+                                           "nonzero value (--params)")
+        if name in out:
+            raise FitError("--parameters", f"{name!r} is given twice")
+        out.append(name)
+    if not out:
+        raise FitError("--parameters", "no parameter given (e.g. --parameters m,La)")
+    return out
+
+
+class _Problem:
+    """The record, the model and the unknowns; evaluates residuals and Jacobians."""
+
+    def __init__(self, mechanism, params, recording: Recording, names, model, step, noise,
+                 hold):
+        self.mechanism, self.recording, self.names, self.model = mechanism, recording, names, model
+        self.period = recording.period
+        self.step = fit_step(mechanism, self.period, step)
+        self.law = ReplayedInputs(recording.inputs, self.period)
+        self.duration = recording.duration
+        self.columns = list(recording.measured)
+        self.index = [mechanism.column[c] for c in self.columns]
+        self.y = np.stack([recording.measured[c] for c in self.columns])     # columns x N
+        self.noise = {c: float(noise[c]) for c in self.columns if c in (noise or {})}
+        self.runs = 0
+        nm = runs.numeric_model(mechanism, "redundant" if model == "multipliers" else model)
+        s = nm.system
+        self.n, self.m, self.k = s.n, s.m, len(s.actuator_states)
+        self.scheme = runs.scheme_for(mechanism, model, params, self.step)
+        variant = model if model in mechanism.variants else "redundant"
+        self.variant = variant
+        q0, _, _ = runs.nominal(mechanism, params)
+        n = self.n
+        start = np.concatenate([q0[:n], np.zeros(n), np.zeros(self.k)])
+        for j, name in enumerate(initial_names(mechanism)):
+            if name in recording.measured:
+                start[j] = recording.measured[name][0]
+        self.s0_start = start
+        dim = 2 * n + self.m + self.k
+        idx = list(range(n)) + list(range(n + self.m, 2 * n + self.m)) + list(
+            range(2 * n + self.m, dim))
+        self.initial_dirs = {}
+        self.free = [j for j, name in enumerate(initial_names(mechanism)) if name not in hold]
+        for j, name in enumerate(initial_names(mechanism)):
+            if name in hold:
+                continue
+            e = np.zeros(dim)
+            e[idx[j]] = 1.0
+            self.initial_dirs[name] = e
+
+    def start_state(self, params, s0):
+        n = self.n
+        return runs.assemble(self.mechanism, params, s0[None, :n], s0[None, n:2 * n],
+                             s0[None, 2 * n:], model=self.variant)
+
+    def predicted(self, Z) -> np.ndarray:
+        return Z[0][:, self.index].T                   # columns x N
+
+    def evaluate(self, params, s0, jacobian: bool):
+        """(predicted columns x N, sensitivities unknowns x columns x N or None); None
+        predictions when the model's run fails (a state it cannot assemble or leaves)."""
+        try:
+            z0 = self.start_state(params, s0)
+        except (runs.StateError, ValueError, np.linalg.LinAlgError):
+            return None, None
+        if not jacobian:
+            self.runs += 1
+            tr = runs.simulate_reduced(self.mechanism, self.model, params, z0,
+                                       duration=self.duration, sample_period=self.period,
+                                       step=self.step, scheme=self.scheme, law=self.law)
+            if tr.failure[0] or not np.all(np.isfinite(tr.z)):
+                return None, None
+            return self.predicted(tr.z), None
+        dirs = runs.parameter_directions(self.mechanism, params, self.names)
+        self.runs += len(dirs) + 1
+        S, Z = runs.sensitivities(self.mechanism, self.model, params, z0, dirs,
+                                  duration=self.duration, sample_period=self.period,
+                                  step=self.step, scheme=self.scheme, law=self.law,
+                                  initial=self.initial_dirs, with_values=True)
+        if not np.all(np.isfinite(Z)):
+            return None, None
+        names = list(dirs) + list(self.initial_dirs)
+        return self.predicted(Z), np.stack([self.predicted(S[k]) for k in names])
+
+
+def _moved(params, names, eps):
+    out = params
+    for name, e in zip(names, eps):
+        out = parameter_changes(name, 1.0 + float(e)).apply(out)
+    return out
+
+
+def _solve_lm(problem: _Problem, params, s0, sigma, *, max_iterations, progress, history):
+    """Levenberg-Marquardt from (params, s0) with column weights 1/sigma; returns
+    (params, s0, residual, weighted Jacobian, iterations, converged)."""
+    P = len(problem.names)
+    w = 1.0 / np.array([sigma[c] for c in problem.columns])[:, None]
+    yhat, S = problem.evaluate(params, s0, True)
+    if yhat is None:
+        raise FitError("--data", "the model cannot run from the record's start with the "
+                                 "starting parameters (give --params closer to the record)")
+    r = ((problem.y - yhat) * w).ravel()
+    J = (S * w[None]).reshape(S.shape[0], -1).T
+    cost = float(r @ r)
+    history.append(cost)
+    lam = 1e-3
+    converged = False
+    it = 0
+    for it in range(1, max_iterations + 1):
+        H = J.T @ J
+        g = J.T @ r
+        d = np.diag(H).copy()
+        d[d == 0] = 1.0
+        accepted = False
+        while lam < 1e12:
+            try:
+                delta = np.linalg.solve(H + lam * np.diag(d), g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            eps = np.clip(delta[:P], -MAX_RELATIVE_STEP, MAX_RELATIVE_STEP)
+            trial_p = _moved(params, problem.names, eps)
+            trial_s = s0.copy()
+            trial_s[problem.free] += delta[P:]
+            yt, _ = problem.evaluate(trial_p, trial_s, False)
+            if yt is not None:
+                rt = ((problem.y - yt) * w).ravel()
+                ct = float(rt @ rt)
+                if ct < cost:
+                    accepted = True
+                    break
+            lam *= 4.0
+        if not accepted:
+            converged = True            # no direction lowers the cost: a minimum
+            break
+        small = np.all(np.abs(delta) * np.sqrt(np.maximum(np.diag(H), 0)) < STEP_TOL)
+        drop = (cost - ct) <= max(COST_TOL * cost, CHI2_TOL)
+        params, s0 = trial_p, trial_s
+        lam = max(lam / 3.0, 1e-12)
+        yhat, S = problem.evaluate(params, s0, True)
+        r = ((problem.y - yhat) * w).ravel()
+        J = (S * w[None]).reshape(S.shape[0], -1).T
+        cost = float(r @ r)
+        history.append(cost)
+        if progress is not None:
+            progress(it, cost, lam)
+        if small or drop:
+            converged = True
+            break
+    return params, s0, yhat, J, it, converged
+
+
+def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str = "redundant",
+        step: float | None = None, noise: dict[str, float] | None = None,
+        hold: tuple[str, ...] | None = None, max_iterations: int = 40,
+        progress=None) -> FitResult:
+    """Fit parameters `names` (fields of `params`, or ``a+b`` groups scaled together) and
+    the initial state of reduced model `model` to `recording`; `noise` gives sigma per
+    measured column (the others' are estimated). `hold` names start states kept at the
+    record's first sample (or the nominal state's, rates and actuator states 0) instead
+    of fitted; default: the actuator states the record does not measure (a drive's
+    current, whose start the samples of the motion barely see: its time constant is
+    far below a sample period)."""
+    if hold is None:
+        hold = tuple(v.name for v in mechanism.actuator_states
+                     if v.name not in recording.measured)
+    unknown_hold = [h for h in hold if h not in initial_names(mechanism)]
+    if unknown_hold:
+        raise FitError("--hold", f"{unknown_hold[0]!r}: not a start state; valid: "
+                                 + ", ".join(initial_names(mechanism)))
+    t_start = time.perf_counter()
+    names = _check_names(mechanism, params, names)
+    unknown = [c for c in (noise or {}) if c not in recording.measured]
+    if unknown:
+        raise FitError("--noise", f"{unknown[0]!r} is not a measured column of the record "
+                                  f"({', '.join(recording.measured)})")
+    bad = [c for c, v in (noise or {}).items() if not (math.isfinite(v) and v > 0)]
+    if bad:
+        raise FitError("--noise", f"{bad[0]}={noise[bad[0]]!r}: must be a finite number > 0")
+    problem = _Problem(mechanism, params, recording, names, model, step, noise, hold)
+    if recording.t.size and problem.duration / problem.step > 5e7:
+        raise FitError("--data", f"{problem.duration:g} s at step {problem.step:g} s: at most "
+                                 "5e7 steps")
+    s0 = problem.s0_start.copy()
+    start_params = params
+    yhat0, S0 = problem.evaluate(params, s0, True)
+    if yhat0 is None:
+        raise FitError("--data", "the reduced model cannot run from the record's first "
+                                 "sample with the starting parameters")
+    norms = np.sqrt((S0 ** 2 / np.maximum(np.abs(problem.y).max(axis=1), 1e-300)[None, :, None]
+                     ** 2).sum(axis=(1, 2)))
+    blind = [names[j] for j in range(len(names)) if norms[j] <= BLIND_TOL * norms.max()]
+    if blind:
+        raise FitError("--parameters", f"{blind[0]}: the record does not depend on it (its "
+                                       "sensitivity over this record is zero: it does not "
+                                       f"enter the {model} model's motion here)")
+    # Unknown sigmas: start from each column's spread, then the fit's own residuals.
+    sigma = {}
+    for c, row in zip(problem.columns, problem.y):
+        sigma[c] = problem.noise.get(c) or float(max(np.std(row), 1e-12 * max(np.abs(row).max(),
+                                                                               1.0)))
+    history: list[float] = []
+    passes = 1 if all(c in problem.noise for c in problem.columns) else SIGMA_PASSES
+    total_it = 0
+    converged = False
+    for k in range(passes):
+        params, s0, yhat, J, it, converged = _solve_lm(
+            problem, params, s0, sigma, max_iterations=max_iterations, progress=progress,
+            history=history)
+        total_it += it
+        if passes == 1:
+            break
+        res = problem.y - yhat
+        N = res.size
+        dof_share = J.shape[1] / N
+        new = {}
+        for c, row in zip(problem.columns, res):
+            if c in problem.noise:
+                new[c] = sigma[c]
+            else:
+                new[c] = float(np.sqrt((row @ row) / max(len(row) * (1 - dof_share), 1)))
+                new[c] = max(new[c], 1e-300)
+        settled = all(abs(new[c] / sigma[c] - 1) < SIGMA_TOL for c in sigma)
+        sigma = new
+        if settled:
+            break
+    if passes > 1:      # J and the residual at the final sigmas
+        w = 1.0 / np.array([sigma[c] for c in problem.columns])[:, None]
+        yhat, S = problem.evaluate(params, s0, True)
+        J = (S * w[None]).reshape(S.shape[0], -1).T
+    P = len(names)
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    U, sv, Vt = np.linalg.svd(J / scale, full_matrices=False)
+    rel = sv / sv[0]
+    groups, blind_set = [], set()
+    start_names = initial_names(mechanism)
+    all_names = names + [f"{start_names[j]}(0)" for j in problem.free]
+    for i in np.flatnonzero(rel < SEPARATE_TOL):
+        members = [all_names[j] for j in np.flatnonzero(np.abs(Vt[i]) > GROUP_COMPONENT)]
+        groups.append(members)
+        blind_set.update(j for j in np.flatnonzero(np.abs(Vt[i]) > GROUP_COMPONENT))
+    keep = rel >= SEPARATE_TOL
+    # Covariance of the unknowns (eps, s0): (J^T J)^-1, through the SVD (pseudo-inverse
+    # when some combination is inseparable).
+    Vk = Vt[keep].T / scale[:, None]
+    cov = (Vk / sv[keep] ** 2) @ Vk.T
+    std = np.sqrt(np.maximum(np.diag(cov), 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std, std)
+    corr = corr[:P, :P]
+    for j in blind_set:
+        if j < P:
+            corr[j, :] = np.nan
+            corr[:, j] = np.nan
+    units = {v.name: v.unit for v in mechanism.state_table}
+    estimates = tuple(Estimate(
+        name, float(_value(start_params, name)), float(_value(params, name)),
+        None if j in blind_set else float(abs(_value(params, name)) * std[j]))
+        for j, name in enumerate(names))
+    column = {j: P + k for k, j in enumerate(problem.free)}
+    initial = tuple(Estimate(f"{c}(0)", float(problem.s0_start[j]), float(s0[j]),
+                             None if j not in column or column[j] in blind_set
+                             else float(std[column[j]]), units[c], held=j not in column)
+                    for j, c in enumerate(start_names))
+    res = problem.y - yhat
+    start_run, _ = problem.evaluate(start_params, problem.s0_start, False)
+    return FitResult(
+        mechanism=mechanism.name, model=model, source=recording.source, parameters=estimates,
+        initial=initial, correlation=corr,
+        unidentifiable=[n for j, n in enumerate(all_names) if j in blind_set and j < P],
+        groups=groups, sigma=sigma, sigma_given={c: c in problem.noise for c in sigma},
+        rms={c: float(np.sqrt(np.mean(row ** 2))) for c, row in zip(problem.columns, res)},
+        singular_values=sv, iterations=total_it, converged=converged, cost=history,
+        runs=problem.runs, wall=time.perf_counter() - t_start, step=problem.step,
+        scheme=problem.scheme, samples=problem.y.shape[1], t=recording.t,
+        measured=dict(zip(problem.columns, problem.y)),
+        fitted=dict(zip(problem.columns, yhat)),
+        started=({} if start_run is None else dict(zip(problem.columns, start_run))))
+
+
+def _value(params, name: str) -> float:
+    """A parameter's value; a group's first member (the group scales all alike)."""
+    return float(getattr(params, name.split("+")[0]))
