@@ -92,6 +92,11 @@ def run(args, mechanism) -> int:
     except FitError as exc:
         raise CLIError(exc.argument, str(exc)) from None
     doc = res.as_json()
+    for c in res.correlated_residuals:
+        print(f"harness fit: warning: the residuals of {c} are not white (lag-one "
+              f"autocorrelation {res.autocorrelation[c]:.2f}): the record differs from the "
+              "model by more than independent noise, and the standard errors understate "
+              "the estimates' error", file=sys.stderr)
     out = study_dir(args, "fit")
     tmp, finish = staging(out, "--out")
     doc["run_dir"] = str(out)

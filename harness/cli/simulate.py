@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -57,7 +58,23 @@ def add_parser(sub, mechanism) -> None:
     if mechanism.has_mujoco:
         common.add_plant_options(p, mechanism, reduced=False)
     common.add_feedback_options(p, mechanism, seed=True)
+    p.add_argument("--csv", metavar="FILE",
+                   help="also write the run as CSV (t, every state variable, the inputs): "
+                        "what `harness fit --data` reads")
     p.add_argument("--json", action="store_true", help="print JSON to stdout")
+
+
+def write_csv(path: Path, rec, mechanism) -> None:
+    """The run's samples as CSV, written whole or not at all (a sibling .partial renamed)."""
+    names = [v.name for v in mechanism.state_table]
+    tmp = path.with_name(path.name + ".partial")
+    with open(tmp, "w") as fh:
+        fh.write(",".join(["t"] + names + list(mechanism.inputs)) + "\n")
+        for k in range(len(rec.t)):
+            row = [float(rec.t[k])] + [float(rec.z[k, mechanism.column[n]]) for n in names] + [
+                float(v) for v in rec.u[k]]
+            fh.write(",".join(repr(v) for v in row) + "\n")
+    tmp.replace(path)
 
 
 def parse_ic(text, mechanism) -> dict:
@@ -184,6 +201,8 @@ def run(args, mechanism) -> int:
         common.check_observable(mechanism, design, sensor_model)
         obs = observer_design(mechanism, design, sensor_model, args.observer or "kalman")
         law = EstimateRecorder(observer_law(mechanism, params, design, obs, [0], duration))
+    if args.csv and not Path(args.csv).resolve().parent.is_dir():
+        raise CLIError("--csv", f"{args.csv!r}: its directory does not exist")
     ic = parse_ic(args.ic, mechanism)
     q0, v0, x0 = runs.nominal(mechanism, params, None if design is None else design.point)
     n = mechanism.n_independent
@@ -233,6 +252,8 @@ def run(args, mechanism) -> int:
             var = mechanism.variable(name)
             for alias in var.aliases:
                 rec.estimate[alias] = rec.estimate[name]
+    if args.csv:
+        write_csv(Path(args.csv), rec, mechanism)
     if args.json:
         json.dump(rec.as_json(mechanism, params), sys.stdout)
         sys.stdout.write("\n")

@@ -47,6 +47,13 @@ def _report(res: FitResult) -> str:
     ident = ("every chosen parameter is separable by this record" if not res.unidentifiable
              else "the record cannot separate " + "; ".join(" and ".join(g) for g in res.groups)
              + ": no standard error is given for " + ", ".join(res.unidentifiable))
+    white = ("" if not res.correlated_residuals else
+             "**The residuals of " + ", ".join(f"{c} (lag-one autocorrelation "
+                                                f"{res.autocorrelation[c]:.2f})"
+                                                for c in res.correlated_residuals)
+             + " are not white**: there the record differs from the model by more than "
+             "independent noise (a model's or an integrator's error), and the standard "
+             "errors, which assume independent errors, understate the estimates' error.")
     return "\n".join([
         f"# fit: {res.mechanism}, {res.model} model", "",
         f"Data: `{res.source}` ({res.samples} samples; columns {', '.join(res.sigma)}), the "
@@ -58,7 +65,7 @@ def _report(res: FitResult) -> str:
         "Standard errors from the Fisher information at the optimum (Gauss-Newton, "
         "Cramér-Rao): a 95 % interval is the estimate +- 1.96 std, if the record's errors "
         "are independent with the sigmas below and the model is the right one.", "",
-        f"Sigmas: {sig}.", "",
+        f"Sigmas: {sig}.", "", white, "",
         "## Correlations of the estimates", "", *corr, "",
         "## Identifiability", "",
         f"{ident}. Singular values of the unit-scaled weighted Jacobian (parameters and the "

@@ -64,6 +64,9 @@ CHI2_TOL = 1e-4
 #: when no sigma changes by more than SIGMA_TOL relative.
 SIGMA_PASSES = 3
 SIGMA_TOL = 0.1
+#: Lag-one autocorrelation of a column's residuals above which they are not white noise
+#: (for N independent errors it is 0 +- 1/sqrt(N): 0.03 for 1000 samples).
+WHITE_LIMIT = 0.5
 #: Largest relative change of a parameter in one step (a guard, not a prior).
 MAX_RELATIVE_STEP = 0.5
 
@@ -110,6 +113,7 @@ class FitResult:
     sigma: dict[str, float]
     sigma_given: dict[str, bool]
     rms: dict[str, float]                # residual RMS per column after the fit
+    autocorrelation: dict[str, float]    # the residuals' lag-one autocorrelation per column
     singular_values: np.ndarray          # of the unit-scaled weighted Jacobian
     iterations: int
     converged: bool
@@ -124,6 +128,13 @@ class FitResult:
     fitted: dict = field(repr=False)     # column -> the fitted model's values
     started: dict = field(repr=False)    # column -> the starting model's values
 
+    @property
+    def correlated_residuals(self) -> list[str]:
+        """Columns whose residuals are not white (lag-one autocorrelation above
+        :data:`WHITE_LIMIT`): there the errors are a model's, not a sensor's, and the
+        standard errors, which assume independent errors, understate the estimates' error."""
+        return [c for c, rho in self.autocorrelation.items() if rho > WHITE_LIMIT]
+
     def as_json(self) -> dict:
         return {"mechanism": self.mechanism, "model": self.model, "data": self.source,
                 "estimates": {e.name: e.as_dict() for e in self.parameters},
@@ -134,6 +145,8 @@ class FitResult:
                 "sigma": {k: {"value": v, "given": self.sigma_given[k]}
                           for k, v in self.sigma.items()},
                 "residual_rms": self.rms,
+                "residual_lag1_autocorrelation": self.autocorrelation,
+                "correlated_residuals": self.correlated_residuals,
                 "singular_values": [float(s) for s in self.singular_values],
                 "iterations": self.iterations, "converged": self.converged,
                 "cost": self.cost, "runs": self.runs, "wall_s": self.wall,
@@ -444,12 +457,19 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
         unidentifiable=[n for j, n in enumerate(all_names) if j in blind_set and j < P],
         groups=groups, sigma=sigma, sigma_given={c: c in problem.noise for c in sigma},
         rms={c: float(np.sqrt(np.mean(row ** 2))) for c, row in zip(problem.columns, res)},
+        autocorrelation={c: _lag1(row) for c, row in zip(problem.columns, res)},
         singular_values=sv, iterations=total_it, converged=converged, cost=history,
         runs=problem.runs, wall=time.perf_counter() - t_start, step=problem.step,
         scheme=problem.scheme, samples=problem.y.shape[1], t=recording.t,
         measured=dict(zip(problem.columns, problem.y)),
         fitted=dict(zip(problem.columns, yhat)),
         started=({} if start_run is None else dict(zip(problem.columns, start_run))))
+
+
+def _lag1(r: np.ndarray) -> float:
+    r = r - r.mean()
+    den = float(r @ r)
+    return float(r[1:] @ r[:-1]) / den if den > 0 else 0.0
 
 
 def _value(params, name: str) -> float:
