@@ -213,3 +213,130 @@ def test_start_state_sensitivities_match_central_differences():
         central = (run(qi[1] + delta) - run(qi[1] - delta)) / (2 * delta)
         gaps.append(np.abs(central - S).max())
     assert 3.6 < gaps[0] / gaps[1] < 4.4, gaps
+
+
+@pytest.mark.slow
+def test_95_percent_intervals_cover_the_truth_in_90_to_99_percent_of_noise_draws(records):
+    """100 noise draws on one MuJoCo record (0.5 s), each fitted from the preset: the
+    fraction of draws whose estimate +- 1.96 std holds the truth, per parameter. theta's
+    error is Gaussian here with the encoder's variance step^2/12: a quantization error is
+    a fixed function of the trajectory, not a fresh draw, so it cannot be repeated."""
+    d, p0, truth = records
+    header, v = _rows(d / "clean.csv")
+    v = v[:501]
+    cols = {c: v[:, header.index(c)] for c in ("r", "theta")}
+    sigma = {"r": R_NOISE, "theta": ENCODER / math.sqrt(12)}
+    from harness.recorded import Recording
+    from harness.studies.fit import fit
+    covered = {"m": 0, "Ra": 0}
+    draws = 100
+    z = []
+    for k in range(draws):
+        rng = np.random.default_rng([2026, k])
+        measured = {c: cols[c] + sigma[c] * rng.standard_normal(len(v)) for c in cols}
+        rec = Recording(f"draw {k}", v[:, 0], measured, v[:, [header.index("e")]])
+        res = fit(STAND, p0, rec, ["m", "Ra"], noise=sigma)
+        assert res.converged
+        for e in res.parameters:
+            true = getattr(truth, e.name)
+            covered[e.name] += abs(e.value - true) <= 1.96 * e.std
+            z.append((e.value - true) / e.std)
+    coverage = {k: c / draws for k, c in covered.items()}
+    print(f"coverage of the 95 % intervals over {draws} draws: {coverage}; "
+          f"std of (estimate - truth)/std {np.std(z):.3f}")
+    for name, c in coverage.items():
+        assert 0.90 <= c <= 0.99, (name, c)
+
+
+@pytest.mark.slow
+def test_comparison_with_mujocos_sysid_on_one_record(records):
+    """One record, two identifications of (m, Ra) from the preset: `harness fit` (the
+    exact reduced model, start state fitted) and MuJoCo's own sysid module (MuJoCo 4.2,
+    `mujoco.sysid`: scipy-style least squares on finite-difference Jacobians of MuJoCo
+    rollouts of the stand's MJCF with its native dcmotor, told the true start). The
+    record is the accurate plant's (RK4 1.25e-4 s, current callback) with the sensors'
+    noise on r and a Gaussian of the encoder's variance on theta. sysid's estimate
+    carries the discretization error of the MuJoCo settings it rolls out; the table is
+    printed, and what each recovers is asserted against the truth."""
+    sysid = pytest.importorskip("mujoco.sysid", reason="MuJoCo's sysid module needs the "
+                                "mujoco[sysid] extra (the test extra installs it)")
+    if not hasattr(sysid, "optimize"):
+        pytest.skip("mujoco.sysid is present but its optional dependencies are not "
+                    "(pip install 'mujoco[sysid]')")
+    import time
+
+    import mujoco
+
+    from harness.mechanisms.base import mjcf_file
+    from harness.recorded import Recording
+    from harness.studies.fit import fit
+    d, p0, truth = records
+    header, v = _rows(d / "clean.csv")
+    sigma = {"r": R_NOISE, "theta": ENCODER / math.sqrt(12)}
+    rng = np.random.default_rng([2026, 0])
+    y = {c: v[:, header.index(c)] + sigma[c] * rng.standard_normal(len(v)) for c in sigma}
+    t, e = v[:, 0], v[:, header.index("e")]
+    rows = {}
+    t0 = time.perf_counter()
+    res = fit(STAND, p0, Recording("draw", t, y, e[:, None]), ["m", "Ra"], noise=sigma)
+    rows["harness fit (exact model, start fitted)"] = (
+        {p.name: (p.value, p.std) for p in res.parameters}, time.perf_counter() - t0,
+        f"{res.runs} runs")
+    start = v[0]
+
+    def identify(dt, integrator):
+        spec = mujoco.MjSpec.from_file(str(mjcf_file("ballbeam")))
+        if dt is not None:
+            spec.option.timestep = dt
+            spec.option.integrator = integrator
+        for name in ("alpha", "r_dot", "theta_dot", "alpha_dot"):
+            spec.delete(spec.sensor(name))
+        model = spec.compile()
+        zrep = np.array([start[header.index(n)] for n in STAND.state_names])
+        qpos, qvel, act = STAND.mujoco_state(truth, model, zrep[None])
+        init = sysid.create_initial_state(model, qpos[0], qvel[0], act[0])
+        h = model.opt.timestep
+        ts = np.arange(int(round(t[-1] / h)) + 1) * h
+        ctrl = e[np.minimum((ts / 1e-3 + 1e-9).astype(int), len(e) - 1)][:, None]
+        seq = sysid.ModelSequences(
+            "stand", spec, "record", init, sysid.TimeSeries(ts, ctrl),
+            sysid.TimeSeries.from_names(t, np.column_stack([y["r"], y["theta"]]), model,
+                                        names=["r", "theta"]))
+        params = sysid.ParameterDict()
+        params.add(sysid.Parameter(
+            "m", nominal=p0.m, min_value=0.5 * p0.m, max_value=2 * p0.m,
+            modifier=lambda s, p: setattr(s.body("ball"), "mass", float(p.value[0]))))
+        params.add(sysid.Parameter(
+            "Ra", nominal=p0.Ra, min_value=0.5 * p0.Ra, max_value=2 * p0.Ra,
+            modifier=lambda s, p: s.actuator("motor").set_to_dcmotor(
+                motorconst=[p0.k1, p0.k2], resistance=float(p.value[0]),
+                inductance=[p0.La, 0.0])))
+        rfn = sysid.build_residual_fn(models_sequences=[seq], sensor_weights={
+            c: 1 / s for c, s in sigma.items()})
+        t0 = time.perf_counter()
+        opt, out = sysid.optimize(initial_params=params, residual_fn=rfn, optimizer="mujoco",
+                                  verbose=False)
+        wall = time.perf_counter() - t0
+        r_star, _, _ = rfn(opt.as_vector(), opt)
+        cov, _ = sysid.calculate_intervals(r_star, out.jac)
+        std = np.sqrt(np.diag(cov))
+        label = (f"mujoco.sysid, the file's settings ({model.opt.timestep:g} s implicitfast)"
+                 if dt is None else f"mujoco.sysid, Euler {dt:g} s")
+        rows[label] = ({n: (float(opt[n].value[0]), float(std[k]))
+                        for k, n in enumerate(("m", "Ra"))}, wall, "start given")
+    identify(None, None)
+    identify(6.25e-5, mujoco.mjtIntegrator.mjINT_EULER)
+    print("\nwhat each recovers (truth m = %.6g kg, Ra = %.6g ohm):" % (truth.m, truth.Ra))
+    for label, (est, wall, note) in rows.items():
+        print(f"  {label:<58} " + "  ".join(
+            f"{n} {v:.6g} +- {s:.2g} ({(v / getattr(truth, n) - 1) * 100:+.3f} %, "
+            f"{(v - getattr(truth, n)) / s:+.1f} std)" for n, (v, s) in est.items())
+            + f"  {wall:.1f} s, {note}")
+    ours = rows["harness fit (exact model, start fitted)"][0]
+    for n, (v, s) in ours.items():
+        assert abs(v - getattr(truth, n)) < 3 * s, (n, v, s)
+    for label, (est, _, _) in rows.items():
+        for n, (v, s) in est.items():
+            # Every method lands within 2 % of the truth: MuJoCo's coarsest settings
+            # carry ~1.5 % (their step error on the dcmotor and the soft loop).
+            assert abs(v / getattr(truth, n) - 1) < 0.02, (label, n, v)
