@@ -231,6 +231,11 @@ class HealthCheck:
         self.bound = mechanism.singular_bound if self.nm.system.m else 0.0
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
+        return self.with_conditioning(z, False)[0]
+
+    def with_conditioning(self, z: np.ndarray, measure: bool = True):
+        """(reason per row, condition (3) per row or None): one evaluation of condition
+        (3) serves the check and a run's record of it (`measure`)."""
         reason = np.full(z.shape[0], "", dtype=object)
         if self.mechanism.failure is not None:
             got = np.asarray(self.mechanism.failure(self.params, z), dtype=object)
@@ -238,10 +243,13 @@ class HealthCheck:
                 raise ValueError(f"{self.mechanism.name}: the failure check returned shape "
                                  f"{got.shape}; expected ({z.shape[0]},)")
             reason = got.astype(object)
+        cond = None
+        if self.bound > 0 or measure:
+            with np.errstate(invalid="ignore"):
+                cond = conditioning(self.nm, z[:, :self.nc], self.p)
         if self.bound > 0:
-            cond = conditioning(self.nm, z[:, :self.nc], self.p)
             reason = np.where((reason == "") & (cond < self.bound), NEAR_SINGULAR, reason)
-        return reason.astype(object)
+        return reason.astype(object), cond
 
 
 def checked_inputs(u, n: int, nu: int, name: str) -> np.ndarray:
@@ -270,14 +278,23 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
 
     def cols(z):
         return columns_of(nm, z[:, None, :], p, multiplier_form)[:, 0]
+    # The reported columns of every case as the next period starts: the check fills
+    # them for the cases that stepped and stay healthy; a case stopped by the check
+    # keeps its columns from before the step (where the integrator freezes it). The
+    # controller then reads them instead of computing the columns again.
+    reported = [None, False]           # (batch x columns, fresh)
     if law is None:
         def controller(t, z):
             return np.zeros((z.shape[0], nu))
     else:
         def controller(t, z):
-            return checked_inputs(law(t, cols(z)), z.shape[0], nu, mechanism.name)
+            if reported[1]:
+                reported[1] = False
+                c = reported[0]
+            else:
+                c = reported[0] = cols(z)
+            return checked_inputs(law(t, c.copy()), z.shape[0], nu, mechanism.name)
     health = HealthCheck(mechanism, params)
-    nc = len(mechanism.coordinates)
     # Condition (3) at every check, per case: the integrator hands the check the cases
     # still running, in order, and stops those it fails (or that went non-finite).
     checked = np.full(zi.shape[0], np.inf)
@@ -289,10 +306,12 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
         ok = np.all(np.isfinite(z), axis=1)
         if ok.any():
             c = cols(z[ok])
-            reason[ok] = health(c)
-            with np.errstate(invalid="ignore"):
-                cond_now = conditioning(nm, c[:, :nc], p)
+            reason[ok], cond_now = health.with_conditioning(c)
             checked[ids[ok]] = np.fmin(checked[ids[ok]], cond_now)
+            if reported[0] is not None:
+                keep = reason[ok] == ""
+                reported[0][ids[ok][keep]] = c[keep]
+                reported[1] = True
         running[0] = ids[ok & (reason == "")]
         return reason
     res = run.simulate(zi, controller, duration=duration, control_period=period,
