@@ -276,15 +276,14 @@ def _moved(params, names, eps):
     return out
 
 
-def _solve_lm(problem: _Problem, params, s0, sigma, *, max_iterations, progress, history):
-    """Levenberg-Marquardt from (params, s0) with column weights 1/sigma; returns
-    (params, s0, residual, weighted Jacobian, iterations, converged)."""
+def _solve_lm(problem: _Problem, params, s0, sigma, *, max_iterations, progress, history,
+              at=None):
+    """Levenberg-Marquardt from (params, s0) with column weights 1/sigma (`at`: the
+    prediction and sensitivities there, if already evaluated); returns (params, s0,
+    prediction, weighted Jacobian, iterations, converged)."""
     P = len(problem.names)
     w = 1.0 / np.array([sigma[c] for c in problem.columns])[:, None]
-    yhat, S = problem.evaluate(params, s0, True)
-    if yhat is None:
-        raise FitError("--data", "the model cannot run from the record's start with the "
-                                 "starting parameters (give --params closer to the record)")
+    yhat, S = problem.evaluate(params, s0, True) if at is None else at
     r = ((problem.y - yhat) * w).ravel()
     J = (S * w[None]).reshape(S.shape[0], -1).T
     cost = float(r @ r)
@@ -369,10 +368,15 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
                                  "5e7 steps")
     s0 = problem.s0_start.copy()
     start_params = params
+    start_run, _ = problem.evaluate(params, s0, False)
+    if start_run is None:
+        raise FitError("--data", f"the {model} model fails from the record's first sample "
+                                 "with the starting parameters (a state it cannot assemble, "
+                                 "or a failure during the record); give --params closer to it")
     yhat0, S0 = problem.evaluate(params, s0, True)
     if yhat0 is None:
-        raise FitError("--data", "the reduced model cannot run from the record's first "
-                                 "sample with the starting parameters")
+        raise FitError("--data", f"the {model} model's sensitivities are not finite from the "
+                                 "record's first sample with the starting parameters")
     norms = np.sqrt((S0 ** 2 / np.maximum(np.abs(problem.y).max(axis=1), 1e-300)[None, :, None]
                      ** 2).sum(axis=(1, 2)))
     blind = [names[j] for j in range(len(names)) if norms[j] <= BLIND_TOL * norms.max()]
@@ -389,10 +393,12 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     passes = 1 if all(c in problem.noise for c in problem.columns) else SIGMA_PASSES
     total_it = 0
     converged = False
+    at = (yhat0, S0)
     for k in range(passes):
         params, s0, yhat, J, it, converged = _solve_lm(
             problem, params, s0, sigma, max_iterations=max_iterations, progress=progress,
-            history=history)
+            history=history, at=at)
+        at = None
         total_it += it
         if passes == 1:
             break
@@ -450,7 +456,6 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
                              else float(std[column[j]]), units[c], held=j not in column)
                     for j, c in enumerate(start_names))
     res = problem.y - yhat
-    start_run, _ = problem.evaluate(start_params, problem.s0_start, False)
     return FitResult(
         mechanism=mechanism.name, model=model, source=recording.source, parameters=estimates,
         initial=initial, correlation=corr,
@@ -463,7 +468,7 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
         scheme=problem.scheme, samples=problem.y.shape[1], t=recording.t,
         measured=dict(zip(problem.columns, problem.y)),
         fitted=dict(zip(problem.columns, yhat)),
-        started=({} if start_run is None else dict(zip(problem.columns, start_run))))
+        started=dict(zip(problem.columns, start_run)))
 
 
 def _lag1(r: np.ndarray) -> float:
