@@ -128,17 +128,22 @@ def _flagged(config: SweepConfig, prepared: Prepared, x: np.ndarray, mj: dict, p
     """Per case: does the MuJoCo/redundant verdict flag the model with `params`?
 
     With ``mj["reduced_error"]`` (the sensitivity method's confirmations) the model runs
-    at its finer step only and takes the true model's own error estimate: a relative
-    parameter error eps changes that estimate by O(eps) of itself, and the estimate is
-    about 1e-3 of MuJoCo's in the allowance, so the verdict is the validate rule's to
-    within 1e-3 eps of the allowance."""
+    once, at its coarser step h, and takes the true model's own error estimate carried to
+    that step: the Richardson estimate is the finer run's (h/2), and the error of a
+    fourth-order run at h is 2^4 times it. That is the validate rule applied to the run
+    at h with its own error: a relative parameter error eps changes the estimate by
+    O(eps) of itself, and at h it is still about 1e-2 of MuJoCo's in the allowance (in
+    the current, 1e-3 and less in the mechanical variables), so the verdict is the
+    validate rule's at h to within 1e-2 eps of the allowance, at half the cost of a run
+    at h/2."""
     from .. import runs as engine_runs
     own = mj.get("reduced_error")
-    steps = None if own is None else (config.reduced_step / 2,)
+    steps = None if own is None else (config.reduced_step,)
     runs_ = reduced_levels(config, "redundant", params, x, config.law, steps=steps)
     ob = _outcomes(config, runs_[-1], prepared.design)
-    pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"],
-                  self_error(runs_, engine_runs.REDUCED_ORDER) if own is None else own,
+    own = (self_error(runs_, engine_runs.REDUCED_ORDER) if own is None
+           else own * 2.0 ** engine_runs.REDUCED_ORDER)
+    pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
                   safety_factor(config.levels), mj["running"] & running_samples(runs_), None)
     return ~pr.agrees()
 
@@ -201,9 +206,13 @@ def run_power(config: PowerConfig, *, executor=None, reporter=None, stop=None, r
     expected = [len(config.parameters) * 2 * (len(LADDER) + config.iterations + 2) + 1
                 if config.method == "bisection" else 4 * len(config.parameters)]
 
-    def run_round(points):
+    def run_round(points, reference=None):
+        """Evaluate `points` against `reference` (default the MuJoCo reference `mj`; the
+        sensitivity method's adds the true model's error estimate, which makes every
+        evaluation a single run at the coarser step)."""
         out = {}
-        tasks = [Task(k, _evaluate, (vc, prepared, x, mj, n, s, e), 1)
+        ref = mj if reference is None else reference
+        tasks = [Task(k, _evaluate, (vc, prepared, x, ref, n, s, e), 1)
                  for k, (n, s, e) in enumerate(points)]
 
         def take(task, value):
@@ -330,7 +339,7 @@ def _by_sensitivity(config: PowerConfig, result: PowerResult, prepared, x, mj, e
     points = [(n, s, e * f) for (n, s), e in predicted.items() if e is not None
               for f in (1.0, 0.5)]
     t0 = time.perf_counter()
-    for name, sign, eps, share in run_round(points):
+    for name, sign, eps, share in run_round(points, mj):
         evals[name][sign][eps] = share
     result.timings["confirmations"] = time.perf_counter() - t0
     unconfirmed = []
@@ -346,7 +355,8 @@ def _by_sensitivity(config: PowerConfig, result: PowerResult, prepared, x, mj, e
     if unconfirmed and not schedule.stopped:
         # Where the linear model misjudges (a parameter that enters at second order
         # there), the evaluations decide: bisection from the two points already measured.
-        for key, (lo, hi) in _search(config, unconfirmed, evals, run_round, schedule,
+        for key, (lo, hi) in _search(config, unconfirmed, evals,
+                                     lambda pts: run_round(pts, mj), schedule,
                                      step=2.0).items():
             result.thresholds[key[0]][key[1]] = hi
             result.confirmation[key[0]][key[1]]["measured"] = hi
