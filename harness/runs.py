@@ -295,6 +295,10 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
                 c = reported[0] = cols(z)
             return checked_inputs(law(t, c.copy()), z.shape[0], nu, mechanism.name)
     health = HealthCheck(mechanism, params)
+    # The check watches the mechanism's constraints; the record of condition (3) is of
+    # the model's own (the same for both forms, a variant's otherwise).
+    own_constraints = health.nm is nm
+    nc = len(mechanism.coordinates)
     # Condition (3) at every check, per case: the integrator hands the check the cases
     # still running, in order, and stops those it fails (or that went non-finite).
     checked = np.full(zi.shape[0], np.inf)
@@ -307,6 +311,9 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
         if ok.any():
             c = cols(z[ok])
             reason[ok], cond_now = health.with_conditioning(c)
+            if not own_constraints:      # a variant's record is of its own constraints
+                with np.errstate(invalid="ignore"):
+                    cond_now = conditioning(nm, c[:, :nc], p)
             checked[ids[ok]] = np.fmin(checked[ids[ok]], cond_now)
             if reported[0] is not None:
                 keep = reason[ok] == ""
