@@ -167,6 +167,13 @@ def test_bad_data_is_one_line_with_exit_2_and_nothing_written(records, tmp_path,
     assert not out.exists()
 
 
+def test_mcap_options_on_a_csv_are_refused(records, tmp_path):
+    res = run_cli("fit", "--data", records[0] / "sensors.csv", "--parameters", "m",
+                  "--case", "1", "--out", tmp_path / "out")
+    assert res.returncode == 2 and "applies to a run's MCAP only" in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
 def test_reads_a_runs_mcap(tmp_path):
     # validate keeps cases in run.mcap; sampled at the control period, the recorded
     # inputs replay exactly and the fit returns the true (preset) mass.

@@ -60,6 +60,12 @@ def run(args, mechanism) -> int:
     if args.out and Path(args.out).exists() and (not Path(args.out).is_dir()
                                                  or any(Path(args.out).iterdir())):
         raise CLIError("--out", f"{args.out!r} exists and is not an empty directory")
+    if Path(args.data).suffix.lower() != ".mcap":
+        for flag, value, default in (("--case", args.case, None), ("--source", args.source,
+                                                                   "mujoco")):
+            if value != default:
+                raise CLIError(flag, f"{value!r}: applies to a run's MCAP only; {args.data!r} "
+                                     "is read as CSV")
     try:
         rec = read_recording(args.data, mechanism, case=args.case, model=args.source)
     except RecordingError as exc:
