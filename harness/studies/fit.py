@@ -64,6 +64,10 @@ CHI2_TOL = 1e-4
 #: when no sigma changes by more than SIGMA_TOL relative.
 SIGMA_PASSES = 3
 SIGMA_TOL = 0.1
+#: ... or when the re-weighted problem's Gauss-Newton step moves no unknown by more than
+#: this fraction of its standard error (a noise-free record: the sigmas fall to the
+#: model's own error, but the estimates stay).
+REWEIGHT_TOL = 0.01
 #: Lag-one autocorrelation of a column's residuals above which they are not white noise
 #: (for N independent errors it is 0 +- 1/sqrt(N): 0.03 for 1000 samples).
 WHITE_LIMIT = 0.5
@@ -280,7 +284,7 @@ def _solve_lm(problem: _Problem, params, s0, sigma, *, max_iterations, progress,
               at=None):
     """Levenberg-Marquardt from (params, s0) with column weights 1/sigma (`at`: the
     prediction and sensitivities there, if already evaluated); returns (params, s0,
-    prediction, weighted Jacobian, iterations, converged)."""
+    prediction, weighted Jacobian, iterations, converged, sensitivities there)."""
     P = len(problem.names)
     w = 1.0 / np.array([sigma[c] for c in problem.columns])[:, None]
     yhat, S = problem.evaluate(params, s0, True) if at is None else at
@@ -332,7 +336,7 @@ def _solve_lm(problem: _Problem, params, s0, sigma, *, max_iterations, progress,
         if small or drop:
             converged = True
             break
-    return params, s0, yhat, J, it, converged
+    return params, s0, yhat, J, it, converged, S
 
 
 def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str = "redundant",
@@ -395,7 +399,7 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     converged = False
     at = (yhat0, S0)
     for k in range(passes):
-        params, s0, yhat, J, it, converged = _solve_lm(
+        params, s0, yhat, J, it, converged, S = _solve_lm(
             problem, params, s0, sigma, max_iterations=max_iterations, progress=progress,
             history=history, at=at)
         at = None
@@ -414,12 +418,17 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
                 new[c] = max(new[c], 1e-300)
         settled = all(abs(new[c] / sigma[c] - 1) < SIGMA_TOL for c in sigma)
         sigma = new
-        if settled:
-            break
-    if passes > 1:      # J and the residual at the final sigmas
+        # J and the residual at the new sigmas (the same runs); the reweighted problem's
+        # Gauss-Newton step says whether another pass would move anything.
         w = 1.0 / np.array([sigma[c] for c in problem.columns])[:, None]
-        yhat, S = problem.evaluate(params, s0, True)
         J = (S * w[None]).reshape(S.shape[0], -1).T
+        r = ((problem.y - yhat) * w).ravel()
+        step, *_ = np.linalg.lstsq(J, r, rcond=None)
+        spread = np.sqrt(np.maximum(np.diag(np.linalg.pinv(J.T @ J)), 0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            moves = np.abs(step) / spread
+        if settled or not np.any(moves[np.isfinite(moves)] > REWEIGHT_TOL):
+            break
     P = len(names)
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
