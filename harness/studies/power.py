@@ -128,21 +128,19 @@ def _flagged(config: SweepConfig, prepared: Prepared, x: np.ndarray, mj: dict, p
     """Per case: does the MuJoCo/redundant verdict flag the model with `params`?
 
     With ``mj["reduced_error"]`` (the sensitivity method's confirmations) the model runs
-    once, at its coarser step h, and takes the true model's own error estimate carried to
-    that step: the Richardson estimate is the finer run's (h/2), and the error of a
-    fourth-order run at h is 2^4 times it. That is the validate rule applied to the run
-    at h with its own error: a relative parameter error eps changes the estimate by
-    O(eps) of itself, and at h it is still about 1e-2 of MuJoCo's in the allowance (in
-    the current, 1e-3 and less in the mechanical variables), so the verdict is the
-    validate rule's at h to within 1e-2 eps of the allowance, at half the cost of a run
-    at h/2."""
+    once, at the finer of its two steps (the run whose trajectory a validate compares),
+    and takes the true model's own error estimate: a relative parameter error eps
+    changes that estimate by O(eps) of itself, and the estimate is about 1e-3 of
+    MuJoCo's in the allowance, so the verdict is the validate rule's to within 1e-3 eps
+    of the allowance, at two thirds of the cost of its two runs. (The coarser step with
+    the estimate carried to it, 2^4 times larger, is cheaper still but is not the
+    validate rule where the current matters: on the five-bar it missed La's threshold.)"""
     from .. import runs as engine_runs
     own = mj.get("reduced_error")
-    steps = None if own is None else (config.reduced_step,)
+    steps = None if own is None else (config.reduced_step / 2,)
     runs_ = reduced_levels(config, "redundant", params, x, config.law, steps=steps)
     ob = _outcomes(config, runs_[-1], prepared.design)
-    own = (self_error(runs_, engine_runs.REDUCED_ORDER) if own is None
-           else own * 2.0 ** engine_runs.REDUCED_ORDER)
+    own = self_error(runs_, engine_runs.REDUCED_ORDER) if own is None else own
     pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
                   safety_factor(config.levels), mj["running"] & running_samples(runs_), None)
     return ~pr.agrees()
