@@ -30,7 +30,12 @@ UNIFORM_TOLERANCE = 1e-6
 
 
 class RecordingError(ValueError):
-    """Data that cannot be fitted: names the file, the column or row, what is wrong."""
+    """Data that cannot be fitted: names the file, the column or row, what is wrong, and
+    the argument at fault (``--data``, or ``--case``/``--source`` for an MCAP's choice)."""
+
+    def __init__(self, message: str, argument: str = "--data"):
+        super().__init__(message)
+        self.argument = argument
 
 
 @dataclass(frozen=True)
@@ -123,14 +128,15 @@ def _columns_mcap(path: Path, mechanism: Mechanism, case: int | None, model: str
             found = [tp for tp in topics if tp.startswith(prefix) and tp.endswith(suffix)]
             cases = sorted(int(tp[len(prefix):-len(suffix)]) for tp in found)
             if not cases:
+                recorded = sorted({tp.split('/')[2] for tp in topics if tp.count('/') == 3})
                 raise RecordingError(f"{str(path)!r}: no channel {prefix}<N>{suffix} (models "
-                                     "recorded: " + (", ".join(sorted({tp.split('/')[2] for tp in
-                                                                      topics if tp.count('/') == 3}))
-                                                     or "none") + ")")
+                                     "recorded: " + (", ".join(recorded) or "none") + ")",
+                                     "--source" if recorded else "--data")
             chosen = cases[0] if case is None else case
             if chosen not in cases:
                 raise RecordingError(f"--case {case}: {str(path)!r} keeps cases "
-                                     f"{', '.join(map(str, cases))} of model {model!r}")
+                                     f"{', '.join(map(str, cases))} of model {model!r}",
+                                     "--case")
             fh.seek(0)
             msgs = [json.loads(msg.data) for _s, _c, msg in make_reader(fh).iter_messages(
                 topics=[f"{prefix}{chosen}{suffix}"])]
@@ -140,8 +146,16 @@ def _columns_mcap(path: Path, mechanism: Mechanism, case: int | None, model: str
         if isinstance(exc, RecordingError):
             raise
         raise RecordingError(f"{str(path)!r}: not a readable MCAP file ({exc})") from None
-    msgs.sort(key=lambda r: r["t"])
+    if not msgs:
+        raise RecordingError(f"{str(path)!r}: the channel {prefix}{chosen}{suffix} has no "
+                             "samples")
     header = ["t"] + list(mechanism.state_names) + list(mechanism.inputs)
+    missing = [h for h in header if h not in msgs[0]]
+    if missing:
+        raise RecordingError(f"{str(path)!r}: its signals have no {missing[0]!r}; they are "
+                             f"another mechanism's ({', '.join(k for k in msgs[0] if k != 't')}),"
+                             f" not {mechanism.name}'s (--mechanism)")
+    msgs.sort(key=lambda r: r["t"])
     return header, np.array([[float(r[h]) for h in header] for r in msgs])
 
 

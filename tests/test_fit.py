@@ -137,6 +137,8 @@ def _bad(d, header, rows):
     ("no input", "no column for the input(s) e"),
     ("blind parameter", "voltage_limit: the record does not depend on it"),
     ("unknown parameter", "'mass': unknown parameter"),
+    ("repeated member", "'m+m': a member appears twice"),
+    ("too few samples", "3 samples of 1 column(s) give 3 values for 5 unknowns"),
 ])
 def test_bad_data_is_one_line_with_exit_2_and_nothing_written(records, tmp_path, case, fragment):
     d = records[0]
@@ -158,6 +160,11 @@ def test_bad_data_is_one_line_with_exit_2_and_nothing_written(records, tmp_path,
         params = "m,voltage_limit"
     elif case == "unknown parameter":
         params = "mass"
+    elif case == "repeated member":
+        params = "m+m"
+    elif case == "too few samples":      # r alone: 3 values, 1 parameter + 4 start states
+        keep = [header.index(c) for c in ("t", "r", "e")]
+        header, v = [header[k] for k in keep], v[:3][:, keep]
     out = tmp_path / "out"
     res = run_cli("fit", "--data", _bad(tmp_path, header, v), "--parameters", params,
                   "--out", out)
@@ -191,6 +198,9 @@ def test_reads_a_runs_mcap(tmp_path):
     assert doc["estimates"]["m"]["value"] == pytest.approx(STAND.preset().m, rel=1e-5)
     res = run_cli("fit", "--data", out / "run.mcap", "--case", "99", "--parameters", "m")
     assert res.returncode == 2 and "--case 99" in res.stderr
+    res = run_cli("fit", "--mechanism", "fivebar", "--data", out / "run.mcap",
+                  "--parameters", "m1")
+    assert res.returncode == 2 and "another mechanism's" in res.stderr, res.stderr
 
 
 def test_start_state_sensitivities_match_central_differences():

@@ -34,8 +34,9 @@ def add_parser(sub, mechanism) -> None:
                    help="the measured columns' noise standard deviations, in their units "
                         "(unlisted ones are estimated from the fit's residuals)")
     p.add_argument("--hold", metavar="NAME,..", default=None,
-                   help="start states kept at the record's first sample (or the nominal "
-                        "state's) instead of fitted (default: the actuator states the record "
+                   help="start states kept instead of fitted: at the record's first sample "
+                        "where measured, else coordinates at the nominal state's and rates "
+                        "and actuator states at 0 (default: the actuator states the record "
                         "does not measure)")
     p.add_argument("--case", type=int, default=None, metavar="N",
                    help="with an MCAP: the kept case (default the first)")
@@ -69,7 +70,7 @@ def run(args, mechanism) -> int:
     try:
         rec = read_recording(args.data, mechanism, case=args.case, model=args.source)
     except RecordingError as exc:
-        raise CLIError("--data", str(exc)) from None
+        raise CLIError(exc.argument, str(exc)) from None
     noise = common.parse_assignments(args.noise, "--noise", list(rec.measured))
     hold = None
     if args.hold is not None:
@@ -91,11 +92,17 @@ def run(args, mechanism) -> int:
 
     def progress(it, cost, lam):
         print(f"harness fit: iteration {it}: chi^2 {cost:.6g}", file=sys.stderr, flush=True)
+    # The run directory before the fit (an unwritable place is refused now, not after
+    # it), removed again if the fit refuses its data.
+    existed = args.out is not None and Path(args.out).exists()
+    out = study_dir(args, "fit")
     try:
         res = fit(mechanism, params, rec, names, model=args.model, step=args.step,
                   noise=noise, hold=hold, max_iterations=args.max_iterations,
                   progress=progress)
     except FitError as exc:
+        if not existed:
+            out.rmdir()
         raise CLIError(exc.argument, str(exc)) from None
     doc = res.as_json()
     for c in res.correlated_residuals:
@@ -103,7 +110,6 @@ def run(args, mechanism) -> int:
               f"autocorrelation {res.autocorrelation[c]:.2f}): the record differs from the "
               "model by more than independent noise, and the standard errors understate "
               "the estimates' error", file=sys.stderr)
-    out = study_dir(args, "fit")
     tmp, finish = staging(out, "--out")
     doc["run_dir"] = str(out)
     write_fit(res, tmp, doc)

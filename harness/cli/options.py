@@ -47,7 +47,7 @@ def positive_float(name: str):
 EXIT_CODES = ("exit codes: 0 success (validate: every MuJoCo/redundant case consistent, "
               "up to the failure where both fail alike, or same_failure: both failing "
               "alike by the first sample); 1 validate: some case differs or only one "
-              "side fails; 2 bad input (one line naming the argument; nothing written); "
+              "side fails; fit: not converged; 2 bad input (one line naming the argument; nothing written); "
               "130 interrupted by SIGINT/SIGTERM (the files cover the finished cases)")
 
 

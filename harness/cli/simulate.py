@@ -201,8 +201,16 @@ def run(args, mechanism) -> int:
         common.check_observable(mechanism, design, sensor_model)
         obs = observer_design(mechanism, design, sensor_model, args.observer or "kalman")
         law = EstimateRecorder(observer_law(mechanism, params, design, obs, [0], duration))
-    if args.csv and not Path(args.csv).resolve().parent.is_dir():
-        raise CLIError("--csv", f"{args.csv!r}: its directory does not exist")
+    if args.csv:            # refuse an unwritable place now, not after the run
+        target = Path(args.csv)
+        if target.is_dir():
+            raise CLIError("--csv", f"{args.csv!r} is a directory")
+        probe = target.with_name(target.name + ".partial")
+        try:
+            probe.touch()
+            probe.unlink()
+        except OSError as exc:
+            raise CLIError("--csv", f"cannot write {args.csv!r}: {exc.strerror or exc}") from None
     ic = parse_ic(args.ic, mechanism)
     q0, v0, x0 = runs.nominal(mechanism, params, None if design is None else design.point)
     n = mechanism.n_independent

@@ -68,6 +68,8 @@ SIGMA_TOL = 0.1
 #: this fraction of its standard error (a noise-free record: the sigmas fall to the
 #: model's own error, but the estimates stay).
 REWEIGHT_TOL = 0.01
+#: The smallest estimated sigma, relative to the column's own size (round-off).
+SIGMA_FLOOR = 1e-13
 #: Lag-one autocorrelation of a column's residuals above which they are not white noise
 #: (for N independent errors it is 0 +- 1/sqrt(N): 0.03 for 1000 samples).
 WHITE_LIMIT = 0.5
@@ -185,6 +187,8 @@ def _check_names(mechanism, params, names) -> list[str]:
         if not name or unknown:
             raise FitError("--parameters", f"{name!r}: unknown parameter; valid: "
                                            + ", ".join(params.as_dict()))
+        if len(set(parts)) != len(parts):
+            raise FitError("--parameters", f"{name!r}: a member appears twice in the group")
         zero = [p for p in parts if getattr(params, p) == 0]
         if zero:
             raise FitError("--parameters", f"{name}: {zero[0]} = 0 at the start, and the fit "
@@ -370,6 +374,12 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     if recording.t.size and problem.duration / problem.step > 5e7:
         raise FitError("--data", f"{problem.duration:g} s at step {problem.step:g} s: at most "
                                  "5e7 steps")
+    unknowns = len(names) + len(problem.free)
+    if problem.y.size <= unknowns:
+        raise FitError("--data", f"{problem.y.shape[1]} samples of {problem.y.shape[0]} "
+                                 f"column(s) give {problem.y.size} values for {unknowns} "
+                                 "unknowns (the parameters and the start's free states); "
+                                 "give a longer record, more columns, or --hold")
     s0 = problem.s0_start.copy()
     start_params = params
     start_run, _ = problem.evaluate(params, s0, False)
@@ -393,6 +403,8 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     for c, row in zip(problem.columns, problem.y):
         sigma[c] = problem.noise.get(c) or float(max(np.std(row), 1e-12 * max(np.abs(row).max(),
                                                                                1.0)))
+    floor_scale = {c: float(max(np.abs(row).max(), np.ptp(row), 1e-300))
+                   for c, row in zip(problem.columns, problem.y)}
     history: list[float] = []
     passes = 1 if all(c in problem.noise for c in problem.columns) else SIGMA_PASSES
     total_it = 0
@@ -415,7 +427,9 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
                 new[c] = sigma[c]
             else:
                 new[c] = float(np.sqrt((row @ row) / max(len(row) * (1 - dof_share), 1)))
-                new[c] = max(new[c], 1e-300)
+                # A record the model reproduces to round-off: no sigma below round-off
+                # of the column's own size (weights stay finite, J^T J decomposable).
+                new[c] = max(new[c], SIGMA_FLOOR * floor_scale[c])
         settled = all(abs(new[c] / sigma[c] - 1) < SIGMA_TOL for c in sigma)
         sigma = new
         # J and the residual at the new sigmas (the same runs); the reweighted problem's
@@ -423,8 +437,11 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
         w = 1.0 / np.array([sigma[c] for c in problem.columns])[:, None]
         J = (S * w[None]).reshape(S.shape[0], -1).T
         r = ((problem.y - yhat) * w).ravel()
-        step, *_ = np.linalg.lstsq(J, r, rcond=None)
-        spread = np.sqrt(np.maximum(np.diag(np.linalg.pinv(J.T @ J)), 0))
+        try:
+            step, *_ = np.linalg.lstsq(J, r, rcond=None)
+            spread = np.sqrt(np.maximum(np.diag(np.linalg.pinv(J.T @ J)), 0))
+        except np.linalg.LinAlgError:
+            break
         with np.errstate(invalid="ignore", divide="ignore"):
             moves = np.abs(step) / spread
         if settled or not np.any(moves[np.isfinite(moves)] > REWEIGHT_TOL):
@@ -449,7 +466,10 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     std = np.sqrt(np.maximum(np.diag(cov), 0))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
-    corr = corr[:P, :P]
+    # The estimates are theta_j = theta_j0 (1 + eps_j): their correlation is that of the
+    # eps, with the sign of theta_i theta_j.
+    signs = np.sign([_value(params, n) for n in names])
+    corr = corr[:P, :P] * np.outer(signs, signs)
     for j in blind_set:
         if j < P:
             corr[j, :] = np.nan

@@ -207,7 +207,7 @@ def run_power(config: PowerConfig, *, executor=None, reporter=None, stop=None, r
     def run_round(points, reference=None):
         """Evaluate `points` against `reference` (default the MuJoCo reference `mj`; the
         sensitivity method's adds the true model's error estimate, which makes every
-        evaluation a single run at the coarser step)."""
+        evaluation a single run at the finer step)."""
         out = {}
         ref = mj if reference is None else reference
         tasks = [Task(k, _evaluate, (vc, prepared, x, ref, n, s, e), 1)
