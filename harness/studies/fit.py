@@ -349,9 +349,9 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
         progress=None) -> FitResult:
     """Fit parameters `names` (fields of `params`, or ``a+b`` groups scaled together) and
     the initial state of reduced model `model` to `recording`; `noise` gives sigma per
-    measured column (the others' are estimated). `hold` names start states kept at the
-    record's first sample (or the nominal state's, rates and actuator states 0) instead
-    of fitted; default: the actuator states the record does not measure (a drive's
+    measured column (the others' are estimated). `hold` names start states kept instead
+    of fitted: at the record's first sample where measured, else coordinates at the
+    nominal state's and rates and actuator states at 0; default: the actuator states the record does not measure (a drive's
     current, whose start the samples of the motion barely see: its time constant is
     far below a sample period)."""
     if hold is None:
