@@ -14,7 +14,6 @@ anywhere; ``#`` lines are comments. MCAP: a run directory's ``run.mcap``, its ch
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -215,6 +214,4 @@ def read_recording(path, mechanism: Mechanism, *, case: int | None = None,
                              + ", ".join(v.name for v in mechanism.state_table))
     inputs = np.stack([values[:, header.index(u)] for u in mechanism.inputs], axis=1) \
         if mechanism.inputs else np.zeros((len(t), 0))
-    if not math.isfinite(period) or period <= 0:
-        raise RecordingError(f"{where}: invalid sample period {period!r}")
     return Recording(source=str(path), t=t - t[0], measured=measured, inputs=inputs)

@@ -58,9 +58,6 @@ def run(args, mechanism) -> int:
     params = common.load_params(args, mechanism)
     if not 1 <= args.max_iterations <= 1000:
         raise CLIError("--max-iterations", f"{args.max_iterations}: must lie in 1..1000")
-    if args.out and Path(args.out).exists() and (not Path(args.out).is_dir()
-                                                 or any(Path(args.out).iterdir())):
-        raise CLIError("--out", f"{args.out!r} exists and is not an empty directory")
     if Path(args.data).suffix.lower() != ".mcap":
         for flag, value, default in (("--case", args.case, None), ("--source", args.source,
                                                                    "mujoco")):

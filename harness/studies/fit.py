@@ -217,7 +217,7 @@ class _Problem:
         self.y = np.stack([recording.measured[c] for c in self.columns])     # columns x N
         self.noise = {c: float(noise[c]) for c in self.columns if c in (noise or {})}
         self.runs = 0
-        nm = runs.numeric_model(mechanism, "redundant" if model == "multipliers" else model)
+        nm = runs.numeric_model(mechanism, model)
         s = nm.system
         self.n, self.m, self.k = s.n, s.m, len(s.actuator_states)
         self.scheme = runs.scheme_for(mechanism, model, params, self.step)
@@ -371,7 +371,7 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     if bad:
         raise FitError("--noise", f"{bad[0]}={noise[bad[0]]!r}: must be a finite number > 0")
     problem = _Problem(mechanism, params, recording, names, model, step, noise, hold)
-    if recording.t.size and problem.duration / problem.step > 5e7:
+    if problem.duration / problem.step > 5e7:
         raise FitError("--data", f"{problem.duration:g} s at step {problem.step:g} s: at most "
                                  "5e7 steps")
     unknowns = len(names) + len(problem.free)
