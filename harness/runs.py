@@ -321,9 +321,19 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
                 reported[1] = True
         running[0] = ids[ok & (reason == "")]
         return reason
+    def health_of(z):
+        # The same check, pure and row-wise, for runs in compiled stretches.
+        c = cols(z)
+        reason, cond_now = health.with_conditioning(c)
+        if not own_constraints:
+            with np.errstate(invalid="ignore"):
+                cond_now = conditioning(nm, c[:, :nc], p)
+        return reason, cond_now
     res = run.simulate(zi, controller, duration=duration, control_period=period,
                        substeps=substeps, sample_period=sample_period, scheme=scheme,
-                       check=check, progress=progress)
+                       check=check, progress=progress, law=law, health=health_of)
+    if "checked_conditioning" in res.extra:
+        checked = res.extra["checked_conditioning"]
     z = columns_of(nm, res.z, p, multiplier_form)
     residual, cond = constraint_measures(mechanism, params, z)
     own = residual if model in REDUCED_FORMS else constraint_measures(

@@ -25,7 +25,7 @@ from . import codegen, rhs_program
 
 __all__ = ["kernels_for"]
 
-KERNEL_VERSION = "5"
+KERNEL_VERSION = "6"
 
 
 def _source(system, state_order, complex_: bool = False) -> str:
@@ -64,12 +64,43 @@ def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
 """
     step = (template.replace("NAME", "redundant_period").replace("RHS", "redundant_rhs")
             + template.replace("NAME", "multiplier_period").replace("RHS", "multiplier_rhs"))
+    # Whole stretches of periods under the state-feedback law, on real states only.
+    interval = (INTERVAL.replace("NAME", "redundant").replace("PERIOD", "redundant_period")
+                + INTERVAL.replace("NAME", "multiplier").replace("PERIOD", "multiplier_period"))
     if complex_:
         # Complex-step derivatives (reduced_model.sensitivity): complex states, inputs and
         # parameters through the same stages; the ETDRK4 coefficients stay real.
         step = step.replace("np.empty((nb, dim))", "np.empty((nb, dim), dtype=np.complex128)")
         return rhs_program.complex_rendering(system, state_order) + step
-    return rhs_program.renderings(system, state_order)[0] + step
+    return rhs_program.renderings(system, state_order)[0] + step + interval
+
+
+#: `nper` control periods in one call under the LQR state-feedback law
+#: u = clip(u0 - K (z[idx] - ref), lo, hi), evaluated on each row at every period's start
+#: as reduced_model.control.StateFeedback evaluates it (the same sums in the same order,
+#: the same clipping, NaN passing through), then held for `nsteps` steps of PERIOD.
+#: Zout[k] receives the states after period k; the caller checks them afterwards.
+INTERVAL = """
+@njit(cache=True, error_model="numpy")
+def NAME_interval(z, p, nper, nsteps, c, E, E2, Q, f1, f2, f3, K, idx, ref, u0, lo, hi, Zout):
+    nb = z.shape[0]
+    nu = u0.shape[0]
+    nk = idx.shape[0]
+    u = np.empty((nb, nu))
+    for k in range(nper):
+        for b in range(nb):
+            for j in range(nu):
+                acc = (z[b, idx[0]] - ref[0]) * K[j, 0]
+                for m in range(1, nk):
+                    acc = acc + (z[b, idx[m]] - ref[m]) * K[j, m]
+                v = u0[j] - acc
+                v = lo[j] if v < lo[j] else v
+                v = hi[j] if v > hi[j] else v
+                u[b, j] = v
+        PERIOD(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3)
+        Zout[k] = z
+    return Zout
+"""
 
 
 def _kernel_key(system, state_order: tuple, complex_: bool = False) -> str:

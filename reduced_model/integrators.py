@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "steps_per"]
+__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "steps_per"]
 
 INTEGRATOR_ORDER = 4
 
@@ -163,3 +163,94 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     U[:, -1] = np.asarray(controller(duration, z), dtype=dtype)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps)
+
+
+#: Control periods per compiled call of :func:`integrate_zoh_stretches` (rounded down to
+#: whole sample periods, at least one): long enough that the per-call work in Python (the
+#: health check on every period's states at once) is small beside the periods' own.
+STRETCH_PERIODS = 50
+
+
+def integrate_zoh_stretches(stretch, inputs, z0: np.ndarray, *, duration: float,
+                            control_period: float, substeps: int, sample_period: float,
+                            stepper: ETDRK4, health: Callable, progress=None) -> ZOHResult:
+    """:func:`integrate_zoh` with the law inside a compiled stretch of periods.
+
+    `stretch(z, nper, substeps, stepper)` advances the rows `z` by `nper` control periods,
+    each under the law evaluated at its start and held, and returns every period's end
+    states (nper x rows x dim); `inputs(z)` is the same law on rows of states (the
+    recorded inputs); `health(z) -> (reason per row, '' healthy; condition (3) per row)`
+    is the check of every period's end, pure and row-wise.
+
+    The result equals :func:`integrate_zoh`'s under the same law and check: the check
+    runs on the stored states of every period after the stretch instead of after each
+    period, and a case that failed inside a stretch is set back to its last healthy
+    state, where the per-period loop would have frozen it (the cases are independent,
+    so the periods it ran past its failure change nothing else). ``extra`` holds
+    ``checked_conditioning``: per case, the smallest condition (3) over the states the
+    check saw."""
+    z = np.array(z0, dtype=float)
+    nbatch, dim = z.shape
+    periods = steps_per(duration, control_period, outer_name="duration",
+                        inner_name="control_period")
+    per_sample = steps_per(sample_period, control_period, outer_name="sample",
+                           inner_name="control_period")
+    nsample = periods // per_sample + 1
+    per_call = max(1, STRETCH_PERIODS // per_sample) * per_sample
+    u = np.asarray(inputs(z), dtype=float)
+    Z = np.empty((nbatch, nsample, dim))
+    U = np.empty((nbatch, nsample, u.shape[1]))
+    failed_at = np.full(nbatch, np.nan)
+    failure = np.full(nbatch, "", dtype=object)
+    alive = np.ones(nbatch, dtype=bool)
+    checked = np.full(nbatch, np.inf)
+    Z[:, 0] = z
+    k0 = 0
+    while k0 < periods:
+        nper = min(per_call, periods - k0)
+        idx = np.flatnonzero(alive)
+        ends = None
+        if idx.size:
+            ends = stretch(np.ascontiguousarray(z[idx]), nper, substeps, stepper)
+            flat = ends.reshape(-1, dim)
+            finite = np.all(np.isfinite(flat), axis=1)
+            reason = np.full(flat.shape[0], "nan", dtype=object)
+            cond = np.full(flat.shape[0], np.nan)
+            if finite.any():
+                reason[finite], cond[finite] = health(flat[finite])
+            reason = reason.reshape(nper, idx.size)
+            cond = cond.reshape(nper, idx.size)
+            bad = reason != ""
+            first = np.where(bad.any(axis=0), np.argmax(bad, axis=0), nper)
+            # The check saw every period up to and including a case's failure.
+            seen = np.arange(nper)[:, None] <= first[None, :]
+            checked[idx] = np.fmin(checked[idx], np.fmin.reduce(np.where(seen, cond, np.nan),
+                                                                 axis=0))
+            stopped = first < nper
+            # Each case's states at the period ends, frozen from its failure on.
+            last = np.minimum(np.arange(nper)[:, None], first[None, :] - 1)
+            start = z[idx]
+            frozen = np.where((last >= 0)[:, :, None],
+                              ends[np.maximum(last, 0), np.arange(idx.size)[None, :]],
+                              start[None, :, :])
+            if stopped.any():
+                rows = idx[stopped]
+                failure[rows] = reason[first[stopped], np.flatnonzero(stopped)]
+                failed_at[rows] = (k0 + first[stopped] + 1) * control_period
+                alive[rows] = False
+            ends = frozen
+        for j in range(per_sample - 1, nper, per_sample):
+            if ends is not None:
+                z[idx] = ends[j]
+            Z[:, (k0 + j + 1) // per_sample] = z
+        if ends is not None:
+            z[idx] = ends[-1]
+        k0 += nper
+        if progress is not None:
+            progress(k0 / periods)
+    # The inputs as the per-period loop records them: the law at each sample's start, on
+    # every case (a stopped one at its frozen state).
+    U[:, :] = np.asarray(inputs(Z.reshape(-1, dim)), dtype=float).reshape(nbatch, nsample, -1)
+    return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
+                     failure=failure, steps=periods * substeps,
+                     extra={"checked_conditioning": checked})

@@ -17,7 +17,8 @@ import os
 import numpy as np
 
 from .fast_kernels import is_compiled, kernels_for
-from .integrators import INTEGRATOR_ORDER, ZOHResult, integrate_zoh
+from .integrators import (ETDRK4, INTEGRATOR_ORDER, ZOHResult, integrate_zoh,
+                          integrate_zoh_stretches)
 from .numeric import NumericModel
 
 __all__ = ["FormRunner", "FORMS", "RK4_STIFFNESS", "RK4_UNSTABLE", "SCHEMES"]
@@ -97,14 +98,76 @@ class FormRunner:
             return kernel(z, u, p, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3)
         return run
 
+    def law_indices(self, columns) -> np.ndarray | None:
+        """The form's state indices of reported-state `columns` (coordinates, all
+        velocities, actuator states: harness.runs.columns_of), or None when one of them is
+        not a state of this form (a dependent velocity of the redundant form)."""
+        lay = self.numeric.layout
+        s = self.system
+        nc, n, m = len(s.coordinates), s.n, s.m
+        out = []
+        for col in np.asarray(columns, dtype=int):
+            if col < nc:
+                out.append(lay.coords[col])
+            elif col < nc + n:
+                out.append(lay.vel_ind[col - nc])
+            elif col < nc + n + m:
+                if not self.multiplier_form:
+                    return None
+                out.append(lay.vel_dep[col - nc - n])
+            else:
+                out.append(lay.act[col - nc - n - m])
+        return np.asarray(out, dtype=np.int64)
+
+    def interval_kernel(self, law):
+        """The compiled stretch of control periods under `law`, a
+        :class:`~reduced_model.control.StateFeedback` on reported states, as
+        ``run(z, nper, substeps, stepper) -> states after each period (nper x batch x
+        dim)``; None without numba (or REDUCED_MODEL_KERNELS=0), for complex runs, and for
+        any other law, which then runs period by period."""
+        from .control import StateFeedback
+        if (self.complex or not isinstance(law, StateFeedback)
+                or os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0"):
+            return None
+        idx = self.law_indices(law.columns)
+        if idx is None or len(idx) == 0:
+            return None
+        module = kernels_for(self.system, self.numeric.state_order)
+        if module is None:
+            return None
+        kernel = module.multiplier_interval if self.multiplier_form else module.redundant_interval
+        p = self.p
+        K, ref, u0, lo, hi = (np.ascontiguousarray(a, dtype=float) for a in (
+            np.atleast_2d(law.K), law.reference, law.u0, law.lo, law.hi))
+
+        def run(z, nper, nsteps, st):
+            out = np.empty((nper,) + z.shape)
+            return kernel(z, p, nper, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3,
+                          K, idx, ref, u0, lo, hi, out)
+        return run
+
     def simulate(self, z0: np.ndarray, controller, *, duration: float, control_period: float,
                  substeps: int, sample_period: float, scheme: str, check=None,
-                 progress=None) -> ZOHResult:
+                 progress=None, law=None, health=None) -> ZOHResult:
         """Integrate form states `z0` (batch rows) under `controller(t, z) -> u` (on the
-        form's states), held over each control period; `scheme` "rk4" or "etdrk4"."""
+        form's states), held over each control period; `scheme` "rk4" or "etdrk4".
+
+        With `law` (the controller's law on reported states) and `health` (a pure,
+        row-wise ``z -> (reason, condition (3))`` on the form's states) the periods run
+        in compiled stretches when the law allows it (:meth:`interval_kernel`,
+        :func:`~reduced_model.integrators.integrate_zoh_stretches`; the same result);
+        otherwise period by period under `controller` and `check`."""
         if scheme not in SCHEMES:
             raise ValueError(f"scheme={scheme!r}: valid schemes {', '.join(SCHEMES)}")
         linear = np.zeros_like(self.linear) if scheme == "rk4" else self.linear
+        stretch = None if law is None or health is None else self.interval_kernel(law)
+        if stretch is not None and sample_period >= control_period:
+            return integrate_zoh_stretches(
+                stretch, lambda z: controller(0.0, z), z0, duration=duration,
+                control_period=control_period, substeps=substeps,
+                sample_period=sample_period,
+                stepper=ETDRK4(self.rhs, linear, control_period / substeps), health=health,
+                progress=progress)
         return integrate_zoh(self.rhs, linear, z0, controller, duration=duration,
                              control_period=control_period, substeps=substeps,
                              sample_period=sample_period, check=check, progress=progress,
