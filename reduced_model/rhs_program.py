@@ -38,7 +38,7 @@ from .constrained_system import Derivation
 __all__ = ["renderings", "complex_rendering", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "6"
+PROGRAM_VERSION = "7"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
 
@@ -150,12 +150,17 @@ class _Program:
         if r.scalar:
             lines = [_NJIT, f"def {name}(_z, _u, _p, _out):"]
             lines += [r.alloc(*spec) for spec in allocs]
+            # The parameters are read once, outside the loop over the rows: the compiler
+            # cannot hoist the loads itself (`_p` might alias `_out`), and with them out
+            # of the loop the terms of parameters alone leave it too (the same operations
+            # in the same order: the results do not change).
+            lines += [f"    {pr.doprint(sym)} = _p[{j}]" for j, sym in enumerate(s.parameters)]
             lines.append("    for _b in range(_z.shape[0]):")
         else:
             lines = [f"def {name}(_z, _u, _p):", "    _nb = _z.shape[0]",
                      "    _dt = np.result_type(_z, _u, _p)", "    _out = np.empty(_z.shape, dtype=_dt)"]
             lines += [r.alloc(*spec) for spec in allocs]
-        lines += [f"{r.ind}{pr.doprint(sym)} = _p[{j}]" for j, sym in enumerate(s.parameters)]
+            lines += [f"{r.ind}{pr.doprint(sym)} = _p[{j}]" for j, sym in enumerate(s.parameters)]
         lines += [f"{r.ind}{pr.doprint(sym)} = {r.row('_z', j)}" for sym, j in order.items()]
         lines += [f"{r.ind}{pr.doprint(sym)} = {r.row('_u', j)}"
                   for j, sym in enumerate(s.inputs)]

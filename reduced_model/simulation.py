@@ -21,7 +21,7 @@ from .integrators import (ETDRK4, INTEGRATOR_ORDER, ZOHResult, integrate_zoh,
                           integrate_zoh_stretches)
 from .numeric import NumericModel
 
-__all__ = ["FormRunner", "FORMS", "RK4_STIFFNESS", "RK4_UNSTABLE", "SCHEMES"]
+__all__ = ["FormRunner", "FORMS", "RK4_FIRST", "RK4_STIFFNESS", "RK4_UNSTABLE", "SCHEMES"]
 
 FORMS = ("redundant", "multipliers")
 SCHEMES = ("rk4", "etdrk4")
@@ -30,6 +30,12 @@ SCHEMES = ("rk4", "etdrk4")
 #: the negative real axis is 2.785; within 1.2 it is accurate on an armature pole,
 #: which the stand's default 62.5 us step puts at 0.90, and a 10 % smaller La at 1.00).
 RK4_STIFFNESS = 1.2
+#: Classical RK4's stiffness at which its Richardson error estimate still holds in a
+#: pair of steps 4/3 apart: the stand's first pair (83.3 us, 62.5 us) puts the armature
+#: pole at 1.20 and 0.90, and there the estimate is within 0.48-2.8 of the true error of
+#: the finer run (32 cases x 2 s, against RK4 at a sixteenth of the step), as it is
+#: within 0.13-2.3 for the pair (62.5 us, 31.25 us).
+RK4_FIRST = 1.25
 #: Beyond this h * max|c| classical RK4 is close to its stability limit: a model with
 #: perturbed parameters there runs ETDRK4 whatever the true one uses.
 RK4_UNSTABLE = 2.5

@@ -9,7 +9,7 @@ import platform
 import numpy as np
 
 from ..comparison import safety_factor
-from ..studies.validate import (ValidationResult, exit_code, kept_cases, outcome_warnings,
+from ..studies.validate import (SERVE_SHARE, ValidationResult, exit_code, kept_cases, outcome_warnings,
                                 performance_summary)
 
 __all__ = ["summary", "versions", "clean", "failures_by_model"]
@@ -89,6 +89,14 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         "parameters": cfg.params.as_dict(),
         "versions": versions(),
         "reduced_integrators": {name: cfg.reduced_scheme(name) for name in cfg.reduced_models},
+        # Per reduced model: its first pair of steps and the cases whose own error did not
+        # serve MuJoCo's allowance there, refined to (h, h/2) (studies.validate.reduced_runs).
+        "reduced_step_choice": {name: {"first": cfg.first_steps_list(name),
+                                 "refined": [cfg.reduced_step, cfg.reduced_step / 2],
+                                 "refined_cases": int(np.sum(result.refined[name][idx]))
+                                 if name in result.refined else 0,
+                                 "serve_share": SERVE_SHARE}
+                          for name in cfg.reduced_models},
         "region_half_widths": None if cfg.ics is not None else [a.half_width for a in axes],
         "region_bounds": None if cfg.ics is not None else
         {"low": [0.0 - a.low for a in axes], "high": [a.half_width for a in axes]},

@@ -17,6 +17,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from reduced_model.estimation import SensorModel
+from reduced_model.simulation import RK4_FIRST
 
 from .. import runs
 from ..mechanisms.base import Mechanism, PlantSetup, RegionAxis
@@ -165,6 +166,32 @@ class SweepConfig(LevelsAndPairs):
         return runs.scheme_for(self.mechanism, model, self.reduced_params, self.reduced_step,
                                true_params=self.params)
 
+    def reduced_first_steps(self, model: str) -> tuple[float, float] | None:
+        """The first, cheaper pair of steps of reduced model `model`, ``(4h/3, h)`` with h
+        the reduced step: a case whose own error estimate from it serves the allowance
+        (:func:`harness.studies.validate.reduced_runs`) keeps it, any other is refined to
+        ``(h, h/2)``. None when the sweep has no MuJoCo model to serve, or 4h/3 is not a
+        whole part of the hold period, or the model's scheme is not classical RK4 at
+        both (ETDRK4's error estimates are poor) with its stiffness at 4h/3 within
+        :data:`~reduced_model.simulation.RK4_FIRST`."""
+        if "mujoco" not in self.models or self.feedback != "state":
+            return None     # (an observer's law follows the cases of its chunk, all of them)
+        coarse = 4.0 * self.reduced_step / 3.0
+        k = self.period / coarse
+        if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
+            return None
+        if self.reduced_scheme(model) != "rk4":
+            return None
+        stiff = max(runs.runner(self.mechanism, model, p).stiffness(coarse)
+                    for p in (self.params, self.reduced_params))
+        if stiff > RK4_FIRST:
+            return None
+        return (coarse, self.reduced_step)
+
+    def first_steps_list(self, model: str) -> list[float] | None:
+        first = self.reduced_first_steps(model)
+        return None if first is None else list(first)
+
     @property
     def samples(self) -> int:
         """Samples over the horizon, after t = 0."""
@@ -199,6 +226,8 @@ class SweepConfig(LevelsAndPairs):
             "control_period": self.period if m.closed_loop else None,
             "sample_period": self.sample_period,
             "reduced_steps": [self.reduced_step, self.reduced_step / 2],
+            "reduced_first_steps": {name: self.first_steps_list(name)
+                                    for name in self.reduced_models},
             "reduced_order": runs.REDUCED_ORDER, "models": list(self.models)})
         out.update(m.option_values)
         out.update({"integrator": self.integrator, "plant": self.plant,

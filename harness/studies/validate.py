@@ -96,6 +96,8 @@ class ChunkResult:
     #: model -> compared variable -> cases x levels, the largest |d| over the samples both
     #: run (a mechanism with a file plant: its work-precision lines), else empty.
     level_errors: dict = field(default_factory=dict)
+    #: Per reduced model, the cases refined from its first pair of steps (reduced_runs).
+    refined: dict = field(default_factory=dict)
 
 
 def order_method(levels: int) -> str:
@@ -167,6 +169,101 @@ def reduced_levels(config: SweepConfig, model: str, params, x: np.ndarray, law,
             tr.failed_at[off] = 0.0
         out.append(tr)
     return out
+
+
+#: The share of an allowance a reduced model's own error may take (its 2 eps of
+#: Fs eps_mujoco + 2 eps + floor) for a case to keep the model's first pair of steps:
+#: metrology's test-uncertainty ratio of 4:1, the reference four times finer than the
+#: tolerance it checks.
+SERVE_SHARE = 0.25
+
+
+@dataclass
+class ReducedRuns:
+    """A reduced model on the cases of a chunk: its two levels (each case at the pair of
+    steps it kept), the error estimate of the finer level (cases x samples x states)
+    and the cases refined to ``(h, h/2)``."""
+
+    levels: list[Trajectories]
+    error: np.ndarray
+    refined: np.ndarray
+
+
+def _splice(base: Trajectories, rows: np.ndarray, other: Trajectories) -> Trajectories:
+    """`base` with the cases `rows` (a mask) taken from `other` (those cases only)."""
+    def put(a, b):
+        if a is None:
+            return None
+        a = a.copy()
+        a[rows] = b
+        return a
+    return replace(base, z=put(base.z, other.z), u=put(base.u, other.u),
+                   residual=put(base.residual, other.residual),
+                   failure=put(base.failure, other.failure),
+                   failed_at=put(base.failed_at, other.failed_at),
+                   conditioning=put(base.conditioning, other.conditioning),
+                   own_residual=put(base.own_residual, other.own_residual),
+                   checked_conditioning=put(base.checked_conditioning,
+                                            other.checked_conditioning))
+
+
+def serves(config: SweepConfig, levels: list[Trajectories], error: np.ndarray,
+           mj_err: np.ndarray, mj_running: np.ndarray) -> np.ndarray:
+    """Per case: does a reduced model's own error estimate `error` serve the allowance of
+    its verdict against MuJoCo (error estimate `mj_err`, running samples `mj_running`)?
+    Its 2 eps may take at most :data:`SERVE_SHARE` of Fs eps_mujoco + 2 eps + floor on
+    every compared variable, and none of its levels may have failed (failure times are
+    decided at the step)."""
+    m = config.mechanism
+    fs = safety_factor(config.levels)
+    both = mj_running & running_samples(levels)
+    ok = np.isnan(np.fmin.reduce([tr.failed_at for tr in levels]))
+    for name, floor in m.compared.items():
+        k = m.column[name]
+        own = np.where(both, np.abs(error[:, :, k]), 0.0).max(axis=1)
+        mj = np.where(both, np.abs(mj_err[:, :, k]), 0.0).max(axis=1)
+        ok &= 2.0 * own <= SERVE_SHARE * (fs * mj + 2.0 * own + floor)
+    return ok
+
+
+def reduced_runs(config: SweepConfig, model: str, params, x: np.ndarray, law,
+                 mj_err: np.ndarray | None = None, mj_running: np.ndarray | None = None,
+                 progress_for=_no_progress) -> ReducedRuns:
+    """Reduced model `model` at steps chosen from its own error estimate against the
+    allowance it serves: every case first at the cheaper pair
+    :meth:`~harness.studies.config.SweepConfig.reduced_first_steps` ``(4h/3, h)``; a case
+    whose estimate from it does not :func:`serves` MuJoCo's allowance (`mj_err`,
+    `mj_running`: MuJoCo's error estimate and running samples on the same cases) runs
+    again at ``h/2``, and keeps ``(h, h/2)``: the same runs, bit for bit, as without the
+    first pair. Without MuJoCo's estimate, or without a first pair, every case runs at
+    ``(h, h/2)``."""
+    first = None if mj_err is None else config.reduced_first_steps(model)
+    n = len(x)
+    if first is None:
+        levels = reduced_levels(config, model, params, x, law, progress_for)
+        return ReducedRuns(levels, self_error(levels, runs.REDUCED_ORDER),
+                           np.zeros(n, dtype=bool))
+    levels = reduced_levels(config, model, params, x, law, progress_for, steps=first)
+    ratio = first[0] / first[1]
+    error = (levels[1].z - levels[0].z) / (ratio**runs.REDUCED_ORDER - 1.0)
+    refine = ~serves(config, levels, error, mj_err, mj_running)
+    if refine.any():
+        fine = reduced_levels(config, model, params, x[refine], law,
+                              steps=(first[1] / 2,))[0]
+        h_run = _rows(levels[1], refine)
+        levels = [_splice(levels[0], refine, h_run), _splice(levels[1], refine, fine)]
+        error[refine] = self_error([h_run, fine], runs.REDUCED_ORDER)
+    return ReducedRuns(levels, error, refine)
+
+
+def _rows(tr: Trajectories, rows: np.ndarray) -> Trajectories:
+    """The cases `rows` (a mask) of `tr`."""
+    def take(a):
+        return None if a is None else a[rows]
+    return replace(tr, z=tr.z[rows], u=tr.u[rows], residual=tr.residual[rows],
+                   failure=tr.failure[rows], failed_at=tr.failed_at[rows],
+                   conditioning=tr.conditioning[rows], own_residual=take(tr.own_residual),
+                   checked_conditioning=take(tr.checked_conditioning))
 
 
 def _outcomes(config: SweepConfig, tr: Trajectories, design) -> CaseOutcomes:
@@ -244,11 +341,15 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         runs_["mujoco_file"] = [file_levels[1], file_levels[0]]     # [-1]: the file's own
         timings["mujoco_file"] = time.perf_counter() - t0
     params_r = config.reduced_params
+    errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
+    mj_running = running_samples(runs_["mujoco"])
+    refined = {}
     for j, name in enumerate(reduced):
         t0 = time.perf_counter()
         begin = sum(mj_cost) + 3.0 * share * j
-        runs_[name] = reduced_levels(config, name, params_r, x, law,
-                                     lambda k, s=begin: stage(s + share * k, share * (k + 1)))
+        rr = reduced_runs(config, name, params_r, x, law, errors["mujoco"], mj_running,
+                          lambda k, s=begin: stage(s + share * k, share * (k + 1)))
+        runs_[name], errors[name], refined[name] = rr.levels, rr.error, rr.refined
         timings[name] = time.perf_counter() - t0
     t = runs_["mujoco"][-1].t
     outcomes = {name: _outcomes(config, r[-1], design) for name, r in runs_.items()}
@@ -272,8 +373,6 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                 fb: performance(tr, _outcomes(config, tr, design), lw.columns, lw.reference,
                                 lw.u0, design.q_weights, design.r_weights)
                 for fb, tr in (("observer", r[0]), ("state", sr))}
-    errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
-    errors.update({n: self_error(runs_[n], runs.REDUCED_ORDER) for n in reduced})
     if file_levels:
         # The error of the coarse (the file's own) level: x - x_0 = (x_1 - x_0) 2^p/(2^p - 1).
         p_file = file_setups[0].order
@@ -307,13 +406,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
             return np.sqrt(np.sum(np.where(both, dz, 0.0) ** 2, axis=1)
                            / np.maximum(both.sum(axis=1), 1))
         rms_levels = ApproachLevels(mujoco={}, redundant={})
-        red = runs_["redundant"]
         for name in scales:
             k = m.column[name]
             rms_levels.mujoco[name] = np.array(
                 [rms(r.z[:, :, k] - ref[:, :, k]) for r in runs_["mujoco"]]).T
-            rms_levels.redundant[name] = rms(red[-1].z[:, :, k] - red[-2].z[:, :, k]) / (
-                2.0**runs.REDUCED_ORDER - 1.0)
+            rms_levels.redundant[name] = rms(errors["redundant"][:, :, k])
     level_errors = {}
     if file_levels and "redundant" in runs_:
         ref = runs_["redundant"][-1].z + errors["redundant"]
@@ -338,7 +435,8 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                           for name, r in runs_.items()} for c in keep}
     return ChunkResult(ids=np.asarray(ids), initial=start, outcomes=outcomes, pairs=pairs,
                        envelopes=envelopes, orders=orders, rms_levels=rms_levels, kept=kept,
-                       t=t, timings=timings, performance=perf, level_errors=level_errors)
+                       t=t, timings=timings, performance=perf, level_errors=level_errors,
+                       refined=refined)
 
 
 def compile_reduced(config: SweepConfig, prepared: Prepared, name: str, progress=None,
@@ -403,6 +501,7 @@ class ValidationResult:
     timings: dict = field(default_factory=dict)
     performance: dict[str, dict[str, Performance]] = field(default_factory=dict)
     level_errors: dict = field(default_factory=dict)    # see ChunkResult.level_errors
+    refined: dict = field(default_factory=dict)         # see ChunkResult.refined
 
     @property
     def finished(self) -> np.ndarray:
@@ -526,6 +625,7 @@ def _merge(result: ValidationResult, parts: list[ChunkResult], n: int, envelopes
     result.pairs = merged(lambda p: p.pairs)
     result.performance = merged(lambda p: p.performance) if parts[0].performance else {}
     result.level_errors = merged(lambda p: p.level_errors) if parts[0].level_errors else {}
+    result.refined = merged(lambda p: p.refined)
     if parts[0].orders is not None:
         result.orders = merged(lambda p: p.orders)
         result.rms_levels = merged(lambda p: p.rms_levels)
