@@ -108,11 +108,18 @@ def test_mujoco_and_the_redundant_model_agree_at_second_order(short_run):
     order = summary["observed_order"]
     assert order["within_0.2_of_nominal"] == order["cases"] == 16, order
     assert summary["condition_3"]["min"]["mujoco"] > 0.3
-    # The two exact forms, the same ODE on the loop, both RK4 at 31 and 62.5 us: they
-    # agree to the integrators' error (~1e-12 rad; 1e-10 leaves room for round-off).
+    # The two exact forms, the same ODE on the loop, both RK4 at their first pair of
+    # steps (83.3 and 62.5 us; no case refined): they agree to the integrators' error at
+    # 62.5 us (measured 1.5e-12 rad on the driven joints, 2.7e-10 on the passive ones,
+    # 2^4 times the 1.6e-11 at 31.25 us; 1e-9 leaves room), and within the two-level
+    # safety factor 3 of their own error estimates.
     forms = summary["pairs"]["redundant~multipliers"]
     assert forms["verdicts"] == {"consistent": 16}, forms["verdicts"]
-    assert all(forms[name]["max_raw"] < 1e-10 for name in ("theta1", "theta4", "theta2"))
+    for name in ("theta1", "theta4", "theta2", "theta3"):
+        v = forms[name]
+        assert v["max_raw"] < 1e-9, (name, v)
+        assert v["max_raw"] <= 3 * (v["max_numerical_error_a"] + v["max_numerical_error_b"]), (
+            name, v)
 
 
 def test_the_logs_draw_the_five_bar_from_its_mjcf(short_run):

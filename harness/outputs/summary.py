@@ -9,8 +9,8 @@ import platform
 import numpy as np
 
 from ..comparison import safety_factor
-from ..studies.validate import (SERVE_SHARE, ValidationResult, exit_code, kept_cases, outcome_warnings,
-                                performance_summary)
+from ..studies.validate import (SERVE_SHARE, ValidationResult, exit_code, kept_cases,
+                                outcome_warnings, performance_summary)
 
 __all__ = ["summary", "versions", "clean", "failures_by_model"]
 
@@ -89,8 +89,10 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         "parameters": cfg.params.as_dict(),
         "versions": versions(),
         "reduced_integrators": {name: cfg.reduced_scheme(name) for name in cfg.reduced_models},
-        # Per reduced model: its first pair of steps and the cases whose own error did not
-        # serve MuJoCo's allowance there, refined to (h, h/2) (studies.validate.reduced_runs).
+        # Per reduced model: its first pair of steps and the cases at (h, h/2), refined
+        # where its own error did not serve MuJoCo's allowance (or the exact forms'
+        # estimates disagreed), or all of them without a first pair
+        # (studies.validate.reduced_runs).
         "reduced_step_choice": {name: {"first": cfg.first_steps_list(name),
                                  "refined": [cfg.reduced_step, cfg.reduced_step / 2],
                                  "refined_cases": int(np.sum(result.refined[name][idx]))

@@ -36,7 +36,7 @@ from ..scheduler import Schedule, Task, run_tasks
 from .config import SweepConfig
 from .outcomes import HEALTHY
 from .validate import (Prepared, _compare, _outcomes, initial_states, mujoco_levels, prepare,
-                       reduced_levels, reported, warm_up)
+                       reduced_at, reduced_runs, reported, warm_up)
 
 __all__ = ["LADDER", "METHODS", "PowerConfig", "PowerResult", "run_power", "default_parameters",
            "parameter_changes", "check_parameter", "latest_table", "SMALLEST", "LARGEST"]
@@ -127,20 +127,29 @@ def _flagged(config: SweepConfig, prepared: Prepared, x: np.ndarray, mj: dict, p
              ) -> np.ndarray:
     """Per case: does the MuJoCo/redundant verdict flag the model with `params`?
 
-    With ``mj["reduced_error"]`` (the sensitivity method's confirmations) the model runs
-    once, at the finer of its two steps (the run whose trajectory a validate compares),
-    and takes the true model's own error estimate: a relative parameter error eps
-    changes that estimate by O(eps) of itself, and the estimate is about 1e-3 of
-    MuJoCo's in the allowance, so the verdict is the validate rule's to within 1e-3 eps
-    of the allowance, at two thirds of the cost of its two runs. (The coarser step with
-    the estimate carried to it, 2^4 times larger, is cheaper still but is not the
-    validate rule where the current matters: on the five-bar it missed La's threshold.)"""
-    from .. import runs as engine_runs
+    Without ``mj["reduced_error"]`` the model runs as validate runs it (its steps chosen
+    per case from its own error estimate, :func:`~harness.studies.validate.reduced_runs`).
+    With it (the sensitivity method's confirmations) the model runs once per case, at
+    the finer step of the pair the true model kept there (``mj["reduced_refined"]``:
+    h/2 where it was refined, else h; the run whose trajectory a validate compares), and
+    takes the true model's own error estimate: a relative parameter error eps changes
+    that estimate by O(eps) of itself, and the estimate is at most a quarter of the
+    allowance, so the verdict is the validate rule's to within eps/4 of the allowance,
+    at a fraction of the cost of its two runs. (The coarser step with the estimate
+    carried to it is cheaper still but is not the validate rule where the current
+    matters: on the five-bar it missed La's threshold.)"""
     own = mj.get("reduced_error")
-    steps = None if own is None else (config.reduced_step / 2,)
-    runs_ = reduced_levels(config, "redundant", params, x, config.law, steps=steps)
+    if own is None:
+        rr = reduced_runs(config, "redundant", params, x, config.law, mj["err"], mj["running"])
+        runs_, own = rr.levels, rr.error
+    else:
+        refined = mj.get("reduced_refined")
+        first = config.reduced_first_steps("redundant")
+        fine = config.reduced_step / 2
+        steps = (np.full(len(x), fine) if refined is None or first is None
+                 else np.where(refined, fine, first[1]))
+        runs_ = [reduced_at(config, "redundant", params, x, config.law, steps)]
     ob = _outcomes(config, runs_[-1], prepared.design)
-    own = self_error(runs_, engine_runs.REDUCED_ORDER) if own is None else own
     pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
                   safety_factor(config.levels), mj["running"] & running_samples(runs_), None)
     return ~pr.agrees()
@@ -305,7 +314,7 @@ def _by_sensitivity(config: PowerConfig, result: PowerResult, prepared, x, mj, e
     t0 = time.perf_counter()
     margins = lin.nominal_margins(vc, prepared, x, mj)
     result.true_model_flagged = int(margins.flagged.sum())
-    mj = dict(mj, reduced_error=margins.reduced_error)
+    mj = dict(mj, reduced_error=margins.reduced_error, reduced_refined=margins.refined)
     result.timings["true_model"] = time.perf_counter() - t0
     # One task per parameter (its complex-step run over every case); the groups' own.
     # First one sample of one case here: numba compiles the complex kernel once (about

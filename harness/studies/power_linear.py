@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import runs
-from ..comparison import Verdict, running_samples, safety_factor, self_error
+from ..comparison import Verdict, running_samples, safety_factor
 from .config import SweepConfig
-from .validate import _compare, _outcomes, initial_states, reduced_levels
+from .validate import _compare, _outcomes, initial_states, reduced_runs
 
 __all__ = ["Margins", "nominal_margins", "sensitivity_chunk", "case_thresholds",
            "predicted_share", "predicted_threshold", "ABOVE"]
@@ -56,15 +56,21 @@ class Margins:
     flagged: np.ndarray  # cases: the true model is flagged (a failure, or differs)
     never: np.ndarray    # cases: both fail alike by the first sample (never flagged)
     reduced_error: np.ndarray  # the true model's own error estimate (cases x samples x states)
+    #: cases: the true model's steps were refined to (h, h/2) (validate.reduced_runs); a
+    #: confirmation compares the perturbed model at the finer step of the same pair.
+    refined: np.ndarray | None = None
 
 
 def nominal_margins(config: SweepConfig, prepared, x: np.ndarray, mj: dict) -> Margins:
-    """The true redundant model (both steps) against the MuJoCo reference `mj`."""
+    """The true redundant model (both steps, chosen per case as validate chooses them)
+    against the MuJoCo reference `mj`."""
     m = config.mechanism
-    runs_ = reduced_levels(config, "redundant", config.params, x, config.law)
+    rr = reduced_runs(config, "redundant", config.params, x, config.law, mj["err"],
+                      mj["running"])
+    runs_ = rr.levels
     ob = _outcomes(config, runs_[-1], prepared.design)
     running = mj["running"] & running_samples(runs_)
-    own = self_error(runs_, runs.REDUCED_ORDER)
+    own = rr.error
     pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
                   safety_factor(config.levels), running, None)
     verdict = pr.verdict.astype(str)
@@ -72,7 +78,8 @@ def nominal_margins(config: SweepConfig, prepared, x: np.ndarray, mj: dict) -> M
           for v in m.compared}
     return Margins(d0=d0, allowance={v: pr.variables[v].allowance for v in m.compared},
                    running=running, flagged=~pr.agrees(),
-                   never=verdict == Verdict.SAME_FAILURE.value, reduced_error=own)
+                   never=verdict == Verdict.SAME_FAILURE.value, reduced_error=own,
+                   refined=rr.refined)
 
 
 def sensitivity_chunk(config: SweepConfig, x: np.ndarray, names: tuple[str, ...],

@@ -38,6 +38,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from reduced_model.simulation import RK4_FIRST
+
 from .. import runs, sweep
 from ..comparison import (CaseArrays, PairMetrics, chunks, compare_pair, concatenate,
                           levels_disagree, observed_orders, running_samples, safety_factor,
@@ -49,8 +51,9 @@ from .config import SweepConfig
 from .outcomes import CaseOutcomes, Outcome, Performance, case_outcomes, performance
 
 __all__ = ["Prepared", "ChunkResult", "ValidationResult", "prepare", "run_chunk",
-           "run_validation", "mujoco_levels", "reduced_levels", "kept_cases", "exit_code",
-           "warm_up", "KEEP_WORST", "ApproachLevels", "performance_summary", "order_method"]
+           "run_validation", "mujoco_levels", "reduced_levels", "reduced_runs", "reduced_at",
+           "serves", "refine", "forms_agree", "ReducedRuns", "SERVE_SHARE", "kept_cases", "exit_code", "warm_up",
+           "KEEP_WORST", "ApproachLevels", "performance_summary", "order_method"]
 
 #: Candidates a chunk keeps per model pair (largest discrepancy of `rank_by`).
 KEEP_WORST = 3
@@ -96,7 +99,8 @@ class ChunkResult:
     #: model -> compared variable -> cases x levels, the largest |d| over the samples both
     #: run (a mechanism with a file plant: its work-precision lines), else empty.
     level_errors: dict = field(default_factory=dict)
-    #: Per reduced model, the cases refined from its first pair of steps (reduced_runs).
+    #: Per reduced model, the cases at (h, h/2): refined from its first pair of steps
+    #: (reduced_runs), or all of them without one.
     refined: dict = field(default_factory=dict)
 
 
@@ -171,10 +175,13 @@ def reduced_levels(config: SweepConfig, model: str, params, x: np.ndarray, law,
     return out
 
 
-#: The share of an allowance a reduced model's own error may take (its 2 eps of
-#: Fs eps_mujoco + 2 eps + floor) for a case to keep the model's first pair of steps:
-#: metrology's test-uncertainty ratio of 4:1, the reference four times finer than the
-#: tolerance it checks.
+#: The share of an allowance's measured part, Fs eps_mujoco + 2 eps, that a reduced
+#: model's own 2 eps may take for a case to keep the model's first pair of steps:
+#: metrology's test-uncertainty ratio of 4:1, the reference four times finer than what
+#: it checks. The floor is left out: it guards the verdict where the estimates vanish,
+#: and counted in, it would let the reference's error grow to a third of it whatever
+#: MuJoCo's error (a discrepancy of the current at a fine MuJoCo step would then be the
+#: reduced model's own).
 SERVE_SHARE = 0.25
 
 
@@ -182,7 +189,7 @@ SERVE_SHARE = 0.25
 class ReducedRuns:
     """A reduced model on the cases of a chunk: its two levels (each case at the pair of
     steps it kept), the error estimate of the finer level (cases x samples x states)
-    and the cases refined to ``(h, h/2)``."""
+    and the cases at ``(h, h/2)`` (refined, or all of them without a first pair)."""
 
     levels: list[Trajectories]
     error: np.ndarray
@@ -211,9 +218,9 @@ def serves(config: SweepConfig, levels: list[Trajectories], error: np.ndarray,
            mj_err: np.ndarray, mj_running: np.ndarray) -> np.ndarray:
     """Per case: does a reduced model's own error estimate `error` serve the allowance of
     its verdict against MuJoCo (error estimate `mj_err`, running samples `mj_running`)?
-    Its 2 eps may take at most :data:`SERVE_SHARE` of Fs eps_mujoco + 2 eps + floor on
-    every compared variable, and none of its levels may have failed (failure times are
-    decided at the step)."""
+    Its 2 eps may take at most :data:`SERVE_SHARE` of Fs eps_mujoco + 2 eps on every
+    compared variable (or stay within a thousandth of the floor: round-off), and none of
+    its levels may have failed (failure times are decided at the step)."""
     m = config.mechanism
     fs = safety_factor(config.levels)
     both = mj_running & running_samples(levels)
@@ -222,7 +229,7 @@ def serves(config: SweepConfig, levels: list[Trajectories], error: np.ndarray,
         k = m.column[name]
         own = np.where(both, np.abs(error[:, :, k]), 0.0).max(axis=1)
         mj = np.where(both, np.abs(mj_err[:, :, k]), 0.0).max(axis=1)
-        ok &= 2.0 * own <= SERVE_SHARE * (fs * mj + 2.0 * own + floor)
+        ok &= (2.0 * own <= SERVE_SHARE * (fs * mj + 2.0 * own)) | (own <= 1e-3 * floor)
     return ok
 
 
@@ -233,27 +240,83 @@ def reduced_runs(config: SweepConfig, model: str, params, x: np.ndarray, law,
     allowance it serves: every case first at the cheaper pair
     :meth:`~harness.studies.config.SweepConfig.reduced_first_steps` ``(4h/3, h)``; a case
     whose estimate from it does not :func:`serves` MuJoCo's allowance (`mj_err`,
-    `mj_running`: MuJoCo's error estimate and running samples on the same cases) runs
-    again at ``h/2``, and keeps ``(h, h/2)``: the same runs, bit for bit, as without the
-    first pair. Without MuJoCo's estimate, or without a first pair, every case runs at
+    `mj_running`: MuJoCo's error estimate and running samples on the same cases) is
+    :func:`refine`-d to ``(h, h/2)``: the same runs, bit for bit, as without the first
+    pair. Without MuJoCo's estimate, or without a first pair, every case runs at
     ``(h, h/2)``."""
     first = None if mj_err is None else config.reduced_first_steps(model)
-    n = len(x)
+    if first is not None and runs.runner(config.mechanism, model, params).stiffness(
+            first[0]) > RK4_FIRST:
+        first = None        # a perturbed model (power) stiffer than the true one
     if first is None:
         levels = reduced_levels(config, model, params, x, law, progress_for)
         return ReducedRuns(levels, self_error(levels, runs.REDUCED_ORDER),
-                           np.zeros(n, dtype=bool))
+                           np.ones(len(x), dtype=bool))
     levels = reduced_levels(config, model, params, x, law, progress_for, steps=first)
     ratio = first[0] / first[1]
     error = (levels[1].z - levels[0].z) / (ratio**runs.REDUCED_ORDER - 1.0)
-    refine = ~serves(config, levels, error, mj_err, mj_running)
-    if refine.any():
-        fine = reduced_levels(config, model, params, x[refine], law,
-                              steps=(first[1] / 2,))[0]
-        h_run = _rows(levels[1], refine)
-        levels = [_splice(levels[0], refine, h_run), _splice(levels[1], refine, fine)]
-        error[refine] = self_error([h_run, fine], runs.REDUCED_ORDER)
-    return ReducedRuns(levels, error, refine)
+    rr = ReducedRuns(levels, error, np.zeros(len(x), dtype=bool))
+    return refine(config, model, params, x, law, rr,
+                  ~serves(config, levels, error, mj_err, mj_running))
+
+
+def refine(config: SweepConfig, model: str, params, x: np.ndarray, law, rr: ReducedRuns,
+           cases: np.ndarray) -> ReducedRuns:
+    """`rr` with the `cases` (a mask) not yet refined taken to ``(h, h/2)``: their run at
+    h (the finer of the first pair) becomes the coarser level, and one run at h/2 the
+    finer."""
+    new = cases & ~rr.refined
+    if not new.any():
+        return rr
+    h = config.reduced_step
+    fine = reduced_levels(config, model, params, x[new], law, steps=(h / 2,))[0]
+    h_run = _rows(rr.levels[1], new)
+    error = rr.error.copy()
+    error[new] = self_error([h_run, fine], runs.REDUCED_ORDER)
+    return ReducedRuns([_splice(rr.levels[0], new, h_run), _splice(rr.levels[1], new, fine)],
+                       error, rr.refined | new)
+
+
+def forms_agree(config: SweepConfig, a: ReducedRuns, b: ReducedRuns) -> np.ndarray:
+    """Per case: do two exact forms of the same physics (the redundant and the multiplier
+    form) differ by no more than their error estimates allow, Fs (eps_a + eps_b) on every
+    compared variable (Fs the two-level safety factor; a thousandth of the floor above
+    round-off)? Where they do not, an estimate is too small: the form whose estimate is
+    the less reliable (the multiplier form's, from the first pair) is refined."""
+    m = config.mechanism
+    fs = safety_factor(2)
+    both = running_samples(a.levels) & running_samples(b.levels)
+    ok = np.ones(len(both), dtype=bool)
+    for name, floor in m.compared.items():
+        k = m.column[name]
+
+        def peak(v):
+            return np.where(both, np.abs(v), 0.0).max(axis=1)
+        d = peak(a.levels[-1].z[:, :, k] - b.levels[-1].z[:, :, k])
+        ok &= d <= fs * (peak(a.error[:, :, k]) + peak(b.error[:, :, k])) + 1e-3 * floor
+    return ok
+
+
+def reduced_at(config: SweepConfig, model: str, params, x: np.ndarray, law,
+               steps: np.ndarray) -> Trajectories:
+    """Reduced model `model` once, each case at its own step ``steps[case]``."""
+    out = None
+    for h in np.unique(steps):
+        rows = steps == h
+        tr = reduced_levels(config, model, params, x[rows], law, steps=(float(h),))[0]
+        if rows.all():
+            return tr
+        if out is None:
+            # Every case's arrays, to be filled group by group.
+            def full(a):
+                return None if a is None else np.empty((len(x),) + a.shape[1:], dtype=a.dtype)
+            out = replace(tr, z=full(tr.z), u=full(tr.u), residual=full(tr.residual),
+                          failure=full(tr.failure), failed_at=full(tr.failed_at),
+                          conditioning=full(tr.conditioning),
+                          own_residual=full(tr.own_residual),
+                          checked_conditioning=full(tr.checked_conditioning))
+        out = _splice(out, rows, tr)
+    return out
 
 
 def _rows(tr: Trajectories, rows: np.ndarray) -> Trajectories:
@@ -343,14 +406,24 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     params_r = config.reduced_params
     errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
     mj_running = running_samples(runs_["mujoco"])
-    refined = {}
+    reduced_ = {}
     for j, name in enumerate(reduced):
         t0 = time.perf_counter()
         begin = sum(mj_cost) + 3.0 * share * j
-        rr = reduced_runs(config, name, params_r, x, law, errors["mujoco"], mj_running,
-                          lambda k, s=begin: stage(s + share * k, share * (k + 1)))
-        runs_[name], errors[name], refined[name] = rr.levels, rr.error, rr.refined
+        reduced_[name] = reduced_runs(config, name, params_r, x, law, errors["mujoco"],
+                                      mj_running,
+                                      lambda k, s=begin: stage(s + share * k, share * (k + 1)))
         timings[name] = time.perf_counter() - t0
+    if "redundant" in reduced_ and "multipliers" in reduced_:
+        # The exact forms check each other's error estimates.
+        t0 = time.perf_counter()
+        reduced_["multipliers"] = refine(
+            config, "multipliers", params_r, x, law, reduced_["multipliers"],
+            ~forms_agree(config, reduced_["redundant"], reduced_["multipliers"]))
+        timings["multipliers"] += time.perf_counter() - t0
+    for name, rr in reduced_.items():
+        runs_[name], errors[name] = rr.levels, rr.error
+    refined = {name: rr.refined for name, rr in reduced_.items()}
     t = runs_["mujoco"][-1].t
     outcomes = {name: _outcomes(config, r[-1], design) for name, r in runs_.items()}
     perf = {}
