@@ -25,7 +25,7 @@ from . import codegen, rhs_program
 
 __all__ = ["kernels_for"]
 
-KERNEL_VERSION = "6"
+KERNEL_VERSION = "7"
 
 
 def _source(system, state_order, complex_: bool = False) -> str:
@@ -62,8 +62,38 @@ def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
                            + 2.0 * f2[j] * (Na[b, j] + Nb[b, j]) + f3[j] * Nc[b, j])
     return z
 """
-    step = (template.replace("NAME", "redundant_period").replace("RHS", "redundant_rhs")
-            + template.replace("NAME", "multiplier_period").replace("RHS", "multiplier_rhs"))
+    # The same stages where the linear part is zero (classical RK4: c = 0, E = E2 = 1),
+    # without its multiplications: the same values (1.0 z is z, and z - 0 z is z for
+    # finite z, up to the sign of a zero), a twentieth less work per step.
+    rk4 = """
+@njit(cache=True, error_model="numpy")
+def NAME_rk4(z, u, p, nsteps, Q, f1, f2, f3):
+    # nsteps classical RK4 steps with u held (ETDRK4 with no linear part).
+    nb, dim = z.shape
+    Nz = np.empty((nb, dim)); Na = np.empty((nb, dim)); Nb = np.empty((nb, dim))
+    Nc = np.empty((nb, dim)); a = np.empty((nb, dim)); w = np.empty((nb, dim))
+    for _ in range(nsteps):
+        RHS(z, u, p, Nz)
+        for b in range(nb):
+            for j in range(dim):
+                a[b, j] = z[b, j] + Q[j] * Nz[b, j]
+        RHS(a, u, p, Na)
+        for b in range(nb):
+            for j in range(dim):
+                w[b, j] = z[b, j] + Q[j] * Na[b, j]
+        RHS(w, u, p, Nb)
+        for b in range(nb):
+            for j in range(dim):
+                w[b, j] = a[b, j] + Q[j] * (2.0 * Nb[b, j] - Nz[b, j])
+        RHS(w, u, p, Nc)
+        for b in range(nb):
+            for j in range(dim):
+                z[b, j] = (z[b, j] + f1[j] * Nz[b, j]
+                           + 2.0 * f2[j] * (Na[b, j] + Nb[b, j]) + f3[j] * Nc[b, j])
+    return z
+"""
+    step = "".join(t.replace("NAME", f"{form}_period").replace("RHS", f"{form}_rhs")
+                   for form in ("redundant", "multiplier") for t in (template, rk4))
     # Whole stretches of periods under the state-feedback law, on real states only.
     interval = (INTERVAL.replace("NAME", "redundant").replace("PERIOD", "redundant_period")
                 + INTERVAL.replace("NAME", "multiplier").replace("PERIOD", "multiplier_period"))
@@ -78,11 +108,13 @@ def NAME(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3):
 #: `nper` control periods in one call under the LQR state-feedback law
 #: u = clip(u0 - K (z[idx] - ref), lo, hi), evaluated on each row at every period's start
 #: as reduced_model.control.StateFeedback evaluates it (the same sums in the same order,
-#: the same clipping, NaN passing through), then held for `nsteps` steps of PERIOD.
+#: the same clipping, NaN passing through), then held for `nsteps` steps of PERIOD
+#: (PERIOD_rk4 with `rk4`, the linear part zero).
 #: Zout[k] receives the states after period k; the caller checks them afterwards.
 INTERVAL = """
 @njit(cache=True, error_model="numpy")
-def NAME_interval(z, p, nper, nsteps, c, E, E2, Q, f1, f2, f3, K, idx, ref, u0, lo, hi, Zout):
+def NAME_interval(z, p, nper, nsteps, rk4, c, E, E2, Q, f1, f2, f3, K, idx, ref, u0, lo, hi,
+                  Zout):
     nb = z.shape[0]
     nu = u0.shape[0]
     nk = idx.shape[0]
@@ -97,7 +129,10 @@ def NAME_interval(z, p, nper, nsteps, c, E, E2, Q, f1, f2, f3, K, idx, ref, u0, 
                 v = lo[j] if v < lo[j] else v
                 v = hi[j] if v > hi[j] else v
                 u[b, j] = v
-        PERIOD(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3)
+        if rk4:
+            PERIOD_rk4(z, u, p, nsteps, Q, f1, f2, f3)
+        else:
+            PERIOD(z, u, p, nsteps, c, E, E2, Q, f1, f2, f3)
         Zout[k] = z
     return Zout
 """

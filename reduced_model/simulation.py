@@ -85,22 +85,27 @@ class FormRunner:
         return "rk4" if self.stiffness(h) <= RK4_STIFFNESS else "etdrk4"
 
     def kernel_compiled(self) -> bool:
-        """Whether this form's compiled period is in numba's on-disk cache."""
-        name = "multiplier_period" if self.multiplier_form else "redundant_period"
+        """Whether this form's compiled RK4 period (which every run at an RK4 step uses,
+        inside a compiled stretch or alone) is in numba's on-disk cache."""
+        name = "multiplier_period_rk4" if self.multiplier_form else "redundant_period_rk4"
         return is_compiled(self.system, self.numeric.state_order, name)
 
     def period_kernel(self):
-        """The compiled ETDRK4 period of this form, or None (the NumPy path; also with
-        REDUCED_MODEL_KERNELS=0)."""
+        """The compiled ETDRK4 period of this form (its classical RK4 variant where the
+        linear part is zero), or None (the NumPy path; also with REDUCED_MODEL_KERNELS=0)."""
         if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0":
             return None
         module = kernels_for(self.system, self.numeric.state_order, self.complex)
         if module is None:
             return None
-        kernel = module.multiplier_period if self.multiplier_form else module.redundant_period
+        form = "multiplier" if self.multiplier_form else "redundant"
+        kernel = getattr(module, f"{form}_period")
+        kernel_rk4 = getattr(module, f"{form}_period_rk4")
         p = self.p
 
         def run(z, u, nsteps, st):
+            if not np.any(st.c):
+                return kernel_rk4(z, u, p, nsteps, st.Q, st.f1, st.f2, st.f3)
             return kernel(z, u, p, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3)
         return run
 
@@ -148,8 +153,8 @@ class FormRunner:
 
         def run(z, nper, nsteps, st):
             out = np.empty((nper,) + z.shape)
-            return kernel(z, p, nper, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3,
-                          K, idx, ref, u0, lo, hi, out)
+            return kernel(z, p, nper, nsteps, not np.any(st.c), st.c, st.E, st.E2, st.Q,
+                          st.f1, st.f2, st.f3, K, idx, ref, u0, lo, hi, out)
         return run
 
     def simulate(self, z0: np.ndarray, controller, *, duration: float, control_period: float,

@@ -10,7 +10,23 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["report_md", "console_table"]
+__all__ = ["report_md", "console_table", "reduced_steps_text"]
+
+
+def reduced_steps_text(summary: dict, cfg: dict) -> str:
+    """How the reduced models' steps were chosen, in words (validate.reduced_runs)."""
+    fine = ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s"
+    choice = summary.get("reduced_step_choice") or {}
+    firsts = {tuple(c["first"]) for c in choice.values() if c.get("first")}
+    if not firsts:
+        return f"at h = {fine}"
+    first = ", ".join(f"{h:.4g}" for h in sorted(next(iter(firsts)), reverse=True)) + " s"
+    cases = summary.get("cases_finished")
+    counts = ", ".join(f"{name} {c['refined_cases']}" for name, c in choice.items())
+    share = next(iter(choice.values()))["serve_share"]
+    return (f"at h = {first} first, refined to {fine} where their own error took more than "
+            f"{share:g} of MuJoCo's measured allowance, a level failed or the exact forms' "
+            f"estimates disagreed ({counts} of {cases} cases)")
 
 
 def _g(value, spec=".3g") -> str:
@@ -166,7 +182,7 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
               + (f", motor `{cfg['motor']}`" if cfg.get("motor") else "") + ") at dt = "
               + ", ".join(f"{dt:.4g}" for dt in cfg["mujoco_timesteps"]) + " s; reduced models ("
               + ", ".join(f"{k} {v}" for k, v in summary["reduced_integrators"].items())
-              + ") at h = " + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s",
+              + ") " + reduced_steps_text(summary, cfg),
               f"- models: {', '.join(cfg['models'])}"
               + "".join(f"; {name}: {v.doc}" for name, v in m.variants.items()
                         if name in cfg["models"]), ""]
