@@ -16,7 +16,7 @@ and MuJoCo's Python API.
     period (the input jumps there), at rtol 1e-9 / 1e-10 and atol 1e-12 (the two
     accuracy levels);
   - classical RK4 vectorized over all cases in NumPy at the harness's own two steps
-    (h, h/2).
+    (the model's first pair (4h/3, h) where it has one, else (h, h/2)).
 
 Each part is timed on a subset (cases, horizon) and scaled per case and per simulated
 second: every part's cost is affine in both with no start-up worth counting (no pool,
@@ -123,15 +123,18 @@ def solve_ivp_loop(config: SweepConfig, name: str, x: np.ndarray, duration: floa
 
 
 def rk4_vectorized(config: SweepConfig, name: str, x: np.ndarray, duration: float) -> float:
-    """Wall seconds: classical RK4 over all cases at once, at steps h and h/2."""
+    """Wall seconds: classical RK4 over all cases at once, at the harness's own steps: the
+    model's first pair (4h/3, h) where it has one (the few cases validate refines aside),
+    else h and h/2."""
     law, period = _law(config)
     run = runs.runner(config.mechanism, name, config.params)
     nm, p = run.numeric, run.p
     z0 = run.internal_state(initial_states(config, x, name))
     periods = int(round(duration / period))
-    base = int(round(period / config.reduced_step))
+    steps = config.reduced_first_steps(name) or (config.reduced_step, config.reduced_step / 2)
     t0 = time.perf_counter()
-    for sub in (base, 2 * base):
+    for step in steps:
+        sub = int(round(period / step))
         h = period / sub
         z = z0.copy()
         for j in range(periods):

@@ -11,9 +11,10 @@ Numerical error is measured, not assumed:
   integrators). The observed order is reported: from three or more levels, MuJoCo's
   own; from two, the rate at which MuJoCo approaches the redundant reduced model
   (extrapolated to zero step itself).
-* Each reduced model runs at two steps, ``h`` and ``h/2`` (classical RK4 while ``h`` is
-  within RK4's accurate range on the actuators' poles, ETDRK4 beyond it; order 4
-  either way), and its error is estimated the same way.
+* Each reduced model runs at two steps (classical RK4 while they are within RK4's
+  accurate range on the actuators' poles, ETDRK4 beyond it; order 4 either way), and its
+  error is estimated the same way: first at ``(4h/3, h)``, a case refined to ``(h, h/2)``
+  where that estimate does not serve MuJoCo's allowance (:func:`reduced_runs`).
 * ``perturb`` gives the reduced models (only) a modified parameter set: an injected
   model error, to measure what the verdict can see (``harness power``).
 
@@ -377,7 +378,7 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     # Relative cost of each stage, by steps taken: MuJoCo's levels double, and so do the
     # reduced models' (whose step is a fraction `share` of MuJoCo's cost).
     mj_cost = [2.0**k for k in range(config.levels)]
-    share = 0.08     # measured on the stand: one reduced model costs ~7 % of MuJoCo's two levels
+    share = 0.04     # measured on the stand: one reduced model costs ~3.5 % of MuJoCo's two levels
     reduced = config.reduced_models
     reference = mj_cost[0] + share * len(reduced) if config.feedback == "observer" else 0.0
     file_setups = config.file_setups
