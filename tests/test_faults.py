@@ -206,14 +206,18 @@ def test_documented_dask_commands_listen_on_loopback():
 
 @MECHANISMS
 def test_reported_progress_never_goes_back(mechanism):
-    """Every fraction the sweep reports, within chunks and at their completion, in order."""
+    """Every fraction the sweep reports, within chunks and at their completion, in order.
+    The parent collects the workers' reports when a chunk finishes or every 0.5 s, so a
+    chunk must run well over 0.5 s for a report from within it to be seen: 2 cases x 2 s
+    of the stand take about 1 s (0.3 s, 0.2 s of wall, passed only when a poll fell
+    inside a chunk)."""
     from harness.executors import local_pool
     from harness.mechanisms import get_mechanism
     from harness.studies.config import SweepConfig
     from harness.studies.validate import run_validation
     m = get_mechanism(mechanism)
     config = SweepConfig(mechanism=m, params=m.preset(), params_label="default", cases=6,
-                         duration=0.3 if mechanism == "ballbeam" else 0.005,
+                         duration=2.0 if mechanism == "ballbeam" else 0.005,
                          models=("mujoco", "redundant"), chunk_size=2, nthread=1)
     seen = []
     pool = local_pool(2)

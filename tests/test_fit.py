@@ -174,6 +174,18 @@ def test_bad_data_is_one_line_with_exit_2_and_nothing_written(records, tmp_path,
     assert not out.exists()
 
 
+@pytest.mark.parametrize("noise, fragment", [("r=0", "'r=0': must be a finite number > 0"),
+                                             ("r=x", "'r=x': 'x' is not a number > 0")])
+def test_a_noise_std_must_be_positive(records, tmp_path, noise, fragment):
+    # A zero standard deviation would weigh its column infinitely: refused as it is
+    # parsed, with the bound the fit needs (> 0, not the >= 0 of other assignments).
+    res = run_cli("fit", "--data", records[0] / "sensors.csv", "--parameters", "m",
+                  "--noise", noise, "--out", tmp_path / "out")
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("harness fit: error")]
+    assert res.returncode == 2 and len(lines) == 1 and fragment in lines[0], res.stderr
+    assert not (tmp_path / "out").exists()
+
+
 def test_mcap_options_on_a_csv_are_refused(records, tmp_path):
     res = run_cli("fit", "--data", records[0] / "sensors.csv", "--parameters", "m",
                   "--case", "1", "--out", tmp_path / "out")

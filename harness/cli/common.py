@@ -338,9 +338,10 @@ def plant_choice(args, mechanism: Mechanism, params):
 
 
 def parse_assignments(text: str | None, argument: str, allowed, *, encoder: bool = False,
-                      angles=()) -> dict:
-    """'NAME=VALUE,..' with NAME in `allowed`; with `encoder`, VALUE may be N/rev for the
-    `angles` (a step of 2 pi / N)."""
+                      angles=(), positive: bool = False) -> dict:
+    """'NAME=VALUE,..' with NAME in `allowed`, VALUE a finite number >= 0 (> 0 with
+    `positive`); with `encoder`, VALUE may be N/rev for the `angles` (a step of 2 pi / N)."""
+    bound = "> 0" if positive else ">= 0"
     out = {}
     if text is None:
         return out
@@ -369,10 +370,10 @@ def parse_assignments(text: str | None, argument: str, allowed, *, encoder: bool
         try:
             number = float(value)
         except ValueError:
-            raise CLIError(argument, f"{part!r}: {value!r} is not a number >= 0"
+            raise CLIError(argument, f"{part!r}: {value!r} is not a number {bound}"
                                      + (" (or N/rev for an angle)" if encoder else "")) from None
-        if not (math.isfinite(number) and number >= 0):
-            raise CLIError(argument, f"{part!r}: must be a finite number >= 0")
+        if not (math.isfinite(number) and (number > 0 if positive else number >= 0)):
+            raise CLIError(argument, f"{part!r}: must be a finite number {bound}")
         out[name] = number
     return out
 

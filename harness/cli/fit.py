@@ -68,7 +68,7 @@ def run(args, mechanism) -> int:
         rec = read_recording(args.data, mechanism, case=args.case, model=args.source)
     except RecordingError as exc:
         raise CLIError(exc.argument, str(exc)) from None
-    noise = common.parse_assignments(args.noise, "--noise", list(rec.measured))
+    noise = common.parse_assignments(args.noise, "--noise", list(rec.measured), positive=True)
     hold = None
     if args.hold is not None:
         hold = tuple(h.strip() for h in args.hold.split(",") if h.strip())

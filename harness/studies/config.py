@@ -189,6 +189,7 @@ class SweepConfig(LevelsAndPairs):
         return (coarse, self.reduced_step)
 
     def first_steps_list(self, model: str) -> list[float] | None:
+        """:meth:`reduced_first_steps` as the run files write it (a list, or None)."""
         first = self.reduced_first_steps(model)
         return None if first is None else list(first)
 

@@ -53,8 +53,9 @@ from .outcomes import CaseOutcomes, Outcome, Performance, case_outcomes, perform
 
 __all__ = ["Prepared", "ChunkResult", "ValidationResult", "prepare", "run_chunk",
            "run_validation", "mujoco_levels", "reduced_levels", "reduced_runs", "reduced_at",
-           "serves", "refine", "forms_agree", "ReducedRuns", "SERVE_SHARE", "kept_cases", "exit_code", "warm_up",
-           "KEEP_WORST", "ApproachLevels", "performance_summary", "order_method"]
+           "serves", "refine", "forms_agree", "ReducedRuns", "SERVE_SHARE", "kept_cases",
+           "exit_code", "warm_up", "KEEP_WORST", "ApproachLevels", "performance_summary",
+           "order_method"]
 
 #: Candidates a chunk keeps per model pair (largest discrepancy of `rank_by`).
 KEEP_WORST = 3
