@@ -198,22 +198,29 @@ class ReducedRuns:
     refined: np.ndarray
 
 
+#: The per-case fields of a Trajectories (first axis: cases; the last two may be None).
+CASE_FIELDS = ("z", "u", "residual", "failure", "failed_at", "conditioning", "own_residual",
+               "checked_conditioning")
+
+
+def _per_case(tr: Trajectories, fn) -> Trajectories:
+    """`tr` with `fn` applied to each of its per-case fields (None stays None)."""
+    return replace(tr, **{f: None if getattr(tr, f) is None else fn(f, getattr(tr, f))
+                          for f in CASE_FIELDS})
+
+
 def _splice(base: Trajectories, rows: np.ndarray, other: Trajectories) -> Trajectories:
     """`base` with the cases `rows` (a mask) taken from `other` (those cases only)."""
-    def put(a, b):
-        if a is None:
-            return None
+    def put(name, a):
         a = a.copy()
-        a[rows] = b
+        a[rows] = getattr(other, name)
         return a
-    return replace(base, z=put(base.z, other.z), u=put(base.u, other.u),
-                   residual=put(base.residual, other.residual),
-                   failure=put(base.failure, other.failure),
-                   failed_at=put(base.failed_at, other.failed_at),
-                   conditioning=put(base.conditioning, other.conditioning),
-                   own_residual=put(base.own_residual, other.own_residual),
-                   checked_conditioning=put(base.checked_conditioning,
-                                            other.checked_conditioning))
+    return _per_case(base, put)
+
+
+def _rows(tr: Trajectories, rows: np.ndarray) -> Trajectories:
+    """The cases `rows` (a mask) of `tr`."""
+    return _per_case(tr, lambda name, a: a[rows])
 
 
 def serves(config: SweepConfig, levels: list[Trajectories], error: np.ndarray,
@@ -308,27 +315,11 @@ def reduced_at(config: SweepConfig, model: str, params, x: np.ndarray, law,
         tr = reduced_levels(config, model, params, x[rows], law, steps=(float(h),))[0]
         if rows.all():
             return tr
-        if out is None:
-            # Every case's arrays, to be filled group by group.
-            def full(a):
-                return None if a is None else np.empty((len(x),) + a.shape[1:], dtype=a.dtype)
-            out = replace(tr, z=full(tr.z), u=full(tr.u), residual=full(tr.residual),
-                          failure=full(tr.failure), failed_at=full(tr.failed_at),
-                          conditioning=full(tr.conditioning),
-                          own_residual=full(tr.own_residual),
-                          checked_conditioning=full(tr.checked_conditioning))
+        if out is None:     # every case's arrays, to be filled group by group
+            out = _per_case(tr, lambda name, a: np.empty((len(x),) + a.shape[1:],
+                                                         dtype=a.dtype))
         out = _splice(out, rows, tr)
     return out
-
-
-def _rows(tr: Trajectories, rows: np.ndarray) -> Trajectories:
-    """The cases `rows` (a mask) of `tr`."""
-    def take(a):
-        return None if a is None else a[rows]
-    return replace(tr, z=tr.z[rows], u=tr.u[rows], residual=tr.residual[rows],
-                   failure=tr.failure[rows], failed_at=tr.failed_at[rows],
-                   conditioning=tr.conditioning[rows], own_residual=take(tr.own_residual),
-                   checked_conditioning=take(tr.checked_conditioning))
 
 
 def _outcomes(config: SweepConfig, tr: Trajectories, design) -> CaseOutcomes:
