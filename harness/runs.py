@@ -321,6 +321,7 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
                 reported[1] = True
         running[0] = ids[ok & (reason == "")]
         return reason
+
     def health_of(z):
         # The same check, pure and row-wise, for runs in compiled stretches.
         c = cols(z)

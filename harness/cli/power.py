@@ -15,11 +15,16 @@ from .options import CLIError
 __all__ = ["add_parser", "run", "table"]
 
 
-
-def _first_steps(cfg: dict) -> str:
-    """The redundant model's first pair of steps, as the report's header names it."""
+def _steps_text(cfg: dict) -> str:
+    """The redundant model's steps as the report's header names them: its first pair, then
+    the refined one where a case's own error does not serve the allowance."""
+    fine = ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s"
     first = (cfg.get("reduced_first_steps") or {}).get("redundant")
-    return "" if not first else ", ".join(f"{h:.4g}" for h in first) + " s first, then "
+    if not first:
+        return fine
+    return (", ".join(f"{h:.4g}" for h in first) + f" s first, then {fine} where a case's "
+            "own error does not serve the allowance")
+
 
 def add_parser(sub, mechanism) -> None:
     from ..studies.power import default_parameters
@@ -199,9 +204,7 @@ def write(result, out: Path) -> dict:
           f"Mechanism `{vc.mechanism.name}`; sweep: {cfg['cases']} cases ({cfg['sampler']}, "
           f"seed {cfg['seed']}) x {cfg['duration']} s, plant `{cfg['plant']}` at dt = "
           + ", ".join(f"{d:.4g}" for d in cfg["mujoco_timesteps"]) + " s, reduced steps "
-          + _first_steps(cfg) + ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s"
-          + (" where a case's own error does not serve the allowance" if _first_steps(cfg) else "")
-          + "; parameters "
+          + _steps_text(cfg) + "; parameters "
           f"`{cfg['params']}`. "
           + (f"Bisection to a factor {result.config.as_dict()['resolution_factor']:.3g}."
              if result.config.method == "bisection" else

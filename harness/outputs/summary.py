@@ -93,12 +93,13 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         # where its own error did not serve MuJoCo's allowance (or the exact forms'
         # estimates disagreed), or all of them without a first pair
         # (studies.validate.reduced_runs).
-        "reduced_step_choice": {name: {"first": cfg.first_steps_list(name),
-                                 "refined": [cfg.reduced_step, cfg.reduced_step / 2],
-                                 "refined_cases": int(np.sum(result.refined[name][idx]))
-                                 if name in result.refined else 0,
-                                 "serve_share": SERVE_SHARE}
-                          for name in cfg.reduced_models},
+        "reduced_step_choice": {
+            name: {"first": cfg.first_steps_list(name),
+                   "refined": [cfg.reduced_step, cfg.reduced_step / 2],
+                   "refined_cases": (int(np.sum(result.refined[name][idx]))
+                                     if name in result.refined else 0),
+                   "serve_share": SERVE_SHARE}
+            for name in cfg.reduced_models},
         "region_half_widths": None if cfg.ics is not None else [a.half_width for a in axes],
         "region_bounds": None if cfg.ics is not None else
         {"low": [0.0 - a.low for a in axes], "high": [a.half_width for a in axes]},
