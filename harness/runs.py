@@ -304,16 +304,24 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
     checked = np.full(zi.shape[0], np.inf)
     running = [np.arange(zi.shape[0])]
 
+    def health_columns(z):
+        """(reported columns, reason per row, condition (3) per row) of finite form
+        states: the mechanism's check, and the record of the model's own condition (3)
+        (a variant's constraints)."""
+        c = cols(z)
+        reason, cond_now = health.with_conditioning(c)
+        if not own_constraints:
+            with np.errstate(invalid="ignore"):
+                cond_now = conditioning(nm, c[:, :nc], p)
+        return c, reason, cond_now
+
     def check(z):
+        # Period by period: the integrator hands over the cases still running, in order.
         ids = running[0]
         reason = np.full(z.shape[0], "", dtype=object)
         ok = np.all(np.isfinite(z), axis=1)
         if ok.any():
-            c = cols(z[ok])
-            reason[ok], cond_now = health.with_conditioning(c)
-            if not own_constraints:      # a variant's record is of its own constraints
-                with np.errstate(invalid="ignore"):
-                    cond_now = conditioning(nm, c[:, :nc], p)
+            c, reason[ok], cond_now = health_columns(z[ok])
             checked[ids[ok]] = np.fmin(checked[ids[ok]], cond_now)
             if reported[0] is not None:
                 keep = reason[ok] == ""
@@ -324,12 +332,8 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
 
     def health_of(z):
         # The same check, pure and row-wise, for runs in compiled stretches.
-        c = cols(z)
-        reason, cond_now = health.with_conditioning(c)
-        if not own_constraints:
-            with np.errstate(invalid="ignore"):
-                cond_now = conditioning(nm, c[:, :nc], p)
-        return reason, cond_now
+        return health_columns(z)[1:]
+
     res = run.simulate(zi, controller, duration=duration, control_period=period,
                        substeps=substeps, sample_period=sample_period, scheme=scheme,
                        check=check, progress=progress, law=law, health=health_of)

@@ -197,9 +197,7 @@ def integrate_zoh_stretches(stretch, inputs, z0: np.ndarray, *, duration: float,
                            inner_name="control_period")
     nsample = periods // per_sample + 1
     per_call = max(1, STRETCH_PERIODS // per_sample) * per_sample
-    u = np.asarray(inputs(z), dtype=float)
     Z = np.empty((nbatch, nsample, dim))
-    U = np.empty((nbatch, nsample, u.shape[1]))
     failed_at = np.full(nbatch, np.nan)
     failure = np.full(nbatch, "", dtype=object)
     alive = np.ones(nbatch, dtype=bool)
@@ -250,7 +248,7 @@ def integrate_zoh_stretches(stretch, inputs, z0: np.ndarray, *, duration: float,
             progress(k0 / periods)
     # The inputs as the per-period loop records them: the law at each sample's start, on
     # every case (a stopped one at its frozen state).
-    U[:, :] = np.asarray(inputs(Z.reshape(-1, dim)), dtype=float).reshape(nbatch, nsample, -1)
+    U = np.asarray(inputs(Z.reshape(-1, dim)), dtype=float).reshape(nbatch, nsample, -1)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps,
                      extra={"checked_conditioning": checked})
