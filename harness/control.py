@@ -141,7 +141,7 @@ def _design(mechanism: Mechanism, params, setpoint: tuple, q, r, control_period)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
             eq = solve_equilibrium(system, pvec, problem.fixed, problem.guess,
-                                   derivation=_derivation(system))
+                                   form=_redundant_form(system))
     except EquilibriumError as exc:
         raise DesignError("setpoint", " ".join(str(exc).split())) from None
     values = {str(k): float(v) for k, v in eq.values.items()}
@@ -172,7 +172,7 @@ def _design(mechanism: Mechanism, params, setpoint: tuple, q, r, control_period)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
             lin = design_lqr(system, pvec, eq, tuple(table[n] for n in order), q_w, r_w,
-                             derivation=_derivation(system))
+                             form=_redundant_form(system))
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError("weights", f"the LQR design failed for q={np.asarray(q_w).tolist()}, "
                                      f"r={np.asarray(r_w).tolist()}: "
@@ -207,9 +207,10 @@ def _design(mechanism: Mechanism, params, setpoint: tuple, q, r, control_period)
 
 
 @lru_cache(maxsize=None)
-def _derivation(system):
-    from reduced_model.constrained_system import Derivation
-    return Derivation(system)
+def _redundant_form(system):
+    """The system's redundant form, derived once per process for every design."""
+    from reduced_model.constrained_system import RedundantForm
+    return RedundantForm(system)
 
 
 def design_for(mechanism: Mechanism, params, config) -> Design | None:

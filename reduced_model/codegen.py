@@ -27,7 +27,7 @@ from sympy.printing.numpy import NumPyPrinter
 __all__ = ["generate", "compile_source", "cache_dir", "store_atomically", "CODEGEN_VERSION"]
 
 #: Bump when the generated code's layout changes, to invalidate old caches.
-CODEGEN_VERSION = "4"
+CODEGEN_VERSION = "5"
 
 
 def cache_dir() -> Path:

@@ -8,7 +8,9 @@ the constraints :math:`F(q) = 0` (2), the non-potential generalized forces
 :math:`Q_i`, and optionally first-order actuator states (a motor's armature
 current, say) with their rates. It knows nothing of balls and beams.
 
-:class:`Derivation` derives from it, symbolically and from first principles:
+Its two forms of the equations of motion derive from it, symbolically and from first
+principles (:class:`RedundantForm` and :class:`MultiplierForm`, on the shared
+:class:`ConstraintKinematics`):
 
 * the dependent-velocity matrix :math:`B(q) = -F_{q_d}^{-1} F_{q_i}` of (7),
   after checking condition (3), :math:`\det F_{q_d} \ne 0`;
@@ -34,6 +36,7 @@ current, say) with their rates. It knows nothing of balls and beams.
 
 from __future__ import annotations
 
+import abc
 import hashlib
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -41,7 +44,8 @@ from typing import Mapping
 
 import sympy as sp
 
-__all__ = ["ConstrainedSystem", "Derivation", "ConstraintConditionError"]
+__all__ = ["ConstrainedSystem", "ConstraintKinematics", "FormEquations", "RedundantForm",
+           "MultiplierForm", "ConstraintConditionError"]
 
 
 class ConstraintConditionError(ValueError):
@@ -169,13 +173,14 @@ class ConstrainedSystem:
                 "redundant_total": 2 * n + m + k, "multipliers_total": 2 * n + 3 * m + k}
 
 
-class Derivation:
-    """Symbolic equations of motion of a :class:`ConstrainedSystem` (computed lazily)."""
+class ConstraintKinematics:
+    """What the constraints say of the velocities and accelerations, shared by both forms
+    (computed lazily, once per instance): :math:`F_q`, the dependent-velocity matrix
+    :math:`B(q)` of (7) and the acceleration bias :math:`\\gamma`."""
 
     def __init__(self, system: ConstrainedSystem):
         self.system = system
 
-    # -- constraints ---------------------------------------------------------------
     @cached_property
     def constraint_jacobian(self) -> sp.Matrix:
         """:math:`F_q`, shape m x (n+m): the :math:`b_{\\sigma i}` of (5)."""
@@ -211,27 +216,82 @@ class Derivation:
         qdot_i = sp.Matrix(s.independent_velocities)
         return {v: (B[k, :] * qdot_i)[0] for k, v in enumerate(s.dependent_velocities)}
 
-    def _eliminate_dependent_velocities(self, expr: sp.Expr) -> sp.Expr:
+    def eliminate_dependent_velocities(self, expr: sp.Expr) -> sp.Expr:
+        """`expr` with the dependent velocities replaced by (7)."""
         subs = self.dependent_velocity_substitution
         return expr.xreplace(subs) if subs else expr
 
-    # -- Shulgin's form (8) --------------------------------------------------------
+    @cached_property
+    def acceleration_bias(self) -> sp.Matrix:
+        """:math:`\\gamma = \\dot F_q \\dot q`, so that :math:`\\ddot F = F_q\\ddot q + \\gamma`."""
+        s = self.system
+        v = sp.Matrix(s.all_velocities)
+        first = self.constraint_jacobian * v
+        return first.jacobian(sp.Matrix(s.coordinates)) * v
+
+
+class FormEquations(abc.ABC):
+    """One form of the equations of motion, :math:`M\\ddot y = f`, of a
+    :class:`ConstrainedSystem`, derived symbolically and lazily.
+
+    Both forms share the constraints' :class:`ConstraintKinematics` (pass one to the
+    second form to derive B(q) once). ``mass_matrix`` and ``forcing`` are the form's
+    :math:`M` and :math:`f`; ``actuator_rates`` the actuator states' rates in the form's
+    variables."""
+
+    #: The form's name, as the harness and :class:`~reduced_model.simulation.FormRunner`
+    #: spell it.
+    name: str
+
+    def __init__(self, system: ConstrainedSystem,
+                 kinematics: ConstraintKinematics | None = None):
+        if kinematics is not None and kinematics.system is not system:
+            raise ValueError("kinematics: derived for another system")
+        self.system = system
+        self.kinematics = kinematics or ConstraintKinematics(system)
+
+    @property
+    @abc.abstractmethod
+    def mass_matrix(self) -> sp.Matrix: ...
+
+    @property
+    @abc.abstractmethod
+    def forcing(self) -> sp.Matrix: ...
+
+    @property
+    @abc.abstractmethod
+    def actuator_rates(self) -> sp.Matrix: ...
+
+    @property
+    @abc.abstractmethod
+    def dimension(self) -> int:
+        """Unknowns of the form in normal form, mechanics only (the paper's count)."""
+
+
+class RedundantForm(FormEquations):
+    """Shulgin's equations in redundant coordinates (8):
+    :math:`M^*(q)\\,\\ddot q_i = f^*(q, \\dot q_i, x, u)`, :math:`\\dot q_d = B\\dot q_i`;
+    state dimension 2n+m."""
+
+    name = "redundant"
+
     @cached_property
     def reduced_kinetic_energy(self) -> sp.Expr:
         """:math:`T^*(q, \\dot q_i)`: `T` with the dependent velocities eliminated by (7)."""
-        return self._eliminate_dependent_velocities(self.system.kinetic_energy)
+        return self.kinematics.eliminate_dependent_velocities(self.system.kinetic_energy)
 
     @cached_property
-    def _shulgin(self) -> tuple[sp.Matrix, sp.Matrix]:
+    def _equations(self) -> tuple[sp.Matrix, sp.Matrix]:
         s = self.system
-        B = self.dependent_velocity_matrix
+        kin = self.kinematics
+        B = kin.dependent_velocity_matrix
         T_star = self.reduced_kinetic_energy
         q_i, q_d = s.independent, s.dependent
         qdot_i = s.independent_velocities
-        all_rates = list(qdot_i) + [self.dependent_velocity_substitution[v]
+        all_rates = list(qdot_i) + [kin.dependent_velocity_substitution[v]
                                     for v in s.dependent_velocities]
         Pi = s.potential_energy
-        forces = {q: self._eliminate_dependent_velocities(sp.sympify(s.forces.get(q, 0)))
+        forces = {q: kin.eliminate_dependent_velocities(sp.sympify(s.forces.get(q, 0)))
                   for q in s.coordinates}
         momenta = [sp.diff(T_star, v) for v in qdot_i]
         mass = sp.Matrix(s.n, s.n, lambda j, k: sp.diff(momenta[j], qdot_i[k]))
@@ -248,32 +308,42 @@ class Derivation:
         return mass, sp.Matrix(forcing)
 
     @property
-    def shulgin_mass_matrix(self) -> sp.Matrix:
-        """:math:`M^*(q)`, n x n, in :math:`M^*\\ddot q_i = f^*`."""
-        return self._shulgin[0]
+    def mass_matrix(self) -> sp.Matrix:
+        """:math:`M^*(q)`, n x n."""
+        return self._equations[0]
 
     @property
-    def shulgin_forcing(self) -> sp.Matrix:
+    def forcing(self) -> sp.Matrix:
         """:math:`f^*(q, \\dot q_i, x, u)`, n x 1."""
-        return self._shulgin[1]
+        return self._equations[1]
 
     @cached_property
-    def actuator_rates_reduced(self) -> sp.Matrix:
+    def actuator_rates(self) -> sp.Matrix:
         """Actuator-state rates with dependent velocities eliminated."""
-        return sp.Matrix([self._eliminate_dependent_velocities(sp.sympify(r))
+        return sp.Matrix([self.kinematics.eliminate_dependent_velocities(sp.sympify(r))
                           for r in self.system.actuator_rates])
 
-    # -- multiplier form (6) + Lyapunov's elimination --------------------------------
+    @property
+    def dimension(self) -> int:
+        return 2 * self.system.n + self.system.m
+
+
+class MultiplierForm(FormEquations):
+    """The classical equations with multipliers (6): :math:`M\\ddot q = h + F_q^T\\lambda`
+    with :math:`F_q\\ddot q = -\\gamma`; state 2(n+m) plus m multipliers, 2n+3m."""
+
+    name = "multipliers"
+
     @cached_property
-    def full_mass_matrix(self) -> sp.Matrix:
+    def mass_matrix(self) -> sp.Matrix:
         """:math:`M(q)` = Hessian of `T` in all n+m velocities."""
         s = self.system
         v = sp.Matrix(s.all_velocities)
         return sp.hessian(s.kinetic_energy, v)
 
     @cached_property
-    def full_forcing(self) -> sp.Matrix:
-        """:math:`h(q,\\dot q,x,u)` with :math:`M\\ddot q = h + F_q^T\\lambda` (6)."""
+    def forcing(self) -> sp.Matrix:
+        """:math:`h(q,\\dot q,x,u)`."""
         s = self.system
         T = s.kinetic_energy
         rows = []
@@ -284,11 +354,16 @@ class Derivation:
                         + sp.sympify(s.forces.get(qi, 0)) - convective)
         return sp.Matrix(rows)
 
-    @cached_property
-    def constraint_acceleration_bias(self) -> sp.Matrix:
-        """:math:`\\gamma = \\dot F_q \\dot q`, so that :math:`\\ddot F = F_q\\ddot q + \\gamma`."""
-        s = self.system
-        v = sp.Matrix(s.all_velocities)
-        first = self.constraint_jacobian * v
-        return first.jacobian(sp.Matrix(s.coordinates)) * v
+    @property
+    def constraint_bias(self) -> sp.Matrix:
+        """:math:`\\gamma` of the acceleration-level constraint."""
+        return self.kinematics.acceleration_bias
 
+    @cached_property
+    def actuator_rates(self) -> sp.Matrix:
+        """Actuator-state rates in all n+m velocities, as stated."""
+        return sp.Matrix([sp.sympify(r) for r in self.system.actuator_rates])
+
+    @property
+    def dimension(self) -> int:
+        return 2 * self.system.n + 3 * self.system.m

@@ -24,7 +24,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import sympy as sp
 
-from .constrained_system import ConstrainedSystem, Derivation
+from .constrained_system import ConstrainedSystem, RedundantForm
 from .linear_design import (Equilibrium, EquilibriumError, LinearDesign, aizerman_gantmacher,
                             controllability, find_equilibrium, linearize, lqr)
 
@@ -41,7 +41,7 @@ def symbol_table(system: ConstrainedSystem) -> dict[str, sp.Symbol]:
 
 def solve_equilibrium(system: ConstrainedSystem, pvec: Sequence[float],
                       fixed: Mapping[str, float], guess: Mapping[str, float], *,
-                      derivation: Derivation | None = None) -> Equilibrium:
+                      form: RedundantForm | None = None) -> Equilibrium:
     """The rest point with the values `fixed` (by name) and the unknowns of `guess` (by
     name, in that order, with their starting values) solved: see
     :func:`~reduced_model.linear_design.find_equilibrium`."""
@@ -52,7 +52,7 @@ def solve_equilibrium(system: ConstrainedSystem, pvec: Sequence[float],
                                f"{system.name}; names: {', '.join(table)}")
     return find_equilibrium(system, pvec, {table[k]: float(v) for k, v in fixed.items()},
                             {table[k]: float(v) for k, v in guess.items()},
-                            derivation=derivation)
+                            form=form)
 
 
 def bryson_weights(tolerances: Sequence[float]) -> np.ndarray:
@@ -61,7 +61,7 @@ def bryson_weights(tolerances: Sequence[float]) -> np.ndarray:
 
 
 def design_lqr(system: ConstrainedSystem, pvec, equilibrium: Equilibrium, state_order,
-               q_weights, r_weights, *, derivation: Derivation | None = None) -> LinearDesign:
+               q_weights, r_weights, *, form: RedundantForm | None = None) -> LinearDesign:
     """First approximation about `equilibrium` in `state_order` (symbols of the redundant
     form's state), the AG subsystem, its controllability and the LQR gain for the
     diagonal weights `q_weights` (one per controlled state: `state_order` without the
@@ -70,9 +70,9 @@ def design_lqr(system: ConstrainedSystem, pvec, equilibrium: Equilibrium, state_
     ``K`` (inputs x controlled states) acts on the controlled states; the closed-loop
     eigenvalues are those of A - B K on the whole first approximation (one zero per
     constraint remains: the critical variables f)."""
-    der = derivation or Derivation(system)
-    lin = linearize(system, pvec, equilibrium, state_order, derivation=der)
-    trans = aizerman_gantmacher(system, lin, pvec, equilibrium, derivation=der)
+    form = form or RedundantForm(system)
+    lin = linearize(system, pvec, equilibrium, state_order, form=form)
+    trans = aizerman_gantmacher(system, lin, pvec, equilibrium, form=form)
     nc, nu = len(trans.controlled), len(system.inputs)
     q_weights = np.asarray(q_weights, dtype=float)
     r_weights = np.asarray(r_weights, dtype=float)

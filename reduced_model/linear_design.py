@@ -28,7 +28,7 @@ import scipy.linalg
 import sympy as sp
 
 from . import codegen
-from .constrained_system import ConstrainedSystem, Derivation
+from .constrained_system import ConstrainedSystem, RedundantForm
 
 __all__ = ["Equilibrium", "EquilibriumError", "find_equilibrium", "linearize",
            "aizerman_gantmacher", "controllability", "lqr", "LinearDesign"]
@@ -73,9 +73,18 @@ def _store(path, **arrays) -> None:
     codegen.store_atomically(path, lambda fh: np.savez(fh, **arrays), binary=True)
 
 
+def _redundant(system: ConstrainedSystem, form: RedundantForm | None) -> RedundantForm:
+    """`form` (derived once by the caller and shared), or the system's redundant form."""
+    if form is None:
+        return RedundantForm(system)
+    if form.system is not system:
+        raise ValueError("form: the redundant form of another system")
+    return form
+
+
 def find_equilibrium(system: ConstrainedSystem, pvec: Sequence[float],
                      fixed: Mapping[sp.Symbol, float], guess: Mapping[sp.Symbol, float],
-                     *, derivation: Derivation | None = None) -> Equilibrium:
+                     *, form: RedundantForm | None = None) -> Equilibrium:
     """Solve for a rest point: zero velocities, accelerations and actuator rates, F(q) = 0.
 
     `fixed` gives some coordinates/states/inputs; the rest (the keys of `guess`)
@@ -92,12 +101,12 @@ def find_equilibrium(system: ConstrainedSystem, pvec: Sequence[float],
         values = {k: float(v) for k, v in fixed.items()}
         values.update({u: float(x) for u, x in zip(guess, stored[0])})
         return Equilibrium(values)
-    der = derivation or Derivation(system)
+    red = _redundant(system, form)
     s = system
     subs = _numeric_subs(s, pvec)
     subs.update({v: 0 for v in s.all_velocities})
     subs.update({k: sp.Float(v) for k, v in fixed.items()})
-    equations = list(der.shulgin_forcing) + list(s.constraints) + list(der.actuator_rates_reduced)
+    equations = list(red.forcing) + list(s.constraints) + list(red.actuator_rates)
     eqs = [sp.nsimplify(0) if e == 0 else e.xreplace(subs) for e in equations]
     eqs = [e for e in eqs if not (e.is_number and abs(complex(e)) < 1e-14)]
     unknowns = list(guess)
@@ -124,7 +133,7 @@ class Linearization:
     state_order: tuple
 
 
-def _jacobian_symbolic(system: ConstrainedSystem, der: Derivation, state_order, eq: Equilibrium,
+def _jacobian_symbolic(system: ConstrainedSystem, red: RedundantForm, state_order, eq: Equilibrium,
                        pvec) -> tuple[np.ndarray, np.ndarray]:
     s = system
     z = sp.Matrix(state_order)
@@ -132,14 +141,14 @@ def _jacobian_symbolic(system: ConstrainedSystem, der: Derivation, state_order, 
     subs = _numeric_subs(s, pvec)
     subs.update({k: sp.Float(v) for k, v in eq.values.items()})
     subs.update({v: 0 for v in s.all_velocities})
-    f = der.shulgin_forcing
-    M = np.array(der.shulgin_mass_matrix.xreplace(subs).evalf(), dtype=float)
-    Bq = np.array(der.dependent_velocity_matrix.xreplace(subs).evalf(), dtype=float)
+    f = red.forcing
+    M = np.array(red.mass_matrix.xreplace(subs).evalf(), dtype=float)
+    Bq = np.array(red.kinematics.dependent_velocity_matrix.xreplace(subs).evalf(), dtype=float)
     df_dz = np.array(f.jacobian(z).xreplace(subs).evalf(), dtype=float)
     df_du = np.array(f.jacobian(u).xreplace(subs).evalf(), dtype=float)
     pos = {sym: k for k, sym in enumerate(state_order)}
     dim, nu = len(state_order), len(s.inputs)
-    rates = der.actuator_rates_reduced
+    rates = red.actuator_rates
     if rates.rows:
         dr_dz = np.array(rates.jacobian(z).xreplace(subs).evalf(), dtype=float)
         dr_du = np.array(rates.jacobian(u).xreplace(subs).evalf(), dtype=float)
@@ -162,7 +171,7 @@ def _jacobian_symbolic(system: ConstrainedSystem, der: Derivation, state_order, 
 
 
 def linearize(system: ConstrainedSystem, pvec, eq: Equilibrium, state_order,
-              *, derivation: Derivation | None = None) -> Linearization:
+              *, form: RedundantForm | None = None) -> Linearization:
     """The first approximation about `eq` (symbolic Jacobians, evaluated at `eq`).
 
     Differentiating the symbolic forcing takes seconds for a large system (12 s for the
@@ -176,7 +185,7 @@ def linearize(system: ConstrainedSystem, pvec, eq: Equilibrium, state_order,
     stored = _load(path, "A", "B")
     if stored is not None:
         return Linearization(A=stored[0], B=stored[1], state_order=state_order)
-    A, B = _jacobian_symbolic(system, derivation or Derivation(system), state_order, eq, pvec)
+    A, B = _jacobian_symbolic(system, _redundant(system, form), state_order, eq, pvec)
     _store(path, A=A, B=B)
     return Linearization(A=A, B=B, state_order=state_order)
 
@@ -201,12 +210,12 @@ class TransformedSystem:
 
 
 def aizerman_gantmacher(system: ConstrainedSystem, lin: Linearization, pvec, eq: Equilibrium,
-                        *, derivation: Derivation | None = None) -> TransformedSystem:
-    der = derivation or Derivation(system)
+                        *, form: RedundantForm | None = None) -> TransformedSystem:
+    red = _redundant(system, form)
     s = system
     subs = _numeric_subs(s, pvec)
     subs.update({k: sp.Float(v) for k, v in eq.values.items()})
-    b_star = np.array(der.dependent_velocity_matrix.xreplace(subs).evalf(), dtype=float)
+    b_star = np.array(red.kinematics.dependent_velocity_matrix.xreplace(subs).evalf(), dtype=float)
     order = lin.state_order
     pos = {sym: k for k, sym in enumerate(order)}
     controlled = tuple(sym for sym in order if sym not in s.dependent)

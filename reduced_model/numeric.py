@@ -22,7 +22,8 @@ import numpy as np
 import sympy as sp
 
 from . import codegen, rhs_program
-from .constrained_system import ConstrainedSystem, Derivation
+from .constrained_system import (ConstrainedSystem, ConstraintKinematics, MultiplierForm,
+                                 RedundantForm)
 
 __all__ = ["NumericModel"]
 
@@ -62,27 +63,17 @@ class NumericModel:
             vel_dep=np.array([pos[v] for v in s.dependent_velocities]),
         )
         source = codegen.cached_module(f"numeric:{s.fingerprint()}", self._build_source)
-        self._functions = {}
-        for name in _FUNCTION_NAMES:
-            if s.shulgin == "projected" and name in _SYMBOLIC_SHULGIN:
-                continue
-            self._functions[name] = codegen.compile_source(source, name)
-        if s.shulgin == "projected":
-            # Shulgin's form itself is the program's (rhs_program); only B is needed here.
-            self._functions.update(dependent_velocity_matrix=self._projected_B)
+        self._fn = {name: codegen.compile_source(source, name) for name in _FUNCTION_NAMES
+                    if not (s.shulgin == "projected" and name in _SYMBOLIC_SHULGIN)}
         rhs_source = rhs_program.renderings(s, state_order)[1]
         self._rhs = {name: codegen.compile_source(rhs_source, name)
                      for name in ("redundant_rhs", "multiplier_rhs")}
-        header = source.split("\n", 1)[0]
-        coeff_src = header.removeprefix("# linear: ")
-        self._linear_coeff_fn = codegen.compile_source(
-            f"def _lin(p):\n    return np.array([{coeff_src}], dtype=float)\n"
-            if coeff_src else "def _lin(p):\n    return np.zeros(0)\n", "_lin")
 
     # -- code generation ---------------------------------------------------------
     def _build_source(self) -> str:
         s = self.system
-        der = Derivation(s)
+        kin = ConstraintKinematics(s)
+        red, mul = RedundantForm(s, kin), MultiplierForm(s, kin)
         q = ("q", s.coordinates)
         v = ("v", s.independent_velocities)
         w = ("w", s.all_velocities)
@@ -91,50 +82,83 @@ class NumericModel:
         p = s.parameters
         n, m, k = s.n, s.m, len(s.actuator_states)
         T = s.kinetic_energy
-        parts = []
-        # Diagonal linear coefficients of the actuator states (for the exponential
-        # integrator): d rate_k / d x_k when it depends on parameters only.
-        printer = codegen._Printer()
-        lin = []
-        pmap = {sym: sp.Symbol(f"p[{j}]") for j, sym in enumerate(p)}
-        for state, rate in zip(s.actuator_states, der.actuator_rates_reduced):
-            c = sp.diff(rate, state)
-            free = c.free_symbols - set(p)
-            lin.append(printer.doprint(c.xreplace(pmap)) if not free else "0.0")
-        parts.append("# linear: " + ", ".join(lin))
+        parts = [_linear_coefficient_source(s, red.actuator_rates)]
         gen = codegen.generate
         parts.append(gen("constraints", [q], p, list(s.constraints), (m,)))
         if s.shulgin == "symbolic":
             parts.append(gen("dependent_velocity_matrix", [q], p,
-                             _flat(der.dependent_velocity_matrix), (m, n)))
-            parts.append(gen("shulgin_mass", [q], p, _flat(der.shulgin_mass_matrix), (n, n)))
-            parts.append(gen("shulgin_forcing", [q, v, x, u], p, _flat(der.shulgin_forcing),
-                             (n,)))
+                             _flat(kin.dependent_velocity_matrix), (m, n)))
+            parts.append(gen("shulgin_mass", [q], p, _flat(red.mass_matrix), (n, n)))
+            parts.append(gen("shulgin_forcing", [q, v, x, u], p, _flat(red.forcing), (n,)))
             parts.append(gen("actuator_rates_reduced", [q, v, x, u], p,
-                             _flat(der.actuator_rates_reduced), (k,)))
-        parts.append(gen("full_mass", [q], p, _flat(der.full_mass_matrix), (n + m, n + m)))
-        parts.append(gen("full_forcing", [q, w, x, u], p, _flat(der.full_forcing), (n + m,)))
-        parts.append(gen("constraint_jacobian", [q], p, _flat(der.constraint_jacobian),
+                             _flat(red.actuator_rates), (k,)))
+        parts.append(gen("full_mass", [q], p, _flat(mul.mass_matrix), (n + m, n + m)))
+        parts.append(gen("full_forcing", [q, w, x, u], p, _flat(mul.forcing), (n + m,)))
+        parts.append(gen("constraint_jacobian", [q], p, _flat(kin.constraint_jacobian),
                          (m, n + m)))
-        parts.append(gen("constraint_bias", [q, w], p,
-                         _flat(der.constraint_acceleration_bias), (m,)))
+        parts.append(gen("constraint_bias", [q, w], p, _flat(mul.constraint_bias), (m,)))
         parts.append(gen("actuator_rates_full", [q, w, x, u], p,
-                         [sp.sympify(r) for r in s.actuator_rates], (k,)))
+                         _flat(mul.actuator_rates), (k,)))
         parts.append(gen("energy", [q, w], p, [T, s.potential_energy], (2,)))
         return "\n".join(parts)
 
-    # -- Shulgin's form through the projection (ConstrainedSystem.shulgin="projected") --
-    def _projected_B(self, q, p):
-        """B = -F_qd^-1 F_qi (batch x m x n), by a pivoted numeric solve."""
-        n = self.system.n
-        Fq = self.constraint_jacobian(q, p)
-        return -np.linalg.solve(Fq[:, :, n:], Fq[:, :, :n])
+    # -- the generated functions (batch x ... arrays; p the parameter vector) -----------
+    def _symbolic(self, name: str):
+        try:
+            return self._fn[name]
+        except KeyError:
+            raise NotImplementedError(
+                f"{name}: {self.system.name} evaluates Shulgin's form by projection "
+                "(shulgin='projected'); its symbolic terms are not generated") from None
 
-    def __getattr__(self, name):
-        functions = self.__dict__.get("_functions", {})
-        if name in functions:
-            return functions[name]
-        raise AttributeError(name)
+    def constraints(self, q, p):
+        """F(q), batch x m."""
+        return self._fn["constraints"](q, p)
+
+    def constraint_jacobian(self, q, p):
+        """F_q, batch x m x (n+m)."""
+        return self._fn["constraint_jacobian"](q, p)
+
+    def constraint_bias(self, q, w, p):
+        """gamma = dF_q/dt qdot (all n+m velocities `w`), batch x m."""
+        return self._fn["constraint_bias"](q, w, p)
+
+    def dependent_velocity_matrix(self, q, p):
+        """B(q) of (7), batch x m x n: symbolic, or by a pivoted numeric solve of
+        -F_qd^-1 F_qi for a system whose Shulgin form is evaluated by projection."""
+        if self.system.shulgin == "projected":
+            n = self.system.n
+            Fq = self.constraint_jacobian(q, p)
+            return -np.linalg.solve(Fq[:, :, n:], Fq[:, :, :n])
+        return self._fn["dependent_velocity_matrix"](q, p)
+
+    def shulgin_mass(self, q, p):
+        """M*(q) of Shulgin's form (8), batch x n x n."""
+        return self._symbolic("shulgin_mass")(q, p)
+
+    def shulgin_forcing(self, q, v, x, u, p):
+        """f*(q, qdot_i, x, u) of Shulgin's form (8), batch x n."""
+        return self._symbolic("shulgin_forcing")(q, v, x, u, p)
+
+    def actuator_rates_reduced(self, q, v, x, u, p):
+        """The actuator states' rates with the dependent velocities eliminated, batch x k."""
+        return self._symbolic("actuator_rates_reduced")(q, v, x, u, p)
+
+    def full_mass(self, q, p):
+        """M(q) of the multiplier form (6), batch x (n+m) x (n+m)."""
+        return self._fn["full_mass"](q, p)
+
+    def full_forcing(self, q, w, x, u, p):
+        """h(q, qdot, x, u) of the multiplier form (6), batch x (n+m)."""
+        return self._fn["full_forcing"](q, w, x, u, p)
+
+    def actuator_rates_full(self, q, w, x, u, p):
+        """The actuator states' rates in all n+m velocities, batch x k."""
+        return self._fn["actuator_rates_full"](q, w, x, u, p)
+
+    def energy(self, q, w, p):
+        """(T, Pi) per row, batch x 2."""
+        return self._fn["energy"](q, w, p)
 
     def close_constraints(self, q: np.ndarray, p: np.ndarray, *, tol: float = 1e-14,
                           iterations: int = 60) -> tuple[np.ndarray, np.ndarray]:
@@ -166,7 +190,7 @@ class NumericModel:
         """Per-state diagonal linear coefficient c (dz_k/dt = c_k z_k + ...), for ETD integration."""
         dim = len(self.multiplier_state_order if multiplier_form else self.state_order)
         c = np.zeros(dim)
-        c[self.layout.act] = self._linear_coeff_fn(p)
+        c[self.layout.act] = self._fn["actuator_linear_coefficients"](p)
         return c
 
     # -- right-hand sides ----------------------------------------------------------
@@ -228,6 +252,21 @@ class NumericModel:
 
 _SYMBOLIC_SHULGIN = ("dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",
                      "actuator_rates_reduced")
-_FUNCTION_NAMES = ("constraints", "dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",
+_FUNCTION_NAMES = ("actuator_linear_coefficients", "constraints", "dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",
                    "actuator_rates_reduced", "full_mass", "full_forcing", "constraint_jacobian",
                    "constraint_bias", "actuator_rates_full", "energy")
+
+
+def _linear_coefficient_source(s: ConstrainedSystem, rates: sp.Matrix) -> str:
+    """Source of ``actuator_linear_coefficients(p)``: the diagonal linear coefficient
+    d rate_k / d x_k of each actuator state, for the exponential integrator, where it
+    depends on the parameters only (0 where it does not)."""
+    printer = codegen._Printer()
+    pmap = {sym: sp.Symbol(f"p[{j}]") for j, sym in enumerate(s.parameters)}
+    lin = []
+    for state, rate in zip(s.actuator_states, rates):
+        c = sp.diff(rate, state)
+        free = c.free_symbols - set(s.parameters)
+        lin.append(printer.doprint(c.xreplace(pmap)) if not free else "0.0")
+    return ("def actuator_linear_coefficients(p):\n"
+            f"    return np.array([{', '.join(lin)}], dtype=float)\n")

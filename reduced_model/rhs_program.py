@@ -33,7 +33,7 @@ from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.precedence import PRECEDENCE
 
 from . import codegen
-from .constrained_system import Derivation
+from .constrained_system import ConstraintKinematics, MultiplierForm, RedundantForm
 
 __all__ = ["renderings", "complex_rendering", "PROGRAM_VERSION"]
 
@@ -121,7 +121,9 @@ class _Program:
     def __init__(self, system, state_order):
         _check_names(system)
         self.s = system
-        self.der = Derivation(system)
+        kin = ConstraintKinematics(system)
+        self.kin = kin
+        self.red, self.mul = RedundantForm(system, kin), MultiplierForm(system, kin)
         self.pr = _Printer()
         self.r = _Render(scalar=True)
         self.pos = {sym: j for j, sym in enumerate(state_order)}
@@ -181,10 +183,10 @@ class _Program:
         return self._projected() if self.s.shulgin == "projected" else self._symbolic()
 
     def _symbolic(self):
-        s, der, pr, r = self.s, self.der, self.pr, self.r
+        s, red, pr, r = self.s, self.red, self.pr, self.r
         n, m, k = s.n, s.m, len(s.actuator_states)
-        exprs = (_flat(der.shulgin_mass_matrix) + list(der.shulgin_forcing)
-                 + _flat(der.dependent_velocity_matrix) + list(der.actuator_rates_reduced))
+        exprs = (_flat(red.mass_matrix) + list(red.forcing)
+                 + _flat(self.kin.dependent_velocity_matrix) + list(red.actuator_rates))
         body, it = self.cse(exprs)
         lines = self.head("redundant_rhs", [("_M", (n, n)), ("_f", (n, 1))], self.pos)
         lines += body + self.store("_M", n, n, it) + self.store("_f", n, 1, it)
@@ -205,14 +207,14 @@ class _Program:
     def _projected(self):
         """Shulgin's form through S^T (M qdd - h) = 0, S = [I; B], B solved per row
         (see ConstrainedSystem.shulgin): the same equations as the symbolic path."""
-        s, der, pr, r = self.s, self.der, self.pr, self.r
+        s, mul, pr, r = self.s, self.mul, self.pr, self.r
         n, m, k = s.n, s.m, len(s.actuator_states)
         nm = n + m
         allocs = [("_Fq", (m, nm)), ("_Fd", (m, m)), ("_B", (m, n)), ("_col", (m, 1)),
                   ("_M", (nm, nm)), ("_h", (nm,)), ("_gam", (m,)), ("_c", (nm,)),
                   ("_Ms", (n, n)), ("_f", (n, 1)), ("_S", (nm, n), True)]
         lines = self.head("redundant_rhs", allocs, self.pos)
-        body, it = self.cse(_flat(der.constraint_jacobian))
+        body, it = self.cse(_flat(self.kin.constraint_jacobian))
         lines += body + self.store("_Fq", m, nm, it)
         lines += self.loops(f"""
 # B = -F_qd^-1 F_qi, all columns in one elimination
@@ -227,9 +229,8 @@ _solve_cols(_Fd, _B, {m}, {n})
         for sig, v in enumerate(s.dependent_velocities):
             terms = " + ".join(f"{r.a('_B', sig, j)} * {vel_i[j]}" for j in range(n))
             lines.append(f"{r.ind}{pr.doprint(v)} = {terms}")
-        exprs = (_flat(der.full_mass_matrix) + list(der.full_forcing)
-                 + list(der.constraint_acceleration_bias)
-                 + [sp.sympify(x) for x in s.actuator_rates])
+        exprs = (_flat(mul.mass_matrix) + list(mul.forcing) + list(mul.constraint_bias)
+                 + list(mul.actuator_rates))
         body, it = self.cse(exprs)
         lines += body
         lines += (self.store("_M", nm, nm, it) + self.store("_h", nm, None, it)
@@ -282,12 +283,12 @@ _solve_cols(_Ms, _f, {n}, 1)
 
     # -- the multiplier form (Lyapunov's elimination) ------------------------------
     def multipliers(self):
-        s, der, pr, r = self.s, self.der, self.pr, self.r
+        s, mul, pr, r = self.s, self.mul, self.pr, self.r
         n, m, k = s.n, s.m, len(s.actuator_states)
         nm = n + m
-        exprs = (_flat(der.full_mass_matrix) + list(der.full_forcing)
-                 + _flat(der.constraint_jacobian) + list(der.constraint_acceleration_bias)
-                 + [sp.sympify(x) for x in s.actuator_rates])
+        exprs = (_flat(mul.mass_matrix) + list(mul.forcing)
+                 + _flat(self.kin.constraint_jacobian) + list(mul.constraint_bias)
+                 + list(mul.actuator_rates))
         allocs = [("_M", (nm, nm)), ("_h", (nm,)), ("_Fq", (m, nm)), ("_gam", (m,)),
                   ("_R", (nm, m + 1)), ("_col", (nm,)), ("_S", (m, m)), ("_lam", (m, 1))]
         lines = self.head("multiplier_rhs", allocs, self.mpos)

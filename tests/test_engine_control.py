@@ -33,7 +33,7 @@ import pytest
 import scipy.linalg
 import sympy as sp
 
-from reduced_model.constrained_system import ConstrainedSystem, Derivation
+from reduced_model.constrained_system import ConstrainedSystem, RedundantForm
 from reduced_model.control import StateFeedback, bryson_weights, design_lqr, solve_equilibrium
 from reduced_model.drives import DCMotor, attach
 from reduced_model.estimation import SensorModel
@@ -131,15 +131,15 @@ def system(fresh_code_cache):
 
 
 @pytest.fixture(scope="module")
-def derivation(system):
-    return Derivation(system)
+def form(system):
+    return RedundantForm(system)
 
 
 @pytest.fixture(scope="module")
-def equilibrium(system, derivation):
+def equilibrium(system, form):
     return solve_equilibrium(system, P, fixed=E,
                              guess={"s": 0.0, "x": 0.1, "y": -0.4, "i1": 0.5, "i2": 0.3},
-                             derivation=derivation)
+                             form=form)
 
 
 #: Bryson tolerances of the controlled states (s, x, s', x', i1, i2) and inputs.
@@ -148,9 +148,9 @@ TOL_U = np.array([2.0, 1.5])
 
 
 @pytest.fixture(scope="module")
-def design(system, derivation, equilibrium):
+def design(system, form, equilibrium):
     return design_lqr(system, P, equilibrium, STATE, bryson_weights(TOL), bryson_weights(TOL_U),
-                      derivation=derivation)
+                      form=form)
 
 
 # ----------------------------------------------------------------------------- tests
@@ -353,7 +353,7 @@ def test_the_ekf_prediction_linearizes_to_the_kalman_model(system, design, equil
     assert gap > 1e-6, gap                           # the linear filter's model error
 
 
-def test_a_sensor_set_that_misses_a_mode_is_refused(system, derivation):
+def test_a_sensor_set_that_misses_a_mode_is_refused(system, form):
     """Without the cart spring and with cart and bob sharing one damping, the cart's
     position is a pure integrator; a sensor that reads only rates cannot see it."""
     free = ConstrainedSystem(

@@ -32,7 +32,7 @@ import scipy.special
 import sympy as sp
 
 from reduced_model.constrained_system import (ConstrainedSystem, ConstraintConditionError,
-                                              Derivation)
+                                              ConstraintKinematics, RedundantForm)
 from reduced_model.linear_design import (aizerman_gantmacher, controllability, find_equilibrium,
                                          linearize)
 from reduced_model.numeric import NumericModel
@@ -138,7 +138,7 @@ def test_linearization_matches_minimal_model(system, drive, phi_e):
     motor = drive == "motor"
     sysm = pendulum_with_motor() if motor else system
     pvec = P_MOTOR if motor else P_DAMPED
-    der = Derivation(sysm)
+    form = RedundantForm(sysm)
     tau_e = M_ * G_ * L_ * np.sin(phi_e)
     guess = {x: 0.8 * L_ * np.sin(phi_e) + 0.01, y: -0.9 * L_}
     if motor:
@@ -146,15 +146,15 @@ def test_linearization_matches_minimal_model(system, drive, phi_e):
         order = (x, y, xd, tau_m)
     else:
         fixed, order = {tau: tau_e}, STATE
-    eq = find_equilibrium(sysm, pvec, fixed=fixed, guess=guess, derivation=der)
+    eq = find_equilibrium(sysm, pvec, fixed=fixed, guess=guess, form=form)
     # nsolve works in 30 digits; the float values are the correctly rounded ones up to ~1 ulp.
     assert eq[x] == pytest.approx(L_ * np.sin(phi_e), abs=4 * EPS)
     assert eq[y] == pytest.approx(-L_ * np.cos(phi_e), rel=4 * EPS)
     if motor:
         assert eq[tau_m] == pytest.approx(tau_e, rel=4 * EPS, abs=4 * EPS)
 
-    lin = linearize(sysm, pvec, eq, order, derivation=der)
-    ag = aizerman_gantmacher(sysm, lin, pvec, eq, derivation=der)
+    lin = linearize(sysm, pvec, eq, order, form=form)
+    ag = aizerman_gantmacher(sysm, lin, pvec, eq, form=form)
 
     # Minimal model about phi_e, by hand: s = (dphi, dphi_dot[, dtau_m]).
     A_min = np.array([[0.0, 1.0], [-G_ / L_ * np.cos(phi_e), -C_ / M_]])
@@ -451,7 +451,7 @@ def test_condition_3_failure_is_reported(fresh_code_cache, constraints):
     bad = spherical_in_plane((zc,), (x, y), constraints)
     with pytest.raises(ConstraintConditionError,
                        match=r"condition \(3\) fails: det dF/dq_dependent is identically zero"):
-        Derivation(bad).dependent_velocity_matrix
+        ConstraintKinematics(bad).dependent_velocity_matrix
     # The numeric model derives B as it generates code, so it refuses too.
     with pytest.raises(ConstraintConditionError, match="choose other dependent coordinates"):
         NumericModel(bad)
@@ -459,5 +459,5 @@ def test_condition_3_failure_is_reported(fresh_code_cache, constraints):
 
     # The same mechanism with x independent is fine: y_dot = -(x/y) x_dot, z_dot = 0.
     good = spherical_in_plane((x,), (y, zc), constraints)
-    B = Derivation(good).dependent_velocity_matrix.applyfunc(sp.simplify)
+    B = ConstraintKinematics(good).dependent_velocity_matrix.applyfunc(sp.simplify)
     assert B == sp.Matrix([[-x / y], [0]])
