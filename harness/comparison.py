@@ -25,8 +25,9 @@ from typing import Mapping
 import numpy as np
 
 __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "compare_pair",
-           "safety_factor", "running_samples", "levels_disagree", "failure_verdicts", "chunks",
-           "concatenate", "scatter", "observed_orders", "self_error"]
+           "safety_factor", "allowance", "richardson_error", "self_error", "running_samples",
+           "levels_disagree", "failure_verdicts", "chunks", "concatenate", "scatter",
+           "observed_orders"]
 
 
 class Verdict(str, enum.Enum):
@@ -157,11 +158,31 @@ def safety_factor(levels: int) -> float:
     return 3.0 if levels <= 2 else 1.25
 
 
+def allowance(error_a, error_b, fs: float, floor=0.0):
+    r"""The verdict's allowance :math:`F_s\,|\varepsilon_a| + 2\,|\varepsilon_b| + \tau` of
+    a pair's error estimates (their largest magnitudes), safety factor `fs` and floor."""
+    return fs * error_a + 2.0 * error_b + floor
+
+
+def richardson_error(coarse: np.ndarray, fine: np.ndarray, order: float, *,
+                     ratio: float = 2.0, level: str = "fine") -> np.ndarray:
+    r"""Richardson's estimate of a run's error from two runs at steps ``h`` (`coarse`) and
+    ``h/ratio`` (`fine`) of an integration of order p. With :math:`x_h = x_0 + C h^p`,
+    :math:`d = x_{h/r} - x_h` and :math:`\rho = r^p`: the fine run's error is
+    :math:`d/(\rho - 1)`, the coarse run's :math:`d\,\rho/(\rho - 1)` (`level`)."""
+    d = fine - coarse
+    rho = ratio**order
+    if level == "fine":
+        return d / (rho - 1.0)
+    if level == "coarse":
+        return d * rho / (rho - 1.0)
+    raise ValueError(f"level={level!r}: valid levels fine, coarse")
+
+
 def self_error(runs, order: float) -> np.ndarray:
-    """Richardson estimate of the error of a model's finest run from its two finest
-    levels (`runs`, each with ``z``; steps halving), for integration of order p:
-    (x_fine - x_coarse) / (2^p - 1)."""
-    return (runs[-1].z - runs[-2].z) / (2.0**order - 1.0)
+    """:func:`richardson_error` of a model's finest run from its two finest levels
+    (`runs`, each with ``z``; steps halving)."""
+    return richardson_error(runs[-2].z, runs[-1].z, order)
 
 
 def running_samples(runs) -> np.ndarray:
@@ -229,7 +250,7 @@ def compare_pair(za, zb, ea, eb, *, columns: Mapping[str, int], floors: Mapping[
             max=absd.max(axis=1), t_max=t[np.argmax(absd, axis=1)],
             rms=np.sqrt(np.sum(d * d, axis=1) / np.maximum(count, 1)),
             extrap_max=np.abs(d + ea_k - eb_k).max(axis=1), numerr_a=numerr_a,
-            numerr_b=numerr_b, allowance=fs * numerr_a + 2.0 * numerr_b + floors[name])
+            numerr_b=numerr_b, allowance=allowance(numerr_a, numerr_b, fs, floors[name]))
         consistent &= v.max <= v.allowance
         variables[name] = v
     verdict = np.where(consistent, Verdict.CONSISTENT.value, Verdict.DIFFERS.value).astype(object)

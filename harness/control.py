@@ -18,28 +18,29 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from reduced_model.control import StateFeedback, bryson_weights, design_lqr, solve_equilibrium
+from reduced_model.control import StateFeedback, bryson_weights, design_lqr
+from reduced_model.errors import ArgumentError
 from reduced_model.estimation import SensorModel
-from reduced_model.linear_design import EquilibriumError, LinearDesign
+from reduced_model.linear_design import LinearDesign
 from reduced_model.observer import (EKFModel, ObserverController, ObserverDesign, SensorRows,
-                                    design_observer)
+                                    UnobservableError, check_sensors, design_observer)
 
-from . import runs
-from .mechanisms.base import Mechanism
+from .equilibrium import rest_point, resolved_setpoint
+from .forms import columns_of, redundant_form, runner
+from .mechanisms.base import Mechanism, MechanismError, SetpointError
+from .runs import nominal
 
-__all__ = ["Design", "DesignError", "design", "design_for", "setpoint_defaults", "law_for",
-           "observer_law", "sensor_rows", "closed_loop_roots_ok", "control_period_of",
-           "zoh_spectral_radius"]
+__all__ = ["Design", "DesignError", "design", "design_for", "law_for", "own_law",
+           "observer_design", "observer_law", "sensor_rows", "check_observable",
+           "closed_loop_roots_ok", "control_period_of", "zoh_spectral_radius"]
 
 
-class DesignError(ValueError):
+class DesignError(ArgumentError):
     """The controller cannot be designed: no equilibrium, bad weights, an unstable gain.
-    `argument` names what is at fault: "setpoint" (the set-point options), "weights"
-    or "params"."""
+    ``argument`` names what is at fault: ``setpoint`` (the set-point options),
+    ``weights`` or ``params``."""
 
-    def __init__(self, argument: str, message: str):
-        super().__init__(message)
-        self.argument = argument
+    default_argument = "params"
 
 
 @dataclass(frozen=True)
@@ -66,10 +67,6 @@ class Design:
         return self.law.u0
 
 
-def setpoint_defaults(mechanism: Mechanism) -> dict:
-    return {o.name: o.default for o in mechanism.control.options}
-
-
 def control_period_of(mechanism: Mechanism, params) -> float | None:
     """The period of the mechanism's law (its spec's, or its own law's); None open loop."""
     if mechanism.control is not None:
@@ -86,8 +83,8 @@ def own_law(mechanism: Mechanism, params):
     law = mechanism.controller(params)
     period = getattr(law, "control_period", None)
     if not (isinstance(period, (int, float)) and period > 0):
-        raise ValueError(f"{mechanism.name}: the controller hook's law has control_period="
-                         f"{period!r}; it must be a positive number of seconds")
+        raise MechanismError(f"{mechanism.name}: the controller hook's law has control_period="
+                             f"{period!r}; it must be a positive number of seconds")
     return law
 
 
@@ -111,53 +108,45 @@ def closed_loop_roots_ok(design: LinearDesign, m: int) -> bool:
 
 
 def design(mechanism: Mechanism, params, setpoint: Mapping[str, Any] | None = None,
-           q=None, r=None, control_period: float | None = None) -> Design:
+           q=None, r=None, control_period: float | None = None, *, cached: bool = True
+           ) -> Design:
     """The mechanism's LQR for `params`, set point (option values; missing ones at their
-    defaults) and weights (None: Bryson's rule on the spec's tolerances)."""
-    sp = setpoint_defaults(mechanism)
-    sp.update({k: v for k, v in (setpoint or {}).items() if v is not None})
-    if mechanism.control is not None:
-        # One cache entry per design, however the set point and period were spelled
-        # (defaults left out or filled in: the CLI and a sweep's config ask both ways).
-        resolved = mechanism.control.equilibrium(params, dict(sp)).setpoint
-        sp.update({k: v for k, v in resolved.items() if k in sp})
-        control_period = float(control_period or mechanism.control.control_period)
-    key = tuple(sorted(sp.items()))
+    defaults) and weights (None: Bryson's rule on the spec's tolerances), once per
+    process for each (every set point spelled with or without its defaults is one);
+    ``cached=False`` designs it again (what a benchmark times)."""
+    if mechanism.control is None:
+        raise DesignError(f"{mechanism.name} has no controller to design (no ControlSpec)",
+                          argument="mechanism")
+    try:
+        key = resolved_setpoint(mechanism, params, setpoint)
+    except SetpointError as exc:
+        raise DesignError(str(exc), argument="setpoint") from None
+    control_period = float(control_period or mechanism.control.control_period)
     qk = None if q is None else tuple(float(v) for v in np.atleast_1d(q))
     rk = None if r is None else tuple(float(v) for v in np.atleast_1d(r))
-    return _design(mechanism, params, key, qk, rk, control_period)
+    make = _design if cached else _design.__wrapped__
+    return make(mechanism, params, key, qk, rk, control_period)
 
 
 @lru_cache(maxsize=16)
 def _design(mechanism: Mechanism, params, setpoint: tuple, q, r, control_period) -> Design:
     spec = mechanism.control
-    if spec is None:
-        raise DesignError("mechanism", f"{mechanism.name} has no controller to design "
-                                       "(no ControlSpec)")
     system = mechanism.system()
-    pvec = mechanism.parameter_vector(params)
-    problem = spec.equilibrium(params, dict(setpoint))
+    pvec = mechanism.model.parameter_vector(params)
     try:
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore", RuntimeWarning)
-            eq = solve_equilibrium(system, pvec, problem.fixed, problem.guess,
-                                   form=_redundant_form(system))
-    except EquilibriumError as exc:
-        raise DesignError("setpoint", " ".join(str(exc).split())) from None
-    values = {str(k): float(v) for k, v in eq.values.items()}
-    if problem.check is not None:
-        why = problem.check(values)
-        if why:
-            raise DesignError("setpoint", why)
+        rest = rest_point(mechanism, params, dict(setpoint))
+    except SetpointError as exc:
+        raise DesignError(str(exc), argument="setpoint") from None
+    problem, values = rest.problem, rest.values
     limits = spec.limits(params)
     for name in mechanism.inputs:
         lo, hi = limits[name]
         if not lo <= values[name] <= hi:
             own = ", ".join(spec.controller_parameters)
-            raise DesignError("setpoint", f"{problem.label or 'the equilibrium'}: holding it "
-                                          f"needs {name}0={values[name]:.4g}, beyond its limits "
-                                          f"[{lo:g}, {hi:g}]"
-                                          + (f" (the parameters' {own})" if own else ""))
+            raise DesignError(f"{rest.label}: holding it needs {name}0={values[name]:.4g}, "
+                              f"beyond its limits [{lo:g}, {hi:g}]"
+                              + (f" (the parameters' {own})" if own else ""),
+                              argument="setpoint")
     table = {str(s): s for s in system.coordinates + system.independent_velocities
              + tuple(system.actuator_states)}
     order = spec.state_order or tuple(table)
@@ -171,28 +160,28 @@ def _design(mechanism: Mechanism, params, setpoint: tuple, q, r, control_period)
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            lin = design_lqr(system, pvec, eq, tuple(table[n] for n in order), q_w, r_w,
-                             form=_redundant_form(system))
+            lin = design_lqr(system, pvec, rest.equilibrium, tuple(table[n] for n in order),
+                             q_w, r_w, form=redundant_form(system))
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise DesignError("weights", f"the LQR design failed for q={np.asarray(q_w).tolist()}, "
-                                     f"r={np.asarray(r_w).tolist()}: "
-                                     f"{' '.join(str(exc).split())}") from None
+        raise DesignError(f"the LQR design failed for q={np.asarray(q_w).tolist()}, "
+                          f"r={np.asarray(r_w).tolist()}: {' '.join(str(exc).split())}",
+                          argument="weights") from None
     if not closed_loop_roots_ok(lin, system.m):
         lam = np.asarray(lin.closed_loop_eigenvalues)
         worst = lam[np.argsort(-lam.real)[:2]] if np.all(np.isfinite(lam)) else lam
-        raise DesignError("weights", f"the LQR gain for q={q_w.tolist()}, r={r_w.tolist()} "
-                                     "does not stabilize the first approximation (closed-loop "
-                                     f"eigenvalues {', '.join(f'{v:.3g}' for v in worst)}); "
-                                     "choose other weights")
+        raise DesignError(f"the LQR gain for q={q_w.tolist()}, r={r_w.tolist()} does not "
+                          "stabilize the first approximation (closed-loop eigenvalues "
+                          f"{', '.join(f'{v:.3g}' for v in worst)}); choose other weights",
+                          argument="weights")
     period = float(control_period or spec.control_period)
     radius = zoh_spectral_radius(lin, period)
     if radius >= 1.0:
-        raise DesignError("weights", f"the LQR gain for q={q_w.tolist()}, r={r_w.tolist()} "
-                                     f"stabilizes the continuous first approximation but not "
-                                     f"the loop sampled and held every {period:g} s (spectral "
-                                     f"radius {radius:.3g} >= 1; fastest closed-loop pole "
-                                     f"{-np.min(np.real(lin.closed_loop_eigenvalues)):.4g} 1/s):"
-                                     " soften the weights or shorten the control period")
+        raise DesignError(f"the LQR gain for q={q_w.tolist()}, r={r_w.tolist()} stabilizes the "
+                          "continuous first approximation but not the loop sampled and held "
+                          f"every {period:g} s (spectral radius {radius:.3g} >= 1; fastest "
+                          f"closed-loop pole "
+                          f"{-np.min(np.real(lin.closed_loop_eigenvalues)):.4g} 1/s): soften "
+                          "the weights or shorten the control period", argument="weights")
     columns = np.array([mechanism.column[n] for n in controlled])
     reference = np.array([values.get(n, 0.0) for n in controlled])
     law = StateFeedback(K=np.asarray(lin.K, dtype=float), columns=columns, reference=reference,
@@ -201,16 +190,9 @@ def _design(mechanism: Mechanism, params, setpoint: tuple, q, r, control_period)
                         hi=np.array([limits[n][1] for n in mechanism.inputs], dtype=float),
                         control_period=period)
     return Design(setpoint=dict(problem.setpoint) or dict(setpoint), label=problem.label,
-                  point=values, linear=lin, law=law, controlled=controlled, tolerances=tol,
+                  point=dict(values), linear=lin, law=law, controlled=controlled, tolerances=tol,
                   state_order=tuple(order), q_weights=q_w, r_weights=r_w,
                   extra={"zoh_spectral_radius": radius})
-
-
-@lru_cache(maxsize=None)
-def _redundant_form(system):
-    """The system's redundant form, derived once per process for every design."""
-    from reduced_model.constrained_system import RedundantForm
-    return RedundantForm(system)
 
 
 def design_for(mechanism: Mechanism, params, config) -> Design | None:
@@ -231,6 +213,15 @@ def law_for(mechanism: Mechanism, params, design_: Design | None):
 
 def sensor_rows(mechanism: Mechanism, design_: Design) -> SensorRows:
     return SensorRows(design_.linear, mechanism.system(), design_.tolerances)
+
+
+def check_observable(mechanism: Mechanism, design_: Design, sensors) -> None:
+    """An ArgumentError blaming ``sensors`` when the design's controlled subsystem is not
+    observable from `sensors`."""
+    try:
+        check_sensors(design_.linear, sensor_rows(mechanism, design_), tuple(sensors))
+    except UnobservableError as exc:
+        raise ArgumentError(str(exc), argument="sensors") from None
 
 
 def observer_design(mechanism: Mechanism, design_: Design, sensor_model: SensorModel,
@@ -260,7 +251,7 @@ def observer_law(mechanism: Mechanism, params, design_: Design, observer: Observ
 
 
 def _reported_point(mechanism: Mechanism, params, point) -> np.ndarray:
-    q, qd, x = runs.nominal(mechanism, params, point)
+    q, qd, x = nominal(mechanism, params, point)
     return np.concatenate([q, qd, x])
 
 
@@ -269,7 +260,7 @@ def _ekf_model(mechanism: Mechanism, params, design_: Design, sensor_cols) -> EK
     controlled estimate (Newton on the constraints from the equilibrium's dependent
     coordinates; NaN rows where they cannot be closed), the controlled columns in the
     redundant state, the sensors' readings of redundant states."""
-    run = runs.runner(mechanism, "redundant", params)
+    run = runner(mechanism, "redundant", params)
     nm, p = run.numeric, run.p
     s = nm.system
     names = [str(v) for v in nm.state_order]
@@ -291,5 +282,5 @@ def _ekf_model(mechanism: Mechanism, params, design_: Design, sensor_cols) -> EK
         return z
 
     def readings(z):
-        return runs.columns_of(nm, z[:, None, :], p, False)[:, 0][:, sensor_cols]
+        return columns_of(nm, z[:, None, :], p, False)[:, 0][:, sensor_cols]
     return EKFModel(runner=run, full=full, controlled=controlled_idx, readings=readings)

@@ -19,11 +19,12 @@ model of the plant it runs:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Sequence
 
-__all__ = ["DCDrive", "DRIVE_MODELS", "DRIVE_INTEGRATORS", "apply_drives", "dc_plants",
-           "stability_limit", "DriveError"]
+from .mechanisms.base import DCDrive, ModelError
+
+__all__ = ["DRIVE_MODELS", "DRIVE_INTEGRATORS", "apply_drives", "install_callback",
+           "stability_limit", "check_stability", "DriveError"]
 
 DRIVE_MODELS = ("current-ode", "dcmotor")
 #: MuJoCo integrators each drive model allows: RK4 integrates the dcmotor's inductance
@@ -35,35 +36,31 @@ DRIVE_INTEGRATORS = {"current-ode": ("rk4", "euler"),
 _STABILITY = {"rk4": 2.785, "euler": 2.0}
 
 
-class DriveError(ValueError):
-    """A drive model or parameter set MuJoCo's model cannot represent."""
+class DriveError(ModelError):
+    """A drive model or parameter set MuJoCo's model cannot represent (``argument``:
+    ``drive``, the plant's motor model, or ``params``)."""
 
-
-@dataclass(frozen=True)
-class DCDrive:
-    """One DC motor of a mechanism in MuJoCo: the MJCF's actuator of that name, and the
-    parameter set's constants (La, Ra, k1, k2) and voltage limit for it."""
-
-    actuator: str
-    constants: Callable[[Any], tuple[float, float, float, float]]
-    limit: Callable[[Any], float]
+    default_argument = "drive"
 
 
 def apply_drives(spec, drives: Sequence[DCDrive], params, model: str) -> None:
     """Rebuild every drive's actuator of `spec` as `model` (see the module docstring)."""
     import mujoco
     if model not in DRIVE_MODELS:
-        raise DriveError(f"motor={model!r}: valid motor models {', '.join(DRIVE_MODELS)}")
+        raise DriveError(f"motor={model!r}: valid motor models {', '.join(DRIVE_MODELS)}",
+                         argument="drive")
     for drive in drives:
         La, Ra, k1, k2 = (float(v) for v in drive.constants(params))
         act = spec.actuator(drive.actuator)
         if act is None:
-            raise DriveError(f"actuator {drive.actuator!r}: not in the MJCF")
+            raise DriveError(f"actuator {drive.actuator!r}: not in the MJCF",
+                             argument="mechanism")
         if model == "dcmotor":
             if k1 != k2:
                 raise DriveError(
                     f"k1={k1!r}, k2={k2!r}: MuJoCo's dcmotor has one motor constant "
-                    "(sqrt(Kt Ke) for both torque and back-EMF); k1 must equal k2")
+                    "(sqrt(Kt Ke) for both torque and back-EMF); k1 must equal k2",
+                    argument="params")
             act.set_to_dcmotor(motorconst=[k1, k2], resistance=Ra, inductance=[La, 0.0])
         else:
             # Current as activation; rate from harness.native (armature_current.c),
@@ -89,7 +86,7 @@ def install_callback() -> None:
     try:
         install()
     except NativeBuildError as exc:
-        raise DriveError(f"motor=current-ode: {exc}") from None
+        raise DriveError(f"motor=current-ode: {exc}", argument="drive") from None
 
 
 def stability_limit(drives: Sequence[DCDrive], params, integrator: str) -> float | None:
@@ -101,17 +98,19 @@ def stability_limit(drives: Sequence[DCDrive], params, integrator: str) -> float
     return min(factor * La / Ra for La, Ra, _, _ in (d.constants(params) for d in drives))
 
 
-def dc_plants(dt: float, reduced_step: float, *, legacy_dt: float = 5e-4):
-    """The two MuJoCo setups of a mechanism with DC drives: ``rk4-current`` (the default:
-    RK4 on the current ODE, second order with the loops' solref tied to 2 dt) and the
-    legacy ``dcmotor-euler`` (MuJoCo's dcmotor with Euler at `legacy_dt`)."""
-    from .mechanisms.base import PlantSetup
-    return (
-        PlantSetup("rk4-current", "rk4", dt, reduced_step,
-                   "RK4, armature current as an ordinary MuJoCo state (user dynamics, C "
-                   "callback); second order, asymptotic at the default steps",
-                   drive="current-ode"),
-        PlantSetup("dcmotor-euler", "euler", legacy_dt, legacy_dt,
-                   "legacy: MuJoCo's dcmotor with Euler; the current is pre-asymptotic while "
-                   "dt >> La/Ra, so verdicts are coarse", drive="dcmotor"),
-    )
+def check_stability(drives: Sequence[DCDrive], params, integrator: str, dt: float) -> None:
+    """An explicit `integrator` at `dt` on the armature current of `drives`: DriveError
+    when it is unstable (blaming ``dt``), or when no timestep a run can take would be
+    stable (blaming ``params``)."""
+    limit = stability_limit(drives, params, integrator)
+    if limit is None:
+        return
+    if limit < 1e-7:
+        raise DriveError(f"the armature poles -Ra/La need dt < {limit:.3g} s with "
+                         f"{integrator}; use a legacy --plant with MuJoCo's dcmotor",
+                         argument="params")
+    if dt >= limit:
+        raise DriveError(f"{dt!r}: {integrator} on the armature current is unstable at dt >= "
+                         f"{limit:.3g} s ({_STABILITY[integrator]:g} La/Ra); use a smaller "
+                         "--dt or a legacy --plant", argument="dt")
+

@@ -27,9 +27,9 @@ def to_toml(mechanism: Mechanism, params, *, preset: str | None = None) -> str:
 
 def from_mapping(mechanism: Mechanism, data, *, source: str = "parameters"):
     data = dict(data)
-    base = mechanism.preset(str(data.pop("preset", mechanism.default_preset)))
+    base = mechanism.preset(str(data.pop("preset", mechanism.model.default_preset)))
     data.pop("lqr", None)
-    names = [f.name for f in fields(mechanism.parameters)]
+    names = [f.name for f in fields(mechanism.model.parameters)]
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ParameterError(f"{source}: unknown key(s) {', '.join(unknown)} for mechanism "

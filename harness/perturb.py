@@ -11,13 +11,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from reduced_model.errors import ArgumentError
 from reduced_model.parameters import ParameterError
 
 __all__ = ["Perturbation", "PerturbationError", "parse_perturbation", "Change"]
 
 
-class PerturbationError(ValueError):
+class PerturbationError(ArgumentError):
     """A specification that names no parameter or gives no valid value."""
+
+    default_argument = "perturb"
 
 
 @dataclass(frozen=True)

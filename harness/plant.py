@@ -1,16 +1,17 @@
 """MuJoCo as a plant of any mechanism: its model for a setup, the state mapping, and
 batched closed-loop (or held-input) runs on ``mujoco.batch.Batch``.
 
-State mapping (by named access, from the declaration's state table): each
-coordinate's joint holds it in ``qpos`` and its rate in ``qvel``; each actuator state
-is its actuator's ``act``; each input is its actuator's ``ctrl``. A mechanism whose
-MJCF has joints the engine does not (a hinge closing the loop, a ball's spin) maps a
-reported state to MuJoCo's itself (``Mechanism.mujoco_state``).
+State mapping (by named access, from the declaration's state table,
+:mod:`harness.mechanisms.state_map`): each coordinate's joint holds it in ``qpos`` and
+its rate in ``qvel``; each actuator state is its actuator's ``act``; each input is its
+actuator's ``ctrl``. A mechanism whose MJCF has joints the engine does not (a hinge
+closing the loop, a ball's spin) maps a reported state to MuJoCo's itself
+(``PlantSpec.mujoco_state``).
 
 A run's health is checked after every control period (or, when the declaration says
 so, once per sample period: the checks cost as much as the physics of a small batch):
 NaN, a MuJoCo warning (named), the mechanism's failure check, and condition (3)
-falling below ``Mechanism.singular_bound``. A failed case is frozen where MuJoCo
+falling below ``ModelSpec.singular_bound``. A failed case is frozen where MuJoCo
 noticed it; the others go on.
 """
 
@@ -23,13 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from reduced_model.integrators import steps_per
+from reduced_model.integrators import steps_per, whole_ratio
 
 from . import drives as dr
-from .mechanisms.base import Mechanism, PlantSetup, Trajectories
+from .mechanisms.base import NOMINAL_ORDER, Mechanism, ModelError, PlantSetup
+from .mechanisms.state_map import addresses, ids_of
+from .outcome import Outcome, failure_label
+from .runs import HealthCheck, checked_inputs, constraint_measures
+from .trajectories import Trajectories
 
-__all__ = ["MujocoSetup", "ModelError", "mujoco_model", "mujoco_state", "simulate_mujoco",
-           "setup_of", "SensorReader", "mujoco_log"]
+__all__ = ["MujocoSetup", "mujoco_model", "mujoco_state", "simulate_mujoco", "setup_of",
+           "SensorReader", "mujoco_log"]
 
 #: Where this process (and the workers it starts, which inherit the environment) writes
 #: MuJoCo's log: a file's path, or "" for none. MuJoCo's own default is MUJOCO_LOG.TXT in
@@ -72,17 +77,13 @@ def mujoco_log(path: str | Path | None):
 _apply_log_route()          # a worker process: the route its parent set
 
 
-class ModelError(ValueError):
-    """A parameter set or option the MuJoCo model cannot represent."""
-
-
 @dataclass(frozen=True)
 class MujocoSetup:
     """How MuJoCo runs: timestep, integrator, the drives' model (for a mechanism with DC
     drives), every sensor's delay (MuJoCo's history buffer; a multiple of the timestep)
     and noise record (MuJoCo's ``sensor_noise`` attribute; the harness applies noise),
     and whether the loops' solref time constant is tied to the timestep
-    (``Mechanism.solref_steps`` dt, 2 by default; else the file's)."""
+    (``PlantSpec.solref_steps`` dt, 2 by default; else the file's)."""
 
     timestep: float
     integrator: str = "rk4"
@@ -94,30 +95,28 @@ class MujocoSetup:
     def __post_init__(self):
         object.__setattr__(self, "integrator", self.integrator.lower())
         if not (np.isfinite(self.timestep) and self.timestep > 0):
-            raise ModelError(f"dt={self.timestep!r}: the timestep must be > 0 s")
-        from .mechanisms.base import NOMINAL_ORDER
+            raise ModelError(f"dt={self.timestep!r}: the timestep must be > 0 s", argument="dt")
         if self.integrator not in NOMINAL_ORDER:
             raise ModelError(f"integrator={self.integrator!r}: valid integrators "
-                             f"{', '.join(NOMINAL_ORDER)}")
+                             f"{', '.join(NOMINAL_ORDER)}", argument="integrator")
         if self.drive is not None:
             if self.drive not in dr.DRIVE_MODELS:
                 raise ModelError(f"motor={self.drive!r}: valid motor models "
-                                 f"{', '.join(dr.DRIVE_MODELS)}")
+                                 f"{', '.join(dr.DRIVE_MODELS)}", argument="drive")
             valid = dr.DRIVE_INTEGRATORS[self.drive]
             if self.integrator not in valid:
                 why = (" (RK4 mishandles the dcmotor's inductance)"
                        if self.integrator == "rk4" else "")
                 raise ModelError(f"integrator={self.integrator!r}: with the {self.drive} motor "
-                                 f"valid integrators are {', '.join(valid)}" + why)
-        if self.sensor_delay:
-            k = self.sensor_delay / self.timestep
-            if not (self.sensor_delay > 0 and abs(k - round(k)) <= 1e-9 * max(1.0, k)):
-                raise ModelError(f"delay={self.sensor_delay!r}: must be a positive multiple "
-                                 f"of the timestep dt={self.timestep!r}")
+                                 f"valid integrators are {', '.join(valid)}" + why,
+                                 argument="integrator")
+        if self.sensor_delay and not (self.sensor_delay > 0 and whole_ratio(
+                self.sensor_delay, self.timestep)):
+            raise ModelError(f"delay={self.sensor_delay!r}: must be a positive multiple of the "
+                             f"timestep dt={self.timestep!r}", argument="delay")
 
     @property
     def order(self) -> float:
-        from .mechanisms.base import NOMINAL_ORDER
         return NOMINAL_ORDER[self.integrator]
 
 
@@ -136,29 +135,31 @@ def mujoco_model(mechanism: Mechanism, params, setup):
     import mujoco
     if isinstance(setup, PlantSetup):
         setup = setup_of(setup)
-    if mechanism.mjcf_spec is None:
-        if mechanism.build_model is None:
-            raise ModelError(f"{mechanism.name}: no MuJoCo model")
+    plant = mechanism.plant
+    if plant.user_dynamics:
+        dr.install_callback()
+    if plant.mjcf_spec is None:
+        if plant.build_model is None:
+            raise ModelError(f"{mechanism.name}: no MuJoCo model", argument="mechanism")
         try:
-            return mechanism.build_model(params, setup.timestep, setup.integrator.upper())
+            return plant.build_model(params, setup.timestep, setup.integrator.upper())
+        except ModelError:
+            raise
         except ValueError as exc:
             raise ModelError("MuJoCo refuses this parameter set: "
                              f"{' '.join(str(exc).split())}") from None
-    spec = mechanism.mjcf_spec(params)
+    spec = plant.mjcf_spec(params)
     spec.option.timestep = setup.timestep
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{setup.integrator.upper()}")
     if setup.tie_solref:
         for eq in spec.equalities:
-            eq.solref = [mechanism.solref_steps * setup.timestep, 1.0]
-        if mechanism.accurate_spec is not None:
-            mechanism.accurate_spec(spec, setup.timestep)
-    if mechanism.drives:
-        try:
-            dr.apply_drives(spec, mechanism.drives, params, setup.drive or "current-ode")
-            if (setup.drive or "current-ode") == "current-ode":
-                dr.install_callback()
-        except dr.DriveError as exc:
-            raise ModelError(str(exc)) from None
+            eq.solref = [plant.solref_steps * setup.timestep, 1.0]
+        if plant.accurate_spec is not None:
+            plant.accurate_spec(spec, setup.timestep)
+    if plant.drives:
+        dr.apply_drives(spec, plant.drives, params, setup.drive or "current-ode")
+        if (setup.drive or "current-ode") == "current-ode":
+            dr.install_callback()
     noise = dict(setup.sensor_noise)
     for sensor in spec.sensors:
         sensor.noise = float(noise.get(sensor.name, 0.0))
@@ -173,81 +174,11 @@ def mujoco_model(mechanism: Mechanism, params, setup):
                          ) from None
 
 
-def _ids(model, kind, names, what: str, mechanism) -> np.ndarray:
-    import mujoco
-    out = []
-    for name in names:
-        i = mujoco.mj_name2id(model, kind, name or "")
-        if i < 0:
-            raise ModelError(f"{mechanism.name}: the MJCF has no {what} {name!r}")
-        out.append(i)
-    return np.array(out, dtype=int)
-
-
-def joints_of(var) -> tuple[str, ...]:
-    """The MuJoCo joints a state variable's value is the sum of (one, usually)."""
-    if var.joint is None:
-        return ()
-    return (var.joint,) if isinstance(var.joint, str) else tuple(var.joint)
-
-
-@dataclass(frozen=True)
-class StateMap:
-    """Where the reported state sits in MuJoCo's ``qpos``, ``qvel`` and ``act``.
-
-    Each coordinate is its joint's value, or the sum of a chain of joints' values (the
-    absolute angle of a body hinged on another that turns: link 2 on link 1 of the
-    five-bar is theta2 = theta1 + elbow_B); its rate likewise in ``qvel``. ``chain``
-    (coordinates x joints, 0/1) is None when every coordinate is one joint of its own,
-    in order; a chain must be invertible (as many joints as coordinates)."""
-
-    qadr: np.ndarray
-    vadr: np.ndarray
-    aadr: np.ndarray
-    chain: np.ndarray | None = None
-
-    def read(self, qpos, qvel, act) -> np.ndarray:
-        q, v = np.asarray(qpos)[:, self.qadr], np.asarray(qvel)[:, self.vadr]
-        if self.chain is not None:
-            q, v = q @ self.chain.T, v @ self.chain.T
-        return np.concatenate([q, v, np.asarray(act)[:, self.aadr]], axis=1)
-
-    def write(self, z: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray) -> None:
-        nc = len(self.qadr)
-        q, v = z[:, :nc], z[:, nc:2 * nc]
-        if self.chain is not None:
-            inv = np.linalg.inv(self.chain)
-            q, v = q @ inv.T, v @ inv.T
-        qpos[:, self.qadr] = q
-        qvel[:, self.vadr] = v
-        act[:, self.aadr] = z[:, 2 * nc:]
-
-
-def addresses(mechanism: Mechanism, model) -> StateMap:
-    """The :class:`StateMap` of a mechanism's state table in `model`."""
-    import mujoco
-    chains = [joints_of(v) for v in mechanism.coordinates]
-    names = list(dict.fromkeys(j for c in chains for j in c))
-    jids = _ids(model, mujoco.mjtObj.mjOBJ_JOINT, names or [None], "joint", mechanism)
-    aids = _ids(model, mujoco.mjtObj.mjOBJ_ACTUATOR,
-                [v.actuator for v in mechanism.actuator_states], "actuator", mechanism)
-    chain = None
-    if any(len(c) != 1 for c in chains) or len(names) != len(chains):
-        chain = np.array([[1.0 if j in c else 0.0 for j in names] for c in chains])
-        if chain.shape[0] != chain.shape[1] or abs(np.linalg.det(chain)) < 0.5:
-            raise ModelError(f"{mechanism.name}: the coordinates' joint chains "
-                             f"({', '.join('+'.join(c) for c in chains)}) do not determine "
-                             "one joint value per coordinate")
-    return StateMap(np.asarray(model.jnt_qposadr[jids], dtype=int),
-                    np.asarray(model.jnt_dofadr[jids], dtype=int),
-                    np.asarray(model.actuator_actadr[aids], dtype=int), chain)
-
-
 def mujoco_state(mechanism: Mechanism, params, model, z: np.ndarray):
     """qpos, qvel, act (batch rows) of reported states `z`: the mechanism's own mapping
     when it has one, else the state table's (:class:`StateMap`)."""
-    if mechanism.mujoco_state is not None:
-        return mechanism.mujoco_state(params, model, z)
+    if mechanism.plant.mujoco_state is not None:
+        return mechanism.plant.mujoco_state(params, model, z)
     n = z.shape[0]
     qpos = np.tile(model.qpos0, (n, 1))
     qvel = np.zeros((n, model.nv))
@@ -298,13 +229,15 @@ class SensorReader:
             elif s in mechanism.column:
                 state_columns[s] = mechanism.column[s]
             else:
-                raise ModelError(f"sensor {s!r}: neither a sensor of the MJCF nor a state")
+                raise ModelError(f"sensor {s!r}: neither a sensor of the MJCF nor a state",
+                                 argument="sensors")
         delay = int(round(float(model.sensor_delay.max(initial=0.0)) / control_period))
         wanted = getattr(law, "delay", delay)
         if columns and wanted != delay:
             raise ModelError(f"the MuJoCo model delays its sensors by {delay} control periods, "
                              f"the law's sensor model by {wanted}: build the model with "
-                             "MujocoSetup(sensor_delay=...) of the same sensor model")
+                             "MujocoSetup(sensor_delay=...) of the same sensor model",
+                             argument="delay")
         return cls(tuple(names), sim.bind("sensordata"), columns, state_columns, wanted)
 
     def read(self, z: np.ndarray) -> np.ndarray:
@@ -333,8 +266,6 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
     is the period."""
     import mujoco
     from mujoco import batch as mjbatch
-
-    from . import runs
     model = model if model is not None else mujoco_model(mechanism, params, setup)
     where = addresses(mechanism, model)
     start = np.atleast_2d(np.asarray(start, dtype=float))
@@ -349,8 +280,8 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
     qpos, qvel, act = sim.bind("qpos"), sim.bind("qvel"), sim.bind("act")
     nu = len(mechanism.inputs)
     if law is not None and nu:
-        inputs = _ids(model, mujoco.mjtObj.mjOBJ_ACTUATOR, mechanism.actuators, "actuator",
-                      mechanism)
+        inputs = ids_of(model, mujoco.mjtObj.mjOBJ_ACTUATOR, mechanism.plant.actuators,
+                        "actuator", mechanism)
         ctrl = sim.bind("ctrl")
     q0, v0, a0 = mujoco_state(mechanism, params, model, start)
     qpos[:], qvel[:] = q0, v0
@@ -370,7 +301,7 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
         if law is None:
             return np.zeros((n, nu))
         u = law(t, z) if sensors is None else law(t, z, measured=sensors.read(z))
-        return runs.checked_inputs(u, n, nu, mechanism.name)
+        return checked_inputs(u, n, nu, mechanism.name)
 
     nsample = periods // per_sample + 1
     Z = np.empty((n, nsample, start.shape[1]))
@@ -380,8 +311,8 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
     alive = np.ones(n, dtype=bool)
     z = state()
     Z[:, 0] = z
-    health = runs.HealthCheck(mechanism, params)
-    every_period = mechanism.mujoco_checks == "period"
+    health = HealthCheck(mechanism, params)
+    every_period = mechanism.plant.check_every == "period"
     for k in range(periods):
         u = control(k * period, z)
         if k % per_sample == 0:
@@ -400,7 +331,7 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
         if progress is not None and (k + 1) % max(1, periods // 100) == 0:
             progress((k + 1) / periods)
     U[:, -1] = control(duration, z)
-    residual, conditioning = runs.constraint_measures(mechanism, params, Z)
+    residual, conditioning = constraint_measures(mechanism, params, Z)
     return Trajectories(model="mujoco", t=np.arange(nsample) * sample_period, z=Z, u=U,
                         residual=residual, failure=failure, failed_at=failed_at,
                         conditioning=conditioning, steps=periods * substeps)
@@ -419,10 +350,10 @@ def _mark_failures(sim, z, alive, failure, failed_at, t, health) -> None:
     names = _warning_names()
     for idx in np.flatnonzero(bad):
         if not finite[idx]:
-            failure[idx] = "nan"
+            failure[idx] = Outcome.NAN.value
         elif warned[idx]:
-            failure[idx] = "mujoco_warning:" + "+".join(
-                names[w] for w in np.flatnonzero(sim.warning[idx, :, 1]))
+            failure[idx] = failure_label(Outcome.MUJOCO_WARNING, "+".join(
+                names[w] for w in np.flatnonzero(sim.warning[idx, :, 1])))
         else:
             failure[idx] = reason[idx]
     failed_at[bad] = t

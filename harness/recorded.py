@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from reduced_model.errors import ArgumentError
+
 from .mechanisms.base import Mechanism
 
 __all__ = ["Recording", "RecordingError", "read_recording", "ReplayedInputs",
@@ -28,13 +30,12 @@ __all__ = ["Recording", "RecordingError", "read_recording", "ReplayedInputs",
 UNIFORM_TOLERANCE = 1e-6
 
 
-class RecordingError(ValueError):
+class RecordingError(ArgumentError):
     """Data that cannot be fitted: names the file, the column or row, what is wrong, and
     the argument at fault (``--data``, or ``--case``/``--source`` for an MCAP's choice)."""
 
     def __init__(self, message: str, argument: str = "--data"):
-        super().__init__(message)
-        self.argument = argument
+        super().__init__(message, argument=argument)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 * :func:`assemble`: initial states on the constraint manifold F(q) = 0: the
   dependent coordinates by Newton's method on the engine's constraint Jacobian from
   the mechanism's branch of assembly (its closed form, or the nominal state), the
-  dependent rates from (7), qdot_d = B qdot_i.
+  dependent rates from (7), qdot_d = B qdot_i; :func:`start_of` the one path from
+  initial values to a run's start: assembled, reported, checked.
 * :func:`simulate_reduced`: the redundant (Shulgin) or multiplier form, or a variant
   model, under a zero-order-hold law (or with the inputs held), classical RK4 or
   ETDRK4 at a fixed step (the compiled kernels when numba is there).
@@ -12,101 +13,38 @@
   mechanism's failure check.
 
 MuJoCo's runs are :mod:`harness.plant`'s. Every run returns
-:class:`~harness.mechanisms.base.Trajectories` with every coordinate, every rate and
+:class:`~harness.trajectories.Trajectories` with every coordinate, every rate and
 every actuator state (``Mechanism.state_names``), so the models compare column by
 column.
 """
 
 from __future__ import annotations
 
-from functools import lru_cache
+from dataclasses import dataclass
 
 import numpy as np
 
+from reduced_model.errors import ArgumentError
 from reduced_model.integrators import steps_per
 from reduced_model.numeric import NumericModel
-from reduced_model.simulation import RK4_UNSTABLE, FormRunner
+from reduced_model.simulation import FormRunner
 
-from .mechanisms.base import Mechanism, Trajectories
+from .equilibrium import rest_point
+from .forms import FORMS, columns_of, numeric_model, runner
+from .mechanisms.base import Mechanism, MechanismError
+from .outcome import Outcome
+from .perturb import parameter_changes
+from .trajectories import Trajectories
 
-__all__ = ["numeric_model", "model_system", "assemble", "simulate_reduced", "REDUCED_FORMS", "all_models",
-           "REDUCED_ORDER", "StateError", "HealthCheck", "constraint_measures",
-           "reduced_models", "runner", "scheme_for", "drift_tolerance", "conditioning",
-           "NEAR_SINGULAR", "DRIFTED", "columns_of"]
-
-REDUCED_FORMS = ("redundant", "multipliers")
-#: Classical RK4 and ETDRK4 are both fourth order.
-REDUCED_ORDER = 4
-NEAR_SINGULAR = "near_singular"
-DRIFTED = "drifted"
+__all__ = ["assemble", "start_of", "Start", "simulate_reduced", "StateError", "HealthCheck",
+           "constraint_measures", "drift_tolerance", "conditioning", "nominal",
+           "checked_inputs", "parameter_directions", "sensitivities"]
 
 
-class StateError(ValueError):
+class StateError(ArgumentError):
     """An initial state that cannot be assembled on the constraints."""
 
-
-@lru_cache(maxsize=None)
-def _numeric(system) -> NumericModel:
-    return NumericModel(system, system.coordinates + system.independent_velocities
-                        + system.actuator_states)
-
-
-def model_system(mechanism: Mechanism, model: str = "redundant"):
-    """The engine's statement a reduced model integrates: the mechanism's, or a variant's."""
-    if model in REDUCED_FORMS:
-        return mechanism.system()
-    try:
-        return mechanism.variants[model].system()
-    except KeyError:
-        raise ValueError(f"model={model!r}: valid reduced models "
-                         f"{', '.join(reduced_models(mechanism))}") from None
-
-
-def reduced_models(mechanism: Mechanism) -> tuple[str, ...]:
-    return REDUCED_FORMS + tuple(mechanism.variants)
-
-
-def all_models(mechanism: Mechanism) -> tuple[str, ...]:
-    """Every model a validate of `mechanism` can run: MuJoCo, MuJoCo at the file's own
-    settings (a mechanism with a ``file_plant``), the reduced models."""
-    extra = ("mujoco_file",) if mechanism.file_plant is not None else ()
-    return ("mujoco",) + extra + reduced_models(mechanism)
-
-
-def numeric_model(mechanism: Mechanism, model: str = "redundant") -> NumericModel:
-    """The numeric functions of `model`'s system (cached per system)."""
-    return _numeric(model_system(mechanism, model))
-
-
-def runner(mechanism: Mechanism, model: str, params) -> FormRunner:
-    """The integrator of reduced model `model` with `params`."""
-    return FormRunner(numeric_model(mechanism, model), mechanism.parameter_vector(params),
-                      "multipliers" if model == "multipliers" else "redundant")
-
-
-def scheme_for(mechanism: Mechanism, model: str, params, step: float, true_params=None) -> str:
-    """The scheme of `model` at both of its steps (one scheme for both, or Richardson is
-    meaningless): chosen at the coarse `step` from the true parameter set, so that an
-    injected model error does not switch it (and the allowance with it) mid-study; ETDRK4
-    only when the perturbed model would take RK4 near its stability limit."""
-    base = runner(mechanism, model, params if true_params is None else true_params)
-    scheme = base.integrator_for(step)
-    if scheme == "rk4" and runner(mechanism, model, params).stiffness(step) > RK4_UNSTABLE:
-        scheme = "etdrk4"
-    return scheme
-
-
-def columns_of(nm: NumericModel, z: np.ndarray, p, multiplier_form: bool) -> np.ndarray:
-    """Every coordinate, every rate, every actuator state, from a form's states
-    (... x dim)."""
-    lay = nm.layout
-    flat = z.reshape(-1, z.shape[-1])
-    q = flat[:, lay.coords]
-    if multiplier_form:
-        w = np.concatenate([flat[:, lay.vel_ind], flat[:, lay.vel_dep]], axis=1)
-    else:
-        w = nm.all_velocities(flat, p)
-    return np.concatenate([q, w, flat[:, lay.act]], axis=1).reshape(z.shape[:-1] + (-1,))
+    default_argument = "initial_state"
 
 
 def assemble(mechanism: Mechanism, params, q_independent, rates_independent, actuators=None,
@@ -120,12 +58,13 @@ def assemble(mechanism: Mechanism, params, q_independent, rates_independent, act
     nm = numeric_model(mechanism, model)
     s = nm.system
     n, m = s.n, s.m
-    p = mechanism.parameter_vector(params)
+    p = mechanism.model.parameter_vector(params)
     qi = np.atleast_2d(np.asarray(q_independent, dtype=float))
     vi = np.atleast_2d(np.asarray(rates_independent, dtype=float))
     batch = qi.shape[0]
-    variant = mechanism.variants.get(model)
-    branch = variant.assembly if variant is not None and variant.assembly else mechanism.assembly
+    variant = mechanism.model.variants.get(model)
+    branch = (variant.assembly if variant is not None and variant.assembly
+              else mechanism.model.assembly)
     refine = variant.refine if variant is not None and variant.assembly else True
     if branch is not None:
         guess = np.atleast_2d(np.asarray(branch(params, qi), dtype=float)).reshape(batch, m)
@@ -153,6 +92,29 @@ def assemble(mechanism: Mechanism, params, q_independent, rates_independent, act
     return np.concatenate([q, vi, x], axis=1)
 
 
+@dataclass(frozen=True)
+class Start:
+    """Where a batch of runs of one model starts: its redundant-form states (batch x
+    (2n+m+k)), their reported columns (batch x state_names), and per row '' or the
+    reason the start already fails the mechanism's health check."""
+
+    z0: np.ndarray
+    reported: np.ndarray
+    failure: np.ndarray
+
+
+def start_of(mechanism: Mechanism, params, x: np.ndarray, *, model: str = "redundant") -> Start:
+    """The start of `model` from absolute initial values `x` (rows x
+    ``Mechanism.independent_names``): assembled on the constraints (StateError naming the
+    first row that cannot be), reported, and checked."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    n = mechanism.n_independent
+    z0 = assemble(mechanism, params, x[:, :n], x[:, n:2 * n], x[:, 2 * n:], model=model)
+    reported = columns_of(numeric_model(mechanism, model), z0[:, None, :],
+                          mechanism.model.parameter_vector(params), False)[:, 0]
+    return Start(z0, reported, HealthCheck(mechanism, params)(reported))
+
+
 def conditioning(nm: NumericModel, q: np.ndarray, p) -> np.ndarray:
     """Condition (3) per row of coordinates q: sigma_min/sigma_max of dF/dq_dependent
     (for one constraint, whose 1 x 1 matrix is singular only at 0, |dF/dq_d| / |dF/dq|:
@@ -177,12 +139,13 @@ def constraint_measures(mechanism: Mechanism, params, Z: np.ndarray, model: str 
     """(|F(q)| max per sample, condition (3) per sample) of reported trajectories Z
     (batch x nsample x states), on `model`'s constraints."""
     nm = numeric_model(mechanism, model)
-    p = mechanism.parameter_vector(params)
+    p = mechanism.model.parameter_vector(params)
     nc = len(nm.system.coordinates)
     q = Z[..., :nc].reshape(-1, nc)
+    residual_fn = mechanism.model.residual
     with np.errstate(invalid="ignore"):
-        if mechanism.residual is not None and model in REDUCED_FORMS:
-            F = np.asarray(mechanism.residual(params, q), dtype=float).reshape(len(q), -1)
+        if residual_fn is not None and model in FORMS:
+            F = np.asarray(residual_fn(params, q), dtype=float).reshape(len(q), -1)
         else:
             F = nm.constraints(q, p)
         residual = (np.abs(F).max(axis=1) if F.shape[1] else np.zeros(len(q)))
@@ -193,22 +156,21 @@ def drift_tolerance(mechanism: Mechanism, params, q: np.ndarray) -> float:
     """The |F(q)| beyond which a reduced run has drifted off its constraints: the
     declaration's, else 1e-8 times the largest |F_q| at the coordinates `q` (batch rows:
     a run's start), a drift of about 1e-8 rad or m in the coordinates."""
-    if mechanism.drift_tolerance is not None:
-        return float(mechanism.drift_tolerance)
+    if mechanism.model.drift_tolerance is not None:
+        return float(mechanism.model.drift_tolerance)
     nm = numeric_model(mechanism)
     with np.errstate(invalid="ignore"):
-        J = nm.constraint_jacobian(np.atleast_2d(q), mechanism.parameter_vector(params))
+        J = nm.constraint_jacobian(np.atleast_2d(q), mechanism.model.parameter_vector(params))
     J = np.abs(J[np.isfinite(J)])
     return 1e-8 * float(J.max(initial=1.0))
 
 
 def nominal(mechanism: Mechanism, params, point=None):
     """(q, qdot, x) where runs start from: the equilibrium `point` of a controlled
-    mechanism (its values by name; default its design's at the default set point), else
-    the declaration's nominal state."""
-    if point is None and mechanism.nominal is None and mechanism.control is not None:
-        from .control import design
-        point = design(mechanism, params).point
+    mechanism (its values by name; default the rest point of its default set point),
+    else the declaration's nominal state."""
+    if point is None and mechanism.model.nominal is None and mechanism.control is not None:
+        point = rest_point(mechanism, params).values
     if point is None:
         return mechanism.nominal_state(params)
     names = [v.name for v in mechanism.coordinates]
@@ -226,9 +188,10 @@ class HealthCheck:
         self.mechanism = mechanism
         self.params = params
         self.nm = numeric_model(mechanism)
-        self.p = mechanism.parameter_vector(params)
+        self.p = mechanism.model.parameter_vector(params)
         self.nc = len(mechanism.coordinates)
-        self.bound = mechanism.singular_bound if self.nm.system.m else 0.0
+        self.failure = mechanism.model.failure
+        self.bound = mechanism.model.singular_bound if self.nm.system.m else 0.0
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
         return self.with_conditioning(z, False)[0]
@@ -237,10 +200,10 @@ class HealthCheck:
         """(reason per row, condition (3) per row or None): one evaluation of condition
         (3) serves the check and a run's record of it (`measure`)."""
         reason = np.full(z.shape[0], "", dtype=object)
-        if self.mechanism.failure is not None:
-            got = np.asarray(self.mechanism.failure(self.params, z), dtype=object)
+        if self.failure is not None:
+            got = np.asarray(self.failure(self.params, z), dtype=object)
             if got.shape != (z.shape[0],):
-                raise ValueError(f"{self.mechanism.name}: the failure check returned shape "
+                raise MechanismError(f"{self.mechanism.name}: the failure check returned shape "
                                  f"{got.shape}; expected ({z.shape[0]},)")
             reason = got.astype(object)
         cond = None
@@ -248,14 +211,15 @@ class HealthCheck:
             with np.errstate(invalid="ignore"):
                 cond = conditioning(self.nm, z[:, :self.nc], self.p)
         if self.bound > 0:
-            reason = np.where((reason == "") & (cond < self.bound), NEAR_SINGULAR, reason)
+            reason = np.where((reason == "") & (cond < self.bound),
+                              Outcome.NEAR_SINGULAR.value, reason)
         return reason.astype(object), cond
 
 
 def checked_inputs(u, n: int, nu: int, name: str) -> np.ndarray:
     u = np.asarray(u, dtype=float)
     if u.shape != (n, nu):
-        raise ValueError(f"{name}: the control law returned shape {u.shape}; expected "
+        raise MechanismError(f"{name}: the control law returned shape {u.shape}; expected "
                          f"{(n, nu)} (batch x inputs)")
     return u
 
@@ -341,7 +305,7 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
         checked = res.extra["checked_conditioning"]
     z = columns_of(nm, res.z, p, multiplier_form)
     residual, cond = constraint_measures(mechanism, params, z)
-    own = residual if model in REDUCED_FORMS else constraint_measures(
+    own = residual if model in FORMS else constraint_measures(
         mechanism, params, z, model)[0]
     failure, failed_at = res.failure, res.failed_at
     tol = (drift_tolerance(mechanism, params, z[:, 0, :len(mechanism.coordinates)])
@@ -352,7 +316,7 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
         first = np.argmax(over, axis=1)
         failure = failure.copy()
         failed_at = failed_at.copy()
-        failure[drifted] = DRIFTED
+        failure[drifted] = Outcome.DRIFTED.value
         failed_at[drifted] = res.t[first[drifted]]
     return Trajectories(model=model, t=res.t, z=z, u=res.u, residual=residual,
                         failure=failure, failed_at=failed_at, conditioning=cond,
@@ -364,12 +328,11 @@ def parameter_directions(mechanism: Mechanism, params, names, rel: float = 1e-7
     """d(engine parameter vector)/d(eps) for each named parameter (or ``a+b`` group)
     scaled by 1 + eps: central differences of ``parameter_vector``, exact where it is
     linear in the parameter (every declaration here) and O(rel^2) otherwise."""
-    from .perturb import parameter_changes
     out = {}
     for name in names:
         def at(f):
-            return np.asarray(mechanism.parameter_vector(parameter_changes(name, f).apply(params)),
-                              dtype=float)
+            return np.asarray(mechanism.model.parameter_vector(
+                parameter_changes(name, f).apply(params)), dtype=float)
         out[name] = (at(1.0 + rel) - at(1.0 - rel)) / (2.0 * rel)
     return out
 
@@ -398,7 +361,7 @@ def sensitivities(mechanism: Mechanism, model: str, params, z0: np.ndarray,
     nm = numeric_model(mechanism, model)
     s = nm.system
     n, m = s.n, s.m
-    p = np.asarray(mechanism.parameter_vector(params), dtype=float)
+    p = np.asarray(mechanism.model.parameter_vector(params), dtype=float)
     z0 = np.atleast_2d(np.asarray(z0, dtype=float))
     period = law.control_period if law is not None else sample_period
     substeps = steps_per(period, step, outer_name="control_period", inner_name="step")

@@ -3,7 +3,7 @@
 A region is a box of deviations from a mechanism's nominal (or equilibrium) state
 in some of its independent state variables; the dependent ones follow from the
 constraints when the cases are assembled. Each mechanism says which variables and
-how far (``Mechanism.region``). Cases may also come from a CSV (:func:`read_ics`).
+how far (``SweepDefaults.region``). Cases may also come from a CSV (:func:`read_ics`).
 """
 
 from __future__ import annotations
@@ -17,36 +17,9 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import qmc
 
-__all__ = ["Region", "sample", "SAMPLERS", "LevelsAndPairs", "read_ics"]
+__all__ = ["Region", "sample", "SAMPLERS", "read_ics"]
 
 SAMPLERS = ("grid", "sobol", "lhs", "random")
-#: The MuJoCo runs of a sweep: at the harness's accurate setup, and (a mechanism with a
-#: ``file_plant``) at its file's own settings.
-MUJOCO_MODELS = ("mujoco", "mujoco_file")
-
-
-class LevelsAndPairs:
-    """What a sweep configuration derives from ``dt``, ``levels`` and ``models``: MuJoCo's
-    timestep levels, the reduced models, and the model pairs compared."""
-
-    @property
-    def mujoco_timesteps(self) -> list[float]:
-        return [self.dt / 2**k for k in range(self.levels)]
-
-    @property
-    def reduced_models(self) -> list[str]:
-        return [m for m in self.models if m not in MUJOCO_MODELS]
-
-    @property
-    def pair_keys(self) -> list[str]:
-        keys = [f"mujoco~{m}" for m in self.reduced_models] if "mujoco" in self.models else []
-        if "mujoco_file" in self.models and "redundant" in self.models:
-            keys.append("mujoco_file~redundant")
-        if "redundant" in self.models and "multipliers" in self.models:
-            keys.append("redundant~multipliers")
-        return keys
-
-
 @dataclass(frozen=True)
 class Region:
     """A deviation box: from ``-below`` to ``+half_widths`` per coordinate (``below``

@@ -27,8 +27,8 @@ from urllib.parse import quote
 
 import numpy as np
 
-from .cli.console import DEFAULT_LOGS
-from .cli.options import CLIError
+from .pipeline.store import DEFAULT_LOGS
+from reduced_model.errors import ArgumentError
 from .mechanisms import DEFAULT_MECHANISM, get_mechanism
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -95,8 +95,8 @@ def latest_run(root: Path = DEFAULT_LOGS, mechanism: str = DEFAULT_MECHANISM) ->
               f"{', '.join(str(d) for d in skipped)}", file=sys.stderr)
     if not done:
         flag = "" if mechanism == DEFAULT_MECHANISM else f" --mechanism {mechanism}"
-        raise CLIError("RUN", f"no finished {mechanism} run with a run.rrd under "
-                              f"{str(root)!r}; run `harness validate{flag}` first")
+        raise ArgumentError(f"no finished {mechanism} run with a run.rrd under {str(root)!r}; "
+                            f"run `harness validate{flag}` first", argument="RUN")
     return done[0]
 
 
@@ -108,10 +108,11 @@ def rerun_binary() -> str:
     try:
         import rerun_cli
     except ImportError:
-        raise CLIError("RUN", "the rerun viewer (rerun-sdk) is not installed") from None
+        raise ArgumentError("the rerun viewer (rerun-sdk) is not installed",
+                            argument="RUN") from None
     found = Path(rerun_cli.__file__).with_name("rerun")
     if not found.exists():
-        raise CLIError("RUN", f"the rerun viewer binary is missing ({found})")
+        raise ArgumentError(f"the rerun viewer binary is missing ({found})", argument="RUN")
     return str(found)
 
 
@@ -218,7 +219,8 @@ def vulkan_available() -> bool:
 
 def _screenshot(files: list[str], out: str, window: str, at: float | None) -> int:
     if not vulkan_available():
-        raise CLIError("--screenshot", _NO_VULKAN.format(dirs=", ".join(VULKAN_ICD_DIRS)))
+        raise ArgumentError(_NO_VULKAN.format(dirs=", ".join(VULKAN_ICD_DIRS)),
+                            argument="--screenshot")
     try:
         from rerun.experimental import ViewerClient
     except ImportError:          # older or newer SDK: the viewer's own (timing-sensitive) shot
@@ -264,9 +266,9 @@ def _screenshot(files: list[str], out: str, window: str, at: float | None) -> in
         return 130
     except ConnectionError as exc:
         # The viewer died under us (typically: it found no usable GPU device).
-        raise CLIError("--screenshot", f"the headless viewer stopped ({exc}); it needs a "
-                                       "working Vulkan driver (Debian: apt-get install "
-                                       "mesa-vulkan-drivers)") from None
+        raise ArgumentError(f"the headless viewer stopped ({exc}); it needs a working Vulkan "
+                            "driver (Debian: apt-get install mesa-vulkan-drivers)",
+                            argument="--screenshot") from None
     finally:
         stop_viewer(proc)
         signal.signal(signal.SIGTERM, old)
@@ -291,7 +293,7 @@ def view_case(run_dir: Path, case: int, models: list[str], groups: list[str], de
     try:
         trajectories = read_case(run_dir / "run.mcap", case, models, mechanism)
     except ValueError as exc:
-        raise CLIError("--case", str(exc)) from None
+        raise ArgumentError(str(exc), argument="--case") from None
     log = RerunLog(dest, mechanism, params, models)
     log.write_case(case, trajectories, case_metrics_from(run_dir / "run.mcap", case), groups)
     log.close(kept={})
@@ -315,29 +317,32 @@ def _configured(name: str, summary: dict):
     except ValueError:
         return None
     cfg = summary.get("configuration", {})
-    options = {o.name: cfg[o.name] for o in mechanism.options if o.name in cfg}
+    options = {o.name: cfg[o.name] for o in mechanism.model.options if o.name in cfg}
     return mechanism.configured(options) if options else mechanism
 
 
 def run(args, mechanism=None) -> int:
     if args.web and not 1 <= args.port <= 65534:
-        raise CLIError("--port", f"{args.port}: must be 1..65534 (the data port is P+1)")
+        raise ArgumentError(f"{args.port}: must be 1..65534 (the data port is P+1)",
+                            argument="--port")
     w, _, h = args.window_size.partition("x")
     if not (w.isdigit() and h.isdigit() and int(w) >= 320 and int(h) >= 240):
-        raise CLIError("--window-size", f"{args.window_size!r}: must be WxH, at least 320x240")
+        raise ArgumentError(f"{args.window_size!r}: must be WxH, at least 320x240",
+                            argument="--window-size")
     if args.run:
         run_dir = Path(args.run)
         if not run_dir.is_dir():
-            raise CLIError("RUN", f"{str(run_dir)!r} is not a directory")
+            raise ArgumentError(f"{str(run_dir)!r} is not a directory", argument="RUN")
         reason = incomplete_reason(run_dir)
         if reason:
-            raise CLIError("RUN", f"{str(run_dir)!r} is an incomplete run ({reason}); "
-                                  "nothing to show")
+            raise ArgumentError(f"{str(run_dir)!r} is an incomplete run ({reason}); nothing "
+                                "to show", argument="RUN")
     else:
         run_dir = latest_run(mechanism=getattr(args, "mechanism", None) or DEFAULT_MECHANISM)
     rrd = run_dir / "run.rrd"
     if not rrd.exists():
-        raise CLIError("RUN", f"{str(run_dir)!r} has no run.rrd (run with --no-logs?)")
+        raise ArgumentError(f"{str(run_dir)!r} has no run.rrd (run with --no-logs?)",
+                            argument="RUN")
     summary = json.loads((run_dir / "summary.json").read_text())
     kept_groups = summary.get("kept_cases", {})
     kept = sorted({c for ids in kept_groups.values() for c in ids})
@@ -348,16 +353,16 @@ def run(args, mechanism=None) -> int:
         # The worst MuJoCo/redundant case, unless one is asked for.
         args.case = kept_groups.get("worst mujoco~redundant", kept)[0]
     if run_mech is None and args.case is not None:
-        raise CLIError("--case", f"{args.case}: the run's mechanism {name!r} is not "
-                                 "registered here (pass its --plugin), so its cases cannot be "
-                                 "re-logged; the run opens whole without --case")
+        raise ArgumentError(f"{args.case}: the run's mechanism {name!r} is not registered here "
+                            "(pass its --plugin), so its cases cannot be re-logged; the run "
+                            "opens whole without --case", argument="--case")
     files = [str(rrd)]
     at = None
     with tempfile.TemporaryDirectory(prefix="harness-view-") as tmp:
         if args.case is not None:
             if args.case not in kept:
-                raise CLIError("--case", f"{args.case}: not a kept case of this run; kept: "
-                                         f"{', '.join(map(str, kept)) or 'none'}")
+                raise ArgumentError(f"{args.case}: not a kept case of this run; kept: "
+                                    f"{', '.join(map(str, kept)) or 'none'}", argument="--case")
             # One case, re-logged from run.mcap, with a blueprint fitted to it.
             small = Path(tmp) / f"case{args.case}.rrd"
             groups = [g for g, ids in kept_groups.items() if args.case in ids]
@@ -371,8 +376,9 @@ def run(args, mechanism=None) -> int:
         if args.web:
             for port in (args.port, args.port + 1):
                 if _port_in_use(port):
-                    raise CLIError("--port", f"port {port} on 127.0.0.1 is in use (another "
-                                             "viewer?); choose another with --port")
+                    raise ArgumentError(f"port {port} on 127.0.0.1 is in use (another "
+                                        "viewer?); choose another with --port",
+                                        argument="--port")
             proc = start_viewer([*files, "--serve-web", "--bind", "127.0.0.1",
                                  "--web-viewer-port", str(args.port),
                                  "--port", str(args.port + 1)],

@@ -36,6 +36,9 @@ from typing import Mapping, Sequence
 import numpy as np
 import scipy.linalg
 
+from .errors import ArgumentError
+from .integrators import whole_ratio
+
 __all__ = ["SENSOR_STREAM", "SensorModel", "SensorModelError", "zoh_discretize",
            "KalmanDesign", "kalman_design"]
 
@@ -43,8 +46,12 @@ __all__ = ["SENSOR_STREAM", "SensorModel", "SensorModelError", "zoh_discretize",
 SENSOR_STREAM = 12
 
 
-class SensorModelError(ValueError):
-    """A sensor model that cannot be applied; the message names the value."""
+class SensorModelError(ArgumentError):
+    """A sensor model that cannot be applied; the message names the value, ``argument``
+    the field at fault (``sensors``, ``noise``, ``quantization``, ``delay``,
+    ``observer``)."""
+
+    default_argument = "sensors"
 
 
 @dataclass(frozen=True)
@@ -64,11 +71,13 @@ class SensorModel:
             for name, value in table.items():
                 if name not in self.sensors:
                     raise SensorModelError(f"{kind} {name}={value!r}: {name} is not among the "
-                                           f"sensors {', '.join(self.sensors)}")
+                                           f"sensors {', '.join(self.sensors)}", argument=kind)
                 if not (np.isfinite(value) and value >= 0):
-                    raise SensorModelError(f"{kind} {name}={value!r}: must be finite and >= 0")
+                    raise SensorModelError(f"{kind} {name}={value!r}: must be finite and >= 0",
+                                           argument=kind)
         if not (np.isfinite(self.delay) and self.delay >= 0):
-            raise SensorModelError(f"delay={self.delay!r}: must be finite and >= 0 s")
+            raise SensorModelError(f"delay={self.delay!r}: must be finite and >= 0 s",
+                                   argument="delay")
 
     @property
     def sigma(self) -> np.ndarray:
@@ -79,11 +88,10 @@ class SensorModel:
         return np.array([float(self.quantization.get(s, 0.0)) for s in self.sensors])
 
     def delay_periods(self, control_period: float) -> int:
-        d = self.delay / control_period
-        k = int(round(d))
-        if abs(d - k) > 1e-9 * max(1.0, d):
+        k = whole_ratio(self.delay, control_period)
+        if k is None:
             raise SensorModelError(f"delay={self.delay!r}: must be an integer multiple of the "
-                                   f"control period {control_period!r} s")
+                                   f"control period {control_period!r} s", argument="delay")
         return k
 
     def noise_samples(self, case_ids: Sequence[int], periods: int) -> np.ndarray:

@@ -22,18 +22,32 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "steps_per"]
+from .errors import ArgumentError
+
+__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "steps_per",
+           "whole_ratio"]
 
 INTEGRATOR_ORDER = 4
 
 
-def steps_per(outer: float, inner: float, *, outer_name: str, inner_name: str) -> int:
-    """The integer ratio outer/inner, or a ValueError naming both arguments."""
+def whole_ratio(outer: float, inner: float) -> int | None:
+    """outer/inner when it is a whole number >= 0 (to 1e-9 of itself: the two were
+    written in decimal, so their float ratio is a whole number only to round-off), else
+    None. The one test of "a multiple of" every step, period and delay is held to."""
     ratio = outer / inner
     k = int(round(ratio))
-    if k < 1 or abs(ratio - k) > 1e-9 * max(1.0, ratio):
-        raise ValueError(f"{outer_name}={outer!r} must be a positive integer multiple of "
-                         f"{inner_name}={inner!r}")
+    if k < 0 or abs(ratio - k) > 1e-9 * max(1.0, ratio):
+        return None
+    return k
+
+
+def steps_per(outer: float, inner: float, *, outer_name: str, inner_name: str) -> int:
+    """The integer ratio outer/inner >= 1, or an ArgumentError blaming `outer_name` and
+    naming both."""
+    k = whole_ratio(outer, inner)
+    if k is None or k < 1:
+        raise ArgumentError(f"{outer_name}={outer!r} must be a positive integer multiple of "
+                            f"{inner_name}={inner!r}", argument=outer_name)
     return k
 
 

@@ -161,7 +161,8 @@ def design_observer(design: LinearDesign, rows: SensorRows, sensor_model: Sensor
                     kind: str = "kalman") -> ObserverDesign:
     """Kalman design on the first approximation for `sensor_model`'s sensors."""
     if kind not in OBSERVERS:
-        raise SensorModelError(f"observer={kind!r}: valid observers {', '.join(OBSERVERS)}")
+        raise SensorModelError(f"observer={kind!r}: valid observers {', '.join(OBSERVERS)}",
+                               argument="observer")
     obs = check_sensors(design, rows, sensor_model.sensors)
     trans = design.transformed
     C = rows.matrix(sensor_model.sensors)

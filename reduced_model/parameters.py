@@ -24,11 +24,15 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from .errors import ArgumentError
+
 __all__ = ["ParameterError", "ParameterSet", "check_real_fields", "field_doc", "read_toml"]
 
 
-class ParameterError(ValueError):
-    """An invalid parameter value; the message names the field, value and range."""
+class ParameterError(ArgumentError):
+    """An invalid parameter value or file; the message names the field, value and range."""
+
+    default_argument = "params"
 
 
 def check_real_fields(params) -> None:

@@ -1,4 +1,4 @@
-"""The engine's statement of a mechanism derived from its MJCF file (reduced_model.mjcf_import).
+"""The engine's statement of a mechanism derived from its MJCF file (reduced_model.mjcf).
 
 Independent references: the hand-written systems of the stand (reduced_model.ballbeam) and of
 Andrews' squeezer (reduced_model.andrews), and MuJoCo's own kinematics and dynamics
@@ -36,8 +36,10 @@ from reduced_model import andrews as an
 from reduced_model import ballbeam as bb
 from reduced_model.constrained_system import ConstraintConditionError
 from reduced_model.drives import DCMotor
-from reduced_model.mjcf_import import (IndependentChoiceError, UnsupportedModelError,
-                                       derive_mjcf, load_model, shulgin_terms)
+from reduced_model.mjcf import (IndependentChoiceError, UnsupportedModelError,
+                                derive_mjcf, load_model, shulgin_terms)
+from reduced_model.mjcf import vectors as vec
+from reduced_model.mjcf.trigpoly import BASE, TrigPoly
 from reduced_model.numeric import NumericModel
 from reduced_model.params import PAPER_BALL_FRAME_INERTIA, PRESETS
 
@@ -859,6 +861,58 @@ def test_menagerie_model_derives_and_matches_mujoco_mass_matrix(name):
 
 
 # =====================================================================================
+# 7. The trigonometric polynomials
+# =====================================================================================
+
+def test_rotations_about_one_axis_compose_their_angles():
+    """A vector turned about one (tilted) axis by two hinges in turn is turned by the sum
+    of their angles: the cross terms (frequencies +-(1, 0), +-(0, 1), +-(1, -1)) cancel
+    at round-off and are pruned, leaving only the part along the axis and the
+    frequencies +-(1, 1), and the values are Rodrigues' formula with numpy's cos/sin of
+    the sum. Tolerance: both sides take a handful of operations on O(1) numbers, so they
+    agree to a few ulp (measured 2e-16); 1e-14 leaves a margin of ~50."""
+    rng = np.random.default_rng(3)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    v0 = rng.normal(size=3)
+    v = vec.rotate(vec.rotate(vec.const(v0), axis, 1, 1.0), axis, BASE, 1.0)
+    both = 1 + BASE                     # frequency 1 in each of the two hinges
+    for component in v:
+        assert set(component.terms) == {(0, 0), (both, 0), (-both, 0)}
+    phi = rng.uniform(-np.pi, np.pi, (16, 2))
+    angle = phi.sum(axis=1)[:, None]
+    expect = (v0 * np.cos(angle) + np.cross(axis, v0) * np.sin(angle)
+              + axis * (axis @ v0) * (1 - np.cos(angle)))
+    no_slides = np.zeros((16, 0))
+    for k in range(3):
+        assert np.abs(v[k].evaluate(phi, no_slides) - expect[:, k]).max() < 1e-14
+
+
+def test_trig_poly_gradient_against_central_differences():
+    """f = x(phi) s + y(phi) s^2 / 2 (x, y of a vector turned by two hinges, s a slide):
+    the exact gradient against central differences with step h = 1e-5. Their error is
+    h^2/6 |f'''| plus the rounding of f, eps |f| / h, each below 1e-10 for an f whose
+    derivatives are O(1..10) (measured 2e-11); 1e-8 leaves a margin of 100 or more and
+    still sees any wrong factor of a frequency or an exponent (an O(1) error)."""
+    rng = np.random.default_rng(4)
+    tilted = rng.normal(size=3)
+    tilted /= np.linalg.norm(tilted)
+    v = vec.rotate(vec.rotate(vec.const(rng.normal(size=3)), tilted, 1, 1.0),
+                   np.array([0.0, 1.0, 0.0]), BASE, -1.0)
+    f = (TrigPoly().accumulate_product(v[0], TrigPoly.constant(1.0).shifted(0, 1))
+         .accumulate_product(v[1], TrigPoly.constant(0.5).shifted(0, 2)).prune())
+    h = 1e-5
+    for _ in range(4):
+        point = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-1.5, 1.5, 1)])
+        exact = np.concatenate(f.gradient(point[:2], point[2:]))
+        for k in range(3):
+            up, down = point + h * np.eye(3)[k], point - h * np.eye(3)[k]
+            fd = (f.evaluate(up[None, :2], up[None, 2:])[0]
+                  - f.evaluate(down[None, :2], down[None, 2:])[0]) / (2 * h)
+            assert abs(fd - exact[k]) < 1e-8, (k, fd, exact[k])
+
+
+# =====================================================================================
 # The cold derivation of a 12-joint, 2-loop model
 # =====================================================================================
 
@@ -912,7 +966,7 @@ _COLD = textwrap.dedent("""
     t0 = time.perf_counter()
     sys.path.insert(0, {tests!r})
     from test_mjcf_import import twelve_joint_two_loop_xml
-    from reduced_model.mjcf_import import derive_mjcf
+    from reduced_model.mjcf import derive_mjcf
     t1 = time.perf_counter()
     dm = derive_mjcf(twelve_joint_two_loop_xml())
     t2 = time.perf_counter()

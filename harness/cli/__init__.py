@@ -41,16 +41,36 @@ def _peek(argv: list[str], option: str) -> list[str]:
 
 
 def version_text() -> str:
-    import importlib.metadata
-    try:
-        own = importlib.metadata.version("ballbeam-harness")
-    except importlib.metadata.PackageNotFoundError:
-        own = "unknown"
-    try:
-        mj = importlib.metadata.version("mujoco")
-    except importlib.metadata.PackageNotFoundError:
-        mj = "not installed"
-    return f"harness {own} (MuJoCo {mj}, Python {sys.version.split()[0]})"
+    from ..versions import DISTRIBUTION, version_of
+    return (f"harness {version_of(DISTRIBUTION) or 'unknown'} (MuJoCo "
+            f"{version_of('mujoco') or 'not installed'}, Python {sys.version.split()[0]})")
+
+
+def mjcf_options(argv: list[str]) -> dict[str, str]:
+    """The MJCF import's options given in `argv` (``--mjcf``, ``--key``, ...; the last of
+    each), before parsing: the mechanism, hence the parser, depends on them."""
+    from ..mechanisms.from_mjcf import IMPORT_OPTIONS
+    out = {}
+    for name in IMPORT_OPTIONS:
+        got = _peek(argv, f"--{name}")
+        if got:
+            out[name] = got[-1]
+    return out
+
+
+def mechanism_of_file(options: dict[str, str]):
+    """The mechanism of the import's `options` (:func:`mjcf_options`), registered."""
+    from ..mechanisms import register
+    from ..mechanisms.from_mjcf import mjcf_mechanism
+    from .common import parse_assignments
+    independent = None
+    if options.get("independent"):
+        independent = tuple(t.strip() for t in options["independent"].split(",") if t.strip())
+    mechanism = mjcf_mechanism(
+        options["mjcf"], key=options.get("key"), independent=independent,
+        ctrl=parse_assignments(options.get("ctrl"), "--ctrl", None, sign=True),
+        region=parse_assignments(options.get("region"), "--region", None, sign=True))
+    return register(mechanism)
 
 
 def build_parser(mechanism):
@@ -97,53 +117,48 @@ def _add_mjcf_options(p) -> None:
                         "within 90 %% of the joint ranges, +-0.2 rad/s / +-0.02 m/s)")
 
 
+def _refuse(command: str, flag: str, message: str) -> int:
+    print(f"harness {command}: error: argument {flag}: {message}", file=sys.stderr)
+    return 2
+
+
 def main(argv=None) -> int:
-    from ..mechanisms import DEFAULT_MECHANISM, MechanismError, get_mechanism
-    from .options import run_command
+    from reduced_model.errors import ArgumentError
+
+    from ..mechanisms import DEFAULT_MECHANISM, get_mechanism
+    from .options import CLIError, run_command
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if not a.startswith("-") and a in SUBCOMMANDS), "harness")
     for module in _peek(argv, "--plugin"):
         try:
             importlib.import_module(module)
         except ImportError as exc:
-            print(f"harness {command}: error: argument --plugin: {module!r}: cannot import "
-                  f"({exc})", file=sys.stderr)
-            return 2
-        except MechanismError as exc:
-            print(f"harness {command}: error: argument --plugin: {module!r}: {exc}",
-                  file=sys.stderr)
-            return 2
+            return _refuse(command, "--plugin", f"{module!r}: cannot import ({exc})")
+        except ArgumentError as exc:
+            return _refuse(command, "--plugin", f"{module!r}: {exc}")
     names = _peek(argv, "--mechanism")
-    from ..mechanisms import from_mjcf
-    imported = from_mjcf.mjcf_options(argv)
+    imported = mjcf_options(argv)
     try:
         if imported:
-            if "--mjcf" not in imported:
-                option = next(iter(imported))
-                print(f"harness {command}: error: argument {option}: needs --mjcf FILE.xml",
-                      file=sys.stderr)
-                return 2
+            if "mjcf" not in imported:
+                return _refuse(command, f"--{next(iter(imported))}", "needs --mjcf FILE.xml")
             if names:
-                print(f"harness {command}: error: argument --mjcf: give either --mjcf or "
-                      "--mechanism", file=sys.stderr)
-                return 2
+                return _refuse(command, "--mjcf", "give either --mjcf or --mechanism")
             if command not in MJCF_COMMANDS:
-                print(f"harness {command}: error: argument --mjcf: `harness {command}` does not "
-                      f"take an MJCF of your own (these do: {', '.join(MJCF_COMMANDS)})",
-                      file=sys.stderr)
-                return 2
-            mechanism = from_mjcf.from_argv(imported)
-            from ..mechanisms import register
-            register(mechanism)
+                return _refuse(command, "--mjcf", f"`harness {command}` does not take an MJCF "
+                                                  f"of your own (these do: "
+                                                  f"{', '.join(MJCF_COMMANDS)})")
+            mechanism = mechanism_of_file(imported)
         else:
             mechanism = get_mechanism(names[-1] if names else DEFAULT_MECHANISM)
-    except from_mjcf.MjcfError as exc:
-        print(f"harness {command}: error: argument {exc.argument}: {exc}", file=sys.stderr)
+    except CLIError as exc:
+        print(f"harness {command}: error: {exc}", file=sys.stderr)
         return 2
-    except MechanismError as exc:
-        option = "--mjcf" if imported else "--mechanism"
-        print(f"harness {command}: error: argument {option}: {exc}", file=sys.stderr)
-        return 2
+    except ArgumentError as exc:
+        # The import's own options, or the mechanism (a declaration or file at fault).
+        flag = (f"--{exc.argument}" if imported and exc.argument in imported
+                else "--mjcf" if imported else "--mechanism")
+        return _refuse(command, flag, " ".join(str(exc).split()))
     parser = build_parser(mechanism)
     if not argv:
         parser.print_help()
@@ -152,6 +167,7 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    args.argv = argv        # which flags were given: the flag an error blames
     module = importlib.import_module(f"{__name__}.{SUBCOMMANDS[args.command]}")
 
     def handler(args):
@@ -161,4 +177,4 @@ def main(argv=None) -> int:
         # routes MuJoCo's log there; the others leave it on stderr only.
         with mujoco_log(None):
             return module.run(args, common.configured(args, mechanism))
-    return run_command(args.command, handler, args)
+    return run_command(args.command, handler, args, mechanism)

@@ -36,7 +36,7 @@ def run(args, mechanism) -> int:
     common.require(mechanism, "audit", "audit")
     params = common.load_params(args, mechanism)
     try:
-        rows = mechanism.audit(params)
+        rows = mechanism.model.audit(params)
     except (EquilibriumError, ValueError) as exc:
         raise CLIError("--params" if args.params else "--preset",
                        " ".join(str(exc).split())) from None

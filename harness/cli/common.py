@@ -1,33 +1,30 @@
-"""The option groups every subcommand shares, for any mechanism, and their checking.
+"""The option groups every subcommand shares, for any mechanism, and their reading.
 
-Every check here happens before anything is written: bad input is one line naming the
-argument, its value and the valid range (:class:`~harness.cli.options.CLIError`, exit
-2). The groups follow the mechanism: its model options (``--ball``), its design's set
-point (``--r0``, ``--target``), its MuJoCo setups (``--plant``), its sensors.
+The groups follow the mechanism: its model options (``--ball``), its design's set point
+(``--r0``, ``--target``), its MuJoCo setups (``--plant``), its sensors. What the options
+mean is checked where it is defined (a sweep's rules by
+:class:`~harness.pipeline.config.SweepConfig`, a parameter file by the engine), before
+anything is written; each error names the argument it blames, which
+:func:`~harness.cli.options.flag_of` turns into the flag (one line, exit 2). What is the
+command line's own (a list's syntax, the workers, a scheduler's address) is checked here.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
 import numpy as np
 
-from reduced_model.integrators import steps_per
-from reduced_model.parameters import ParameterError
-
-from .. import parameters, runs, sweep
+from .. import parameters, sweep
 from ..mechanisms.base import Mechanism
 from .options import CLIError, positive_float
 
 __all__ = ["add_parameter_options", "add_model_options", "add_design_options",
            "add_plant_options", "add_sweep_options", "add_feedback_options", "configured",
-           "load_params", "design_choice", "run_design", "plant_choice", "sensor_model_from",
-           "sweep_config", "require", "DesignChoice", "parse_assignments", "MAX_CHUNK_BYTES",
-           "MAX_SAMPLES"]
+           "load_params", "params_label", "design_choice", "run_design", "plant_choice",
+           "sensor_model_from", "sweep_config", "require", "DesignChoice", "parse_assignments"]
 
-#: Samples per case and bytes of one chunk's trajectories that a run may hold.
-MAX_SAMPLES = 1_000_000
-MAX_CHUNK_BYTES = 4 * 2**30
 #: Longest measurement delay accepted, s.
 MAX_DELAY = 0.1
 
@@ -44,7 +41,7 @@ def require(mechanism: Mechanism, what: str, command: str) -> None:
     if what == "mujoco" and not mechanism.has_mujoco:
         raise CLIError("--mechanism", f"{mechanism.name!r} has no MuJoCo model for "
                                       f"`harness {command}`")
-    if what == "audit" and mechanism.audit is None:
+    if what == "audit" and mechanism.model.audit is None:
         raise CLIError("--mechanism", f"{mechanism.name!r} has no paper audit (the "
                                       "Ball-and-Beam's is the paper's own example)")
 
@@ -53,14 +50,14 @@ def require(mechanism: Mechanism, what: str, command: str) -> None:
 def add_parameter_options(p, mechanism: Mechanism) -> None:
     group = p.add_mutually_exclusive_group()
     group.add_argument("--preset", metavar="NAME",
-                       help=f"named parameter set ({', '.join(sorted(mechanism.presets))}; "
-                            f"default {mechanism.default_preset})")
+                       help=f"named parameter set ({', '.join(sorted(mechanism.model.presets))}; "
+                            f"default {mechanism.model.default_preset})")
     group.add_argument("--params", metavar="FILE.toml",
                        help="parameter file (TOML; `harness params --toml` prints one)")
 
 
 def add_model_options(p, mechanism: Mechanism) -> None:
-    for opt in mechanism.options:
+    for opt in mechanism.model.options:
         p.add_argument(opt.flag, dest=opt.name, choices=opt.choices, default=None,
                        metavar=opt.metavar, help=opt.help)
 
@@ -69,8 +66,7 @@ def add_design_options(p, mechanism: Mechanism) -> None:
     spec = mechanism.control
     if spec is None:
         return
-    controlled = ([v.name for v in mechanism.coordinates + mechanism.rates if v.independent]
-                  + [v.name for v in mechanism.actuator_states])
+    controlled = mechanism.controlled_names
     order = spec.state_order or tuple(v for v in mechanism.state_names if v in controlled)
     names = [n for n in order if n in controlled]
     for opt in spec.options:
@@ -115,7 +111,7 @@ def add_sweep_options(p, mechanism: Mechanism) -> None:
     add_model_options(p, mechanism)
     add_design_options(p, mechanism)
     p.add_argument("--cases", type=int, default=None, metavar="N",
-                   help=f"number of cases ({mechanism.cases}; not with --ics)")
+                   help=f"number of cases ({mechanism.defaults.cases}; not with --ics)")
     p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
                    help="sampling of the region of initial states (sobol, scrambled)")
     p.add_argument("--seed", type=int, default=0, metavar="S",
@@ -125,7 +121,7 @@ def add_sweep_options(p, mechanism: Mechanism) -> None:
                    help="cases from a CSV with columns " + ",".join(mechanism.independent_names)
                         + " (absolute values; the independent coordinates required)")
     p.add_argument("--duration", type=positive_float("--duration"), default=None, metavar="S",
-                   help=f"simulated time per case, s ({mechanism.duration:g})")
+                   help=f"simulated time per case, s ({mechanism.defaults.duration:g})")
     add_plant_options(p, mechanism)
     p.add_argument("--levels", type=int, default=2, metavar="K",
                    help="MuJoCo timestep levels dt, dt/2, ... (2)")
@@ -135,7 +131,7 @@ def add_sweep_options(p, mechanism: Mechanism) -> None:
                        help="zero-order-hold period of the controller, s "
                             f"({mechanism.control.control_period:g})")
     p.add_argument("--sample", type=positive_float("--sample"), default=None, metavar="S",
-                   help=f"comparison sample period, s ({mechanism.sample_period:g})")
+                   help=f"comparison sample period, s ({mechanism.defaults.sample_period:g})")
     p.add_argument("--workers", type=int, default=0, metavar="N",
                    help="local worker processes (0: one per CPU, inline below 16 cases; 1: "
                         "run inline); the results do not depend on it")
@@ -180,40 +176,27 @@ def add_feedback_options(p, mechanism: Mechanism, *, seed: bool = False) -> None
 # ----------------------------------------------------------------------------- values
 def configured(args, mechanism: Mechanism) -> Mechanism:
     """The mechanism with the model options given on the command line."""
-    options = {o.name: getattr(args, o.name, None) for o in mechanism.options}
-    try:
-        return mechanism.configured(options)
-    except ValueError as exc:
-        raise CLIError(next((o.flag for o in mechanism.options if o.name in str(exc)),
-                            "--mechanism"), str(exc)) from None
+    return mechanism.configured({o.name: getattr(args, o.name, None)
+                                 for o in mechanism.model.options})
 
 
 def load_params(args, mechanism: Mechanism):
-    try:
-        if getattr(args, "params", None):
-            return parameters.load(mechanism, args.params)
-        return mechanism.preset(getattr(args, "preset", None))
-    except ParameterError as exc:
-        raise CLIError("--params" if getattr(args, "params", None) else "--preset",
-                       str(exc)) from None
+    if getattr(args, "params", None):
+        return parameters.load(mechanism, args.params)
+    return mechanism.preset(getattr(args, "preset", None))
 
 
 def params_label(args, mechanism: Mechanism) -> str:
-    return args.params or (args.preset or mechanism.default_preset)
+    return args.params or (args.preset or mechanism.model.default_preset)
 
 
 @dataclass(frozen=True)
 class DesignChoice:
-    """The set point and weights of a design, and where each came from, to name the
-    argument at fault when the design fails."""
+    """The set point and weights of a design as the command line gives them."""
 
     setpoint: dict
     q: tuple | None
     r: tuple | None
-    params_arg: str = "--preset"
-    q_arg: str | None = None
-    r_arg: str | None = None
-    point_arg: str | None = None
 
 
 def _numbers(text: str, argument: str, what: str) -> tuple:
@@ -228,8 +211,7 @@ def design_choice(args, mechanism: Mechanism) -> DesignChoice:
     """The set point from its options, the weights from --q/--r, else the parameter
     file's [lqr] table, else Bryson's rule."""
     spec = mechanism.control
-    params_arg = "--params" if getattr(args, "params", None) else "--preset"
-    setpoint, point_arg = {}, None
+    setpoint = {}
     for opt in spec.options:
         text = getattr(args, opt.name, None)
         if text is None:
@@ -238,24 +220,15 @@ def design_choice(args, mechanism: Mechanism) -> DesignChoice:
             setpoint[opt.name] = opt.value(text)
         except ValueError as exc:
             raise CLIError(opt.flag, f"{text!r}: {exc}") from None
-        if point_arg is None:
-            point_arg = opt.flag
-    table = {}
-    if getattr(args, "params", None):
-        try:
-            table = parameters.lqr_table(args.params)
-        except ParameterError as exc:
-            raise CLIError("--params", str(exc)) from None
-    q = table.get("q")
-    r = table.get("r")
+    table = parameters.lqr_table(args.params) if getattr(args, "params", None) else {}
+    q, r = table.get("q"), table.get("r")
     q_arg = "--params" if "q" in table else None
     r_arg = "--params" if "r" in table else None
     if getattr(args, "q", None) is not None:
         q, q_arg = _numbers(args.q, "--q", "comma-separated numbers"), "--q"
     if getattr(args, "r", None) is not None:
         r, r_arg = _numbers(args.r, "--r", "a number > 0 (or one per input)"), "--r"
-    nc = sum(v.independent for v in mechanism.coordinates + mechanism.rates) + len(
-        mechanism.actuator_states)
+    nc = len(mechanism.controlled_names)
     try:
         q = None if q is None else tuple(float(v) for v in np.atleast_1d(q))
         r = None if r is None else tuple(float(v) for v in np.atleast_1d(r))
@@ -272,85 +245,60 @@ def design_choice(args, mechanism: Mechanism) -> DesignChoice:
         if ra.size not in (1, len(mechanism.inputs)) or not np.all(np.isfinite(ra) & (ra > 0)):
             raise CLIError(r_arg, f"{r[0] if len(r) == 1 else list(r)!r}: must be a finite "
                                   f"number > 0 (or {len(mechanism.inputs)} of them)")
-    return DesignChoice(setpoint, q, r, params_arg, q_arg, r_arg, point_arg)
+    return DesignChoice(setpoint, q, r)
 
 
 def run_design(mechanism: Mechanism, params, choice: DesignChoice,
                control_period: float | None = None):
-    """The mechanism's design for the CLI; a failure names the argument at fault: no
-    equilibrium -> the set-point option when given, else the parameters; an LQR that
-    cannot be solved or does not stabilize -> the weights when given, else the
-    parameters."""
-    from ..control import DesignError, design
-    try:
-        return design(mechanism, params, choice.setpoint, choice.q, choice.r, control_period)
-    except DesignError as exc:
-        msg = " ".join(str(exc).split())
-        if exc.argument == "setpoint":
-            raise CLIError(choice.point_arg or choice.params_arg, msg) from None
-        raise CLIError(choice.r_arg or choice.q_arg or choice.params_arg, msg) from None
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        raise CLIError(choice.point_arg or choice.params_arg,
-                       f"the controller design failed: {' '.join(str(exc).split())}") from None
+    """The mechanism's design for the CLI; a failure blames what it names (no
+    equilibrium: the set point or the parameters; an LQR that cannot be solved or does
+    not stabilize: the weights or the parameters)."""
+    from ..control import design
+    return design(mechanism, params, choice.setpoint, choice.q, choice.r, control_period)
 
 
 def plant_choice(args, mechanism: Mechanism, params):
-    """The PlantSetup from --plant/--integrator, and the integrator, dt and reduced step;
-    checks the setup (the drive model against the integrator) and an explicit
-    integrator's stability on the armature poles."""
-    from ..drives import stability_limit
-    from ..plant import MujocoSetup, ModelError
+    """The PlantSetup from --plant/--integrator, and the integrator, dt and reduced step.
+    ``--integrator`` alone picks the setup of that integrator; otherwise the last setup
+    whose drive accepts it (the legacy setups come last: `--integrator implicitfast`
+    meant the dcmotor)."""
+    from ..drives import DRIVE_INTEGRATORS
     plants = mechanism.plant_setups
     integrator = args.integrator.lower() if getattr(args, "integrator", None) else None
     name = args.plant
     if name is None:
-        # The setup of that integrator; otherwise the last setup whose drive accepts it
-        # (the legacy setups come last: `--integrator implicitfast` meant the dcmotor).
         exact = [p for p in plants.values() if p.integrator == integrator]
         if integrator is None:
             name = mechanism.default_plant.name
         elif exact:
             name = exact[0].name
         else:
-            from ..drives import DRIVE_INTEGRATORS
             ok = [p for p in plants.values()
-                  if p.drive is None or integrator in DRIVE_INTEGRATORS[p.drive]]
+                  if p.drive is None or integrator in DRIVE_INTEGRATORS.get(p.drive, ())]
             name = (ok[-1] if ok else mechanism.default_plant).name
     setup = plants[name]
     integrator = integrator or setup.integrator
     dt = getattr(args, "dt", None) or setup.dt
-    try:
-        MujocoSetup(timestep=dt, integrator=integrator, drive=setup.drive)
-    except ModelError as exc:
-        raise CLIError("--integrator" if "integrator" in str(exc) else "--dt", str(exc)) from None
-    if setup.drive == "current-ode":
-        limit = stability_limit(mechanism.drives, params, integrator)
-        if limit is not None and limit < 1e-7:
-            raise CLIError("--params" if getattr(args, "params", None) else "--preset",
-                           f"the armature poles -Ra/La need dt < {limit:.3g} s with "
-                           f"{integrator}; use a legacy --plant with MuJoCo's dcmotor")
-        if limit is not None and dt >= limit:
-            raise CLIError("--dt", f"{dt!r}: {integrator} on the armature current is unstable "
-                                   f"at dt >= {limit:.3g} s "
-                                   f"({'2.785' if integrator == 'rk4' else '2'} La/Ra); use a "
-                                   "smaller --dt or a legacy --plant")
     return setup, integrator, dt, getattr(args, "reduced_step", None) or setup.reduced_step
 
 
 def parse_assignments(text: str | None, argument: str, allowed, *, encoder: bool = False,
-                      angles=(), positive: bool = False) -> dict:
-    """'NAME=VALUE,..' with NAME in `allowed`, VALUE a finite number >= 0 (> 0 with
-    `positive`); with `encoder`, VALUE may be N/rev for the `angles` (a step of 2 pi / N)."""
-    bound = "> 0" if positive else ">= 0"
+                      angles=(), positive: bool = False, sign: bool = False) -> dict:
+    """'NAME=VALUE,..' with NAME in `allowed` (None: any name, for the caller to check),
+    VALUE a finite number >= 0 (> 0 with `positive`, any sign with `sign`); with
+    `encoder`, VALUE may be N/rev for the `angles` (a step of 2 pi / N)."""
+    bound = "" if sign else "> 0" if positive else ">= 0"
     out = {}
     if text is None:
         return out
+    allowed = None if allowed is None else list(allowed)
     for part in filter(None, (t.strip() for t in text.split(","))):
         name, sep, value = part.partition("=")
         name, value = name.strip(), value.strip()
-        if not sep or name not in allowed:
-            raise CLIError(argument, f"{part!r}: expected NAME=VALUE with NAME in "
-                                     f"{', '.join(allowed)}")
+        if not sep or not name or (allowed is not None and name not in allowed):
+            raise CLIError(argument, f"{part!r}: expected NAME=VALUE"
+                                     + ("" if allowed is None else
+                                        f" with NAME in {', '.join(allowed) or '(none)'}"))
         if name in out:
             raise CLIError(argument, f"{part!r}: {name} given twice")
         if encoder and value.endswith("/rev"):
@@ -370,10 +318,10 @@ def parse_assignments(text: str | None, argument: str, allowed, *, encoder: bool
         try:
             number = float(value)
         except ValueError:
-            raise CLIError(argument, f"{part!r}: {value!r} is not a number {bound}"
+            raise CLIError(argument, f"{part!r}: {value!r} is not a number {bound}".rstrip()
                                      + (" (or N/rev for an angle)" if encoder else "")) from None
-        if not (math.isfinite(number) and (number > 0 if positive else number >= 0)):
-            raise CLIError(argument, f"{part!r}: must be a finite number {bound}")
+        if not (math.isfinite(number) and (sign or (number > 0 if positive else number >= 0))):
+            raise CLIError(argument, f"{part!r}: must be a finite number {bound}".rstrip())
         out[name] = number
     return out
 
@@ -381,7 +329,7 @@ def parse_assignments(text: str | None, argument: str, allowed, *, encoder: bool
 def sensor_model_from(args, mechanism: Mechanism, control_period: float, duration: float):
     """The SensorModel of the output-feedback options, or None with --feedback state
     (which rejects the sensor options, so that nothing given is silently ignored)."""
-    from reduced_model.estimation import SensorModel, SensorModelError
+    from reduced_model.estimation import SensorModel
     if not hasattr(args, "feedback"):
         return None
     given = [name for name, value in (("--sensors", args.sensors), ("--noise", args.noise),
@@ -415,178 +363,67 @@ def sensor_model_from(args, mechanism: Mechanism, control_period: float, duratio
         raise CLIError("--delay", f"{args.delay!r}: must be {valid}")
     if args.seed < 0:
         raise CLIError("--seed", f"{args.seed}: must be >= 0")
-    try:
-        periods = SensorModel(sensors, delay=args.delay).delay_periods(control_period)
-        if args.delay and periods == 0:
-            raise SensorModelError(f"delay={args.delay!r}: shorter than one control period")
-        return SensorModel(sensors, noise=noise, quantization=quant,
-                           delay=periods * control_period, seed=args.seed)
-    except SensorModelError as exc:
-        if "delay" in str(exc):
-            raise CLIError("--delay", f"{args.delay!r}: must be {valid}") from None
-        raise CLIError("--sensors", str(exc)) from None
+    periods = SensorModel(sensors, delay=args.delay).delay_periods(control_period)
+    if args.delay and periods == 0:
+        raise CLIError("--delay", f"{args.delay!r}: must be {valid}")
+    return SensorModel(sensors, noise=noise, quantization=quant,
+                       delay=periods * control_period, seed=args.seed)
 
 
-def check_observable(mechanism: Mechanism, design, sensor_model) -> None:
-    """Reject an unobservable --sensors set before anything is written."""
-    from reduced_model.observer import UnobservableError, check_sensors
-
-    from ..control import sensor_rows
-    try:
-        check_sensors(design.linear, sensor_rows(mechanism, design), sensor_model.sensors)
-    except UnobservableError as exc:
-        raise CLIError("--sensors", str(exc)) from None
-
-
-def _multiple(outer, oname, inner, iname, at_fault) -> None:
-    try:
-        steps_per(outer, inner, outer_name=oname, inner_name=iname)
-    except ValueError as exc:
-        raise CLIError(at_fault, str(exc)) from None
-
-
-def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None,
-                 **overrides):
-    """A SweepConfig from the sweep options, every check made before anything runs."""
-    from ..perturb import Perturbation, PerturbationError, parse_perturbation
-    from ..plant import ModelError, mujoco_model
-    from ..studies.config import SweepConfig
+def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None, **overrides):
+    """A SweepConfig from the sweep options, its rules (and what builds the MuJoCo model,
+    the design, the CSV's cases) checked before anything runs."""
+    from ..control import own_law
+    from ..perturb import Perturbation, parse_perturbation
+    from ..pipeline.config import SweepConfig
     from .console import worker_count
     require(mechanism, "mujoco", args.command)
     params = load_params(args, mechanism)
     perturb = Perturbation()
     if getattr(args, "perturb", None) is not None:
-        try:
-            perturb = parse_perturbation(args.perturb, params)
-        except PerturbationError as exc:
-            raise CLIError("--perturb", str(exc)) from None
+        perturb = parse_perturbation(args.perturb, params)
     setup, integrator, dt, reduced_step = plant_choice(args, mechanism, params)
     if args.ics and args.cases is not None:
         raise CLIError("--cases", f"{args.cases}: --ics gives the cases (one per row); "
                                   "drop --cases")
-    cases = mechanism.cases if args.cases is None else args.cases
-    if not 1 <= cases <= 1_000_000:
-        raise CLIError("--cases", f"{cases}: must lie in 1..1000000")
-    if args.seed < 0:
-        raise CLIError("--seed", f"{args.seed}: must be >= 0")
-    if not 2 <= args.levels <= 5:
-        raise CLIError("--levels", f"{args.levels}: must lie in 2..5")
     if not 0 <= args.workers <= 256:
         raise CLIError("--workers", f"{args.workers}: must lie in 0..256")
-    if not 0 <= args.chunk_size <= 100_000:
-        raise CLIError("--chunk-size", f"{args.chunk_size}: must lie in 0..100000")
     scheduler = getattr(args, "scheduler", None)
     if scheduler and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
         raise CLIError("--scheduler", f"{scheduler!r}: expected tcp://HOST:PORT")
-    all_models = runs.all_models(mechanism)
-    if models is None:
-        text = getattr(args, "models", None) or ",".join(all_models)
-        models = tuple(m.strip() for m in text.split(",") if m.strip())
-        unknown = [m for m in models if m not in all_models]
-        if unknown or "mujoco" not in models or len(models) < 2 or len(set(models)) != len(models):
-            raise CLIError("--models", f"{text!r}: a list of distinct names from "
-                                       f"{', '.join(all_models)} with mujoco and one reduced "
-                                       "model")
-    duration = args.duration or mechanism.duration
-    sample = args.sample or mechanism.sample_period
-    if sample > duration:
-        raise CLIError("--sample", f"{sample!r}: the comparison sample period must not exceed "
-                                   f"--duration={duration!r}")
+    if models is None and getattr(args, "models", None):
+        models = tuple(m.strip() for m in args.models.split(",") if m.strip())
+    duration = args.duration or mechanism.defaults.duration
+    sample = args.sample or mechanism.defaults.sample_period
     choice = design_choice(args, mechanism) if mechanism.control is not None else None
-    control_period = None
     if mechanism.control is not None:
         control_period = getattr(args, "control_period", None) or mechanism.control.control_period
     else:
-        from ..control import own_law
         law = own_law(mechanism, params)
         control_period = None if law is None else law.control_period
     period = control_period or sample
-    pname = "--control-period" if mechanism.control is not None else (
-        "the control period" if control_period else "--sample")
-    _multiple(duration, "--duration", period, pname, "--duration")
-    _multiple(sample, "--sample", period, pname, "--sample")
-    _multiple(period, pname, dt, "--dt (MuJoCo's coarse timestep)",
-              "--dt" if args.dt else pname if pname.startswith("--") else "--dt")
-    finest = dt / 2 ** (args.levels - 1)
-    _multiple(period, pname, finest, f"--dt (its finest level, dt/2^{args.levels - 1})",
-              "--dt" if args.dt else "--levels")
-    # The reduced models run at reduced_step and half of it: an integer number of reduced
-    # steps per control period makes both whole.
-    _multiple(period, pname, reduced_step, "the reduced models' step, --reduced-step",
-              "--reduced-step" if getattr(args, "reduced_step", None) else pname
-              if pname.startswith("--") else "--reduced-step")
-    if duration / finest > 5e7:
-        raise CLIError("--duration", f"{duration!r} s at MuJoCo's finest step {finest!r} s is "
-                                     f"{duration / finest:.3g} steps per case; at most 5e7")
-    # Build the MuJoCo model and design now, before anything is written: a failure names
-    # the argument at fault (and a drive's callback is built once, here).
-    from ..plant import MujocoSetup
-    try:
-        mujoco_model(mechanism, params, MujocoSetup(dt, integrator, setup.drive))
-    except ModelError as exc:
-        # motor=...: the plant's drive is at fault; anything else (k1 != k2 under MuJoCo's
-        # dcmotor, a body MuJoCo refuses) is the parameters'.
-        at_fault = ("--plant" if "motor=" in str(exc)
-                    else "--params" if args.params else "--preset")
-        raise CLIError(at_fault, " ".join(str(exc).split())) from None
-    design = None
-    if choice is not None:
-        design = run_design(mechanism, params, choice, control_period)
+    design = None if choice is None else run_design(mechanism, params, choice, control_period)
     sensor_model = sensor_model_from(args, mechanism, period, duration)
-    if sensor_model is not None:
-        check_observable(mechanism, design, sensor_model)
     ics = None
     if args.ics:
         try:
             ics = sweep.read_ics(args.ics, mechanism)
         except ValueError as exc:
             raise CLIError("--ics", str(exc)) from None
-        n = mechanism.n_independent
-        for k, row in enumerate(ics):       # name the first case that cannot be assembled
-            try:
-                z0 = runs.assemble(mechanism, params, row[None, :n], row[None, n:2 * n],
-                                   row[None, 2 * n:])
-            except ValueError as exc:
-                raise CLIError("--ics", f"case {k}: {exc}") from None
-            start = runs.columns_of(runs.numeric_model(mechanism), z0[:, None, :],
-                                    mechanism.parameter_vector(params), False)[:, 0]
-            why = runs.HealthCheck(mechanism, params)(start)[0]
-            if why:
-                raise CLIError("--ics", f"case {k}: its initial state already fails ({why})")
-    n_cases = len(ics) if ics is not None else cases
-    samples = int(round(duration / sample)) + 1
-    if samples > MAX_SAMPLES:
-        raise CLIError("--duration", f"{duration!r} s at --sample {sample!r} s is "
-                                     f"{samples:.3g} samples per case; at most {MAX_SAMPLES:.0e} "
-                                     "(raise --sample or shorten --duration)")
+    n_cases = (len(ics) if ics is not None else
+               mechanism.defaults.cases if args.cases is None else args.cases)
     workers = worker_count(args, n_cases)
-    chunk = args.chunk_size or max(1, min(128, -(-n_cases // workers)))
-    # Each chunk holds every model's trajectories at every level (the states, inputs,
-    # residual and conditioning, 8 bytes each); output feedback adds one full-state run
-    # per model.
-    cols = len(mechanism.state_names) + len(mechanism.inputs) + 2
-    extra = len(models) if sensor_model is not None else 0
-    nbytes = min(chunk, n_cases) * samples * 8 * cols * (args.levels + 2 * (len(models) - 1)
-                                                         + extra)
-    if nbytes > MAX_CHUNK_BYTES:
-        raise CLIError("--duration", f"{duration!r} s: a chunk of {min(chunk, n_cases)} cases "
-                                     f"would hold {nbytes / 2**30:.1f} GiB of trajectories (at "
-                                     "most 4 GiB); shorten --duration or lower --chunk-size")
     config = SweepConfig(
         mechanism=mechanism, params=params, params_label=params_label(args, mechanism),
         setpoint=dict(design.setpoint) if design is not None else {},
         q=None if choice is None else choice.q, r=None if choice is None else choice.r,
         cases=n_cases, sampler=args.sampler, seed=args.seed, ics=ics, ics_label=args.ics,
         duration=duration, dt=dt, levels=args.levels, control_period=control_period,
-        sample_period=sample, reduced_step=reduced_step, models=models, plant=setup.name,
-        integrator=integrator, perturb=perturb,
+        sample_period=sample, reduced_step=reduced_step, models=models or (),
+        plant=setup.name, integrator=integrator, perturb=perturb,
         feedback=getattr(args, "feedback", "state"), sensor_model=sensor_model,
         observer=getattr(args, "observer", None) or "kalman",
-        nthread=1 if workers > 1 or scheduler else 0, chunk_size=chunk,
+        nthread=1 if workers > 1 or scheduler else 0,
+        chunk_size=args.chunk_size or max(1, min(128, -(-n_cases // workers))),
         keep_all=getattr(args, "log_cases", "") == "all", **overrides)
-    try:
-        config.region  # noqa: B018  (a region that cannot be laid out fails now)
-    except (ValueError, KeyError) as exc:
-        raise CLIError("--params" if args.params else "--preset", str(exc)) from None
-    return config
-
+    return config.preflight()

@@ -12,10 +12,8 @@ import time
 from pathlib import Path
 
 from .. import executors
+from ..pipeline.store import DEFAULT_LOGS
 from .options import CLIError
-
-#: Where runs go without --out.
-DEFAULT_LOGS = Path("logs")
 
 
 #: Below this many cases `--workers 0` (one per core) runs inline: starting a pool costs

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from .. import runs
+from ..forms import reduced_models
 from . import common
 from .console import staging, study_dir
 from .options import CLIError, positive_float
@@ -28,7 +28,7 @@ def add_parser(sub, mechanism) -> None:
     p.add_argument("--parameters", required=True, metavar="NAME,..",
                    help="the parameters to fit (from `harness params --toml`; a+b scales a "
                         "group together)")
-    p.add_argument("--model", choices=runs.reduced_models(mechanism), default="redundant",
+    p.add_argument("--model", choices=reduced_models(mechanism), default="redundant",
                    help="the reduced model fitted (redundant)")
     p.add_argument("--noise", metavar="NAME=STD,..",
                    help="the measured columns' noise standard deviations, in their units "

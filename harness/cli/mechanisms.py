@@ -21,11 +21,11 @@ def list_mechanisms(as_json: bool) -> int:
         m = get_mechanism(name)
         rows.append({"name": m.name, "title": m.title,
                      "coordinates": [c.name for c in m.coordinates],
-                     "presets": sorted(m.presets), "default_preset": m.default_preset,
+                     "presets": sorted(m.model.presets), "default_preset": m.model.default_preset,
                      "closed_loop": m.closed_loop, "designed_controller": m.control is not None,
                      "mjcf": m.has_mujoco, "inputs": list(m.inputs),
                      "actuator_states": [a.name for a in m.actuator_states],
-                     "models": ["mujoco", "redundant", "multipliers", *m.variants],
+                     "models": ["mujoco", "redundant", "multipliers", *m.model.variants],
                      "plants": list(m.plant_setups),
                      # One pipeline serves every mechanism (the key stays for earlier readers).
                      "pipeline": "generic"})

@@ -1,10 +1,20 @@
 """What every subcommand's command line shares: one-line errors naming the argument
-(exit 2), the exits of a handler, positive numbers, the parser and its epilog."""
+(exit 2), the exits of a handler, positive numbers, the parser and its epilog.
+
+Errors below the command line carry the argument they blame
+(:class:`reduced_model.errors.ArgumentError`: ``params``, ``dt``, ``setpoint``, ...);
+:func:`flag_of` turns it into the flag the user typed, without reading the message."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
+
+from reduced_model.errors import ArgumentError
+
+__all__ = ["CLIError", "run_command", "positive_float", "flag_of", "given", "Parser",
+           "EXIT_CODES"]
 
 
 class CLIError(Exception):
@@ -15,14 +25,67 @@ class CLIError(Exception):
         self.argument = argument
 
 
-def run_command(command: str, handler, *args) -> int:
-    """Run a subcommand's handler with the CLI's exits: bad input one line and 2, an
+#: Arguments whose flag is not ``--`` and the argument's name with dashes.
+_FLAGS = {"sample_period": "--sample", "drive": "--plant", "initial_state": "--ic",
+          "reference": "--key"}
+
+
+def given(args, flag: str) -> bool:
+    """Did the command line give `flag` (``--flag V`` or ``--flag=V``)?"""
+    return any(a == flag or a.startswith(flag + "=") for a in getattr(args, "argv", ()))
+
+
+def _params_flag(args) -> str:
+    return "--params" if getattr(args, "params", None) else "--preset"
+
+
+def flag_of(argument: str, args, mechanism=None) -> str:
+    """The command-line flag of an error's `argument`: itself when it is one already (or a
+    positional such as RUN_A); the parameter options for ``params``; the set-point option
+    given (or the parameters) for ``setpoint``; the weights given (or the parameters) for
+    ``weights``; the mechanism's own option for a model option; else ``--name``."""
+    if argument.startswith("-") or argument.isupper():
+        return argument
+    if argument in ("params", "preset"):
+        return _params_flag(args)
+    if argument == "mechanism":
+        return "--mjcf" if getattr(args, "mjcf", None) else "--mechanism"
+    if argument == "setpoint":
+        spec = getattr(mechanism, "control", None)
+        flags = [o.flag for o in (spec.options if spec is not None else ())]
+        return next((f for f in flags if given(args, f)), _params_flag(args))
+    if argument == "weights":
+        return next((f for f in ("--r", "--q") if given(args, f)), _params_flag(args))
+    if mechanism is not None:
+        for option in mechanism.model.options:
+            if option.name == argument:
+                return option.flag
+    return _FLAGS.get(argument) or "--" + argument.replace("_", "-")
+
+
+def blamed(exc: ArgumentError, args, mechanism=None) -> str:
+    """The flag an error blames: its argument's, unless the user gave none of that and did
+    give one of the rule's other arguments (``ConfigError.alternatives``)."""
+    flags = [flag_of(a, args, mechanism)
+             for a in (exc.argument, *getattr(exc, "alternatives", ()))]
+    if not given(args, flags[0]):
+        return next((f for f in flags[1:] if given(args, f)), flags[0])
+    return flags[0]
+
+
+def run_command(command: str, handler, args, mechanism=None) -> int:
+    """Run a subcommand's handler with the CLI's exits: bad input one line and 2 (a
+    :class:`CLIError`, or an ArgumentError from below, its flag from :func:`blamed`), an
     interrupt 130, a closed pipe (``harness params | head``) quietly 0."""
-    import sys
     try:
-        return handler(*args)
+        return handler(args)
     except CLIError as exc:
         print(f"harness {command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ArgumentError as exc:
+        message = " ".join(str(exc).split())
+        print(f"harness {command}: error: argument {blamed(exc, args, mechanism)}: {message}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"harness {command}: interrupted", file=sys.stderr)

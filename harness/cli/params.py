@@ -25,12 +25,12 @@ def run(args, mechanism) -> int:
         return 0
     print(f"mechanism: {mechanism.name}; parameter set: {label}")
     if not args.params:
-        print(f"provenance: {mechanism.provenance.get(label, '')}")
+        print(f"provenance: {mechanism.model.provenance.get(label, '')}")
     for name, unit, doc in mechanism.field_table():
         print(f"  {name:<12} {getattr(params, name):<14.6g} {unit:<10} {doc}")
     if not mechanism.field_table():
         # An imported MJCF: its numbers are the file's; what was derived is the news.
-        print(mechanism.notes + ".")
+        print(mechanism.hints.notes + ".")
         _print_state_table(mechanism)
     return 0
 

@@ -1,9 +1,5 @@
-"""`harness sensors`: at one equilibrium, which sensor subsets the controlled subsystem is
-observable (and detectable) from, with the margin of the modal test
-(:mod:`reduced_model.observability`), and the smallest subsets that suffice.
-
-The sensors are the mechanism's state variables: its coordinates and actuator states
-(and, with ``--rates``, its rates)."""
+"""`harness sensors`: which sensor subsets the controlled subsystem is observable from, at
+one equilibrium (:mod:`harness.studies.sensors`), as JSON or a table."""
 
 from __future__ import annotations
 
@@ -29,32 +25,12 @@ def add_parser(sub, mechanism) -> None:
 
 
 def run(args, mechanism) -> int:
-    from reduced_model.observer import sensor_table
-
-    from ..control import sensor_rows
+    from ..studies.sensors import sensor_names, sensor_study
     common.require(mechanism, "control", "sensors")
     params = common.load_params(args, mechanism)
     design = common.run_design(mechanism, params, common.design_choice(args, mechanism))
-    names = [v.name for v in mechanism.coordinates + mechanism.actuator_states]
-    if args.rates:
-        names = [v.name for v in mechanism.coordinates + mechanism.rates
-                 + mechanism.actuator_states]
-    if len(names) > 12:
-        from .options import CLIError
-        raise CLIError("--rates", f"{len(names)} sensors make {2 ** len(names) - 1} subsets; "
-                                  "at most 12 sensors (drop --rates)")
-    table = sensor_table(design.linear, sensor_rows(mechanism, design), names)
-    doc = {"equilibrium": {"kind": design.setpoint.get("equilibrium", design.label),
-                           **design.point},
-           "subsystem": list(design.controlled),
-           "method": table["method"],
-           "eigenvalues": [[complex(m.eigenvalue).real, complex(m.eigenvalue).imag]
-                           for m in table["results"][0].modes],
-           "subsets": [{"sensors": list(r.sensors), "observable": r.observable,
-                        "detectable": r.detectable, "margin": r.margin,
-                        "visibility": [m.visibility for m in r.modes]}
-                       for r in table["results"]],
-           "minimal": table["minimal"], "minimal_detectable": table["minimal_detectable"]}
+    doc = sensor_study(mechanism, design, rates=args.rates)
+    names = sensor_names(mechanism, args.rates)
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")

@@ -12,7 +12,8 @@ import numpy as np
 
 from reduced_model.control import HeldInputs
 
-from .. import runs
+from ..forms import columns_of, numeric_model, reduced_models
+from ..runs import StateError, nominal, start_of
 from . import common
 from .options import CLIError, positive_float
 
@@ -25,7 +26,7 @@ def add_parser(sub, mechanism) -> None:
     common.add_parameter_options(p, mechanism)
     common.add_model_options(p, mechanism)
     common.add_design_options(p, mechanism)
-    models = runs.reduced_models(mechanism) + (("mujoco",) if mechanism.has_mujoco else ())
+    models = reduced_models(mechanism) + (("mujoco",) if mechanism.has_mujoco else ())
     p.add_argument("--model", choices=models, default="redundant",
                    help="which model to run (redundant)")
     settable = [v.name for v in mechanism.coordinates + mechanism.rates if v.independent] + [
@@ -44,10 +45,10 @@ def add_parser(sub, mechanism) -> None:
                        help=f"hold the input {mechanism.inputs[0]} at V (as --inputs "
                             f"{mechanism.inputs[0]}=V)")
     p.add_argument("--duration", type=positive_float("--duration"), default=None, metavar="S",
-                   help=f"simulated time, s ({mechanism.duration:g})")
+                   help=f"simulated time, s ({mechanism.defaults.duration:g})")
     p.add_argument("--sample", type=positive_float("--sample"), default=None, metavar="S",
                    help=f"output sample period, s "
-                        f"({mechanism.simulate_sample_period or mechanism.sample_period:g})")
+                        f"({mechanism.defaults.simulate_sample_period or mechanism.defaults.sample_period:g})")
     p.add_argument("--step", type=positive_float("--step"), default=None, metavar="S",
                    help=f"a reduced model's step ({mechanism.default_plant.reduced_step / 2:g}: "
                         "the finer of validate's two); MuJoCo's is --dt")
@@ -107,7 +108,7 @@ def parse_ic(text, mechanism) -> dict:
     return out
 
 
-def _held(args, mechanism, params, design, period) -> HeldInputs | None:
+def _held(args, mechanism, params, period) -> HeldInputs | None:
     values = {}
     if getattr(args, "voltage", None) is not None:
         if getattr(args, "inputs", None):
@@ -142,18 +143,23 @@ def _held(args, mechanism, params, design, period) -> HeldInputs | None:
 
 
 def run(args, mechanism) -> int:
-    from ..control import observer_design, observer_law, own_law
-    from ..plant import MujocoSetup
+    from ..control import check_observable, observer_design, observer_law, own_law
+    from ..drives import check_stability
+    from ..equilibrium import rest_point
+    from ..plant import MujocoSetup, mujoco_model
     from ..studies.simulate import EstimateRecorder, simulate_one
     params = common.load_params(args, mechanism)
-    duration = args.duration or mechanism.duration
-    sample = args.sample or mechanism.simulate_sample_period or mechanism.sample_period
+    duration = args.duration or mechanism.defaults.duration
+    sample = args.sample or mechanism.defaults.simulate_sample_period or mechanism.defaults.sample_period
     if sample > duration:
         raise CLIError("--sample", f"{sample!r}: must not exceed --duration={duration!r}")
     model = args.model
     setup = None
     if model == "mujoco":
         plant, integrator, dt, _ = common.plant_choice(args, mechanism, params)
+        MujocoSetup(dt, integrator, plant.drive)      # an integrator the drive cannot take
+        if plant.drive == "current-ode":
+            check_stability(mechanism.plant.drives, params, integrator, dt)
         step = dt
     else:
         step = args.step or mechanism.default_plant.reduced_step / 2
@@ -163,14 +169,20 @@ def run(args, mechanism) -> int:
     else:
         law0 = own_law(mechanism, params)
         period = law0.control_period if law0 is not None else sample
-    held = _held(args, mechanism, params, design, period if mechanism.closed_loop else sample)
+    held = _held(args, mechanism, params, period if mechanism.closed_loop else sample)
     if held is not None and getattr(args, "feedback", "state") == "observer":
         raise CLIError("--inputs" if getattr(args, "inputs", None) else "--voltage",
                        "held inputs are open loop; drop them for --feedback observer")
+    point = None
     if mechanism.control is not None:
-        # The design's equilibrium is where a run starts from (held inputs too).
-        design = common.run_design(mechanism, params, common.design_choice(args, mechanism),
-                                   period)
+        choice = common.design_choice(args, mechanism)
+        if held is None:
+            design = common.run_design(mechanism, params, choice, period)
+            point = design.point
+        else:
+            # Open loop: the run starts at the set point's rest point, and no controller
+            # is designed (its input limits bound the law, not this run).
+            point = rest_point(mechanism, params, choice.setpoint).values
     if getattr(args, "seed", 0) and getattr(args, "feedback", "state") == "state":
         raise CLIError("--seed", f"{args.seed}: seeds the sensor noise, which only "
                                  "--feedback observer has")
@@ -198,7 +210,7 @@ def run(args, mechanism) -> int:
         elif mechanism.controller is not None:
             law = own_law(mechanism, params)
     if sensor_model is not None:
-        common.check_observable(mechanism, design, sensor_model)
+        check_observable(mechanism, design, sensor_model.sensors)
         obs = observer_design(mechanism, design, sensor_model, args.observer or "kalman")
         law = EstimateRecorder(observer_law(mechanism, params, design, obs, [0], duration))
     if args.csv:            # refuse an unwritable place now, not after the run
@@ -212,7 +224,7 @@ def run(args, mechanism) -> int:
         except OSError as exc:
             raise CLIError("--csv", f"cannot write {args.csv!r}: {exc.strerror or exc}") from None
     ic = parse_ic(args.ic, mechanism)
-    q0, v0, x0 = runs.nominal(mechanism, params, None if design is None else design.point)
+    q0, v0, x0 = nominal(mechanism, params, point)
     n = mechanism.n_independent
     # Unlisted: coordinates from the nominal state, rates and actuator states 0 (a run
     # starts at rest, its drives unpowered, unless --ic says otherwise).
@@ -222,37 +234,29 @@ def run(args, mechanism) -> int:
         vi[k] = ic.get(mechanism.rates[k].name, vi[k])
     for k, var in enumerate(mechanism.actuator_states):
         xi[k] = ic.get(var.name, xi[k])
-    variant = model if model in mechanism.variants else "redundant"
+    variant = model if model in mechanism.model.variants else "redundant"
+    initial = np.concatenate([qi, vi, xi])[None]
     try:
-        z0 = runs.assemble(mechanism, params, qi[None], vi[None], xi[None], model=variant)
-    except runs.StateError as exc:
+        start = start_of(mechanism, params, initial, model=variant)
+        z0, why = start.z0, start.failure[0]
+    except StateError as exc:
         raise CLIError("--ic", str(exc)) from None
-    except ValueError as exc:           # e.g. a singular constraint Jacobian
+    except np.linalg.LinAlgError as exc:        # a singular constraint Jacobian
         raise CLIError("--params", f"the initial state cannot be assembled with this "
                                    f"parameter set: {exc}") from None
-    start = runs.columns_of(runs.numeric_model(mechanism), z0[:, None, :],
-                            mechanism.parameter_vector(params), False)[:, 0]
-    why = runs.HealthCheck(mechanism, params)(start)[0]
     if why:
         raise CLIError("--ic", f"{','.join(args.ic or ['the nominal state'])}: the initial "
                                f"state already fails ({why})")
     if model == "mujoco":
-        from ..plant import ModelError, mujoco_model
         sensors = {}
         if sensor_model is not None:
             sensors = {"sensor_delay": sensor_model.delay,
                        "sensor_noise": tuple(sensor_model.noise.items())}
         setup = MujocoSetup(dt, integrator, plant.drive, **sensors)
-        try:        # before the run: a model MuJoCo cannot build names what is at fault
-            mujoco_model(mechanism, params, setup)
-        except ModelError as exc:
-            raise CLIError("--plant" if "motor=" in str(exc) else "--params",
-                           " ".join(str(exc).split())) from None
-    try:
-        rec = simulate_one(mechanism, params, model, z0, law=law, duration=duration,
-                           sample=sample, step=step, setup=setup)
-    except ValueError as exc:
-        raise CLIError("--params", " ".join(str(exc).split())) from None
+        # Before the run: a model MuJoCo cannot build names what is at fault.
+        mujoco_model(mechanism, params, setup)
+    rec = simulate_one(mechanism, params, model, z0, law=law, duration=duration,
+                       sample=sample, step=step, setup=setup)
     if sensor_model is not None:
         est = law.at(rec.t)
         rec.estimate = {name: est[:, k].tolist() for k, name in enumerate(design.controlled)}

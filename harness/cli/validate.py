@@ -8,9 +8,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from .. import runs
-from . import common
+from ..forms import all_models, runner
+from ..mechanisms import DEFAULT_MECHANISM
 from ..plant import mujoco_log
+from . import common
 from .console import Progress, StopFlag, make_pool, run_dir_for, staging
 
 __all__ = ["add_parser", "run"]
@@ -21,7 +22,7 @@ def add_parser(sub, mechanism) -> None:
                        description="Run every case on MuJoCo (two timesteps) and the reduced "
                                    "models under the same law, and say where they agree.")
     common.add_sweep_options(p, mechanism)
-    names = runs.all_models(mechanism)
+    names = all_models(mechanism)
     p.add_argument("--models", default=None, metavar="LIST",
                    help=f"comma-separated, from {','.join(names)} (all; mujoco required)")
     p.add_argument("--perturb", metavar="SPEC",
@@ -47,7 +48,7 @@ def _warm_models(config) -> None:
     """Generate (first run) or load the reduced models' code in the parent, so the
     workers find it cached instead of each deriving it at once."""
     for name in config.reduced_models:
-        runs.runner(config.mechanism, name, config.params).period_kernel()
+        runner(config.mechanism, name, config.params).period_kernel()
 
 
 def _check_junit(path: str | None) -> None:
@@ -68,7 +69,7 @@ def run(args, mechanism) -> int:
     config = common.sweep_config(args, mechanism)
     stem = (f"csv-{Path(config.ics_label).stem}" if config.ics is not None
             else f"{config.sampler}{config.seed}")
-    if mechanism.name != "ballbeam":
+    if mechanism.name != DEFAULT_MECHANISM:
         stem = f"{mechanism.name}-{stem}"
     run_dir = run_dir_for(args, stem)
     for warning in config.warnings():       # also in summary.json
@@ -90,7 +91,7 @@ def _run(args, config, run_dir, tmp, finish, pool) -> int:
     from ..outputs.report import console_table
     from ..outputs.rerun import RerunLog
     from ..outputs.run_files import write_run
-    from ..studies.validate import exit_code, kept_cases, outcome_warnings, run_validation
+    from ..studies.validate import run_validation
     tables = {}
     loggers = []
     try:
@@ -120,7 +121,7 @@ def _run(args, config, run_dir, tmp, finish, pool) -> int:
                                     worker_progress=pool.progress)
         interrupted = stop.signal is not None or not result.done.all()
         progress.close()
-        kept = kept_cases(result) if result.kept else {}
+        kept = result.kept_cases() if result.kept else {}
         for log in loggers:
             log.close(kept=kept, interrupted=interrupted)
         summary = (write_run(result, tmp, table=tables.get("cases"), interrupted=interrupted)
@@ -147,11 +148,11 @@ def _run(args, config, run_dir, tmp, finish, pool) -> int:
               f"(report.md, summary.json, cases.csv{', run.mcap, run.rrd' if loggers else ''}"
               f"{', output_feedback.png' if config.feedback == 'observer' else ''})")
     if args.json:                # the table printed them; JSON on stdout: say so on stderr
-        for warning in outcome_warnings(result):
+        for warning in result.outcome_warnings():
             print(f"harness validate: warning: {warning}", file=sys.stderr)
     if interrupted:
         print(f"harness validate: interrupted; {summary['cases_finished']} of {config.cases} "
               "cases finished and reported", file=sys.stderr)
         return 130
-    return exit_code(result)
+    return result.exit_code
 

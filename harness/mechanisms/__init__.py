@@ -1,9 +1,10 @@
-"""The mechanisms the harness knows, by name (``--mechanism NAME``).
+"""The mechanisms the harness knows, by name (``--mechanism NAME``): the registry.
 
 Three ways a mechanism joins:
 
 * built in: a declaration module here (``ballbeam``, ``andrews``, ``fivebar``), next to
-  its engine statement (``reduced_model/<name>.py``) and its MJCF (``mjcf/<name>.xml``);
+  its engine statement (``reduced_model/mechanisms/<name>.py``) and its MJCF
+  (``mjcf/<name>.xml``);
 * an installed package: an entry point in the group ``harness.mechanisms`` (in its
   ``pyproject.toml``: ``[project.entry-points."harness.mechanisms"] fourbar =
   "mypkg.fourbar:MECHANISM"``) naming a :class:`Mechanism` (or a callable returning
@@ -13,7 +14,8 @@ Three ways a mechanism joins:
 
 Every mechanism is checked when it is first handed out (:mod:`.checks`: the state
 table against the engine's coordinates and against the MJCF's joints, actuators and
-equalities); a mismatch is one line naming it.
+equalities); a mismatch is one line naming it. A registered mechanism travels to
+worker processes by reference: the module that registered it and its name.
 """
 
 from __future__ import annotations
@@ -21,50 +23,53 @@ from __future__ import annotations
 import importlib
 import sys
 
-from .base import (CasesLayout, ControlLaw, ControlSpec, EquilibriumProblem, Mechanism, Option,
-                   PlantSetup, RegionAxis, Role, StateVariable, Trajectories, Variant)
+from .base import (CasesLayout, ControlLaw, ControlSpec, DCDrive, EquilibriumProblem, Mechanism,
+                   MechanismError, ModelError, ModelSpec, Option, OutputHints, PlantSetup,
+                   PlantSpec, RegionAxis, Role, SetpointError, StateVariable, SweepDefaults,
+                   Variant, dc_plants, travels_by)
+from .checks import check_declaration
 
-__all__ = ["ControlLaw", "ControlSpec", "EquilibriumProblem", "Mechanism", "Option",
-           "PlantSetup", "RegionAxis", "Role", "StateVariable", "Trajectories", "Variant",
-           "CasesLayout", "register", "get_mechanism", "mechanism_names", "DEFAULT_MECHANISM",
-           "ENTRY_POINT_GROUP", "MechanismError"]
+__all__ = ["ControlLaw", "ControlSpec", "DCDrive", "EquilibriumProblem", "Mechanism",
+           "ModelSpec", "PlantSpec", "SweepDefaults", "OutputHints", "Option", "PlantSetup",
+           "RegionAxis", "Role", "StateVariable", "Variant", "CasesLayout", "dc_plants", "travels_by",
+           "register", "get_mechanism", "mechanism_names", "by_reference", "DEFAULT_MECHANISM",
+           "ENTRY_POINT_GROUP", "MechanismError", "ModelError", "SetpointError"]
 
+#: The mechanism of a command that names none.
 DEFAULT_MECHANISM = "ballbeam"
 ENTRY_POINT_GROUP = "harness.mechanisms"
 _BUILTIN = ("ballbeam", "andrews", "fivebar")
 _REGISTRY: dict[str, Mechanism] = {}
-#: Name -> the module that registered it: a worker process imports that module and
-#: looks the mechanism up by name, so a mechanism travels to workers by reference
-#: (its callables need not be picklable; see Mechanism.__reduce__).
-_ORIGIN: dict[str, str] = {}
 _CHECKED: set[str] = set()
 _LOADED: list[bool] = []
 
 
-class MechanismError(ValueError):
-    """An unknown mechanism, or a declaration that does not match its engine or MJCF."""
+def _registered(mechanism: Mechanism, module: str) -> Mechanism:
+    """`mechanism`, marked to be found again in a worker (import `module`, look it up by
+    name), unless it carries a recipe of its own (one imported from a file)."""
+    if "_recipe" in mechanism.__dict__:
+        return mechanism
+    return travels_by(mechanism, by_reference, (mechanism.name, module))
 
 
 def register(mechanism: Mechanism, *, check: bool = True) -> Mechanism:
     """Make `mechanism` available under its name (a later one of the same name replaces
-    it), checked against its engine and MJCF first (MechanismError naming a mismatch)."""
+    it), checked against its engine and MJCF first (MechanismError naming a mismatch).
+    Returns it."""
     _load()
     if check:
-        from .checks import check_declaration
         check_declaration(mechanism)
         _CHECKED.add(mechanism.name)
-    _REGISTRY[mechanism.name] = mechanism
-    _ORIGIN[mechanism.name] = sys._getframe(1).f_globals.get("__name__", "")
-    return mechanism
+    out = _registered(mechanism, sys._getframe(1).f_globals.get("__name__", ""))
+    _REGISTRY[mechanism.name] = out
+    return out
 
 
-def by_reference(name: str, module: str, options=None) -> Mechanism:
-    """In a worker: import `module` (which registers `name`), then the mechanism with
-    its chosen model options."""
+def by_reference(name: str, module: str) -> Mechanism:
+    """In a worker: import `module` (which registers `name`), then the mechanism."""
     if module and module != "__main__":
         importlib.import_module(module)
-    mechanism = get_mechanism(name)
-    return mechanism.configured(options) if options else mechanism
+    return get_mechanism(name, check=False)
 
 
 def _load() -> None:
@@ -73,8 +78,7 @@ def _load() -> None:
     _LOADED.append(True)
     for name in _BUILTIN:
         module = importlib.import_module(f"{__name__}.{name}")
-        _REGISTRY.setdefault(name, module.MECHANISM)
-        _ORIGIN.setdefault(name, f"{__name__}.{name}")
+        _REGISTRY.setdefault(name, _registered(module.MECHANISM, module.__name__))
     from importlib.metadata import entry_points
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in _REGISTRY:
@@ -90,8 +94,7 @@ def _load() -> None:
             print(f"harness: warning: entry point {ep.name!r} ({ep.value}) is not a Mechanism "
                   f"named {ep.name!r}", file=sys.stderr)
             continue
-        _REGISTRY[ep.name] = mechanism
-        _ORIGIN[ep.name] = ep.value.split(":")[0]
+        _REGISTRY[ep.name] = _registered(mechanism, ep.value.split(":")[0])
 
 
 def mechanism_names() -> list[str]:
@@ -112,7 +115,6 @@ def get_mechanism(name: str, *, check: bool = True) -> Mechanism:
             "or pass --plugin MODULE (a module calling harness.mechanisms.register), or "
             "--mjcf FILE.xml for a closed-chain MJCF of your own") from None
     if check and name not in _CHECKED:
-        from .checks import check_declaration
         check_declaration(mechanism)
         _CHECKED.add(name)
     return mechanism

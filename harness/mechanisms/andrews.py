@@ -1,7 +1,7 @@
 """Andrews' squeezing mechanism (Hairer & Wanner; CWI/Bari IVP test set, `andrews`).
 
 Open loop: the motor torque ``mom`` is constant. The engine's statement is
-:mod:`reduced_model.andrews`; the MuJoCo model is ``mjcf/andrews.xml``, whose
+:mod:`reduced_model.mechanisms.andrews`; the MuJoCo model is ``mjcf/andrews.xml``, whose
 numbers :func:`mjcf_spec` replaces by those of the parameter set. The
 coordinates are the test set's, under its names; MuJoCo's joints carry the same
 names and their qpos are those angles directly.
@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from reduced_model import andrews as an
+from reduced_model.mechanisms import andrews as an
 
-from .base import Mechanism, RegionAxis, Role, StateVariable, mjcf_file
+from .base import (Mechanism, ModelSpec, OutputHints, PlantSetup, PlantSpec, RegionAxis, Role,
+                   StateVariable, SweepDefaults, mjcf_file)
 
 _DOCS = {
     "beta": "crank 1 about O", "Theta": "rod 2 relative to crank 1",
@@ -74,22 +75,22 @@ MECHANISM = Mechanism(
     name="andrews",
     title="Andrews' squeezing mechanism (Hairer & Wanner; CWI IVP test set): 7 bodies, "
           "6 constraints, open loop",
-    parameters=an.AndrewsParameters,
-    presets=an.PRESETS,
-    default_preset=an.DEFAULT_PRESET,
-    provenance=an.PRESET_PROVENANCE,
-    system=an.andrews_system,
-    parameter_vector=an.parameter_vector,
-    coordinates=tuple(StateVariable(c, "rad", Role.COORDINATE, c, c == "beta", _DOCS[c])
-                      for c in an.COORDINATES),
-    rates=tuple(StateVariable(f"{c}_dot", "rad/s", Role.RATE, c, c == "beta")
-                for c in an.COORDINATES),
-    nominal=nominal,
-    mjcf_spec=mjcf_spec,
-    # The crank's start: +-0.2 rad about the test set's angle, up to +-100 rad/s.
-    region=(RegionAxis("beta", 0.2), RegionAxis("beta_dot", 100.0)),
-    compared={c: 1e-10 for c in an.COORDINATES},
-    duration=0.03, sample_period=1e-4, cases=32, dt=5e-6, mujoco_integrator="RK4",
-    mujoco_order=2.0, reduced_step=1e-6,
-    notes="open loop: constant motor torque mom, spring c0/l0, no gravity",
+    model=ModelSpec(
+        parameters=an.AndrewsParameters, presets=an.PRESETS, default_preset=an.DEFAULT_PRESET,
+        provenance=an.PRESET_PROVENANCE, system=an.andrews_system,
+        parameter_vector=an.parameter_vector,
+        coordinates=tuple(StateVariable(c, "rad", Role.COORDINATE, c, c == "beta", _DOCS[c])
+                          for c in an.COORDINATES),
+        rates=tuple(StateVariable(f"{c}_dot", "rad/s", Role.RATE, c, c == "beta")
+                    for c in an.COORDINATES),
+        nominal=nominal),
+    plant=PlantSpec(
+        mjcf_spec=mjcf_spec,
+        setups=(PlantSetup("rk4", "rk4", 5e-6, 1e-6, "RK4 at the mechanism's steps"),)),
+    defaults=SweepDefaults(
+        # The crank's start: +-0.2 rad about the test set's angle, up to +-100 rad/s.
+        region=(RegionAxis("beta", 0.2), RegionAxis("beta_dot", 100.0)),
+        compared={c: 1e-10 for c in an.COORDINATES},
+        duration=0.03, sample_period=1e-4, cases=32),
+    hints=OutputHints(notes="open loop: constant motor torque mom, spring c0/l0, no gravity"),
 )

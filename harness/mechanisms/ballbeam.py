@@ -1,9 +1,8 @@
 """The Ball-and-Beam stand (Krasinskiy): a declaration like every other mechanism's.
 
-What is the stand's own: its engine statement (:mod:`reduced_model.ballbeam`: T, Pi,
-F, Q, the armature circuit, the set points of the paper's section 5), its parameters
-and presets (:mod:`reduced_model.params`), its paper audit
-(:mod:`reduced_model.paper_audit`), and here: the state table with the armature current
+What is the stand's own: its engine statement (:mod:`reduced_model.mechanisms.ballbeam`:
+T, Pi, F, Q, the armature circuit, the set points of the paper's section 5, its
+parameters and presets, its paper audit), and here: the state table with the armature current
 as an actuator state, the LQR of section 5 under the voltage limit (Bryson's rule,
 1 ms zero-order hold), the default region (scaled with the chute), the ball leaving
 the chute as its failure, the textbook linearized-constraint model as a variant, the
@@ -36,12 +35,11 @@ import math
 
 import numpy as np
 
-from reduced_model import ballbeam as bb
-from reduced_model import params as P
+from reduced_model.mechanisms import ballbeam as bb
 
-from ..drives import DCDrive, dc_plants
-from .base import (CasesLayout, ControlSpec, EquilibriumProblem, Mechanism, Option, RegionAxis,
-                   Role, StateVariable, Variant, mjcf_file)
+from .base import (CasesLayout, ControlSpec, DCDrive, EquilibriumProblem, Mechanism, ModelError,
+                   ModelSpec, Option, OutputHints, PlantSpec, RegionAxis, Role, StateVariable,
+                   SweepDefaults, Variant, dc_plants, mjcf_file)
 
 #: Absolute floors of the allowance (m, rad, rad, A). The measured error
 #: estimates carry the allowance; the floor only guards a case where they vanish
@@ -65,7 +63,7 @@ TINY_INERTIA = 1e-10   # kg m^2, about axes no hinge turns (planar mechanism)
 WHEEL_MASS = 0.1       # kg; centred on its axis, so it has no effect on the dynamics
 
 
-def _equilibrium(params: P.StandParameters, setpoint) -> EquilibriumProblem:
+def _equilibrium(params: bb.StandParameters, setpoint) -> EquilibriumProblem:
     kind = setpoint.get("equilibrium") or "zero"
     fixed, guess, check = bb.equilibrium_conditions(params, kind, setpoint.get("r0"))
     return EquilibriumProblem(fixed=fixed, guess=guess, label=f"equilibrium {kind!r}",
@@ -97,7 +95,7 @@ CONTROL = ControlSpec(
 )
 
 
-def _region(params: P.StandParameters, point) -> tuple[RegionAxis, ...]:
+def _region(params: bb.StandParameters, point) -> tuple[RegionAxis, ...]:
     """Large deviations: the ball anywhere from 0.3 L short of r0 to the last 3 % of
     the chute, up to 0.1 L per second, the wheel up to 0.6 rad (far outside the
     textbook linearization alpha = d/L theta) at up to 4 rad/s, 0.3 A of current.
@@ -120,7 +118,7 @@ def _region(params: P.StandParameters, point) -> tuple[RegionAxis, ...]:
             RegionAxis("i", 0.3, label="i - i0"))
 
 
-def order_scales(params: P.StandParameters, region=()) -> dict[str, float]:
+def order_scales(params: bb.StandParameters, region=()) -> dict[str, float]:
     """MuJoCo's observed order from the mechanical variables, each in units of its
     deviations' size: the region's reach in r, 0.1 rad of the wheel, the chute's d/L of
     that. Not the armature current: its error is dominated by its fast transients,
@@ -129,17 +127,16 @@ def order_scales(params: P.StandParameters, region=()) -> dict[str, float]:
     return {"r": max(reach, 1e-3), "theta": 0.1, "alpha": 0.1 * params.d / params.L}
 
 
-def _left_beam(params: P.StandParameters, z: np.ndarray) -> np.ndarray:
+def _left_beam(params: bb.StandParameters, z: np.ndarray) -> np.ndarray:
     r = z[:, 0]
     return np.where((r < 0) | (r > params.L), "left_beam", "").astype(object)
 
 
-def _mjcf_spec(params: P.StandParameters, ball: str = "paper"):
+def _mjcf_spec(params: bb.StandParameters, ball: str = "paper"):
     """mjcf/ballbeam.xml with `params` applied through MjSpec (never by copying XML): the
     geometry, masses and inertias, the ball variant. The harness sets the timestep,
     integrator, the loop's solref, the motor and the sensors (harness.plant)."""
     import mujoco
-    from ..plant import ModelError
     p = params
     for name in ("beam_mass", "lever_mass"):
         if getattr(p, name) <= 0:
@@ -163,7 +160,7 @@ def _mjcf_spec(params: P.StandParameters, ball: str = "paper"):
     if ball == "paper":
         # The paper's T (10): rolling inertia J/R^2 on the slide, no spin; the body turns
         # with the chute and needs a positive inertia, which the reduced model carries too.
-        body.inertia = [P.PAPER_BALL_FRAME_INERTIA] * 3
+        body.inertia = [bb.PAPER_BALL_FRAME_INERTIA] * 3
         r_joint.armature = p.J / p.R**2
     else:
         body.inertia = [p.J] * 3
@@ -190,7 +187,7 @@ def _mjcf_spec(params: P.StandParameters, ball: str = "paper"):
     return spec
 
 
-def _mujoco_state(params: P.StandParameters, model, z: np.ndarray):
+def _mujoco_state(params: bb.StandParameters, model, z: np.ndarray):
     """qpos, qvel, act (batch rows) of reported states on the constraint manifold.
 
     The lever angle and its rate close the loop exactly: with D = A - B, the world
@@ -228,11 +225,9 @@ def _mujoco_state(params: P.StandParameters, model, z: np.ndarray):
 
 
 def _declare(ball: str = "paper") -> Mechanism:
-    return Mechanism(
-        name="ballbeam",
-        title="Ball-and-Beam stand (Krasinskiy): chute, lever, drive wheel, DC motor; LQR",
-        parameters=P.StandParameters, presets=P.PRESETS, default_preset=P.DEFAULT_PRESET,
-        provenance=P.PRESET_PROVENANCE,
+    model = ModelSpec(
+        parameters=bb.StandParameters, presets=bb.PRESETS, default_preset=bb.DEFAULT_PRESET,
+        provenance=bb.PRESET_PROVENANCE,
         system=lambda: bb.stand_system(ball, "exact"),
         parameter_vector=lambda params: bb.parameter_vector(params, ball),
         coordinates=(
@@ -250,14 +245,8 @@ def _declare(ball: str = "paper") -> Mechanism:
         actuator_states=(StateVariable("i", "A", Role.ACTUATOR, doc="armature current",
                                        actuator="motor"),),
         assembly=lambda params, qi: bb.chute_angle_closed_form(params, qi[:, 1])[:, None],
-        mjcf_spec=lambda params: _mjcf_spec(params, ball),
-        drives=(DCDrive("motor", lambda p: (p.La, p.Ra, p.k1, p.k2),
-                        lambda p: p.voltage_limit),),
-        mujoco_state=_mujoco_state, actuators=("motor",),
         residual=lambda params, q: bb.constraint_residual(params, q[:, 1], q[:, 2]),
-        region=_region, compared=FLOORS, order_scales=order_scales, rank_by="theta",
-        duration=2.0, sample_period=5e-3, simulate_sample_period=1e-2, cases=128,
-        plants=dc_plants(1.25e-4, 6.25e-5), control=CONTROL, failure=_left_beam,
+        failure=_left_beam,
         variants={"linearized": Variant(
             system=lambda: bb.stand_system(ball, "linearized"),
             doc="the textbook linearized constraint alpha = (d/L) theta the paper criticizes",
@@ -266,15 +255,30 @@ def _declare(ball: str = "paper") -> Mechanism:
         options=(Option("ball", "ball model: paper (the paper's kinetic energy (10)) or "
                                 "rolling (paper)", "paper", choices=bb.BALL_SPIN_OPTIONS),),
         configure=lambda options: _declare(options.get("ball", "paper")),
-        audit=lambda params: __import__("reduced_model.paper_audit",
-                                        fromlist=["run_audit"]).run_audit(params),
-        cases_layout=CasesLayout.PER_PAIR, log_root="stand", parameter_groups=("k1+k2",),
+        audit=bb.run_audit,
+    )
+    plant = PlantSpec(
+        mjcf_spec=lambda params: _mjcf_spec(params, ball),
+        setups=dc_plants(1.25e-4, 6.25e-5),
+        drives=(DCDrive("motor", lambda p: (p.La, p.Ra, p.k1, p.k2),
+                        lambda p: p.voltage_limit),),
+        actuators=("motor",), mujoco_state=_mujoco_state,
         # The ball off the chute does not come back between samples: checking MuJoCo
         # once per 5 ms sample is enough, and cheaper than every 1 ms period.
-        mujoco_checks="sample",
-        notes="closed loop (LQR, voltage limit, 1 ms zero-order hold); the armature current i "
-              "is an actuator state (A)",
+        check_every="sample",
     )
+    defaults = SweepDefaults(
+        region=_region, compared=FLOORS, order_scales=order_scales, rank_by="theta",
+        duration=2.0, sample_period=5e-3, simulate_sample_period=1e-2, cases=128,
+        parameter_groups=("k1+k2",))
+    hints = OutputHints(
+        cases_layout=CasesLayout.PER_PAIR, log_root="stand",
+        notes="closed loop (LQR, voltage limit, 1 ms zero-order hold); the armature current i "
+              "is an actuator state (A)")
+    return Mechanism(
+        name="ballbeam",
+        title="Ball-and-Beam stand (Krasinskiy): chute, lever, drive wheel, DC motor; LQR",
+        model=model, plant=plant, defaults=defaults, hints=hints, control=CONTROL)
 
 
 MECHANISM = _declare()

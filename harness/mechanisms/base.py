@@ -1,49 +1,91 @@
-"""What the harness needs to know of a mechanism, stated once.
+"""What the harness needs to know of a mechanism, stated once: the declaration interface.
 
-A :class:`Mechanism` ties together the three views of one closed-chain
-mechanism: the modeller's statement for the engine (a
-:class:`~reduced_model.constrained_system.ConstrainedSystem`: T, Pi, F, Q), the
-MuJoCo model (an MJCF file of the same stem under ``mjcf/`` and a builder that
-applies a parameter set to it), and the harness's choices (the state table, the
-default sweep region, the variables compared and their floors, the default steps,
-and, for a controlled mechanism, the LQR to design by the paper's method). Every
-study of the harness (:mod:`harness.studies`) works through it alone; a new
-mechanism is a declaration (a module that builds a ``Mechanism``) plus its engine
-statement and its MJCF, registered as :mod:`harness.mechanisms` describes.
+A :class:`Mechanism` ties together the views of one closed-chain mechanism, each a typed
+record of its own:
+
+* :class:`ModelSpec`, what the model is: the modeller's statement for the engine (a
+  :class:`~reduced_model.constrained_system.ConstrainedSystem`: T, Pi, F, Q), its
+  parameters and presets, the state table, the branch of assembly, the failure check and
+  further reduced models (variants);
+* :class:`PlantSpec`, how MuJoCo is set up: the MJCF (a file of the same stem under
+  ``mjcf/`` and a builder that applies a parameter set to it), the DC drives, the named
+  setups (integrator and steps), the loops' solref;
+* :class:`SweepDefaults`, the sweep's defaults: the region, the variables compared and
+  their floors, the horizon, the sample period, the number of cases;
+* :class:`OutputHints`, how the run files present it;
+* and, for a controlled mechanism, the LQR to design by the paper's method
+  (:class:`ControlSpec`) or a law of its own.
+
+Every study of the harness works through it alone; a new mechanism is a declaration (a
+module that builds a ``Mechanism``) plus its engine statement and its MJCF, registered as
+:mod:`harness.mechanisms` describes.
 
 State vectors: the redundant (Shulgin) form's state is every coordinate, the
 independent rates, then the actuator states (the engine's order); the multiplier
 form appends the dependent rates. Trajectories the harness reports carry every
 coordinate, every rate and every actuator state, in the order of
-:attr:`Mechanism.coordinates`, :attr:`Mechanism.rates`,
-:attr:`Mechanism.actuator_states` (:attr:`Mechanism.state_names`), whatever the
-model, and the inputs held from each sample on (:attr:`Mechanism.inputs`).
+:attr:`ModelSpec.coordinates`, :attr:`ModelSpec.rates`, :attr:`ModelSpec.actuator_states`
+(:attr:`Mechanism.state_names`), whatever the model, and the inputs held from each
+sample on (:attr:`Mechanism.inputs`).
+
+A declaration written against the single record of earlier releases,
+``Mechanism(name, title, parameters=..., coordinates=..., compared=..., ...)``, still
+builds, with a :class:`DeprecationWarning` naming the record each field now belongs to;
+so does reading such a field (``mechanism.compared``). Both go in the next release.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import inspect
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
+from reduced_model.errors import ArgumentError
+from reduced_model.parameters import ParameterError
+
 __all__ = ["Role", "StateVariable", "RegionAxis", "Option", "EquilibriumProblem", "ControlSpec",
-           "Variant", "PlantSetup", "Mechanism", "ControlLaw", "Trajectories", "mjcf_file",
-           "CasesLayout"]
+           "Variant", "PlantSetup", "DCDrive", "dc_plants", "ModelSpec", "PlantSpec",
+           "SweepDefaults", "OutputHints", "Mechanism", "ControlLaw", "mjcf_file",
+           "CasesLayout", "NOMINAL_ORDER", "MechanismError", "ModelError", "SetpointError",
+           "travels_by"]
 
 
-def mjcf_file(stem: str):
+def mjcf_file(stem: str) -> Path:
     """``<stem>.xml`` of the installed package (a wheel: harness/mjcf/) or of the source
     tree (mjcf/ at the top)."""
-    from pathlib import Path
     harness_dir = Path(__file__).resolve().parent.parent
     installed = harness_dir / "mjcf" / f"{stem}.xml"
     return installed if installed.exists() else harness_dir.parent / "mjcf" / f"{stem}.xml"
 
 
+# ----------------------------------------------------------------------------- errors
+class MechanismError(ArgumentError):
+    """An unknown mechanism, or a declaration that does not match its engine or MJCF."""
+
+    default_argument = "mechanism"
+
+
+class ModelError(ArgumentError):
+    """A parameter set or option the MuJoCo model cannot represent (``argument``: what
+    is at fault, ``params`` unless named)."""
+
+    default_argument = "params"
+
+
+class SetpointError(ArgumentError):
+    """A set point the mechanism cannot hold (raised by an equilibrium hook)."""
+
+    default_argument = "setpoint"
+
+
+# ----------------------------------------------------------------------------- the state table
 class Role(enum.Enum):
     COORDINATE = "coordinate"
     RATE = "rate"
@@ -67,6 +109,13 @@ class StateVariable:
     doc: str = ""
     actuator: str | None = None       # MuJoCo actuator whose act it is (an actuator state)
     aliases: tuple[str, ...] = ()
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The MuJoCo joints its value is the sum of (one, usually; none without a joint)."""
+        if self.joint is None:
+            return ()
+        return (self.joint,) if isinstance(self.joint, str) else tuple(self.joint)
 
 
 @dataclass(frozen=True)
@@ -93,7 +142,7 @@ class RegionAxis:
 @dataclass(frozen=True)
 class Option:
     """A command-line option of a mechanism: one of its model (``--ball paper``, handed
-    to :attr:`Mechanism.configure`) or of its control design's set point (``--r0 M``,
+    to :attr:`ModelSpec.configure`) or of its control design's set point (``--r0 M``,
     handed to :attr:`ControlSpec.equilibrium`). ``--name`` (underscores as dashes);
     `parse` turns the text into the value (default: float, or the text when there are
     `choices`) and raises ValueError with a message naming the valid range."""
@@ -115,6 +164,7 @@ class Option:
         return text if self.choices else float(text)
 
 
+# ----------------------------------------------------------------------------- control
 @dataclass(frozen=True)
 class EquilibriumProblem:
     """The rest point a controller holds: `fixed` values and the unknowns of `guess` (with
@@ -139,7 +189,8 @@ class ControlSpec:
     Parameters
     ----------
     equilibrium : (params, setpoint) -> EquilibriumProblem; `setpoint` holds the values
-        of `options` by name.
+        of `options` by name. A set point it cannot hold raises :class:`SetpointError`
+        (or ValueError) naming why.
     tolerances : controlled state name -> its tolerance (Bryson's rule: weight
         1/tol^2; also the scale of the observability test and of the observer's noise),
         in the order of the design's controlled states.
@@ -173,21 +224,23 @@ class ControlSpec:
     sensors: tuple[str, ...] = ()
     state_order: tuple[str, ...] | None = None
 
-
-@dataclass(frozen=True)
-class Variant:
-    """Another reduced model of the same mechanism, on the same coordinates and
-    parameters, run in redundant form beside the exact ones (the stand's textbook
-    linearized-constraint model). `assembly(params, q_independent)` gives its dependent
-    coordinates (batch rows), refined by Newton's method on its own constraints unless
-    `refine` is False (an exact closed form); None: Newton from the mechanism's."""
-
-    system: Callable[[], Any]
-    doc: str
-    assembly: Callable | None = None
-    refine: bool = True
+    def setpoint_defaults(self) -> dict[str, Any]:
+        return {o.name: o.default for o in self.options}
 
 
+class ControlLaw(Protocol):
+    """A batched law on the reported state columns (batch x len(state_names)) giving the
+    engine's inputs (batch x inputs), evaluated at the start of every control period
+    and held over it (zero-order hold). A state-feedback law is a pure function of
+    (t, z) acting on each row alone; an observer law (``measured``: the plant's own
+    sensor readings) keeps a state per row and resets at t = 0."""
+
+    control_period: float
+
+    def __call__(self, t: float, z: np.ndarray, measured=None) -> np.ndarray: ...
+
+
+# ----------------------------------------------------------------------------- MuJoCo
 #: MuJoCo's order of accuracy per integrator here: the loop closure's solref time
 #: constant is tied to 2 dt (the smallest refsafe allows), so the constraints'
 #: softness and the bias it leaves are O(dt^2) with RK4; the others are first order.
@@ -206,12 +259,12 @@ class PlantSetup:
     reduced_step: float
     description: str
     drive: str | None = None
-    #: The loops' solref tied to the timestep (``Mechanism.solref_steps`` dt) and the
-    #: mechanism's accurate-setting edits applied (``Mechanism.accurate_spec``); False: the
+    #: The loops' solref tied to the timestep (``PlantSpec.solref_steps`` dt) and the
+    #: mechanism's accurate-setting edits applied (``PlantSpec.accurate_spec``); False: the
     #: MJCF's own solref, solimp and solver (a file's own settings).
     tie_solref: bool = True
     #: Timestep levels of this setup when it runs beside the default one as
-    #: ``mujoco_file`` (``Mechanism.file_plant``): dt, dt/2, ... (its work-precision line).
+    #: ``mujoco_file`` (``PlantSpec.file_setup``): dt, dt/2, ... (its work-precision line).
     levels: int = 4
 
     @property
@@ -219,64 +272,55 @@ class PlantSetup:
         return NOMINAL_ORDER[self.integrator]
 
 
-class CasesLayout(str, enum.Enum):
-    """cases.csv: one row per case and model pair with every metric and outcome
-    (``per_pair``), or one row per case with each pair's verdict and maxima
-    (``per_case``)."""
+@dataclass(frozen=True)
+class DCDrive:
+    """One DC motor of a mechanism in MuJoCo: the MJCF's actuator of that name, and the
+    parameter set's constants (La, Ra, k1, k2) and voltage limit for it."""
 
-    PER_PAIR = "per_pair"
-    PER_CASE = "per_case"
-
-
-@dataclass
-class Trajectories:
-    """Sampled trajectories of a batch: every coordinate, every rate, every actuator state.
-
-    ``z`` is batch x nsample x len(state_names); ``u`` batch x nsample x inputs (held
-    from each sample on); ``residual`` the largest constraint residual |F(q)| of the
-    mechanism's constraints per sample (batch x nsample); ``own_residual`` that of the
-    model's own constraints (a variant's); ``conditioning`` sigma_min/sigma_max of
-    dF/dq_dependent per sample (condition (3)); ``checked_conditioning`` its smallest
-    value per case at every health check (once per control period: finer than the
-    samples, and including the check that failed a case which is then frozen at its last
-    healthy state), or None; ``failure`` '' or a reason per case; ``failed_at`` its time
-    (NaN when healthy)."""
-
-    model: str
-    t: np.ndarray
-    z: np.ndarray
-    u: np.ndarray
-    residual: np.ndarray
-    failure: np.ndarray
-    failed_at: np.ndarray
-    conditioning: np.ndarray
-    own_residual: np.ndarray | None = None
-    steps: int = 0
-    checked_conditioning: np.ndarray | None = None
+    actuator: str
+    constants: Callable[[Any], tuple[float, float, float, float]]
+    limit: Callable[[Any], float]
 
 
-class ControlLaw(Protocol):
-    """A batched law on the reported state columns (batch x len(state_names)) giving the
-    engine's inputs (batch x inputs), evaluated at the start of every control period
-    and held over it (zero-order hold). A state-feedback law is a pure function of
-    (t, z) acting on each row alone; an observer law (``measured``: the plant's own
-    sensor readings) keeps a state per row and resets at t = 0."""
+def dc_plants(dt: float, reduced_step: float, *, legacy_dt: float = 5e-4
+              ) -> tuple[PlantSetup, PlantSetup]:
+    """The two MuJoCo setups of a mechanism with DC drives: ``rk4-current`` (the default:
+    RK4 on the current ODE, second order with the loops' solref tied to 2 dt) and the
+    legacy ``dcmotor-euler`` (MuJoCo's dcmotor with Euler at `legacy_dt`)."""
+    return (
+        PlantSetup("rk4-current", "rk4", dt, reduced_step,
+                   "RK4, armature current as an ordinary MuJoCo state (user dynamics, C "
+                   "callback); second order, asymptotic at the default steps",
+                   drive="current-ode"),
+        PlantSetup("dcmotor-euler", "euler", legacy_dt, legacy_dt,
+                   "legacy: MuJoCo's dcmotor with Euler; the current is pre-asymptotic while "
+                   "dt >> La/Ra, so verdicts are coarse", drive="dcmotor"),
+    )
 
-    control_period: float
 
-    def __call__(self, t: float, z: np.ndarray, measured=None) -> np.ndarray: ...
+# ----------------------------------------------------------------------------- the records
+@dataclass(frozen=True)
+class Variant:
+    """Another reduced model of the same mechanism, on the same coordinates and
+    parameters, run in redundant form beside the exact ones (the stand's textbook
+    linearized-constraint model). `assembly(params, q_independent)` gives its dependent
+    coordinates (batch rows), refined by Newton's method on its own constraints unless
+    `refine` is False (an exact closed form); None: Newton from the mechanism's."""
+
+    system: Callable[[], Any]
+    doc: str
+    assembly: Callable | None = None
+    refine: bool = True
 
 
-@dataclass(frozen=True, eq=False)
-class Mechanism:
-    """A mechanism the harness can simulate, validate and study.
+@dataclass(frozen=True)
+class ModelSpec:
+    """What the model is.
 
     Parameters
     ----------
-    name : the short name (``--mechanism NAME``); also the stem of its MJCF file.
-    title : one line for listings.
     parameters : the frozen parameter dataclass (fields with ``unit`` and ``doc``
-        metadata; :class:`reduced_model.params.ParameterSet` gives ``replace`` and
+        metadata; :class:`reduced_model.parameters.ParameterSet` gives ``replace`` and
         ``as_dict``); ``presets`` by name, ``default_preset``, ``provenance`` by preset.
     system : () -> ConstrainedSystem, the engine's statement (cached by the caller).
     parameter_vector : params -> values of ``system().parameters``, in order.
@@ -289,15 +333,115 @@ class Mechanism:
     assembly : (params, q_independent) -> the dependent coordinates (batch rows) on the
         nominal branch of assembly (a closed form), refined by Newton's method on F(q) = 0
         (None: Newton from the nominal state's dependent coordinates).
+    residual : (params, q) -> F(q) (batch x constraints), the constraints as the
+        mechanism states them in closed form, for the |F(q)| every run reports; None:
+        the engine's generated F.
+    failure : (params, z) -> per case '' (healthy) or a reason, on reported columns;
+        checked after every control period (reduced models) or sample (MuJoCo).
+    variants : name -> :class:`Variant`, further reduced models.
+    options, configure : model options of the command line and options ->
+        Mechanism (the mechanism with them chosen).
+    audit : params -> rows of the paper's printed formulas checked (``harness audit``).
+    singular_bound : a case whose sigma_min/sigma_max of dF/dq_dependent falls below
+        this fails as ``near_singular`` on every model.
+    drift_tolerance : a reduced run whose own |F(q)| exceeds this (the constraints'
+        units) is ``drifted``; None: 1e-8 times the largest |F_q| at the run's start.
+    """
+
+    parameters: type
+    presets: Mapping[str, Any]
+    default_preset: str
+    system: Callable[[], Any]
+    parameter_vector: Callable[[Any], np.ndarray]
+    coordinates: tuple[StateVariable, ...]
+    rates: tuple[StateVariable, ...]
+    actuator_states: tuple[StateVariable, ...] = ()
+    provenance: Mapping[str, str] = field(default_factory=dict)
+    nominal: Callable[[Any], tuple] | None = None
+    assembly: Callable | None = None
+    residual: Callable[[Any, np.ndarray], np.ndarray] | None = None
+    failure: Callable[[Any, np.ndarray], np.ndarray] | None = None
+    variants: Mapping[str, Variant] = field(default_factory=dict)
+    options: tuple[Option, ...] = ()
+    configure: Callable[[Mapping[str, Any]], "Mechanism"] | None = None
+    audit: Callable[[Any], list] | None = None
+    singular_bound: float = 1e-2
+    drift_tolerance: float | None = None
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """How MuJoCo is set up.
+
+    Parameters
+    ----------
     mjcf_spec : params -> mujoco.MjSpec with the parameters applied (geometry, masses);
         the harness sets timestep, integrator, the loops' solref, the drives and the
         sensors (:func:`harness.plant.mujoco_model`). Or, for a model the harness does
         not edit, ``build_model`` : (params, timestep, integrator) -> mujoco.MjModel.
-    drives : the mechanism's DC motors in MuJoCo (:class:`harness.drives.DCDrive`).
+    setups : named MuJoCo setups (the first is the default).
+    drives : the mechanism's DC motors in MuJoCo (:class:`DCDrive`).
+    actuators : MuJoCo actuator names, one per engine input, whose ``ctrl`` they are.
     mujoco_state : (params, model, z) -> (qpos, qvel, act), batch rows of MuJoCo's
         state from reported states z, for a model with degrees of freedom the engine
         does not have (a joint closing the loop, a ball's spin); None: each
         coordinate's joint and each actuator state's act, the rest at qpos0 and rest.
+    solref_steps : the loops' solref time constant in MuJoCo timesteps, tied to dt so the
+        constraints' softness is O(dt^2). 2 is the smallest MuJoCo's refsafe allows; there
+        RK4 meets the constraint's own fast mode at h/tau = 1/2 and leaves an O(dt) error
+        in the joint velocities, which a law with strong rate feedback turns into a
+        first-order error of the whole loop (the five-bar: 4 restores second order).
+    accurate_spec : (MjSpec, timestep) -> None, edits for the setups that tie solref (an
+        imported MJCF's loops made stiff and its solver tight); None: none.
+    file_setup : a second MuJoCo setup run beside the default one in every validate, as
+        the model ``mujoco_file`` (pair ``mujoco_file~redundant``, compared at its own
+        timestep, with its levels halving it for a work-precision line): an imported
+        MJCF's own timestep, integrator, solref/solimp and solver.
+    check_every : how often MuJoCo's run is checked for failures: every control
+        ``period`` (as the reduced models are), or every ``sample`` period (cheaper: the
+        checks cost as much as a small batch's physics; safe for a failure that cannot
+        undo itself between samples, like a ball off the chute).
+    outside_model : failure labels meaning the motion left what the engine's statement
+        describes (an imported MJCF's limits, contacts, clamped forces); validate warns
+        when cases end so, since their verdicts hold up to that moment only.
+    user_dynamics : the MJCF's own actuators carry the harness's armature-current
+        dynamics (``dyntype="user"``): the plant installs its callback.
+    """
+
+    mjcf_spec: Callable[[Any], Any] | None = None
+    build_model: Callable[..., Any] | None = None
+    setups: tuple[PlantSetup, ...] = ()
+    drives: tuple[DCDrive, ...] = ()
+    actuators: tuple[str, ...] = ()
+    mujoco_state: Callable[..., Any] | None = None
+    solref_steps: float = 2.0
+    accurate_spec: Callable[[Any, float], None] | None = None
+    file_setup: PlantSetup | None = None
+    check_every: str = "period"
+    outside_model: tuple[str, ...] = ()
+    user_dynamics: bool = False
+
+    def __post_init__(self):
+        if self.check_every not in ("period", "sample"):
+            raise MechanismError(f"check_every={self.check_every!r}: valid values period, "
+                                 "sample")
+
+
+class CasesLayout(str, enum.Enum):
+    """cases.csv: one row per case and model pair with every metric and outcome
+    (``per_pair``), or one row per case with each pair's verdict and maxima
+    (``per_case``)."""
+
+    PER_PAIR = "per_pair"
+    PER_CASE = "per_case"
+
+
+@dataclass(frozen=True)
+class SweepDefaults:
+    """The sweep's defaults.
+
+    Parameters
+    ----------
     region : the default sweep region (deviations of independent variables), or
         (params, point) -> that region (`point`: the nominal/equilibrium values by name).
     compared : variable name -> absolute floor of the verdict's allowance.
@@ -310,69 +454,10 @@ class Mechanism:
     duration, sample_period, cases : defaults of a sweep.
     simulate_sample_period : the default output sample period of ``harness simulate``
         (None: sample_period).
-    dt, mujoco_integrator, mujoco_order, reduced_step : the default MuJoCo setup when
-        ``plants`` is empty.
-    plants : named MuJoCo setups (the first is the default).
-    control : the LQR to design (a :class:`ControlSpec`), or None.
-    controller : a law of the mechanism's own, params -> ControlLaw (instead of
-        ``control``; the harness then has no design, sensors or observer for it).
-    actuators : MuJoCo actuator names, one per engine input, whose ``ctrl`` they are.
-    failure : (params, z) -> per case '' (healthy) or a reason, on reported columns;
-        checked after every control period (reduced models) or sample (MuJoCo).
-    variants : name -> :class:`Variant`, further reduced models.
-    options, configure : model options of the command line and options ->
-        Mechanism (the mechanism with them chosen).
-    audit : params -> rows of the paper's printed formulas checked (``harness audit``).
-    cases_layout : :class:`CasesLayout` of cases.csv.
-    log_root : the rerun entity under each case holding the 3D scene.
-    singular_bound : a case whose sigma_min/sigma_max of dF/dq_dependent falls below
-        this fails as ``near_singular`` on every model.
-    solref_steps : the loops' solref time constant in MuJoCo timesteps, tied to dt so the
-        constraints' softness is O(dt^2). 2 is the smallest MuJoCo's refsafe allows; there
-        RK4 meets the constraint's own fast mode at h/tau = 1/2 and leaves an O(dt) error
-        in the joint velocities, which a law with strong rate feedback turns into a
-        first-order error of the whole loop (the five-bar: 4 restores second order).
-    drift_tolerance : a reduced run whose own |F(q)| exceeds this (the constraints'
-        units) is ``drifted``; None: 1e-8 times the largest |F_q| at the run's start.
-    residual : (params, q) -> F(q) (batch x constraints), the constraints as the
-        mechanism states them in closed form, for the |F(q)| every run reports; None:
-        the engine's generated F.
     parameter_groups : parameters `harness power` also perturbs together, ``a+b`` (one
         motor constant, as a data sheet gives it: ``k1+k2``).
-    file_plant : a second MuJoCo setup run beside the default one in every validate, as
-        the model ``mujoco_file`` (pair ``mujoco_file~redundant``, compared at its own
-        timestep, with its levels halving it for a work-precision line): an imported
-        MJCF's own timestep, integrator, solref/solimp and solver.
-    accurate_spec : (MjSpec, timestep) -> None, edits for the setups that tie solref (an
-        imported MJCF's loops made stiff and its solver tight); None: none.
-    rebuild : (callable, args) that builds this mechanism again in a worker process (a
-        mechanism made from a file is in no module's registry there).
-    outside_model : failure labels meaning the motion left what the engine's statement
-        describes (an imported MJCF's limits, contacts, clamped forces); validate warns
-        when cases end so, since their verdicts hold up to that moment only.
-    mujoco_checks : how often MuJoCo's run is checked for failures: every control
-        ``period`` (as the reduced models are), or every ``sample`` period (cheaper: the
-        checks cost as much as a small batch's physics; safe for a failure that cannot
-        undo itself between samples, like a ball off the chute).
     """
 
-    name: str
-    title: str
-    parameters: type
-    presets: Mapping[str, Any]
-    default_preset: str
-    provenance: Mapping[str, str]
-    system: Callable[[], Any]
-    parameter_vector: Callable[[Any], np.ndarray]
-    coordinates: tuple[StateVariable, ...]
-    rates: tuple[StateVariable, ...]
-    actuator_states: tuple[StateVariable, ...] = ()
-    nominal: Callable[[Any], tuple] | None = None
-    assembly: Callable | None = None
-    mjcf_spec: Callable[[Any], Any] | None = None
-    build_model: Callable[..., Any] | None = None
-    drives: tuple = ()
-    mujoco_state: Callable[..., Any] | None = None
     region: tuple[RegionAxis, ...] | Callable = ()
     compared: Mapping[str, float] = field(default_factory=dict)
     order_scales: Mapping[str, float] | Callable | None = None
@@ -381,55 +466,130 @@ class Mechanism:
     sample_period: float = 1e-2
     simulate_sample_period: float | None = None
     cases: int = 32
-    dt: float = 1e-4
-    mujoco_integrator: str = "RK4"
-    mujoco_order: float = 2.0
-    reduced_step: float = 1e-4
-    plants: tuple[PlantSetup, ...] = ()
-    control: ControlSpec | None = None
-    controller: Callable[[Any], ControlLaw] | None = None
-    actuators: tuple[str, ...] = ()
-    failure: Callable[[Any, np.ndarray], np.ndarray] | None = None
-    variants: Mapping[str, Variant] = field(default_factory=dict)
-    options: tuple[Option, ...] = ()
-    configure: Callable[[Mapping[str, Any]], "Mechanism"] | None = None
-    chosen: tuple[tuple[str, Any], ...] = ()
-    audit: Callable[[Any], list] | None = None
+    parameter_groups: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class OutputHints:
+    """How the run files present the mechanism: the layout of cases.csv, the rerun
+    entity under each case holding the 3D scene, a line of notes for listings and
+    reports, and where an imported one came from."""
+
     cases_layout: CasesLayout = CasesLayout.PER_CASE
     log_root: str = "mechanism"
-    singular_bound: float = 1e-2
-    solref_steps: float = 2.0
-    drift_tolerance: float | None = None
-    residual: Callable[[Any, np.ndarray], np.ndarray] | None = None
-    parameter_groups: tuple[str, ...] = ()
-    mujoco_checks: str = "period"
     notes: str = ""
-    file_plant: PlantSetup | None = None
-    accurate_spec: Callable[[Any, float], None] | None = None
-    rebuild: tuple | None = None
-    outside_model: tuple[str, ...] = ()
+    #: The file a mechanism was imported from ('' for a declaration); the run files
+    #: then report what the import chose.
+    source: str = ""
+
+
+#: The flat fields of earlier releases' single record: name -> (record, its field there).
+_LEGACY_FIELDS = {
+    **{name: ("model", name) for name in (
+        "parameters", "presets", "default_preset", "provenance", "system", "parameter_vector",
+        "coordinates", "rates", "actuator_states", "nominal", "assembly", "residual",
+        "failure", "variants", "options", "configure", "audit", "singular_bound",
+        "drift_tolerance")},
+    **{name: ("plant", name) for name in (
+        "mjcf_spec", "build_model", "drives", "actuators", "mujoco_state", "solref_steps",
+        "accurate_spec", "outside_model")},
+    "plants": ("plant", "setups"), "file_plant": ("plant", "file_setup"),
+    "mujoco_checks": ("plant", "check_every"),
+    **{name: ("defaults", name) for name in (
+        "region", "compared", "order_scales", "rank_by", "duration", "sample_period",
+        "simulate_sample_period", "cases", "parameter_groups")},
+    **{name: ("hints", name) for name in ("cases_layout", "log_root", "notes")},
+}
+#: Fields of earlier releases that made one MuJoCo setup when `plants` was empty.
+_LEGACY_SETUP = ("dt", "mujoco_integrator", "reduced_step", "mujoco_order")
+_RECORDS = {"model": ModelSpec, "plant": PlantSpec, "defaults": SweepDefaults,
+            "hints": OutputHints}
+
+
+@dataclass(frozen=True, eq=False, init=False)
+class Mechanism:
+    """A mechanism the harness can simulate, validate and study.
+
+    Parameters
+    ----------
+    name : the short name (``--mechanism NAME``); also the stem of its MJCF file.
+    title : one line for listings.
+    model, plant, defaults, hints : the records above.
+    control : the LQR to design (a :class:`ControlSpec`), or None.
+    controller : a law of the mechanism's own, params -> ControlLaw (instead of
+        ``control``; the harness then has no design, sensors or observer for it).
+    chosen : the model options chosen (:meth:`configured` sets it).
+
+    A mechanism reaches a worker process by its recipe (:func:`travels_by`: the
+    registry's reference for a registered one, the file's for one imported), with its
+    chosen options; one without (a modified copy) pickles field by field.
+    """
+
+    name: str
+    title: str
+    model: ModelSpec
+    plant: PlantSpec = PlantSpec()
+    defaults: SweepDefaults = SweepDefaults()
+    hints: OutputHints = OutputHints()
+    control: ControlSpec | None = None
+    controller: Callable[[Any], ControlLaw] | None = None
+    chosen: tuple[tuple[str, Any], ...] = ()
+
+    def __init__(self, name: str, title: str, model: ModelSpec | None = None,
+                 plant: PlantSpec | None = None, defaults: SweepDefaults | None = None,
+                 hints: OutputHints | None = None, control: ControlSpec | None = None,
+                 controller=None, chosen=(), **legacy):
+        records = {"model": model, "plant": plant or PlantSpec(),
+                   "defaults": defaults or SweepDefaults(), "hints": hints or OutputHints()}
+        if legacy:
+            records = _from_legacy(name, records, legacy)
+        if not isinstance(records["model"], ModelSpec):
+            raise MechanismError(f"mechanism {name!r}: model=ModelSpec(...) is required",
+                                 argument="model")
+        for key, value in dict(name=name, title=title, **records, control=control,
+                               controller=controller, chosen=tuple(chosen)).items():
+            object.__setattr__(self, key, value)
 
     def __reduce__(self):
-        # To a worker process by reference: the module that registered it, its name and
-        # its chosen options (the declaration's callables may be lambdas, which do not
-        # pickle); a mechanism made from a file, by its recipe.
-        if self.rebuild is not None:
-            return self.rebuild
-        from . import _ORIGIN, _REGISTRY, by_reference
-        base = _REGISTRY.get(self.name)
-        if base is not None and (base is self or self.chosen):
-            return by_reference, (self.name, _ORIGIN.get(self.name, ""), dict(self.chosen))
-        return object.__reduce__(self)
+        # To a worker process by its recipe (the declaration's callables may be lambdas,
+        # which do not pickle), with its chosen model options.
+        recipe = self.__dict__.get("_recipe")
+        if recipe is None:
+            return object.__reduce__(self)
+        if self.chosen:
+            return _configured, (recipe, dict(self.chosen))
+        return recipe
+
+    def __getattr__(self, name: str):
+        # A field of the single record of earlier releases: read from its new home.
+        if name.startswith("_") or name not in _LEGACY_FIELDS:
+            raise AttributeError(name)
+        record, key = _LEGACY_FIELDS[name]
+        warnings.warn(f"Mechanism.{name} is deprecated: read Mechanism.{record}.{key} "
+                      f"({_RECORDS[record].__name__})", DeprecationWarning, stacklevel=2)
+        return getattr(object.__getattribute__(self, record), key)
 
     # -- the state table -------------------------------------------------------------
     @property
-    def state_names(self) -> tuple[str, ...]:
-        """Names of the reported trajectory columns: coordinates, rates, actuator states."""
-        return tuple(v.name for v in self.coordinates + self.rates + self.actuator_states)
+    def coordinates(self) -> tuple[StateVariable, ...]:
+        return self.model.coordinates
+
+    @property
+    def rates(self) -> tuple[StateVariable, ...]:
+        return self.model.rates
+
+    @property
+    def actuator_states(self) -> tuple[StateVariable, ...]:
+        return self.model.actuator_states
 
     @property
     def state_table(self) -> tuple[StateVariable, ...]:
-        return self.coordinates + self.rates + self.actuator_states
+        return self.model.coordinates + self.model.rates + self.model.actuator_states
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the reported trajectory columns: coordinates, rates, actuator states."""
+        return tuple(v.name for v in self.state_table)
 
     @cached_property
     def column(self) -> dict[str, int]:
@@ -444,19 +604,31 @@ class Mechanism:
 
     @property
     def n_independent(self) -> int:
-        return sum(v.independent for v in self.coordinates)
+        return sum(v.independent for v in self.model.coordinates)
 
     @property
     def independent_names(self) -> tuple[str, ...]:
         """What an initial state sets: the independent coordinates and rates, and the
         actuator states."""
-        return tuple(v.name for v in self.coordinates[:self.n_independent]
-                     + self.rates[:self.n_independent] + self.actuator_states)
+        n = self.n_independent
+        return tuple(v.name for v in self.model.coordinates[:n] + self.model.rates[:n]
+                     + self.model.actuator_states)
+
+    @property
+    def controlled_names(self) -> tuple[str, ...]:
+        """The states a designed controller acts on: the independent coordinates and
+        rates, and the actuator states (in the state table's order)."""
+        return tuple(v.name for v in self.model.coordinates + self.model.rates
+                     if v.independent) + tuple(v.name for v in self.model.actuator_states)
+
+    def system(self):
+        """The engine's statement (:attr:`ModelSpec.system`)."""
+        return self.model.system()
 
     @cached_property
     def inputs(self) -> tuple[str, ...]:
         """The engine's inputs, by name."""
-        return tuple(str(s) for s in self.system().inputs)
+        return tuple(str(s) for s in self.model.system().inputs)
 
     @property
     def closed_loop(self) -> bool:
@@ -464,99 +636,143 @@ class Mechanism:
 
     @property
     def worst_by(self) -> str:
-        return self.rank_by or next(iter(self.compared))
+        return self.defaults.rank_by or next(iter(self.defaults.compared))
 
     # -- MuJoCo setups ---------------------------------------------------------------
     @property
     def plant_setups(self) -> dict[str, PlantSetup]:
         """The named MuJoCo setups, the default first."""
-        if self.plants:
-            return {p.name: p for p in self.plants}
-        integ = self.mujoco_integrator.lower()
-        return {integ: PlantSetup(integ, integ, self.dt, self.reduced_step,
-                                  f"{self.mujoco_integrator} at the mechanism's steps")}
+        return {p.name: p for p in self.plant.setups}
 
     @property
     def default_plant(self) -> PlantSetup:
-        return next(iter(self.plant_setups.values()))
+        return self.plant.setups[0]
 
     @property
     def has_mujoco(self) -> bool:
-        return self.mjcf_spec is not None or self.build_model is not None
+        return self.plant.mjcf_spec is not None or self.plant.build_model is not None
 
     # -- options ---------------------------------------------------------------------
     def configured(self, options: Mapping[str, Any]) -> "Mechanism":
         """The mechanism with model `options` chosen (unknown ones refused)."""
         options = {k: v for k, v in dict(options).items() if v is not None}
-        known = {o.name: o for o in self.options}
+        known = {o.name: o for o in self.model.options}
         for key, value in options.items():
             if key not in known:
-                raise ValueError(f"{self.name}: no model option {key!r}")
+                raise MechanismError(f"{self.name}: no model option {key!r}", argument=key)
             if known[key].choices and value not in known[key].choices:
-                raise ValueError(f"{known[key].flag}={value!r}: valid values "
-                                 f"{', '.join(known[key].choices)}")
-        full = {o.name: options.get(o.name, o.default) for o in self.options}
+                raise MechanismError(f"{known[key].flag}={value!r}: valid values "
+                                     f"{', '.join(known[key].choices)}", argument=key)
+        full = {o.name: options.get(o.name, o.default) for o in self.model.options}
         if not full or all(full[k] == o.default for k, o in known.items()) and not self.chosen:
             return self
-        if self.configure is None:
-            raise ValueError(f"{self.name}: model options but no configure hook")
-        out = self.configure(full)
-        return dataclasses.replace(out, chosen=tuple(sorted(full.items())))
+        if self.model.configure is None:
+            raise MechanismError(f"{self.name}: model options but no configure hook")
+        out = dataclasses.replace(self.model.configure(full), chosen=tuple(sorted(full.items())))
+        recipe = self.__dict__.get("_recipe")
+        return out if recipe is None else travels_by(out, *recipe)
 
     @property
     def option_values(self) -> dict[str, Any]:
-        values = {o.name: o.default for o in self.options}
+        values = {o.name: o.default for o in self.model.options}
         values.update(dict(self.chosen))
         return values
 
     # -- parameters, regions ---------------------------------------------------------
     def nominal_state(self, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(q, qdot, x) of :attr:`nominal` (x: the actuator states, zero when not given)."""
-        start = self.nominal(params)
+        """(q, qdot, x) of :attr:`ModelSpec.nominal` (x: the actuator states, zero when
+        not given)."""
+        start = self.model.nominal(params)
         q, qd = (np.asarray(v, dtype=float) for v in start[:2])
         x = (np.asarray(start[2], dtype=float) if len(start) > 2
-             else np.zeros(len(self.actuator_states)))
+             else np.zeros(len(self.model.actuator_states)))
         return q, qd, x
 
     def region_axes(self, params, point: Mapping[str, float] | None = None
                     ) -> tuple[RegionAxis, ...]:
         """The default sweep region for `params` about `point`."""
-        if not callable(self.region):
-            return tuple(self.region)
-        return tuple(self.region(params, point) if _arity(self.region) > 1
-                     else self.region(params))
+        region = self.defaults.region
+        if not callable(region):
+            return tuple(region)
+        return tuple(region(params, point) if _arity(region) > 1 else region(params))
 
     def order_scales_for(self, params, region=()) -> dict[str, float]:
         """The variables of the observed order and their scales."""
-        if self.order_scales is None:
-            return {name: 1.0 for name in self.compared}
-        if not callable(self.order_scales):
-            return dict(self.order_scales)
-        return dict(self.order_scales(params, tuple(region)) if _arity(self.order_scales) > 1
-                    else self.order_scales(params))
+        scales = self.defaults.order_scales
+        if scales is None:
+            return {name: 1.0 for name in self.defaults.compared}
+        if not callable(scales):
+            return dict(scales)
+        return dict(scales(params, tuple(region)) if _arity(scales) > 1 else scales(params))
 
     def preset(self, name: str | None = None):
-        from reduced_model.parameters import ParameterError
-        name = name or self.default_preset
+        name = name or self.model.default_preset
         try:
-            return self.presets[name]
+            return self.model.presets[name]
         except KeyError:
-            raise ParameterError(f"preset={name!r}: unknown preset of {self.name}; valid presets: "
-                                 f"{', '.join(sorted(self.presets))}") from None
+            raise ParameterError(f"preset={name!r}: unknown preset of {self.name}; valid "
+                                 f"presets: {', '.join(sorted(self.model.presets))}",
+                                 argument="preset") from None
 
     def field_table(self) -> list[tuple[str, str, str]]:
-        from dataclasses import fields
         return [(f.name, f.metadata.get("unit", ""), f.metadata.get("doc", ""))
-                for f in fields(self.parameters)]
+                for f in dataclasses.fields(self.model.parameters)]
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        from dataclasses import fields
-        return tuple(f.name for f in fields(self.parameters))
+        return tuple(f.name for f in dataclasses.fields(self.model.parameters))
+
+
+def travels_by(mechanism: Mechanism, fn: Callable[..., Mechanism], args: tuple) -> Mechanism:
+    """`mechanism`, marked to reach worker processes as ``fn(*args)`` (a module-level
+    function that builds or finds the same mechanism there). Returns it."""
+    object.__setattr__(mechanism, "_recipe", (fn, tuple(args)))
+    return mechanism
+
+
+def _configured(recipe: tuple, options: Mapping[str, Any]) -> Mechanism:
+    """In a worker: the mechanism of `recipe` with its model `options` chosen."""
+    fn, args = recipe
+    return fn(*args).configured(options)
+
+
+def _from_legacy(name: str, records: dict, legacy: dict) -> dict:
+    """The records of a declaration that gives the flat fields of earlier releases (on
+    top of any records it also gives), with one DeprecationWarning naming where each
+    field now belongs."""
+    unknown = sorted(set(legacy) - set(_LEGACY_FIELDS) - set(_LEGACY_SETUP))
+    if unknown:
+        raise TypeError(f"Mechanism() got unexpected keyword argument(s) {', '.join(unknown)}")
+    moved = {}
+    for key, value in legacy.items():
+        if key in _LEGACY_FIELDS:
+            record, field_name = _LEGACY_FIELDS[key]
+            moved.setdefault(record, {})[field_name] = value
+    where = "; ".join(f"{_RECORDS[r].__name__}({', '.join(f'{k}=' for k in fields)})"
+                      for r, fields in moved.items())
+    if any(k in legacy for k in _LEGACY_SETUP):
+        where += ("; " if where else "") + "PlantSpec(setups=(PlantSetup(...),)) for " + \
+                 ", ".join(k for k in _LEGACY_SETUP if k in legacy)
+    warnings.warn(f"Mechanism({name!r}, ...) with flat fields is deprecated and goes in the "
+                  f"next release: give {where}", DeprecationWarning, stacklevel=3)
+    out = dict(records)
+    for record, values in moved.items():
+        base = out.get(record)
+        if base is None:
+            out[record] = _RECORDS[record](**values)
+        else:
+            out[record] = dataclasses.replace(base, **values)
+    plant = out["plant"]
+    if not plant.setups:
+        integrator = str(legacy.get("mujoco_integrator", "RK4"))
+        setup = PlantSetup(integrator.lower(), integrator.lower(), float(legacy.get("dt", 1e-4)),
+                           float(legacy.get("reduced_step", 1e-4)),
+                           f"{integrator} at the mechanism's steps")
+        out["plant"] = dataclasses.replace(plant, setups=(setup,))
+    return out
 
 
 def _arity(fn) -> int:
     """How many positional parameters `fn` takes (a hook of one or two arguments)."""
-    import inspect
     return sum(p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
                for p in inspect.signature(fn).parameters.values())

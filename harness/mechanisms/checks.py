@@ -2,8 +2,9 @@
 against its MJCF, before anything runs (a table in the wrong order would start MuJoCo
 from a torn-open loop and print mislabelled columns).
 
-Each check raises :class:`~harness.mechanisms.MechanismError` with one line naming the
-mismatch. What is checked:
+Each check raises :class:`~harness.mechanisms.base.MechanismError` with one line naming
+the mismatch. It needs the engine's statement and MuJoCo's compiler only (the MJCF as the
+declaration builds it, before the harness applies a setup). What is checked:
 
 * the engine: the coordinates, rates and actuator states by name and in the engine's
   order; the independent ones first, as many as the engine's; the inputs one MuJoCo
@@ -15,18 +16,21 @@ mismatch. What is checked:
   its coordinate's;
   every actuator state's actuator exists and has an activation; every input's
   actuator exists; the model's degrees of freedom, joints less the rank of its
-  equality constraints at qpos0 (where they hold), are the engine's independent ones.
+  equality constraints at qpos0 (where they hold), are the engine's independent ones;
+  it has a MuJoCo setup to run.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .base import Mechanism, MechanismError
+from .state_map import addresses
+
 __all__ = ["check_declaration"]
 
 
-def _fail(mechanism, message: str):
-    from . import MechanismError
+def _fail(mechanism: Mechanism, message: str):
     raise MechanismError(f"mechanism {mechanism.name!r}: {message}")
 
 
@@ -38,7 +42,7 @@ def _names(kind: str, table, expected, mechanism) -> None:
                          "list them by the engine's names in the engine's order")
 
 
-def check_declaration(mechanism) -> None:
+def check_declaration(mechanism: Mechanism) -> None:
     s = mechanism.system()
     _names("coordinates", mechanism.coordinates, [str(q) for q in s.coordinates], mechanism)
     _names("rates", mechanism.rates, [str(s.velocities[q]) for q in s.coordinates], mechanism)
@@ -54,26 +58,31 @@ def check_declaration(mechanism) -> None:
             _fail(mechanism, f"rate {rate.name} is marked independent={rate.independent}, its "
                              f"coordinate {coord.name} independent={coord.independent}")
     names = set(mechanism.column)
-    for kind, table in (("compared variable", mechanism.compared),
-                        ("order scale", {} if callable(mechanism.order_scales)
-                         else mechanism.order_scales or {})):
+    defaults = mechanism.defaults
+    for kind, table in (("compared variable", defaults.compared),
+                        ("order scale", {} if callable(defaults.order_scales)
+                         else defaults.order_scales or {})):
         for name in table:
             if name not in names:
                 _fail(mechanism, f"{kind} {name!r} is not in the state table "
                                  f"({', '.join(mechanism.state_names)})")
-    if mechanism.rank_by is not None and mechanism.rank_by not in mechanism.compared:
-        _fail(mechanism, f"rank_by={mechanism.rank_by!r} is not a compared variable")
-    if not callable(mechanism.region):
-        for axis in mechanism.region:
+    if not defaults.compared:
+        _fail(mechanism, "it compares no variable (SweepDefaults.compared is empty)")
+    if defaults.rank_by is not None and defaults.rank_by not in defaults.compared:
+        _fail(mechanism, f"rank_by={defaults.rank_by!r} is not a compared variable")
+    if not callable(defaults.region):
+        for axis in defaults.region:
             if axis.name not in mechanism.independent_names:
                 _fail(mechanism, f"region axis {axis.name!r} is not an independent coordinate,"
                                  f" rate or actuator state ({', '.join(mechanism.independent_names)})")
-    if mechanism.has_mujoco and s.inputs and len(mechanism.actuators) != len(s.inputs):
-        _fail(mechanism, f"{len(mechanism.actuators)} MuJoCo actuators named for the engine's "
+    plant = mechanism.plant
+    if mechanism.has_mujoco and s.inputs and len(plant.actuators) != len(s.inputs):
+        _fail(mechanism, f"{len(plant.actuators)} MuJoCo actuators named for the engine's "
                          f"{len(s.inputs)} inputs ({', '.join(map(str, s.inputs))})")
+    if mechanism.has_mujoco and not plant.setups:
+        _fail(mechanism, "it has an MJCF but no MuJoCo setup (PlantSpec.setups is empty)")
     if mechanism.control is not None:
-        controlled = ([v.name for v in mechanism.coordinates + mechanism.rates if v.independent]
-                      + [v.name for v in mechanism.actuator_states])
+        controlled = list(mechanism.controlled_names)
         for name in mechanism.control.tolerances:
             if name not in controlled:
                 _fail(mechanism, f"control tolerance {name!r} is not a controlled state "
@@ -85,25 +94,33 @@ def check_declaration(mechanism) -> None:
         _check_mjcf(mechanism, s)
 
 
-def _check_mjcf(mechanism, s) -> None:
-    import mujoco
+def _compiled(mechanism: Mechanism):
+    """The declaration's MJCF for its default preset, compiled as the declaration builds
+    it (the harness's setups change steps, solref and drives, not joints or actuators)."""
+    plant, params = mechanism.plant, mechanism.preset()
+    if plant.mjcf_spec is not None:
+        return plant.mjcf_spec(params).compile()
+    setup = plant.setups[0]
+    return plant.build_model(params, setup.dt, setup.integrator.upper())
 
-    from ..plant import mujoco_model
+
+def _check_mjcf(mechanism: Mechanism, s) -> None:
+    import mujoco
     try:
-        model = mujoco_model(mechanism, mechanism.preset(), mechanism.default_plant)
+        model = _compiled(mechanism)
     except ValueError as exc:
         _fail(mechanism, f"its MJCF does not compile: {' '.join(str(exc).split())}")
     kinds = {int(mujoco.mjtJoint.mjJNT_HINGE): "hinge", int(mujoco.mjtJoint.mjJNT_SLIDE): "slide"}
-    from ..plant import ModelError, addresses, joints_of
+    own_map = mechanism.plant.mujoco_state is not None
     for var in mechanism.coordinates:
-        chain = joints_of(var)
-        if not chain and mechanism.mujoco_state is None:
+        chain = var.joints
+        if not chain and not own_map:
             _fail(mechanism, f"coordinate {var.name}: no joint named (and no mujoco_state "
                              "mapping of its own)")
         for joint in chain:
             jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
             if jid < 0:
-                if mechanism.mujoco_state is None:
+                if not own_map:
                     _fail(mechanism, f"coordinate {var.name}: the MJCF has no joint {joint!r}")
                 continue
             kind = kinds.get(int(model.jnt_type[jid]), "other")
@@ -112,20 +129,20 @@ def _check_mjcf(mechanism, s) -> None:
                 _fail(mechanism, f"coordinate {var.name} [{var.unit}] is on joint {joint!r}, "
                                  f"a {kind} (a {want} expected)")
     for rate, coord in zip(mechanism.rates, mechanism.coordinates):
-        if joints_of(rate) != joints_of(coord):
+        if rate.joints != coord.joints:
             _fail(mechanism, f"rate {rate.name} is on joint {rate.joint!r}, its coordinate "
                              f"{coord.name} on {coord.joint!r}")
-    if mechanism.mujoco_state is None:
+    if not own_map:
         try:
             addresses(mechanism, model)
-        except ModelError as exc:
+        except ValueError as exc:
             _fail(mechanism, str(exc).removeprefix(f"{mechanism.name}: "))
     for var in mechanism.actuator_states:
         aid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, var.actuator or "")
         if aid < 0 or model.actuator_actadr[aid] < 0:
             _fail(mechanism, f"actuator state {var.name}: the MJCF has no actuator "
                              f"{var.actuator!r} with an activation")
-    for name in mechanism.actuators:
+    for name in mechanism.plant.actuators:
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name) < 0:
             _fail(mechanism, f"input actuator {name!r}: not in the MJCF")
     data = mujoco.MjData(model)

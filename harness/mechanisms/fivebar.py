@@ -1,7 +1,7 @@
 """The planar five-bar parallel manipulator (5R, DexTAR proportions): a declaration.
 
 What is the five-bar's own: its engine statement and geometry
-(:mod:`reduced_model.fivebar`: T, Pi, F, Q, the two armature circuits, the closed-form
+(:mod:`reduced_model.mechanisms.fivebar`: T, Pi, F, Q, the two armature circuits, the closed-form
 assembly, inverse kinematics and singularity measures, the presets), its MJCF
 (``mjcf/fivebar.xml``: one site-form ``connect`` closes the loop at P), and here: the
 state table (the distal links' absolute angles are chains of MuJoCo's relative elbow
@@ -32,11 +32,11 @@ import math
 
 import numpy as np
 
-from reduced_model import fivebar as fb
+from reduced_model.mechanisms import fivebar as fb
 
-from ..drives import DCDrive, dc_plants
-from .base import (CasesLayout, ControlSpec, EquilibriumProblem, Mechanism, Option, RegionAxis,
-                   Role, StateVariable, mjcf_file)
+from .base import (CasesLayout, ControlSpec, DCDrive, EquilibriumProblem, Mechanism, ModelSpec,
+                   Option, OutputHints, PlantSpec, RegionAxis, Role, SetpointError,
+                   StateVariable, SweepDefaults, dc_plants, mjcf_file)
 
 #: Supply limit of each motor (V): a 24 V servo amplifier, assumed like the motors.
 VOLTAGE_LIMIT = 24.0
@@ -104,17 +104,16 @@ def _equilibrium(params: fb.FiveBarParameters, setpoint) -> EquilibriumProblem:
     """P held at the target at rest: theta1, theta4 from the inverse kinematics (the
     nominal working and assembly modes); theta2, theta3, the currents and the voltages
     solved by the engine, from the statics' closed form as the guess."""
-    from ..control import DesignError
     target = setpoint.get("target") or default_target(params)
     try:
         hold = fb.holding_equilibrium(params, target)
     except ValueError as exc:
-        raise DesignError("setpoint", str(exc)) from None
+        raise SetpointError(str(exc)) from None
     c = fb.conditioning(params, hold.q)
     if min(float(c.type1), float(c.type2)) < TARGET_MARGIN:
-        raise DesignError("setpoint", f"target={list(target)!r}: too close to a singularity "
-                                      f"(type 1 {float(c.type1):.3g}, type 2 "
-                                      f"{float(c.type2):.3g}; both must be >= {TARGET_MARGIN})")
+        raise SetpointError(f"target={list(target)!r}: too close to a singularity "
+                            f"(type 1 {float(c.type1):.3g}, type 2 {float(c.type2):.3g}; "
+                            f"both must be >= {TARGET_MARGIN})")
     t1, t4, t2, t3 = (float(v) for v in hold.q)
 
     def check(values) -> str:
@@ -210,48 +209,54 @@ MECHANISM = Mechanism(
     name="fivebar",
     title="planar five-bar parallel manipulator (5R, DexTAR proportions): two DC drives, "
           "one loop closed at the end-effector; LQR holding P at a target",
-    parameters=fb.FiveBarParameters, presets=fb.PRESETS, default_preset=fb.DEFAULT_PRESET,
-    provenance=fb.PRESET_PROVENANCE, system=fb.fivebar_system,
-    parameter_vector=fb.parameter_vector,
-    coordinates=(
-        StateVariable("theta1", "rad", Role.COORDINATE, "theta1", True, "proximal link 1 (motor 1)"),
-        StateVariable("theta4", "rad", Role.COORDINATE, "theta4", True, "proximal link 4 (motor 2)"),
-        StateVariable("theta2", "rad", Role.COORDINATE, ("theta1", "elbow_B"), False,
-                      "distal link 2, absolute"),
-        StateVariable("theta3", "rad", Role.COORDINATE, ("theta4", "elbow_D"), False,
-                      "distal link 3, absolute"),
-    ),
-    rates=(
-        StateVariable("theta1_dot", "rad/s", Role.RATE, "theta1", True),
-        StateVariable("theta4_dot", "rad/s", Role.RATE, "theta4", True),
-        StateVariable("theta2_dot", "rad/s", Role.RATE, ("theta1", "elbow_B"), False),
-        StateVariable("theta3_dot", "rad/s", Role.RATE, ("theta4", "elbow_D"), False),
-    ),
-    actuator_states=(
-        StateVariable("i1", "A", Role.ACTUATOR, doc="armature current of motor 1",
-                      actuator="motor1"),
-        StateVariable("i2", "A", Role.ACTUATOR, doc="armature current of motor 2",
-                      actuator="motor2"),
-    ),
-    # The loop closed in closed form on the nominal assembly mode (P above BD).
-    assembly=lambda params, qi: np.column_stack(fb.forward_assembly(params, qi[:, 0], qi[:, 1])),
-    mjcf_spec=_mjcf_spec,
-    drives=(DCDrive("motor1", _constants, lambda p: VOLTAGE_LIMIT),
-            DCDrive("motor2", _constants, lambda p: VOLTAGE_LIMIT)),
-    actuators=("motor1", "motor2"),
-    region=_region, compared=FLOORS,
-    order_scales={"theta1": 0.1, "theta4": 0.1, "theta2": 0.1, "theta3": 0.1},
-    rank_by="theta2",
-    duration=1.0, sample_period=5e-3, cases=128,
-    plants=dc_plants(1.25e-4, 6.25e-5), control=CONTROL,
-    # The LQR's rate feedback is strong: at solref = 2 dt the constraint's fast mode leaves
-    # MuJoCo's velocities an O(dt) error that the loop turns into a first-order error of
-    # the angles (error ratios 2.0 per halving over dt = 1.25e-4..3e-5 s). At 6 dt the
-    # worst case of 16 halves its error by 3.9-4.2 from dt = 1.25e-4 s on (4: 2.1 in the
-    # transient; 8: a larger O(dt^2) bias and 3.7).
-    solref_steps=6.0,
-    cases_layout=CasesLayout.PER_PAIR, log_root="fivebar",
-    notes="closed loop (LQR on both motors, +-24 V, 1 ms zero-order hold); the armature "
-          "currents i1, i2 are actuator states (A); type-2 singularities fail a case as "
-          "near_singular on every model",
+    model=ModelSpec(
+        parameters=fb.FiveBarParameters, presets=fb.PRESETS, default_preset=fb.DEFAULT_PRESET,
+        provenance=fb.PRESET_PROVENANCE, system=fb.fivebar_system,
+        parameter_vector=fb.parameter_vector,
+        coordinates=(
+            StateVariable("theta1", "rad", Role.COORDINATE, "theta1", True,
+                          "proximal link 1 (motor 1)"),
+            StateVariable("theta4", "rad", Role.COORDINATE, "theta4", True,
+                          "proximal link 4 (motor 2)"),
+            StateVariable("theta2", "rad", Role.COORDINATE, ("theta1", "elbow_B"), False,
+                          "distal link 2, absolute"),
+            StateVariable("theta3", "rad", Role.COORDINATE, ("theta4", "elbow_D"), False,
+                          "distal link 3, absolute"),
+        ),
+        rates=(
+            StateVariable("theta1_dot", "rad/s", Role.RATE, "theta1", True),
+            StateVariable("theta4_dot", "rad/s", Role.RATE, "theta4", True),
+            StateVariable("theta2_dot", "rad/s", Role.RATE, ("theta1", "elbow_B"), False),
+            StateVariable("theta3_dot", "rad/s", Role.RATE, ("theta4", "elbow_D"), False),
+        ),
+        actuator_states=(
+            StateVariable("i1", "A", Role.ACTUATOR, doc="armature current of motor 1",
+                          actuator="motor1"),
+            StateVariable("i2", "A", Role.ACTUATOR, doc="armature current of motor 2",
+                          actuator="motor2"),
+        ),
+        # The loop closed in closed form on the nominal assembly mode (P above BD).
+        assembly=lambda params, qi: np.column_stack(fb.forward_assembly(params, qi[:, 0],
+                                                                        qi[:, 1]))),
+    plant=PlantSpec(
+        mjcf_spec=_mjcf_spec, setups=dc_plants(1.25e-4, 6.25e-5),
+        drives=(DCDrive("motor1", _constants, lambda p: VOLTAGE_LIMIT),
+                DCDrive("motor2", _constants, lambda p: VOLTAGE_LIMIT)),
+        actuators=("motor1", "motor2"),
+        # The LQR's rate feedback is strong: at solref = 2 dt the constraint's fast mode
+        # leaves MuJoCo's velocities an O(dt) error that the loop turns into a first-order
+        # error of the angles (error ratios 2.0 per halving over dt = 1.25e-4..3e-5 s). At
+        # 6 dt the worst case of 16 halves its error by 3.9-4.2 from dt = 1.25e-4 s on (4:
+        # 2.1 in the transient; 8: a larger O(dt^2) bias and 3.7).
+        solref_steps=6.0),
+    defaults=SweepDefaults(
+        region=_region, compared=FLOORS,
+        order_scales={"theta1": 0.1, "theta4": 0.1, "theta2": 0.1, "theta3": 0.1},
+        rank_by="theta2", duration=1.0, sample_period=5e-3, cases=128),
+    hints=OutputHints(
+        cases_layout=CasesLayout.PER_PAIR, log_root="fivebar",
+        notes="closed loop (LQR on both motors, +-24 V, 1 ms zero-order hold); the armature "
+              "currents i1, i2 are actuator states (A); type-2 singularities fail a case as "
+              "near_singular on every model"),
+    control=CONTROL,
 )

@@ -1,7 +1,7 @@
 """A mechanism made from a user's closed-chain MJCF (``harness validate --mjcf FILE.xml``).
 
 :func:`mjcf_mechanism` derives the engine's statement from the file alone
-(:func:`reduced_model.mjcf_import.derive_mjcf`: T, Pi, F(q) = 0 and Q from the
+(:func:`reduced_model.mjcf.derive_mjcf`: T, Pi, F(q) = 0 and Q from the
 compiled model's static data) and declares a :class:`~harness.mechanisms.base.Mechanism`
 from it, so every study of the harness that needs no designed controller runs on it.
 
@@ -13,11 +13,11 @@ What the declaration chooses (stated in every run's summary and report):
   stay at the reference configuration.
 * Initial states: the reference configuration (the keyframe ``--key NAME``, or qpos0),
   at rest, plus a region over the independent coordinates and rates
-  (``--region NAME=HALFWIDTH,..``). Default: +-0.1 rad (hinge) or +-0.01 m (slide),
+  (``--region NAME=HALFWIDTH,..``: `region`). Default: +-0.1 rad (hinge) or +-0.01 m (slide),
   cut to 90 % of the way to the joint's limit on each side, and +-0.2 rad/s or
   +-0.02 m/s for the rates.
-* Inputs: the actuators' controls held at ``--ctrl NAME=V,..`` (zero otherwise),
-  clamped to ``ctrlrange`` as MuJoCo clamps them.
+* Inputs: the actuators' controls held at ``--ctrl NAME=V,..`` (`ctrl`; zero
+  otherwise), clamped to ``ctrlrange`` as MuJoCo clamps them.
 * Two MuJoCo setups. ``accurate`` (the model ``mujoco``): RK4 at an eighth of the
   file's timestep, every equality's solref time constant tied to ``SOLREF_STEPS``
   timesteps (its softness vanishes as dt -> 0, O(dt^2)), solimp
@@ -35,7 +35,6 @@ What the declaration chooses (stated in every run's summary and report):
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 from functools import lru_cache
@@ -44,12 +43,17 @@ from typing import Mapping
 
 import numpy as np
 
+from reduced_model.constrained_system import ConstraintConditionError
+from reduced_model.control import HeldInputs
+from reduced_model.errors import ArgumentError
+from reduced_model.mjcf import IndependentChoiceError, UnsupportedModelError, derive_mjcf
 from reduced_model.parameters import ParameterSet
 
-from .base import Mechanism, PlantSetup, RegionAxis, Role, StateVariable
+from .base import (NOMINAL_ORDER, Mechanism, ModelSpec, OutputHints, PlantSetup, PlantSpec,
+                   RegionAxis, Role, StateVariable, SweepDefaults, travels_by)
 
-__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "parse_assignments",
-           "SOLREF_STEPS", "DEFAULT_HALF_WIDTHS"]
+__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "SOLREF_STEPS",
+           "DEFAULT_HALF_WIDTHS", "IMPORT_OPTIONS"]
 
 #: The accurate setup's solref time constant, in timesteps. 2 is the smallest refsafe
 #: allows; there RK4 meets the constraint's own fast mode at h/tau = 1/2 and leaves an
@@ -67,13 +71,16 @@ SAMPLE_FILE_STEPS = 10
 ACCURATE_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 
 
-class MjcfError(ValueError):
-    """A file, option or model the import cannot take; ``argument`` names the option at
-    fault (``--mjcf``, ``--key``, ``--independent``, ``--ctrl``, ``--region``)."""
+#: The import's options, as :func:`mjcf_mechanism` names them (and the command line,
+#: with ``--``).
+IMPORT_OPTIONS = ("mjcf", "key", "independent", "ctrl", "region")
 
-    def __init__(self, argument: str, message: str):
-        super().__init__(message)
-        self.argument = argument
+
+class MjcfError(ArgumentError):
+    """A file, option or model the import cannot take; ``argument`` names the option at
+    fault (one of :data:`IMPORT_OPTIONS`)."""
+
+    default_argument = "mjcf"
 
 
 @dataclass(frozen=True)
@@ -82,25 +89,14 @@ class MjcfParameters(ParameterSet):
     the derivation reads them): this set has no field to change. Edit the file."""
 
 
-def parse_assignments(text: str | None, argument: str, allowed) -> dict[str, float]:
-    """'NAME=V,..' -> {name: value} with every name in `allowed` (MjcfError naming
-    `argument` otherwise)."""
-    out: dict[str, float] = {}
+def _named(values: Mapping[str, float] | None, argument: str, allowed) -> dict[str, float]:
+    """`values` by name, every name in `allowed` (MjcfError naming `argument` otherwise)."""
     allowed = list(allowed)
-    for part in filter(None, (t.strip() for t in (text or "").split(","))):
-        name, sep, value = part.partition("=")
-        name = name.strip()
-        if not sep or name not in allowed:
-            raise MjcfError(argument, f"{part!r}: expected NAME=VALUE with NAME one of "
-                                      f"{', '.join(allowed) or '(none)'}")
-        if name in out:
-            raise MjcfError(argument, f"{part!r}: {name} is given twice")
-        try:
-            out[name] = float(value)
-        except ValueError:
-            raise MjcfError(argument, f"{part!r}: {value!r} is not a number") from None
-        if not math.isfinite(out[name]):
-            raise MjcfError(argument, f"{part!r}: must be finite")
+    out = dict(values or {})
+    for name in out:
+        if name not in allowed:
+            raise MjcfError(f"{name}={out[name]!r}: expected NAME=VALUE with NAME one of "
+                            f"{', '.join(allowed) or '(none)'}", argument=argument)
     return out
 
 
@@ -109,48 +105,46 @@ def _name_of(path: Path) -> str:
 
 
 def mjcf_mechanism(path: str | Path, *, key: str | None = None,
-                   independent: tuple[str, ...] | None = None, ctrl: str | None = None,
-                   region: str | None = None) -> Mechanism:
+                   independent: tuple[str, ...] | None = None,
+                   ctrl: Mapping[str, float] | None = None,
+                   region: Mapping[str, float] | None = None) -> Mechanism:
     """The mechanism of the MJCF at `path` (cached per file and options; a file changed on
     disk is read again). `key`: the keyframe of the reference configuration (None: qpos0);
     `independent`: joint names of the independent coordinates (None: chosen by pivoted QR
-    so that condition (3) holds there); `ctrl`, `region`: the ``--ctrl`` and ``--region``
-    texts."""
+    so that condition (3) holds there); `ctrl`: actuator name -> its held control;
+    `region`: independent coordinate or rate name -> the half-width of its axis."""
     p = Path(path).expanduser()
     if not p.is_file():
-        raise MjcfError("--mjcf", f"{str(path)!r}: no such file")
+        raise MjcfError(f"{str(path)!r}: no such file", argument="mjcf")
     p = p.resolve()
     stamp = p.stat().st_mtime_ns
-    return _cached(str(p), stamp, key, tuple(independent) if independent else None, ctrl or "",
-                   region or "")
+    return _cached(str(p), stamp, key, tuple(independent) if independent else None,
+                   tuple(sorted((ctrl or {}).items())), tuple(sorted((region or {}).items())))
 
 
 @lru_cache(maxsize=8)
-def _cached(path: str, stamp: int, key, independent, ctrl: str, region: str) -> Mechanism:
-    from reduced_model.constrained_system import ConstraintConditionError
-    from reduced_model.mjcf_import import (IndependentChoiceError, UnsupportedModelError,
-                                           derive_mjcf)
+def _cached(path: str, stamp: int, key, independent, ctrl: tuple, region: tuple) -> Mechanism:
     try:
         dm = derive_mjcf(path, reference=key, independent=independent)
     except IndependentChoiceError as exc:
-        raise MjcfError("--independent", " ".join(str(exc).split())) from None
-    except UnsupportedModelError as exc:
-        raise MjcfError("--mjcf", f"{path!r}: {' '.join(str(exc).split())}") from None
-    except ConstraintConditionError as exc:
-        raise MjcfError("--mjcf", f"{path!r}: {' '.join(str(exc).split())}") from None
+        raise MjcfError(" ".join(str(exc).split()), argument="independent") from None
+    except (UnsupportedModelError, ConstraintConditionError) as exc:
+        raise MjcfError(f"{path!r}: {' '.join(str(exc).split())}", argument="mjcf") from None
     except ValueError as exc:
         text = " ".join(str(exc).split())
-        if key is not None and ("key" in text.lower() or "reference" in text.lower()):
-            raise MjcfError("--key", text) from None
-        raise MjcfError("--mjcf", f"{path!r}: {text}") from None
-    return _declare(dm, Path(path), key, independent, ctrl, region,
-                    rebuild=(_rebuilt, (path, key, independent, ctrl, region)))
+        blamed = getattr(exc, "argument", None)
+        if blamed == "reference":
+            raise MjcfError(text, argument="key") from None
+        raise MjcfError(f"{path!r}: {text}", argument="mjcf") from None
+    mechanism = _declare(dm, Path(path), key, independent, dict(ctrl), dict(region))
+    return travels_by(mechanism, _rebuilt, (path, key, independent, ctrl, region))
 
 
 def _rebuilt(path, key, independent, ctrl, region) -> Mechanism:
     """In a worker process: the same mechanism, derived again (cheap; the generated code
     is cached on disk)."""
-    return mjcf_mechanism(path, key=key, independent=independent, ctrl=ctrl, region=region)
+    return mjcf_mechanism(path, key=key, independent=independent, ctrl=dict(ctrl),
+                          region=dict(region))
 
 
 def _unit(kind: str) -> str:
@@ -171,18 +165,18 @@ def _state_table(dm):
     return tuple(coords), tuple(rates), acts
 
 
-def _region(dm, text: str) -> tuple[RegionAxis, ...]:
-    """The default region (module docstring) with --region's half-widths applied."""
+def _region(dm, half_widths: Mapping[str, float]) -> tuple[RegionAxis, ...]:
+    """The default region (module docstring) with the given `half_widths` applied."""
     limits = {lim.name: lim for lim in dm.limits if lim.kind == "joint"}
     axes, names = [], []
     for c in dm.coordinates:
         if c.independent:
             names.append(str(c.symbol))
     names += [str(c.velocity) for c in dm.coordinates if c.independent]
-    given = parse_assignments(text, "--region", names)
+    given = _named(half_widths, "region", names)
     for name, hw in given.items():
         if not hw >= 0:
-            raise MjcfError("--region", f"{name}={hw!r}: a half-width must be >= 0")
+            raise MjcfError(f"{name}={hw!r}: a half-width must be >= 0", argument="region")
     for c in dm.coordinates:
         if not c.independent:
             continue
@@ -206,8 +200,8 @@ def _region(dm, text: str) -> tuple[RegionAxis, ...]:
     # An axis of zero width holds its variable at the reference: it is no axis.
     axes = [a for a in axes if a.half_width > 0 or a.low > 0]
     if not axes:
-        raise MjcfError("--region", f"{text!r}: every half-width is 0 (or the reference sits "
-                                    "on every joint limit): the region has no extent")
+        raise MjcfError(f"{given!r}: every half-width is 0 (or the reference sits on every "
+                        "joint limit): the region has no extent", argument="region")
     return tuple(axes)
 
 
@@ -300,21 +294,20 @@ def _accurate(spec, timestep: float) -> None:
     spec.option.iterations = max(50, int(spec.option.iterations))
 
 
-def _declare(dm, path: Path, key, independent, ctrl: str, region: str, rebuild) -> Mechanism:
-    from reduced_model.control import HeldInputs
+def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
+             region: Mapping[str, float]) -> Mechanism:
     s = dm.system
     coords, rates, acts = _state_table(dm)
     actuator_names = [a.name for a in dm.actuators]
-    held_by_name = parse_assignments(ctrl, "--ctrl", actuator_names)
+    held_by_name = _named(ctrl, "ctrl", actuator_names)
     held = np.array([held_by_name.get(a, 0.0) for a in actuator_names])
     clamped = dm.clamp_inputs(held[None, :])[0] if len(held) else held
     settings = dm.settings
     file_dt = float(settings.timestep)
     integrator = settings.integrator.removeprefix("mjINT_").lower()
-    from .base import NOMINAL_ORDER
     if integrator not in NOMINAL_ORDER:
-        raise MjcfError("--mjcf", f"{str(path)!r}: integrator {integrator!r} is not one the "
-                                  f"harness runs ({', '.join(NOMINAL_ORDER)})")
+        raise MjcfError(f"{str(path)!r}: integrator {integrator!r} is not one the harness runs "
+                        f"({', '.join(NOMINAL_ORDER)})", argument="mjcf")
     dt = file_dt / ACCURATE_FRACTION
     sample = SAMPLE_FILE_STEPS * file_dt
     needs_callback = any(a.kind == "harness-dcmotor" for a in dm.actuators)
@@ -343,9 +336,6 @@ def _declare(dm, path: Path, key, independent, ctrl: str, region: str, rebuild) 
 
     def spec_of(params):
         import mujoco
-        if needs_callback:
-            from ..drives import install_callback
-            install_callback()
         return mujoco.MjSpec.from_file(str(path))
 
     independent_coords = [v.name for v in coords if v.independent]
@@ -356,50 +346,24 @@ def _declare(dm, path: Path, key, independent, ctrl: str, region: str, rebuild) 
              + "".join(f"; dropped row {d.row.label} of {d.row.kind} {d.row.equality!r} "
                        f"({d.reason})" for d in dm.dropped_rows)
              + "".join(f"; excluded {e}" for e in dm.excluded))
-    return Mechanism(
-        name=_name_of(path),
-        title=f"{path.name}: imported MJCF, n = {s.n}, m = {s.m}",
-        parameters=MjcfParameters,
-        presets={"file": MjcfParameters()},
-        default_preset="file",
+    model = ModelSpec(
+        parameters=MjcfParameters, presets={"file": MjcfParameters()}, default_preset="file",
         provenance={"file": f"the numbers of {path}"},
-        system=lambda: s,
-        parameter_vector=lambda params: dm.parameters,
+        system=lambda: s, parameter_vector=lambda params: dm.parameters,
         coordinates=coords, rates=rates, actuator_states=acts,
-        nominal=lambda params: (q_ref, np.zeros(len(q_ref)),
-                                np.zeros(len(acts))),
-        mjcf_spec=spec_of,
-        mujoco_state=_mujoco_state(dm, len(acts)),
-        region=_region(dm, region),
-        compared={v.name: 1e-9 for v in coords},
-        rank_by=independent_coords[0] if independent_coords else None,
-        duration=DEFAULT_DURATION, sample_period=sample, cases=32,
-        plants=(accurate,), file_plant=file_plant, accurate_spec=_accurate,
-        controller=law, actuators=tuple(actuator_names),
-        failure=watch if has_watch else None,
-        solref_steps=SOLREF_STEPS, mujoco_checks="period",
-        log_root="mechanism", notes=notes, rebuild=rebuild,
+        nominal=lambda params: (q_ref, np.zeros(len(q_ref)), np.zeros(len(acts))),
+        failure=watch if has_watch else None)
+    plant = PlantSpec(
+        mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
+        actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),
+        solref_steps=SOLREF_STEPS, check_every="period", user_dynamics=needs_callback,
         outside_model=("joint_limit", "tendon_limit", "force_limit", "contact"))
-
-
-def mjcf_options(argv) -> dict:
-    """The import's options from an argument list (``--mjcf``, ``--key``,
-    ``--independent``, ``--ctrl``, ``--region``), before parsing."""
-    from ..cli import _peek
-    out = {}
-    for opt in ("--mjcf", "--key", "--independent", "--ctrl", "--region"):
-        got = _peek(argv, opt)
-        if got:
-            out[opt] = got[-1]
-    return out
-
-
-def from_argv(options: Mapping[str, str]) -> Mechanism:
-    """The mechanism of the peeked options (MjcfError naming the option at fault)."""
-    independent = None
-    if options.get("--independent"):
-        independent = tuple(t.strip() for t in options["--independent"].split(",") if t.strip())
-    return mjcf_mechanism(options["--mjcf"], key=options.get("--key"),
-                          independent=independent, ctrl=options.get("--ctrl"),
-                          region=options.get("--region"))
-
+    defaults = SweepDefaults(
+        region=_region(dm, region), compared={v.name: 1e-9 for v in coords},
+        rank_by=independent_coords[0] if independent_coords else None,
+        duration=DEFAULT_DURATION, sample_period=sample, cases=32)
+    return Mechanism(
+        name=_name_of(path), title=f"{path.name}: imported MJCF, n = {s.n}, m = {s.m}",
+        model=model, plant=plant, defaults=defaults,
+        hints=OutputHints(log_root="mechanism", notes=notes, source=str(path)),
+        controller=law)

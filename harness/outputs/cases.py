@@ -29,7 +29,7 @@ import numpy as np
 from ..mechanisms.base import CasesLayout
 from ..studies.validate import ChunkResult
 
-__all__ = ["CaseTable", "initial_columns", "read_cases", "variables_of"]
+__all__ = ["CaseTable", "initial_columns"]
 
 
 def initial_columns(mechanism) -> list[tuple[str, int]]:
@@ -101,7 +101,7 @@ class CaseTable:
                 pr = part.pairs[key]
                 row[f"{key}:verdict"] = pr.verdict[local]
                 row.update({f"{key}:max_{c}": f"{pr.variables[c].max[local]:.6g}"
-                            for c in m.compared})
+                            for c in m.defaults.compared})
             if part.orders is not None:
                 row["observed_order"] = f"{part.orders[local]:.4f}"
             yield row
@@ -119,7 +119,7 @@ class CaseTable:
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:
-        layout = self.mechanism.cases_layout
+        layout = self.mechanism.hints.cases_layout
         rows = self._per_pair(part) if layout == CasesLayout.PER_PAIR else self._per_case(part)
         for table, source in (("cases", rows), ("case_health", self._health(part))):
             path = self.dir / f"{table}-{int(part.ids[0]):010d}.csv"
@@ -135,7 +135,7 @@ class CaseTable:
         # The bytes of each layout are its contract: per_pair's data rows end in "\n" (its
         # parts have always been joined in text mode, which reads the csv module's "\r\n"
         # as "\n"), per_case's in "\r\n"; every header row ends in "\r\n".
-        binary = self.mechanism.cases_layout == CasesLayout.PER_CASE
+        binary = self.mechanism.hints.cases_layout == CasesLayout.PER_CASE
         for table in ("cases", "case_health"):
             with (Path(run_dir) / f"{table}.csv").open("w", newline="") as out:
                 if table in self.headers:
@@ -153,33 +153,3 @@ class CaseTable:
 
 
 # ----------------------------------------------------------------------------- reading back
-def read_cases(run_dir: Path) -> list[dict]:
-    """One row per case and pair of a run's ``cases.csv``, whichever of its two layouts
-    the run has: a row per case and pair (``case,pair,<start>,verdict,...``) or a row per
-    case with ``<pair>:<column>`` columns. Each row also carries ``start``, the case's
-    initial-state columns (a tuple of their text), to tell whether two runs are the same
-    sweep."""
-    with open(Path(run_dir) / "cases.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return []
-    keys = list(rows[0])
-    if "pair" in keys and "verdict" in keys:
-        start = keys[2:keys.index("verdict")]
-        return [{**r, "start": tuple(r[k] for k in start)} for r in rows]
-    pairs = list(dict.fromkeys(k.split(":", 1)[0] for k in keys if ":" in k))
-    start = [k for k in keys if ":" not in k and k not in ("case", "observed_order")]
-    out = []
-    for r in rows:
-        for pair in pairs:
-            cols = {k.split(":", 1)[1]: v for k, v in r.items() if k.startswith(pair + ":")}
-            if pair.startswith("mujoco~") and r.get("observed_order"):
-                cols["observed_order"] = r["observed_order"]
-            out.append({"case": r["case"], "pair": pair, **cols,
-                        "start": tuple(r[k] for k in start)})
-    return out
-
-
-def variables_of(row: dict) -> list[str]:
-    """The compared variables of a cases.csv row (its ``max_<name>`` columns)."""
-    return [k[4:] for k in row if k.startswith("max_") and not k.startswith("max_residual")]

@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
 from ..comparison import Verdict  # noqa: E402
-from ..studies.outcomes import Outcome  # noqa: E402
+from ..outcome import Outcome  # noqa: E402
 from .encoding import model_color  # noqa: E402
 
 __all__ = ["write_all", "influential_coordinates"]
@@ -83,7 +83,7 @@ def _discrepancy(result, key: str, path: Path) -> None:
 def _envelopes(result, path: Path) -> None:
     t = result.t
     m = result.config.mechanism
-    names = list(dict.fromkeys([m.worst_by] + list(m.compared)))[:2]
+    names = list(dict.fromkeys([m.worst_by] + list(m.defaults.compared)))[:2]
     fig, axes = plt.subplots(1, len(names), figsize=(5.5 * len(names), 4.2), sharex=True,
                              squeeze=False)
     for ax, name in zip(axes[0], names):
@@ -194,10 +194,10 @@ def _conditioning(result, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 5))
     sc = ax.scatter(dev[:, i], dev[:, j], c=values, cmap="magma", s=28, edgecolors="none")
     fig.colorbar(sc, ax=ax, label="log10 min sigma_min/sigma_max of dF/dq_d (condition (3))")
-    near = cond < m.singular_bound
+    near = cond < m.model.singular_bound
     if near.any():
         ax.scatter(dev[near, i], dev[near, j], marker="x", c="tab:blue", s=40,
-                   label=f"near singular (< {m.singular_bound:g}): {near.sum()}")
+                   label=f"near singular (< {m.model.singular_bound:g}): {near.sum()}")
     pr = result.pairs.get("mujoco~redundant")
     if pr is not None:
         bad = ~pr.agrees()[idx]
@@ -254,7 +254,7 @@ def _trajectories(result, path: Path) -> None:
     kept = result.kept.get(c)
     if kept is None:
         return
-    names = list(m.compared)
+    names = list(m.defaults.compared)
     fig, axes = plt.subplots(len(names), 2, figsize=(11, 1.9 * len(names) + 1), sharex=True,
                              squeeze=False)
     for row, name in enumerate(names):
@@ -319,8 +319,7 @@ def _work_precision(result, path: Path) -> bool:
     """MuJoCo's discrepancy from the exact model against its steps per simulated second:
     at the file's own solref (the ``mujoco_file`` levels) and at the harness's accurate
     setup (solref tied to dt)."""
-    from ..studies.file_settings import file_settings_findings
-    found = file_settings_findings(result)
+    found = result.file_settings
     if found is None or not found.lines:
         return False
     fig, ax = plt.subplots(figsize=(6.4, 4.2))

@@ -16,7 +16,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from ..comparison import AGREE
-from .cases import read_cases, variables_of
+from ..pipeline.store import read_cases, variables_of
 
 __all__ = ["junit_xml", "write_junit"]
 

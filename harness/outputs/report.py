@@ -10,11 +10,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..pipeline.store import latest_study
+from .power_files import power_table
+from .roa_files import roa_header, roa_table
+
 __all__ = ["report_md", "console_table", "reduced_steps_text"]
 
 
 def reduced_steps_text(summary: dict, cfg: dict) -> str:
-    """How the reduced models' steps were chosen, in words (validate.reduced_runs)."""
+    """How the reduced models' steps were chosen, in words (:mod:`harness.pipeline.steps`)."""
     fine = ", ".join(f"{h:.4g}" for h in cfg["reduced_steps"]) + " s"
     choice = summary.get("reduced_step_choice") or {}
     firsts = {tuple(c["first"]) for c in choice.values() if c.get("first")}
@@ -34,7 +38,7 @@ def _g(value, spec=".3g") -> str:
 
 
 def console_table(summary: dict, mechanism) -> str:
-    names = list(mechanism.compared)[:2]
+    names = list(mechanism.defaults.compared)[:2]
     rank = mechanism.worst_by
     lines = [f"{'pair':<24} {'cases':>5}  {'verdicts':<44} "
              + " ".join(f"{'max |d' + n + '|':>13}" for n in names)
@@ -184,7 +188,7 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
               + ", ".join(f"{k} {v}" for k, v in summary["reduced_integrators"].items())
               + ") " + reduced_steps_text(summary, cfg),
               f"- models: {', '.join(cfg['models'])}"
-              + "".join(f"; {name}: {v.doc}" for name, v in m.variants.items()
+              + "".join(f"; {name}: {v.doc}" for name, v in m.model.variants.items()
                         if name in cfg["models"]), ""]
     pert = summary.get("perturbation")
     if pert:
@@ -203,7 +207,7 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
     for w in summary.get("warnings", []):
         lines += [f"**Warning**: {w}.", ""]
     lines += _file_settings_section(summary)
-    names = list(m.compared)
+    names = list(m.defaults.compared)
     rank = m.worst_by
     units = {v.name: v.unit for v in m.state_table}
     lines += ["## Verdicts", "",
@@ -341,13 +345,13 @@ def _file_settings_section(summary: dict) -> list[str]:
 
 def _roa_section(config, run_dir: Path) -> list[str]:
     """The latest `harness roa` study for this run's design and plant, if there is one."""
-    from ..studies.roa import latest
-    found = latest(config)
+    found = latest_study("roa", config.design_settings())
     if found is None:
         return ["## Region of attraction along rays", "",
                 "No `harness roa` study for this design and plant yet; `harness roa` finds "
                 "each model's boundary along rays in a plane of the region.", ""]
-    where, text, rows = found
+    where, doc = found
+    text, rows = roa_header(doc), roa_table(doc)
     # A path to the figure that works wherever the run and the study are.
     figure = os.path.relpath(Path(where).resolve() / "roa.png", Path(run_dir).resolve())
     return ["## Region of attraction along rays", "", f"From `{where}/roa.md`: {text}", ""
@@ -356,14 +360,14 @@ def _roa_section(config, run_dir: Path) -> list[str]:
 
 def _power_section(config) -> list[str]:
     """The latest `harness power` table made for this run's settings, if there is one."""
-    from ..studies.power import latest_table
-    found = latest_table(config)
+    found = latest_study("power", config.settings())
     if found is None:
         return ["## Power of the verdict", "",
                 "No `harness power` study for these settings yet; run `harness power` with the "
                 "same options to measure the smallest model error each parameter's verdict "
                 "flags.", ""]
-    where, rows = found
+    where, doc = found
+    rows = power_table(doc)
     return ["## Power of the verdict", "",
             f"From `{where}/power.md` (same sweep, plant and parameters): the smallest relative "
             "error in each reduced-model parameter that the MuJoCo/redundant verdict flags.", ""

@@ -57,10 +57,10 @@ FRAME_COLOR = (120, 120, 130)
 def entity_paths(case: int, models: list[str], mechanism, bodies) -> list[str]:
     """Every entity this log writes for one case (the subtree /case<N>), but the frame."""
     root = f"/case{case}"
-    paths = [f"{root}/{mechanism.log_root}/{m}/{b}" for m in models for b in bodies]
+    paths = [f"{root}/{mechanism.hints.log_root}/{m}/{b}" for m in models for b in bodies]
     names = (*mechanism.state_names, *mechanism.inputs)
     paths += [f"{root}/series/{v}/{m}" for v in names for m in models]
-    paths += [f"{root}/discrepancy/{v}/mujoco_vs_{m}" for v in mechanism.compared
+    paths += [f"{root}/discrepancy/{v}/mujoco_vs_{m}" for v in mechanism.defaults.compared
               for m in models if m != "mujoco"]
     paths += [f"{root}/residual/{m}" for m in models]
     paths += [f"{root}/info"]
@@ -134,7 +134,7 @@ def data_ranges(trajectories: dict, models: list[str], mechanism) -> dict:
     'residual'."""
     out = {}
     mj = trajectories.get("mujoco")
-    for var in mechanism.compared:
+    for var in mechanism.defaults.compared:
         k = mechanism.column[var]
         out[var] = _fitted([trajectories[m]["z"][:, k] for m in models])
         if mj is not None:
@@ -153,7 +153,7 @@ def blueprint(cases: list[int], models: list[str], mechanism, framing: dict | No
     """One tab per case. `framing`: case -> (position, target, up) of its 3D eye;
     `ranges`: case -> :func:`data_ranges` (y axes fitted when given)."""
     ranges, framing = ranges or {}, framing or {}
-    root_name = mechanism.log_root
+    root_name = mechanism.hints.log_root
     units = {v.name: v.unit for v in mechanism.state_table}
     tabs = []
     for case in cases:
@@ -175,12 +175,12 @@ def blueprint(cases: list[int], models: list[str], mechanism, framing: dict | No
                                    line_grid=rrb.LineGrid3D(visible=False), **eye)
         info = rrb.TextDocumentView(origin=f"{root}/info", name="key")
         top = [plot(f"{v} [{units[v]}]", v, [f"{root}/series/{v}/{m}" for m in models])
-               for v in mechanism.compared]
+               for v in mechanism.defaults.compared]
         top += [plot(f"{name} (input)", name, [f"{root}/series/{name}/{m}" for m in models])
                 for name in mechanism.inputs]
         bottom = [plot(f"|Δ{v}| [{units[v]}]", f"d_{v}",
                        [f"{root}/discrepancy/{v}/mujoco_vs_{m}" for m in models
-                        if m != "mujoco"]) for v in mechanism.compared]
+                        if m != "mujoco"]) for v in mechanism.defaults.compared]
         bottom.append(plot("|F(q)| residual", "residual",
                            [f"{root}/residual/{m}" for m in models]))
         columns = max(len(top), len(bottom))
@@ -252,7 +252,7 @@ class RerunLog:
         self.buffer = KeptBuffer()
 
     def _shapes(self, case: int) -> None:
-        root = f"/case{case}/{self.mechanism.log_root}"
+        root = f"/case{case}/{self.mechanism.hints.log_root}"
         for g in self.scene.frame_geoms:
             self.rec.log(f"{root}/frame/{g['name']}", _shape(g, FRAME_COLOR), static=True)
         ghosts = 0
@@ -276,7 +276,7 @@ class RerunLog:
                 style(f"/case{case}/series/{var}/{model}", model)
             style(f"/case{case}/residual/{model}", model)
             if model != "mujoco":
-                for var in m.compared:
+                for var in m.defaults.compared:
                     style(f"/case{case}/discrepancy/{var}/mujoco_vs_{model}", model)
 
     def write_case(self, case: int, trajectories: dict, metrics: dict | None = None,
@@ -298,14 +298,14 @@ class RerunLog:
             pos, quat = self.scene.poses(z)
             boxes.append(self.scene.extent(pos, quat))
             for b, body in enumerate(self.scene.bodies):
-                rr.send_columns(f"/case{case}/{m.log_root}/{model}/{body}", indexes=index,
+                rr.send_columns(f"/case{case}/{m.hints.log_root}/{model}/{body}", indexes=index,
                                 columns=rr.Transform3D.columns(translation=pos[:, b],
                                                                quaternion=quat[:, b]),
                                 recording=self.rec)
             for k, var in enumerate(m.state_names):
                 rr.send_columns(f"/case{case}/series/{var}/{model}", indexes=index,
                                 columns=rr.Scalars.columns(scalars=z[:, k]), recording=self.rec)
-                if mj is not None and model != "mujoco" and var in m.compared:
+                if mj is not None and model != "mujoco" and var in m.defaults.compared:
                     rr.send_columns(f"/case{case}/discrepancy/{var}/mujoco_vs_{model}",
                                     indexes=index, recording=self.rec,
                                     columns=rr.Scalars.columns(

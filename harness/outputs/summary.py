@@ -3,29 +3,14 @@ never renamed), and the versions every run file records."""
 
 from __future__ import annotations
 
-import importlib.metadata
-import platform
-
 import numpy as np
 
 from ..comparison import safety_factor
-from ..studies.validate import (SERVE_SHARE, ValidationResult, exit_code, kept_cases,
-                                outcome_warnings, performance_summary)
+from ..pipeline.steps import SERVE_SHARE
+from ..studies.validate import ValidationResult
+from ..versions import versions
 
-__all__ = ["summary", "versions", "clean", "failures_by_model"]
-
-_PACKAGES = ("mujoco", "numpy", "scipy", "sympy", "control", "matplotlib")
-
-
-def versions() -> dict:
-    """Python's, the harness's and the numerical packages' versions."""
-    out = {"python": platform.python_version()}
-    for name in ("ballbeam-harness",) + _PACKAGES:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = None
-    return out
+__all__ = ["summary", "clean", "failures_by_model"]
 
 
 def clean(value):
@@ -92,7 +77,7 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         # Per reduced model: its first pair of steps and the cases at (h, h/2), refined
         # where its own error did not serve MuJoCo's allowance (or the exact forms'
         # estimates disagreed), or all of them without a first pair
-        # (studies.validate.reduced_runs).
+        # (harness.pipeline.steps).
         "reduced_step_choice": {
             name: {"first": cfg.first_steps_list(name),
                    "refined": [cfg.reduced_step, cfg.reduced_step / 2],
@@ -113,26 +98,26 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
                                     if len(m.coordinates) - m.n_independent == 1 else
                                     "sigma_min/sigma_max of dF/dq_dependent")
                         + ", its smallest value over each run",
-                        "bound": m.singular_bound,
+                        "bound": m.model.singular_bound,
                         "min": {name: float(np.min(o.min_conditioning[idx]))
                                 for name, o in result.outcomes.items()}},
         "verdict_rule": {"safety_factor": safety_factor(cfg.levels),
                          "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor",
-                         "floors": dict(m.compared)},
+                         "floors": dict(m.defaults.compared)},
         "plant": {"name": cfg.plant, "motor": cfg.plant_setup.drive,
                   "integrator": cfg.integrator, "description": cfg.plant_setup.description,
                   "legacy": cfg.plant == "dcmotor-euler"},
         "perturbation": None if not cfg.perturb else {
             **cfg.perturb.as_dict(), "relative": cfg.perturb.relative(cfg.params),
             "reduced_parameters": cfg.reduced_params.as_dict()},
-        "kept_cases": kept_cases(result) if result.kept else {},
+        "kept_cases": result.kept_cases() if result.kept else {},
         "typical_case": result.typical,
         "cases_finished": int(len(idx)),
         "chunk_retries": int(result.retries),
-        "exit_code": 130 if interrupted else exit_code(result),
+        "exit_code": 130 if interrupted else result.exit_code,
         "interrupted": interrupted,
         "warnings": list(warnings if warnings is not None
-                         else cfg.warnings() + outcome_warnings(result)),
+                         else cfg.warnings() + result.outcome_warnings()),
         "observed_order": {**_stats(finite), "method": result.order_method,
                            "nominal": cfg.mujoco_order,
                            "within_0.2_of_nominal": int(np.sum(
@@ -145,12 +130,11 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         out["K"] = np.asarray(d.law.K).tolist()
     if result.prepared.observer is not None:
         out["output_feedback"] = _output_feedback(result)
-    from ..studies.file_settings import file_settings_findings
-    findings = file_settings_findings(result)
-    if findings is not None:
-        out["file_settings"] = findings.as_dict()
-    if m.rebuild is not None:
-        out["imported"] = {"source": m.provenance.get(m.default_preset, ""), "notes": m.notes}
+    if result.file_settings is not None:
+        out["file_settings"] = result.file_settings.as_dict()
+    if m.hints.source:
+        out["imported"] = {"source": m.model.provenance.get(m.model.default_preset, ""),
+                           "notes": m.hints.notes}
     if out["observed_order"] is None:
         del out["observed_order"]
     return clean(out)
@@ -165,4 +149,4 @@ def _output_feedback(result: ValidationResult) -> dict:
             "observer_rate_per_period": obs.rate,
             "observer_time_constant": float(-obs.control_period / np.log(obs.rate)),
             "kalman_gain": kal.L.tolist(),
-            "models": performance_summary(result)}
+            "models": result.performance_summary()}

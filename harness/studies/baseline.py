@@ -32,10 +32,12 @@ import mujoco
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .. import runs
-from ..plant import addresses, mujoco_model, mujoco_state
-from .config import SweepConfig
-from .validate import initial_states, prepare, reported
+from ..forms import columns_of, runner
+from ..mechanisms.state_map import addresses
+from ..pipeline.cases import prepare
+from ..pipeline.config import SweepConfig
+from ..plant import mujoco_model, mujoco_state
+from ..runs import start_of
 
 __all__ = ["BaselineFigures", "measure_baseline"]
 
@@ -78,13 +80,13 @@ def mujoco_loop(config: SweepConfig, x: np.ndarray, duration: float) -> float:
     m = config.mechanism
     law, period = _law(config)
     periods = int(round(duration / period))
-    start = reported(config, initial_states(config, x))
+    start = start_of(m, config.params, x).reported
     t0 = time.perf_counter()
     for setup in config.mujoco_setups:
         model = mujoco_model(m, config.params, setup)
         where = addresses(m, model)
         q, v, a = mujoco_state(m, config.params, model, start)
-        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in m.actuators]
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in m.plant.actuators]
         sub = int(round(period / setup.timestep))
         for k in range(len(x)):
             data = mujoco.MjData(model)
@@ -105,16 +107,16 @@ def solve_ivp_loop(config: SweepConfig, name: str, x: np.ndarray, duration: floa
                    method: str) -> float:
     """Wall seconds: `method` case by case, one call per period, two tolerances."""
     law, period = _law(config)
-    run = runs.runner(config.mechanism, name, config.params)
+    run = runner(config.mechanism, name, config.params)
     nm, p = run.numeric, run.p
-    z0 = run.internal_state(initial_states(config, x, name))
+    z0 = run.internal_state(start_of(config.mechanism, config.params, x, model=name).z0)
     periods = int(round(duration / period))
     t0 = time.perf_counter()
     for rtol, atol in SOLVE_IVP_TOLERANCES:
         for k in range(len(x)):
             z = z0[k].copy()
             for j in range(periods):
-                cols = runs.columns_of(nm, z[None, None, :], p, run.multiplier_form)[:, 0]
+                cols = columns_of(nm, z[None, None, :], p, run.multiplier_form)[:, 0]
                 u = law(j * period, cols)
                 sol = solve_ivp(lambda t, y: run.rhs(y[None, :], u)[0], (0.0, period), z,
                                 method=method, rtol=rtol, atol=atol)
@@ -127,9 +129,9 @@ def rk4_vectorized(config: SweepConfig, name: str, x: np.ndarray, duration: floa
     model's first pair (4h/3, h) where it has one (the few cases validate refines aside),
     else h and h/2."""
     law, period = _law(config)
-    run = runs.runner(config.mechanism, name, config.params)
+    run = runner(config.mechanism, name, config.params)
     nm, p = run.numeric, run.p
-    z0 = run.internal_state(initial_states(config, x, name))
+    z0 = run.internal_state(start_of(config.mechanism, config.params, x, model=name).z0)
     periods = int(round(duration / period))
     steps = config.reduced_first_steps(name) or (config.reduced_step, config.reduced_step / 2)
     t0 = time.perf_counter()
@@ -138,7 +140,7 @@ def rk4_vectorized(config: SweepConfig, name: str, x: np.ndarray, duration: floa
         h = period / sub
         z = z0.copy()
         for j in range(periods):
-            u = law(j * period, runs.columns_of(nm, z[:, None, :], p, run.multiplier_form)[:, 0])
+            u = law(j * period, columns_of(nm, z[:, None, :], p, run.multiplier_form)[:, 0])
             for _ in range(sub):
                 k1 = run.rhs(z, u)
                 k2 = run.rhs(z + 0.5 * h * k1, u)

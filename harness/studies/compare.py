@@ -14,17 +14,18 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..outputs.cases import read_cases, variables_of
+from reduced_model.errors import ArgumentError
+
+from ..pipeline.store import read_cases, variables_of
 
 __all__ = ["CompareError", "Change", "Comparison", "compare_runs"]
 
 
-class CompareError(ValueError):
+class CompareError(ArgumentError):
     """Two runs that cannot be compared (naming the argument at fault: RUN_A or RUN_B)."""
 
     def __init__(self, argument: str, message: str):
-        super().__init__(message)
-        self.argument = argument
+        super().__init__(message, argument=argument)
 
 
 @dataclass(frozen=True)

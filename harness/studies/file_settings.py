@@ -1,5 +1,5 @@
 """What a validate run says about MuJoCo at a file's own settings (a mechanism with a
-``file_plant``, such as an imported MJCF): how far its loops open, how far its motion
+``file_setup``, such as an imported MJCF): how far its loops open, how far its motion
 strays from the exact model and how that falls with the timestep at the file's solref
 (its work-precision line), against the harness's accurate setup.
 
@@ -13,8 +13,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-
-from .validate import ValidationResult
 
 __all__ = ["FileSettingsFindings", "file_settings_findings"]
 
@@ -95,8 +93,9 @@ def _verdicts(pair, idx) -> dict:
     return {str(k): int(c) for k, c in zip(kinds, counts)}
 
 
-def file_settings_findings(result: ValidationResult) -> FileSettingsFindings | None:
-    """The findings of a run with a ``mujoco_file`` model (None without one)."""
+def file_settings_findings(result) -> FileSettingsFindings | None:
+    """The findings of a validate run (a :class:`~harness.studies.validate.ValidationResult`)
+    with a ``mujoco_file`` model (None without one)."""
     cfg = result.config
     m = cfg.mechanism
     key_file, key_acc = "mujoco_file~redundant", "mujoco~redundant"
@@ -117,11 +116,11 @@ def file_settings_findings(result: ValidationResult) -> FileSettingsFindings | N
     acc_dt = cfg.mujoco_timesteps[-1]
     return FileSettingsFindings(
         variable=var, unit=unit, horizon=float(cfg.duration),
-        file_description=m.file_plant.description, file_order=m.file_plant.order,
+        file_description=m.plant.file_setup.description, file_order=m.plant.file_setup.order,
         file_loop_opening=_largest(result.outcomes["mujoco_file"].max_residual[idx]),
         file_discrepancy=_largest(result.pairs[key_file].variables[var].max[idx]),
         accurate_description=cfg.plant_setup.description,
-        accurate_timestep=acc_dt, accurate_solref=m.solref_steps * acc_dt,
+        accurate_timestep=acc_dt, accurate_solref=m.plant.solref_steps * acc_dt,
         accurate_loop_opening=_largest(result.outcomes["mujoco"].max_residual[idx]),
         accurate_discrepancy=_largest(result.pairs[key_acc].variables[var].max[idx]),
         file_verdicts=_verdicts(result.pairs[key_file], idx),

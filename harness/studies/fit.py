@@ -36,7 +36,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reduced_model.errors import ArgumentError
+
 from .. import runs
+from ..forms import numeric_model, scheme_for
 from ..mechanisms.base import Mechanism
 from ..perturb import parameter_changes
 from ..recorded import Recording, ReplayedInputs
@@ -77,12 +80,11 @@ WHITE_LIMIT = 0.5
 MAX_RELATIVE_STEP = 0.5
 
 
-class FitError(ValueError):
+class FitError(ArgumentError):
     """Parameters a fit cannot take: names the argument and what is wrong."""
 
     def __init__(self, argument: str, message: str):
-        super().__init__(message)
-        self.argument = argument
+        super().__init__(message, argument=argument)
 
 
 @dataclass(frozen=True)
@@ -217,11 +219,11 @@ class _Problem:
         self.y = np.stack([recording.measured[c] for c in self.columns])     # columns x N
         self.noise = {c: float(noise[c]) for c in self.columns if c in (noise or {})}
         self.runs = 0
-        nm = runs.numeric_model(mechanism, model)
+        nm = numeric_model(mechanism, model)
         s = nm.system
         self.n, self.m, self.k = s.n, s.m, len(s.actuator_states)
-        self.scheme = runs.scheme_for(mechanism, model, params, self.step)
-        variant = model if model in mechanism.variants else "redundant"
+        self.scheme = scheme_for(mechanism, model, params, self.step)
+        variant = model if model in mechanism.model.variants else "redundant"
         self.variant = variant
         q0, _, _ = runs.nominal(mechanism, params)
         n = self.n

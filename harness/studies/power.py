@@ -22,24 +22,27 @@ keeps the brackets found so far).
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
 from ..comparison import chunks, concatenate, running_samples, safety_factor, self_error
+from ..outcome import HEALTHY
 from ..perturb import PerturbationError, parameter_changes
+from ..pipeline.cases import Prepared, prepare
+from ..pipeline.config import SweepConfig
+from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_at
+from ..pipeline.outcomes import outcomes_of
+from ..pipeline.steps import reduced_runs
+from ..pipeline.verdicts import compare_models
+from ..pipeline.warmup import warm_up
 from ..scheduler import Schedule, Task, run_tasks
-from .config import SweepConfig
-from .outcomes import HEALTHY
-from .validate import (Prepared, _compare, _outcomes, initial_states, mujoco_levels, prepare,
-                       reduced_at, reduced_runs, reported, warm_up)
+from ..trajectories import Trajectories
 
 __all__ = ["LADDER", "METHODS", "PowerConfig", "PowerResult", "run_power", "default_parameters",
-           "parameter_changes", "check_parameter", "latest_table", "SMALLEST", "LARGEST"]
+           "check_parameter", "SMALLEST", "LARGEST"]
 
 #: Relative errors at which the flagged share is always reported.
 LADDER = (1e-4, 1e-3, 1e-2, 1e-1)
@@ -52,14 +55,15 @@ def default_parameters(mechanism) -> tuple[str, ...]:
     the declaration's groups (``k1+k2``)."""
     own = set(mechanism.control.controller_parameters) if mechanism.control else set()
     return tuple(n for n in mechanism.parameter_names if n not in own) + tuple(
-        mechanism.parameter_groups)
+        mechanism.defaults.parameter_groups)
 
 
 def check_parameter(mechanism, name: str) -> None:
     unknown = [n for n in name.split("+") if n not in mechanism.parameter_names]
     if unknown or not name:
         raise PerturbationError(f"{name!r}: unknown parameter; valid names "
-                                f"{', '.join(mechanism.parameter_names)}, or a+b for a group")
+                                f"{', '.join(mechanism.parameter_names)}, or a+b for a group",
+                                argument="parameters")
 
 
 #: How the thresholds are found: from the linear model of the forward sensitivities,
@@ -116,10 +120,9 @@ class PowerResult:
 def _mujoco_chunk(config: SweepConfig, prepared: Prepared, x: np.ndarray, progress=None,
                   attempt: int = 0) -> dict:
     """MuJoCo's finest trajectories, error estimate and outcomes on one chunk."""
-    start = reported(config, initial_states(config, x))
-    runs_ = mujoco_levels(config, config.law, start)
+    runs_ = mujoco_levels(config, config.law, mujoco_start(config, x))
     return {"tr": runs_[-1], "err": self_error(runs_, config.mujoco_order),
-            "outcome": _outcomes(config, runs_[-1], prepared.design),
+            "outcome": outcomes_of(config, runs_[-1], prepared.design),
             "running": running_samples(runs_)}
 
 
@@ -149,9 +152,10 @@ def _flagged(config: SweepConfig, prepared: Prepared, x: np.ndarray, mj: dict, p
         steps = (np.full(len(x), fine) if refined is None or first is None
                  else np.where(refined, fine, first[1]))
         runs_ = [reduced_at(config, "redundant", params, x, config.law, steps)]
-    ob = _outcomes(config, runs_[-1], prepared.design)
-    pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
-                  safety_factor(config.levels), mj["running"] & running_samples(runs_), None)
+    ob = outcomes_of(config, runs_[-1], prepared.design)
+    pr = compare_models(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
+                        safety_factor(config.levels), mj["running"] & running_samples(runs_),
+                        None)
     return ~pr.agrees()
 
 
@@ -171,14 +175,7 @@ def _evaluate(config, prepared, x, mj, name, sign, eps, progress=None, attempt: 
 
 # ----------------------------------------------------------------------------- study
 def _merge_mujoco(parts: list[dict]) -> dict:
-    from ..mechanisms.base import Trajectories
-    trs = [p["tr"] for p in parts]
-    tr = Trajectories(model="mujoco", t=trs[0].t, z=np.concatenate([t.z for t in trs]),
-                      u=np.concatenate([t.u for t in trs]),
-                      residual=np.concatenate([t.residual for t in trs]),
-                      failure=np.concatenate([t.failure for t in trs]),
-                      failed_at=np.concatenate([t.failed_at for t in trs]),
-                      conditioning=np.concatenate([t.conditioning for t in trs]))
+    tr = Trajectories.concatenated([p["tr"] for p in parts])
     return {"tr": tr, "err": np.concatenate([p["err"] for p in parts]),
             "running": np.concatenate([p["running"] for p in parts]),
             "outcome": concatenate([p["outcome"] for p in parts])}
@@ -377,32 +374,3 @@ def _bracket(points: dict, passes) -> tuple:
     below = [e for e, v in points.items() if not passes(v) and (hi is None or e < hi)]
     lo = max(below) if below else None
     return lo, hi
-
-
-def settings(config: SweepConfig) -> dict:
-    """What makes two sweeps' power tables interchangeable: the sweep and the parameters."""
-    return config.settings()
-
-
-def latest_table(config: SweepConfig, logs: Path | None = None):
-    """The newest power study in `logs` made for the same settings as `config`, if any:
-    (its directory, its table's rows)."""
-    from ..cli.console import DEFAULT_LOGS
-    logs = DEFAULT_LOGS if logs is None else logs
-    want = json.loads(json.dumps(settings(config)))
-    for path in sorted(Path(logs).glob("power-*/power.json"), reverse=True):
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
-        if doc.get("settings") == want and not doc.get("interrupted"):
-            try:
-                md = path.with_name("power.md").read_text().splitlines()
-            except OSError:          # an unfinished study: never fail a run for it
-                continue
-            start = next((k for k, line in enumerate(md) if line.startswith("| parameter")), None)
-            if start is None:
-                continue
-            end = next((k for k in range(start, len(md)) if not md[k].startswith("|")), len(md))
-            return path.parent, md[start:end + 2]
-    return None

@@ -33,10 +33,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import runs
 from ..comparison import Verdict, running_samples, safety_factor
-from .config import SweepConfig
-from .validate import _compare, _outcomes, initial_states, reduced_runs
+from ..pipeline.config import SweepConfig
+from ..pipeline.outcomes import outcomes_of
+from ..pipeline.steps import reduced_runs
+from ..pipeline.verdicts import compare_models
+from ..runs import parameter_directions, sensitivities, start_of
 
 __all__ = ["Margins", "nominal_margins", "sensitivity_chunk", "case_thresholds",
            "predicted_share", "predicted_threshold", "ABOVE"]
@@ -56,7 +58,7 @@ class Margins:
     flagged: np.ndarray  # cases: the true model is flagged (a failure, or differs)
     never: np.ndarray    # cases: both fail alike by the first sample (never flagged)
     reduced_error: np.ndarray  # the true model's own error estimate (cases x samples x states)
-    #: cases: the true model's steps were refined to (h, h/2) (validate.reduced_runs); a
+    #: cases: the true model's steps were refined to (h, h/2) (harness.pipeline.steps.reduced_runs); a
     #: confirmation compares the perturbed model at the finer step of the same pair.
     refined: np.ndarray | None = None
 
@@ -68,15 +70,15 @@ def nominal_margins(config: SweepConfig, prepared, x: np.ndarray, mj: dict) -> M
     rr = reduced_runs(config, "redundant", config.params, x, config.law, mj["err"],
                       mj["running"])
     runs_ = rr.levels
-    ob = _outcomes(config, runs_[-1], prepared.design)
+    ob = outcomes_of(config, runs_[-1], prepared.design)
     running = mj["running"] & running_samples(runs_)
     own = rr.error
-    pr = _compare(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
-                  safety_factor(config.levels), running, None)
+    pr = compare_models(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
+                        safety_factor(config.levels), running, None)
     verdict = pr.verdict.astype(str)
     d0 = {v: runs_[-1].z[:, :, m.column[v]] - mj["tr"].z[:, :, m.column[v]]
-          for v in m.compared}
-    return Margins(d0=d0, allowance={v: pr.variables[v].allowance for v in m.compared},
+          for v in m.defaults.compared}
+    return Margins(d0=d0, allowance={v: pr.variables[v].allowance for v in m.defaults.compared},
                    running=running, flagged=~pr.agrees(),
                    never=verdict == Verdict.SAME_FAILURE.value, reduced_error=own,
                    refined=rr.refined)
@@ -87,17 +89,17 @@ def sensitivity_chunk(config: SweepConfig, x: np.ndarray, names: tuple[str, ...]
     """Per parameter (or ``a+b`` group) of `names`: d(compared variables)/d(eps) of the
     redundant model over the cases `x` (variable -> cases x samples)."""
     m = config.mechanism
-    z0 = initial_states(config, x)
-    dirs = runs.parameter_directions(m, config.params, names)
+    z0 = start_of(m, config.params, x).z0
+    dirs = parameter_directions(m, config.params, names)
     out = {}
     for k, name in enumerate(names):
         # At the coarser of the model's two steps: the prediction needs S to a fraction
         # of a per cent (the confirmations decide), RK4 gives it to ~1e-9 there.
-        S = runs.sensitivities(m, "redundant", config.params, z0, {name: dirs[name]},
+        S = sensitivities(m, "redundant", config.params, z0, {name: dirs[name]},
                                duration=config.duration, sample_period=config.sample_period,
                                step=config.reduced_step,
                                scheme=config.reduced_scheme("redundant"), law=config.law)[name]
-        out[name] = {v: S[:, :, m.column[v]] for v in m.compared}
+        out[name] = {v: S[:, :, m.column[v]] for v in m.defaults.compared}
         if progress is not None:
             progress((k + 1) / len(names))
     return out

@@ -23,13 +23,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .. import runs
 from ..drives import stability_limit
+from ..pipeline.cases import prepare
+from ..pipeline.config import SweepConfig
 from ..plant import MujocoSetup, mujoco_model, simulate_mujoco
-from .config import SweepConfig
-from .validate import initial_states, prepare, reported
+from ..runs import simulate_reduced, start_of
 
-__all__ = ["PrecisionRow", "setups", "work_precision", "figure"]
+__all__ = ["PrecisionRow", "setups", "work_precision"]
 
 REFERENCE_SUBSTEPS = 128
 
@@ -59,11 +59,11 @@ def setups(config: SweepConfig) -> list[tuple[str, str | None, str, tuple[float,
     m = config.mechanism
     period = config.period
     dt = config.plant_setup.dt if config.plant_setup.drive != "dcmotor" else m.default_plant.dt
-    if m.drives:
-        limit = stability_limit(m.drives, config.params, "rk4")
+    if m.plant.drives:
+        limit = stability_limit(m.plant.drives, config.params, "rk4")
         n = int(np.floor(period / limit)) + 1
         rk4 = tuple(period / k for k in (n, n + 1) if period / k > dt) + (dt, dt / 2, dt / 4)
-        euler_limit = stability_limit(m.drives, config.params, "euler")
+        euler_limit = stability_limit(m.plant.drives, config.params, "euler")
         return [("dcmotor + Euler (legacy default)", "dcmotor", "euler",
                  tuple(period / 2**k for k in range(5))),
                 ("dcmotor + implicitfast", "dcmotor", "implicitfast",
@@ -80,10 +80,11 @@ def work_precision(config: SweepConfig, progress=None) -> list[PrecisionRow]:
     _, _, x = prepare(config)
     law = config.law
     period = config.period
-    start = reported(config, initial_states(config, x))
-    ref = runs.simulate_reduced(m, "redundant", config.params, initial_states(config, x),
-                                duration=config.duration, sample_period=config.sample_period,
-                                step=period / REFERENCE_SUBSTEPS, scheme="rk4", law=law).z
+    begin = start_of(m, config.params, x)
+    start = begin.reported
+    ref = simulate_reduced(m, "redundant", config.params, begin.z0,
+                           duration=config.duration, sample_period=config.sample_period,
+                           step=period / REFERENCE_SUBSTEPS, scheme="rk4", law=law).z
     rows = []
     plan = setups(config)
     total = sum(len(s[3]) for s in plan)
@@ -101,7 +102,7 @@ def work_precision(config: SweepConfig, progress=None) -> list[PrecisionRow]:
             failed = int(np.sum(tr.failure != ""))
             d = np.abs(tr.z - ref)
             errs = {v: (float(np.nanmax(d[..., m.column[v]])) if not failed else float("nan"))
-                    for v in m.compared}
+                    for v in m.defaults.compared}
             errors.append(errs[m.worst_by])
             rows.append(PrecisionRow(label, drive, integrator, dt, errs, cost, None, failed))
             if progress:
@@ -114,35 +115,3 @@ def work_precision(config: SweepConfig, progress=None) -> list[PrecisionRow]:
                      if np.isfinite(e1) and np.isfinite(e2) and e2 > 0 else None)
             rows[i] = replace(rows[i], observed_order=order)
     return rows
-
-
-def figure(rows: list[PrecisionRow], path, mechanism) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    var = mechanism.worst_by
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    markers = "osD^v"
-    for k, label in enumerate(dict.fromkeys(r.setup for r in rows)):
-        sel = [r for r in rows if r.setup == label and np.isfinite(r.errors[var])]
-        if not sel:
-            continue
-        x = [r.cost for r in sel]
-        y = [r.errors[var] for r in sel]
-        orders = [r.observed_order for r in sel if r.observed_order is not None]
-        # The order over the finest two halvings: the asymptotic one (a step near RK4's
-        # stability limit gives no order worth quoting).
-        tail = orders[-2:]
-        span = f"observed order {min(tail):.2f}-{max(tail):.2f}" if tail else ""
-        ax.loglog(x, y, marker=markers[k % len(markers)], label=f"{label}; {span}")
-        for r in sel:
-            ax.annotate(f"{r.dt * 1e6:.4g}", (r.cost, r.errors[var]), fontsize=7,
-                        textcoords="offset points", xytext=(4, 3))
-    ax.set_xlabel("wall seconds per simulated case-second (one thread)")
-    ax.set_ylabel(f"max |{var} - reference| [{mechanism.variable(var).unit}]")
-    ax.set_title(f"MuJoCo work-precision, {mechanism.name} (labels: dt in us)", fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

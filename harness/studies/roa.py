@@ -31,30 +31,27 @@ two regions on the same rays is
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
-from .. import runs
 from ..comparison import chunks
+from ..forms import numeric_model
+from ..outcome import Outcome
+from ..pipeline.cases import Prepared
+from ..pipeline.config import SweepConfig
+from ..pipeline.outcomes import outcomes_of
+from ..pipeline.warmup import warm_up
 from ..plant import simulate_mujoco
+from ..runs import conditioning, simulate_reduced, start_of
 from ..scheduler import Schedule, Task, run_tasks
-from .config import SweepConfig
-from .outcomes import Outcome
-from .validate import _outcomes, initial_states, reported, warm_up
 
-__all__ = ["RoaConfig", "RoaResult", "run_roa", "horizon_for", "settings", "latest",
-           "SEGMENT_CHECKS"]
+__all__ = ["RoaConfig", "RoaResult", "run_roa", "horizon_for", "SEGMENT_CHECKS"]
 
 #: Checks of the segment below a boundary, as fractions of it.
 SEGMENT_CHECKS = (0.25, 0.5, 0.75)
-#: The sweep configuration's keys a region of attraction does not depend on.
-_SWEEP_ONLY = ("cases", "sampler", "seed", "ics", "duration", "levels", "mujoco_timesteps",
-               "models", "perturb", "feedback", "observer", "sensors", "region",
-               "region_below", "floors", "mujoco_order", "reduced_order")
+
 
 
 @dataclass(frozen=True)
@@ -169,10 +166,10 @@ def _start(config: SweepConfig, x: np.ndarray):
     out = np.full((len(x), len(m.state_names)), np.nan)
     for k in range(len(x)):       # one by one: a row that cannot close fails alone
         try:
-            out[k] = reported(config, initial_states(config, x[k:k + 1]))[0]
-        except ValueError:
+            start = start_of(m, config.params, x[k:k + 1])
+        except ValueError:       # StateError, or a singular Newton step
             continue
-        ok[k] = runs.HealthCheck(m, config.params)(out[k:k + 1])[0] == ""
+        out[k], ok[k] = start.reported[0], start.failure[0] == ""
     return out, ok
 
 
@@ -185,17 +182,17 @@ def _converges(config: SweepConfig, model: str, x: np.ndarray, horizon: float,
     law = design.law
     kw = dict(duration=horizon, sample_period=config.sample_period)
     if model == "mujoco":
-        start = reported(config, initial_states(config, x))
+        start = start_of(config.mechanism, config.params, x).reported
         tr = simulate_mujoco(config.mechanism, config.params, start,
                              setup=config.mujoco_setups[0], law=law, nthread=config.nthread,
                              progress=progress, **kw)
     else:
-        z0 = initial_states(config, x, model)
-        tr = runs.simulate_reduced(config.mechanism, model, config.params, z0,
-                                   step=config.reduced_step / 2,
-                                   scheme=config.reduced_scheme(model), law=law,
-                                   progress=progress, **kw)
-    return _outcomes(config, tr, design).outcome == Outcome.CONVERGED.value
+        z0 = start_of(config.mechanism, config.params, x, model=model).z0
+        tr = simulate_reduced(config.mechanism, model, config.params, z0,
+                              step=config.reduced_step / 2,
+                              scheme=config.reduced_scheme(model), law=law,
+                              progress=progress, **kw)
+    return outcomes_of(config, tr, design).outcome == Outcome.CONVERGED.value
 
 
 def _cap(config: SweepConfig, base: np.ndarray, direction: np.ndarray, s_max: float):
@@ -223,7 +220,6 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
     m = vc.mechanism
     t0 = time.perf_counter()
     design = vc.design
-    from .validate import Prepared
     warm_up(executor, vc, Prepared(design, None, 0, {}), vc.reduced_models)
     horizon, slowest = horizon_for(design.linear.closed_loop_eigenvalues)
     if config.horizon is not None:
@@ -231,7 +227,8 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
     period = vc.period
     horizon = period * max(1, round(horizon / period))
     horizon = vc.sample_period * max(1, round(horizon / vc.sample_period))
-    vc = replace(vc, duration=horizon)
+    # (cases=1: the region's sweep is not run, its chunks are the rays' batches)
+    vc = replace(vc, duration=horizon, cases=1)
     region = vc.region
     a, b = config.axes
     scales = np.array([region[a].half_width, region[b].half_width])
@@ -335,42 +332,13 @@ def _singular_grid(vc: SweepConfig, base, scales, names, region, a, b, s_max, n:
     pts = np.tile(base, (n * n, 1))
     pts[:, names.index(region[a].name)] += X.ravel()
     pts[:, names.index(region[b].name)] += Y.ravel()
-    nm = runs.numeric_model(m)
-    p = m.parameter_vector(vc.params)
+    nm = numeric_model(m)
+    p = m.model.parameter_vector(vc.params)
     cond = np.full(n * n, np.nan)
     for k in range(n * n):
         try:
-            z0 = initial_states(vc, pts[k:k + 1])
+            z0 = start_of(m, vc.params, pts[k:k + 1]).z0
         except ValueError:
             continue
-        cond[k] = runs.conditioning(nm, z0[:, :len(m.coordinates)], p)[0]
+        cond[k] = conditioning(nm, z0[:, :len(m.coordinates)], p)[0]
     return np.stack([X, Y, cond.reshape(n, n)])
-
-
-def settings(config: SweepConfig) -> dict:
-    """What a region of attraction depends on: the design, the plant, the steps, the
-    parameters (not the sweep's cases or horizon)."""
-    d = config.as_dict()
-    return {"design": {k: v for k, v in d.items() if k not in _SWEEP_ONLY},
-            "parameters": config.params.as_dict()}
-
-
-def latest(config: SweepConfig, logs: Path | None = None):
-    """The newest roa study in `logs` with the same design and plant as a validate
-    config: (its directory, its summary line, its table rows), or None."""
-    from ..cli.console import DEFAULT_LOGS
-    logs = DEFAULT_LOGS if logs is None else logs
-    want = json.loads(json.dumps(settings(config)))
-    for path in sorted(Path(logs).glob("roa-*/roa.json"), reverse=True):
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
-        if doc.get("settings") == want and not doc.get("interrupted"):
-            try:
-                md = path.with_name("roa.md").read_text().splitlines()
-                rows = [line for line in md if line.startswith("|")]
-                return path.parent, md[2], rows
-            except (OSError, IndexError):   # an unfinished study: never fail a run for it
-                continue
-    return None

@@ -7,9 +7,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import runs
+from ..forms import columns_of, numeric_model, scheme_for
 from ..mechanisms.base import Mechanism
+from ..outcome import Outcome, detail_of, label_of
 from ..plant import MujocoSetup, simulate_mujoco
+from ..runs import simulate_reduced
+from ..versions import versions
 
 __all__ = ["RunRecord", "simulate_one", "EstimateRecorder"]
 
@@ -31,7 +34,6 @@ class RunRecord:
     estimate: dict | None = None
 
     def as_json(self, mechanism: Mechanism, params) -> dict:
-        from ..outputs.summary import versions
         out = {"mechanism": self.mechanism, "model": self.model, "step": self.step,
                "params": params.as_dict(), "t": self.t.tolist()}
         for var in mechanism.state_table:
@@ -72,17 +74,17 @@ def simulate_one(mechanism: Mechanism, params, model: str, z0: np.ndarray, *, la
                  ) -> RunRecord:
     """One case (a redundant-form state `z0`) of `model` under `law` (None: inputs at zero)."""
     if model == "mujoco":
-        nm = runs.numeric_model(mechanism)
-        start = runs.columns_of(nm, np.atleast_2d(z0)[:, None, :],
-                                mechanism.parameter_vector(params), False)[:, 0]
+        start = columns_of(numeric_model(mechanism), np.atleast_2d(z0)[:, None, :],
+                           mechanism.model.parameter_vector(params), False)[:, 0]
         tr = simulate_mujoco(mechanism, params, start, duration=duration, sample_period=sample,
                              setup=setup, law=law)
     else:
-        scheme = runs.scheme_for(mechanism, model, params, step)
-        tr = runs.simulate_reduced(mechanism, model, params, z0, duration=duration,
-                                   sample_period=sample, step=step, scheme=scheme, law=law)
+        scheme = scheme_for(mechanism, model, params, step)
+        tr = simulate_reduced(mechanism, model, params, z0, duration=duration,
+                              sample_period=sample, step=step, scheme=scheme, law=law)
     failure = str(tr.failure[0])
-    warnings = [failure.split(":", 1)[1]] if failure.startswith("mujoco_warning:") else []
+    warnings = ([detail_of(failure)] if label_of(failure) == Outcome.MUJOCO_WARNING.value
+                else [])
     return RunRecord(mechanism=mechanism.name, model=model, step=step, t=tr.t, z=tr.z[0],
                      u=tr.u[0], residual=np.abs(tr.residual[0]), failure=failure,
                      warnings=warnings)

@@ -1,6 +1,6 @@
 """How each case of a run ends, and how well a closed loop performs: typed per-case records.
 
-Outcomes per case and model (:class:`Outcome`):
+Outcomes per case and model (:class:`~harness.outcome.Outcome`):
 
 * ``converged``: a closed loop within its settle band (``ControlSpec.settle``) of the
   equilibrium at the horizon; ``unsettled``: healthy and closer than at the start, not
@@ -15,32 +15,15 @@ Outcomes per case and model (:class:`Outcome`):
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..comparison import CaseArrays
-from ..mechanisms.base import Trajectories
+from ..outcome import HEALTHY, Outcome, detail_of, label_of
+from ..trajectories import Trajectories
 
-__all__ = ["Outcome", "HEALTHY", "CaseOutcomes", "Performance", "case_outcomes",
-           "performance"]
-
-
-class Outcome(str, enum.Enum):
-    """A run's end, per case and model (a mechanism's own failures are further labels)."""
-
-    CONVERGED = "converged"
-    UNSETTLED = "unsettled"
-    DIVERGED = "diverged"
-    COMPLETED = "completed"
-    NAN = "nan"
-    MUJOCO_WARNING = "mujoco_warning"
-    NEAR_SINGULAR = "near_singular"
-    DRIFTED = "drifted"
-
-
-HEALTHY = (Outcome.CONVERGED.value, Outcome.UNSETTLED.value, Outcome.COMPLETED.value)
+__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "outcomes_of", "performance"]
 
 
 @dataclass
@@ -85,8 +68,8 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
         final = np.full(n, np.nan)
         healthy = np.full(n, Outcome.COMPLETED.value, dtype=object)
     outcome = np.where(tr.failure != "", tr.failure, healthy).astype(object)
-    detail = np.array([o.partition(":")[2] for o in outcome], dtype=object)
-    outcome = np.array([o.split(":")[0] for o in outcome], dtype=object)
+    detail = np.array([detail_of(o) for o in outcome], dtype=object)
+    outcome = np.array([label_of(o) for o in outcome], dtype=object)
     if dist is not None:
         inside = dist <= 1.0
         # Settling: the first sample after which the state stays within the band.
@@ -116,6 +99,18 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
                         saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
                         failed_at=tr.failed_at, min_conditioning=smallest,
                         t_min_conditioning=t_smallest, failure_detail=detail)
+
+
+def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
+    """Per case, how a run of a sweep `config` (a :class:`~harness.pipeline.config.SweepConfig`)
+    ends under `design` (None open loop): within the mechanism's settle band of the
+    design's equilibrium, and whether an input met the law's limits."""
+    m = config.mechanism
+    spec = m.control
+    band = dict(spec.settle) if spec is not None else None
+    point = None if band is None else np.array([design.point.get(k, 0.0) for k in band])
+    limits = None if design is None else (design.law.lo, design.law.hi)
+    return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits)
 
 
 @dataclass

@@ -61,10 +61,10 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
-from .constrained_system import ConstrainedSystem
-from .drives import DCMotor, attach
-from .parameters import ParameterError, ParameterSet, check_real_fields
-from .parameters import field_doc as _doc
+from ..constrained_system import ConstrainedSystem
+from ..drives import DCMotor, attach
+from ..parameters import ParameterError, ParameterSet, check_real_fields
+from ..parameters import field_doc as _doc
 
 __all__ = [
     "FiveBarParameters", "PRESETS", "DEFAULT_PRESET", "PRESET_PROVENANCE", "DEFAULT_TARGETS",

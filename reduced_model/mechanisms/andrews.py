@@ -52,8 +52,8 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
-from .constrained_system import ConstrainedSystem
-from .parameters import ParameterError, ParameterSet, check_real_fields
+from ..constrained_system import ConstrainedSystem
+from ..parameters import ParameterError, ParameterSet, check_real_fields
 
 __all__ = ["AndrewsParameters", "COORDINATES", "RATES", "PRESETS", "DEFAULT_PRESET",
            "andrews_system", "parameter_vector", "STATE_SYMBOLS", "CONSISTENT_INITIAL_ANGLES"]

@@ -1,0 +1,435 @@
+"""The sweep every study of a mechanism is built on: its configuration, typed once, with
+its rules.
+
+A :class:`SweepConfig` says which mechanism (with its model options chosen), which
+parameters, which closed loop (the set point and weights of its design, state or
+observer feedback), which cases (a region sampled, or rows of a CSV), which MuJoCo
+setup at which timestep levels, which reduced models at which steps, and how the work
+is chunked. Validate, power, roa and bench take one; what they derive from it (the
+MuJoCo setups per level, the reduced models' scheme, the design) is derived here.
+
+Its rules are checked as it is built, so that no ``dataclasses.replace`` can skip them:
+the cheap ones (ranges, whole multiples of steps and periods, sizes) in the
+constructor, the ones that build something (the MuJoCo model, the design, the cases
+of a CSV, the region) in :meth:`SweepConfig.preflight`, which a front end calls once
+before anything is written. Both raise :class:`ConfigError` naming the field at fault.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Mapping
+
+import numpy as np
+
+from reduced_model.errors import ArgumentError
+from reduced_model.estimation import SensorModel
+from reduced_model.integrators import whole_ratio
+from reduced_model.simulation import RK4_FIRST
+
+from ..control import check_observable, design_for, law_for, own_law
+from ..drives import check_stability
+from ..forms import REDUCED_ORDER, all_models, runner, scheme_for
+from ..mechanisms.base import Mechanism, PlantSetup, RegionAxis
+from ..perturb import Perturbation
+from ..plant import MujocoSetup, mujoco_model
+from ..runs import nominal, start_of
+
+__all__ = ["SweepConfig", "ConfigError", "MIN_SAMPLES", "MAX_SAMPLES", "MAX_CHUNK_BYTES",
+           "MAX_STEPS", "MUJOCO_MODELS"]
+
+#: Below this many samples over the horizon the error estimates, taken pointwise at
+#: the samples, can miss the error between them: a probe saw 4 samples over 0.2 s
+#: give `differs` where 20 gave `consistent`, with observed orders down to -0.6.
+MIN_SAMPLES = 20
+#: Samples per case and bytes of one chunk's trajectories that a run may hold.
+MAX_SAMPLES = 1_000_000
+MAX_CHUNK_BYTES = 4 * 2**30
+#: MuJoCo steps per case at its finest level that a run may take.
+MAX_STEPS = 5e7
+#: The MuJoCo runs of a sweep: at the harness's accurate setup, and (a mechanism with a
+#: ``file_setup``) at its file's own settings.
+MUJOCO_MODELS = ("mujoco", "mujoco_file")
+#: The configuration keys that are not the sweep's settings (what a power or roa
+#: study of the same settings shares with a validate run): the models compared, an
+#: injected error, the feedback.
+NOT_SETTINGS = ("models", "perturb", "feedback", "observer", "sensors")
+#: The configuration keys a region of attraction does not depend on (the sweep's own).
+SWEEP_ONLY = ("cases", "sampler", "seed", "ics", "duration", "levels", "mujoco_timesteps",
+              "models", "perturb", "feedback", "observer", "sensors", "region",
+              "region_below", "floors", "mujoco_order", "reduced_order")
+
+
+class ConfigError(ArgumentError):
+    """A sweep configuration that breaks a rule: ``argument`` is the field at fault;
+    ``alternatives`` the other fields the rule involves, which a front end blames instead
+    when the user set one of them and not `argument` (a period that is no multiple of the
+    default timestep is the period's fault)."""
+
+    default_argument = "config"
+
+    def __init__(self, message: str, *, argument: str, alternatives: tuple[str, ...] = ()):
+        super().__init__(message, argument=argument)
+        self.alternatives = alternatives
+
+
+def _multiple(outer: float, outer_name: str, inner: float, inner_name: str, *,
+              blame: str | None = None, alternatives: tuple[str, ...] = ()) -> None:
+    k = whole_ratio(outer, inner)
+    if k is None or k < 1:
+        raise ConfigError(f"{outer_name}={outer!r} must be a positive integer multiple of "
+                          f"{inner_name}={inner!r}", argument=blame or outer_name,
+                          alternatives=alternatives)
+
+
+@dataclass(frozen=True, eq=False)
+class SweepConfig:
+    mechanism: Mechanism
+    params: Any
+    params_label: str
+    setpoint: Mapping[str, Any] = field(default_factory=dict)
+    q: tuple | None = None
+    r: tuple | None = None
+    cases: int = 32
+    sampler: str = "sobol"
+    seed: int = 0
+    ics: np.ndarray | None = None          # absolute, rows x mechanism.independent_names
+    ics_label: str | None = None
+    duration: float | None = None
+    dt: float | None = None
+    levels: int = 2
+    control_period: float | None = None
+    sample_period: float | None = None
+    reduced_step: float | None = None
+    models: tuple = ()
+    plant: str | None = None
+    integrator: str | None = None
+    nthread: int = 0
+    #: Cases per task on an executor; results do not depend on it.
+    chunk_size: int = 128
+    keep_all: bool = False
+    perturb: Perturbation = Perturbation()
+    #: "state": the law reads the full state; "observer": an observer's estimate from the
+    #: sensors of `sensor_model` (reduced_model.observer).
+    feedback: str = "state"
+    sensor_model: SensorModel | None = None
+    observer: str = "kalman"
+
+    def __post_init__(self):
+        m = self.mechanism
+        if self.plant is not None and self.plant not in m.plant_setups:
+            raise ConfigError(f"plant={self.plant!r}: valid setups of {m.name} "
+                              f"{', '.join(m.plant_setups)}", argument="plant")
+        setup = m.plant_setups[self.plant] if self.plant else m.default_plant
+        defaults = {"plant": setup.name, "integrator": setup.integrator, "dt": setup.dt,
+                    "reduced_step": setup.reduced_step, "duration": m.defaults.duration,
+                    "sample_period": m.defaults.sample_period}
+        for name, value in defaults.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        object.__setattr__(self, "integrator", self.integrator.lower())
+        if self.control_period is None and m.control is not None:
+            object.__setattr__(self, "control_period", m.control.control_period)
+        if not self.models:
+            object.__setattr__(self, "models", all_models(m))
+        object.__setattr__(self, "models", tuple(self.models))
+        self._check()
+
+    # -- the rules -------------------------------------------------------------------
+    def _check(self) -> None:
+        m = self.mechanism
+        if self.feedback not in ("state", "observer"):
+            raise ConfigError(f"feedback={self.feedback!r}: valid values state, observer",
+                              argument="feedback")
+        if self.feedback == "observer" and self.sensor_model is None:
+            raise ConfigError("feedback='observer' needs a sensor_model", argument="sensors")
+        n_cases = len(self.ics) if self.ics is not None else self.cases
+        if not 1 <= n_cases <= 1_000_000:
+            raise ConfigError(f"{n_cases}: must lie in 1..1000000", argument="cases")
+        if self.seed < 0:
+            raise ConfigError(f"{self.seed}: must be >= 0", argument="seed")
+        if not 2 <= self.levels <= 5:
+            raise ConfigError(f"{self.levels}: must lie in 2..5", argument="levels")
+        if not 0 <= self.chunk_size <= 100_000:
+            raise ConfigError(f"{self.chunk_size}: must lie in 0..100000", argument="chunk_size")
+        known = all_models(m)
+        models = self.models
+        if (any(x not in known for x in models) or "mujoco" not in models or len(models) < 2
+                or len(set(models)) != len(models)):
+            raise ConfigError(f"{','.join(models)!r}: a list of distinct names from "
+                              f"{', '.join(known)} with mujoco and one reduced model",
+                              argument="models")
+        for name in ("duration", "sample_period", "dt", "reduced_step"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"{name}={value!r}: must be a finite number > 0",
+                                  argument=name)
+        # MuJoCo's setup: the integrator with the plant's drive model, and an explicit
+        # integrator's stability on the armature poles.
+        try:
+            MujocoSetup(timestep=self.dt, integrator=self.integrator, drive=self.plant_setup.drive)
+        except ArgumentError as exc:
+            raise ConfigError(str(exc), argument=exc.argument) from None
+        if self.plant_setup.drive == "current-ode":
+            check_stability(m.plant.drives, self.params, self.integrator, self.dt)
+        if self.sample_period > self.duration:
+            raise ConfigError(f"{self.sample_period!r}: the comparison sample period must not "
+                              f"exceed duration={self.duration!r}", argument="sample_period")
+        period, pname = self._hold
+        _multiple(self.duration, "duration", period, pname)
+        _multiple(self.sample_period, "sample_period", period, pname)
+        _multiple(period, pname, self.dt, "dt (MuJoCo's coarse timestep)", blame="dt",
+                  alternatives=(pname,))
+        finest = self.dt / 2 ** (self.levels - 1)
+        _multiple(period, pname, finest, f"dt (its finest level, dt/2^{self.levels - 1})",
+                  blame="dt", alternatives=("levels",))
+        # The reduced models run at reduced_step and half of it: an integer number of
+        # reduced steps per period makes both whole.
+        _multiple(period, pname, self.reduced_step, "the reduced models' step, reduced_step",
+                  blame="reduced_step", alternatives=(pname,))
+        if self.duration / finest > MAX_STEPS:
+            raise ConfigError(f"{self.duration!r} s at MuJoCo's finest step {finest!r} s is "
+                              f"{self.duration / finest:.3g} steps per case; at most "
+                              f"{MAX_STEPS:.0e}", argument="duration")
+        samples = self.samples + 1
+        if samples > MAX_SAMPLES:
+            raise ConfigError(f"{self.duration!r} s at sample_period {self.sample_period!r} s "
+                              f"is {samples:.3g} samples per case; at most {MAX_SAMPLES:.0e} "
+                              "(raise the sample period or shorten the duration)",
+                              argument="duration")
+        # Each chunk holds every model's trajectories at every level (the states,
+        # inputs, residual and conditioning, 8 bytes each); output feedback adds one
+        # full-state run per model.
+        cols = len(m.state_names) + len(m.inputs) + 2
+        extra = len(models) if self.feedback == "observer" else 0
+        chunk = min(self.chunk_size or n_cases, n_cases)
+        nbytes = chunk * samples * 8 * cols * (self.levels + 2 * (len(models) - 1) + extra)
+        if nbytes > MAX_CHUNK_BYTES:
+            raise ConfigError(f"{self.duration!r} s: a chunk of {chunk} cases would hold "
+                              f"{nbytes / 2**30:.1f} GiB of trajectories (at most 4 GiB); "
+                              "shorten the duration or lower the chunk size",
+                              argument="duration")
+
+    @property
+    def _hold(self) -> tuple[float, str]:
+        """(the hold period of the runs, the field it comes from)."""
+        m = self.mechanism
+        if m.control is not None:
+            return float(self.control_period), "control_period"
+        law = own_law(m, self.params)
+        if law is not None:
+            return float(law.control_period), "the control period"
+        return float(self.sample_period), "sample_period"
+
+    def preflight(self) -> "SweepConfig":
+        """The rules that build something, before anything is written: the MuJoCo model
+        compiles (and a drive's callback is built, once), the design exists, the sensors
+        observe it, every case of a CSV assembles and starts healthy, the region lays out.
+        Returns the configuration."""
+        m = self.mechanism
+        mujoco_model(m, self.params, MujocoSetup(self.dt, self.integrator,
+                                                 self.plant_setup.drive))
+        design = self.design
+        if self.sensor_model is not None:
+            check_observable(m, design, self.sensor_model.sensors)
+        if self.ics is not None:
+            for k, row in enumerate(self.ics):   # name the first case that cannot start
+                try:
+                    why = start_of(m, self.params, row[None, :]).failure[0]
+                except ArgumentError as exc:
+                    raise ConfigError(f"case {k}: {exc}", argument="ics") from None
+                if why:
+                    raise ConfigError(f"case {k}: its initial state already fails ({why})",
+                                      argument="ics")
+        try:
+            self.region  # noqa: B018  (a region that cannot be laid out fails now)
+        except (ValueError, KeyError) as exc:
+            raise ConfigError(str(exc), argument="params") from None
+        return self
+
+    # -- what the configuration derives ------------------------------------------------
+    @property
+    def mujoco_timesteps(self) -> list[float]:
+        return [self.dt / 2**k for k in range(self.levels)]
+
+    @property
+    def reduced_models(self) -> list[str]:
+        return [x for x in self.models if x not in MUJOCO_MODELS]
+
+    @property
+    def pair_keys(self) -> list[str]:
+        keys = [f"mujoco~{x}" for x in self.reduced_models] if "mujoco" in self.models else []
+        if "mujoco_file" in self.models and "redundant" in self.models:
+            keys.append("mujoco_file~redundant")
+        if "redundant" in self.models and "multipliers" in self.models:
+            keys.append("redundant~multipliers")
+        return keys
+
+    @property
+    def plant_setup(self) -> PlantSetup:
+        return self.mechanism.plant_setups[self.plant]
+
+    @property
+    def mujoco_setups(self) -> list[MujocoSetup]:
+        sensors = {}
+        if self.feedback == "observer":
+            sensors = {"sensor_delay": self.sensor_model.delay,
+                       "sensor_noise": tuple(self.sensor_model.noise.items())}
+        return [MujocoSetup(timestep=dt, integrator=self.integrator,
+                            drive=self.plant_setup.drive, **sensors)
+                for dt in self.mujoco_timesteps]
+
+    @property
+    def file_setups(self) -> list[MujocoSetup]:
+        """The ``mujoco_file`` model's setups (a mechanism with a file setup): its file's
+        timestep and the levels halving it, at the file's own solref and solver."""
+        fp = self.mechanism.plant.file_setup
+        if fp is None or "mujoco_file" not in self.models:
+            return []
+        return [MujocoSetup(timestep=fp.dt / 2**k, integrator=fp.integrator, drive=fp.drive,
+                            tie_solref=False) for k in range(fp.levels)]
+
+    @property
+    def mujoco_order(self) -> float:
+        return self.mujoco_setups[0].order
+
+    @property
+    def reduced_params(self):
+        """The reduced models' parameters: the true ones with the injected error, if any."""
+        return self.perturb.apply(self.params)
+
+    @cached_property
+    def design(self):
+        """The controller's design (None for an open-loop mechanism or one with a law of
+        its own)."""
+        return design_for(self.mechanism, self.params, self)
+
+    @property
+    def law(self):
+        """The state-feedback law every model runs under (None: open loop)."""
+        return law_for(self.mechanism, self.params, self.design)
+
+    @property
+    def period(self) -> float:
+        """The hold period of the runs: the law's, or the sample period open loop."""
+        law = self.law
+        return float(law.control_period) if law is not None else float(self.sample_period)
+
+    @cached_property
+    def point(self) -> dict[str, float] | None:
+        """The equilibrium's values by name (None open loop)."""
+        return None if self.design is None else dict(self.design.point)
+
+    @cached_property
+    def nominal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, qdot, x) the region is about."""
+        return nominal(self.mechanism, self.params, self.point)
+
+    @cached_property
+    def region(self) -> tuple[RegionAxis, ...]:
+        """The sweep region's axes (the mechanism's default about the nominal state)."""
+        m = self.mechanism
+        if self.point is not None:
+            return m.region_axes(self.params, self.point)
+        q, qd, x = self.nominal
+        values = dict(zip(m.state_names, np.concatenate([q, qd, x])))
+        return m.region_axes(self.params, values)
+
+    def reduced_scheme(self, model: str) -> str:
+        return scheme_for(self.mechanism, model, self.reduced_params, self.reduced_step,
+                          true_params=self.params)
+
+    def reduced_first_steps(self, model: str) -> tuple[float, float] | None:
+        """The first, cheaper pair of steps of reduced model `model`, ``(4h/3, h)`` with h
+        the reduced step: a case whose own error estimate from it serves the allowance
+        (:func:`harness.pipeline.steps.reduced_runs`) keeps it, any other is refined to
+        ``(h, h/2)``. None when the sweep has no MuJoCo model to serve, or 4h/3 is not a
+        whole part of the hold period, or the model's scheme is not classical RK4 at
+        both (ETDRK4's error estimates are poor) with its stiffness at 4h/3 within
+        :data:`~reduced_model.simulation.RK4_FIRST`."""
+        if "mujoco" not in self.models or self.feedback != "state":
+            return None     # (an observer's law follows the cases of its chunk, all of them)
+        coarse = 4.0 * self.reduced_step / 3.0
+        k = whole_ratio(self.period, coarse)
+        if k is None or k < 1:
+            return None
+        if self.reduced_scheme(model) != "rk4":
+            return None
+        stiff = max(runner(self.mechanism, model, p).stiffness(coarse)
+                    for p in (self.params, self.reduced_params))
+        if stiff > RK4_FIRST:
+            return None
+        return (coarse, self.reduced_step)
+
+    def first_steps_list(self, model: str) -> list[float] | None:
+        """:meth:`reduced_first_steps` as the run files write it (a list, or None)."""
+        first = self.reduced_first_steps(model)
+        return None if first is None else list(first)
+
+    @property
+    def samples(self) -> int:
+        """Samples over the horizon, after t = 0."""
+        return int(round(self.duration / self.sample_period))
+
+    def warnings(self) -> list[str]:
+        """What makes this configuration's verdicts less trustworthy than they look."""
+        out = []
+        if self.samples < MIN_SAMPLES:
+            out.append(f"only {self.samples} samples over the horizon (--duration "
+                       f"{self.duration:g} / --sample {self.sample_period:g}): the error "
+                       f"estimates are taken at the samples and can miss the error between "
+                       f"them; at least {MIN_SAMPLES} are advised")
+        return out
+
+    def as_dict(self) -> dict:
+        """The configuration as reported (independent of executor and chunking)."""
+        m = self.mechanism
+        d = self.design
+        out = {"mechanism": m.name, "params": self.params_label}
+        if d is not None:
+            out.update({k: (list(v) if isinstance(v, tuple) else v)
+                        for k, v in d.setpoint.items()})
+            out["q"] = None if self.q is None else list(self.q)
+            out["r"] = (None if self.r is None else
+                        (self.r[0] if len(self.r) == 1 else list(self.r)))
+        out.update({
+            "cases": int(self.cases), "sampler": self.sampler if self.ics is None else "csv",
+            "seed": self.seed, "ics": self.ics_label, "duration": self.duration,
+            "dt": self.dt, "levels": self.levels, "mujoco_timesteps": self.mujoco_timesteps,
+            "mujoco_integrator": self.integrator.upper(), "mujoco_order": self.mujoco_order,
+            "control_period": self.period if m.closed_loop else None,
+            "sample_period": self.sample_period,
+            "reduced_steps": [self.reduced_step, self.reduced_step / 2],
+            "reduced_first_steps": {name: self.first_steps_list(name)
+                                    for name in self.reduced_models},
+            "reduced_order": REDUCED_ORDER, "models": list(self.models)})
+        out.update(m.option_values)
+        out.update({"integrator": self.integrator, "plant": self.plant,
+                    "motor": self.plant_setup.drive, "perturb": self.perturb.as_dict(),
+                    "feedback": self.feedback,
+                    "region": {a.name: a.half_width for a in self.region},
+                    "floors": dict(m.defaults.compared)})
+        if self.file_setups:
+            fp = m.plant.file_setup
+            out["file_plant"] = {"timesteps": [s.timestep for s in self.file_setups],
+                                 "integrator": fp.integrator.upper(),
+                                 "description": fp.description}
+        if any(a.below is not None for a in self.region):
+            out["region_below"] = {a.name: a.low for a in self.region}
+        if self.feedback == "observer":
+            out.update({"observer": self.observer, "sensors": self.sensor_model.as_dict()})
+        return out
+
+    def settings(self) -> dict:
+        """What makes two sweeps' studies interchangeable: the sweep and the parameters."""
+        d = self.as_dict()
+        return {"sweep": {k: v for k, v in d.items() if k not in NOT_SETTINGS},
+                "parameters": self.params.as_dict()}
+
+    def design_settings(self) -> dict:
+        """What a study of the closed loop alone (a region of attraction) depends on: the
+        design, the plant, the steps, the parameters (not the sweep's cases or horizon)."""
+        d = self.as_dict()
+        return {"design": {k: v for k, v in d.items() if k not in SWEEP_ONLY},
+                "parameters": self.params.as_dict()}
