@@ -1,6 +1,6 @@
 <!--
   Ball-and-Beam stand (Krasinskiy), planar, in the x-z plane (z up).
-  Values are the "quanser" preset; harness/mechanisms/ballbeam/mujoco_model.py rebuilds this file
+  Values are the "quanser" preset; harness/mechanisms/ballbeam.py (_mjcf_spec) rebuilds this file
   through mujoco.MjSpec for any parameter set (never by copying XML).
 
     O  = (0, 0, 0)                       chute hinge            joint "alpha"
@@ -88,10 +88,10 @@
     <dcmotor name="motor" joint="theta" resistance="2.6" motorconst="0.5369 0.5369"
              inductance="0.00018 0" ctrlrange="-10 10"/>
   </actuator>
-  <!-- What a real stand measures (issue 12): jointpos for the ball (resistive strip) and the
+  <!-- What a real stand measures: jointpos for the ball (resistive strip) and the
        wheel (encoder), and for completeness the chute angle and the rates. Noise,
-       quantization and delay come from the command line (harness/mechanisms/ballbeam/sensors_cli.py): the
-       harness sets each sensor's delay (MuJoCo's history buffer) and noise attribute (MuJoCo's
+       quantization and delay come from the command line (validate's --sensors, --noise,
+       --quantization, --delay): the harness sets each sensor's delay (MuJoCo's history buffer) and noise attribute (MuJoCo's
        record of the standard deviation only; the harness applies the noise and quantization). -->
   <sensor>
     <jointpos name="r" joint="r"/>

@@ -1,7 +1,7 @@
 <!--
   Planar five-bar parallel manipulator (5R, as in the DexTAR robot), in the x-y plane, y up,
   gravity (0, -g, 0); every hinge turns about +z. Values: the "dextar" preset of
-  reduced_model/fivebar.py (see its PRESET_PROVENANCE), SI units.
+  reduced_model/mechanisms/fivebar.py (see its PRESET_PROVENANCE), SI units.
 
       A = (-a/2, 0), E = (a/2, 0)                          base joints, a = 0.1
       B = A + l1 e(theta1),  D = E + l4 e(theta4)          elbows, l1 = l4 = 0.1
@@ -36,7 +36,7 @@
   La di/dt = e - Ra i - K w, torque K i (motorconst "Kt Ke" = "k2 k1"; MuJoCo uses one K =
   sqrt(Kt Ke), exact here since k1 = k2). Its activation is the current, ctrl the voltage.
   Keyframe "hold": the nominal configuration at rest with the holding currents and voltages
-  (reduced_model.fivebar.holding_equilibrium), so the robot stays put in the viewer.
+  (reduced_model.mechanisms.fivebar.holding_equilibrium), so the robot stays put in the viewer.
 
   Loop: ONE site-form <connect> pins P on link 2 (site P2) to P on link 3 (site P3). Its
   residual pos(P2) - pos(P3) is the model's F(q) wherever the configuration, with nothing

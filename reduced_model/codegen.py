@@ -24,7 +24,8 @@ import numpy as np
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
-__all__ = ["generate", "compile_source", "cache_dir", "store_atomically", "CODEGEN_VERSION"]
+__all__ = ["generate", "compile_source", "cache_dir", "store_atomically", "CODEGEN_VERSION",
+           "Printer"]
 
 #: Bump when the generated code's layout changes, to invalidate old caches.
 CODEGEN_VERSION = "5"
@@ -36,7 +37,7 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-class _Printer(NumPyPrinter):
+class Printer(NumPyPrinter):
     def __init__(self):
         super().__init__({"fully_qualified_modules": False, "inline": True,
                           "allow_unknown_functions": False})
@@ -51,7 +52,7 @@ def generate(name: str, arg_groups: Sequence[tuple[str, Sequence[sp.Symbol]]],
     """
     if int(np.prod(shape)) != len(exprs):
         raise ValueError(f"shape {shape} does not hold {len(exprs)} expressions")
-    printer = _Printer()
+    printer = Printer()
     replacements, reduced = sp.cse(list(exprs), symbols=sp.numbered_symbols("_x"),
                                    optimizations="basic")
     lines = [f"def {name}({', '.join(g for g, _ in arg_groups)}, p):"]

@@ -252,16 +252,18 @@ class NumericModel:
 
 _SYMBOLIC_SHULGIN = ("dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",
                      "actuator_rates_reduced")
-_FUNCTION_NAMES = ("actuator_linear_coefficients", "constraints", "dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",
-                   "actuator_rates_reduced", "full_mass", "full_forcing", "constraint_jacobian",
-                   "constraint_bias", "actuator_rates_full", "energy")
+#: Every generated function of the module's source, by name.
+_FUNCTION_NAMES = ("actuator_linear_coefficients", "constraints", "dependent_velocity_matrix",
+                   "shulgin_mass", "shulgin_forcing", "actuator_rates_reduced", "full_mass",
+                   "full_forcing", "constraint_jacobian", "constraint_bias",
+                   "actuator_rates_full", "energy")
 
 
 def _linear_coefficient_source(s: ConstrainedSystem, rates: sp.Matrix) -> str:
     """Source of ``actuator_linear_coefficients(p)``: the diagonal linear coefficient
     d rate_k / d x_k of each actuator state, for the exponential integrator, where it
     depends on the parameters only (0 where it does not)."""
-    printer = codegen._Printer()
+    printer = codegen.Printer()
     pmap = {sym: sp.Symbol(f"p[{j}]") for j, sym in enumerate(s.parameters)}
     lin = []
     for state, rate in zip(s.actuator_states, rates):

@@ -1,52 +1,15 @@
-"""Shared test helpers: the independent references' directory on the path, and the harness's
-command line run in this process (no interpreter start-up per call; the signal and
-process tests start processes of their own)."""
+"""Shared fixtures: the command line in this process (:mod:`helpers.cli`), and an empty code
+cache for a module that must derive its systems from nothing. The helpers, the
+independent references and the fixture plugin are packages under tests/, on the path by
+pytest's ``pythonpath`` setting (pyproject.toml)."""
 
-import contextlib
-import io
 import os
-import subprocess
-import sys
-from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 
-# tests/references.py and friends hold the independent derivations the tests compare against.
-sys.path.insert(0, str(Path(__file__).parent))
+from helpers.cli import run_cli
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-
-
-@dataclass
-class Result:
-    returncode: int
-    stdout: str
-    stderr: str
-
-
-def run_cli(*args, cwd=None) -> Result:
-    """`harness ARGS` in this process: its exit code, stdout and stderr."""
-    from harness.cli import main
-    out, err = io.StringIO(), io.StringIO()
-    old = os.getcwd()
-    try:
-        if cwd is not None:
-            os.chdir(cwd)
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = main([str(a) for a in args])
-            except SystemExit as exc:          # argparse's usage errors and --help
-                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    finally:
-        os.chdir(old)
-    return Result(int(code), out.getvalue(), err.getvalue())
-
-
-def run_process(*args, cwd=None, timeout=600, env=None) -> subprocess.CompletedProcess:
-    """`harness ARGS` as a new process (for what needs one: signals, exit of workers)."""
-    return subprocess.run([sys.executable, "-m", "harness.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env)
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,10 @@
 """Andrews' squeezing mechanism: the engine against the published problem, MuJoCo
 against the engine, and the CLI on a second mechanism.
 
-The independent references are in tests/andrews_reference.py: the CWI/Bari Test
+The independent references are in tests/references/andrews.py: the CWI/Bari Test
 Set for IVP Solvers' own printed equations (mass matrix, forces, constraint
 Jacobian: not used by the engine, which derives its equations from T, Pi, F, Q
-in reduced_model/andrews.py), its consistent initial values, its published
+in reduced_model/mechanisms/andrews.py), its consistent initial values, its published
 reference solution at t = 0.03 (PSIDE, Cray C90) and an independent
 high-precision solution (Gragg-Bulirsch-Stoer extrapolation in mpmath at 50
 digits) which shows the published one is good to ~9.6 digits in positions only.
@@ -17,25 +17,26 @@ import json
 import numpy as np
 import pytest
 
-import andrews_reference as R
-from conftest import run_cli
+from references import andrews as R
+from helpers.cli import run_cli
 from harness import runs as mr
+from harness.forms import columns_of, numeric_model
 from harness.mechanisms import get_mechanism
 from harness.plant import MujocoSetup, mujoco_model, simulate_mujoco
 
 MECH = get_mechanism("andrews")
 PARAMS = MECH.preset()
-P = MECH.parameter_vector(PARAMS)
+P = MECH.model.parameter_vector(PARAMS)
 
 
 @pytest.fixture(scope="module")
 def nm():
-    return mr.numeric_model(MECH)
+    return numeric_model(MECH)
 
 
 @pytest.fixture(scope="module")
 def z0():
-    q0, v0 = MECH.nominal(PARAMS)
+    q0, v0, _ = MECH.nominal_state(PARAMS)
     return mr.assemble(MECH, PARAMS, q0[None, :1], v0[None, :1])
 
 
@@ -146,7 +147,7 @@ def test_solution_at_003_against_the_reference(nm, z0, form, step, position_digi
 
 
 def _start(z0):
-    return mr.columns_of(mr.numeric_model(MECH), z0[:, None, :], P, False)[:, 0]
+    return columns_of(numeric_model(MECH), z0[:, None, :], P, False)[:, 0]
 
 
 def _mujoco_error(dt, z0, model=None):
@@ -310,8 +311,8 @@ def test_view_picks_the_latest_run_of_the_mechanism(tmp_path):
     mechanism, whatever other mechanisms ran later (Ball-and-Beam runs carry no key)."""
     import os
 
-    from harness.cli.options import CLIError
     from harness.view import latest_run
+    from reduced_model.errors import ArgumentError
     for k, (name, mech) in enumerate((("bb-old", None), ("andrews-1", "andrews"),
                                       ("bb-new", None))):
         d = tmp_path / name
@@ -321,5 +322,5 @@ def test_view_picks_the_latest_run_of_the_mechanism(tmp_path):
         os.utime(d / "run.rrd", (1000 + k, 1000 + k))
     assert latest_run(tmp_path).name == "bb-new"
     assert latest_run(tmp_path, "andrews").name == "andrews-1"
-    with pytest.raises(CLIError, match="no finished toy run .* --mechanism toy"):
+    with pytest.raises(ArgumentError, match="no finished toy run .* --mechanism toy"):
         latest_run(tmp_path, "toy")

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli
 
 QUICK = ("--cases", "2", "--duration", "0.1")
 
@@ -136,17 +136,27 @@ def test_blank_optional_ics_cells_are_zero(tmp_path):
 
 @pytest.mark.parametrize("mechanism", ["ballbeam", "andrews"])
 def test_an_unfinished_study_never_fails_a_run(tmp_path, mechanism):
-    """A power or roa directory whose .md was never written (interrupted study) is
-    skipped by the report's lookup instead of failing the validate run."""
+    """The report's lookup of the latest power and roa study made for a run's settings
+    (harness.pipeline.store.latest_study, on the studies' JSON files) passes over a study
+    that was interrupted (its document says so), one cut off mid-write (unreadable JSON)
+    and one of other settings, and finds the older finished one."""
     from harness.mechanisms import get_mechanism
-    from harness.studies import power, roa
-    from harness.studies.config import SweepConfig
+    from harness.pipeline.config import SweepConfig
+    from harness.pipeline.store import latest_study
     m = get_mechanism(mechanism)
     config = SweepConfig(mechanism=m, params=m.preset(), params_label="default")
-    (tmp_path / "power-x").mkdir()
-    (tmp_path / "power-x" / "power.json").write_text(
-        json.dumps({"settings": power.settings(config)}))
-    (tmp_path / "roa-x").mkdir()
-    (tmp_path / "roa-x" / "roa.json").write_text(json.dumps({"settings": roa.settings(config)}))
-    assert power.latest_table(config, logs=tmp_path) is None
-    assert roa.latest(config, logs=tmp_path) is None
+    other = SweepConfig(mechanism=m, params=m.preset(), params_label="default", seed=5)
+    for kind, settings, others in (("power", config.settings(), other.settings()),
+                                   ("roa", config.design_settings(),
+                                    {"design": {}, "parameters": {}})):
+        def study(stamp, text):
+            (tmp_path / f"{kind}-{stamp}").mkdir()
+            (tmp_path / f"{kind}-{stamp}" / f"{kind}.json").write_text(text)
+        study("1", json.dumps({"settings": settings, "interrupted": False}))
+        study("2", json.dumps({"settings": settings, "interrupted": True}))
+        study("3", json.dumps({"settings": settings, "interrupted": False})[:-20])
+        study("4", json.dumps({"settings": others, "interrupted": False}))
+        (tmp_path / f"{kind}-5").mkdir()                      # no JSON written yet
+        found = latest_study(kind, settings, logs=tmp_path)
+        assert found is not None and found[0] == tmp_path / f"{kind}-1", (kind, found)
+        assert found[1]["settings"] == json.loads(json.dumps(settings))

@@ -8,15 +8,14 @@ import control
 import numpy as np
 import pytest
 
-import stand_helpers as sh
-from conftest import run_cli as harness
+from helpers import stand as sh
+from helpers.cli import run_cli as harness
 from harness import control as hc
 from harness.mechanisms import get_mechanism
 from harness.mechanisms.ballbeam import TOLERANCES, VOLTAGE_TOLERANCE
-from reduced_model import ballbeam as bb
 from reduced_model.linear_design import controllability
-from reduced_model.params import PRESETS
-from reduced_model.paper_audit import run_audit
+from reduced_model.mechanisms import ballbeam as bb
+from reduced_model.mechanisms.ballbeam import PRESETS, run_audit
 
 EQUILIBRIA = bb.EQUILIBRIA
 MASSIVE = PRESETS["quanser"].replace(beam_mass=0.05, lever_mass=0.02)

@@ -1,4 +1,4 @@
-"""A declaration found and checked (issue 23, point 8): an installed package's entry point
+"""A declaration found and checked: an installed package's entry point
 registers a mechanism; a state table that does not match the engine or the MJCF is
 refused in one line; condition (3) and the constraint drift are watched on every
 mechanism; `harness --version` and a bare `harness` answer."""
@@ -9,27 +9,34 @@ import dataclasses
 import json
 import math
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
 
-import test_mechanism_plugin as plugin
+from fixtures import pendulum_plugin as plugin
 from harness.mechanisms import MechanismError, Role, StateVariable, get_mechanism
 from harness.mechanisms.checks import check_declaration
-from harness.studies.config import SweepConfig
+from harness.pipeline.config import SweepConfig
 from harness.studies.validate import run_validation
+from helpers.cli import run_cli, run_process
+from references.pendulum import minimal
 
-TESTS = Path(__file__).parent
+
+def _with(mechanism, name: str, **records):
+    """`mechanism` renamed, with fields of its records changed (``model={...}``)."""
+    return dataclasses.replace(mechanism, name=name, **{
+        record: dataclasses.replace(getattr(mechanism, record), **fields)
+        for record, fields in records.items()})
 
 
 # ----------------------------------------------------------------------------- entry points
 def _installed_plugin(tmp_path: Path) -> dict:
-    """A package installed the way pip leaves it: its module and a .dist-info with an
-    entry point in the group harness.mechanisms, on PYTHONPATH."""
+    """A package installed the way pip leaves it: its module (a mechanism built on the
+    fixture plugin's pendulum) and a .dist-info with an entry point in the group
+    harness.mechanisms, on PYTHONPATH (beside the tests' directory, which
+    :func:`helpers.cli.run_process` adds)."""
     site = tmp_path / "site"
     (site / "fourbar_plugin-0.1.dist-info").mkdir(parents=True)
     (site / "fourbar_plugin-0.1.dist-info" / "METADATA").write_text(
@@ -39,29 +46,27 @@ def _installed_plugin(tmp_path: Path) -> dict:
     (site / "fourbar_plugin.py").write_text(
         "import dataclasses\n"
         "def mechanism():\n"
-        "    from test_mechanism_plugin import PENDULUM\n"
+        "    from fixtures.pendulum_plugin import PENDULUM\n"
         "    return dataclasses.replace(PENDULUM, name='pendulum_ep')\n")
-    path = os.pathsep.join([str(site), str(TESTS), os.environ.get("PYTHONPATH", "")])
+    path = os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH", "")]))
     return dict(os.environ, PYTHONPATH=path)
 
 
 def test_an_installed_entry_point_registers_a_mechanism(tmp_path):
     """No --plugin: installing the package is registering it."""
     env = _installed_plugin(tmp_path)
-    cli = [sys.executable, "-m", "harness.cli"]
-    listed = subprocess.run([*cli, "mechanisms", "--json"], capture_output=True, text=True,
-                            env=env, cwd=tmp_path, timeout=300)
+    listed = run_process("mechanisms", "--json", env=env, cwd=tmp_path, timeout=300)
     assert listed.returncode == 0, listed.stderr
     names = [m["name"] for m in json.loads(listed.stdout)["mechanisms"]]
     assert "pendulum_ep" in names and {"ballbeam", "andrews"} <= set(names)
-    run = subprocess.run([*cli, "simulate", "--mechanism", "pendulum_ep", "--duration", "0.1",
-                          "--json"], capture_output=True, text=True, env=env, cwd=tmp_path,
-                         timeout=300)
+    run = run_process("simulate", "--mechanism", "pendulum_ep", "--duration", "0.1", "--json",
+                      env=env, cwd=tmp_path, timeout=300)
     assert run.returncode == 0, run.stderr
     out = json.loads(run.stdout)
-    # Released from rest at 0.6 rad: the bob's first 0.1 s, px against the minimal model.
+    # Released from rest at 0.6 rad: the bob's first 0.1 s, px against the minimal model
+    # (RK4 at 1 ms: O(h^4) ~1e-11 m over 0.1 s).
     t = np.asarray(out["t"])
-    px_ref, _ = plugin._minimal(0.6, t)
+    px_ref, _ = minimal(0.6, t)
     np.testing.assert_allclose(out["px"], px_ref, atol=1e-9)
 
 
@@ -74,32 +79,31 @@ def test_an_unknown_mechanism_names_the_ways_to_register_one():
 
 # ----------------------------------------------------------------------------- checks
 def _swapped_rates():
-    """The issue's mistake: the table's order is not the engine's."""
+    """A likely mistake: the table's order is not the engine's."""
     m = plugin.PENDULUM
-    return dataclasses.replace(m, name="bad_order", coordinates=m.coordinates[::-1],
-                               rates=m.rates[::-1])
+    return _with(m, "bad_order", model=dict(coordinates=m.coordinates[::-1],
+                                             rates=m.rates[::-1]))
 
 
 @pytest.mark.parametrize("change,needle", [
     (_swapped_rates, "engine's, in order, are (px, py)"),
-    (lambda: dataclasses.replace(
-        plugin.PENDULUM, name="bad_joint",
-        coordinates=(StateVariable("px", "m", Role.COORDINATE, "qx", True),
-                     plugin.PENDULUM.coordinates[1]),
-        rates=(StateVariable("px_dot", "m/s", Role.RATE, "qx", True),
-               plugin.PENDULUM.rates[1])), "no joint 'qx'"),
-    (lambda: dataclasses.replace(
-        plugin.PENDULUM, name="bad_unit",
-        coordinates=(StateVariable("px", "rad", Role.COORDINATE, "px", True),
-                     plugin.PENDULUM.coordinates[1])), "a hinge expected"),
-    (lambda: dataclasses.replace(plugin.PENDULUM, name="bad_compare", compared={"qq": 1e-9}),
+    (lambda: _with(
+        plugin.PENDULUM, "bad_joint", model=dict(
+            coordinates=(StateVariable("px", "m", Role.COORDINATE, "qx", True),
+                         plugin.PENDULUM.coordinates[1]),
+            rates=(StateVariable("px_dot", "m/s", Role.RATE, "qx", True),
+                   plugin.PENDULUM.rates[1]))), "no joint 'qx'"),
+    (lambda: _with(
+        plugin.PENDULUM, "bad_unit", model=dict(
+            coordinates=(StateVariable("px", "rad", Role.COORDINATE, "px", True),
+                         plugin.PENDULUM.coordinates[1]))), "a hinge expected"),
+    (lambda: _with(plugin.PENDULUM, "bad_compare", defaults=dict(compared={"qq": 1e-9})),
      "compared variable 'qq'"),
-    (lambda: dataclasses.replace(plugin.FORCED, name="bad_actuator", actuators=("pull",)),
+    (lambda: _with(plugin.FORCED, "bad_actuator", plant=dict(actuators=("pull",))),
      "input actuator 'pull'"),
-    (lambda: dataclasses.replace(
-        plugin.PENDULUM, name="bad_equality",
-        build_model=lambda params, dt, integrator="RK4": plugin._build_model(
-            params, dt, integrator) if False else _without_equality(params, dt)),
+    (lambda: _with(plugin.PENDULUM, "bad_equality",
+                   plant=dict(build_model=lambda params, dt, integrator="RK4":
+                              _without_equality(params, dt))),
      "no active equality"),
 ])
 def test_a_mismatched_declaration_is_refused_in_one_line(change, needle):
@@ -111,26 +115,67 @@ def test_a_mismatched_declaration_is_refused_in_one_line(change, needle):
 
 def _without_equality(params, dt):
     import mujoco
-    xml = plugin._MJCF.format(dt=dt, g=params.g, m=params.m, l=params.l, tc=2 * dt)
+    xml = plugin.mjcf_text(params, dt)
     start, end = xml.index("<equality>"), xml.index("</equality>") + len("</equality>")
     return mujoco.MjSpec.from_string(xml[:start] + xml[end:]).compile()
 
 
-def test_a_refused_plugin_is_one_line_on_the_command_line(tmp_path):
+def test_a_refused_plugin_is_one_line_on_the_command_line(tmp_path, monkeypatch):
     (tmp_path / "bad_plugin.py").write_text(
         "import dataclasses\n"
         "from harness.mechanisms import register\n"
-        "from test_mechanism_plugin import PENDULUM\n"
-        "register(dataclasses.replace(PENDULUM, name='bad_order',\n"
-        "         coordinates=PENDULUM.coordinates[::-1], rates=PENDULUM.rates[::-1]))\n")
-    sys.path.insert(0, str(tmp_path))
+        "from fixtures.pendulum_plugin import PENDULUM\n"
+        "register(dataclasses.replace(PENDULUM, name='bad_order', model=dataclasses.replace(\n"
+        "    PENDULUM.model, coordinates=PENDULUM.coordinates[::-1],\n"
+        "    rates=PENDULUM.rates[::-1])))\n")
+    monkeypatch.syspath_prepend(tmp_path)          # the user's module, not the tests'
     try:
         res = run_cli("validate", "--plugin", "bad_plugin", "--mechanism", "bad_order")
     finally:
-        sys.path.remove(str(tmp_path))
         sys.modules.pop("bad_plugin", None)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "--plugin" in res.stderr and "engine's, in order" in res.stderr
+
+
+# ----------------------------------------------------------------------------- the flat record
+def test_a_flat_declaration_still_builds_warns_and_validates():
+    """The one test of the deprecated path: the pendulum declared as earlier releases'
+    single record (flat fields, one MuJoCo setup from dt/reduced_step) builds into the
+    same records as the fixture's, with one DeprecationWarning naming the record each
+    field now belongs to; reading a flat field warns naming its new home; and the
+    mechanism validates (2 cases of the fixture's default region, 0.2 s: MuJoCo and
+    both forms consistent, as the fixture's own pendulum is)."""
+    from harness.mechanisms import Mechanism
+    new = plugin.PENDULUM
+    flat = dict(
+        parameters=new.model.parameters, presets=new.model.presets,
+        default_preset=new.model.default_preset, provenance=new.model.provenance,
+        system=new.model.system, parameter_vector=new.model.parameter_vector,
+        coordinates=new.coordinates, rates=new.rates, nominal=new.model.nominal,
+        build_model=new.plant.build_model, region=new.defaults.region,
+        compared=new.defaults.compared, duration=new.defaults.duration,
+        sample_period=new.defaults.sample_period, notes=new.hints.notes,
+        dt=1e-3, reduced_step=1e-3)
+    with pytest.warns(DeprecationWarning) as caught:
+        old = Mechanism("pendulum_flat", new.title, **flat)
+    (warning,) = [w for w in caught if issubclass(w.category, DeprecationWarning)]
+    message = str(warning.message)
+    assert "Mechanism('pendulum_flat', ...) with flat fields is deprecated" in message
+    for record in ("ModelSpec(parameters=", "PlantSpec(build_model=", "SweepDefaults(region=",
+                   "OutputHints(notes=", "PlantSpec(setups=(PlantSetup(...),)) for dt"):
+        assert record in message, (record, message)
+    assert (old.model, old.defaults, old.hints) == (new.model, new.defaults, new.hints)
+    assert old.plant.build_model is new.plant.build_model
+    assert [(s.name, s.integrator, s.dt, s.reduced_step) for s in old.plant.setups] == \
+        [(s.name, s.integrator, s.dt, s.reduced_step) for s in new.plant.setups]
+    with pytest.warns(DeprecationWarning, match=r"Mechanism\.compared is deprecated: read "
+                      r"Mechanism\.defaults\.compared \(SweepDefaults\)"):
+        assert old.compared == new.defaults.compared
+    result = run_validation(SweepConfig(mechanism=old, params=old.preset(), params_label="default",
+                                        cases=2, duration=0.2, nthread=1))
+    assert result.exit_code == 0
+    for key in ("mujoco~redundant", "redundant~multipliers"):
+        assert list(result.pairs[key].verdict) == ["consistent"] * 2, key
 
 
 # ----------------------------------------------------------------------------- condition (3)
@@ -152,7 +197,7 @@ def test_a_case_that_comes_near_singular_fails_alike_on_every_model():
     for model, oc in result.outcomes.items():
         assert list(oc.outcome[:1]) == ["near_singular"], (model, oc.outcome)
         assert oc.outcome[1] != "near_singular"
-        assert oc.min_conditioning[0] < m.singular_bound
+        assert oc.min_conditioning[0] < m.model.singular_bound
         # The reduced forms check every control period (here the 10 ms sample) and
         # freeze a failed case at its last healthy state: the value reported is the
         # one the failing check saw.
@@ -163,12 +208,12 @@ def test_the_summary_and_report_say_which_cases_came_near_singular(tmp_path):
     csv = tmp_path / "ics.csv"
     rows = [_pendulum_case(1.3, 4.0), _pendulum_case(0.3, 0.0)]
     csv.write_text("px,px_dot\n" + "\n".join(f"{a!r},{b!r}" for a, b in rows) + "\n")
-    res = run_cli("validate", "--plugin", "test_mechanism_plugin", "--mechanism", "pendulum",
+    res = run_cli("validate", "--plugin", "fixtures.pendulum_plugin", "--mechanism", "pendulum",
                   "--ics", csv, "--duration", "0.5", "--no-logs", "--out", tmp_path / "run",
                   "--json")
     summary = json.loads(res.stdout)
     assert summary["outcomes"]["mujoco"]["near_singular_cases"] == 1
-    assert summary["condition_3"]["bound"] == get_mechanism("pendulum").singular_bound
+    assert summary["condition_3"]["bound"] == get_mechanism("pendulum").model.singular_bound
     assert any("singular" in w for w in summary["warnings"]), summary["warnings"]
     assert "near_singular" in (tmp_path / "run" / "report.md").read_text()
     assert "near a singularity" in res.stderr and "first is case 0" in res.stderr

@@ -13,9 +13,9 @@ distributed = pytest.importorskip("distributed", reason="the 'distributed' extra
 from dataclasses import replace  # noqa: E402
 
 from harness.mechanisms import get_mechanism  # noqa: E402
-from harness.studies.config import SweepConfig  # noqa: E402
+from harness.pipeline.config import SweepConfig  # noqa: E402
 from harness.studies.validate import run_validation  # noqa: E402
-from reduced_model.params import PRESETS  # noqa: E402
+from reduced_model.mechanisms.ballbeam import PRESETS  # noqa: E402
 
 CONFIG = SweepConfig(mechanism=get_mechanism("ballbeam"), params=PRESETS["quanser"],
                      params_label="quanser", cases=12, duration=0.3,

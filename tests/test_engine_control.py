@@ -1,5 +1,5 @@
 r"""The paper's control pipeline on a system with two inputs and two actuator states, against
-a minimal model derived by hand (issue 23, point 2: a general engine).
+a minimal model derived by hand (the engine is general: it knows no stand).
 
 A cart of mass M on a spring ks (damping c) carries a pendulum: a bob of mass mb on a
 massless rod of length l, in redundant coordinates (s, x, y) -- the cart's position and

@@ -11,11 +11,11 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli, run_process
 
 #: A sweep of 8 cases in chunks of 2 on two workers, long enough per chunk (about a
-#: second) to kill something while it runs: the stand and the squeezer alike (issue 23,
-#: point 5: one scheduler for every mechanism).
+#: second) to kill something while it runs: the stand and the squeezer alike (one
+#: scheduler for every mechanism).
 ARGS = {"ballbeam": ["--duration", "0.5"],
         "andrews": ["--mechanism", "andrews", "--duration", "0.01"]}
 CASES = 8
@@ -128,7 +128,7 @@ def _wait_for(path: Path, timeout: float = 240) -> None:
 @pytest.mark.parametrize("sig", [pytest.param(signal.SIGINT, marks=SLOW), signal.SIGTERM],
                          ids=["SIGINT", "SIGTERM"])
 def test_power_and_roa_keep_what_they_found_when_stopped(tmp_path, command, args, sig):
-    """Issue 23: SIGTERM during power and roa is handled like Ctrl-C: exit 130, the study
+    """SIGTERM during power and roa is handled like Ctrl-C: exit 130, the study
     directory written with what was found so far and marked interrupted."""
     out = tmp_path / "study"
     proc = _start(out, command, *args)
@@ -213,7 +213,7 @@ def test_reported_progress_never_goes_back(mechanism):
     inside a chunk)."""
     from harness.executors import local_pool
     from harness.mechanisms import get_mechanism
-    from harness.studies.config import SweepConfig
+    from harness.pipeline.config import SweepConfig
     from harness.studies.validate import run_validation
     m = get_mechanism(mechanism)
     config = SweepConfig(mechanism=m, params=m.preset(), params_label="default", cases=6,
@@ -240,9 +240,9 @@ def test_a_failing_chunk_is_not_rerun():
     import numpy as np
 
     from harness.mechanisms import get_mechanism
-    from harness.studies.config import SweepConfig
+    from harness.pipeline.config import SweepConfig
     from harness.studies.validate import run_chunk, run_validation
-    from reduced_model.params import PRESETS
+    from reduced_model.mechanisms.ballbeam import PRESETS
     p = PRESETS["quanser"].replace(d=0.1, l=0.101)
     # r, theta, r_dot, theta_dot, i: theta = -3 rad cannot close with d so close to l.
     config = SweepConfig(mechanism=get_mechanism("ballbeam"), params=p, params_label="tight",
@@ -270,16 +270,24 @@ def test_mujocos_log_goes_into_the_run_directory(tmp_path, workers):
     write its warning log; it lands in the run directory, from the parent and from
     worker processes alike, and nothing is left in the working directory."""
     (tmp_path / "ics.csv").write_text("px,px_dot\n0.1,1e11\n0.1,0.0\n")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
-    res = subprocess.run([sys.executable, "-m", "harness.cli", "validate", "--plugin",
-                          "test_mechanism_plugin", "--mechanism", "pendulum", "--ics", "ics.csv",
-                          "--duration", "0.1", "--no-logs", "--workers", workers,
-                          "--chunk-size", "1", "--out", "run"], capture_output=True, text=True,
-                         cwd=tmp_path, env=env, timeout=300)
-    assert res.returncode in (0, 1), res.stderr
+    res = run_process("validate", "--plugin", "fixtures.pendulum_plugin", "--mechanism",
+                      "pendulum", "--ics", "ics.csv", "--duration", "0.1", "--no-logs",
+                      "--workers", workers, "--chunk-size", "1", "--out", "run", cwd=tmp_path,
+                      timeout=300)
+    # The thrown case fails differently on the two sides: MuJoCo stops it at its warning,
+    # the reduced forms' RK4 at 1e11 m/s goes non-finite (nan). Different failures differ,
+    # so the gated pair differs on it (exit 1); the case at rest is consistent, and the
+    # two reduced forms fail alike (same_failure: nan by the first sample).
+    assert res.returncode == 1, res.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["outcomes"]["mujoco"]["counts"].get("mujoco_warning", 0) == 1, summary
+    outcomes = {name: o["counts"] for name, o in summary["outcomes"].items()}
+    assert outcomes == {"mujoco": {"mujoco_warning": 1, "completed": 1},
+                        "redundant": {"nan": 1, "completed": 1},
+                        "multipliers": {"nan": 1, "completed": 1}}, outcomes
+    verdicts = {pair: p["verdicts"] for pair, p in summary["pairs"].items()}
+    assert verdicts == {"mujoco~redundant": {"differs": 1, "consistent": 1},
+                        "mujoco~multipliers": {"differs": 1, "consistent": 1},
+                        "redundant~multipliers": {"same_failure": 1, "consistent": 1}}, verdicts
     log = (tmp_path / "run" / "MUJOCO_LOG.TXT").read_text()
     assert "Nan, Inf or huge value" in log
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ics.csv", "run"]

@@ -1,4 +1,4 @@
-"""`harness fit` (issue 26, points 3 and 4): the reduced model's parameters and start state
+"""`harness fit`: the reduced model's parameters and start state
 from a recorded trajectory, with standard errors, correlations and identifiability.
 
 The records are MuJoCo's: the stand's accurate plant (RK4 at 1e-4 s, the armature-current
@@ -15,9 +15,10 @@ import math
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli
 
 from harness import parameters, runs
+from harness.forms import scheme_for
 from harness.mechanisms import get_mechanism
 from harness.perturb import parse_perturbation
 from harness.recorded import ReplayedInputs, read_recording
@@ -226,7 +227,7 @@ def test_start_state_sensitivities_match_central_differences():
     qi, vi = q0[:n] + np.array([0.02, 0.01]), np.array([0.05, -0.1])
     law = ReplayedInputs(np.tile([[2.0]], (41, 1)), 0.005)
     kw = dict(duration=0.2, sample_period=0.005, step=6.25e-5,
-              scheme=runs.scheme_for(m, "redundant", p, 6.25e-5), law=law)
+              scheme=scheme_for(m, "redundant", p, 6.25e-5), law=law)
 
     def run(theta0):
         q = qi.copy()
@@ -322,7 +323,7 @@ def test_comparison_with_mujocos_sysid_on_one_record(records):
             spec.delete(spec.sensor(name))
         model = spec.compile()
         zrep = np.array([start[header.index(n)] for n in STAND.state_names])
-        qpos, qvel, act = STAND.mujoco_state(truth, model, zrep[None])
+        qpos, qvel, act = STAND.plant.mujoco_state(truth, model, zrep[None])
         init = sysid.create_initial_state(model, qpos[0], qvel[0], act[0])
         h = model.opt.timestep
         ts = np.arange(int(round(t[-1] / h)) + 1) * h

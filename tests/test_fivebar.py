@@ -1,4 +1,4 @@
-"""The five-bar manipulator on the one pipeline (issue 24): held inputs against the
+"""The five-bar manipulator on the one pipeline: held inputs against the
 independent minimal-coordinate reference, the target's checks, the LQR on both drives,
 validate (state and encoder feedback), condition (3) near a type-2 singularity, the logs
 and the viewer's drawing from the MJCF; the default sweep, power and roa in the slow tier.
@@ -11,11 +11,11 @@ from dataclasses import asdict
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli
 
-import fivebar_reference as ref
+from references import fivebar as ref
 from harness.mechanisms import get_mechanism
-from reduced_model import fivebar as fb
+from reduced_model.mechanisms import fivebar as fb
 
 FIVEBAR = get_mechanism("fivebar")
 P = fb.PRESETS["dextar"]
@@ -54,7 +54,7 @@ def test_simulate_holds_the_given_inputs_against_the_minimal_model():
 
 def test_the_equilibrium_voltages_hold_the_links_against_gravity():
     """The LQR's equilibrium: both motors hold P at the target with the voltages of the
-    statics (virtual work, reduced_model.fivebar.holding_equilibrium); held open loop
+    statics (virtual work, reduced_model.mechanisms.fivebar.holding_equilibrium); held open loop
     from the equilibrium, the five-bar stays put (to round-off over 0.2 s)."""
     hold = fb.holding_equilibrium(P, fb.DEFAULT_TARGETS["dextar"])
     res = _run("design", "--json")
@@ -162,7 +162,7 @@ def _near_type2_target() -> tuple[float, float]:
     P is almost on the line BD, the distal links nearly collinear (type 2)."""
     for y in np.arange(0.12, 0.0, -0.001):
         try:
-            q = fb.inverse_kinematics(P, (0.0, y))
+            fb.inverse_kinematics(P, (0.0, y))      # refuses past the boundary
         except ValueError:
             return (0.0, round(y + 0.012, 3))
     raise AssertionError("no type-2 boundary on the symmetry line")
@@ -185,8 +185,13 @@ def test_a_region_reaching_a_type2_singularity_fails_alike_and_shows(tmp_path):
                    + "\n".join(",".join(repr(float(v)) for v in r) for r in rows) + "\n")
     res = _run("validate", "--target", f"{target[0]},{target[1]}", "--ics", ics, "--duration",
                "0.2", "--no-logs", "--out", tmp_path / "run", "--json", cwd=tmp_path)
-    assert res.returncode in (0, 1), res.stderr
+    # Failing alike is agreeing: every model flags case 0 near_singular within a sample
+    # of the others, and up to there the trajectories agree within the allowance (the
+    # pair's verdict is consistent, as the healthy case 1's); exit 0.
+    assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
+    for pair, p in summary["pairs"].items():
+        assert p["verdicts"] == {"consistent": 2}, (pair, p["verdicts"])
     for model, o in summary["outcomes"].items():
         assert o["near_singular_cases"] == 1 and o["counts"].get("near_singular") == 1, \
             (model, o["counts"])
@@ -216,11 +221,11 @@ def test_the_default_validate(tmp_path):
 
 @pytest.mark.slow
 def test_power_flags_small_parameter_errors(tmp_path):
-    """Issue 24 point 6: 0.05 % in every mass, length, J0, Ra, k1 and k2 and 0.5 % in La
+    """The five-bar's power: 0.05 % in every mass, length, J0, Ra, k1 and k2 and 0.5 % in La
     and b0 are each flagged in at least 95 % of the cases. On 32 of the default region's
     cases (the whole 128-case study is a long run of its own) with one bisection step:
     the threshold reported for each sign is an error at which >= 95 % were flagged, so
-    it must be at or below the issue's."""
+    it must be at or below those errors."""
     small = {name: 5e-4 for name in ("a", "l1", "l2", "l3", "l4", "m1", "m2", "m3", "m4", "mp",
                                      "J0", "Ra", "k1", "k2")}
     small.update({"La": 5e-3, "b0": 5e-3})

@@ -2,7 +2,7 @@
 independent minimal-coordinate reference, its equilibria against closed-form statics,
 and mjcf/fivebar.xml against the engine.
 
-The reference (tests/fivebar_reference.py) shares no code with the engine: Lagrange's
+The reference (tests/references/fivebar.py) shares no code with the engine: Lagrange's
 equations in (theta1, theta4) with the loop solved in closed form for P, rod energies
 from end velocities (the engine uses angles, centres and m l^2/12), derived by sympy
 and integrated by DOP853. The dynamics tests use a deliberately asymmetric parameter
@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import fivebar_reference as R
-from reduced_model import fivebar as fb
+from references import fivebar as R
+from reduced_model.mechanisms import fivebar as fb
 from reduced_model.integrators import integrate_zoh
 from reduced_model.linear_design import find_equilibrium
 from reduced_model.numeric import NumericModel
-from reduced_model.params import ParameterError
+from reduced_model.parameters import ParameterError
 
 ASYM = fb.PRESETS["dextar"].replace(a=0.09, l1=0.11, l2=0.095, l3=0.105, l4=0.1, m1=0.07,
                                     m2=0.05, m3=0.045, m4=0.09, mp=0.03, J0=2.5e-4, b0=1.5e-3)

@@ -1,5 +1,5 @@
 """`validate --junit FILE` and `harness compare RUN_A RUN_B`: the verdicts in a user's own CI
-(issue 25, point 8), checked on short stand runs whose differences are known physics."""
+checked on short stand runs whose differences are known physics."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import xml.etree.ElementTree as ET
 
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli
 
 #: Three short cases on MuJoCo and the redundant model: what the verdicts need, no logs.
 QUICK = ("--cases", "3", "--duration", "0.2", "--models", "mujoco,redundant", "--no-logs",
@@ -18,14 +18,17 @@ QUICK = ("--cases", "3", "--duration", "0.2", "--models", "mujoco,redundant", "-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """The default steps (A), the same sweep at half MuJoCo's timestep (fine), and the
-    reduced model given a 1 % resistance error (perturbed), each with its JUnit file."""
+    reduced model given a 1 % resistance error (perturbed), each with its JUnit file.
+    A and fine are the same physics at two MuJoCo steps, within MuJoCo's allowance on
+    every case: consistent, exit 0. A 1 % Ra error moves theta by far more than that
+    allowance (power flags 2.7e-6): every case differs, exit 1."""
     root = tmp_path_factory.mktemp("runs")
     out = {}
-    for name, extra in (("A", ()), ("fine", ("--dt", "6.25e-5")),
-                        ("perturbed", ("--perturb", "Ra*1.01"))):
+    for name, extra, code in (("A", (), 0), ("fine", ("--dt", "6.25e-5"), 0),
+                              ("perturbed", ("--perturb", "Ra*1.01"), 1)):
         res = run_cli("validate", *QUICK, *extra, "--out", root / name, "--junit",
                       root / f"{name}.xml")
-        assert res.returncode in (0, 1), res.stderr
+        assert res.returncode == code, (name, res.returncode, res.stderr)
         out[name] = root / name
     return out
 
@@ -103,7 +106,9 @@ def test_bad_input_is_one_line_and_exit_2(runs, tmp_path, args, needle):
 def test_compare_refuses_runs_of_different_sweeps(runs, tmp_path):
     other = tmp_path / "other"
     res = run_cli("validate", *QUICK[:-1], "6", "--out", other)
-    assert res.returncode in (0, 1), res.stderr
+    # Another seed, the same physics at the default steps: consistent on all 3 cases.
+    assert res.returncode == 0, res.stderr
+    assert [r["verdict"] for r in _cases(other)] == ["consistent"] * 3
     res = run_cli("compare", runs["A"], other)
     assert res.returncode == 2 and "not the same sweep" in res.stderr
 

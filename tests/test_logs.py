@@ -17,9 +17,10 @@ from harness.mechanisms import get_mechanism
 from harness.outputs.kept import KeptBuffer
 from harness.outputs.mcap import McapLog, read_case
 from harness.outputs.rerun import RerunLog
-from harness.studies.config import SweepConfig
-from harness.studies.validate import KEEP_WORST, kept_cases, run_validation
-from reduced_model.params import PRESETS
+from harness.pipeline.config import SweepConfig
+from harness.pipeline.verdicts import KEEP_WORST
+from harness.studies.validate import run_validation
+from reduced_model.mechanisms.ballbeam import PRESETS
 
 P = PRESETS["quanser"]
 STAND = get_mechanism("ballbeam")
@@ -39,7 +40,7 @@ def logged(tmp_path_factory):
         rrd.write_chunk(part)
 
     result = run_validation(config, on_chunk=on_chunk)
-    kept = kept_cases(result)
+    kept = result.kept_cases()
     mcap.close(kept=kept, interrupted=False)
     rrd.close(kept=kept)
     return out, result
@@ -162,7 +163,7 @@ def _rrd_content(path) -> dict:
 def test_identical_runs_write_identical_logs_whatever_the_chunking(tmp_path):
     """Same seed and options, three executors/chunkings: the same run.mcap, byte for byte.
 
-    Inline with chunks of 2 is the deterministic reproduction of issue 14's row: the first
+    Inline with chunks of 2 is the deterministic reproduction of a row once wrong: the first
     chunks' candidates used to be written before later chunks outranked them (cases
     [0, 1, 2, 5] against [0, 1, 5] with one chunk of 6); the pool of two makes the order
     of the chunks vary from run to run.
@@ -211,5 +212,5 @@ def test_logs_hold_only_the_kept_cases_while_the_run_goes_on():
     # One pair: at most its KEEP_WORST running worst and the typical case, at every step.
     assert len(held) == 8 and max(held) <= KEEP_WORST + 1
     assert buffer.cases() == set(result.kept)
-    final = [case for case, _, _ in buffer.final(kept_cases(result))]
+    final = [case for case, _, _ in buffer.final(result.kept_cases())]
     assert final == sorted(result.kept)

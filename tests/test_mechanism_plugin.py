@@ -1,220 +1,32 @@
-"""A third mechanism defined only here gets `simulate` and `validate` with no edit
-under harness/: a planar pendulum in Cartesian coordinates (px, py), one
-constraint px^2 + py^2 = l^2, independent px, dependent py (near the bottom
-py = -sqrt(l^2 - px^2) < 0, so condition (3) holds). Its MJCF is two slide
-joints and a tendon equality holding the rod's length.
+"""A third mechanism declared outside the harness gets `simulate` and `validate` with no
+edit under harness/: the planar pendulum in Cartesian coordinates of
+:mod:`fixtures.pendulum_plugin` (open loop, and held by an LQR of its own), against the
+minimal model in its angle (:mod:`references.pendulum`).
 
-The module registers the mechanism when imported; the CLI imports it with
-``--plugin test_mechanism_plugin`` (tests/ is on sys.path in these runs).
+The fixture registers the mechanisms when imported; the CLI imports it with
+``--plugin fixtures.pendulum_plugin`` (tests/ is on the path: pytest's ``pythonpath``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-import os
-import subprocess
-import sys
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pytest
-import sympy as sp
 
-from harness.mechanisms import (Mechanism, RegionAxis, Role, StateVariable, get_mechanism,
-                                register)
-from reduced_model.constrained_system import ConstrainedSystem
+from fixtures.pendulum_plugin import (CONTROL_PERIOD, FORCED, PENDULUM, PHI_STAR,
+                                      PendulumParameters, design)
+from harness.forms import columns_of, numeric_model
+from harness.mechanisms import get_mechanism
+from helpers.cli import run_cli
+from references.pendulum import minimal, minimal_closed_loop
 
-
-@dataclass(frozen=True)
-class PendulumParameters:
-    m: float = field(default=0.5, metadata={"unit": "kg", "doc": "bob mass"})
-    l: float = field(default=0.4, metadata={"unit": "m", "doc": "rod length"})
-    g: float = field(default=9.81, metadata={"unit": "m/s^2", "doc": "gravity"})
-
-    def replace(self, **changes):
-        return dataclasses.replace(self, **changes)
-
-    def as_dict(self):
-        return dataclasses.asdict(self)
-
-
-_px, _py, _vx, _vy = sp.symbols("px py px_dot py_dot", real=True)
-_m, _l, _g = sp.symbols("m l g", positive=True)
-
-
-def _system() -> ConstrainedSystem:
-    return ConstrainedSystem(
-        name="cartesian-pendulum", independent=(_px,), dependent=(_py,),
-        velocities={_px: _vx, _py: _vy},
-        kinetic_energy=_m * (_vx**2 + _vy**2) / 2, potential_energy=_m * _g * _py,
-        constraints=(_px**2 + _py**2 - _l**2,), parameters=(_m, _l, _g))
-
-
-_MJCF = """
-<mujoco model="cartesian_pendulum">
-  <option timestep="{dt}" integrator="RK4" gravity="0 -{g} 0"/>
-  <worldbody>
-    <site name="pivot" pos="0 0 0"/>
-    <body name="bob">
-      <joint name="px" type="slide" axis="1 0 0"/>
-      <joint name="py" type="slide" axis="0 1 0"/>
-      <inertial pos="0 0 0" mass="{m}" diaginertia="1e-6 1e-6 1e-6"/>
-      <site name="tip"/>
-    </body>
-  </worldbody>
-  <tendon><spatial name="rod"><site site="pivot"/><site site="tip"/></spatial></tendon>
-  <equality>
-    <tendon tendon1="rod" polycoef="{l} 0 0 0 0" solref="{tc} 1" solimp="0.9999 0.9999 0.001 0.5 2"/>
-  </equality>
-</mujoco>
-"""
-
-
-def _build_model(params, dt, integrator="RK4"):
-    import mujoco
-    spec = mujoco.MjSpec.from_string(_MJCF.format(dt=dt, g=params.g, m=params.m, l=params.l,
-                                                  tc=2 * dt))
-    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
-    return spec.compile()
-
-
-def _nominal(params):
-    phi = 0.6          # start 0.6 rad from the bottom, at rest
-    return (np.array([params.l * math.sin(phi), -params.l * math.cos(phi)]), np.zeros(2))
-
-
-PENDULUM = register(Mechanism(
-    name="pendulum", title="planar pendulum in Cartesian coordinates (test plugin)",
-    parameters=PendulumParameters, presets={"default": PendulumParameters()},
-    default_preset="default", provenance={"default": "test values"},
-    system=_system, parameter_vector=lambda p: np.array([p.m, p.l, p.g]),
-    coordinates=(StateVariable("px", "m", Role.COORDINATE, "px", True),
-                 StateVariable("py", "m", Role.COORDINATE, "py", False)),
-    rates=(StateVariable("px_dot", "m/s", Role.RATE, "px", True),
-           StateVariable("py_dot", "m/s", Role.RATE, "py", False)),
-    nominal=_nominal, build_model=_build_model,
-    region=(RegionAxis("px", 0.05), RegionAxis("px_dot", 0.2)),
-    compared={"px": 1e-10, "py": 1e-10},
-    duration=1.0, sample_period=1e-2, dt=1e-3, mujoco_order=2.0, reduced_step=1e-3,
-    notes="test plugin: no actuator, no input"))
-
-
-# -- a closed-loop variant: a horizontal force on the bob, an LQR from the engine ---------
-#
-# The same pendulum with a horizontal force F on the bob (generalized forces Q_px = F,
-# Q_py = 0; in MuJoCo a motor on the px slide) held at the angle PHI_STAR. The
-# controller hook designs the law with the engine's own method (equilibrium, first
-# approximation in redundant coordinates, Aizerman-Gantmacher substitution, PBH test,
-# LQR): everything a user writes for a controlled mechanism, in this file.
-
-_F = sp.Symbol("F", real=True)
-PHI_STAR = 0.4
-CONTROL_PERIOD = 2e-3
-
-
-def _forced_system() -> ConstrainedSystem:
-    return dataclasses.replace(_system(), name="cartesian-pendulum-forced",
-                               forces={_px: _F, _py: sp.Integer(0)}, inputs=(_F,))
-
-
-@dataclass(frozen=True)
-class _Law:
-    """F = F* - k_x (px - px*) - k_v px_dot, row by row, on the reported columns."""
-    px_star: float
-    f_star: float
-    k_x: float
-    k_v: float
-    control_period: float = CONTROL_PERIOD
-
-    def __call__(self, t, z):
-        return (self.f_star - self.k_x * (z[:, 0] - self.px_star) - self.k_v * z[:, 2])[:, None]
-
-
-def _design(params) -> _Law:
-    from reduced_model.linear_design import (aizerman_gantmacher, controllability,
-                                             find_equilibrium, linearize, lqr)
-    system = _forced_system()
-    p = np.array([params.m, params.l, params.g])
-    f_star = params.m * params.g * math.tan(PHI_STAR)      # F l cos(phi) = m g l sin(phi)
-    eq = find_equilibrium(system, p, fixed={_F: f_star},
-                          guess={_px: 0.9 * params.l * math.sin(PHI_STAR), _py: -0.9 * params.l})
-    lin = linearize(system, p, eq, (_px, _py, _vx))
-    ag = aizerman_gantmacher(system, lin, p, eq)
-    assert ag.controlled == (_px, _vx) and controllability(ag.P, ag.Q).controllable
-    K, _ = lqr(ag.P, ag.Q, np.diag([1 / 0.01**2, 1 / 0.1**2]), np.array([[1 / 0.5**2]]))
-    return _Law(px_star=float(eq[_px]), f_star=f_star, k_x=float(K[0, 0]), k_v=float(K[0, 1]))
-
-
-def _forced_model(params, dt, integrator="RK4"):
-    import mujoco
-    spec = mujoco.MjSpec.from_string(_MJCF.format(dt=dt, g=params.g, m=params.m, l=params.l,
-                                                  tc=2 * dt).replace(
-        "</mujoco>", '<actuator><motor name="push" joint="px" gear="1"/></actuator></mujoco>'))
-    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
-    return spec.compile()
-
-
-def _fell(params, z):
-    """Failure: the bob within 5 degrees of the horizontal (condition (3), dF/dpy = 2 py,
-    degenerates at py = 0)."""
-    return np.where(np.abs(z[:, 0]) > params.l * math.cos(math.radians(5)), "fell", "")
-
-
-def _forced_nominal(params):
-    return (np.array([params.l * math.sin(PHI_STAR), -params.l * math.cos(PHI_STAR)]), np.zeros(2))
-
-
-FORCED = register(dataclasses.replace(
-    PENDULUM, name="pendulum_lqr", title="planar pendulum held at 0.4 rad by an LQR (test plugin)",
-    system=_forced_system, nominal=_forced_nominal, build_model=_forced_model,
-    controller=_design, actuators=("push",), failure=_fell,
-    region=(RegionAxis("px", 0.08), RegionAxis("px_dot", 0.6)), duration=1.0,
-    notes="a horizontal force on the bob, LQR from the engine's AG design"))
-
-
-def _minimal_closed_loop(law: _Law, phi0: float, phi_dot0: float, t_end: float):
-    """The reference: the minimal model m l phi'' = -m g sin(phi) + F cos(phi), the law
-    applied to px = l sin(phi), px_dot = l cos(phi) phi_dot at the start of every control
-    period and held, each period integrated tightly by DOP853."""
-    from scipy.integrate import solve_ivp
-    p = PendulumParameters()
-    y = np.array([phi0, phi_dot0])
-    out = [y]
-    for k in range(int(round(t_end / law.control_period))):
-        zc = np.array([[p.l * math.sin(y[0]), 0.0, p.l * math.cos(y[0]) * y[1], 0.0]])
-        force = float(law(k * law.control_period, zc)[0, 0])
-        sol = solve_ivp(lambda _, s: [s[1], (-p.m * p.g * math.sin(s[0])
-                                             + force * math.cos(s[0])) / (p.m * p.l)],
-                        (0.0, law.control_period), y, rtol=1e-12, atol=1e-13, method="DOP853")
-        y = sol.y[:, -1]
-        out.append(y)
-    return np.array(out)
+PLUGIN = "fixtures.pendulum_plugin"
 
 
 def _harness(*args, cwd):
-    from conftest import run_cli
-    return run_cli(*args, "--plugin", "test_mechanism_plugin", cwd=cwd)
-
-
-def _harness_process(*args, cwd):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(Path(__file__).parent)] + [p for p in os.environ.get("PYTHONPATH", "").split(
-            os.pathsep) if p]))
-    return subprocess.run([sys.executable, "-m", "harness.cli", *args, "--plugin",
-                           "test_mechanism_plugin"], capture_output=True, text=True, cwd=cwd,
-                          env=env, timeout=600)
-
-
-def _minimal(phi0, t):
-    """The minimal model l phi'' = -g sin phi, integrated tightly (the reference)."""
-    from scipy.integrate import solve_ivp
-    p = PendulumParameters()
-    sol = solve_ivp(lambda _, y: [y[1], -p.g / p.l * math.sin(y[0])], (0, t[-1]), [phi0, 0.0],
-                    t_eval=t, rtol=1e-12, atol=1e-12, method="DOP853")
-    return p.l * np.sin(sol.y[0]), -p.l * np.cos(sol.y[0])
+    return run_cli(*args, "--plugin", PLUGIN, cwd=cwd)
 
 
 def test_registered_and_listed(tmp_path):
@@ -235,7 +47,7 @@ def test_simulate_every_model_against_the_minimal_pendulum(tmp_path):
         assert res.returncode == 0, res.stderr
         runs[model] = json.loads(res.stdout)
     t = np.array(runs["redundant"]["t"])
-    x, y = _minimal(0.6, t)
+    x, y = minimal(0.6, t)
     for model, tol in (("redundant", 1e-9), ("multipliers", 1e-9), ("mujoco", 1e-4)):
         err = max(np.abs(np.array(runs[model]["px"]) - x).max(),
                   np.abs(np.array(runs[model]["py"]) - y).max())
@@ -259,7 +71,9 @@ def test_validate_runs_with_no_harness_edit(tmp_path):
     assert summary["warnings"] == [] and "warning" not in res.stderr
     res = _harness("validate", "--mechanism", "pendulum", "--cases", "2", "--duration", "0.05",
                    "--no-logs", "--out", str(tmp_path / "short"), "--json", cwd=tmp_path)
-    assert res.returncode in (0, 1), res.stderr
+    # A warning, not a verdict: over 0.05 s the models agree as over 1 s (exit 0).
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 2}
     (warning,) = json.loads(res.stdout)["warnings"]
     assert warning.startswith("only 5 samples") and "only 5 samples" in res.stderr
 
@@ -295,8 +109,8 @@ def test_closed_loop_simulate_against_the_minimal_model(tmp_path):
     same instants; the law applied one period late is off by 3e-4 m). MuJoCo
     (soft rod, solref 2 dt, order 2) to 1e-6 m (observed 4e-8 m; the decaying
     closed loop keeps it below the open-loop test's 1e-5)."""
-    law = _design(PendulumParameters())
-    ref = _minimal_closed_loop(law, 0.3, 0.0, 1.0)
+    law = design(PendulumParameters())
+    ref = minimal_closed_loop(law, 0.3, 0.0, 1.0)
     px_ref = PendulumParameters().l * np.sin(ref[::5, 0])          # every 10 ms sample
     assert abs(ref[-1, 0] - PHI_STAR) < 1e-3 and abs(ref[0, 0] - PHI_STAR) > 0.09
     x0 = PendulumParameters().l * math.sin(0.3)
@@ -345,8 +159,8 @@ def test_closed_loop_validate_and_the_failure_hook(tmp_path):
         # A reduced run is checked after every control period and frozen at its last
         # healthy state: still short of the limit.
         assert abs(tr.z[0, -1, 0]) <= limit
-    start = mr.columns_of(mr.numeric_model(FORCED), z0[:, None, :],
-                          FORCED.parameter_vector(params), False)[:, 0]
+    start = columns_of(numeric_model(FORCED), z0[:, None, :],
+                       FORCED.model.parameter_vector(params), False)[:, 0]
     runs.append(simulate_mujoco(FORCED, params, start, duration=0.2, sample_period=1e-2,
                                 setup=MujocoSetup(1e-3, "rk4"), law=law))
     for tr in runs:

@@ -1,9 +1,10 @@
 """The engine's statement of a mechanism derived from its MJCF file (reduced_model.mjcf).
 
-Independent references: the hand-written systems of the stand (reduced_model.ballbeam) and of
-Andrews' squeezer (reduced_model.andrews), and MuJoCo's own kinematics and dynamics
-(mj_kinematics via mj_forward, mj_fullM, qfrc_passive/qfrc_bias/qfrc_actuator, the equality
-rows' efc_pos/efc_J), which the derivation itself never calls.
+Independent references: the hand-written systems of the stand
+(reduced_model.mechanisms.ballbeam) and of Andrews' squeezer
+(reduced_model.mechanisms.andrews), and MuJoCo's own kinematics and dynamics (mj_kinematics
+via mj_forward, mj_fullM, qfrc_passive/qfrc_bias/qfrc_actuator, the equality rows'
+efc_pos/efc_J), which the derivation itself never calls.
 
 Tolerances. Both sides of every comparison evaluate the same mathematical quantities in
 double precision from the same numbers, through different formulas and orders of
@@ -32,8 +33,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from reduced_model import andrews as an
-from reduced_model import ballbeam as bb
+from reduced_model.mechanisms import andrews as an
+from reduced_model.mechanisms import ballbeam as bb
 from reduced_model.constrained_system import ConstraintConditionError
 from reduced_model.drives import DCMotor
 from reduced_model.mjcf import (IndependentChoiceError, UnsupportedModelError,
@@ -41,7 +42,7 @@ from reduced_model.mjcf import (IndependentChoiceError, UnsupportedModelError,
 from reduced_model.mjcf import vectors as vec
 from reduced_model.mjcf.trigpoly import BASE, TrigPoly
 from reduced_model.numeric import NumericModel
-from reduced_model.params import PAPER_BALL_FRAME_INERTIA, PRESETS
+from reduced_model.mechanisms.ballbeam import PAPER_BALL_FRAME_INERTIA, PRESETS
 
 ROOT = Path(__file__).resolve().parents[1]
 MJCF = ROOT / "mjcf"
@@ -963,12 +964,11 @@ def test_twelve_joint_model_structure():
 
 _COLD = textwrap.dedent("""
     import sys, time
+    from pathlib import Path
     t0 = time.perf_counter()
-    sys.path.insert(0, {tests!r})
-    from test_mjcf_import import twelve_joint_two_loop_xml
     from reduced_model.mjcf import derive_mjcf
     t1 = time.perf_counter()
-    dm = derive_mjcf(twelve_joint_two_loop_xml())
+    dm = derive_mjcf(Path(sys.argv[1]).read_text())
     t2 = time.perf_counter()
     dm.numeric()
     t3 = time.perf_counter()
@@ -982,8 +982,10 @@ def test_twelve_joint_two_loop_model_derives_and_generates_cold_within_60_s(tmp_
     and generates and compiles the engine's code (NumericModel) from nothing, which the
     quick tier's warm cache never does."""
     env = dict(os.environ, REDUCED_MODEL_CACHE=str(tmp_path / "cache"))
+    xml = tmp_path / "twelve.xml"
+    xml.write_text(twelve_joint_two_loop_xml())
     start = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", _COLD.format(tests=str(ROOT / "tests"))],
+    out = subprocess.run([sys.executable, "-c", _COLD, str(xml)],
                          env=env, capture_output=True, text=True, check=True, cwd=ROOT)
     wall = time.perf_counter() - start
     imports, derive, generate = (float(x) for x in out.stdout.split())

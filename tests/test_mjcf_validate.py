@@ -1,4 +1,4 @@
-"""`harness validate --mjcf FILE` and `simulate --mjcf` (issue 25, points 1, 2 and 5): a
+"""`harness validate --mjcf FILE` and `simulate --mjcf`: a
 user's closed-chain MJCF validated against the exact model derived from it, at the
 harness's accurate settings and at the file's own, with limits and contacts that become
 active mid-run reported per case.
@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli
 
 ROOT = Path(__file__).resolve().parent.parent
 CRANK_ROCKER = ROOT / "mjcf" / "examples" / "crank_rocker.xml"
@@ -120,7 +120,9 @@ def test_a_joint_limit_reached_mid_run_is_a_per_case_outcome_on_every_model(tmp_
     path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.3 0.3"', "narrow.xml")
     out = tmp_path / "run"
     res = run_cli("validate", "--mjcf", path, *SHORT, "--out", out, "--json")
-    assert res.returncode in (0, 1), res.stderr
+    # Every model stops at the same limit within a sample of the others, and the runs
+    # agree up to there: consistent on every case (exit 0), the outcome in case_health.
+    assert res.returncode == 0, res.stderr
     rows = _health(out)
     assert {r["model"] for r in rows} == {"mujoco", "mujoco_file", "redundant", "multipliers"}
     for r in rows:
@@ -128,8 +130,10 @@ def test_a_joint_limit_reached_mid_run_is_a_per_case_outcome_on_every_model(tmp_
         assert 0.02 < float(r["failed_at"]) < 0.3, r
     s = json.loads(res.stdout)
     assert any("does not describe" in w and "joint_limit" in w for w in s["warnings"])
-    # Every model stops at the same limit, at the same check: alike, not a model error.
-    assert set(s["pairs"]["mujoco~redundant"]["verdicts"]) <= {"consistent", "same_failure"}
+    # Every model stops at the same limit, at the same check: alike, not a model error
+    # (compared up to the failure; same_failure only when it comes by the first sample).
+    for pair, p in s["pairs"].items():
+        assert p["verdicts"] == {"consistent": 4}, (pair, p["verdicts"])
 
 
 def test_a_contact_made_mid_run_is_a_per_case_outcome(tmp_path):
@@ -145,11 +149,20 @@ def test_a_contact_made_mid_run_is_a_per_case_outcome(tmp_path):
     path.write_text(text)
     out = tmp_path / "run"
     res = run_cli("validate", "--mjcf", path, *SHORT, "--out", out, "--json")
-    assert res.returncode in (0, 1), res.stderr
+    # As with the limit: every model ends each case at the contact within a sample of
+    # the others, agreeing up to there; consistent on every case (exit 0).
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    for pair, p in s["pairs"].items():
+        assert p["verdicts"] == {"consistent": 4}, (pair, p["verdicts"])
     hit = [r for r in _health(out) if r["outcome"] == "contact"]
     assert hit and {r["failure_detail"] for r in hit} == {"stop/crank_bar"}
     assert all(0.05 < float(r["failed_at"]) < 0.3 for r in hit)
-    assert {r["model"] for r in hit} >= {"mujoco", "redundant"}
+    # Every case on every model: the derived model watches the MJCF's contacts as MuJoCo
+    # makes them.
+    models = {"mujoco", "mujoco_file", "redundant", "multipliers"}
+    assert sorted((r["case"], r["model"]) for r in hit) == sorted(
+        (str(k), m) for k in range(4) for m in models)
 
 
 @pytest.mark.parametrize("args, argument, fragment", [

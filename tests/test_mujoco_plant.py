@@ -8,14 +8,16 @@ import mujoco
 import numpy as np
 import pytest
 
-import stand_helpers as sh
-from conftest import run_cli
+from helpers import stand as sh
+from helpers.cli import run_cli
 from harness import control, runs
-from harness.mechanisms import get_mechanism
+from harness.forms import columns_of, numeric_model, runner
+from harness.mechanisms import ModelError, get_mechanism
 from harness.mechanisms.base import mjcf_file
-from harness.plant import ModelError, MujocoSetup, addresses, mujoco_model, simulate_mujoco
+from harness.mechanisms.state_map import addresses
+from harness.plant import MujocoSetup, mujoco_model, simulate_mujoco
 from reduced_model.control import HeldInputs
-from reduced_model.params import PRESETS
+from reduced_model.mechanisms.ballbeam import PRESETS
 
 P = PRESETS["quanser"]
 STAND = get_mechanism("ballbeam")
@@ -34,13 +36,13 @@ def reported(z6):
     """Reported states from paper-order ones (alpha_dot from the loop, by B)."""
     z6 = np.atleast_2d(z6)
     z0 = np.column_stack([z6[:, [0, 2, 5]], z6[:, [1, 3]], z6[:, [4]]])
-    return runs.columns_of(runs.numeric_model(STAND), z0[:, None, :],
-                           STAND.parameter_vector(P), False)[:, 0]
+    return columns_of(numeric_model(STAND), z0[:, None, :],
+                      STAND.model.parameter_vector(P), False)[:, 0]
 
 
 def mujoco_initial_state(params, model, z6, ball="paper"):
     m = STAND.configured({"ball": ball})
-    return m.mujoco_state(params, model, reported(z6))
+    return m.plant.mujoco_state(params, model, reported(z6))
 
 
 def read(model, data):
@@ -59,7 +61,7 @@ def reference(z6, law, substeps, duration=0.5, sample_period=0.01):
     """The redundant reduced model in reported columns, `substeps` steps per 1 ms."""
     h = 1e-3 / substeps
     z0 = np.column_stack([z6[:, [0, 2, 5]], z6[:, [1, 3]], z6[:, [4]]])
-    scheme = runs.runner(STAND, "redundant", P).integrator_for(h)
+    scheme = runner(STAND, "redundant", P).integrator_for(h)
     return runs.simulate_reduced(STAND, "redundant", P, z0, duration=duration,
                                  sample_period=sample_period, step=h, scheme=scheme, law=law).z
 
@@ -256,7 +258,7 @@ def test_energy_is_conserved_with_damping_off_and_motor_open():
     p = P.replace(b0=0.0, beam_mass=0.05, lever_mass=0.02)
     drifts = []
     for dt in (5e-4, 2.5e-4):
-        spec = STAND.mjcf_spec(p)
+        spec = STAND.plant.mjcf_spec(p)
         spec.delete(spec.actuator("motor"))            # the motor open: no drive at all
         spec.option.timestep = dt
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER

@@ -15,16 +15,17 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from conftest import run_cli
+from helpers.cli import run_cli
 from harness import control as hc
 from harness import runs
+from harness.forms import columns_of, numeric_model
 from harness.mechanisms import get_mechanism
-from reduced_model import params as P
+from reduced_model.mechanisms import ballbeam as bb
 from reduced_model.estimation import SensorModel, SensorModelError
 from reduced_model.observability import SEEN_TOL, observability
 from reduced_model.observer import UnobservableError, check_sensors, sensor_table
 
-PARAMS = P.get_preset("quanser")
+PARAMS = bb.get_preset("quanser")
 ENCODER = 2 * math.pi / 4096
 STAND = get_mechanism("ballbeam")
 #: The controlled states' columns in the reported state (r, theta, alpha, r_dot, theta_dot,
@@ -198,8 +199,8 @@ def test_mujoco_sensors_read_the_true_state(zero_design, delay_periods):
     names = ("r", "theta", "alpha", "i", "theta_dot")
     rec = _Recorder(d.law, names)
     z0 = _start(d, np.array([[0.03, 0, 0.1, 0, 0], [-0.05, 0.1, -0.2, 1.0, 0.5]]))
-    start = runs.columns_of(runs.numeric_model(STAND), z0[:, None, :],
-                            STAND.parameter_vector(PARAMS), False)[:, 0]
+    start = columns_of(numeric_model(STAND), z0[:, None, :],
+                       STAND.model.parameter_vector(PARAMS), False)[:, 0]
     simulate_mujoco(STAND, PARAMS, start, duration=0.05, sample_period=1e-3, law=rec,
                     setup=MujocoSetup(1.25e-4, "rk4", "current-ode",
                                       sensor_delay=delay_periods * 1e-3))
@@ -243,9 +244,22 @@ def test_observer_sweep_converges(tmp_path):
     out = tmp_path / "run"
     proc = run_cli("validate", "--feedback", "observer", "--sensors", "r,theta", "--cases", "8",
                    "--duration", "4", "--out", out, "--no-logs", "--workers", "2")
-    # Quantized readings may make verdicts differ (exit 1; report.md says why), no more.
-    assert proc.returncode in (0, 1), proc.stderr
+    # Quantized readings make verdicts differ, and nothing else does: two models whose
+    # states differ by less than one encoder count (1.5e-3 rad) can round a reading
+    # differently, and the law's response to that one count is no integration error.
+    # So 5 of the 8 cases differ (exit 1), the two exact forms of the same physics
+    # differ as well (7 of 8), and every discrepancy stays below one count. The counts
+    # are bit-reproducible (seeded noise per case; runs row-wise, independent of the
+    # chunking: test_observer_results_do_not_depend_on_chunking), measured here.
+    assert proc.returncode == 1, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
+    pairs = summary["pairs"]
+    assert pairs["mujoco~redundant"]["verdicts"] == {"consistent": 3, "differs": 5}
+    assert pairs["redundant~multipliers"]["verdicts"] == {"consistent": 1, "differs": 7}
+    for pair in ("mujoco~redundant", "mujoco~multipliers", "redundant~multipliers"):
+        assert pairs[pair]["theta"]["max_raw"] < ENCODER, pair
+    assert "two runs whose states differ by less than one count can round a reading " \
+        "differently" in (out / "report.md").read_text()
     for name, o in summary["outcomes"].items():
         assert o["counts"] == {"converged": 8}, name
     fb = summary["output_feedback"]
@@ -261,7 +275,7 @@ def test_observer_sweep_converges(tmp_path):
 
 @pytest.mark.parametrize("observer", ["kalman", pytest.param("ekf", marks=pytest.mark.slow)])
 def test_observer_results_do_not_depend_on_chunking(observer):
-    from harness.studies.config import SweepConfig
+    from harness.pipeline.config import SweepConfig
     from harness.studies.validate import run_validation
     sm = SensorModel(("r", "theta"), noise={"r": 5e-4}, quantization={"theta": ENCODER},
                      delay=2e-3, seed=4)

@@ -47,10 +47,18 @@ def test_wheel_contents(installed):
     for path in ("harness/mjcf/ballbeam.xml", "harness/mjcf/andrews.xml",
                  "harness/mjcf/fivebar.xml", "harness/native/armature_current.c",
                  "harness/cli/validate.py", "harness/studies/validate.py",
-                 "harness/outputs/report.py", "harness/mechanisms/ballbeam.py",
-                 "harness/mechanisms/andrews.py", "reduced_model/andrews.py",
-                 "reduced_model/fivebar.py", "reduced_model/parameters.py"):
+                 "harness/pipeline/config.py", "harness/outputs/report.py",
+                 "harness/mechanisms/ballbeam.py", "harness/mechanisms/andrews.py",
+                 "reduced_model/mechanisms/andrews.py", "reduced_model/mechanisms/fivebar.py",
+                 "reduced_model/mechanisms/ballbeam.py", "reduced_model/mjcf/__init__.py",
+                 "reduced_model/parameters.py"):
         assert path in names, path
+    # Every module of the source tree's packages (pyproject.toml lists the packages by
+    # hand: a new one left out of the list would be missing from the wheel).
+    for package in ("harness", "reduced_model"):
+        for module in (ROOT / package).rglob("*.py"):
+            path = module.relative_to(ROOT).as_posix()
+            assert path in names, path
 
 
 @pytest.mark.parametrize("argv", [

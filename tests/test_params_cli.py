@@ -5,11 +5,12 @@ from __future__ import annotations
 import json
 import numpy as np
 import pytest
-from conftest import run_cli as harness
+from helpers.cli import run_cli as harness
 
 from harness.mechanisms import get_mechanism
 from harness.parameters import load, to_toml
-from reduced_model.params import PRESETS, ParameterError
+from reduced_model.mechanisms.ballbeam import PRESETS
+from reduced_model.parameters import ParameterError
 
 STAND = get_mechanism("ballbeam")
 

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-import references as ref
-import stand_helpers as sh
-from reduced_model import ballbeam as bb
+from references import ballbeam as ref
+from helpers import stand as sh
+from reduced_model.mechanisms import ballbeam as bb
 from reduced_model.integrators import integrate_zoh
 from reduced_model.numeric import NumericModel
-from reduced_model.params import PRESETS
+from reduced_model.mechanisms.ballbeam import PRESETS
 
 # Real beam and lever masses so that every term of T and Pi is exercised.
 MASSIVE = PRESETS["quanser"].replace(beam_mass=0.05, lever_mass=0.02)
@@ -66,7 +66,7 @@ def test_shulgin_accelerations_match_minimal_lagrange_and_kane(ball):
     minimal = np.array([ref.minimal_lagrange_accelerations(MASSIVE, z, ball) for z in states])
     kane = np.array([ref.kane_accelerations(MASSIVE, z, ball) for z in states])
     # Four derivations evaluated in float64 through different expression trees:
-    # agreement to ~1e-13 relative is roundoff; 1e-10 is the issue's bound.
+    # agreement to ~1e-13 relative is roundoff; 1e-10 leaves three digits of margin.
     scale = np.linalg.norm(minimal, axis=1, keepdims=True)
     for other in (shulgin, multipliers, kane):
         assert np.max(np.abs(other - minimal) / scale) < 1e-10
@@ -198,11 +198,12 @@ def test_stand_trajectories_with_and_without_kernels_are_identical(kind, monkeyp
     assembled states, through the harness's runs, once on the compiled periods and once
     on the NumPy path (REDUCED_MODEL_KERNELS=0): the same trajectories, bit for bit."""
     from harness import control, runs
+    from harness.forms import model_system, numeric_model
     from harness.mechanisms import get_mechanism
     from reduced_model.fast_kernels import kernels_for
     m = get_mechanism("ballbeam")
     params = PRESETS["quanser"]
-    if kernels_for(runs.model_system(m, kind), runs.numeric_model(m, kind).state_order) is None:
+    if kernels_for(model_system(m, kind), numeric_model(m, kind).state_order) is None:
         pytest.skip("numba is not importable: there is no kernel path to compare")
     design = control.design(m, params)
     rng = np.random.default_rng(8)

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli
 
 from harness.comparison import compare_pair
 from harness.mechanisms import get_mechanism
-from harness.studies.config import SweepConfig
+from harness.pipeline.config import SweepConfig
 from harness.studies.roa import RoaConfig, _converges, run_roa
 from harness.studies.validate import run_validation
-from reduced_model.params import PRESETS
+from reduced_model.mechanisms.ballbeam import PRESETS
 
 P = PRESETS["quanser"]
 STAND = get_mechanism("ballbeam")
@@ -96,7 +96,7 @@ AT_THE_BOUNDARY = np.array([   # written as (r, r_dot, theta, theta_dot, i), reo
 
 
 def test_default_region_reaches_where_the_stand_loses_the_ball():
-    """Issue 15 point 3 with issue 10 point 1: the default region holds cases that fail
+    """The default region holds cases that fail
     on MuJoCo; MuJoCo and the redundant model agree up to the failure (consistent, by
     the same allowance), the linearized model does not fail there."""
     vc = _config(ics=AT_THE_BOUNDARY, ics_label="test", duration=1.0,
@@ -133,7 +133,7 @@ def test_a_failed_pair_is_compared_up_to_its_first_failure():
     """Synthetic: after the failure each side is frozen at a different state; only the
     samples before it count. A difference before it is `differs`; a failure by the
     first sample leaves nothing to compare (`same_failure`)."""
-    floor = STAND.compared["theta"]
+    floor = STAND.defaults.compared["theta"]
     t = np.arange(5) * 0.1
     za = np.zeros((3, 5, 7))
     zb = np.zeros((3, 5, 7))

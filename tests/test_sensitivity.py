@@ -1,5 +1,5 @@
-"""Forward sensitivities dz/dp by the complex step (issue 26, point 1), and `harness power
---method sensitivity` built on them (point 2).
+"""Forward sensitivities dz/dp by the complex step, and `harness power --method sensitivity`
+built on them.
 
 The reference is independent of the complex arithmetic: central differences of whole
 real runs (the harness's own simulate_reduced, the real kernels) with the parameter
@@ -14,9 +14,10 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from helpers.cli import run_cli
 
 from harness import runs
+from harness.forms import scheme_for
 from harness.control import design
 from harness.mechanisms import get_mechanism
 from harness.perturb import Change, Perturbation
@@ -38,7 +39,7 @@ def _setup(name: str, cases: int = 3):
 
 def _runs(name, model, names, duration, step):
     m, params, law, qi, vi, x = _setup(name)
-    scheme = runs.scheme_for(m, model, params, step)
+    scheme = scheme_for(m, model, params, step)
     kw = dict(duration=duration, sample_period=duration / 10, step=step, scheme=scheme, law=law)
 
     def run(p):
@@ -130,7 +131,7 @@ def test_power_by_sensitivity_is_confirmed_and_agrees_with_its_evaluations(tmp_p
 
 @pytest.mark.slow      # both methods on 32 cases x 1 s: ~3 min
 def test_power_by_sensitivity_agrees_with_bisection_on_the_stand(tmp_path):
-    """Issue 26 point 2: the linear prediction (confirmed) and today's bisection on the
+    """The linear prediction (confirmed) and today's bisection on the
     same sweep agree within a factor 1.5 (bisection's own resolution at 4 iterations is
     10^(1/16) = 1.155, and it reports the upper end of its bracket)."""
     sweep = ("--cases", "32", "--duration", "1", "--parameters", "m,La,l,L,k1+k2", "--json")

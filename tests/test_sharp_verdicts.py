@@ -12,12 +12,12 @@ import json
 import numpy as np
 import pytest
 
-from conftest import run_cli
+from helpers.cli import run_cli
 from harness.mechanisms import get_mechanism
 from harness.perturb import PerturbationError, parse_perturbation
-from harness.studies.config import SweepConfig
+from harness.pipeline.config import SweepConfig
 from harness.studies.validate import run_validation
-from reduced_model.params import PRESETS
+from reduced_model.mechanisms.ballbeam import PRESETS
 
 P = PRESETS["quanser"]
 STAND = get_mechanism("ballbeam")
@@ -39,8 +39,9 @@ def true_model():
 def test_true_model_is_consistent_with_tight_bounds(true_model):
     pr = true_model.pairs["mujoco~redundant"]
     assert list(pr.verdict) == ["consistent"] * CASES
-    # The bounds on the discrepancy extrapolated to zero step (both sides).
-    # Observed here: 1.2e-8 rad, 2e-10 m, 1.5e-6 A.
+    # Bounds on the discrepancy extrapolated to zero step (both sides), each well above
+    # what is observed here (1.2e-8 rad, 2e-10 m, 1.5e-6 A) and below the smallest model
+    # error the verdict is to see.
     assert pr.variables["theta"].extrap_max.max() <= 1e-6
     assert pr.variables["r"].extrap_max.max() <= 1e-7
     assert pr.variables["i"].extrap_max.max() <= 1e-5

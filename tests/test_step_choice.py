@@ -1,17 +1,19 @@
 """The reduced models' runs in a sweep: compiled stretches of control periods, and the pair
-of steps each case keeps (harness.studies.validate.reduced_runs)."""
+of steps each case keeps (harness.pipeline.steps.reduced_runs)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from harness import runs
 from harness.comparison import self_error
+from harness.forms import REDUCED_ORDER
 from harness.mechanisms import get_mechanism
-from harness.studies.config import SweepConfig
-from harness.studies.validate import _rows, prepare, reduced_levels, reduced_runs
-from reduced_model.params import PRESETS
+from harness.pipeline.cases import prepare
+from harness.pipeline.config import SweepConfig
+from harness.pipeline.levels import reduced_levels
+from harness.pipeline.steps import reduced_runs
+from reduced_model.mechanisms.ballbeam import PRESETS
 from reduced_model.simulation import FormRunner
 
 STAND = get_mechanism("ballbeam")
@@ -63,7 +65,7 @@ def test_refined_cases_are_the_pair_h_h2_bit_for_bit(stand):
     old = reduced_levels(config, "redundant", config.params, x, config.law)
     for new, ref in zip(rr.levels, old):
         _same(new, ref)
-    assert np.array_equal(rr.error, self_error(old, runs.REDUCED_ORDER))
+    assert np.array_equal(rr.error, self_error(old, REDUCED_ORDER))
 
 
 def test_a_large_allowance_keeps_the_first_pair(stand):
@@ -81,8 +83,8 @@ def test_a_large_allowance_keeps_the_first_pair(stand):
     coarse, fine = reduced_levels(config, "redundant", config.params, x[2:], config.law,
                                   steps=first)
     kept = ~rr.refined
-    _same(_rows(rr.levels[0], kept), coarse)
-    _same(_rows(rr.levels[1], kept), fine)
+    _same(rr.levels[0].rows(kept), coarse)
+    _same(rr.levels[1].rows(kept), fine)
     assert np.array_equal(rr.error[kept], (fine.z - coarse.z) / ((4 / 3) ** 4 - 1))
 
 

@@ -7,15 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from conftest import run_cli
+from helpers.cli import run_cli
 from harness.mechanisms import get_mechanism
-from harness.studies.config import SweepConfig
-from harness.studies.validate import exit_code, prepare, reduced_levels, run_validation
-from reduced_model.params import PRESETS
+from harness.pipeline.cases import prepare
+from harness.pipeline.config import SweepConfig
+from harness.pipeline.levels import reduced_levels
+from harness.studies.validate import run_validation
+from reduced_model.mechanisms.ballbeam import PRESETS
 
 P = PRESETS["quanser"]
 STAND = get_mechanism("ballbeam")
-COMPARED = STAND.compared
+COMPARED = STAND.defaults.compared
 THETA = STAND.column["theta"]
 
 
@@ -33,7 +35,7 @@ def sweep_result():
 def test_mujoco_and_redundant_model_are_consistent(sweep_result):
     pr = sweep_result.pairs["mujoco~redundant"]
     assert list(pr.verdict) == ["consistent"] * 24
-    assert exit_code(sweep_result) == 0
+    assert sweep_result.exit_code == 0
     # The same outcome case by case (where the ball is lost, on both; compared up
     # to the failure), and most cases settle within 3 s.
     outcomes = sweep_result.outcomes
@@ -52,8 +54,8 @@ def test_observed_mujoco_order_is_the_nominal_one(sweep_result):
 
 def test_allowance_is_below_the_smallest_error_to_detect(sweep_result):
     """The verdict's allowance in theta (3 eps_mujoco + 2 eps_reduced + floor) must
-    stay below what a 0.5 % La error (the hardest target of the sharp-verdicts
-    issue but l) does to theta, case by case: that shift is computed here between
+    stay below what a 0.5 % La error (the hardest parameter error the verdict must see,
+    l aside) does to theta, case by case: that shift is computed here between
     two exact redundant models (true and La*1.005, no MuJoCo). Required in >= 95 %
     of the cases, as `harness power` requires (observed: in all 24, by a factor
     of at least 6.3). The allowance is largest (up to 7e-7 rad) near the chute's far
@@ -115,12 +117,17 @@ def test_same_seed_gives_identical_summary(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     ra = _validate(*args, "--out", str(a), "--workers", "1", "--chunk-size", "6")
     rb = _validate(*args, "--out", str(b), "--workers", "2", "--chunk-size", "2")
-    assert ra.returncode in (0, 1) and rb.returncode == ra.returncode, ra.stderr
+    # The gated pair (MuJoCo and the exact model) agrees on all 6 cases: exit 0 both
+    # times. The textbook model differs on all 6 (its linearized constraint, over 0.5 s of
+    # the default region's large angles), which the exit code does not gate.
+    assert ra.returncode == 0 and rb.returncode == 0, (ra.stderr, rb.stderr)
     sa = json.loads((a / "summary.json").read_text())
     sb = json.loads((b / "summary.json").read_text())
     for s in (sa, sb):
         s.pop("timing"), s.pop("timings_s")
     assert sa == sb
+    assert sa["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 6}
+    assert sa["pairs"]["mujoco~linearized"]["verdicts"] == {"differs": 6}
     assert (a / "cases.csv").read_text() == (b / "cases.csv").read_text()
     for name in ("report.md", "params.toml", "region_of_attraction.png", "error_vs_timestep.png"):
         assert (a / name).stat().st_size > 0
@@ -148,8 +155,10 @@ def test_ics_from_csv(tmp_path):
     f.write_text("r,rdot,theta,thetadot,i\n0.2,0,0.1,0,0\n0.25,0,-0.1,1,0\n")
     res = _validate("--ics", str(f), "--duration", "0.5", "--out", str(tmp_path / "run"),
                     "--models", "mujoco,redundant", "--json")
-    assert res.returncode in (0, 1), res.stderr
+    # Two small offsets from the equilibrium, the default steps: consistent (exit 0).
+    assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
+    assert summary["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 2}
     assert summary["configuration"]["cases"] == 2 and summary["configuration"]["sampler"] == "csv"
     f.write_text("r,theta\n0.9,0\n")
     res = _validate("--ics", str(f), "--out", str(tmp_path / "run2"))

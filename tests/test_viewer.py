@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun.chunk as rc
-from conftest import run_cli
+from helpers.cli import run_cli
 from mcap.reader import make_reader
 
-from reduced_model.params import PRESETS
+from reduced_model.mechanisms.ballbeam import PRESETS
 
 P = PRESETS["quanser"]
 MODELS = ["mujoco", "redundant"]
@@ -152,7 +152,7 @@ def test_web_view_prints_the_run_url_binds_loopback_and_leaves_nothing_behind(lo
         assert Path(os.readlink(f"/proc/{view.viewer}/exe")).name == "rerun"
         assert str(logs / "logs/ok/run.rrd").encode() in cmdline or b"logs/ok/run.rrd" in cmdline
         # The printed address carries the recording to open; without it the page is
-        # rerun's welcome screen (what issue 14 saw).
+        # rerun's welcome screen (what a wrong URL shows).
         assert view.url == (f"http://127.0.0.1:{view.port}/?url=rerun%2Bhttp%3A%2F%2F"
                             f"127.0.0.1%3A{view.port + 1}%2Fproxy")
         # Both ports (page and data) on the loopback interface only.
@@ -203,7 +203,7 @@ def test_view_skips_a_killed_run_and_refuses_it_when_named(logs):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     assert (partial / "run.rrd").exists()
-    # What issue 14 found: the killed run's MCAP is not readable.
+    # The killed run's MCAP is not readable.
     with open(partial / "run.mcap", "rb") as fh, pytest.raises(Exception):
         list(make_reader(fh).iter_messages())
     os.utime(partial / "run.rrd")          # the newest run.rrd under logs/
@@ -480,7 +480,7 @@ def test_headless_screenshot_shows_the_plots_in_the_model_colours(logs, tmp_path
 
 
 def test_screenshot_without_a_vulkan_driver_says_what_to_install(logs, monkeypatch):
-    """Issue 23: on a machine without a Vulkan driver (rerun's headless viewer needs one)
+    """On a machine without a Vulkan driver (rerun's headless viewer needs one)
     `view --screenshot` is one line naming what is missing and how to install it, exit
     2, no traceback and no file. The loader's search is pointed at an empty directory
     so the test holds on a machine that has a driver too."""

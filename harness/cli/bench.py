@@ -26,7 +26,8 @@ def add_parser(sub, mechanism) -> None:
     p.add_argument("--cases", type=int, default=None, metavar="N",
                    help=f"sweep size ({mechanism.defaults.cases}; with --precision 8)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help=f"horizon, s ({mechanism.defaults.duration:g}; with --precision half of it)")
+                   help=f"horizon, s ({mechanism.defaults.duration:g}; with --precision half of "
+                        "it)")
     p.add_argument("--baseline-cases", type=int, default=2, metavar="N",
                    help="cases of the plain baseline's MuJoCo loop (2)")
     p.add_argument("--baseline-duration", type=float, default=None, metavar="S",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
+from ..forms import reduced_models
 from ..mechanisms import get_mechanism, mechanism_names
 
 __all__ = ["add_parser", "run", "list_mechanisms"]
@@ -25,7 +26,7 @@ def list_mechanisms(as_json: bool) -> int:
                      "closed_loop": m.closed_loop, "designed_controller": m.control is not None,
                      "mjcf": m.has_mujoco, "inputs": list(m.inputs),
                      "actuator_states": [a.name for a in m.actuator_states],
-                     "models": ["mujoco", "redundant", "multipliers", *m.model.variants],
+                     "models": ["mujoco", *reduced_models(m)],
                      "plants": list(m.plant_setups),
                      # One pipeline serves every mechanism (the key stays for earlier readers).
                      "pipeline": "generic"})

@@ -31,8 +31,9 @@ def add_parser(sub, mechanism) -> None:
     common.add_model_options(p, mechanism)
     common.add_design_options(p, mechanism)
     common.add_plant_options(p, mechanism)
-    axes = [a.name for a in mechanism.defaults.region] if not callable(mechanism.defaults.region) else [
-        n for n in mechanism.independent_names]
+    region = mechanism.defaults.region
+    axes = ([a.name for a in region] if not callable(region)
+            else list(mechanism.independent_names))
     p.add_argument("--plane", default=None, metavar="A,B",
                    help=f"two region axes from {','.join(axes)} (default "
                         f"{_plane_default(mechanism)}); the others start at the equilibrium")

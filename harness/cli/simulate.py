@@ -12,7 +12,7 @@ import numpy as np
 
 from reduced_model.control import HeldInputs
 
-from ..forms import columns_of, numeric_model, reduced_models
+from ..forms import reduced_models
 from ..runs import StateError, nominal, start_of
 from . import common
 from .options import CLIError, positive_float
@@ -48,7 +48,7 @@ def add_parser(sub, mechanism) -> None:
                    help=f"simulated time, s ({mechanism.defaults.duration:g})")
     p.add_argument("--sample", type=positive_float("--sample"), default=None, metavar="S",
                    help=f"output sample period, s "
-                        f"({mechanism.defaults.simulate_sample_period or mechanism.defaults.sample_period:g})")
+                        f"({_sample_default(mechanism):g})")
     p.add_argument("--step", type=positive_float("--step"), default=None, metavar="S",
                    help=f"a reduced model's step ({mechanism.default_plant.reduced_step / 2:g}: "
                         "the finer of validate's two); MuJoCo's is --dt")
@@ -63,6 +63,10 @@ def add_parser(sub, mechanism) -> None:
                    help="also write the run as CSV (t, every state variable, the inputs): "
                         "what `harness fit --data` reads")
     p.add_argument("--json", action="store_true", help="print JSON to stdout")
+
+
+def _sample_default(mechanism) -> float:
+    return mechanism.defaults.simulate_sample_period or mechanism.defaults.sample_period
 
 
 def write_csv(path: Path, rec, mechanism) -> None:
@@ -150,7 +154,7 @@ def run(args, mechanism) -> int:
     from ..studies.simulate import EstimateRecorder, simulate_one
     params = common.load_params(args, mechanism)
     duration = args.duration or mechanism.defaults.duration
-    sample = args.sample or mechanism.defaults.simulate_sample_period or mechanism.defaults.sample_period
+    sample = args.sample or _sample_default(mechanism)
     if sample > duration:
         raise CLIError("--sample", f"{sample!r}: must not exceed --duration={duration!r}")
     model = args.model

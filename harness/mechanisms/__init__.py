@@ -2,9 +2,9 @@
 
 Three ways a mechanism joins:
 
-* built in: a declaration module here (``ballbeam``, ``andrews``, ``fivebar``), next to
+* built in: a declaration module here (``<name>.py``, defining ``MECHANISM``), next to
   its engine statement (``reduced_model/mechanisms/<name>.py``) and its MJCF
-  (``mjcf/<name>.xml``);
+  (``mjcf/<name>.xml``); every such module is found, none is listed;
 * an installed package: an entry point in the group ``harness.mechanisms`` (in its
   ``pyproject.toml``: ``[project.entry-points."harness.mechanisms"] fourbar =
   "mypkg.fourbar:MECHANISM"``) naming a :class:`Mechanism` (or a callable returning
@@ -21,6 +21,7 @@ worker processes by reference: the module that registered it and its name.
 from __future__ import annotations
 
 import importlib
+import pkgutil
 import sys
 
 from .base import (CasesLayout, ControlLaw, ControlSpec, DCDrive, EquilibriumProblem, Mechanism,
@@ -31,15 +32,21 @@ from .checks import check_declaration
 
 __all__ = ["ControlLaw", "ControlSpec", "DCDrive", "EquilibriumProblem", "Mechanism",
            "ModelSpec", "PlantSpec", "SweepDefaults", "OutputHints", "Option", "PlantSetup",
-           "RegionAxis", "Role", "StateVariable", "Variant", "CasesLayout", "dc_plants", "travels_by",
-           "register", "get_mechanism", "mechanism_names", "by_reference", "DEFAULT_MECHANISM",
+           "RegionAxis", "Role", "StateVariable", "Variant", "CasesLayout", "dc_plants",
+           "travels_by",
+           "register", "get_mechanism", "mechanism_names", "origin", "by_reference",
+           "DEFAULT_MECHANISM",
            "ENTRY_POINT_GROUP", "MechanismError", "ModelError", "SetpointError"]
 
 #: The mechanism of a command that names none.
 DEFAULT_MECHANISM = "ballbeam"
 ENTRY_POINT_GROUP = "harness.mechanisms"
-_BUILTIN = ("ballbeam", "andrews", "fivebar")
+#: The modules of this package that are its machinery, not declarations.
+_MACHINERY = ("base", "checks", "state_map", "from_mjcf")
 _REGISTRY: dict[str, Mechanism] = {}
+#: Name -> how it joined: "builtin", "entry point" or "registered" (by a module's
+#: register call, a --plugin or a file), and the module that declared it.
+_ORIGIN: dict[str, tuple[str, str]] = {}
 _CHECKED: set[str] = set()
 _LOADED: list[bool] = []
 
@@ -60,8 +67,10 @@ def register(mechanism: Mechanism, *, check: bool = True) -> Mechanism:
     if check:
         check_declaration(mechanism)
         _CHECKED.add(mechanism.name)
-    out = _registered(mechanism, sys._getframe(1).f_globals.get("__name__", ""))
+    module = sys._getframe(1).f_globals.get("__name__", "")
+    out = _registered(mechanism, module)
     _REGISTRY[mechanism.name] = out
+    _ORIGIN[mechanism.name] = ("registered", module)
     return out
 
 
@@ -76,9 +85,13 @@ def _load() -> None:
     if _LOADED:
         return
     _LOADED.append(True)
-    for name in _BUILTIN:
+    names = sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name not in _MACHINERY)
+    # The default first, the others by name: the order `harness mechanisms` lists them in.
+    for name in sorted(names, key=lambda n: (n != DEFAULT_MECHANISM, n)):
         module = importlib.import_module(f"{__name__}.{name}")
-        _REGISTRY.setdefault(name, _registered(module.MECHANISM, module.__name__))
+        if module.MECHANISM.name not in _REGISTRY:
+            _REGISTRY[module.MECHANISM.name] = _registered(module.MECHANISM, module.__name__)
+            _ORIGIN[module.MECHANISM.name] = ("builtin", module.__name__)
     from importlib.metadata import entry_points
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in _REGISTRY:
@@ -95,11 +108,21 @@ def _load() -> None:
                   f"named {ep.name!r}", file=sys.stderr)
             continue
         _REGISTRY[ep.name] = _registered(mechanism, ep.value.split(":")[0])
+        _ORIGIN[ep.name] = ("entry point", ep.value.split(":")[0])
 
 
-def mechanism_names() -> list[str]:
+def mechanism_names(*, joined: tuple[str, ...] | None = None) -> list[str]:
+    """The registered mechanisms' names (those that `joined` as "builtin", "entry point"
+    or "registered", when given)."""
     _load()
-    return list(_REGISTRY)
+    return [n for n in _REGISTRY if joined is None or _ORIGIN[n][0] in joined]
+
+
+def origin(name: str) -> tuple[str, str]:
+    """How mechanism `name` joined ("builtin", "entry point", "registered") and the module
+    that declared it: what a new process imports (``--plugin MODULE``) to find it."""
+    _load()
+    return _ORIGIN[name]
 
 
 def get_mechanism(name: str, *, check: bool = True) -> Mechanism:

@@ -132,9 +132,10 @@ def _cached(path: str, stamp: int, key, independent, ctrl: tuple, region: tuple)
         raise MjcfError(f"{path!r}: {' '.join(str(exc).split())}", argument="mjcf") from None
     except ValueError as exc:
         text = " ".join(str(exc).split())
-        blamed = getattr(exc, "argument", None)
-        if blamed == "reference":
-            raise MjcfError(text, argument="key") from None
+        blamed = {"reference": "key", "independent": "independent"}.get(
+            getattr(exc, "argument", None))
+        if blamed is not None:
+            raise MjcfError(text, argument=blamed) from None
         raise MjcfError(f"{path!r}: {text}", argument="mjcf") from None
     mechanism = _declare(dm, Path(path), key, independent, dict(ctrl), dict(region))
     return travels_by(mechanism, _rebuilt, (path, key, independent, ctrl, region))

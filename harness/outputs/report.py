@@ -343,15 +343,29 @@ def _file_settings_section(summary: dict) -> list[str]:
     return lines + [""]
 
 
+def _rendered(kind: str, settings: dict, render):
+    """(directory, render(doc)) of the latest study of `kind` made for `settings` that
+    renders, or None: a study written in another format is passed over, never an error of
+    the run."""
+    found = latest_study(kind, settings)
+    if found is None:
+        return None
+    where, doc = found
+    try:
+        return where, render(doc)
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 def _roa_section(config, run_dir: Path) -> list[str]:
     """The latest `harness roa` study for this run's design and plant, if there is one."""
-    found = latest_study("roa", config.design_settings())
+    found = _rendered("roa", config.design_settings(),
+                      lambda doc: (roa_header(doc), roa_table(doc)))
     if found is None:
         return ["## Region of attraction along rays", "",
                 "No `harness roa` study for this design and plant yet; `harness roa` finds "
                 "each model's boundary along rays in a plane of the region.", ""]
-    where, doc = found
-    text, rows = roa_header(doc), roa_table(doc)
+    where, (text, rows) = found
     # A path to the figure that works wherever the run and the study are.
     figure = os.path.relpath(Path(where).resolve() / "roa.png", Path(run_dir).resolve())
     return ["## Region of attraction along rays", "", f"From `{where}/roa.md`: {text}", ""
@@ -360,14 +374,13 @@ def _roa_section(config, run_dir: Path) -> list[str]:
 
 def _power_section(config) -> list[str]:
     """The latest `harness power` table made for this run's settings, if there is one."""
-    found = latest_study("power", config.settings())
+    found = _rendered("power", config.settings(), power_table)
     if found is None:
         return ["## Power of the verdict", "",
                 "No `harness power` study for these settings yet; run `harness power` with the "
                 "same options to measure the smallest model error each parameter's verdict "
                 "flags.", ""]
-    where, doc = found
-    rows = power_table(doc)
+    where, rows = found
     return ["## Power of the verdict", "",
             f"From `{where}/power.md` (same sweep, plant and parameters): the smallest relative "
             "error in each reduced-model parameter that the MuJoCo/redundant verdict flags.", ""

@@ -31,7 +31,7 @@ import rerun.blueprint as rrb
 
 from .encoding import model_color
 from .kept import KeptBuffer
-from .scene import Scene, _rotate, xyzw
+from .scene import Scene, rotate, xyzw
 
 __all__ = ["RerunLog", "blueprint", "camera", "project", "entity_paths", "FOV_Y",
            "MIN_ASPECT", "FILL", "COLUMN_3D", "ROW_3D"]
@@ -231,7 +231,7 @@ def _shape(g: dict, color, fill: str = "solid", grow: float = 0.0):
                               radii=[s[0] + grow], quaternions=[q], colors=[color],
                               fill_mode=fill, line_radii=radii)
     # Capsule: rerun's runs from its origin along +z.
-    start = g["pos"] - _rotate(g["quat"], [0.0, 0.0, s[1]])
+    start = g["pos"] - rotate(g["quat"], [0.0, 0.0, s[1]])
     return rr.Capsules3D(lengths=[2 * s[1]], radii=[s[0] + grow], translations=[start],
                          quaternions=[q], colors=[color], fill_mode=fill, line_radii=radii)
 

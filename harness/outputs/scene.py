@@ -22,7 +22,7 @@ import numpy as np
 from ..mechanisms.base import Mechanism
 from ..plant import mujoco_model, mujoco_state
 
-__all__ = ["Scene", "GEOM_KINDS", "xyzw"]
+__all__ = ["Scene", "GEOM_KINDS", "xyzw", "rotate"]
 
 GEOM_KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
               int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
@@ -34,7 +34,8 @@ def xyzw(wxyz: np.ndarray) -> np.ndarray:
     return np.concatenate([wxyz[..., 1:], wxyz[..., :1]], axis=-1)
 
 
-def _rotate(wxyz, v) -> np.ndarray:
+def rotate(wxyz, v) -> np.ndarray:
+    """`v` turned by the unit quaternion `wxyz` (MuJoCo's order)."""
     out = np.zeros(3)
     mujoco.mju_rotVecQuat(out, np.asarray(v, dtype=float), np.asarray(wxyz, dtype=float))
     return out
@@ -145,7 +146,7 @@ class Scene:
             h = _half_extents(g["kind"], g["size"])
             local = np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1)
                               for sy in (-1, 1) for sz in (-1, 1)])
-            in_body = np.array([_rotate(g["quat"], c) for c in local]) + g["pos"]
+            in_body = np.array([rotate(g["quat"], c) for c in local]) + g["pos"]
             if g["body"] < 0:
                 pts.append(in_body)
                 continue
@@ -153,7 +154,7 @@ class Scene:
                 if not np.all(np.isfinite(flat_p[k, g["body"]])):
                     continue
                 x, y, z, w = flat_q[k, g["body"]]
-                pts.append(np.array([_rotate([w, x, y, z], c) for c in in_body])
+                pts.append(np.array([rotate([w, x, y, z], c) for c in in_body])
                            + flat_p[k, g["body"]])
         if not pts:
             return np.zeros(3), np.zeros(3)

@@ -31,6 +31,7 @@ import numpy as np
 from ..control import design
 from ..forms import reduced_models, runner
 from ..memory import run_sampled
+from ..mechanisms import origin
 from ..mechanisms.base import Mechanism
 from ..pipeline.config import SweepConfig
 from ..plant import mujoco_model
@@ -110,8 +111,12 @@ def _fixed_costs(config: SweepConfig, result, pool_start: float, write_files) ->
 
 
 def _validate_command(mechanism: Mechanism, cases: int, duration: float, out: str) -> list[str]:
-    return [sys.executable, "-m", "harness.cli", "validate", "--mechanism", mechanism.name,
-            "--cases", str(cases), "--duration", str(duration), "--out", out]
+    """`harness validate` of `mechanism` as a new process: a mechanism a module registered
+    (a --plugin) is found there by importing that module first."""
+    joined, module = origin(mechanism.name)
+    plugin = ["--plugin", module] if joined == "registered" and module != "__main__" else []
+    return [sys.executable, "-m", "harness.cli", *plugin, "validate", "--mechanism",
+            mechanism.name, "--cases", str(cases), "--duration", str(duration), "--out", out]
 
 
 def _end_to_end(mechanism: Mechanism, cases: int, duration: float) -> float:

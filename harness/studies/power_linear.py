@@ -58,7 +58,7 @@ class Margins:
     flagged: np.ndarray  # cases: the true model is flagged (a failure, or differs)
     never: np.ndarray    # cases: both fail alike by the first sample (never flagged)
     reduced_error: np.ndarray  # the true model's own error estimate (cases x samples x states)
-    #: cases: the true model's steps were refined to (h, h/2) (harness.pipeline.steps.reduced_runs); a
+    #: cases: the true model's steps were refined to (h, h/2) (pipeline.steps.reduced_runs); a
     #: confirmation compares the perturbed model at the finer step of the same pair.
     refined: np.ndarray | None = None
 

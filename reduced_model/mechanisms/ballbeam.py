@@ -397,7 +397,7 @@ def assemble_states(params: StandParameters, x5: np.ndarray, *, constraint: str 
 
 @lru_cache(maxsize=1)
 def _paper_numeric():
-    from .numeric import NumericModel
+    from ..numeric import NumericModel
     return NumericModel(stand_system("paper", "exact"), STATE_SYMBOLS)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import sympy as sp
 
 from ..constrained_system import ConstraintConditionError
+from ..errors import ArgumentError
 from .coordinates import Coordinates
 from .constraints import qr_pivots
 
@@ -73,8 +74,9 @@ def choose_independent(Jk: np.ndarray, coords: Coordinates, actuated: set[int],
     independent = tuple(independent)
     unknown = [n for n in independent if n not in joint_of]
     if unknown:
-        raise ValueError(f"independent={independent!r}: {', '.join(map(repr, unknown))} not "
-                         f"coordinates; coordinates are {', '.join(joint_of)}")
+        raise ArgumentError(f"independent={independent!r}: {', '.join(map(repr, unknown))} not "
+                            f"coordinates; coordinates are {', '.join(joint_of)}",
+                            argument="independent")
     if len(set(independent)) != N - m_dep:
         raise IndependentChoiceError(
             f"independent={independent!r}: {len(set(independent))} names, but the model has "

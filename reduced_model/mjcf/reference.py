@@ -10,6 +10,7 @@ import numpy as np
 import sympy as sp
 
 from .. import codegen
+from ..errors import ArgumentError
 from .coordinates import Coordinates
 from .reading import Reader, obj_name
 from .symbols import ParameterTable
@@ -27,8 +28,8 @@ class Reference:
             keys = [obj_name(model, reader.mj.mjtObj.mjOBJ_KEY, k, "key")
                     for k in range(model.nkey)]
             if keyframe not in keys:
-                raise ValueError(f"reference={keyframe!r}: no such keyframe; keyframes: "
-                                 f"{', '.join(keys) or 'none'}")
+                raise ArgumentError(f"reference={keyframe!r}: no such keyframe; keyframes: "
+                                    f"{', '.join(keys) or 'none'}", argument="reference")
             self.name = keyframe
             self.qpos = np.array(model.key_qpos[keys.index(keyframe)], dtype=float)
         self.q = np.array([self.qpos[c.qposadr] for c in coords])

@@ -19,8 +19,8 @@ import numpy as np
 import sympy as sp
 import sympy.physics.mechanics as me
 
-from reduced_model import ballbeam as bb
-from reduced_model.params import PAPER_BALL_FRAME_INERTIA, StandParameters
+from reduced_model.mechanisms import ballbeam as bb
+from reduced_model.mechanisms.ballbeam import PAPER_BALL_FRAME_INERTIA, StandParameters
 
 PARAM_NAMES = ("L", "l", "d", "m", "R", "J", "J0", "b0", "g", "La", "Ra", "k1", "k2",
                "beam_mass", "lever_mass")

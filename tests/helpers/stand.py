@@ -9,7 +9,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from reduced_model import ballbeam as bb
+from reduced_model.mechanisms import ballbeam as bb
 from reduced_model.numeric import NumericModel
 from reduced_model.simulation import FormRunner
 

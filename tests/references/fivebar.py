@@ -1,7 +1,7 @@
 r"""The five-bar manipulator in minimal coordinates: an independent reference.
 
 A plain helper module (not a test file), written from the mechanism's statement
-alone (reduced_model/fivebar.py's docstring: the same plane, base joints, angles,
+alone (reduced_model/mechanisms/fivebar.py's docstring: the same plane, base joints, angles,
 bodies and drives) and sharing no code with the engine: it imports nothing from
 ``reduced_model``. Parameters come in as a mapping of the field names.
 
