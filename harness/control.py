@@ -67,10 +67,12 @@ class Design:
         return self.law.u0
 
 
-def control_period_of(mechanism: Mechanism, params) -> float | None:
-    """The period of the mechanism's law (its spec's, or its own law's); None open loop."""
+def control_period_of(mechanism: Mechanism, params, given: float | None = None
+                      ) -> float | None:
+    """The period the mechanism's law is held over: a designed controller's (`given`, else
+    its spec's), or its own law's; None open loop (the runs then hold over a sample)."""
     if mechanism.control is not None:
-        return float(mechanism.control.control_period)
+        return float(given or mechanism.control.control_period)
     law = own_law(mechanism, params)
     return None if law is None else float(law.control_period)
 

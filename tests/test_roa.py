@@ -10,7 +10,7 @@ from helpers.cli import run_cli
 from harness.comparison import compare_pair
 from harness.mechanisms import get_mechanism
 from harness.pipeline.config import SweepConfig
-from harness.studies.roa import RoaConfig, _converges, run_roa
+from harness.studies.roa import RoaConfig, converges, run_roa
 from harness.studies.validate import run_validation
 from reduced_model.mechanisms.ballbeam import PRESETS
 
@@ -46,7 +46,7 @@ def test_bisection_matches_a_dense_scan_on_one_ray(study):
     s = np.linspace(0.02, study.cap[0], 61)
     x = np.tile(start, (len(s), 1))
     x[:, 0] += s * study.scales[0]
-    ok = _converges(vc, "redundant", x, study.horizon)
+    ok = converges(vc, "redundant", x, study.horizon)
     assert ok[0] and not ok.all()
     first_fail = s[np.argmin(ok)]
     last_ok = s[np.argmin(ok) - 1]

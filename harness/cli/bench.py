@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..mechanisms import DEFAULT_MECHANISM
+from ..pipeline.config import ConfigError
 from . import common
 from .options import CLIError
 
@@ -90,7 +91,8 @@ def _run_precision(args, mechanism, params, label) -> int:
     from ..studies.precision import work_precision
     cases = 8 if args.cases is None else args.cases
     duration = mechanism.defaults.duration / 2 if args.duration is None else args.duration
-    config = replace(bench_config(mechanism, params, label, cases, duration, 1), nthread=1)
+    config = replace(bench_config(mechanism, params, label, cases, duration, 1),
+                     nthread=1).preflight()
     rows = work_precision(config)
     default = ("docs/work_precision.png" if mechanism.name == DEFAULT_MECHANISM
                else f"docs/work_precision_{mechanism.name}.png")
@@ -112,22 +114,31 @@ def _run_precision(args, mechanism, params, label) -> int:
 def run(args, mechanism) -> int:
     from ..outputs.bench_files import memory_text, throughput_text
     from ..outputs.run_files import write_run
-    from ..studies.bench import measure_memory, measure_throughput
+    from ..studies.bench import bench_config, cores, measure_memory, measure_throughput
     common.require(mechanism, "mujoco", "bench")
     _check(args)
     params = common.load_params(args, mechanism)
     label = common.params_label(args, mechanism)
     if args.memory is not None:
         cases = _memory_cases(args.memory)
-        out = measure_memory(mechanism, cases,
-                             args.memory_duration or mechanism.defaults.duration / 4, say=_say)
+        duration = args.memory_duration or mechanism.defaults.duration / 4
+        # The runs' rules before any is started (each is a validate of its own).
+        try:
+            bench_config(mechanism, params, label, max(cases), duration, cores()).preflight()
+        except ConfigError as exc:
+            if exc.argument in ("duration", "sample_period") and args.memory_duration:
+                raise CLIError("--memory-duration", str(exc)) from None
+            raise
+        out = measure_memory(mechanism, cases, duration, say=_say)
         return _print(out, memory_text(out), args.json)
     if args.precision:
         return _run_precision(args, mechanism, params, label)
+    cases = mechanism.defaults.cases if args.cases is None else args.cases
+    duration = mechanism.defaults.duration if args.duration is None else args.duration
+    # The sweep's rules and what it builds, before anything is measured.
+    bench_config(mechanism, params, label, cases, duration, cores()).preflight()
     out = measure_throughput(
-        mechanism, params, label,
-        cases=mechanism.defaults.cases if args.cases is None else args.cases,
-        duration=mechanism.defaults.duration if args.duration is None else args.duration,
+        mechanism, params, label, cases=cases, duration=duration,
         write_files=lambda result, path: write_run(result, path, table=None),
         baseline_cases=args.baseline_cases, baseline_duration=args.baseline_duration,
         scaling=not args.no_scaling, say=_say)

@@ -17,7 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import parameters, sweep
+from ..control import control_period_of
+from ..equilibrium import resolved_setpoint
 from ..mechanisms.base import Mechanism
+from ..pipeline.config import MAX_DELAY, check_delay
 from .options import CLIError, positive_float
 
 __all__ = ["add_parameter_options", "add_model_options", "add_design_options",
@@ -25,8 +28,6 @@ __all__ = ["add_parameter_options", "add_model_options", "add_design_options",
            "load_params", "params_label", "design_choice", "run_design", "plant_choice",
            "sensor_model_from", "sweep_config", "require", "DesignChoice", "parse_assignments"]
 
-#: Longest measurement delay accepted, s.
-MAX_DELAY = 0.1
 
 
 def require(mechanism: Mechanism, what: str, command: str) -> None:
@@ -357,23 +358,16 @@ def sensor_model_from(args, mechanism: Mechanism, control_period: float, duratio
         noise = {k: v for k, v in spec.sensor_noise.items() if k in sensors}
     if args.quantization is None:
         quant = {k: v for k, v in spec.sensor_quantization.items() if k in sensors}
-    valid = (f"a multiple of the control period {control_period:g} s in [0, {MAX_DELAY:g}] s, "
-             "shorter than --duration")
-    if not (math.isfinite(args.delay) and 0 <= args.delay <= MAX_DELAY and args.delay < duration):
-        raise CLIError("--delay", f"{args.delay!r}: must be {valid}")
     if args.seed < 0:
         raise CLIError("--seed", f"{args.seed}: must be >= 0")
-    periods = SensorModel(sensors, delay=args.delay).delay_periods(control_period)
-    if args.delay and periods == 0:
-        raise CLIError("--delay", f"{args.delay!r}: must be {valid}")
     return SensorModel(sensors, noise=noise, quantization=quant,
-                       delay=periods * control_period, seed=args.seed)
+                       delay=check_delay(args.delay, control_period, duration), seed=args.seed)
 
 
 def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None, **overrides):
-    """A SweepConfig from the sweep options, its rules (and what builds the MuJoCo model,
-    the design, the CSV's cases) checked before anything runs."""
-    from ..control import own_law
+    """A SweepConfig from the sweep options: its own rules checked as it is built, then
+    what builds the MuJoCo model, the design and the cases (``preflight``), before
+    anything runs or is written."""
     from ..perturb import Perturbation, parse_perturbation
     from ..pipeline.config import SweepConfig
     from .console import worker_count
@@ -391,19 +385,13 @@ def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None, **o
     scheduler = getattr(args, "scheduler", None)
     if scheduler and not scheduler.startswith(("tcp://", "tls://", "inproc://")):
         raise CLIError("--scheduler", f"{scheduler!r}: expected tcp://HOST:PORT")
-    if models is None and getattr(args, "models", None):
+    if models is None and getattr(args, "models", None) is not None:
         models = tuple(m.strip() for m in args.models.split(",") if m.strip())
     duration = args.duration or mechanism.defaults.duration
     sample = args.sample or mechanism.defaults.sample_period
     choice = design_choice(args, mechanism) if mechanism.control is not None else None
-    if mechanism.control is not None:
-        control_period = getattr(args, "control_period", None) or mechanism.control.control_period
-    else:
-        law = own_law(mechanism, params)
-        control_period = None if law is None else law.control_period
-    period = control_period or sample
-    design = None if choice is None else run_design(mechanism, params, choice, control_period)
-    sensor_model = sensor_model_from(args, mechanism, period, duration)
+    control_period = control_period_of(mechanism, params, getattr(args, "control_period", None))
+    sensor_model = sensor_model_from(args, mechanism, control_period or sample, duration)
     ics = None
     if args.ics:
         try:
@@ -415,12 +403,13 @@ def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None, **o
     workers = worker_count(args, n_cases)
     config = SweepConfig(
         mechanism=mechanism, params=params, params_label=params_label(args, mechanism),
-        setpoint=dict(design.setpoint) if design is not None else {},
+        setpoint=({} if choice is None else
+                  dict(resolved_setpoint(mechanism, params, choice.setpoint))),
         q=None if choice is None else choice.q, r=None if choice is None else choice.r,
         cases=n_cases, sampler=args.sampler, seed=args.seed, ics=ics, ics_label=args.ics,
         duration=duration, dt=dt, levels=args.levels, control_period=control_period,
-        sample_period=sample, reduced_step=reduced_step, models=models or (),
-        plant=setup.name, integrator=integrator, perturb=perturb,
+        sample_period=sample, reduced_step=reduced_step, models=models, plant=setup.name,
+        integrator=integrator, perturb=perturb,
         feedback=getattr(args, "feedback", "state"), sensor_model=sensor_model,
         observer=getattr(args, "observer", None) or "kalman",
         nthread=1 if workers > 1 or scheduler else 0,

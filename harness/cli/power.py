@@ -5,12 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
-import numpy as np
-
 from . import common
 from .console import Progress, StopFlag, make_pool, study_dir
-from ..pipeline.config import MAX_CHUNK_BYTES
-from .options import CLIError
 
 __all__ = ["add_parser", "run"]
 
@@ -44,37 +40,10 @@ def add_parser(sub, mechanism) -> None:
 
 
 def _power_config(args, mechanism):
-    from ..studies.power import PowerConfig, check_parameter, default_parameters
+    from ..studies.power import PowerConfig, default_parameters
     vc = common.sweep_config(args, mechanism, models=("mujoco", "redundant"))
     names = (tuple(n.strip() for n in args.parameters.split(",") if n.strip())
              if args.parameters else default_parameters(mechanism))
-    if not names:
-        raise CLIError("--parameters", f"{args.parameters!r}: no parameter named")
-    for n in names:
-        check_parameter(mechanism, n)
-    if len(set(names)) != len(names):
-        raise CLIError("--parameters", f"{args.parameters!r}: a parameter is named twice")
-    if not (np.isfinite(args.share) and 0 < args.share <= 1):
-        raise CLIError("--share", f"{args.share!r}: must lie in (0, 1]")
-    if not 1 <= args.iterations <= 10:
-        raise CLIError("--iterations", f"{args.iterations}: must lie in 1..10")
-    # One evaluation holds the redundant model's two levels over every case, and the
-    # MuJoCo reference travels with each task (states, inputs, residual, conditioning).
-    samples = int(round(vc.duration / vc.sample_period)) + 1
-    cols = len(mechanism.state_names) + len(mechanism.inputs) + 2
-    nbytes = vc.cases * samples * cols * 8 * 4
-    if nbytes > MAX_CHUNK_BYTES:
-        raise CLIError("--cases", f"{vc.cases} cases x {samples} samples would hold "
-                                  f"{nbytes / 2**30:.1f} GiB per evaluation (at most 4 GiB); "
-                                  "fewer cases or a shorter --duration")
-    if args.method == "sensitivity" and vc.feedback == "observer":
-        raise CLIError("--method", "sensitivity: the observer's law carries no derivative; "
-                                   "use --method bisection with --feedback observer")
-    if (args.method == "sensitivity" and vc.law is not None
-            and not hasattr(vc.law, "jacobian")):
-        raise CLIError("--method", f"sensitivity: {mechanism.name}'s own law has no "
-                                   "jacobian(t, z), so its derivative is unknown; use "
-                                   "--method bisection")
     return PowerConfig(validate=vc, parameters=names, share=args.share,
                        iterations=args.iterations, method=args.method)
 

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 from ..forms import reduced_models
-from ..pipeline.config import MAX_CHUNK_BYTES
 from . import common
 from .console import Progress, StopFlag, make_pool, study_dir
-from .options import CLIError, positive_float
+from .options import positive_float
 
 __all__ = ["add_parser", "run"]
 
@@ -58,14 +56,6 @@ def add_parser(sub, mechanism) -> None:
 def _config(args, mechanism):
     from ..studies.roa import RoaConfig
     common.require(mechanism, "control", "roa")
-    if not 4 <= args.rays <= 1024:
-        raise CLIError("--rays", f"{args.rays}: must lie in 4..1024")
-    if not (math.isfinite(args.tolerance) and 0 < args.tolerance <= 0.5):
-        raise CLIError("--tolerance", f"{args.tolerance!r}: must lie in (0, 0.5]")
-    if not (math.isfinite(args.s_max) and 0 < args.s_max <= 20):
-        raise CLIError("--s-max", f"{args.s_max!r}: must lie in (0, 20]")
-    if args.horizon is not None and args.horizon > 600:
-        raise CLIError("--horizon", f"{args.horizon!r}: at most 600 s")
     # The validate configuration the study shares (design, plant, steps); sweep-only
     # options at their defaults.
     ns = argparse.Namespace(**vars(args))
@@ -74,23 +64,11 @@ def _config(args, mechanism):
                        ("sample", None), ("chunk_size", 0), ("perturb", None)):
         setattr(ns, key, value)
     vc = common.sweep_config(ns, mechanism)
-    axes = [a.name for a in vc.region]
-    lookup = {a: a for a in axes}
-    for a in axes:
-        lookup.update({al: a for al in mechanism.variable(a).aliases})
+    lookup = {}
+    for axis in vc.region:
+        lookup.update({al: axis.name for al in mechanism.variable(axis.name).aliases})
     text = args.plane or _plane_default(mechanism)
     plane = tuple(lookup.get(c.strip(), c.strip()) for c in text.split(","))
-    if len(plane) != 2 or len(set(plane)) != 2 or any(c not in axes for c in plane):
-        raise CLIError("--plane", f"{text!r}: two distinct names from {', '.join(axes)}")
-    # The largest batch is the segment check: 3 points per ray, over the horizon.
-    horizon = args.horizon or 60.0      # the pole-based horizon is a few seconds
-    samples = int(round(horizon / vc.sample_period)) + 1
-    cols = len(mechanism.state_names) + len(mechanism.inputs) + 2
-    nbytes = 3 * args.rays * samples * 8 * cols
-    if nbytes > MAX_CHUNK_BYTES:
-        raise CLIError("--rays" if args.horizon is None else "--horizon",
-                       f"{args.rays} rays x {samples} samples would hold "
-                       f"{nbytes / 2**30:.1f} GiB in one batch (at most 4 GiB)")
     return RoaConfig(validate=vc, plane=plane, rays=args.rays, tolerance=args.tolerance,
                      s_max=args.s_max, horizon=args.horizon)
 

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import sweep
 from ..control import observer_design
 from ..mechanisms.base import Mechanism
 from .config import SweepConfig
@@ -36,23 +35,12 @@ def prepare(config: SweepConfig) -> tuple[Prepared, np.ndarray, np.ndarray]:
     record, the deviations (cases x region axes, or of the CSV's rows from the nominal
     state) and the absolute initial values (cases x independent_names)."""
     m = config.mechanism
-    q, qd, xa = config.nominal
-    base = np.concatenate([q, qd, xa])[independent_columns(m)]
+    deviations, x = config.initial_values()
     axes = config.region
-    columns = [m.independent_names.index(m.variable(a.name).name) for a in axes]
     if config.ics is not None:
-        x = np.asarray(config.ics, dtype=float)
-        deviations = x[:, columns] - base[columns]
         scale = np.maximum(np.ptp(deviations, 0), 1e-12)
     else:
-        region = sweep.Region(tuple(a.half_width for a in axes),
-                              below=tuple(a.low for a in axes)
-                              if any(a.below is not None for a in axes) else None)
-        deviations = sweep.sample(region, config.cases, config.sampler, config.seed)
-        x = np.tile(base, (len(deviations), 1))
-        for k, col in enumerate(columns):
-            x[:, col] = base[col] + deviations[:, k]
-        scale = np.asarray(region.half_widths)
+        scale = np.asarray([a.half_width for a in axes])
     # The typical case: the median distance from the nominal state, in units of the
     # region (known before any run, so the choice does not depend on the chunking).
     norm = np.linalg.norm(deviations / scale, axis=1)

@@ -26,9 +26,11 @@ import numpy as np
 from reduced_model.errors import ArgumentError
 from reduced_model.estimation import SensorModel
 from reduced_model.integrators import whole_ratio
+from reduced_model.observer import OBSERVERS
 from reduced_model.simulation import RK4_FIRST
 
-from ..control import check_observable, design_for, law_for, own_law
+from .. import sweep
+from ..control import check_observable, control_period_of, design_for, law_for
 from ..drives import check_stability
 from ..forms import REDUCED_ORDER, all_models, runner, scheme_for
 from ..mechanisms.base import Mechanism, PlantSetup, RegionAxis
@@ -36,8 +38,8 @@ from ..perturb import Perturbation
 from ..plant import MujocoSetup, mujoco_model
 from ..runs import nominal, start_of
 
-__all__ = ["SweepConfig", "ConfigError", "MIN_SAMPLES", "MAX_SAMPLES", "MAX_CHUNK_BYTES",
-           "MAX_STEPS", "MUJOCO_MODELS"]
+__all__ = ["SweepConfig", "ConfigError", "check_delay", "MIN_SAMPLES", "MAX_SAMPLES",
+           "MAX_CHUNK_BYTES", "MAX_STEPS", "MAX_DELAY", "MUJOCO_MODELS"]
 
 #: Below this many samples over the horizon the error estimates, taken pointwise at
 #: the samples, can miss the error between them: a probe saw 4 samples over 0.2 s
@@ -48,6 +50,8 @@ MAX_SAMPLES = 1_000_000
 MAX_CHUNK_BYTES = 4 * 2**30
 #: MuJoCo steps per case at its finest level that a run may take.
 MAX_STEPS = 5e7
+#: Longest measurement delay of output feedback, s.
+MAX_DELAY = 0.1
 #: The MuJoCo runs of a sweep: at the harness's accurate setup, and (a mechanism with a
 #: ``file_setup``) at its file's own settings.
 MUJOCO_MODELS = ("mujoco", "mujoco_file")
@@ -83,6 +87,18 @@ def _multiple(outer: float, outer_name: str, inner: float, inner_name: str, *,
                           alternatives=alternatives)
 
 
+def check_delay(delay: float, period: float, duration: float) -> float:
+    """A measurement delay of output feedback: a whole number of control periods (returned
+    as that multiple of `period`, free of the decimal's round-off), at most MAX_DELAY and
+    shorter than the `duration`; ConfigError blaming ``delay`` otherwise."""
+    k = whole_ratio(delay, period) if np.isfinite(delay) else None
+    if k is None or not 0 <= delay <= MAX_DELAY or delay >= duration:
+        raise ConfigError(f"{delay!r}: must be a multiple of the control period {period:g} s "
+                          f"in [0, {MAX_DELAY:g}] s, shorter than the duration {duration:g} s",
+                          argument="delay")
+    return k * period
+
+
 @dataclass(frozen=True, eq=False)
 class SweepConfig:
     mechanism: Mechanism
@@ -102,7 +118,8 @@ class SweepConfig:
     control_period: float | None = None
     sample_period: float | None = None
     reduced_step: float | None = None
-    models: tuple = ()
+    #: The models run (None: every model the mechanism has, ``all_models``).
+    models: tuple | None = None
     plant: str | None = None
     integrator: str | None = None
     nthread: int = 0
@@ -131,7 +148,7 @@ class SweepConfig:
         object.__setattr__(self, "integrator", self.integrator.lower())
         if self.control_period is None and m.control is not None:
             object.__setattr__(self, "control_period", m.control.control_period)
-        if not self.models:
+        if self.models is None:
             object.__setattr__(self, "models", all_models(m))
         object.__setattr__(self, "models", tuple(self.models))
         self._check()
@@ -142,11 +159,27 @@ class SweepConfig:
         if self.feedback not in ("state", "observer"):
             raise ConfigError(f"feedback={self.feedback!r}: valid values state, observer",
                               argument="feedback")
-        if self.feedback == "observer" and self.sensor_model is None:
-            raise ConfigError("feedback='observer' needs a sensor_model", argument="sensors")
+        if self.feedback == "observer":
+            if m.control is None:
+                raise ConfigError(f"feedback='observer': {m.name} has no designed controller to "
+                                  "estimate the state for", argument="feedback")
+            if self.sensor_model is None:
+                raise ConfigError("feedback='observer' needs a sensor_model", argument="sensors")
+        if self.observer not in OBSERVERS:
+            raise ConfigError(f"observer={self.observer!r}: valid observers "
+                              f"{', '.join(OBSERVERS)}", argument="observer")
+        if self.sampler not in sweep.SAMPLERS:
+            raise ConfigError(f"sampler={self.sampler!r}: valid samplers "
+                              f"{', '.join(sweep.SAMPLERS)}", argument="sampler")
+        if self.ics is not None:
+            width = len(m.independent_names)
+            if np.ndim(self.ics) != 2 or np.shape(self.ics)[1] != width:
+                raise ConfigError(f"ics: {np.shape(self.ics)} values; rows of {width} "
+                                  f"({', '.join(m.independent_names)}) expected", argument="ics")
         n_cases = len(self.ics) if self.ics is not None else self.cases
-        if not 1 <= n_cases <= 1_000_000:
-            raise ConfigError(f"{n_cases}: must lie in 1..1000000", argument="cases")
+        if not (isinstance(n_cases, (int, np.integer)) and 1 <= n_cases <= 1_000_000):
+            raise ConfigError(f"{n_cases!r}: must be a whole number in 1..1000000",
+                              argument="cases")
         if self.seed < 0:
             raise ConfigError(f"{self.seed}: must be >= 0", argument="seed")
         if not 2 <= self.levels <= 5:
@@ -160,8 +193,10 @@ class SweepConfig:
             raise ConfigError(f"{','.join(models)!r}: a list of distinct names from "
                               f"{', '.join(known)} with mujoco and one reduced model",
                               argument="models")
-        for name in ("duration", "sample_period", "dt", "reduced_step"):
+        for name in ("duration", "sample_period", "dt", "reduced_step", "control_period"):
             value = getattr(self, name)
+            if value is None and name == "control_period":
+                continue                       # open loop, or a law of the mechanism's own
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name}={value!r}: must be a finite number > 0",
                                   argument=name)
@@ -175,7 +210,8 @@ class SweepConfig:
             check_stability(m.plant.drives, self.params, self.integrator, self.dt)
         if self.sample_period > self.duration:
             raise ConfigError(f"{self.sample_period!r}: the comparison sample period must not "
-                              f"exceed duration={self.duration!r}", argument="sample_period")
+                              f"exceed duration={self.duration!r}", argument="sample_period",
+                              alternatives=("duration",))
         period, pname = self._hold
         _multiple(self.duration, "duration", period, pname)
         _multiple(self.sample_period, "sample_period", period, pname)
@@ -192,6 +228,8 @@ class SweepConfig:
             raise ConfigError(f"{self.duration!r} s at MuJoCo's finest step {finest!r} s is "
                               f"{self.duration / finest:.3g} steps per case; at most "
                               f"{MAX_STEPS:.0e}", argument="duration")
+        if self.sensor_model is not None:
+            check_delay(self.sensor_model.delay, period, self.duration)
         samples = self.samples + 1
         if samples > MAX_SAMPLES:
             raise ConfigError(f"{self.duration!r} s at sample_period {self.sample_period!r} s "
@@ -215,12 +253,10 @@ class SweepConfig:
     def _hold(self) -> tuple[float, str]:
         """(the hold period of the runs, the field it comes from)."""
         m = self.mechanism
-        if m.control is not None:
-            return float(self.control_period), "control_period"
-        law = own_law(m, self.params)
-        if law is not None:
-            return float(law.control_period), "the control period"
-        return float(self.sample_period), "sample_period"
+        period = control_period_of(m, self.params, self.control_period)
+        if period is None:
+            return float(self.sample_period), "sample_period"
+        return period, "control_period" if m.control is not None else "the control period"
 
     def preflight(self) -> "SweepConfig":
         """The rules that build something, before anything is written: the MuJoCo model
@@ -242,13 +278,40 @@ class SweepConfig:
                 if why:
                     raise ConfigError(f"case {k}: its initial state already fails ({why})",
                                       argument="ics")
+            return self
+        # The region's cases, sampled as the run will: each must close its loops (a case
+        # whose start already fails its check is a case of the run, flagged, not refused).
         try:
-            self.region  # noqa: B018  (a region that cannot be laid out fails now)
-        except (ValueError, KeyError) as exc:
+            start_of(m, self.params, self.initial_values()[1])
+        except ArgumentError as exc:
+            raise ConfigError(f"the region holds a start that cannot be assembled: {exc}",
+                              argument="params", alternatives=("region",)) from None
+        except (ValueError, KeyError) as exc:          # a region that cannot be laid out
             raise ConfigError(str(exc), argument="params") from None
         return self
 
     # -- what the configuration derives ------------------------------------------------
+    def initial_values(self) -> tuple[np.ndarray, np.ndarray]:
+        """The cases: their deviations (cases x region axes: sampled from the region, or a
+        CSV's rows less the nominal state) and their absolute initial values (cases x
+        ``independent_names``)."""
+        m = self.mechanism
+        q, qd, xa = self.nominal
+        base = np.concatenate([q, qd, xa])[[m.column[n] for n in m.independent_names]]
+        axes = self.region
+        columns = [m.independent_names.index(m.variable(a.name).name) for a in axes]
+        if self.ics is not None:
+            x = np.asarray(self.ics, dtype=float)
+            return x[:, columns] - base[columns], x
+        region = sweep.Region(tuple(a.half_width for a in axes),
+                              below=tuple(a.low for a in axes)
+                              if any(a.below is not None for a in axes) else None)
+        deviations = sweep.sample(region, self.cases, self.sampler, self.seed)
+        x = np.tile(base, (len(deviations), 1))
+        for k, col in enumerate(columns):
+            x[:, col] = base[col] + deviations[:, k]
+        return deviations, x
+
     @property
     def mujoco_timesteps(self) -> list[float]:
         return [self.dt / 2**k for k in range(self.levels)]
@@ -376,8 +439,8 @@ class SweepConfig:
         """What makes this configuration's verdicts less trustworthy than they look."""
         out = []
         if self.samples < MIN_SAMPLES:
-            out.append(f"only {self.samples} samples over the horizon (--duration "
-                       f"{self.duration:g} / --sample {self.sample_period:g}): the error "
+            out.append(f"only {self.samples} samples over the horizon (duration "
+                       f"{self.duration:g} s / sample period {self.sample_period:g} s): the error "
                        f"estimates are taken at the samples and can miss the error between "
                        f"them; at least {MIN_SAMPLES} are advised")
         return out

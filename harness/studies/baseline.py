@@ -26,7 +26,7 @@ no code generation), so the scaling favours the baseline.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -161,8 +161,7 @@ def measure_baseline(config: SweepConfig, *, mujoco_cases: int = 2,
     ivp_duration = period * max(1, round(ivp_duration / period))
     rk4_duration = period * max(1, round(rk4_duration / period))
     mujoco_duration = period * max(1, round(mujoco_duration / period))
-    _, _, x_all = prepare(replace(config, duration=max(mujoco_duration, ivp_duration,
-                                                       rk4_duration)))
+    _, _, x_all = prepare(config)
 
     def say(text):
         if progress is not None:

@@ -28,11 +28,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from reduced_model.errors import ArgumentError
+
 from ..comparison import chunks, concatenate, running_samples, safety_factor, self_error
 from ..outcome import HEALTHY
 from ..perturb import PerturbationError, parameter_changes
 from ..pipeline.cases import Prepared, prepare
-from ..pipeline.config import SweepConfig
+from ..pipeline.config import MAX_CHUNK_BYTES, SweepConfig
 from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_at
 from ..pipeline.outcomes import outcomes_of
 from ..pipeline.steps import reduced_runs
@@ -74,6 +76,11 @@ METHODS = ("sensitivity", "bisection")
 
 @dataclass(frozen=True)
 class PowerConfig:
+    """A power study: the validate sweep it measures (MuJoCo and the redundant model), the
+    parameters (or ``a+b`` groups), the share of cases that must be flagged, the
+    bisection's halvings, the method. Its rules are checked as it is built (ArgumentError
+    naming the field)."""
+
     validate: SweepConfig
     parameters: tuple[str, ...]
     share: float = 0.95
@@ -81,8 +88,39 @@ class PowerConfig:
     method: str = "sensitivity"
 
     def __post_init__(self):
+        vc, m = self.validate, self.validate.mechanism
         if self.method not in METHODS:
-            raise ValueError(f"method={self.method!r}: valid methods {', '.join(METHODS)}")
+            raise ArgumentError(f"method={self.method!r}: valid methods {', '.join(METHODS)}",
+                                argument="method")
+        if not self.parameters:
+            raise ArgumentError("no parameter named", argument="parameters")
+        for name in self.parameters:
+            check_parameter(m, name)
+        if len(set(self.parameters)) != len(self.parameters):
+            raise ArgumentError(f"{','.join(self.parameters)!r}: a parameter is named twice",
+                                argument="parameters")
+        if not (np.isfinite(self.share) and 0 < self.share <= 1):
+            raise ArgumentError(f"{self.share!r}: must lie in (0, 1]", argument="share")
+        if not 1 <= self.iterations <= 10:
+            raise ArgumentError(f"{self.iterations}: must lie in 1..10", argument="iterations")
+        # One evaluation holds the redundant model's two levels over every case, and the
+        # MuJoCo reference travels with each task (states, inputs, residual, conditioning).
+        samples = vc.samples + 1
+        cols = len(m.state_names) + len(m.inputs) + 2
+        nbytes = vc.cases * samples * cols * 8 * 4
+        if nbytes > MAX_CHUNK_BYTES:
+            raise ArgumentError(f"{vc.cases} cases x {samples} samples would hold "
+                                f"{nbytes / 2**30:.1f} GiB per evaluation (at most 4 GiB); "
+                                "fewer cases or a shorter duration", argument="cases")
+        if self.method == "sensitivity" and vc.feedback == "observer":
+            raise ArgumentError("sensitivity: the observer's law carries no derivative; use "
+                                "the bisection method with observer feedback",
+                                argument="method")
+        if (self.method == "sensitivity" and vc.law is not None
+                and not hasattr(vc.law, "jacobian")):
+            raise ArgumentError(f"sensitivity: {m.name}'s own law has no jacobian(t, z), so "
+                                "its derivative is unknown; use the bisection method",
+                                argument="method")
 
     def as_dict(self) -> dict:
         return {"parameters": list(self.parameters), "share": self.share,

@@ -36,32 +36,93 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from reduced_model.errors import ArgumentError
+
 from ..comparison import chunks
 from ..forms import numeric_model
 from ..outcome import Outcome
 from ..pipeline.cases import Prepared
-from ..pipeline.config import SweepConfig
+from ..pipeline.config import MAX_CHUNK_BYTES, ConfigError, SweepConfig
 from ..pipeline.outcomes import outcomes_of
 from ..pipeline.warmup import warm_up
 from ..plant import simulate_mujoco
 from ..runs import conditioning, simulate_reduced, start_of
 from ..scheduler import Schedule, Task, run_tasks
 
-__all__ = ["RoaConfig", "RoaResult", "run_roa", "horizon_for", "SEGMENT_CHECKS"]
+__all__ = ["RoaConfig", "RoaResult", "run_roa", "horizon_for", "converges", "SEGMENT_CHECKS",
+           "MAX_HORIZON"]
 
 #: Checks of the segment below a boundary, as fractions of it.
 SEGMENT_CHECKS = (0.25, 0.5, 0.75)
 
 
 
+#: The longest horizon a study may ask for, s.
+MAX_HORIZON = 600.0
+
+
 @dataclass(frozen=True)
 class RoaConfig:
-    validate: SweepConfig            # design, plant, steps, models (cases unused)
+    """A region-of-attraction study: the validate configuration it shares (design, plant,
+    steps, models; its cases unused), the plane, the rays, the bisection's tolerance and
+    reach, the horizon (None: from the slowest closed-loop pole). Its rules are checked
+    as it is built (ArgumentError naming the field)."""
+
+    validate: SweepConfig
     plane: tuple[str, str]
     rays: int = 32
     tolerance: float = 0.02          # in s (units of the region's half-widths)
     s_max: float = 3.0
-    horizon: float | None = None     # None: from the slowest closed-loop pole
+    horizon: float | None = None
+
+    def __post_init__(self):
+        vc = self.validate
+        if vc.design is None:
+            raise ArgumentError(f"{vc.mechanism.name}: a region of attraction needs a "
+                                "designed controller", argument="mechanism")
+        if not 4 <= self.rays <= 1024:
+            raise ArgumentError(f"{self.rays}: must lie in 4..1024", argument="rays")
+        if not (np.isfinite(self.tolerance) and 0 < self.tolerance <= 0.5):
+            raise ArgumentError(f"{self.tolerance!r}: must lie in (0, 0.5]",
+                                argument="tolerance")
+        if not (np.isfinite(self.s_max) and 0 < self.s_max <= 20):
+            raise ArgumentError(f"{self.s_max!r}: must lie in (0, 20]", argument="s_max")
+        if self.horizon is not None and not (np.isfinite(self.horizon)
+                                             and 0 < self.horizon <= MAX_HORIZON):
+            raise ArgumentError(f"{self.horizon!r}: must lie in (0, {MAX_HORIZON:g}] s",
+                                argument="horizon")
+        axes = [a.name for a in vc.region]
+        if len(self.plane) != 2 or len(set(self.plane)) != 2 or any(
+                c not in axes for c in self.plane):
+            raise ArgumentError(f"{','.join(self.plane)!r}: two distinct names from "
+                                f"{', '.join(axes)}", argument="plane")
+        # The largest batch is the segment check: 3 points per ray, over the horizon.
+        samples = int(round(self.run_horizon()[0] / vc.sample_period)) + 1
+        cols = len(vc.mechanism.state_names) + len(vc.mechanism.inputs) + 2
+        nbytes = 3 * self.rays * samples * 8 * cols
+        if nbytes > MAX_CHUNK_BYTES:
+            raise ArgumentError(f"{self.rays} rays x {samples} samples would hold "
+                                f"{nbytes / 2**30:.1f} GiB in one batch (at most 4 GiB)",
+                                argument="rays" if self.horizon is None else "horizon")
+        try:                   # the runs' own rules (MuJoCo's steps, samples) at the horizon
+            self.runs_config()
+        except ConfigError as exc:
+            raise ArgumentError(str(exc), argument="horizon") from None
+
+    def run_horizon(self) -> tuple[float, complex]:
+        """(the horizon the runs take, a whole number of hold periods and of samples; the
+        slowest stable closed-loop pole)."""
+        vc = self.validate
+        horizon, slowest = horizon_for(vc.design.linear.closed_loop_eigenvalues)
+        if self.horizon is not None:
+            horizon = self.horizon
+        horizon = vc.period * max(1, round(horizon / vc.period))
+        return vc.sample_period * max(1, round(horizon / vc.sample_period)), slowest
+
+    def runs_config(self) -> SweepConfig:
+        """The configuration every run of the study takes: the validate one at the
+        horizon (one case: the rays' batches are the study's chunks)."""
+        return replace(self.validate, duration=self.run_horizon()[0], cases=1)
 
     @property
     def axes(self) -> tuple[int, int]:
@@ -173,7 +234,7 @@ def _start(config: SweepConfig, x: np.ndarray):
     return out, ok
 
 
-def _converges(config: SweepConfig, model: str, x: np.ndarray, horizon: float,
+def converges(config: SweepConfig, model: str, x: np.ndarray, horizon: float,
                progress=None, attempt: int = 0) -> np.ndarray:
     """Per initial state (absolute values, rows x independent_names): does `model`'s
     closed loop converge by `horizon`? MuJoCo at the plant's coarse timestep, a reduced
@@ -221,14 +282,8 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
     t0 = time.perf_counter()
     design = vc.design
     warm_up(executor, vc, Prepared(design, None, 0, {}), vc.reduced_models)
-    horizon, slowest = horizon_for(design.linear.closed_loop_eigenvalues)
-    if config.horizon is not None:
-        horizon = config.horizon
-    period = vc.period
-    horizon = period * max(1, round(horizon / period))
-    horizon = vc.sample_period * max(1, round(horizon / vc.sample_period))
-    # (cases=1: the region's sweep is not run, its chunks are the rays' batches)
-    vc = replace(vc, duration=horizon, cases=1)
+    horizon, slowest = config.run_horizon()
+    vc = config.runs_config()
     region = vc.region
     a, b = config.axes
     scales = np.array([region[a].half_width, region[b].half_width])
@@ -261,7 +316,7 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
             size = max(1, -(-len(s) // 2)) if model == "mujoco" else len(s)
             for ids in chunks(len(s), size):
                 where[len(tasks)] = (model, ids)
-                tasks.append(Task(len(tasks), _converges, (vc, model, xs[ids], horizon),
+                tasks.append(Task(len(tasks), converges, (vc, model, xs[ids], horizon),
                                   size=len(ids)))
 
         def take(task, converged):
