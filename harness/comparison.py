@@ -27,7 +27,7 @@ import numpy as np
 __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "compare_pair",
            "safety_factor", "allowance", "richardson_error", "self_error", "running_samples",
            "levels_disagree", "failure_verdicts", "chunks", "concatenate", "scatter",
-           "observed_orders"]
+           "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL"]
 
 
 class Verdict(str, enum.Enum):
@@ -42,6 +42,20 @@ class Verdict(str, enum.Enum):
 
 #: The verdicts under which a pair agrees on a case.
 AGREE = (Verdict.CONSISTENT.value, Verdict.SAME_FAILURE.value)
+
+#: The model every reduced model is compared with first: MuJoCo at the accurate settings.
+REFERENCE_MODEL = "mujoco"
+
+
+def pair_key(a: str, b: str) -> str:
+    """The key of the pair (a, b) in every result and file: ``a~b``."""
+    return f"{a}~{b}"
+
+
+def pair_models(key: str) -> tuple[str, str]:
+    """The two models of a pair `key` (:func:`pair_key`)."""
+    a, b = key.split("~")
+    return a, b
 
 class CaseArrays:
     """Mixin of a dataclass whose fields are per-case arrays (first axis: cases), or
@@ -169,7 +183,8 @@ def richardson_error(coarse: np.ndarray, fine: np.ndarray, order: float, *,
     r"""Richardson's estimate of a run's error from two runs at steps ``h`` (`coarse`) and
     ``h/ratio`` (`fine`) of an integration of order p. With :math:`x_h = x_0 + C h^p`,
     :math:`d = x_{h/r} - x_h` and :math:`\rho = r^p`: the fine run's error is
-    :math:`d/(\rho - 1)`, the coarse run's :math:`d\,\rho/(\rho - 1)` (`level`)."""
+    :math:`d/(\rho - 1)`, the coarse run's :math:`d\,\rho/(\rho - 1)` (`level`), each
+    signed as the correction :math:`x_0 - x` (the verdict uses their magnitudes)."""
     d = fine - coarse
     rho = ratio**order
     if level == "fine":

@@ -107,10 +107,10 @@ def check_stability(drives: Sequence[DCDrive], params, integrator: str, dt: floa
         return
     if limit < 1e-7:
         raise DriveError(f"the armature poles -Ra/La need dt < {limit:.3g} s with "
-                         f"{integrator}; use a legacy --plant with MuJoCo's dcmotor",
+                         f"{integrator}; use a legacy plant with MuJoCo's dcmotor",
                          argument="params")
     if dt >= limit:
         raise DriveError(f"{dt!r}: {integrator} on the armature current is unstable at dt >= "
                          f"{limit:.3g} s ({_STABILITY[integrator]:g} La/Ra); use a smaller "
-                         "--dt or a legacy --plant", argument="dt")
+                         "timestep or a legacy plant", argument="dt")
 

@@ -27,9 +27,11 @@ from urllib.parse import quote
 
 import numpy as np
 
-from .pipeline.store import DEFAULT_LOGS
 from reduced_model.errors import ArgumentError
+
 from .mechanisms import DEFAULT_MECHANISM, get_mechanism
+from .pipeline.store import DEFAULT_LOGS
+from .pipeline.verdicts import GATED_PAIR
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 #: Seconds to wait for the web viewer's ports, and for the headless viewer to load.
@@ -351,7 +353,7 @@ def run(args, mechanism=None) -> int:
     run_mech = _configured(name, summary)
     if args.screenshot and args.case is None and kept and run_mech is not None:
         # The worst MuJoCo/redundant case, unless one is asked for.
-        args.case = kept_groups.get("worst mujoco~redundant", kept)[0]
+        args.case = kept_groups.get(f"worst {GATED_PAIR}", kept)[0]
     if run_mech is None and args.case is not None:
         raise ArgumentError(f"{args.case}: the run's mechanism {name!r} is not registered here "
                             "(pass its --plugin), so its cases cannot be re-logged; the run "

@@ -65,6 +65,9 @@ CASES = [
     (("validate", "--ics", "input_ok.csv", "--cases", "7", "--duration", "0.1"), "--cases"),
     (("validate", "--cases", "abc"), "--cases"),                  # an argparse error
     (("validate", "--nope"), "--nope"),
+    # Abbreviations are refused: the mechanism is read before parsing, so `--mech fivebar`
+    # would otherwise build the default mechanism's parser and run it.
+    (("validate", "--mech", "fivebar", *QUICK), "--mech"),
     (("simulate", "--ic", "r=0.2,x=1"), "--ic"),
     (("simulate", "--ic", "r=abc"), "--ic"),
     (("simulate", "--inputs", "e=1,f=2"), "--inputs"),

@@ -137,15 +137,38 @@ def test_a_refused_plugin_is_one_line_on_the_command_line(tmp_path, monkeypatch)
     assert "--plugin" in res.stderr and "engine's, in order" in res.stderr
 
 
+def test_a_plugins_deprecations_and_errors_reach_the_command_line(tmp_path, monkeypatch):
+    """Python hides a DeprecationWarning raised outside __main__; the CLI prints those of
+    the declarations it loads (here a plugin reading a flat field) as one warning line,
+    and a plugin raising any error at import is one line naming --plugin, exit 2."""
+    (tmp_path / "old_plugin.py").write_text(
+        "from fixtures.pendulum_plugin import PENDULUM\n"
+        "COMPARED = PENDULUM.compared\n")
+    (tmp_path / "broken_plugin.py").write_text("raise RuntimeError('no such\\nfile')\n")
+    monkeypatch.syspath_prepend(tmp_path)
+    try:
+        old = run_cli("mechanisms", "--plugin", "old_plugin")
+        broken = run_cli("mechanisms", "--plugin", "broken_plugin")
+    finally:
+        sys.modules.pop("old_plugin", None)
+        sys.modules.pop("broken_plugin", None)
+    assert old.returncode == 0, old.stderr
+    assert old.stderr == ("harness: warning: Mechanism.compared is deprecated: read "
+                          "Mechanism.defaults.compared (SweepDefaults)\n"), old.stderr
+    assert broken.returncode == 2 and broken.stderr.count("\n") == 1, broken.stderr
+    assert "argument --plugin: 'broken_plugin': RuntimeError: no such file" in broken.stderr
+
+
 # ----------------------------------------------------------------------------- the flat record
 def test_a_flat_declaration_still_builds_warns_and_validates():
     """The one test of the deprecated path: the pendulum declared as earlier releases'
-    single record (flat fields, one MuJoCo setup from dt/reduced_step) builds into the
-    same records as the fixture's, with one DeprecationWarning naming the record each
-    field now belongs to; reading a flat field warns naming its new home; and the
+    single record (flat fields, one MuJoCo setup from dt/reduced_step, a `rebuild`
+    recipe) builds into the same records as the fixture's, with one DeprecationWarning
+    naming the record each field now belongs to; it pickles by its recipe; reading a flat
+    field (a record's, or the setup's dt) warns naming its new home; and the
     mechanism validates (2 cases of the fixture's default region, 0.2 s: MuJoCo and
     both forms consistent, as the fixture's own pendulum is)."""
-    from harness.mechanisms import Mechanism
+    from harness.mechanisms import Mechanism, get_mechanism
     new = plugin.PENDULUM
     flat = dict(
         parameters=new.model.parameters, presets=new.model.presets,
@@ -155,14 +178,15 @@ def test_a_flat_declaration_still_builds_warns_and_validates():
         build_model=new.plant.build_model, region=new.defaults.region,
         compared=new.defaults.compared, duration=new.defaults.duration,
         sample_period=new.defaults.sample_period, notes=new.hints.notes,
-        dt=1e-3, reduced_step=1e-3)
+        dt=1e-3, reduced_step=1e-3, rebuild=(get_mechanism, ("pendulum",)))
     with pytest.warns(DeprecationWarning) as caught:
         old = Mechanism("pendulum_flat", new.title, **flat)
     (warning,) = [w for w in caught if issubclass(w.category, DeprecationWarning)]
     message = str(warning.message)
     assert "Mechanism('pendulum_flat', ...) with flat fields is deprecated" in message
     for record in ("ModelSpec(parameters=", "PlantSpec(build_model=", "SweepDefaults(region=",
-                   "OutputHints(notes=", "PlantSpec(setups=(PlantSetup(...),)) for dt"):
+                   "OutputHints(notes=", "PlantSpec(setups=(PlantSetup(...),)) for dt",
+                   "travels_by(mechanism, fn, args) for rebuild"):
         assert record in message, (record, message)
     assert (old.model, old.defaults, old.hints) == (new.model, new.defaults, new.hints)
     assert old.plant.build_model is new.plant.build_model
@@ -171,6 +195,10 @@ def test_a_flat_declaration_still_builds_warns_and_validates():
     with pytest.warns(DeprecationWarning, match=r"Mechanism\.compared is deprecated: read "
                       r"Mechanism\.defaults\.compared \(SweepDefaults\)"):
         assert old.compared == new.defaults.compared
+    with pytest.warns(DeprecationWarning, match=r"Mechanism\.dt is deprecated: read it off "
+                      r"Mechanism\.default_plant"):
+        assert old.dt == 1e-3
+    assert old.__reduce__() == (get_mechanism, ("pendulum",))
     result = run_validation(SweepConfig(mechanism=old, params=old.preset(), params_label="default",
                                         cases=2, duration=0.2, nthread=1))
     assert result.exit_code == 0

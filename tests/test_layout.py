@@ -166,7 +166,8 @@ def mechanism_names_in(path: Path, names) -> list[str]:
     docs = _docstrings(tree)
     exempt = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Assign)
               and any(isinstance(t, ast.Name) and t.id in EXEMPT for t in node.targets)}
-    word = re.compile(r"(?<![A-Za-z0-9_])(" + "|".join(map(re.escape, names)) + r")(?![A-Za-z0-9_])")
+    word = re.compile(r"(?<![A-Za-z0-9_])(" + "|".join(map(re.escape, names))
+                      + r")(?![A-Za-z0-9_])")
     found = []
     for node in ast.walk(tree):
         text = None

@@ -229,7 +229,8 @@ def test_validate_rejects_an_unobservable_sensor_set(tmp_path):
     for extra, message in ((["--sensors", ""], "argument --sensors: '': distinct names"),
                            (["--quantization", "r=4096/rev"], "applies to the angles"),
                            (["--noise", "r=1e-3,r=2e-3"], "r given twice"),
-                           (["--delay", "0.1", "--duration", "0.05"], "shorter than the duration 0.05 s")):
+                           (["--delay", "0.1", "--duration", "0.05"],
+                            "shorter than the duration 0.05 s")):
         res = run_cli("validate", "--feedback", "observer", *extra, "--cases", "2", "--out", out)
         assert res.returncode == 2 and message in res.stderr, extra
     assert not out.exists()

@@ -11,8 +11,10 @@ installed packages register theirs through the ``harness.mechanisms`` entry poin
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import sys
+import warnings
 
 __all__ = ["main", "SUBCOMMANDS"]
 
@@ -68,8 +70,11 @@ def mechanism_of_file(options: dict[str, str]):
         independent = tuple(t.strip() for t in options["independent"].split(",") if t.strip())
     mechanism = mjcf_mechanism(
         options["mjcf"], key=options.get("key"), independent=independent,
-        ctrl=parse_assignments(options.get("ctrl"), "--ctrl", None, sign=True),
-        region=parse_assignments(options.get("region"), "--region", None, sign=True))
+        ctrl=parse_assignments(options.get("ctrl"), "--ctrl", None, sign=True,
+                               names="an actuator of the file"),
+        region=parse_assignments(options.get("region"), "--region", None, sign=True,
+                                 names="an independent coordinate (a joint) or its rate "
+                                       "(JOINT_dot)"))
     return register(mechanism)
 
 
@@ -117,6 +122,22 @@ def _add_mjcf_options(p) -> None:
                         "within 90 %% of the joint ranges, +-0.2 rad/s / +-0.02 m/s)")
 
 
+@contextlib.contextmanager
+def _deprecations_shown():
+    """Deprecation warnings of the declarations loaded (a --plugin, an entry point) on
+    stderr as ``harness: warning: ...``; Python hides those raised outside __main__."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DeprecationWarning)
+        try:
+            yield
+        finally:
+            for w in caught:
+                if issubclass(w.category, DeprecationWarning):
+                    print(f"harness: warning: {w.message}", file=sys.stderr)
+                else:
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+
+
 def _refuse(command: str, flag: str, message: str) -> int:
     print(f"harness {command}: error: argument {flag}: {message}", file=sys.stderr)
     return 2
@@ -125,17 +146,22 @@ def _refuse(command: str, flag: str, message: str) -> int:
 def main(argv=None) -> int:
     from reduced_model.errors import ArgumentError
 
-    from ..mechanisms import DEFAULT_MECHANISM, get_mechanism
+    from ..mechanisms import DEFAULT_MECHANISM, get_mechanism, mechanism_names
     from .options import CLIError, run_command
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if not a.startswith("-") and a in SUBCOMMANDS), "harness")
-    for module in _peek(argv, "--plugin"):
-        try:
-            importlib.import_module(module)
-        except ImportError as exc:
-            return _refuse(command, "--plugin", f"{module!r}: cannot import ({exc})")
-        except ArgumentError as exc:
-            return _refuse(command, "--plugin", f"{module!r}: {exc}")
+    with _deprecations_shown():
+        for module in _peek(argv, "--plugin"):
+            try:
+                importlib.import_module(module)
+            except ImportError as exc:
+                return _refuse(command, "--plugin", f"{module!r}: cannot import ({exc})")
+            except ArgumentError as exc:
+                return _refuse(command, "--plugin", f"{module!r}: {exc}")
+            except Exception as exc:       # the module's own error, in one line
+                return _refuse(command, "--plugin", f"{module!r}: {type(exc).__name__}: "
+                                                    f"{' '.join(str(exc).split())}")
+        mechanism_names()                  # the entry points' declarations, loaded here
     names = _peek(argv, "--mechanism")
     imported = mjcf_options(argv)
     try:

@@ -284,10 +284,12 @@ def plant_choice(args, mechanism: Mechanism, params):
 
 
 def parse_assignments(text: str | None, argument: str, allowed, *, encoder: bool = False,
-                      angles=(), positive: bool = False, sign: bool = False) -> dict:
-    """'NAME=VALUE,..' with NAME in `allowed` (None: any name, for the caller to check),
-    VALUE a finite number >= 0 (> 0 with `positive`, any sign with `sign`); with
-    `encoder`, VALUE may be N/rev for the `angles` (a step of 2 pi / N)."""
+                      angles=(), positive: bool = False, sign: bool = False,
+                      names: str = "") -> dict:
+    """'NAME=VALUE,..' with NAME in `allowed` (None: any name, for the caller to check;
+    `names` then says what a NAME is), VALUE a finite number >= 0 (> 0 with `positive`,
+    any sign with `sign`); with `encoder`, VALUE may be N/rev for the `angles` (a step of
+    2 pi / N)."""
     bound = "" if sign else "> 0" if positive else ">= 0"
     out = {}
     if text is None:
@@ -298,7 +300,8 @@ def parse_assignments(text: str | None, argument: str, allowed, *, encoder: bool
         name, value = name.strip(), value.strip()
         if not sep or not name or (allowed is not None and name not in allowed):
             raise CLIError(argument, f"{part!r}: expected NAME=VALUE"
-                                     + ("" if allowed is None else
+                                     + (f" with NAME {names}" if allowed is None and names
+                                        else "" if allowed is None else
                                         f" with NAME in {', '.join(allowed) or '(none)'}"))
         if name in out:
             raise CLIError(argument, f"{part!r}: {name} given twice")

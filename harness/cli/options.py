@@ -115,10 +115,13 @@ EXIT_CODES = ("exit codes: 0 success (validate: every MuJoCo/redundant case cons
 
 
 class Parser(argparse.ArgumentParser):
-    """Usage errors in one line, like every other bad input (exit 2)."""
+    """Usage errors in one line, like every other bad input (exit 2). Flags are spelled in
+    full: the mechanism and the MJCF options are read before the parser exists (it is built
+    for them), so an abbreviation (``--mech``) could not mean the same thing to both."""
 
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("epilog", EXIT_CODES)
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
 
     def error(self, message):

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from reduced_model.control import HeldInputs
+from reduced_model.integrators import steps_per
 
 from ..forms import reduced_models
 from ..runs import StateError, nominal, start_of
@@ -121,20 +122,7 @@ def _held(args, mechanism, params, period) -> HeldInputs | None:
         flag = "--voltage"
     elif getattr(args, "inputs", None):
         flag = "--inputs"
-        for part in filter(None, (t.strip() for t in args.inputs.split(","))):
-            name, sep, value = part.partition("=")
-            name = name.strip()
-            if not sep or name not in mechanism.inputs:
-                raise CLIError("--inputs", f"{part!r}: expected NAME=VALUE with NAME one of "
-                                           f"{', '.join(mechanism.inputs)}")
-            if name in values:
-                raise CLIError("--inputs", f"{part!r}: {name} is given twice")
-            try:
-                values[name] = float(value)
-            except ValueError:
-                raise CLIError("--inputs", f"{part!r}: {value!r} is not a number") from None
-            if not math.isfinite(values[name]):
-                raise CLIError("--inputs", f"{part!r}: must be finite")
+        values = common.parse_assignments(args.inputs, flag, mechanism.inputs, sign=True)
     else:
         return None
     if mechanism.control is not None:
@@ -147,9 +135,11 @@ def _held(args, mechanism, params, period) -> HeldInputs | None:
 
 
 def run(args, mechanism) -> int:
-    from ..control import check_observable, observer_design, observer_law, own_law
+    from ..control import (check_observable, control_period_of, observer_design, observer_law,
+                           own_law)
     from ..drives import check_stability
     from ..equilibrium import rest_point
+    from ..pipeline.config import MAX_SAMPLES, MAX_STEPS
     from ..plant import MujocoSetup, mujoco_model
     from ..studies.simulate import EstimateRecorder, simulate_one
     params = common.load_params(args, mechanism)
@@ -168,11 +158,8 @@ def run(args, mechanism) -> int:
     else:
         step = args.step or mechanism.default_plant.reduced_step / 2
     design = None
-    if mechanism.control is not None:
-        period = getattr(args, "control_period", None) or mechanism.control.control_period
-    else:
-        law0 = own_law(mechanism, params)
-        period = law0.control_period if law0 is not None else sample
+    period = control_period_of(mechanism, params, getattr(args, "control_period", None))
+    period = sample if period is None else period
     held = _held(args, mechanism, params, period if mechanism.closed_loop else sample)
     if held is not None and getattr(args, "feedback", "state") == "observer":
         raise CLIError("--inputs" if getattr(args, "inputs", None) else "--voltage",
@@ -184,8 +171,8 @@ def run(args, mechanism) -> int:
             design = common.run_design(mechanism, params, choice, period)
             point = design.point
         else:
-            # Open loop: the run starts at the set point's rest point, and no controller
-            # is designed (its input limits bound the law, not this run).
+            # Open loop: the run starts at the set point's rest point and no controller
+            # is designed; the held inputs were checked against its input limits above.
             point = rest_point(mechanism, params, choice.setpoint).values
     if getattr(args, "seed", 0) and getattr(args, "feedback", "state") == "state":
         raise CLIError("--seed", f"{args.seed}: seeds the sensor noise, which only "
@@ -197,15 +184,15 @@ def run(args, mechanism) -> int:
             (sample, "--sample", period, "the control period", "--sample"),
             (period, "the control period", step, "--step" if model != "mujoco" else "--dt",
              "--step" if model != "mujoco" else "--dt")):
-        from reduced_model.integrators import steps_per
         try:
             steps_per(outer, inner, outer_name=oname, inner_name=iname)
         except ValueError as exc:
             raise CLIError(flag, str(exc)) from None
-    if duration / step > 5e7 or duration / sample > 1e6:
+    if duration / step > MAX_STEPS or duration / sample > MAX_SAMPLES:
         raise CLIError("--duration", f"{duration!r} s at step {step!r} s is "
                                      f"{duration / step:.3g} steps and {duration / sample:.3g} "
-                                     "samples; at most 5e7 steps and 1e6 samples")
+                                     f"samples; at most {MAX_STEPS:.0e} steps and "
+                                     f"{MAX_SAMPLES:.0e} samples")
     sensor_model = common.sensor_model_from(args, mechanism, period, duration)
     law = held
     if held is None:
@@ -242,7 +229,7 @@ def run(args, mechanism) -> int:
     initial = np.concatenate([qi, vi, xi])[None]
     try:
         start = start_of(mechanism, params, initial, model=variant)
-        z0, why = start.z0, start.failure[0]
+        why = start.failure[0]
     except StateError as exc:
         raise CLIError("--ic", str(exc)) from None
     except np.linalg.LinAlgError as exc:        # a singular constraint Jacobian
@@ -259,7 +246,7 @@ def run(args, mechanism) -> int:
         setup = MujocoSetup(dt, integrator, plant.drive, **sensors)
         # Before the run: a model MuJoCo cannot build names what is at fault.
         mujoco_model(mechanism, params, setup)
-    rec = simulate_one(mechanism, params, model, z0, law=law, duration=duration,
+    rec = simulate_one(mechanism, params, model, start, law=law, duration=duration,
                        sample=sample, step=step, setup=setup)
     if sensor_model is not None:
         est = law.at(rec.t)

@@ -272,6 +272,10 @@ class PlantSetup:
         return NOMINAL_ORDER[self.integrator]
 
 
+#: The setup of a plant that names none: RK4 at 1e-4 s for MuJoCo and the reduced models.
+DEFAULT_SETUP = PlantSetup("rk4", "rk4", 1e-4, 1e-4, "RK4 at the mechanism's steps")
+
+
 @dataclass(frozen=True)
 class DCDrive:
     """One DC motor of a mechanism in MuJoCo: the MJCF's actuator of that name, and the
@@ -379,7 +383,8 @@ class PlantSpec:
         the harness sets timestep, integrator, the loops' solref, the drives and the
         sensors (:func:`harness.plant.mujoco_model`). Or, for a model the harness does
         not edit, ``build_model`` : (params, timestep, integrator) -> mujoco.MjModel.
-    setups : named MuJoCo setups (the first is the default).
+    setups : named MuJoCo setups (the first is the default; :data:`DEFAULT_SETUP` unless
+        given).
     drives : the mechanism's DC motors in MuJoCo (:class:`DCDrive`).
     actuators : MuJoCo actuator names, one per engine input, whose ``ctrl`` they are.
     mujoco_state : (params, model, z) -> (qpos, qvel, act), batch rows of MuJoCo's
@@ -410,7 +415,7 @@ class PlantSpec:
 
     mjcf_spec: Callable[[Any], Any] | None = None
     build_model: Callable[..., Any] | None = None
-    setups: tuple[PlantSetup, ...] = ()
+    setups: tuple[PlantSetup, ...] = (DEFAULT_SETUP,)
     drives: tuple[DCDrive, ...] = ()
     actuators: tuple[str, ...] = ()
     mujoco_state: Callable[..., Any] | None = None
@@ -500,8 +505,11 @@ _LEGACY_FIELDS = {
         "simulate_sample_period", "cases", "parameter_groups")},
     **{name: ("hints", name) for name in ("cases_layout", "log_root", "notes")},
 }
-#: Fields of earlier releases that made one MuJoCo setup when `plants` was empty.
-_LEGACY_SETUP = ("dt", "mujoco_integrator", "reduced_step", "mujoco_order")
+#: Fields of earlier releases that made one MuJoCo setup when `plants` was empty (the
+#: order now follows from the integrator): name -> how to read it off the default setup.
+_LEGACY_SETUP = {"dt": lambda s: s.dt, "mujoco_integrator": lambda s: s.integrator.upper(),
+                 "reduced_step": lambda s: s.reduced_step, "mujoco_order": lambda s: s.order}
+
 _RECORDS = {"model": ModelSpec, "plant": PlantSpec, "defaults": SweepDefaults,
             "hints": OutputHints}
 
@@ -541,6 +549,7 @@ class Mechanism:
                  controller=None, chosen=(), **legacy):
         records = {"model": model, "plant": plant or PlantSpec(),
                    "defaults": defaults or SweepDefaults(), "hints": hints or OutputHints()}
+        recipe = legacy.get("rebuild")
         if legacy:
             records = _from_legacy(name, records, legacy)
         if not isinstance(records["model"], ModelSpec):
@@ -549,6 +558,9 @@ class Mechanism:
         for key, value in dict(name=name, title=title, **records, control=control,
                                controller=controller, chosen=tuple(chosen)).items():
             object.__setattr__(self, key, value)
+        if recipe is not None:
+            fn, args = recipe
+            travels_by(self, fn, args)
 
     def __reduce__(self):
         # To a worker process by its recipe (the declaration's callables may be lambdas,
@@ -562,6 +574,11 @@ class Mechanism:
 
     def __getattr__(self, name: str):
         # A field of the single record of earlier releases: read from its new home.
+        if name in _LEGACY_SETUP:
+            warnings.warn(f"Mechanism.{name} is deprecated: read it off "
+                          "Mechanism.default_plant (PlantSetup)", DeprecationWarning,
+                          stacklevel=2)
+            return _LEGACY_SETUP[name](self.default_plant)
         if name.startswith("_") or name not in _LEGACY_FIELDS:
             raise AttributeError(name)
         record, key = _LEGACY_FIELDS[name]
@@ -740,7 +757,7 @@ def _from_legacy(name: str, records: dict, legacy: dict) -> dict:
     """The records of a declaration that gives the flat fields of earlier releases (on
     top of any records it also gives), with one DeprecationWarning naming where each
     field now belongs."""
-    unknown = sorted(set(legacy) - set(_LEGACY_FIELDS) - set(_LEGACY_SETUP))
+    unknown = sorted(set(legacy) - set(_LEGACY_FIELDS) - set(_LEGACY_SETUP) - {"rebuild"})
     if unknown:
         raise TypeError(f"Mechanism() got unexpected keyword argument(s) {', '.join(unknown)}")
     moved = {}
@@ -753,6 +770,10 @@ def _from_legacy(name: str, records: dict, legacy: dict) -> dict:
     if any(k in legacy for k in _LEGACY_SETUP):
         where += ("; " if where else "") + "PlantSpec(setups=(PlantSetup(...),)) for " + \
                  ", ".join(k for k in _LEGACY_SETUP if k in legacy)
+    if "mujoco_order" in legacy:
+        where += " (mujoco_order is ignored: the order follows from the integrator)"
+    if "rebuild" in legacy:
+        where += ("; " if where else "") + "travels_by(mechanism, fn, args) for rebuild"
     warnings.warn(f"Mechanism({name!r}, ...) with flat fields is deprecated and goes in the "
                   f"next release: give {where}", DeprecationWarning, stacklevel=3)
     out = dict(records)
@@ -763,7 +784,7 @@ def _from_legacy(name: str, records: dict, legacy: dict) -> dict:
         else:
             out[record] = dataclasses.replace(base, **values)
     plant = out["plant"]
-    if not plant.setups:
+    if "plants" not in legacy and any(k in legacy for k in _LEGACY_SETUP):
         integrator = str(legacy.get("mujoco_integrator", "RK4"))
         setup = PlantSetup(integrator.lower(), integrator.lower(), float(legacy.get("dt", 1e-4)),
                            float(legacy.get("reduced_step", 1e-4)),

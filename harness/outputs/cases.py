@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..comparison import pair_models
 from ..mechanisms.base import CasesLayout
 from ..studies.validate import ChunkResult
 
@@ -71,7 +72,7 @@ class CaseTable:
         for local, case in enumerate(part.ids):
             for key in self.pair_keys:
                 pr = part.pairs[key]
-                a, b = key.split("~")
+                a, b = pair_models(key)
                 oa, ob = part.outcomes[a], part.outcomes[b]
                 row = {"case": int(case), "pair": key}
                 row.update({name: x0[local, k] for name, k in cols})

@@ -22,15 +22,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
-from ..comparison import Verdict  # noqa: E402
+from ..comparison import REFERENCE_MODEL, Verdict, pair_models  # noqa: E402
 from ..outcome import Outcome  # noqa: E402
+from ..pipeline.verdicts import GATED_PAIR  # noqa: E402
 from .encoding import model_color  # noqa: E402
 
 __all__ = ["write_all", "influential_coordinates"]
 
-_OUTCOME_COLORS = {"converged": "tab:green", "unsettled": "tab:olive", "completed": "tab:blue",
-                   "diverged": "tab:orange", "nan": "black", "mujoco_warning": "tab:purple",
-                   "near_singular": "tab:brown", "drifted": "tab:pink"}
+_OUTCOME_COLORS = {Outcome.CONVERGED.value: "tab:green", Outcome.UNSETTLED.value: "tab:olive",
+                   Outcome.COMPLETED.value: "tab:blue", Outcome.DIVERGED.value: "tab:orange",
+                   Outcome.NAN.value: "black", Outcome.MUJOCO_WARNING.value: "tab:purple",
+                   Outcome.NEAR_SINGULAR.value: "tab:brown", Outcome.DRIFTED.value: "tab:pink"}
 
 
 def _rgb(model):
@@ -88,11 +90,12 @@ def _envelopes(result, path: Path) -> None:
                              squeeze=False)
     for ax, name in zip(axes[0], names):
         k = m.column[name]
-        for key, env in result.envelopes.items():
-            if not key.startswith("mujoco~"):
+        for key in result.pairs:
+            if pair_models(key)[0] != REFERENCE_MODEL:
                 continue
+            env = result.envelopes[key]
             line, = ax.semilogy(t, np.maximum(env["max"][:, k], 1e-16), label=f"{key} max",
-                                color=_rgb(key.split("~")[1]))
+                                color=_rgb(pair_models(key)[1]))
             ax.semilogy(t, np.maximum(env["mean"][:, k], 1e-16), "--", lw=0.8,
                         color=line.get_color(), label=f"{key} mean")
         env = result.envelopes["mujoco_numerical_error"]
@@ -198,12 +201,12 @@ def _conditioning(result, path: Path) -> None:
     if near.any():
         ax.scatter(dev[near, i], dev[near, j], marker="x", c="tab:blue", s=40,
                    label=f"near singular (< {m.model.singular_bound:g}): {near.sum()}")
-    pr = result.pairs.get("mujoco~redundant")
+    pr = result.pairs.get(GATED_PAIR)
     if pr is not None:
         bad = ~pr.agrees()[idx]
         if bad.any():
             ax.scatter(dev[bad, i], dev[bad, j], facecolors="none", edgecolors="tab:red",
-                       s=70, linewidths=1.0, label=f"mujoco~redundant not agreeing: {bad.sum()}")
+                       s=70, linewidths=1.0, label=f"{GATED_PAIR} not agreeing: {bad.sum()}")
     ax.set_xlabel(_label(result, i))
     ax.set_ylabel(_label(result, j))
     ax.set_title("condition (3) over the region, and where the models part", fontsize=10)
@@ -264,7 +267,7 @@ def _trajectories(result, path: Path) -> None:
                               ls="-" if model == "mujoco" else "--", label=model)
         axes[row, 0].set_ylabel(f"{name} [{m.variable(name).unit}]")
         for key in result.pairs:
-            a, b = key.split("~")
+            a, b = pair_models(key)
             if a in kept and b in kept:
                 d = np.abs(kept[a]["z"][:, k] - kept[b]["z"][:, k])
                 axes[row, 1].semilogy(kept[a]["t"], np.maximum(d, 1e-18), lw=1, label=key)
@@ -287,7 +290,7 @@ def write_all(result, run_dir: Path) -> list[str]:
     if not idx.size:
         return names
     for key in result.pairs:
-        if key.startswith("mujoco~"):
+        if pair_models(key)[0] == REFERENCE_MODEL:
             name = f"discrepancy_{key.replace('~', '_vs_')}.png"
             _discrepancy(result, key, run_dir / name)
             names.append(name)

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..pipeline.store import latest_study
+from ..comparison import pair_models
+from ..pipeline.store import studies
+from ..pipeline.verdicts import GATED_PAIR
 from .power_files import power_table
 from .roa_files import roa_header, roa_table
 
@@ -242,8 +244,8 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
         lines += ["With an injected model error the rate of approach to the (perturbed) "
                   "redundant model measures the model error, not MuJoCo's convergence; run "
                   "`--levels 3` for MuJoCo's own order.", ""]
-    if "mujoco~redundant" in summary["pairs"]:
-        agg = summary["pairs"]["mujoco~redundant"][rank]
+    if GATED_PAIR in summary["pairs"]:
+        agg = summary["pairs"][GATED_PAIR][rank]
         if agg["max_numerical_error_a"]:
             ratio = agg["max_numerical_error_b"] / max(agg["max_numerical_error_a"], 1e-300)
             lines.append(f"The redundant model's own integration error on {rank} is "
@@ -259,7 +261,7 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
         if agg.get("disagree_on_convergence"):
             lines.append(f"- {key}: the two disagree on convergence in "
                          f"{agg['disagree_on_convergence']} cases")
-        a, b = key.split("~")
+        a, b = pair_models(key)
         for side, lost, kept in (("a", a, b), ("b", b, a)):
             n = agg.get("failed_only", {}).get(side, 0)
             if n:
@@ -345,16 +347,14 @@ def _file_settings_section(summary: dict) -> list[str]:
 
 def _rendered(kind: str, settings: dict, render):
     """(directory, render(doc)) of the latest study of `kind` made for `settings` that
-    renders, or None: a study written in another format is passed over, never an error of
-    the run."""
-    found = latest_study(kind, settings)
-    if found is None:
-        return None
-    where, doc = found
-    try:
-        return where, render(doc)
-    except (KeyError, TypeError, ValueError):
-        return None
+    renders, or None: a study written in another format is passed over (for an older one
+    that renders), never an error of the run."""
+    for where, doc in studies(kind, settings):
+        try:
+            return where, render(doc)
+        except (KeyError, TypeError, ValueError):
+            continue
+    return None
 
 
 def _roa_section(config, run_dir: Path) -> list[str]:

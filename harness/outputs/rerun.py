@@ -33,7 +33,7 @@ from .encoding import model_color
 from .kept import KeptBuffer
 from .scene import Scene, rotate, xyzw
 
-__all__ = ["RerunLog", "blueprint", "camera", "project", "entity_paths", "FOV_Y",
+__all__ = ["RerunLog", "blueprint", "camera", "project", "FOV_Y",
            "MIN_ASPECT", "FILL", "COLUMN_3D", "ROW_3D"]
 
 #: rerun's 3D eye: vertical field of view (re_view_spatial `Eye::DEFAULT_FOV_Y`, 55 deg;
@@ -52,19 +52,6 @@ TILT = (0.2, 0.2)
 GHOST_FILL = "majorwireframe"
 GHOST_INFLATE = 0.001       # m per ghost layer
 FRAME_COLOR = (120, 120, 130)
-
-
-def entity_paths(case: int, models: list[str], mechanism, bodies) -> list[str]:
-    """Every entity this log writes for one case (the subtree /case<N>), but the frame."""
-    root = f"/case{case}"
-    paths = [f"{root}/{mechanism.hints.log_root}/{m}/{b}" for m in models for b in bodies]
-    names = (*mechanism.state_names, *mechanism.inputs)
-    paths += [f"{root}/series/{v}/{m}" for v in names for m in models]
-    paths += [f"{root}/discrepancy/{v}/mujoco_vs_{m}" for v in mechanism.defaults.compared
-              for m in models if m != "mujoco"]
-    paths += [f"{root}/residual/{m}" for m in models]
-    paths += [f"{root}/info"]
-    return paths
 
 
 # ----------------------------------------------------------------------------- framing

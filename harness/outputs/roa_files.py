@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import sweep
+from ..comparison import REFERENCE_MODEL, pair_key
 from ..studies.roa import RoaResult
 from .encoding import model_color
 
@@ -42,8 +43,9 @@ def roa_table(doc: dict) -> list[str]:
     """Each model's region as Markdown rows (also the console's)."""
     lines = ["| model | area | rays capped | rays not monotone | symmetric difference vs "
              "MuJoCo | rays disagreeing with MuJoCo |", "|---|---|---|---|---|---|"]
-    for model, d in doc["models"].items():
-        dis = doc["disagreement"].get(f"mujoco~{model}")
+    for model in doc.get("model_order", doc["models"]):
+        d = doc["models"][model]
+        dis = doc["disagreement"].get(pair_key(REFERENCE_MODEL, model))
         share = ("" if dis is None or dis["symmetric_difference_share"] is None
                  else f"{100 * dis['symmetric_difference_share']:.3g} %")
         rays = "" if dis is None else (", ".join(map(str, dis["rays_disagreeing"])) or "none")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..comparison import safety_factor
+from ..outcome import Outcome
 from ..pipeline.steps import SERVE_SHARE
 from ..studies.validate import ValidationResult
 from ..versions import versions
@@ -54,16 +55,16 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         oc = o.outcome[idx]
         kinds, counts = np.unique(oc.astype(str), return_counts=True)
         settle = o.settling_time[idx]
+        roa = float(np.mean(oc == Outcome.CONVERGED.value)) if m.control is not None else None
         outcomes[name] = {"counts": {str(k): int(c) for k, c in zip(kinds, counts)},
-                          "region_of_attraction_fraction": float(np.mean(oc == "converged"))
-                          if m.control is not None else None,
+                          "region_of_attraction_fraction": roa,
                           "saturated_cases": int(np.sum(o.saturated[idx])),
                           "max_residual": float(np.max(o.max_residual[idx])),
                           "median_settling_time": float(np.nanmedian(settle))
                           if np.any(np.isfinite(settle)) else None,
                           "min_conditioning": float(np.min(o.min_conditioning[idx])),
-                          "near_singular_cases": int(np.sum(oc == "near_singular")),
-                          "drifted_cases": int(np.sum(oc == "drifted"))}
+                          "near_singular_cases": int(np.sum(oc == Outcome.NEAR_SINGULAR.value)),
+                          "drifted_cases": int(np.sum(oc == Outcome.DRIFTED.value))}
     orders = result.orders[idx] if result.orders is not None else None
     finite = orders[np.isfinite(orders)] if orders is not None else np.array([])
     d = result.design

@@ -30,6 +30,7 @@ from reduced_model.observer import OBSERVERS
 from reduced_model.simulation import RK4_FIRST
 
 from .. import sweep
+from ..comparison import REFERENCE_MODEL, pair_key
 from ..control import check_observable, control_period_of, design_for, law_for
 from ..drives import check_stability
 from ..forms import REDUCED_ORDER, all_models, runner, scheme_for
@@ -322,11 +323,12 @@ class SweepConfig:
 
     @property
     def pair_keys(self) -> list[str]:
-        keys = [f"mujoco~{x}" for x in self.reduced_models] if "mujoco" in self.models else []
+        keys = ([pair_key(REFERENCE_MODEL, x) for x in self.reduced_models]
+                if REFERENCE_MODEL in self.models else [])
         if "mujoco_file" in self.models and "redundant" in self.models:
-            keys.append("mujoco_file~redundant")
+            keys.append(pair_key("mujoco_file", "redundant"))
         if "redundant" in self.models and "multipliers" in self.models:
-            keys.append("redundant~multipliers")
+            keys.append(pair_key("redundant", "multipliers"))
         return keys
 
     @property

@@ -10,17 +10,19 @@ import csv
 import json
 from pathlib import Path
 
-__all__ = ["DEFAULT_LOGS", "latest_study", "read_cases", "variables_of"]
+from ..comparison import REFERENCE_MODEL, pair_models
+
+__all__ = ["DEFAULT_LOGS", "studies", "latest_study", "read_cases", "variables_of"]
 
 #: Where runs go without --out.
 DEFAULT_LOGS = Path("logs")
 
 
-def latest_study(kind: str, settings: dict, logs: Path | None = None) -> tuple[Path, dict] | None:
-    """The newest finished study of `kind` (``power``, ``roa``: directories
-    ``<kind>-<time>`` holding ``<kind>.json``) under `logs` whose recorded settings equal
-    `settings`: (its directory, its JSON document), or None. An unreadable or
-    interrupted study is passed over, never an error of the run asking."""
+def studies(kind: str, settings: dict, logs: Path | None = None):
+    """The finished studies of `kind` (``power``, ``roa``: directories ``<kind>-<time>``
+    holding ``<kind>.json``) under `logs` whose recorded settings equal `settings`, newest
+    first: (its directory, its JSON document) each. An unreadable or interrupted study is
+    passed over, never an error of the run asking."""
     logs = DEFAULT_LOGS if logs is None else Path(logs)
     want = json.loads(json.dumps(settings))
     for path in sorted(logs.glob(f"{kind}-*/{kind}.json"), reverse=True):
@@ -29,8 +31,12 @@ def latest_study(kind: str, settings: dict, logs: Path | None = None) -> tuple[P
         except (OSError, ValueError):
             continue
         if isinstance(doc, dict) and doc.get("settings") == want and not doc.get("interrupted"):
-            return path.parent, doc
-    return None
+            yield path.parent, doc
+
+
+def latest_study(kind: str, settings: dict, logs: Path | None = None) -> tuple[Path, dict] | None:
+    """The newest of :func:`studies`, or None."""
+    return next(studies(kind, settings, logs), None)
 
 
 def read_cases(run_dir: Path) -> list[dict]:
@@ -53,7 +59,7 @@ def read_cases(run_dir: Path) -> list[dict]:
     for r in rows:
         for pair in pairs:
             cols = {k.split(":", 1)[1]: v for k, v in r.items() if k.startswith(pair + ":")}
-            if pair.startswith("mujoco~") and r.get("observed_order"):
+            if pair_models(pair)[0] == REFERENCE_MODEL and r.get("observed_order"):
                 cols["observed_order"] = r["observed_order"]
             out.append({"case": r["case"], "pair": pair, **cols,
                         "start": tuple(r[k] for k in start)})

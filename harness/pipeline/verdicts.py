@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..comparison import PairMetrics, compare_pair
+from ..comparison import REFERENCE_MODEL, PairMetrics, compare_pair, pair_key
 from ..outcome import Outcome
 from ..trajectories import Trajectories
 from .config import SweepConfig
@@ -16,7 +16,7 @@ __all__ = ["compare_models", "GATED_PAIR", "passes", "exit_code", "KEEP_WORST", 
 
 #: The pair whose verdicts decide a sweep's exit code (and its JUnit failures): MuJoCo at
 #: the harness's accurate settings against the exact redundant model.
-GATED_PAIR = "mujoco~redundant"
+GATED_PAIR = pair_key(REFERENCE_MODEL, "redundant")
 #: Candidates a chunk keeps per model pair (largest discrepancy of `rank_by`).
 KEEP_WORST = 3
 

@@ -14,6 +14,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..comparison import pair_key
+from ..pipeline.verdicts import GATED_PAIR
+
 __all__ = ["FileSettingsFindings", "file_settings_findings"]
 
 
@@ -98,7 +101,7 @@ def file_settings_findings(result) -> FileSettingsFindings | None:
     with a ``mujoco_file`` model (None without one)."""
     cfg = result.config
     m = cfg.mechanism
-    key_file, key_acc = "mujoco_file~redundant", "mujoco~redundant"
+    key_file, key_acc = pair_key("mujoco_file", "redundant"), GATED_PAIR
     if key_file not in result.pairs or key_acc not in result.pairs:
         return None
     idx = result.finished

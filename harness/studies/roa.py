@@ -38,7 +38,7 @@ import numpy as np
 
 from reduced_model.errors import ArgumentError
 
-from ..comparison import chunks
+from ..comparison import REFERENCE_MODEL, chunks, pair_key
 from ..forms import numeric_model
 from ..outcome import Outcome
 from ..pipeline.cases import Prepared
@@ -181,21 +181,23 @@ class RoaResult:
                          "not_monotone_rays": self.not_monotone[m],
                          "bracket_high": self.bracket_high[m].tolist()}
         disagreement = {}
-        if "mujoco" in self.radius:
-            ref = self.area("mujoco")
+        if REFERENCE_MODEL in self.radius:
+            ref = self.area(REFERENCE_MODEL)
             for m in self.radius:
-                if m != "mujoco":
-                    disagreement[f"mujoco~{m}"] = {
-                        "symmetric_difference_share": self.symmetric_difference("mujoco", m)
+                if m != REFERENCE_MODEL:
+                    disagreement[pair_key(REFERENCE_MODEL, m)] = {
+                        "symmetric_difference_share":
+                        self.symmetric_difference(REFERENCE_MODEL, m)
                         / ref if ref > 0 else None,
-                        "rays_disagreeing": self.disagreeing_rays("mujoco", m)}
+                        "rays_disagreeing": self.disagreeing_rays(REFERENCE_MODEL, m)}
         return {"mechanism": self.config.validate.mechanism.name,
                 "plane": list(self.config.plane), "rays": self.angles.tolist(),
                 "scales": self.scales.tolist(), "units": "s (multiples of the validate "
                 "region's half-widths along each plane axis); boundary in physical units",
                 "tolerance": self.config.tolerance, "horizon": self.horizon,
                 "slowest_pole": [self.slowest_pole.real, self.slowest_pole.imag],
-                "cap": self.cap.tolist(), "models": models, "disagreement": disagreement,
+                "cap": self.cap.tolist(), "models": models, "model_order": list(models),
+                "disagreement": disagreement,
                 "interrupted": self.interrupted, "chunk_retries": self.retries,
                 **({} if self.singular is None else {"singular": self._singular_json()})}
 

@@ -31,7 +31,7 @@ def sensor_study(mechanism: Mechanism, design: Design, rates: bool = False) -> d
     names = sensor_names(mechanism, rates)
     if len(names) > MAX_SENSORS:
         raise ArgumentError(f"{len(names)} sensors make {2 ** len(names) - 1} subsets; at most "
-                            f"{MAX_SENSORS} sensors (drop --rates)", argument="rates")
+                            f"{MAX_SENSORS} sensors (leave the rates out)", argument="rates")
     table = sensor_table(design.linear, sensor_rows(mechanism, design), names)
     return {"equilibrium": {"kind": design.setpoint.get("equilibrium", design.label),
                             **design.point},

@@ -7,11 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..forms import columns_of, numeric_model, scheme_for
+from ..forms import scheme_for
 from ..mechanisms.base import Mechanism
 from ..outcome import Outcome, detail_of, label_of
 from ..plant import MujocoSetup, simulate_mujoco
-from ..runs import simulate_reduced
+from ..runs import Start, simulate_reduced
 from ..versions import versions
 
 __all__ = ["RunRecord", "simulate_one", "EstimateRecorder"]
@@ -69,18 +69,17 @@ class EstimateRecorder:
         return np.array([self.estimates[int(round(s / self.law.h))] for s in t])
 
 
-def simulate_one(mechanism: Mechanism, params, model: str, z0: np.ndarray, *, law,
+def simulate_one(mechanism: Mechanism, params, model: str, start: Start, *, law,
                  duration: float, sample: float, step: float, setup: MujocoSetup | None = None
                  ) -> RunRecord:
-    """One case (a redundant-form state `z0`) of `model` under `law` (None: inputs at zero)."""
+    """One case of `model` from `start` (one row; MuJoCo takes its reported columns, a
+    reduced model its redundant-form state) under `law` (None: inputs at zero)."""
     if model == "mujoco":
-        start = columns_of(numeric_model(mechanism), np.atleast_2d(z0)[:, None, :],
-                           mechanism.model.parameter_vector(params), False)[:, 0]
-        tr = simulate_mujoco(mechanism, params, start, duration=duration, sample_period=sample,
-                             setup=setup, law=law)
+        tr = simulate_mujoco(mechanism, params, start.reported, duration=duration,
+                             sample_period=sample, setup=setup, law=law)
     else:
         scheme = scheme_for(mechanism, model, params, step)
-        tr = simulate_reduced(mechanism, model, params, z0, duration=duration,
+        tr = simulate_reduced(mechanism, model, params, start.z0, duration=duration,
                               sample_period=sample, step=step, scheme=scheme, law=law)
     failure = str(tr.failure[0])
     warnings = ([detail_of(failure)] if label_of(failure) == Outcome.MUJOCO_WARNING.value

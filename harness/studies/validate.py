@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..comparison import (CaseArrays, PairMetrics, chunks, concatenate, levels_disagree,
-                          observed_orders, richardson_error, running_samples, safety_factor,
-                          scatter, self_error)
+                          observed_orders, pair_models, richardson_error, running_samples,
+                          safety_factor, scatter, self_error)
 from ..control import observer_law
 from ..outcome import MESSAGES, Outcome
 from ..pipeline.cases import Prepared, prepare
@@ -49,7 +49,6 @@ from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_levels
 from ..pipeline.outcomes import CaseOutcomes, Performance, outcomes_of, performance
 from ..pipeline.steps import forms_agree, reduced_runs, refine
 from ..pipeline import verdicts
-from ..pipeline.verdicts import KEEP_WORST, compare_models
 from ..pipeline.warmup import warm_up
 from ..scheduler import Schedule, Task, run_tasks
 from .file_settings import FileSettingsFindings, file_settings_findings
@@ -200,13 +199,13 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     running = {name: running_samples(r) for name, r in runs_.items()}
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
-        a, b = key.split("~")
+        a, b = pair_models(key)
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
         both = running[a] & running[b]
         # A case whose levels disagree on failing is decided by the step: never consistent.
-        pairs[key] = compare_models(config, runs_[a][-1], runs_[b][-1], outcomes[a],
-                                    outcomes[b], errors[a], errors[b], fs, both,
-                                    levels_disagree(runs_[a]) | levels_disagree(runs_[b]))
+        pairs[key] = verdicts.compare_models(
+            config, runs_[a][-1], runs_[b][-1], outcomes[a], outcomes[b], errors[a], errors[b],
+            fs, both, levels_disagree(runs_[a]) | levels_disagree(runs_[b]))
         d = np.where(both[:, :, None], np.abs(runs_[a][-1].z - runs_[b][-1].z), 0.0)
         envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0), "count": both.sum(axis=0)}
     mj_err = np.where(running["mujoco"][:, :, None], np.abs(errors["mujoco"]), 0.0)
@@ -245,8 +244,8 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     else:
         keep = set()
         for pr in pairs.values():
-            keep.update(np.argsort(-pr.variables[m.worst_by].max, kind="stable")[:KEEP_WORST]
-                        .tolist())
+            worst = np.argsort(-pr.variables[m.worst_by].max, kind="stable")
+            keep.update(worst[:verdicts.KEEP_WORST].tolist())
         keep.update(np.flatnonzero(np.asarray(ids) == prepared.typical).tolist())
         keep = np.array(sorted(keep), dtype=int)
     kept = {int(ids[c]): {name: {"t": t, "z": r[-1].z[c], "u": r[-1].u[c],
@@ -388,7 +387,7 @@ def run_validation(config: SweepConfig, reporter=None, *, executor=None, on_chun
                 rows.extend((float(pr.variables[worst_by].max[k]), int(c))
                             for k, c in enumerate(part.ids) if int(c) in part.kept)
                 rows.sort(key=lambda sc: (-sc[0], sc[1]))
-                del rows[KEEP_WORST:]
+                del rows[verdicts.KEEP_WORST:]
             keep = {c for rows in best.values() for _, c in rows} | {prepared.typical}
             for p in parts + [part]:
                 for c in [c for c in p.kept if c not in keep]:

@@ -74,6 +74,7 @@ from ..constrained_system import ConstrainedSystem
 from ..control import solve_equilibrium
 from ..drives import DCMotor, attach
 from ..linear_design import aizerman_gantmacher, controllability, linearize
+from ..numeric import NumericModel
 from ..parameters import ParameterError, ParameterSet, check_real_fields, field_doc as _doc
 from ..simulation import FormRunner
 
@@ -397,7 +398,6 @@ def assemble_states(params: StandParameters, x5: np.ndarray, *, constraint: str 
 
 @lru_cache(maxsize=1)
 def _paper_numeric():
-    from ..numeric import NumericModel
     return NumericModel(stand_system("paper", "exact"), STATE_SYMBOLS)
 
 
