@@ -57,6 +57,7 @@ def pair_models(key: str) -> tuple[str, str]:
     a, b = key.split("~")
     return a, b
 
+
 class CaseArrays:
     """Mixin of a dataclass whose fields are per-case arrays (first axis: cases), or
     dicts of them, or nested records, or None (see :func:`concatenate`, :func:`scatter`)."""

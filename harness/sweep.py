@@ -20,6 +20,8 @@ from scipy.stats import qmc
 __all__ = ["Region", "sample", "SAMPLERS", "read_ics"]
 
 SAMPLERS = ("grid", "sobol", "lhs", "random")
+
+
 @dataclass(frozen=True)
 class Region:
     """A deviation box: from ``-below`` to ``+half_widths`` per coordinate (``below``

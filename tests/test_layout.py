@@ -107,7 +107,7 @@ def test_no_import_cycle_anywhere(graph):
     assert _cycles(graph) == []
 
 
-def test_the_cycle_finder_sees_a_cycle(tmp_path):
+def test_the_cycle_finder_sees_a_cycle(tmp_path, monkeypatch):
     """The check above can fail: two modules importing each other inside functions are
     found."""
     pkg = tmp_path / "cyclic_pkg"
@@ -115,11 +115,8 @@ def test_the_cycle_finder_sees_a_cycle(tmp_path):
     (pkg / "__init__.py").write_text("")
     (pkg / "a.py").write_text("def f():\n    from . import b\n")
     (pkg / "b.py").write_text("def g():\n    from .a import f\n")
-    sys.path.insert(0, str(tmp_path))
-    try:
-        found = _cycles(grimp.build_graph("cyclic_pkg", cache_dir=None))
-    finally:
-        sys.path.remove(str(tmp_path))
+    monkeypatch.syspath_prepend(tmp_path)          # a package of the test's own
+    found = _cycles(grimp.build_graph("cyclic_pkg", cache_dir=None))
     assert found == [["cyclic_pkg.a", "cyclic_pkg.b"]]
 
 

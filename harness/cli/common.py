@@ -29,7 +29,6 @@ __all__ = ["add_parameter_options", "add_model_options", "add_design_options",
            "sensor_model_from", "sweep_config", "require", "DesignChoice", "parse_assignments"]
 
 
-
 def require(mechanism: Mechanism, what: str, command: str) -> None:
     """One line, exit 2, when `mechanism` cannot support `command`: it needs `what`
     ("control": a designed controller; "mujoco": an MJCF; "audit": a paper audit)."""

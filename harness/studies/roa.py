@@ -54,9 +54,6 @@ __all__ = ["RoaConfig", "RoaResult", "run_roa", "horizon_for", "converges", "SEG
 
 #: Checks of the segment below a boundary, as fractions of it.
 SEGMENT_CHECKS = (0.25, 0.5, 0.75)
-
-
-
 #: The longest horizon a study may ask for, s.
 MAX_HORIZON = 600.0
 

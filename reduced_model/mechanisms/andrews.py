@@ -126,7 +126,6 @@ class AndrewsParameters(ParameterSet):
                 raise ParameterError(f"{name}={getattr(self, name)!r}: must be > 0")
 
 
-
 #: The test set's values (CWI/Bari Test Set for IVP Solvers, problem `andrews`;
 #: Hairer & Wanner, Solving ODEs II, sec. VII.7, table 7.1).
 PRESETS = {

@@ -90,7 +90,6 @@ __all__ = [
 ]
 
 
-
 # ====================================================================================
 # Parameters and presets
 # ====================================================================================
@@ -159,7 +158,6 @@ class StandParameters(ParameterSet):
     def rolling_inertia(self) -> float:
         """J / R^2 (kg): the ball's rolling inertia on the slide."""
         return self.J / self.R**2
-
 
 
 # --------------------------------------------------------------------------- presets
