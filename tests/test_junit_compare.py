@@ -64,8 +64,29 @@ def test_compare_names_changed_verdicts_and_exits_1(runs):
     assert [c["case"] for c in doc["verdict_changed"]] == [0, 1, 2]
     assert {(c["verdict_a"], c["verdict_b"]) for c in doc["verdict_changed"]} == {
         ("consistent", "differs")}
+    # Every case left agreement: each is a regression, none an improvement.
+    assert [c["direction"] for c in doc["verdict_changed"]] == ["regression"] * 3
+    assert doc["regressed"] and doc["exit_code"] == 1 and not doc["improvements"]
+    assert doc["matched_by"] == "sweep_identity" and not doc["warnings"]
     same = run_cli("compare", runs["A"], runs["A"])
     assert same.returncode == 0 and "0 verdicts changed, 0 discrepancies grew" in same.stdout
+
+
+def test_compare_an_improvement_exits_0_unless_strict(runs):
+    """The other way round: the 1 % Ra error removed, every case enters agreement and its
+    theta discrepancy shrinks far beyond the factor (the error moved theta by orders of
+    magnitude more than MuJoCo's own error): improvements, exit 0; --strict keeps the rule
+    before this release, any verdict change fails."""
+    res = run_cli("compare", runs["perturbed"], runs["A"], "--json")
+    assert res.returncode == 0, res.stdout + res.stderr
+    doc = json.loads(res.stdout)
+    assert [(c["case"], c["direction"]) for c in doc["improvements"]] == [
+        (0, "improvement"), (1, "improvement"), (2, "improvement")]
+    assert not doc["regressions"] and not doc["regressed"] and not doc["discrepancy_grew"]
+    assert [c["case"] for c in doc["discrepancy_shrank"]] == [0, 1, 2]
+    assert all(c["ratio"] < 0.5 for c in doc["discrepancy_shrank"])
+    strict = run_cli("compare", runs["perturbed"], runs["A"], "--strict", "--json")
+    assert strict.returncode == 1 and json.loads(strict.stdout)["strict"] is True
 
 
 def test_compare_sees_mujocos_error_grow_with_its_step(runs):
@@ -86,7 +107,16 @@ def test_compare_sees_mujocos_error_grow_with_its_step(runs):
             assert 3.5 < ratio < 4.6, (name, ratio)
     for c in doc["discrepancy_grew"]:
         assert c["ratio"] >= 3.5, c
+    # A grown discrepancy is a regression though every verdict stays consistent.
+    assert [c["kind"] for c in doc["regressions"]] == ["grew"] * 3
     assert run_cli("compare", runs["fine"], runs["A"], "--factor", "8").returncode == 0
+    # Halving the step is the same growth seen backwards: shrank, listed, exit 0.
+    back = run_cli("compare", runs["A"], runs["fine"], "--factor", "3", "--json")
+    assert back.returncode == 0, back.stderr
+    doc = json.loads(back.stdout)
+    assert [c["case"] for c in doc["discrepancy_shrank"]] == [0, 1, 2]
+    assert not doc["discrepancy_grew"] and not doc["regressions"]
+    assert all(c["ratio"] <= 1 / 3.5 for c in doc["discrepancy_shrank"])
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -111,6 +141,10 @@ def test_compare_refuses_runs_of_different_sweeps(runs, tmp_path):
     assert [r["verdict"] for r in _cases(other)] == ["consistent"] * 3
     res = run_cli("compare", runs["A"], other)
     assert res.returncode == 2 and "not the same sweep" in res.stderr
+    # One line, naming the part that differs (the initial states), nothing else.
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "the cases (other initial states: seed 5 -> 6)" in lines[0]
+    assert "structure" not in lines[0] and "controls" not in lines[0]
 
 
 def test_the_one_row_per_case_layout_reads_the_same(tmp_path):

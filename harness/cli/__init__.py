@@ -7,6 +7,8 @@ appear where they apply. Every subcommand runs for every mechanism that can supp
 (a study needing a designed controller, an MJCF or a paper audit says so in one line,
 exit 2). ``--plugin MODULE`` imports MODULE first (it registers more mechanisms);
 installed packages register theirs through the ``harness.mechanisms`` entry points.
+``harness compare`` needs no mechanism: it is dispatched before any is loaded (no plugin,
+entry point, MuJoCo or native build), and so is a mistyped subcommand's one-line error.
 """
 
 from __future__ import annotations
@@ -89,6 +91,8 @@ def build_parser(mechanism):
     for name, module in SUBCOMMANDS.items():
         importlib.import_module(f"{__name__}.{module}").add_parser(sub, mechanism)
     for name, p in sub.choices.items():
+        if name in NO_MECHANISM:
+            continue                # takes --mechanism and --plugin of its own (ignored)
         p.add_argument("--mechanism", default=DEFAULT_MECHANISM, metavar="NAME",
                        help=f"the mechanism (default {DEFAULT_MECHANISM}; this parser: "
                             f"{mechanism.name}; see `harness mechanisms`)")
@@ -101,6 +105,9 @@ def build_parser(mechanism):
 
 #: The subcommands that take a closed-chain MJCF of the user's own (--mjcf FILE.xml).
 MJCF_COMMANDS = ("validate", "simulate", "params")
+#: The subcommands that need no mechanism: dispatched before any is loaded (no plugin, no
+#: entry point, no MuJoCo, numba, sympy or native build); each module has ``main(argv)``.
+NO_MECHANISM = ("compare",)
 
 
 def _add_mjcf_options(p) -> None:
@@ -143,13 +150,50 @@ def _refuse(command: str, flag: str, message: str) -> int:
     return 2
 
 
+def _subcommand(argv: list[str]) -> str | None:
+    """The subcommand argv names (its first word that is not an option nor the value of a
+    top-level ``--plugin``), known or not; None when there is none, or when a ``--help`` or
+    ``--version`` before it asks for the full parser."""
+    skip = False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--plugin":
+            skip = True
+        elif arg in ("-h", "--help", "--version"):
+            return None
+        elif not arg.startswith("-"):
+            return arg
+    return None
+
+
+def _unknown_subcommand(word: str) -> int:
+    """A mistyped subcommand, in argparse's words and one line (exit 2), before anything
+    (an MJCF, a plugin) is read for it."""
+    import difflib
+    close = difflib.get_close_matches(word, list(SUBCOMMANDS), n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    print(f"harness: error: argument SUBCOMMAND: invalid choice: {word!r} (choose from "
+          f"{', '.join(map(repr, SUBCOMMANDS))}){hint} (see harness --help)", file=sys.stderr)
+    return 2
+
+
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    word = _subcommand(argv)
+    if word is not None and word not in SUBCOMMANDS:
+        return _unknown_subcommand(word)
+    if word in NO_MECHANISM:
+        # Before any mechanism, plugin or entry point is loaded: compare reads run files.
+        return importlib.import_module(f"{__name__}.{SUBCOMMANDS[word]}").main(argv)
+    return _main(argv, word or "harness")
+
+
+def _main(argv: list[str], command: str) -> int:
     from reduced_model.errors import ArgumentError
 
     from ..mechanisms import DEFAULT_MECHANISM, get_mechanism, mechanism_names
     from .options import CLIError, run_command
-    argv = list(sys.argv[1:] if argv is None else argv)
-    command = next((a for a in argv if not a.startswith("-") and a in SUBCOMMANDS), "harness")
     with _deprecations_shown():
         for module in _peek(argv, "--plugin"):
             try:

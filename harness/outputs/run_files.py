@@ -1,7 +1,9 @@
 """The files of a validate run, written together at its end: params.toml, cases.csv and
 case_health.csv (streamed during the run, joined here), the figures, summary.json
 (everything but its ``timing``/``timings_s`` keys identical for the same seed, whatever
-the executor and chunking) and report.md. run.mcap and run.rrd are the loggers'."""
+the executor and chunking; its ``sweep_identity`` is what ``harness compare`` matches two runs
+by: :mod:`harness.pipeline.fingerprint`) and report.md. run.mcap and run.rrd are the
+loggers'."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import json
 from pathlib import Path
 
 from .. import parameters
+from ..pipeline.fingerprint import sweep_identity
 from . import figures
 from .cases import CaseTable
 from .report import report_md
@@ -26,7 +29,8 @@ def write_run(result, run_dir: Path, *, table: CaseTable | None, interrupted: bo
     if table is not None:
         table.finish(run_dir)
     names = figures.write_all(result, run_dir)
-    summ = summary(result, interrupted=interrupted, warnings=warnings)
+    summ = {**summary(result, interrupted=interrupted, warnings=warnings),
+            "sweep_identity": sweep_identity(cfg)}
     with (run_dir / "summary.json").open("w") as fh:
         json.dump({**summ, "timing": {"seconds": result.timings},
                    "timings_s": result.timings}, fh, indent=2, sort_keys=True)
