@@ -5,7 +5,9 @@ The records are MuJoCo's: the stand's accurate plant (RK4 at 1e-4 s, the armatur
 callback) under the LQR, with a parameter set perturbed from the preset the fit starts
 from, sampled at the control period so that replaying the recorded inputs is exact. The
 truth is therefore the perturbed set, known independently of the fit; MuJoCo's own error
-against the exact model (1e-9 rad, tests/test_validate.py) is far below the sensors'."""
+against the exact model (1e-9 rad, tests/test_validate.py) is far below the sensors'. On a
+clean record it is all the residual, smooth in time, and a bias of the estimates: there the
+standard errors take a floor from the same motion recorded at half the step (Richardson)."""
 
 from __future__ import annotations
 
@@ -21,7 +23,9 @@ from harness import parameters, runs
 from harness.forms import scheme_for
 from harness.mechanisms import get_mechanism
 from harness.perturb import parse_perturbation
-from harness.recorded import ReplayedInputs, read_recording
+from harness.recorded import Recording, ReplayedInputs, read_recording
+from harness.studies import fit_uncertainty as fu
+from harness.studies.fit import Companion, fit, fit_step, initial_names
 
 STAND = get_mechanism("ballbeam")
 TRUTH = "m*1.1,Ra*0.95"
@@ -43,18 +47,31 @@ def _write(path, header, values):
             fh.write(",".join(repr(float(v)) for v in row) + "\n")
 
 
+def _mujoco_records(d, truth, dts):
+    """MuJoCo's run of the stand at `truth` (1 s from r = 0.3 m, theta = 0.02 rad, under
+    the LQR, sampled at the 1 ms control period), clean, at each timestep of `dts` (None:
+    the plant's): d/clean<tag>.csv."""
+    (d / "truth.toml").write_text(parameters.to_toml(STAND, truth))
+    for tag, dt in dts.items():
+        res = run_cli("simulate", "--model", "mujoco", "--params", d / "truth.toml",
+                      "--ic", "r=0.3,theta=0.02", "--sample", "0.001", "--duration", "1",
+                      "--csv", d / f"clean{tag}.csv", *([] if dt is None else ["--dt", dt]))
+        assert res.returncode == 0, res.stderr
+
+
+#: The plant's MuJoCo timestep (RK4 with the current callback; 2.785 La/Ra is its limit).
+DT = STAND.default_plant.dt
+
+
 @pytest.fixture(scope="module")
 def records(tmp_path_factory):
     """MuJoCo's run of the perturbed stand (1 s, sampled at the 1 ms control period),
-    clean and through the sensors (r + N(0, 0.5 mm), theta quantized to 4096 counts)."""
+    clean and through the sensors (r + N(0, 0.5 mm), theta quantized to 4096 counts); and
+    clean at half the timestep (clean_half.csv: the companion of a Richardson estimate)."""
     d = tmp_path_factory.mktemp("fit")
     p0 = STAND.preset()
     truth = parse_perturbation(TRUTH, p0).apply(p0)
-    (d / "truth.toml").write_text(parameters.to_toml(STAND, truth))
-    res = run_cli("simulate", "--model", "mujoco", "--params", d / "truth.toml",
-                  "--ic", "r=0.3,theta=0.02", "--sample", "0.001", "--duration", "1",
-                  "--csv", d / "clean.csv")
-    assert res.returncode == 0, res.stderr
+    _mujoco_records(d, truth, {"": None, "_half": DT / 2})
     header, v = _rows(d / "clean.csv")
     rng = np.random.default_rng(2026)
     keep = [header.index(c) for c in ("t", "r", "theta", "e")]
@@ -87,6 +104,13 @@ def test_recovers_mujocos_perturbation_within_its_uncertainty(records):
     c = np.array(doc["correlation"])
     assert c.shape == (2, 2) and np.allclose(np.diag(c), 1) and abs(c[0, 1]) < 1
     assert doc["correlated_residuals"] == []        # the sensors' noise is white
+    # ...so the standard errors are the Fisher information's alone: nothing widened, no
+    # floor (none asked for), std the white one exactly.
+    assert doc["std_method"] == "fisher" and doc["widened_columns"] == []
+    for e in doc["estimates"].values():
+        assert e["std"] == e["std_white"] == e["std_correlated"]
+        assert e["systematic_floor"] is None and e["systematic_shift"] is None
+    assert doc["systematic"] is None
     assert doc["initial_state"]["i(0)"]["held"] is True
     for f in ("fit.json", "fit.md", "fit.png"):
         assert (d / "fit_sensors" / f).stat().st_size > 0
@@ -94,8 +118,9 @@ def test_recovers_mujocos_perturbation_within_its_uncertainty(records):
 
 def test_clean_record_leaves_mujocos_own_error_and_says_the_residuals_are_not_white(records):
     d, p0, truth = records
+    # The companion: the same motion at half MuJoCo's step (validate's finer level).
     res = run_cli("fit", "--data", d / "clean.csv", "--parameters", "m,Ra",
-                  "--out", d / "fit_clean", "--json")
+                  "--richardson", d / "clean_half.csv", "--out", d / "fit_clean", "--json")
     assert res.returncode == 0, res.stderr
     doc = json.loads(res.stdout)
     for name in ("m", "Ra"):
@@ -105,9 +130,116 @@ def test_clean_record_leaves_mujocos_own_error_and_says_the_residuals_are_not_wh
         rel = doc["estimates"][name]["value"] / getattr(truth, name) - 1
         assert abs(rel) < 1e-5, (name, rel)
     # With no sensor noise the residual is MuJoCo's own error, smooth in time: the fit
-    # says the standard errors (which assume independent errors) understate.
-    assert "r" in doc["correlated_residuals"]
+    # says so, and counts those columns as fewer independent samples.
+    assert "r" in doc["correlated_residuals"] and "r" in doc["widened_columns"]
     assert "not white" in res.stderr
+    assert doc["std_method"] == "effective-sample-size+richardson-floor"
+    m = doc["estimates"]["m"]
+    err = m["value"] - truth.m
+    # The Fisher std alone (the fit's std before the floor) misses m's error by ~130 of
+    # itself (measured 126): MuJoCo's step error is a bias, not independent noise...
+    assert abs(err) > 30 * m["std_white"], m
+    # ...which the effective sample size widens (x7.5 measured) but cannot cover: a bias
+    # shows in no residual (the fit absorbs its component along J).
+    assert m["std_white"] < m["std_correlated"] < abs(err) / 3, m
+    # The floor: Richardson's estimate of the record's error pushed through (J^T J)^-1 J^T
+    # is the shift it causes. The record's error converges at order 2 in r, theta, alpha
+    # (ratios 3.9..4.2 per halving against 2^2) and the finer run's is a quarter of it,
+    # so the estimate is the error to a few % (0.98 of m's measured); 20 % leaves room.
+    assert m["systematic_shift"] == pytest.approx(err, rel=0.2), m
+    for name, e in doc["estimates"].items():
+        true = getattr(truth, name)
+        assert abs(e["value"] - true) < 3 * e["std"], (name, e, true)
+        assert e["std"] == pytest.approx(math.hypot(e["std_correlated"],
+                                                    e["systematic_floor"]), rel=1e-9)
+    # Were the estimate of the record's error exact on this noise-free record, its part
+    # the fit cannot absorb would be the residual itself: 1 in the second-order columns
+    # (0.98..1.01 measured; 4/3 where the record's error is pre-asymptotic, the current).
+    ratio = doc["systematic"]["residual_ratio"]
+    assert all(0.9 < ratio[c] < 1.1 for c in ("r", "theta", "alpha", "r_dot")), ratio
+    assert doc["systematic"]["inputs_corrected"] is True    # the LQR fed back other errors
+    assert "Systematic floor" in (d / "fit_clean" / "fit.md").read_text()
+
+
+def _exact(truth, rec, inputs):
+    """The exact (redundant) model's motion at `truth` from `rec`'s first sample under
+    `inputs` held over each sample, at the fit's step: columns of rec x samples."""
+    n = STAND.n_independent
+    z = np.array([rec.measured[v][0] for v in initial_names(STAND)])
+    z0 = runs.assemble(STAND, truth, z[None, :n], z[None, n:2 * n], z[None, 2 * n:])
+    step = fit_step(STAND, rec.period, None)
+    tr = runs.simulate_reduced(STAND, "redundant", truth, z0, duration=rec.duration,
+                               sample_period=rec.period, step=step,
+                               scheme=scheme_for(STAND, "redundant", truth, step),
+                               law=ReplayedInputs(inputs, rec.period))
+    return np.stack([tr.z[0][:, STAND.column[c]] for c in rec.measured])
+
+
+def test_richardson_estimate_is_the_records_own_error(records):
+    # The floor's input, checked against the error itself: the record minus the exact
+    # model at the truth (known here) under the record's inputs (its own error is 1e-11).
+    d, p0, truth = records
+    rec = read_recording(d / "clean.csv", STAND)
+    half = read_recording(d / "clean_half.csv", STAND)
+    y = np.stack(list(rec.measured.values()))
+    yc = np.stack([half.measured[c] for c in rec.measured])
+    x, xc = _exact(truth, rec, rec.inputs), _exact(truth, rec, half.inputs)
+    b = y - x
+    companion = Companion(half, 0.5, 2.0)
+    est = fu.record_error(y, yc - (xc - x), companion)
+    gap = {c: np.abs(est[k] - b[k]).max() / np.abs(b[k]).max()
+           for k, c in enumerate(rec.measured)}
+    # Second order and asymptotic in r, r_dot, alpha: the estimate is the error (0.1..3 %
+    # measured). theta's own error (2e-9 rad) is 1 % of the runs' difference under their
+    # closed loops, so it rests on the input correction (7 % measured).
+    assert max(gap["r"], gap["r_dot"], gap["alpha"]) < 0.05, gap
+    assert gap["theta"] < 0.25, gap
+    # Elsewhere the finer run's error is below a quarter of the record's (a pre-asymptotic
+    # current, first-order rates): the estimate 4/3 (b - b_half) then lies within
+    # [2/3, 4/3] of b for any order >= 1, never below two thirds of the error.
+    assert all(v < 1 / 3 + 0.03 for v in gap.values()), gap
+    # Without the input correction the closed-loop runs' difference is not the step error
+    # (the LQR fed the two runs' errors back differently): 60 times off in theta.
+    raw = fu.record_error(y, yc, companion)
+    k = list(rec.measured).index("theta")
+    assert np.abs(raw[k] - b[k]).max() > 10 * np.abs(b[k]).max()
+
+
+def test_integrated_autocorrelation_time_of_ar1_and_white_series():
+    # AR(1) x_k = phi x_{k-1} + e_k has rho_k = phi^k, so tau = 1 + 2 sum phi^k =
+    # (1 + phi)/(1 - phi) (9 for phi = 0.8). Sokal's windowed estimate has relative
+    # standard deviation sqrt(2 (2M + 1) / N) with M ~ 5 tau: 1.4 % at N = 1e6; 5 % is
+    # 3.7 of it (and the window's bias, exp(-M/tau) ~ 1e-2 of the tail, is below).
+    rng = np.random.default_rng(11)
+    phi, n = 0.8, 1_000_000
+    e = rng.standard_normal(n)
+    x = np.empty(n)
+    x[0] = e[0] / math.sqrt(1 - phi ** 2)
+    for k in range(1, n):            # a loop of 1e6 float ops: ~0.3 s
+        x[k] = phi * x[k - 1] + e[k]
+    assert fu.integrated_time(x) == pytest.approx((1 + phi) / (1 - phi), rel=0.05)
+    # Independent samples: tau = 1 (M ~ 5, relative sd 0.5 % at N = 1e6).
+    assert fu.integrated_time(e) == pytest.approx(1.0, abs=0.03)
+    # A smooth record-long drift counts as few samples (the clean record's residuals).
+    t = np.linspace(0, 1, 1001)
+    assert 1001 / fu.integrated_time(np.sin(2 * np.pi * t)) < 30
+    # The significance of a lag-one autocorrelation: 4 / sqrt(N).
+    assert fu.significant_lag1(0.13, 1000) and not fu.significant_lag1(0.12, 1000)
+
+
+def test_the_floor_in_quadrature_keeps_the_95_percent_coverage():
+    # An estimate off by a bias b (known in magnitude) plus N(0, 1): estimate +- 1.96
+    # sqrt(1 + b^2) holds the truth with probability Phi(h - b) - Phi(-h - b). Its least
+    # value over b is 0.95, at b = 0 (the white interval itself); a Monte Carlo count of
+    # 2e5 draws agrees within 4 of its binomial standard deviations (~5e-4).
+    values = [fu.quadrature_coverage(b) for b in np.linspace(0, 10, 201)]
+    assert min(values) == pytest.approx(0.95, abs=1e-4) and min(values) >= 0.95 - 1e-4
+    rng = np.random.default_rng(5)
+    for b in (0.3, 1.0, 3.0):
+        n = rng.standard_normal(200_000)
+        share = np.mean(np.abs(b + n) <= 1.96 * math.hypot(1.0, b))
+        p = fu.quadrature_coverage(b)
+        assert abs(share - p) < 4 * math.sqrt(p * (1 - p) / n.size), (b, share, p)
 
 
 def test_record_that_cannot_separate_the_balls_radius_from_its_inertia(records):
@@ -172,6 +304,37 @@ def test_bad_data_is_one_line_with_exit_2_and_nothing_written(records, tmp_path,
     assert res.returncode == 2, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.startswith("harness fit: error")]
     assert len(lines) == 1 and fragment in lines[0], res.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("case, fragment", [
+    ("shorter", "the companion must sample the same motion at the same times"),
+    ("missing column", "no column 'theta', which the record measures"),
+    ("ratio 1", "--richardson-ratio: 1: the companion's step over the record's"),
+    ("ratio without companion", "--richardson-ratio: 2: applies with --richardson FILE only"),
+    ("unreadable", "cannot read"),
+])
+def test_a_bad_companion_is_one_line_with_exit_2_and_nothing_written(records, tmp_path, case,
+                                                                     fragment):
+    d = records[0]
+    header, v = _rows(d / "clean_half.csv")
+    args = ["--richardson", tmp_path / "half.csv"]
+    if case == "shorter":
+        v = v[:-1]
+    elif case == "missing column":
+        keep = [j for j, h in enumerate(header) if h != "theta"]
+        header, v = [header[j] for j in keep], v[:, keep]
+    elif case == "ratio 1":
+        args += ["--richardson-ratio", "1"]
+    elif case == "ratio without companion":
+        args = ["--richardson-ratio", "2"]
+    elif case == "unreadable":
+        args = ["--richardson", tmp_path / "absent.csv"]
+    _write(tmp_path / "half.csv", header, v)
+    out = tmp_path / "out"
+    res = run_cli("fit", "--data", d / "clean.csv", "--parameters", "m", *args, "--out", out)
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("harness fit: error")]
+    assert res.returncode == 2 and len(lines) == 1 and fragment in lines[0], res.stderr
     assert not out.exists()
 
 
@@ -245,6 +408,67 @@ def test_start_state_sensitivities_match_central_differences():
     assert 3.6 < gaps[0] / gaps[1] < 4.4, gaps
 
 
+@pytest.fixture(scope="module")
+def perturbed(tmp_path_factory):
+    """The stand with m +2 % and La -10 %, no added noise: MuJoCo at dt, dt/2 and dt/4."""
+    d = tmp_path_factory.mktemp("fit_perturbed")
+    p0 = STAND.preset()
+    truth = parse_perturbation("m*1.02,La*0.9", p0).apply(p0)
+    _mujoco_records(d, truth, {"": None, "_half": DT / 2, "_quarter": DT / 4})
+    return d, p0, truth
+
+
+@pytest.mark.slow
+def test_a_clean_record_of_a_perturbed_stand_is_covered_by_its_floor(perturbed):
+    """MuJoCo's record at dt/2 (validate's finer level) of the stand with m +2 % and La
+    -10 %, fitted for m, La, Ra from the preset. The Fisher standard errors alone (the
+    fit's before the floor) put the truth 104, 22 and 16 of them away (measured): MuJoCo's
+    step error is a bias. With the floor from the record at dt/4 every parameter is
+    within 3 std (1.0, 0.8, 1.0 measured); from the record at dt (ratio 2) too, more
+    conservatively, and the fit says its estimate overstates there (the current is
+    pre-asymptotic at dt). Third, the floor's push-through on the exact error itself."""
+    d, p0, truth = perturbed
+    names = ("m", "La", "Ra")
+    docs = {}
+    for label, extra in (("quarter", ["--richardson", d / "clean_quarter.csv"]),
+                         ("coarse", ["--richardson", d / "clean.csv",
+                                     "--richardson-ratio", "2"])):
+        res = run_cli("fit", "--data", d / "clean_half.csv", "--parameters", ",".join(names),
+                      *extra, "--out", d / f"fit_{label}", "--json")
+        assert res.returncode == 0, res.stderr
+        docs[label] = doc = json.loads(res.stdout)
+        for name in names:
+            e, true = doc["estimates"][name], getattr(truth, name)
+            assert abs(e["value"] - true) < 3 * e["std"], (label, name, e, true)
+        overstated = "the systematic floor overstates" in res.stderr
+        assert overstated == (label == "coarse"), res.stderr
+    est = docs["quarter"]["estimates"]
+    # The white standard errors understate by far (104, 22, 16 measured)...
+    assert abs(est["m"]["value"] - truth.m) > 30 * est["m"]["std_white"], est["m"]
+    assert abs(est["La"]["value"] - truth.La) > 5 * est["La"]["std_white"], est["La"]
+    # ...and the floor is the error m's estimate carries (0.98 measured; see the clean
+    # record's test for the tolerance).
+    assert est["m"]["systematic_shift"] == pytest.approx(est["m"]["value"] - truth.m,
+                                                         rel=0.2)
+    # The companion at dt is pre-asymptotic in the current (its error ~2000 times dt/2's):
+    # the estimate's unfitted part is far above the residual there.
+    assert docs["coarse"]["systematic"]["residual_ratio"]["i"] > 10
+    # The push-through itself, on the exact error: a companion built so that Richardson's
+    # estimate is the record's error b = record - exact model at the truth (b_half = b/4,
+    # order 2) moves the estimates by exactly their error, to the linearization's
+    # (b is 1e-8 of the motion) and the Levenberg-Marquardt stop's (1e-3 of std_white).
+    rec = read_recording(d / "clean_half.csv", STAND)
+    y = np.stack(list(rec.measured.values()))
+    b = y - _exact(truth, rec, rec.inputs)
+    twin = Recording("b/4", rec.t, dict(zip(rec.measured, y - 0.75 * b)), rec.inputs)
+    res = fit(STAND, p0, rec, list(names), companion=Companion(twin, 0.5, 2.0))
+    assert res.systematic["inputs_corrected"] is False
+    for e in res.parameters:
+        err = e.value - getattr(truth, e.name)
+        assert e.systematic_shift == pytest.approx(err, rel=1e-2), (e, err)
+        assert abs(err) < 3 * e.std
+
+
 @pytest.mark.slow
 def test_95_percent_intervals_cover_the_truth_in_90_to_99_percent_of_noise_draws(records):
     """100 noise draws on one MuJoCo record (0.5 s), each fitted from the preset: the
@@ -256,8 +480,6 @@ def test_95_percent_intervals_cover_the_truth_in_90_to_99_percent_of_noise_draws
     v = v[:501]
     cols = {c: v[:, header.index(c)] for c in ("r", "theta")}
     sigma = {"r": R_NOISE, "theta": ENCODER / math.sqrt(12)}
-    from harness.recorded import Recording
-    from harness.studies.fit import fit
     covered = {"m": 0, "Ra": 0}
     draws = 100
     z = []
@@ -267,6 +489,9 @@ def test_95_percent_intervals_cover_the_truth_in_90_to_99_percent_of_noise_draws
         rec = Recording(f"draw {k}", v[:, 0], measured, v[:, [header.index("e")]])
         res = fit(STAND, p0, rec, ["m", "Ra"], noise=sigma)
         assert res.converged
+        # White residuals: the Fisher standard errors, not widened (a false alarm of the
+        # 4/sqrt(N) test would be 3e-5 per column).
+        assert res.std_method == "fisher", res.widened
         for e in res.parameters:
             true = getattr(truth, e.name)
             covered[e.name] += abs(e.value - true) <= 1.96 * e.std
@@ -298,8 +523,6 @@ def test_comparison_with_mujocos_sysid_on_one_record(records):
     import mujoco
 
     from harness.mechanisms.base import mjcf_file
-    from harness.recorded import Recording
-    from harness.studies.fit import fit
     d, p0, truth = records
     header, v = _rows(d / "clean.csv")
     sigma = {"r": R_NOISE, "theta": ENCODER / math.sqrt(12)}

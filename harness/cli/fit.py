@@ -45,6 +45,19 @@ def add_parser(sub, mechanism) -> None:
     p.add_argument("--step", type=positive_float("--step"), default=None, metavar="S",
                    help="the model's step (the largest divisor of the sample period not above "
                         f"{mechanism.default_plant.reduced_step:g} s)")
+    p.add_argument("--richardson", metavar="FILE", default=None,
+                   help="the same motion recorded at another step (a CSV or run.mcap, as "
+                        "--data): Richardson's estimate of the record's own step error from "
+                        "the two gives the standard errors a systematic floor")
+    p.add_argument("--richardson-ratio", type=positive_float("--richardson-ratio"),
+                   default=None, metavar="R",
+                   help="with --richardson: its step over the record's (default 0.5: "
+                        "recorded at half the record's step, the robust choice; 2: at twice "
+                        "it, as validate's coarse level beside the fine one it stores)")
+    p.add_argument("--richardson-order", type=positive_float("--richardson-order"),
+                   default=None, metavar="P",
+                   help="with --richardson: the integrator's order of convergence (the "
+                        f"mechanism's MuJoCo plant's, {mechanism.default_plant.order:g})")
     p.add_argument("--max-iterations", type=int, default=40, metavar="N",
                    help="Levenberg-Marquardt iterations, 1..1000 (40)")
     p.add_argument("--out", metavar="DIR", help="run directory (default logs/fit-<time>)")
@@ -68,7 +81,31 @@ def run(args, mechanism) -> int:
         rec = read_recording(args.data, mechanism, case=args.case, model=args.source)
     except RecordingError as exc:
         raise CLIError(exc.argument, str(exc)) from None
+    companion = None
+    if args.richardson is None:
+        for flag, value in (("--richardson-ratio", args.richardson_ratio),
+                            ("--richardson-order", args.richardson_order)):
+            if value is not None:
+                raise CLIError(flag, f"{value:g}: applies with --richardson FILE only")
+    else:
+        from ..studies.fit import Companion
+        mcap = Path(args.richardson).suffix.lower() == ".mcap"
+        try:
+            other = read_recording(args.richardson, mechanism,
+                                   case=args.case if mcap else None,
+                                   model=args.source if mcap else "mujoco")
+        except RecordingError as exc:
+            raise CLIError("--richardson", str(exc)) from None
+        companion = Companion(other, 0.5 if args.richardson_ratio is None
+                              else args.richardson_ratio,
+                              mechanism.default_plant.order if args.richardson_order is None
+                              else args.richardson_order)
     noise = common.parse_assignments(args.noise, "--noise", list(rec.measured), positive=True)
+    if companion is not None and noise:
+        print("harness fit: warning: --richardson with --noise: the companion's difference "
+              "from the record is taken for the step's alone, so the record's noise enters "
+              "the systematic floor (4/3 of its own effect at ratio 0.5); the companion is "
+              "meant for a noise-free simulated record", file=sys.stderr)
     hold = None
     if args.hold is not None:
         hold = tuple(h.strip() for h in args.hold.split(",") if h.strip())
@@ -96,7 +133,7 @@ def run(args, mechanism) -> int:
     try:
         res = fit(mechanism, params, rec, names, model=args.model, step=args.step,
                   noise=noise, hold=hold, max_iterations=args.max_iterations,
-                  progress=progress)
+                  progress=progress, companion=companion)
     except FitError as exc:
         if not existed:
             out.rmdir()
@@ -105,8 +142,17 @@ def run(args, mechanism) -> int:
     for c in res.correlated_residuals:
         print(f"harness fit: warning: the residuals of {c} are not white (lag-one "
               f"autocorrelation {res.autocorrelation[c]:.2f}): the record differs from the "
-              "model by more than independent noise, and the standard errors understate "
-              "the estimates' error", file=sys.stderr)
+              "model by more than independent noise; its standard errors count it as "
+              f"{res.effective_samples[c]:.3g} effective samples of {res.samples}"
+              + ("" if companion is not None else
+                 ", and a bias the residuals cannot show (a simulated record's step "
+                 "error) is not in them: give --richardson FILE"), file=sys.stderr)
+    for c in res.overstated_floor:
+        print(f"harness fit: warning: --richardson: its estimate of the record's error in "
+              f"{c} is {res.systematic['residual_ratio'][c]:.3g} times the residual the fit "
+              "leaves (equal for a right estimate): the companion is not in its "
+              "integrator's asymptotic range, and the systematic floor overstates (a "
+              "companion at a finer step does not)", file=sys.stderr)
     tmp, finish = staging(out, "--out")
     doc["run_dir"] = str(out)
     write_fit(res, tmp, doc)

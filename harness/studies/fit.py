@@ -26,6 +26,19 @@ combination of unknowns the record cannot tell apart; its parameters (components
 others' come from the pseudo-inverse). A parameter that the record does not depend on at
 all (a zero column: it does not enter the reduced model, or not this record) is refused
 before the fit.
+
+Uncertainty when the residuals are not white (:mod:`harness.studies.fit_uncertainty`):
+the Fisher standard errors above (``std_white``) assume independent errors. A column
+whose residuals' lag-one autocorrelation is significant (above 4/sqrt(N)) is counted as
+N/tau independent samples, tau its residuals' integrated autocorrelation time: the
+*effective sample size*, as a sandwich on the estimate's weights (``std_correlated``;
+white residuals keep ``std_white`` exactly). A record that is itself a simulation also
+carries its integrator's step error, a smooth bias the residuals cannot show (the fit
+absorbs its component along J): given the same motion at another step (``companion``),
+Richardson's estimate of the record's own error pushed through (J^T J)^-1 J^T is the
+shift it causes in the estimates (``systematic_shift``), whose magnitude is the
+``systematic_floor``, added in quadrature: ``std`` = sqrt(std_correlated^2 + floor^2).
+``std_method`` says which applied.
 """
 
 from __future__ import annotations
@@ -42,10 +55,12 @@ from .. import runs
 from ..forms import numeric_model, scheme_for
 from ..mechanisms.base import Mechanism
 from ..perturb import parameter_changes
-from ..recorded import Recording, ReplayedInputs
+from ..recorded import UNIFORM_TOLERANCE, Recording, ReplayedInputs
+from . import fit_uncertainty as fu
+from .fit_uncertainty import Companion
 
 __all__ = ["fit", "FitError", "FitResult", "Estimate", "SEPARATE_TOL", "GROUP_COMPONENT",
-           "fit_step", "initial_names"]
+           "fit_step", "initial_names", "Companion", "RESIDUAL_RATIO_LIMIT"]
 
 #: Relative singular value below which a combination of unknowns is not separable:
 #: the complex-step columns are exact to round-off (1e-13 relative), so a true
@@ -78,6 +93,11 @@ SIGMA_FLOOR = 1e-13
 WHITE_LIMIT = 0.5
 #: Largest relative change of a parameter in one step (a guard, not a prior).
 MAX_RELATIVE_STEP = 0.5
+#: A companion's estimate of the record's error whose unfitted part exceeds the residual
+#: by this factor in some column is not the record's error (for a right estimate on a
+#: noise-free record the two are equal; noise only lowers the ratio): warned, as a floor
+#: that overstates.
+RESIDUAL_RATIO_LIMIT = 10.0
 
 
 class FitError(ArgumentError):
@@ -95,9 +115,19 @@ class Estimate:
     std: float | None            # None: held, or not separable from others by this record
     unit: str = ""
     held: bool = False           # a start state kept at its starting value, not fitted
+    #: The parts of `std` (None with it): the Fisher standard error for independent
+    #: errors; that widened by the effective sample size of correlated residuals; the
+    #: systematic floor and shift (None without a companion record).
+    std_white: float | None = None
+    std_correlated: float | None = None
+    systematic_floor: float | None = None
+    systematic_shift: float | None = None
 
     def as_dict(self) -> dict:
-        out = {"value": self.value, "std": self.std, "start": self.start}
+        out = {"value": self.value, "std": self.std, "start": self.start,
+               "std_white": self.std_white, "std_correlated": self.std_correlated,
+               "systematic_floor": self.systematic_floor,
+               "systematic_shift": self.systematic_shift}
         if self.unit:
             out["unit"] = self.unit
         if self.held:
@@ -135,13 +165,34 @@ class FitResult:
     measured: dict = field(repr=False)
     fitted: dict = field(repr=False)     # column -> the fitted model's values
     started: dict = field(repr=False)    # column -> the starting model's values
+    #: How `std` was formed: a key of :data:`~harness.studies.fit_uncertainty.STD_METHODS`,
+    #: with ``+richardson-floor`` when a companion record gave a systematic floor.
+    std_method: str = "fisher"
+    effective_samples: dict = field(default_factory=dict)   # column -> N / tau
+    widened: list = field(default_factory=list)     # columns counted as N / tau samples
+    systematic: dict | None = None       # the companion's estimate of the record's error
 
     @property
     def correlated_residuals(self) -> list[str]:
         """Columns whose residuals are not white (lag-one autocorrelation above
-        :data:`WHITE_LIMIT`): there the errors are a model's, not a sensor's, and the
-        standard errors, which assume independent errors, understate the estimates' error."""
+        :data:`WHITE_LIMIT`): there the errors are a model's or an integrator's, not a
+        sensor's; their standard errors are widened by the effective sample size (see
+        :attr:`std_method`), and a bias the residuals cannot show needs a companion record."""
         return [c for c, rho in self.autocorrelation.items() if rho > WHITE_LIMIT]
+
+    @property
+    def std_method_description(self) -> str:
+        base, _, floor = self.std_method.partition("+")
+        return fu.STD_METHODS[base] + (", " + fu.FLOOR_METHOD if floor else "")
+
+    @property
+    def overstated_floor(self) -> list[str]:
+        """Columns where the companion's error estimate is far above the residual
+        (:data:`RESIDUAL_RATIO_LIMIT`): its floor overstates."""
+        if not self.systematic:
+            return []
+        return [c for c, v in self.systematic["residual_ratio"].items()
+                if v is not None and v > RESIDUAL_RATIO_LIMIT]
 
     def as_json(self) -> dict:
         return {"mechanism": self.mechanism, "model": self.model, "data": self.source,
@@ -158,7 +209,12 @@ class FitResult:
                 "singular_values": [float(s) for s in self.singular_values],
                 "iterations": self.iterations, "converged": self.converged,
                 "cost": self.cost, "runs": self.runs, "wall_s": self.wall,
-                "step": self.step, "scheme": self.scheme, "samples": self.samples}
+                "step": self.step, "scheme": self.scheme, "samples": self.samples,
+                "std_method": self.std_method,
+                "std_method_description": self.std_method_description,
+                "effective_samples": self.effective_samples,
+                "widened_columns": self.widened,
+                "systematic": self.systematic}
 
 
 def _finite(v: float):
@@ -252,9 +308,10 @@ class _Problem:
     def predicted(self, Z) -> np.ndarray:
         return Z[0][:, self.index].T                   # columns x N
 
-    def evaluate(self, params, s0, jacobian: bool):
+    def evaluate(self, params, s0, jacobian: bool, law=None):
         """(predicted columns x N, sensitivities unknowns x columns x N or None); None
-        predictions when the model's run fails (a state it cannot assemble or leaves)."""
+        predictions when the model's run fails (a state it cannot assemble or leaves).
+        `law`: other inputs than the record's (a real run only)."""
         try:
             z0 = self.start_state(params, s0)
         except (runs.StateError, ValueError, np.linalg.LinAlgError):
@@ -263,7 +320,8 @@ class _Problem:
             self.runs += 1
             tr = runs.simulate_reduced(self.mechanism, self.model, params, z0,
                                        duration=self.duration, sample_period=self.period,
-                                       step=self.step, scheme=self.scheme, law=self.law)
+                                       step=self.step, scheme=self.scheme,
+                                       law=self.law if law is None else law)
             if tr.failure[0] or not np.all(np.isfinite(tr.z)):
                 return None, None
             return self.predicted(tr.z), None
@@ -348,14 +406,17 @@ def _solve_lm(problem: _Problem, params, s0, sigma, *, max_iterations, progress,
 def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str = "redundant",
         step: float | None = None, noise: dict[str, float] | None = None,
         hold: tuple[str, ...] | None = None, max_iterations: int = 40,
-        progress=None) -> FitResult:
+        progress=None, companion: Companion | None = None) -> FitResult:
     """Fit parameters `names` (fields of `params`, or ``a+b`` groups scaled together) and
     the initial state of reduced model `model` to `recording`; `noise` gives sigma per
     measured column (the others' are estimated). `hold` names start states kept instead
     of fitted: at the record's first sample where measured, else coordinates at the
-    nominal state's and rates and actuator states at 0; default: the actuator states the record does not measure (a drive's
-    current, whose start the samples of the motion barely see: its time constant is
-    far below a sample period)."""
+    nominal state's and rates and actuator states at 0; default: the actuator states the
+    record does not measure (a drive's current, whose start the samples of the motion
+    barely see: its time constant is far below a sample period). `companion`: the same
+    motion recorded at another step, whose Richardson estimate of the record's own step
+    error gives the standard errors a systematic floor
+    (:mod:`harness.studies.fit_uncertainty`)."""
     if hold is None:
         hold = tuple(v.name for v in mechanism.actuator_states
                      if v.name not in recording.measured)
@@ -372,6 +433,8 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     bad = [c for c, v in (noise or {}).items() if not (math.isfinite(v) and v > 0)]
     if bad:
         raise FitError("--noise", f"{bad[0]}={noise[bad[0]]!r}: must be a finite number > 0")
+    if companion is not None:
+        _check_companion(recording, companion)
     problem = _Problem(mechanism, params, recording, names, model, step, noise, hold)
     if problem.duration / problem.step > 5e7:
         raise FitError("--data", f"{problem.duration:g} s at step {problem.step:g} s: at most "
@@ -413,6 +476,7 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
     converged = False
     at = (yhat0, S0)
     for k in range(passes):
+        sigma_fit = dict(sigma)      # the weights the estimates are the optimum of
         params, s0, yhat, J, it, converged, S = _solve_lm(
             problem, params, s0, sigma, max_iterations=max_iterations, progress=progress,
             history=history, at=at)
@@ -449,9 +513,8 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
         if settled or not np.any(moves[np.isfinite(moves)] > REWEIGHT_TOL):
             break
     P = len(names)
-    scale = np.linalg.norm(J, axis=0)
-    scale[scale == 0] = 1.0
-    U, sv, Vt = np.linalg.svd(J / scale, full_matrices=False)
+    pinv = fu.pseudoinverse(J, SEPARATE_TOL)
+    sv, Vt = pinv.sv, pinv.vt
     rel = sv / sv[0]
     groups, blind_set = [], set()
     start_names = initial_names(mechanism)
@@ -460,12 +523,40 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
         members = [all_names[j] for j in np.flatnonzero(np.abs(Vt[i]) > GROUP_COMPONENT)]
         groups.append(members)
         blind_set.update(j for j in np.flatnonzero(np.abs(Vt[i]) > GROUP_COMPONENT))
-    keep = rel >= SEPARATE_TOL
-    # Covariance of the unknowns (eps, s0): (J^T J)^-1, through the SVD (pseudo-inverse
-    # when some combination is inseparable).
-    Vk = Vt[keep].T / scale[:, None]
-    cov = (Vk / sv[keep] ** 2) @ Vk.T
-    std = np.sqrt(np.maximum(np.diag(cov), 0))
+    res = problem.y - yhat
+    autocorrelation = {c: _lag1(row) for c, row in zip(problem.columns, res)}
+    # Covariance of the unknowns (eps, s0) for independent errors: (J^T J)^-1, through
+    # the SVD (pseudo-inverse when some combination is inseparable).
+    cov_white = pinv.covariance
+    # Correlated residuals: a column's errors count as N/tau samples (a sandwich on the
+    # estimate's weights, Cov(e) = tau max(s^2, 1) I on that column's block).
+    N = problem.y.shape[1]
+    nu = J.shape[1]
+    effective, widened = {}, []
+    cov_corr = cov_white
+    blocks = pinv.matrix.reshape(nu, len(problem.columns), N)
+    for c_i, (c, row) in enumerate(zip(problem.columns, res)):
+        tau = fu.integrated_time(row)
+        effective[c] = N / tau
+        rho = autocorrelation[c]
+        if fu.significant_lag1(rho, N) or rho > WHITE_LIMIT:
+            s2 = float(np.mean((row / sigma[c]) ** 2))
+            k = tau * max(s2, 1.0)
+            if k > 1.0:
+                widened.append(c)
+                A_c = blocks[:, c_i, :]
+                cov_corr = cov_corr + (k - 1.0) * (A_c @ A_c.T)
+    systematic, shift = None, None
+    if companion is not None:
+        systematic, shift = _systematic(problem, companion, params, s0, yhat, S, sigma_fit)
+    cov = cov_corr if shift is None else cov_corr + np.outer(shift, shift)
+    method = "effective-sample-size" if widened else "fisher"
+    if companion is not None:
+        method += "+richardson-floor"
+
+    def spread(m):
+        return np.sqrt(np.maximum(np.diag(m), 0))
+    std, std_white, std_corr = spread(cov), spread(cov_white), spread(cov_corr)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
     # The estimates are theta_j = theta_j0 (1 + eps_j): their correlation is that of the
@@ -476,30 +567,100 @@ def fit(mechanism: Mechanism, params, recording: Recording, names, *, model: str
         if j < P:
             corr[j, :] = np.nan
             corr[:, j] = np.nan
+
+    def parts(j, size):
+        """(std, std_white, std_correlated, floor, shift) of unknown j in units of `size`
+        (a parameter's |value|: the unknowns are relative changes), None where blind."""
+        if j in blind_set:
+            return dict(std=None)
+        out = dict(std=float(abs(size) * std[j]), std_white=float(abs(size) * std_white[j]),
+                   std_correlated=float(abs(size) * std_corr[j]))
+        if shift is not None:
+            out.update(systematic_floor=float(abs(size * shift[j])),
+                       systematic_shift=float(size * shift[j]))
+        return out
     units = {v.name: v.unit for v in mechanism.state_table}
-    estimates = tuple(Estimate(
-        name, float(_value(start_params, name)), float(_value(params, name)),
-        None if j in blind_set else float(abs(_value(params, name)) * std[j]))
-        for j, name in enumerate(names))
+    estimates = tuple(Estimate(name, float(_value(start_params, name)),
+                               float(_value(params, name)),
+                               **parts(j, _value(params, name)))
+                      for j, name in enumerate(names))
     column = {j: P + k for k, j in enumerate(problem.free)}
     initial = tuple(Estimate(f"{c}(0)", float(problem.s0_start[j]), float(s0[j]),
-                             None if j not in column or column[j] in blind_set
-                             else float(std[column[j]]), units[c], held=j not in column)
+                             unit=units[c], held=j not in column,
+                             **(parts(column[j], 1.0) if j in column else dict(std=None)))
                     for j, c in enumerate(start_names))
-    res = problem.y - yhat
     return FitResult(
         mechanism=mechanism.name, model=model, source=recording.source, parameters=estimates,
         initial=initial, correlation=corr,
         unidentifiable=[n for j, n in enumerate(all_names) if j in blind_set and j < P],
         groups=groups, sigma=sigma, sigma_given={c: c in problem.noise for c in sigma},
         rms={c: float(np.sqrt(np.mean(row ** 2))) for c, row in zip(problem.columns, res)},
-        autocorrelation={c: _lag1(row) for c, row in zip(problem.columns, res)},
+        autocorrelation=autocorrelation,
         singular_values=sv, iterations=total_it, converged=converged, cost=history,
         runs=problem.runs, wall=time.perf_counter() - t_start, step=problem.step,
         scheme=problem.scheme, samples=problem.y.shape[1], t=recording.t,
         measured=dict(zip(problem.columns, problem.y)),
         fitted=dict(zip(problem.columns, yhat)),
-        started=dict(zip(problem.columns, start_run)))
+        started=dict(zip(problem.columns, start_run)),
+        std_method=method, effective_samples=effective, widened=widened,
+        systematic=systematic)
+
+
+def _check_companion(recording: Recording, companion: Companion) -> None:
+    """The companion must record the same motion: the same sample times, every measured
+    column of the record, a step ratio other than 1 and a positive order."""
+    rec, other = recording, companion.recording
+    q, p = companion.ratio, companion.order
+    if not (math.isfinite(q) and q > 0 and abs(q - 1) > 1e-9):
+        raise FitError("--richardson-ratio", f"{q:g}: the companion's step over the record's "
+                                             "must be a finite number > 0 other than 1")
+    if not (math.isfinite(p) and p > 0):
+        raise FitError("--richardson-order", f"{p:g}: must be a finite number > 0")
+    where = f"{other.source!r}"
+    if len(other.t) != len(rec.t) or np.abs(other.t - rec.t).max() > (
+            UNIFORM_TOLERANCE * rec.period):
+        raise FitError("--richardson", f"{where}: {len(other.t)} samples over "
+                                       f"{other.duration:g} s, the record {len(rec.t)} over "
+                                       f"{rec.duration:g} s: the companion must sample the "
+                                       "same motion at the same times")
+    missing = [c for c in rec.measured if c not in other.measured]
+    if missing:
+        raise FitError("--richardson", f"{where}: no column {missing[0]!r}, which the record "
+                                       "measures")
+
+
+def _systematic(problem: _Problem, companion: Companion, params, s0, yhat, S, sigma_fit):
+    """(the systematic block of fit.json, the shift of the unknowns): Richardson's estimate
+    of the record's own error from the companion (brought to the record's inputs by the
+    fitted model's response to the difference of the inputs), pushed through the
+    pseudo-inverse of the Jacobian at the weights the estimates are the optimum of."""
+    other = companion.recording
+    yc = np.stack([other.measured[c] for c in problem.columns])
+    corrected = not np.array_equal(other.inputs, problem.recording.inputs)
+    if corrected:
+        law = ReplayedInputs(other.inputs, problem.period)
+        moved, _ = problem.evaluate(params, s0, False, law=law)
+        if moved is None:
+            raise FitError("--richardson", f"{other.source!r}: the {problem.model} model "
+                                           "fails on the companion's inputs")
+        yc = yc - (moved - yhat)
+    b = fu.record_error(problem.y, yc, companion)               # record - exact motion
+    w = 1.0 / np.array([sigma_fit[c] for c in problem.columns])[:, None]
+    J = (S * w[None]).reshape(S.shape[0], -1).T
+    A = fu.pseudoinverse(J, SEPARATE_TOL).matrix
+    bw = (b * w).ravel()
+    shift = A @ bw
+    unfitted = (bw - J @ shift).reshape(b.shape)               # what the fit cannot absorb
+    res = (problem.y - yhat) * w
+    ratio = {}
+    for c, u, r in zip(problem.columns, unfitted, res):
+        rr = float(np.sqrt(np.mean(r ** 2)))
+        ratio[c] = float(np.sqrt(np.mean(u ** 2))) / rr if rr > 0 else None
+    block = {"data": other.source, "step_ratio": companion.ratio, "order": companion.order,
+             "record_level": companion.level, "inputs_corrected": corrected,
+             "max_abs_error": {c: float(np.abs(row).max()) for c, row in zip(problem.columns, b)},
+             "residual_ratio": ratio}
+    return block, shift
 
 
 def _lag1(r: np.ndarray) -> float:
