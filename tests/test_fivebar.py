@@ -239,11 +239,23 @@ def test_power_flags_small_parameter_errors(tmp_path):
             assert table[name][sign] is not None and table[name][sign] <= eps, (name, table[name])
 
 
-@pytest.mark.slow
+@pytest.mark.slow      # 8 rays on 3 models, widened up to s = 20: ~10 s
 def test_roa_draws_the_region_with_the_singular_curve(tmp_path):
+    """The default search widens until every ray meets its boundary: beyond the old
+    limit s = 3 on 5 of the 8 rays, just inside the near-singular starts (s = 3.831 and
+    2.634) on the others; no ray is capped, so the area is the region's."""
     res = _run("roa", "--rays", "8", "--out", tmp_path / "roa", "--json")
     assert res.returncode == 0, res.stderr
     doc = json.loads((tmp_path / "roa" / "roa.json").read_text())
     assert doc["mechanism"] == "fivebar" and doc["plane"] == ["theta1", "theta4"]
     assert "singular" in doc and doc["singular"]["grid"], doc.keys()
     assert (tmp_path / "roa" / "roa.png").stat().st_size > 10_000
+    assert doc["s_max"] == 20 and not doc["area_is_lower_bound"]
+    assert doc["cap_reason"][0] == doc["cap_reason"][6] == doc["cap_reason"][7] == \
+        "near_singular"
+    # The boundaries observed on these rays (the same rays of the 32-ray default study),
+    # within the bisection's tolerance 0.02; the three models agree on every ray.
+    observed = [3.701, 12.19, 9.574, 9.844, 9.574, 12.19, 3.701, 2.593]
+    for model, d in doc["models"].items():
+        assert d["capped_rays"] == [] and d["limited_rays"] == {}, model
+        np.testing.assert_allclose(d["radius"], observed, atol=0.02, err_msg=model)

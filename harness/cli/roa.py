@@ -7,6 +7,7 @@ import json
 import sys
 
 from ..forms import reduced_models
+from ..studies.roa import FIRST_REACH, S_MAX
 from . import common
 from .console import Progress, StopFlag, make_pool, study_dir
 from .options import positive_float
@@ -24,7 +25,8 @@ def add_parser(sub, mechanism) -> None:
         "roa", help="region of attraction of each model's closed loop, along rays",
         description="Along rays in a plane of initial deviations, the largest amplitude from "
                     "which each model's closed loop (the validate law, input limits and "
-                    "control period) still converges, by bisection.")
+                    "control period) still converges: the search widens on its own up to "
+                    "--s-max, then bisects.")
     common.add_parameter_options(p, mechanism)
     common.add_model_options(p, mechanism)
     common.add_design_options(p, mechanism)
@@ -42,8 +44,14 @@ def add_parser(sub, mechanism) -> None:
     p.add_argument("--tolerance", type=float, default=0.02, metavar="S",
                    help="bisection tolerance in units of the region's half-widths, (0, 0.5] "
                         "(0.02)")
-    p.add_argument("--s-max", type=float, default=3.0, metavar="S",
-                   help="largest amplitude searched, in half-widths, (0, 20] (3)")
+    p.add_argument("--s-max", type=float, default=S_MAX, metavar="S",
+                   help=f"the widest amplitude searched, in half-widths, (0, {S_MAX:g}] "
+                        f"(default {S_MAX:g}): each ray's search starts at "
+                        f"{FIRST_REACH:g} and doubles while a model still converges "
+                        "there, until it fails, the start meets a physical limit (the loop "
+                        "cannot close, condition (3) near-singular, the mechanism's own "
+                        "limit) or S; a ray still converging at S is reported as capped "
+                        "and the area as a lower bound")
     p.add_argument("--horizon", type=positive_float("--horizon"), default=None, metavar="S",
                    help="simulated time per case, s (default 10 / |Re| of the slowest "
                         "closed-loop pole)")
@@ -83,7 +91,7 @@ def run(args, mechanism) -> int:
 
 
 def _run(args, config, out) -> int:
-    from ..outputs.roa_files import roa_table, write_roa
+    from ..outputs.roa_files import roa_bound_note, roa_table, write_roa
     from ..studies.roa import run_roa
     pool = make_pool(args, config.validate)
     progress = Progress(label="roa")
@@ -97,11 +105,15 @@ def _run(args, config, out) -> int:
     doc = write_roa(result, out)
     if args.json:
         json.dump({k: doc[k] for k in ("plane", "rays", "models", "disagreement", "horizon",
-                                       "scales", "tolerance", "interrupted")}, sys.stdout,
+                                       "scales", "tolerance", "interrupted", "s_max", "cap",
+                                       "cap_reason", "area_is_lower_bound")}, sys.stdout,
                   indent=2)
         sys.stdout.write("\n")
     else:
         print("\n".join(roa_table(doc)))
+        note = roa_bound_note(doc)
+        if note:
+            print(note)
         print(f"{result.evaluations} runs in {result.timings['total']:.0f} s; written to {out}/ "
               "(roa.md, roa.json, roa.png)")
     if result.interrupted:

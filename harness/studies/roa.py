@@ -12,16 +12,26 @@ fails, diverges, or has not settled (``ControlSpec.settle``) by the horizon coun
 not converging. The horizon follows from the closed loop's slowest stable pole
 :math:`\sigma`: :math:`T = 10/|\sigma|`.
 
-A ray is capped where its initial state would already fail (the ball off the chute, a
-singular configuration, a loop that cannot close); a ray that converges up to its cap
-reports the cap (``capped``). Regions need not be star-shaped: after the bisection,
-every ray's segment below its boundary is checked at 1/4, 1/2 and 3/4 of it, and rays
-where it fails there are reported.
+The search widens on its own. Every ray starts with the bracket s in (0, 3] (``FIRST_REACH``,
+or ``s_max`` if smaller); where a model still converges at the bracket's upper end, that
+ray's bracket is doubled (6, 12, ...) up to ``s_max`` (default 20), until the model fails
+there (then the bisection takes over between the last converging and the failing s), or the
+ray meets a physical limit, or ``s_max``. A physical limit is a start that already fails:
+the loop cannot close (``assembly``), condition (3) near-singular (``near_singular``), or the
+mechanism's own failure check (the ball off the chute: ``left_beam``; a joint limit). The
+start's health is scanned outward along each ray at the bisection's tolerance (at most
+1000 points over ``s_max``), batched, and the first failing start is then bisected to 1e-9
+relative; the ray's search ends just inside it (``cap``, its reason ``cap_reason``). A
+model that converges up to a physical limit reports it (``limited_rays``, with the reason);
+one that converges up to ``s_max`` is capped (``capped_rays``): its region there is larger
+than found, and its area a lower bound (``area_is_lower_bound``). ``capped`` marks both, per
+ray. Regions need not be star-shaped: after the bisection, every ray's segment below its
+boundary is checked at 1/4, 1/2 and 3/4 of it, and rays where it fails there are reported.
 
-Cost: every bisection level is one batch per model across all rays (MuJoCo at the
-plant's coarse timestep, the reduced models at their fine step), split in tasks over the
-sweep's executor (:mod:`harness.scheduler`: retries, progress, and a clean stop that
-keeps the brackets found so far).
+Cost: every level is one batch per model across the rays still open, the rays that widen
+alongside those that bisect (MuJoCo at the plant's coarse timestep, the reduced models at
+their fine step), split in tasks over the sweep's executor (:mod:`harness.scheduler`:
+retries, progress, and a clean stop that keeps the brackets found so far).
 
 Areas are in the plane's physical units, from the polar sums
 :math:`A = \sum_k \tfrac12 s_k^2\,\Delta\varphi\,h_a h_b`; the symmetric difference of
@@ -50,26 +60,37 @@ from ..runs import conditioning, simulate_reduced, start_of
 from ..scheduler import Schedule, Task, run_tasks
 
 __all__ = ["RoaConfig", "RoaResult", "run_roa", "horizon_for", "converges", "SEGMENT_CHECKS",
-           "MAX_HORIZON"]
+           "MAX_HORIZON", "S_MAX", "FIRST_REACH", "HEALTH_SCAN_POINTS", "ASSEMBLY", "AT_S_MAX"]
 
 #: Checks of the segment below a boundary, as fractions of it.
 SEGMENT_CHECKS = (0.25, 0.5, 0.75)
 #: The longest horizon a study may ask for, s.
 MAX_HORIZON = 600.0
+#: The widest search a study may ask for (``s_max``, in half-widths), also its default.
+S_MAX = 20.0
+#: Where every ray's search starts: s in (0, FIRST_REACH], doubled while a model converges.
+FIRST_REACH = 3.0
+#: The start's health is scanned at the tolerance, at most this many points over s_max.
+HEALTH_SCAN_POINTS = 1000
+#: The reason a ray's search ends where the loop cannot close from the start.
+ASSEMBLY = "assembly"
+#: The reason a ray's search ends at s_max, the start still healthy.
+AT_S_MAX = "s_max"
 
 
 @dataclass(frozen=True)
 class RoaConfig:
     """A region-of-attraction study: the validate configuration it shares (design, plant,
-    steps, models; its cases unused), the plane, the rays, the bisection's tolerance and
-    reach, the horizon (None: from the slowest closed-loop pole). Its rules are checked
-    as it is built (ArgumentError naming the field)."""
+    steps, models; its cases unused), the plane, the rays, the bisection's tolerance, the
+    widest search (``s_max``: the widening's cap), the horizon (None: from the slowest
+    closed-loop pole). Its rules are checked as it is built (ArgumentError naming the
+    field)."""
 
     validate: SweepConfig
     plane: tuple[str, str]
     rays: int = 32
     tolerance: float = 0.02          # in s (units of the region's half-widths)
-    s_max: float = 3.0
+    s_max: float = S_MAX
     horizon: float | None = None
 
     def __post_init__(self):
@@ -82,8 +103,9 @@ class RoaConfig:
         if not (np.isfinite(self.tolerance) and 0 < self.tolerance <= 0.5):
             raise ArgumentError(f"{self.tolerance!r}: must lie in (0, 0.5]",
                                 argument="tolerance")
-        if not (np.isfinite(self.s_max) and 0 < self.s_max <= 20):
-            raise ArgumentError(f"{self.s_max!r}: must lie in (0, 20]", argument="s_max")
+        if not (np.isfinite(self.s_max) and 0 < self.s_max <= S_MAX):
+            raise ArgumentError(f"{self.s_max!r}: must lie in (0, {S_MAX:g}]",
+                                argument="s_max")
         if self.horizon is not None and not (np.isfinite(self.horizon)
                                              and 0 < self.horizon <= MAX_HORIZON):
             raise ArgumentError(f"{self.horizon!r}: must lie in (0, {MAX_HORIZON:g}] s",
@@ -130,6 +152,16 @@ class RoaConfig:
     def angles(self) -> np.ndarray:
         return 2 * np.pi * np.arange(self.rays) / self.rays
 
+    @property
+    def first_reach(self) -> float:
+        """The upper end of every ray's first bracket."""
+        return min(FIRST_REACH, self.s_max)
+
+    @property
+    def scan_spacing(self) -> float:
+        """The spacing in s at which a ray's start is checked for health."""
+        return max(self.tolerance, self.s_max / HEALTH_SCAN_POINTS)
+
 
 @dataclass
 class RoaResult:
@@ -138,7 +170,10 @@ class RoaResult:
     scales: np.ndarray                 # h_a, h_b
     horizon: float
     slowest_pole: complex
-    cap: np.ndarray                    # rays: largest s whose start is healthy
+    cap: np.ndarray                    # rays: where the search ended (a limit, s_max, or
+    #                                    the widest bracket any model needed)
+    cap_reason: list = field(default_factory=list)    # rays: ASSEMBLY, a start's failure,
+    #                                    AT_S_MAX, or None (no model converged up to it)
     radius: dict = field(default_factory=dict)        # model -> rays (s)
     capped: dict = field(default_factory=dict)        # model -> rays (bool)
     not_monotone: dict = field(default_factory=dict)  # model -> ray indices
@@ -146,6 +181,7 @@ class RoaResult:
     singular: np.ndarray | None = None                # grid of condition (3) in the plane
     timings: dict = field(default_factory=dict)
     evaluations: int = 0
+    levels: int = 0                                   # batches run (one per model each)
     interrupted: bool = False
     retries: int = 0
 
@@ -163,6 +199,23 @@ class RoaResult:
         tol = self.config.tolerance
         return np.flatnonzero(np.abs(self.radius[a] - self.radius[b]) > 2 * tol).tolist()
 
+    def capped_rays(self, model: str) -> list[int]:
+        """Rays on which `model` still converges at s_max: its region reaches further."""
+        return [k for k in np.flatnonzero(self.capped[model]).tolist()
+                if self.cap_reason[k] == AT_S_MAX]
+
+    def limited_rays(self, model: str) -> dict[int, str]:
+        """Rays on which `model` converges up to a physical limit: ray -> the reason the
+        start fails just beyond it."""
+        return {k: self.cap_reason[k] for k in np.flatnonzero(self.capped[model]).tolist()
+                if self.cap_reason[k] not in (None, AT_S_MAX)}
+
+    def area_is_lower_bound(self, model: str) -> bool:
+        """Whether `model`'s region reaches beyond the area found: a ray capped at s_max,
+        or (interrupted) one whose widening had not ended."""
+        return any(self.capped[model][k] and self.cap_reason[k] in (None, AT_S_MAX)
+                   for k in range(len(self.angles)))
+
     def boundary_points(self, model: str) -> np.ndarray:
         """rays x 2 physical deviations of the boundary."""
         s = self.radius[model]
@@ -176,7 +229,10 @@ class RoaResult:
                          "capped": self.capped[m].tolist(),
                          "boundary": self.boundary_points(m).tolist(),
                          "not_monotone_rays": self.not_monotone[m],
-                         "bracket_high": self.bracket_high[m].tolist()}
+                         "bracket_high": self.bracket_high[m].tolist(),
+                         "capped_rays": self.capped_rays(m),
+                         "limited_rays": {str(k): v for k, v in self.limited_rays(m).items()},
+                         "area_is_lower_bound": self.area_is_lower_bound(m)}
         disagreement = {}
         if REFERENCE_MODEL in self.radius:
             ref = self.area(REFERENCE_MODEL)
@@ -193,7 +249,11 @@ class RoaResult:
                 "region's half-widths along each plane axis); boundary in physical units",
                 "tolerance": self.config.tolerance, "horizon": self.horizon,
                 "slowest_pole": [self.slowest_pole.real, self.slowest_pole.imag],
-                "cap": self.cap.tolist(), "models": models, "model_order": list(models),
+                "cap": self.cap.tolist(), "cap_reason": list(self.cap_reason),
+                "s_max": self.config.s_max, "first_reach": self.config.first_reach,
+                "scan_spacing": self.config.scan_spacing,
+                "area_is_lower_bound": any(d["area_is_lower_bound"] for d in models.values()),
+                "models": models, "model_order": list(models),
                 "disagreement": disagreement,
                 "interrupted": self.interrupted, "chunk_retries": self.retries,
                 **({} if self.singular is None else {"singular": self._singular_json()})}
@@ -218,19 +278,27 @@ def horizon_for(eigenvalues: np.ndarray) -> tuple[float, complex]:
     return 10.0 / abs(slowest.real), complex(slowest)
 
 
-def _start(config: SweepConfig, x: np.ndarray):
-    """(reported start, healthy) of absolute initial values (rows x independent_names);
-    rows that cannot be assembled are unhealthy."""
-    m = config.mechanism
-    ok = np.zeros(len(x), dtype=bool)
-    out = np.full((len(x), len(m.state_names)), np.nan)
-    for k in range(len(x)):       # one by one: a row that cannot close fails alone
-        try:
-            start = start_of(m, config.params, x[k:k + 1])
-        except ValueError:       # StateError, or a singular Newton step
-            continue
-        out[k], ok[k] = start.reported[0], start.failure[0] == ""
-    return out, ok
+def _starts(config: SweepConfig, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(redundant-form starts, NaN rows where the loop cannot close; per row '' where the
+    start is healthy, else why it already fails: ASSEMBLY, or the health check's reason)
+    of absolute initial values (rows x independent_names). Batched; a batch that cannot
+    be assembled is split, so a row that cannot close fails alone."""
+    try:
+        start = start_of(config.mechanism, config.params, x)
+    except ValueError:       # StateError, or a singular Newton step
+        if len(x) == 1:
+            q0, _, x0 = config.nominal          # z0: q, the independent rates, actuators
+            width = len(q0) + config.mechanism.n_independent + len(x0)
+            return np.full((1, width), np.nan), np.array([ASSEMBLY], dtype=object)
+        h = len(x) // 2
+        (za, wa), (zb, wb) = _starts(config, x[:h]), _starts(config, x[h:])
+        return np.concatenate([za, zb]), np.concatenate([wa, wb])
+    return start.z0, np.asarray(start.failure, dtype=object)
+
+
+def _health(config: SweepConfig, x: np.ndarray) -> np.ndarray:
+    """Per row of absolute initial values: '' where the start is healthy, else why not."""
+    return _starts(config, x)[1]
 
 
 def converges(config: SweepConfig, model: str, x: np.ndarray, horizon: float,
@@ -255,23 +323,33 @@ def converges(config: SweepConfig, model: str, x: np.ndarray, horizon: float,
     return outcomes_of(config, tr, design).outcome == Outcome.CONVERGED.value
 
 
-def _cap(config: SweepConfig, base: np.ndarray, direction: np.ndarray, s_max: float):
-    """Per ray: the largest s <= s_max whose initial state is healthy (bisection to 1e-9
-    relative), less a margin of 1e-6 of it."""
-    rays = len(direction)
-    lo = np.zeros(rays)
-    hi = np.full(rays, s_max)
-    _, ok = _start(config, base + hi[:, None] * direction)
-    cap = np.where(ok, s_max, 0.0)
-    todo = ~ok
-    for _ in range(40):
-        if not todo.any():
-            break
-        mid = 0.5 * (lo + hi)
-        _, good = _start(config, base + mid[:, None] * direction)
-        lo = np.where(todo & good, mid, lo)
-        hi = np.where(todo & ~good, mid, hi)
-    return np.where(todo, lo * (1 - 1e-6), cap)
+def _reach(config: SweepConfig, base: np.ndarray, direction: np.ndarray, s_from: float,
+           s_to: float, spacing: float, block: int = 64) -> tuple[float, str | None]:
+    """Along one ray (base + s direction) whose start is healthy at `s_from`: (how far the
+    start stays healthy up to `s_to`, why it fails beyond: None if it does not). The start
+    is checked at points no further apart than `spacing`, outward in blocks; between the
+    last healthy and the first failing point, the limit is bisected to 1e-9 relative, less
+    a margin of 1e-6 of it (never below `s_from`)."""
+    n = max(1, int(np.ceil((s_to - s_from) / spacing - 1e-9)))
+    s = s_from + (s_to - s_from) * np.arange(1, n + 1) / n
+    for k in range(0, n, block):
+        why = _health(config, base + s[k:k + block, None] * direction)
+        bad = np.flatnonzero(why != "")
+        if not bad.size:
+            continue
+        j = k + int(bad[0])
+        lo, hi, reason = (s[j - 1] if j else s_from), s[j], str(why[bad[0]])
+        for _ in range(60):
+            if hi - lo <= 1e-9 * hi:
+                break
+            mid = 0.5 * (lo + hi)
+            got = _health(config, (base + mid * direction)[None])[0]
+            if got == "":
+                lo = mid
+            else:
+                hi, reason = mid, str(got)
+        return max(s_from, lo * (1 - 1e-6)), reason
+    return float(s_to), None
 
 
 def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respawn=None,
@@ -287,19 +365,34 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
     a, b = config.axes
     scales = np.array([region[a].half_width, region[b].half_width])
     angles = config.angles
+    rays = config.rays
     names = list(m.independent_names)
     q, qd, x = vc.nominal
     nominal = np.concatenate([q, qd, x])
     base = nominal[[m.column[n] for n in names]]
-    direction = np.zeros((config.rays, len(names)))
+    direction = np.zeros((rays, len(names)))
     direction[:, names.index(region[a].name)] = scales[0] * np.cos(angles)
     direction[:, names.index(region[b].name)] = scales[1] * np.sin(angles)
-    cap = _cap(vc, base, direction, config.s_max)
+    # Per ray: how far the start's health is known (`scanned`), where the search ends
+    # (`cap`: just inside a physical limit, at s_max, or at `scanned`) and why.
+    scanned = np.zeros(rays)
+    cap = np.zeros(rays)
+    reason: list = [None] * rays
+
+    def widen(which, to) -> None:
+        for k, s_to in zip(which, to):
+            cap[k], why = _reach(vc, base, direction[k], scanned[k], s_to, config.scan_spacing)
+            scanned[k] = s_to if why is None else cap[k]
+            reason[k] = why if why is not None else (AT_S_MAX if s_to >= config.s_max
+                                                     else None)
+    every = np.arange(rays)
+    widen(every, np.full(rays, config.first_reach))
     result = RoaResult(config=config, angles=angles, scales=scales, horizon=horizon,
-                       slowest_pole=slowest, cap=cap)
+                       slowest_pole=slowest, cap=cap, cap_reason=reason)
     models = list(vc.models)
+    widenings = max(0, int(np.ceil(np.log2(config.s_max / config.first_reach) - 1e-9)))
     levels = int(np.ceil(np.log2(config.s_max / config.tolerance))) + 2
-    total = levels + 1
+    total = 1 + widenings + levels + 1
     done = [0]
     schedule = Schedule()
 
@@ -307,11 +400,11 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
         """model -> (rays, s) -> converged; one batch per model (MuJoCo's in two chunks);
         None when stopped."""
         tasks, where, out = [], {}, {}
-        for model, (rays, s) in points.items():
+        for model, (which, s) in points.items():
             out[model] = np.zeros(len(s), dtype=bool)
             if not len(s):
                 continue
-            xs = base + s[:, None] * direction[rays]
+            xs = base + s[:, None] * direction[which]
             size = max(1, -(-len(s) // 2)) if model == "mujoco" else len(s)
             for ids in chunks(len(s), size):
                 where[len(tasks)] = (model, ids)
@@ -326,30 +419,50 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
         if schedule.stopped:
             return None
         result.evaluations += sum(len(s) for _, s in points.values())
+        result.levels += 1
         done[0] += 1
         if reporter:
             reporter("rays", min(1.0, done[0] / total))
         return out
 
-    every = np.arange(config.rays)
+    # Per model and ray: the largest s known to converge (lo), the smallest known to fail
+    # or, while `probe`, the search's end, not yet run (hi); `at_cap`: converges at cap.
+    lo = {model: np.zeros(rays) for model in models}
     hi = {model: cap.copy() for model in models}
-    lo = {model: np.zeros(config.rays) for model in models}
-    at_cap = evaluate({model: (every, cap.copy()) for model in models})
-    if at_cap is not None:
-        lo = {model: np.where(at_cap[model], cap, 0.0) for model in models}
-        for _ in range(levels):
-            open_rays = {model: np.flatnonzero(hi[model] - lo[model] > config.tolerance)
-                         for model in models}
-            if not any(len(v) for v in open_rays.values()):
-                break
-            mids = {model: (r, 0.5 * (lo[model][r] + hi[model][r]))
-                    for model, r in open_rays.items()}
-            ok = evaluate(mids)
-            if ok is None:
-                break
-            for model, (r, s) in mids.items():
-                lo[model][r] = np.where(ok[model], s, lo[model][r])
-                hi[model][r] = np.where(ok[model], hi[model][r], s)
+    probe = {model: np.ones(rays, dtype=bool) for model in models}
+    at_cap = {model: np.zeros(rays, dtype=bool) for model in models}
+    for _ in range(1 + widenings + levels):
+        points = {}
+        for model in models:
+            run_at_cap = np.flatnonzero(probe[model])
+            halve = np.flatnonzero(~probe[model] & (hi[model] - lo[model] > config.tolerance))
+            points[model] = (np.concatenate([run_at_cap, halve]),
+                             np.concatenate([cap[run_at_cap],
+                                             0.5 * (lo[model][halve] + hi[model][halve])]))
+        if not any(len(r) for r, _ in points.values()):
+            break
+        ok = evaluate(points)
+        if ok is None:
+            break
+        grow = np.zeros(rays, dtype=bool)
+        for model, (which, s) in points.items():
+            good = ok[model]
+            lo[model][which] = np.where(good, s, lo[model][which])
+            hi[model][which] = np.where(good, hi[model][which], s)
+            ran = probe[model][which]            # the runs at the search's end
+            at_cap[model][which[ran]] = good[ran]
+            probe[model][which[ran]] = False
+            wants = which[ran & good]
+            grow[wants[[reason[k] is None for k in wants]]] = True
+        if grow.any():                           # double the brackets still converging
+            which = np.flatnonzero(grow)
+            widen(which, np.minimum(2 * scanned[which], config.s_max))
+            for model in models:
+                more = np.flatnonzero(grow & at_cap[model])
+                fresh = more[cap[more] > lo[model][more]]
+                hi[model][more] = np.maximum(cap[more], lo[model][more])
+                probe[model][fresh] = True
+                at_cap[model][fresh] = False
     seg = None
     if not schedule.stopped:
         checks = {model: (np.tile(every, len(SEGMENT_CHECKS)),
@@ -359,29 +472,30 @@ def run_roa(config: RoaConfig, *, executor=None, reporter=None, stop=None, respa
     for model in models:
         result.radius[model] = lo[model]
         result.bracket_high[model] = hi[model]
-        result.capped[model] = (np.zeros(config.rays, dtype=bool) if at_cap is None
-                                else at_cap[model])
+        result.capped[model] = at_cap[model]
         if seg is None:
             result.not_monotone[model] = []
         else:
-            below = seg[model].reshape(len(SEGMENT_CHECKS), config.rays)
+            below = seg[model].reshape(len(SEGMENT_CHECKS), rays)
             result.not_monotone[model] = np.flatnonzero(~below.all(axis=0)
                                                         & (lo[model] > 0)).tolist()
     result.interrupted = schedule.stopped
     result.retries = schedule.retries
-    if m.system().m:
-        result.singular = _singular_grid(vc, base, scales, names, region, a, b, config.s_max)
+    if m.system().m:        # over the box the search spanned, in each axis
+        reach = np.array([np.abs(cap * np.cos(angles)).max(), np.abs(cap * np.sin(angles)).max()])
+        reach = np.where(reach > 0, 1.05 * reach, config.first_reach)
+        result.singular = _singular_grid(vc, base, scales, names, region, a, b, reach)
     result.timings["total"] = time.perf_counter() - t0
     return result
 
 
-def _singular_grid(vc: SweepConfig, base, scales, names, region, a, b, s_max, n: int = 61):
+def _singular_grid(vc: SweepConfig, base, scales, names, region, a, b, reach, n: int = 61):
     """Condition (3) of the initial state on a grid of the plane (n x n, physical
-    deviations from -s_max h to +s_max h): (x, y, conditioning), NaN where the loop
-    cannot close."""
+    deviations from -reach h to +reach h in each axis: the study's widest search): (x, y,
+    conditioning), NaN where the loop cannot close."""
     m = vc.mechanism
-    xs = np.linspace(-s_max * scales[0], s_max * scales[0], n)
-    ys = np.linspace(-s_max * scales[1], s_max * scales[1], n)
+    xs = np.linspace(-reach[0] * scales[0], reach[0] * scales[0], n)
+    ys = np.linspace(-reach[1] * scales[1], reach[1] * scales[1], n)
     X, Y = np.meshgrid(xs, ys)
     pts = np.tile(base, (n * n, 1))
     pts[:, names.index(region[a].name)] += X.ravel()
@@ -389,10 +503,10 @@ def _singular_grid(vc: SweepConfig, base, scales, names, region, a, b, s_max, n:
     nm = numeric_model(m)
     p = m.model.parameter_vector(vc.params)
     cond = np.full(n * n, np.nan)
-    for k in range(n * n):
-        try:
-            z0 = start_of(m, vc.params, pts[k:k + 1]).z0
-        except ValueError:
-            continue
-        cond[k] = conditioning(nm, z0[:, :len(m.coordinates)], p)[0]
+    for k in range(0, n * n, n):            # a grid row per batch
+        z0, _ = _starts(vc, pts[k:k + n])
+        closed = np.isfinite(z0[:, 0])
+        if closed.any():
+            cond[k + np.flatnonzero(closed)] = conditioning(
+                nm, z0[closed, :len(m.coordinates)], p)
     return np.stack([X, Y, cond.reshape(n, n)])
