@@ -27,7 +27,7 @@ import numpy as np
 __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "compare_pair",
            "safety_factor", "allowance", "richardson_error", "self_error", "running_samples",
            "levels_disagree", "failure_verdicts", "chunks", "concatenate", "scatter",
-           "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL"]
+           "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit"]
 
 
 class Verdict(str, enum.Enum):
@@ -56,6 +56,23 @@ def pair_models(key: str) -> tuple[str, str]:
     """The two models of a pair `key` (:func:`pair_key`)."""
     a, b = key.split("~")
     return a, b
+
+
+def worst_by_unit(values: Mapping[str, float | None], units: Mapping[str, str]
+                  ) -> dict[str, tuple[str, float]]:
+    """Per unit, the variable of `values` (name -> a discrepancy) with the largest one and
+    that value, in the order the units first appear; a headline names these, never the
+    first column. Missing and non-finite values are passed over (a unit with none of its
+    own is left out)."""
+    out: dict[str, tuple[str, float]] = {}
+    for name, value in values.items():
+        if value is None or not np.isfinite(value):
+            continue
+        unit = units[name]
+        if unit not in out or value > out[unit][1]:
+            out[unit] = (name, float(value))
+    order = list(dict.fromkeys(units[n] for n in values))
+    return {u: out[u] for u in order if u in out}
 
 
 class CaseArrays:

@@ -34,7 +34,7 @@ from .runs import HealthCheck, checked_inputs, constraint_measures
 from .trajectories import Trajectories
 
 __all__ = ["MujocoSetup", "mujoco_model", "mujoco_state", "simulate_mujoco", "setup_of",
-           "SensorReader", "mujoco_log"]
+           "SensorReader", "mujoco_log", "refsafe_raises"]
 
 #: Where this process (and the workers it starts, which inherit the environment) writes
 #: MuJoCo's log: a file's path, or "" for none. MuJoCo's own default is MUJOCO_LOG.TXT in
@@ -172,6 +172,25 @@ def mujoco_model(mechanism: Mechanism, params, setup):
     except ValueError as exc:
         raise ModelError(f"MuJoCo refuses this parameter set: {' '.join(str(exc).split())}"
                          ) from None
+
+
+def refsafe_raises(model) -> list[tuple[str, float, float]]:
+    """The equalities whose solref time constant MuJoCo's ``refsafe`` raises at the model's
+    timestep h: (name, the authored time constant, max(it, 2 h) used), for each with
+    0 < solref[0] < 2 h. None are raised with the flag disabled, or under the discrete
+    integrator, which leaves equality rows as authored (MuJoCo's option-flag-refsafe)."""
+    import mujoco
+    h = float(model.opt.timestep)
+    if (model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_REFSAFE
+            or model.opt.integrator == getattr(mujoco.mjtIntegrator, "mjINT_DISCRETE", -1)):
+        return []
+    out = []
+    for k in range(model.neq):
+        tc = float(model.eq_solref[k, 0])
+        if 0 < tc < 2 * h:
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, k) or f"#{k}"
+            out.append((name, tc, 2 * h))
+    return out
 
 
 def mujoco_state(mechanism: Mechanism, params, model, z: np.ndarray):

@@ -38,7 +38,7 @@ from .trajectories import Trajectories
 
 __all__ = ["assemble", "start_of", "Start", "simulate_reduced", "StateError", "HealthCheck",
            "constraint_measures", "drift_tolerance", "conditioning", "nominal",
-           "checked_inputs", "parameter_directions", "sensitivities"]
+           "checked_inputs", "parameter_directions", "sensitivities", "start_shift"]
 
 
 class StateError(ArgumentError):
@@ -163,6 +163,25 @@ def drift_tolerance(mechanism: Mechanism, params, q: np.ndarray) -> float:
         J = nm.constraint_jacobian(np.atleast_2d(q), mechanism.model.parameter_vector(params))
     J = np.abs(J[np.isfinite(J)])
     return 1e-8 * float(J.max(initial=1.0))
+
+
+def start_shift(mechanism: Mechanism, q_reference: np.ndarray, reported: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """How far the assembly moved each start (rows of reported states) from the reference
+    coordinates `q_reference` with the start's independent offsets applied: per row the
+    largest |change| of a dependent coordinate (in that coordinate's unit) and its name
+    ('' for a mechanism without constraints)."""
+    reported = np.atleast_2d(reported)
+    n = mechanism.n_independent
+    dependent = mechanism.coordinates[n:]
+    rows = reported.shape[0]
+    if not dependent:
+        return np.zeros(rows), np.full(rows, "", dtype=object)
+    d = np.abs(np.stack([reported[:, mechanism.column[v.name]] - q_reference[n + k]
+                         for k, v in enumerate(dependent)], axis=1))
+    worst = np.argmax(d, axis=1)
+    return (d[np.arange(rows), worst],
+            np.array([dependent[k].name for k in worst], dtype=object))
 
 
 def nominal(mechanism: Mechanism, params, point=None):

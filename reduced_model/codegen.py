@@ -101,10 +101,11 @@ def cached_module(key: str, build: Callable[[], str]) -> str:
     except OSError:
         pass
     if not _announced:
-        # The first run on a machine derives the equations symbolically: say so, or a
-        # minute of silence looks like a hang.
-        print("reduced_model: deriving and generating the models' code (first run on this "
-              f"machine, once; cached in {cache_dir()})", file=sys.stderr, flush=True)
+        # A model not cached yet (the first run on a machine, a new file or parameter
+        # set) derives its equations symbolically: say so, or a minute of silence looks
+        # like a hang.
+        print("reduced_model: deriving and generating the code of a model not cached yet "
+              f"(once per model; cached in {cache_dir()})", file=sys.stderr, flush=True)
         _announced.append(True)
     source = build()
     store_atomically(path, lambda fh: fh.write(source))

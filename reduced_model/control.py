@@ -145,10 +145,14 @@ class StateFeedback:
 
 @dataclass(frozen=True)
 class HeldInputs:
-    """Open loop: the same inputs for every case and every period."""
+    """Open loop: the same inputs for every case and every period; `lo`, `hi` the
+    inputs' limits when they have any (the values are held within them), for telling
+    which run holds an input at its limit."""
 
     values: np.ndarray
     control_period: float
+    lo: np.ndarray | None = None
+    hi: np.ndarray | None = None
 
     def __call__(self, t: float, z: np.ndarray, measured=None) -> np.ndarray:
         return np.tile(np.asarray(self.values, dtype=float), (np.asarray(z).shape[0], 1))

@@ -12,6 +12,7 @@ command line's own (a list's syntax, the workers, a scheduler's address) is chec
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,13 +21,32 @@ from .. import parameters, sweep
 from ..control import control_period_of
 from ..equilibrium import resolved_setpoint
 from ..mechanisms.base import Mechanism
-from ..pipeline.config import MAX_DELAY, check_delay
+from ..pipeline.config import GATES, MAX_DELAY, check_delay
+from ..tolerance import DEFAULT_TOLERANCE, parse_tolerance
 from .options import CLIError, positive_float
 
-__all__ = ["add_parameter_options", "add_model_options", "add_design_options",
+__all__ = ["add_verdict_options", "add_parameter_options", "add_model_options", "add_design_options",
            "add_plant_options", "add_sweep_options", "add_feedback_options", "configured",
            "load_params", "params_label", "design_choice", "run_design", "plant_choice",
            "sensor_model_from", "sweep_config", "require", "DesignChoice", "parse_assignments"]
+
+
+def add_verdict_options(p, mechanism: Mechanism) -> None:
+    """What a run is held to: the tolerance and the gated pairs (validate)."""
+    defaults = ", ".join(f"{u} {t:g}" for u, t in DEFAULT_TOLERANCE.items())
+    p.add_argument("--tolerance", dest="tolerance_spec", metavar="TOL|UNIT=TOL|NAME=TOL,..",
+                   help="the largest discrepancy from the exact model you accept, per compared "
+                        "variable in its unit: TOL for all, UNIT=TOL (rad=1e-3) or NAME=TOL, "
+                        f"mixed (default per unit: {defaults}); reported for every pair, "
+                        "and the pass rule of MuJoCo at a file's own settings")
+    p.add_argument("--gate", metavar="LIST",
+                   help="the pairs the exit code and --junit failures count: "
+                        + "; ".join(f"{k}: {v}" for k, v in GATES.items())
+                        + "; or pair keys such as mujoco~multipliers (default exact)")
+    if mechanism.hints.source:
+        p.add_argument("--assemble", action="store_true",
+                       help="run from the start the assembly closes even when it moves the "
+                            "reference (keyframe or qpos0) by more than the bound")
 
 
 def require(mechanism: Mechanism, what: str, command: str) -> None:
@@ -175,7 +195,11 @@ def add_feedback_options(p, mechanism: Mechanism, *, seed: bool = False) -> None
 
 # ----------------------------------------------------------------------------- values
 def configured(args, mechanism: Mechanism) -> Mechanism:
-    """The mechanism with the model options given on the command line."""
+    """The mechanism with the model options given on the command line; what its import
+    has to say (a control clamped to its range, ...) on stderr, once per command."""
+    for warning in mechanism.hints.warnings:
+        print(f"harness {getattr(args, 'command', None) or 'harness'}: warning: {warning}",
+              file=sys.stderr)
     return mechanism.configured({o.name: getattr(args, o.name, None)
                                  for o in mechanism.model.options})
 
@@ -403,6 +427,14 @@ def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None, **o
     n_cases = (len(ics) if ics is not None else
                mechanism.defaults.cases if args.cases is None else args.cases)
     workers = worker_count(args, n_cases)
+    verdict_rules = {}
+    if getattr(args, "tolerance_spec", None) is not None:
+        units = {v: mechanism.variable(v).unit for v in mechanism.defaults.compared}
+        verdict_rules["tolerance"] = parse_tolerance(args.tolerance_spec, units)
+    if getattr(args, "gate", None) is not None:
+        verdict_rules["gate"] = tuple(g.strip() for g in args.gate.split(",") if g.strip())
+    if getattr(args, "assemble", False):
+        verdict_rules["assemble"] = True
     config = SweepConfig(
         mechanism=mechanism, params=params, params_label=params_label(args, mechanism),
         setpoint=({} if choice is None else
@@ -416,5 +448,5 @@ def sweep_config(args, mechanism: Mechanism, *, models: tuple | None = None, **o
         observer=getattr(args, "observer", None) or "kalman",
         nthread=1 if workers > 1 or scheduler else 0,
         chunk_size=args.chunk_size or max(1, min(128, -(-n_cases // workers))),
-        keep_all=getattr(args, "log_cases", "") == "all", **overrides)
+        keep_all=getattr(args, "log_cases", "") == "all", **verdict_rules, **overrides)
     return config.preflight()

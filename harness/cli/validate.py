@@ -30,6 +30,7 @@ def add_parser(sub, mechanism) -> None:
                         "of name*factor or name=value, names as in `harness params --toml`, "
                         "e.g. m*1.001")
     common.add_feedback_options(p, mechanism)
+    common.add_verdict_options(p, mechanism)
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run the chunks on a Dask distributed cluster (extra 'distributed')")
     p.add_argument("--log-cases", choices=("worst", "all"), default="worst",

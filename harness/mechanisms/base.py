@@ -266,6 +266,9 @@ class PlantSetup:
     #: Timestep levels of this setup when it runs beside the default one as
     #: ``mujoco_file`` (``PlantSpec.file_setup``): dt, dt/2, ... (its work-precision line).
     levels: int = 4
+    #: What the setup sets besides its integrator and timestep, in words (the part of the
+    #: description that still holds when a run overrides those two).
+    settings: str = ""
 
     @property
     def order(self) -> float:
@@ -295,10 +298,13 @@ def dc_plants(dt: float, reduced_step: float, *, legacy_dt: float = 5e-4
         PlantSetup("rk4-current", "rk4", dt, reduced_step,
                    "RK4, armature current as an ordinary MuJoCo state (user dynamics, C "
                    "callback); second order, asymptotic at the default steps",
-                   drive="current-ode"),
+                   drive="current-ode", settings="armature current as an ordinary MuJoCo "
+                   "state (user dynamics, C callback)"),
         PlantSetup("dcmotor-euler", "euler", legacy_dt, legacy_dt,
                    "legacy: MuJoCo's dcmotor with Euler; the current is pre-asymptotic while "
-                   "dt >> La/Ra, so verdicts are coarse", drive="dcmotor"),
+                   "dt >> La/Ra, so verdicts are coarse", drive="dcmotor",
+                   settings="legacy: MuJoCo's dcmotor (the current pre-asymptotic while "
+                   "dt >> La/Ra)"),
     )
 
 
@@ -486,6 +492,12 @@ class OutputHints:
     #: The file a mechanism was imported from ('' for a declaration); the run files
     #: then report what the import chose.
     source: str = ""
+    #: The reference configuration an import starts from (``qpos0`` or a keyframe's name;
+    #: '' for a declaration, whose nominal state is its own).
+    reference: str = ""
+    #: What the declaration or import did that the user should hear of (a control
+    #: clamped to its range, ...): every command prints these, and a run reports them.
+    warnings: tuple[str, ...] = ()
 
 
 #: The flat fields of earlier releases' single record: name -> (record, its field there).

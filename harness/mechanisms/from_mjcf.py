@@ -303,6 +303,13 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     held_by_name = _named(ctrl, "ctrl", actuator_names)
     held = np.array([held_by_name.get(a, 0.0) for a in actuator_names])
     clamped = dm.clamp_inputs(held[None, :])[0] if len(held) else held
+    ranges = [a.ctrlrange if a.ctrlrange is not None else (-np.inf, np.inf)
+              for a in dm.actuators]
+    warnings = tuple(
+        f"control {a}={v:g} is beyond its ctrlrange [{lo:g}, {hi:g}]: held at {c:g}, as "
+        "MuJoCo clamps ctrl (every model runs the clamped value; the cases count as "
+        "saturated)"
+        for a, v, c, (lo, hi) in zip(actuator_names, held, clamped, ranges) if v != c)
     settings = dm.settings
     file_dt = float(settings.timestep)
     integrator = settings.integrator.removeprefix("mjINT_").lower()
@@ -312,11 +319,12 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     dt = file_dt / ACCURATE_FRACTION
     sample = SAMPLE_FILE_STEPS * file_dt
     needs_callback = any(a.kind == "harness-dcmotor" for a in dm.actuators)
+    accurate_settings = (f"every equality's solref = ({SOLREF_STEPS:g} dt, 1), solimp = "
+                         f"{ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
     accurate = PlantSetup(
         "accurate", "rk4", dt, dt,
         f"RK4 at dt = file timestep / {ACCURATE_FRACTION} = {dt:g} s (and its halvings), "
-        f"every equality's solref = ({SOLREF_STEPS:g} dt, 1), solimp = "
-        f"{ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
+        + accurate_settings, settings=accurate_settings)
     file_plant = PlantSetup(
         "file", integrator, file_dt, dt,
         f"the file's own: {integrator.upper()} at dt = {file_dt:g} s, its solref/solimp and "
@@ -326,7 +334,12 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     if len(actuator_names):
         # The controls held over the file's timestep: every model is checked for limits,
         # contacts and forcerange at that period (MuJoCo at its own steps in between).
-        held_law = HeldInputs(np.asarray(clamped, dtype=float), file_dt)
+        # A control clamped to its range holds its input at that limit (a saturated
+        # input, counted so); the others have no limit to meet.
+        cut = np.asarray(held) != np.asarray(clamped)
+        held_law = HeldInputs(np.asarray(clamped, dtype=float), file_dt,
+                              lo=np.where(cut, [r[0] for r in ranges], -np.inf),
+                              hi=np.where(cut, [r[1] for r in ranges], np.inf))
 
         def controller(params, _law=held_law):
             return _law
@@ -366,5 +379,6 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     return Mechanism(
         name=_name_of(path), title=f"{path.name}: imported MJCF, n = {s.n}, m = {s.m}",
         model=model, plant=plant, defaults=defaults,
-        hints=OutputHints(log_root="mechanism", notes=notes, source=str(path)),
+        hints=OutputHints(log_root="mechanism", notes=notes, source=str(path),
+                          reference=dm.reference.name, warnings=warnings),
         controller=law)

@@ -4,17 +4,22 @@
 cases.csv takes one of two layouts (``Mechanism.cases_layout``, a contract per mechanism):
 
 * ``per_pair``: one row per case and model pair: the initial state (the design's state
-  order, each variable under its short name: ``rdot0``), verdict, failed side, both
-  outcomes, every metric of every compared variable (``max_theta``, ``t_max_theta``,
+  order, each variable under its short name: ``rdot0``), verdict, whether the pair passes
+  its testcase (``passes``, the gate's rule: ``harness.pipeline.verdicts.passes``) and
+  stays within the tolerance (``within_tolerance``), failed side, both outcomes, every metric of every compared variable (``max_theta``, ``t_max_theta``,
   ``rms_theta``, ``extrap_max_theta``, ``numerr_a_theta``, ``numerr_b_theta``,
   ``allowance_theta``), each side's final distance, settling time, largest |F(q)|, whether
   it saturated, and MuJoCo's observed order; every float as ``repr``;
 * ``per_case``: one row per case: the region's deviations (``d_<axis>``), the initial
-  state (every reported variable, ``<name>0``), each pair's verdict and largest
-  discrepancy per compared variable, and the observed order.
+  state (every reported variable, ``<name>0``), each pair's verdict, largest
+  discrepancy and allowance per compared variable, ``passes`` and ``within_tolerance``
+  (``<pair>:<column>``), and the observed order.
 
 case_health.csv (every mechanism): per case and model, the outcome, the failure time,
-the smallest condition (3) measure over the run and when, and the largest |F(q)|.
+the smallest condition (3) measure over the run and when, the largest |F(q)|, and how far
+the assembly moved the start: from the reference (keyframe, qpos0, nominal state) with the
+case's independent offsets to the start that closes the loops, the largest move of a
+dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``).
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ import numpy as np
 
 from ..comparison import pair_models
 from ..mechanisms.base import CasesLayout
+from ..pipeline import verdicts
+from ..runs import start_shift
 from ..studies.validate import ChunkResult
 
 __all__ = ["CaseTable", "initial_columns"]
@@ -69,6 +76,7 @@ class CaseTable:
     def _per_pair(self, part: ChunkResult):
         cols = initial_columns(self.mechanism)
         x0 = part.initial
+        gate = self._gate(part)
         for local, case in enumerate(part.ids):
             for key in self.pair_keys:
                 pr = part.pairs[key]
@@ -76,7 +84,9 @@ class CaseTable:
                 oa, ob = part.outcomes[a], part.outcomes[b]
                 row = {"case": int(case), "pair": key}
                 row.update({name: x0[local, k] for name, k in cols})
-                row.update({"verdict": pr.verdict[local], "failed_side": pr.failed_side[local],
+                row.update({"verdict": pr.verdict[local], "passes": gate[key][0][local],
+                            "within_tolerance": gate[key][1][local],
+                            "failed_side": pr.failed_side[local],
                             "outcome_a": oa.outcome[local], "outcome_b": ob.outcome[local]})
                 for name, v in pr.variables.items():
                     for metric in fields(v):
@@ -89,9 +99,22 @@ class CaseTable:
                 row["observed_order"] = part.orders[local] if part.orders is not None else ""
                 yield {k: _fmt(v) for k, v in row.items()}
 
+    def _gate(self, part: ChunkResult) -> dict[str, tuple[list, list]]:
+        """Per pair, each case's testcase (``verdicts.passes``) and whether it stays within
+        the tolerance ('' where no variable has one), as the cells write them."""
+        tol = self.config.tolerance
+        out = {}
+        for key in self.pair_keys:
+            pr = part.pairs[key]
+            within = verdicts.within_tolerance(pr, tol)
+            out[key] = (verdicts.passes(key, pr, tol).tolist(),
+                        [""] * len(pr.verdict) if within is None else within.tolist())
+        return out
+
     def _per_case(self, part: ChunkResult):
         m = self.mechanism
         axes = [a.name for a in self.config.region]
+        gate = self._gate(part)
         for local, case in enumerate(part.ids):
             row = {"case": int(case)}
             row.update({f"d_{a}": repr(float(v)) for a, v in
@@ -103,11 +126,16 @@ class CaseTable:
                 row[f"{key}:verdict"] = pr.verdict[local]
                 row.update({f"{key}:max_{c}": f"{pr.variables[c].max[local]:.6g}"
                             for c in m.defaults.compared})
+                row.update({f"{key}:allowance_{c}": f"{pr.variables[c].allowance[local]:.6g}"
+                            for c in m.defaults.compared})
+                row[f"{key}:passes"] = str(gate[key][0][local])
+                row[f"{key}:within_tolerance"] = str(gate[key][1][local])
             if part.orders is not None:
                 row["observed_order"] = f"{part.orders[local]:.4f}"
             yield row
 
     def _health(self, part: ChunkResult):
+        shift, coordinate = start_shift(self.mechanism, self.config.nominal[0], part.initial)
         for local, case in enumerate(part.ids):
             for model, o in part.outcomes.items():
                 yield {"case": int(case), "model": model, "outcome": o.outcome[local],
@@ -116,7 +144,9 @@ class CaseTable:
                        "t_min_conditioning": _fmt(o.t_min_conditioning[local]),
                        "max_residual": _fmt(o.max_residual[local]),
                        "failure_detail": (o.failure_detail[local]
-                                          if o.failure_detail is not None else "")}
+                                          if o.failure_detail is not None else ""),
+                       "start_shift": _fmt(shift[local]),
+                       "start_shift_coordinate": coordinate[local]}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:

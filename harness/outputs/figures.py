@@ -22,12 +22,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
-from ..comparison import REFERENCE_MODEL, Verdict, pair_models  # noqa: E402
+from ..comparison import REFERENCE_MODEL, Verdict, pair_models, worst_by_unit  # noqa: E402
 from ..outcome import Outcome  # noqa: E402
 from ..pipeline.verdicts import GATED_PAIR  # noqa: E402
+from ..mechanisms.base import Role  # noqa: E402
 from .encoding import model_color  # noqa: E402
 
-__all__ = ["write_all", "influential_coordinates"]
+__all__ = ["write_all", "influential_coordinates", "scatter_axes", "error_vs_timestep_figure"]
 
 _OUTCOME_COLORS = {Outcome.CONVERGED.value: "tab:green", Outcome.UNSETTLED.value: "tab:olive",
                    Outcome.COMPLETED.value: "tab:blue", Outcome.DIVERGED.value: "tab:orange",
@@ -39,18 +40,32 @@ def _rgb(model):
     return tuple(c / 255 for c in model_color(model))
 
 
-def influential_coordinates(deviations: np.ndarray, values: np.ndarray) -> tuple[int, int]:
-    """The two IC coordinates whose rank correlation with `values` is largest."""
+def influential_coordinates(deviations: np.ndarray, values: np.ndarray,
+                            candidates: list[int] | None = None) -> tuple[int, int]:
+    """The two region axes (of `candidates`, default all) whose rank correlation with
+    `values` is largest."""
+    candidates = list(range(deviations.shape[1])) if candidates is None else list(candidates)
     scores = []
-    for k in range(deviations.shape[1]):
+    for k in candidates:
         col = deviations[:, k]
         if np.ptp(col) == 0 or np.ptp(values) == 0:
             scores.append(0.0)
             continue
         rho = spearmanr(col, values).statistic
         scores.append(0.0 if not np.isfinite(rho) else abs(rho))
-    order = np.argsort(scores)[::-1]
-    return int(order[0]), int(order[min(1, len(order) - 1)])
+    order = np.argsort(scores, kind="stable")[::-1]
+    return candidates[int(order[0])], candidates[int(order[min(1, len(order) - 1)])]
+
+
+def scatter_axes(result, values: np.ndarray) -> tuple[int, int]:
+    """The two region axes a scatter over the initial-state region shows `values` on:
+    the most influential two coordinates when the region has two or more (not a
+    coordinate against its own rate), else the most influential two axes."""
+    m = result.config.mechanism
+    axes = [k for k, a in enumerate(result.config.region)
+            if m.variable(a.name).role == Role.COORDINATE]
+    return influential_coordinates(result.deviations[result.finished], values,
+                                   axes if len(axes) >= 2 else None)
 
 
 def _label(result, k: int) -> str:
@@ -62,10 +77,13 @@ def _discrepancy(result, key: str, path: Path) -> None:
     idx = result.finished
     pr = result.pairs[key]
     m = result.config.mechanism
-    var = m.worst_by
+    # The pair's worst variable (in the first unit), not the declaration's first column.
+    worst = worst_by_unit({v: float(np.nanmax(pr.variables[v].max[idx])) for v in pr.variables},
+                          {v: m.variable(v).unit for v in pr.variables})
+    var = next(iter(worst.values()))[0] if worst else m.worst_by
     values = np.log10(np.maximum(pr.variables[var].max[idx], 1e-16))
     dev = result.deviations[idx]
-    i, j = influential_coordinates(dev, values)
+    i, j = scatter_axes(result, values)
     fig, ax = plt.subplots(figsize=(6.4, 5))
     sc = ax.scatter(dev[:, i], dev[:, j], c=values, cmap="viridis", s=28, edgecolors="none")
     bad = pr.verdict[idx] != Verdict.CONSISTENT.value
@@ -119,7 +137,30 @@ def _plain_log_labels(ax) -> None:
     ax.yaxis.set_minor_locator(ticker.NullLocator())
 
 
+def _timestep_ticks(ax, steps) -> None:
+    """The timestep axis labelled at the steps run, at most one label per factor 1.5 and
+    slanted: the axis spans a decade or less, where the default log locator labels its
+    minor ticks and their texts run into each other."""
+    from matplotlib import ticker
+    kept = []
+    for h in sorted({float(f"{h:.3g}") for h in steps}):
+        if not kept or h / kept[-1] >= 1.5:
+            kept.append(h)
+    ax.xaxis.set_major_locator(ticker.FixedLocator(kept))
+    ax.xaxis.set_minor_locator(ticker.NullLocator())
+    ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda x, _: f"{x:.3g}"))
+    ax.tick_params(axis="x", labelrotation=40, labelsize=8)
+
+
 def _error_vs_timestep(result, path: Path) -> None:
+    fig = error_vs_timestep_figure(result)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def error_vs_timestep_figure(result):
+    """MuJoCo's RMS error against the timestep per compared variable (the figure of
+    ``error_vs_timestep.png``), open for the caller to save or inspect."""
     cfg = result.config
     idx = result.finished
     dts = np.array(cfg.mujoco_timesteps)
@@ -142,10 +183,10 @@ def _error_vs_timestep(result, path: Path) -> None:
         ax.set_title(name)
         ax.grid(True, which="both", alpha=0.3)
         _plain_log_labels(ax)
+        _timestep_ticks(ax, [*dts, *hs])
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _region_of_attraction(result, path: Path) -> None:
@@ -193,7 +234,7 @@ def _conditioning(result, path: Path) -> None:
     dev = result.deviations[idx]
     cond = result.outcomes["mujoco"].min_conditioning[idx]
     values = np.log10(np.maximum(cond, 1e-16))
-    i, j = influential_coordinates(dev, values)
+    i, j = scatter_axes(result, values)
     fig, ax = plt.subplots(figsize=(6.4, 5))
     sc = ax.scatter(dev[:, i], dev[:, j], c=values, cmap="magma", s=28, edgecolors="none")
     fig.colorbar(sc, ax=ax, label="log10 min sigma_min/sigma_max of dF/dq_d (condition (3))")
@@ -326,12 +367,15 @@ def _work_precision(result, path: Path) -> bool:
     if found is None or not found.lines:
         return False
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for line, style in zip(found.lines, ("o-", "s--")):
+    units = list(dict.fromkeys(line.unit for line in found.lines))
+    styles = {"file": "o-", "accurate": "s--"}
+    for line in found.lines:
         y = np.maximum(np.asarray(line.max_discrepancy, dtype=float), 1e-18)
-        ax.loglog(line.steps_per_second, y, style, label=f"{line.setup} ("
+        ax.loglog(line.steps_per_second, y, styles.get(line.setup, "^-"),
+                  label=f"{line.setup}, worst in {line.unit} ({line.variable} at the coarsest; "
                   + ", ".join(f"{h:g}" for h in line.timesteps) + " s)")
     ax.set_xlabel("MuJoCo steps per simulated second")
-    ax.set_ylabel(f"max |d {found.variable}| vs exact [{found.unit}]")
+    ax.set_ylabel(f"max |d| vs exact [{', '.join(units)}]")
     ax.set_title("work-precision: file settings vs accurate", fontsize=10)
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(fontsize=8)

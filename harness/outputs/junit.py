@@ -2,10 +2,14 @@
 verdicts. Read back from the run's own files (``cases.csv``, ``summary.json``), so the
 same XML comes from a run written today or one stored long ago.
 
-A testcase fails when its pair does not agree on the case (a verdict other than
-``consistent`` or ``same_failure``); the failure carries the pair's figures for every
-compared variable: the largest discrepancy, the allowance the verdict used and the
-discrepancy extrapolated to zero step.
+A testcase fails exactly when the run's exit code counts it: its pair is gated
+(summary.json's ``gate``; ``--gate``) and the case does not pass (cases.csv's ``passes``,
+written by :func:`harness.pipeline.verdicts.passes`). Every other testcase carries its
+verdict as properties, not as a failure. A failure's message names the worst compared
+variable (the one furthest beyond its bound) with its discrepancy, the allowance the
+verdict used and the tolerance; its text holds the pair's figures for every variable.
+A run stored before the gate was written gates ``mujoco~redundant`` on its verdicts, the
+rule its exit code followed.
 """
 
 from __future__ import annotations
@@ -17,11 +21,19 @@ from pathlib import Path
 
 from ..comparison import AGREE
 from ..pipeline.store import read_cases, variables_of
+from ..pipeline.verdicts import GATED_PAIR
 
 __all__ = ["junit_xml", "write_junit"]
 
 
-def _figures(row: dict) -> str:
+def _float(row: dict, column: str) -> float | None:
+    try:
+        return float(row[column])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _figures(row: dict, units: dict) -> str:
     """The row's figures as text: whichever of the columns the run's layout holds."""
     head = [f"verdict {row['verdict']}"]
     if row.get("outcome_a") or row.get("outcome_b"):
@@ -30,10 +42,11 @@ def _figures(row: dict) -> str:
         head.append(f"failed side {row['failed_side']}")
     lines = ["; ".join(head)]
     for name in variables_of(row):
-        parts = [f"{name}: max |d| {row[f'max_{name}']}"]
+        unit = f" {units[name]}" if units.get(name) else ""
+        parts = [f"{name}: max |d| {row[f'max_{name}']}{unit}"]
         for column, label in ((f"t_max_{name}", "at t = {} s"),
-                              (f"allowance_{name}", "allowance {}"),
-                              (f"extrap_max_{name}", "extrapolated {}")):
+                              (f"allowance_{name}", "allowance {}" + unit),
+                              (f"extrap_max_{name}", "extrapolated {}" + unit)):
             if row.get(column):
                 parts.append(label.format(row[column]))
         lines.append(", ".join(parts))
@@ -42,39 +55,68 @@ def _figures(row: dict) -> str:
     return "\n".join(lines)
 
 
+def _message(row: dict, tolerance: dict, held: bool) -> str:
+    """'differs: knee_R differs by 0.00526 rad (allowance 0.0011 rad; tolerance 0.001
+    rad)': the variable furthest beyond its bound (the tolerance for a pair held to it,
+    else the allowance)."""
+    def excess(name):
+        bound = (tolerance.get(name, {}).get("value") if held
+                 else _float(row, f"allowance_{name}"))
+        d = _float(row, f"max_{name}")
+        return 0.0 if not bound or d is None else d / bound
+    worst = max(variables_of(row), key=excess, default=None)
+    head = ("beyond tolerance" if held and row["verdict"] in AGREE else row["verdict"])
+    if worst is None:
+        return head
+    tol = tolerance.get(worst, {})
+    unit = f" {tol['unit']}" if tol.get("unit") else ""
+    allowance = _float(row, f"allowance_{worst}")
+    allowance = "not recorded" if allowance is None else f"{allowance:.3g}{unit}"
+    bound = "none" if tol.get("value") is None else f"{tol['value']:g}{unit}"
+    return (f"{head}: {worst} differs by {_float(row, f'max_{worst}'):.3g}{unit} (allowance "
+            f"{allowance}; tolerance {bound})")
+
+
+def _passes(row: dict) -> bool:
+    if row.get("passes") in ("True", "False"):
+        return row["passes"] == "True"
+    return row["verdict"] in AGREE          # a run stored before the column was written
+
+
 def junit_xml(run_dir: Path) -> str:
     """The JUnit XML document of the run in `run_dir`."""
     run_dir = Path(run_dir)
     summary = json.loads((run_dir / "summary.json").read_text())
     name = str(summary.get("mechanism", "mechanism"))
+    gate = summary.get("gate", {}).get("pairs", [GATED_PAIR])
+    tolerance = summary.get("tolerance", {})
+    units = {v: t.get("unit") for v, t in tolerance.items()}
+    held = {k for k, p in summary.get("pairs", {}).items() if p.get("held_to_tolerance")}
     rows = read_cases(run_dir)
-    failures = [r for r in rows if r["verdict"] not in AGREE]
+    failing = [r for r in rows if r["pair"] in gate and not _passes(r)]
     suites = ET.Element("testsuites", name="harness validate", tests=str(len(rows)),
-                        failures=str(len(failures)))
+                        failures=str(len(failing)))
     suite = ET.SubElement(suites, "testsuite", name=f"harness validate {name} ({run_dir.name})",
-                          tests=str(len(rows)), failures=str(len(failures)), errors="0",
+                          tests=str(len(rows)), failures=str(len(failing)), errors="0",
                           skipped="0")
     for row in rows:
         case = ET.SubElement(suite, "testcase", classname=f"{name}.{row['pair']}",
                              name=f"case {row['case']}")
-        if row["verdict"] not in AGREE:
-            worst = max(variables_of(row), key=lambda v: _ratio(row, v), default=None)
-            message = row["verdict"] + ("" if worst is None else
-                                        f": {worst} differs by {row[f'max_{worst}']} "
-                                        f"(allowance {row.get(f'allowance_{worst}', '')})")
-            failure = ET.SubElement(case, "failure", message=message, type=row["verdict"])
-            failure.text = _figures(row)
+        props = ET.SubElement(case, "properties")
+        for key, value in (("verdict", row["verdict"]), ("gated", row["pair"] in gate),
+                           ("passes", _passes(row)),
+                           ("within_tolerance", row.get("within_tolerance", ""))):
+            ET.SubElement(props, "property", name=key, value=str(value))
+        if row["pair"] in gate and not _passes(row):
+            beyond = row["pair"] in held and row["verdict"] in AGREE
+            failure = ET.SubElement(case, "failure",
+                                    type="beyond_tolerance" if beyond else row["verdict"],
+                                    message=_message(row, tolerance, row["pair"] in held))
+            failure.text = _figures(row, units)
         else:
-            ET.SubElement(case, "system-out").text = _figures(row)
+            ET.SubElement(case, "system-out").text = _figures(row, units)
     ET.indent(suites)
     return ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n"
-
-
-def _ratio(row: dict, name: str) -> float:
-    try:
-        return float(row[f"max_{name}"]) / float(row[f"allowance_{name}"])
-    except (KeyError, ValueError, ZeroDivisionError):
-        return 0.0
 
 
 def write_junit(run_dir: Path, path: Path) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 from ..comparison import pair_models
 from ..pipeline.store import studies
 from ..pipeline.verdicts import GATED_PAIR
+from ..tolerance import tolerance_text
 from .power_files import power_table
 from .roa_files import roa_header, roa_table
 
@@ -39,17 +40,45 @@ def _g(value, spec=".3g") -> str:
     return "n/a" if value is None else format(value, spec)
 
 
+def _units(summary: dict, mechanism) -> list[str]:
+    """The compared variables' units, in the order they first appear."""
+    return list(dict.fromkeys(mechanism.variable(v).unit for v in mechanism.defaults.compared))
+
+
+def _worst_cell(agg: dict, unit: str) -> str:
+    """'0.00526 knee_R': a pair's worst discrepancy in `unit`, naming the variable."""
+    worst = agg.get("by_unit", {}).get(unit)
+    return "n/a" if worst is None else f"{_g(worst['max_raw'])} {worst['variable']}"
+
+
+def _gate_cell(agg: dict) -> str:
+    if not agg.get("gated"):
+        return "-"
+    return "pass" if agg.get("passes") == agg["cases"] else f"FAIL {agg['cases'] - agg['passes']}"
+
+
 def console_table(summary: dict, mechanism) -> str:
-    names = list(mechanism.defaults.compared)[:2]
-    rank = mechanism.worst_by
-    lines = [f"{'pair':<24} {'cases':>5}  {'verdicts':<44} "
-             + " ".join(f"{'max |d' + n + '|':>13}" for n in names)
-             + f" {'extrap d' + rank:>13}"]
+    units = _units(summary, mechanism)
+    lines = [f"{'pair':<24} {'cases':>5}  {'verdicts':<36} "
+             + " ".join(f"{'worst |d| [' + u + ']':<22} {'extrap [' + u + ']':>13}"
+                        for u in units)
+             + f" {'within tol':>10} {'gate':>6}"]
     for key, agg in summary["pairs"].items():
         verdicts = ", ".join(f"{k} {v}" for k, v in sorted(agg["verdicts"].items()))
-        lines.append(f"{key:<24} {agg['cases']:>5}  {verdicts:<44} "
-                     + " ".join(f"{_g(agg[n]['max_raw']):>13}" for n in names)
-                     + f" {_g(agg[rank]['max_extrapolated']):>13}")
+        within = agg.get("within_tolerance")
+        within = "n/a" if within is None else f"{within}/{agg['cases']}"
+        cells = []
+        for u in units:
+            extrap = agg.get("by_unit", {}).get(u, {}).get("max_extrapolated")
+            cells.append(f"{_worst_cell(agg, u):<22} {_g(extrap):>13}")
+        lines.append(f"{key:<24} {agg['cases']:>5}  {verdicts:<36} " + " ".join(cells)
+                     + f" {within:>10} {_gate_cell(agg):>6}")
+    if summary.get("tolerance"):
+        tol = {v: t["value"] for v, t in summary["tolerance"].items()}
+        units_of = {v: t["unit"] for v, t in summary["tolerance"].items()}
+        lines.append(f"tolerance: {tolerance_text(tol, units_of)}; gate: "
+                     f"{', '.join(summary['gate']['pairs']) or 'none'} (exit 1 when a gated "
+                     "pair fails a case; a pair held to the tolerance passes a case within it)")
     order = summary.get("observed_order")
     if order and order["median"] is not None:
         lines.append(f"observed MuJoCo order: median {order['median']:.3f} "
@@ -209,9 +238,7 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
     for w in summary.get("warnings", []):
         lines += [f"**Warning**: {w}.", ""]
     lines += _file_settings_section(summary)
-    names = list(m.defaults.compared)
-    rank = m.worst_by
-    units = {v.name: v.unit for v in m.state_table}
+    unit_list = _units(summary, m)
     lines += ["## Verdicts", "",
               "A pair is `consistent` when every compared variable's largest discrepancy is "
               f"within Fs = {summary['verdict_rule']['safety_factor']} times MuJoCo's measured "
@@ -221,14 +248,29 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
               + "; Roache's grid-convergence index). Where a side fails, the pair is compared "
               "up to the first failure; both failing alike with nothing to compare (by the "
               "first sample) is `same_failure`.", "",
-              "| pair | verdicts | " + " | ".join(f"max raw d{n} [{units[n]}]" for n in names)
-              + f" | extrapolated d{rank} | MuJoCo num. err. d{rank} |",
-              "|---|---|" + "---|" * (len(names) + 2)]
+              _gate_text(summary), "",
+              "Each unit's worst compared variable (the largest discrepancy in that unit, "
+              "named), its discrepancy extrapolated to zero step and the first model's "
+              "numerical error estimate there:", "",
+              "| pair | verdicts | within tolerance | gate | "
+              + " | ".join(f"worst d [{u}] | extrapolated | num. err. (first model)"
+                           for u in unit_list) + " |",
+              "|---|---|---|---|" + "---|---|---|" * len(unit_list)]
     for key, agg in summary["pairs"].items():
         v = ", ".join(f"{k} {n}" for k, n in sorted(agg["verdicts"].items()))
-        lines.append(f"| {key} | {v} | " + " | ".join(_g(agg[n]["max_raw"]) for n in names)
-                     + f" | {_g(agg[rank]['max_extrapolated'])} | "
-                     f"{_g(agg[rank]['max_numerical_error_a'])} |")
+        within = agg.get("within_tolerance")
+        cells = []
+        for u in unit_list:
+            worst = agg.get("by_unit", {}).get(u)
+            if worst is None:
+                cells.append("n/a | n/a | n/a")
+                continue
+            var = worst["variable"]
+            cells.append(f"{_g(worst['max_raw'])} ({var}) | {_g(worst['max_extrapolated'])} | "
+                         f"{_g(agg[var]['max_numerical_error_a'])}")
+        lines.append(f"| {key} | {v} | "
+                     + ("n/a" if within is None else f"{within} of {agg['cases']}")
+                     + f" | {_gate_cell(agg)} | " + " | ".join(cells) + " |")
     order = summary.get("observed_order")
     lines += ["", "## Numerical error", ""]
     if _quantized(summary):
@@ -245,11 +287,14 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
                   "redundant model measures the model error, not MuJoCo's convergence; run "
                   "`--levels 3` for MuJoCo's own order.", ""]
     if GATED_PAIR in summary["pairs"]:
-        agg = summary["pairs"][GATED_PAIR][rank]
-        if agg["max_numerical_error_a"]:
-            ratio = agg["max_numerical_error_b"] / max(agg["max_numerical_error_a"], 1e-300)
-            lines.append(f"The redundant model's own integration error on {rank} is "
-                         f"{ratio:.2g} of MuJoCo's.")
+        pair = summary["pairs"][GATED_PAIR]
+        for u, worst in pair.get("by_unit", {}).items():
+            agg = pair[worst["variable"]]
+            if agg["max_numerical_error_a"]:
+                ratio = agg["max_numerical_error_b"] / max(agg["max_numerical_error_a"], 1e-300)
+                lines.append(f"The redundant model's own integration error on "
+                             f"{worst['variable']} (the worst in {u}) is {ratio:.2g} of "
+                             "MuJoCo's.")
     lines += ["", "## Outcomes", ""]
     for name, o in summary["outcomes"].items():
         counts = ", ".join(f"{k} {n}" for k, n in sorted(o["counts"].items()))
@@ -273,6 +318,8 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
     idx = result.finished
     shown = [v.name for v in m.coordinates[:m.n_independent]]
     for key, pr in result.pairs.items():
+        by_unit = summary["pairs"][key].get("by_unit") or {}
+        rank = next(iter(by_unit.values()))["variable"] if by_unit else m.worst_by
         worst_var = pr.variables[rank]
         worst = idx[np.argsort(-worst_var.max[idx], kind="stable")[:5]]
         lines.append(f"**{key}** (largest {rank} discrepancy):")
@@ -304,15 +351,54 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
     elif config.feedback != "observer":
         lines += _power_section(config)
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures]
-    lines += ["", f"Exit code: {summary['exit_code']} (0 when every MuJoCo/redundant case is "
-              "consistent, compared up to the failure where both fail alike, or "
-              "`same_failure`)."]
+    gated = ", ".join(f"`{k}`" for k in summary.get("gate", {}).get("pairs", [])) or "none"
+    lines += ["", f"Exit code: {summary['exit_code']} (0 when every gated pair ({gated}) "
+              "passes every case: it agrees, consistent or failing alike; a pair held to the "
+              "tolerance stays within it)."]
     return "\n".join(lines) + "\n"
 
 
 def _held(config) -> bool:
     from reduced_model.control import HeldInputs
     return config.design is None and isinstance(config.law, HeldInputs)
+
+
+def _start_shift_lines(summary: dict) -> list[str]:
+    """Where the runs started against the file's reference: the reference's own opening,
+    and the largest move the assembly made over the cases."""
+    found = summary.get("start_shift") or {}
+    ref, cases = found.get("reference"), found.get("cases")
+    if ref is None and cases is None:
+        return []
+    name = found.get("reference_name") or "the reference"
+    text = []
+    if ref is not None and ref["shift"] > 1e-9:
+        text.append(f"The reference `{name}` does not close the loops (open by "
+                    f"{ref['loop_opening']:.3g}): the assembly moves {ref['coordinate']} by "
+                    f"{ref['shift']:.3g} to close them, so MuJoCo's own run of the file from "
+                    f"`{name}` starts with a closing transient of that size; every run here "
+                    "starts from the assembled state.")
+    elif ref is not None:
+        text.append(f"The reference `{name}` closes the loops (open by "
+                    f"{ref['loop_opening']:.3g}).")
+    if cases is not None and cases["coordinate"]:
+        text.append(f"With each case's offsets the assembly moved a dependent coordinate by "
+                    f"up to {cases['max']:.3g} ({cases['coordinate']}, case {cases['case']}; "
+                    "per case in `case_health.csv`, `start_shift`).")
+    return [" ".join(text), ""]
+
+
+def _gate_text(summary: dict) -> str:
+    """The gate and the tolerance in one paragraph."""
+    tol = summary.get("tolerance") or {}
+    text = tolerance_text({v: t["value"] for v, t in tol.items()},
+                          {v: t["unit"] for v, t in tol.items()})
+    gated = ", ".join(f"`{k}`" for k in summary.get("gate", {}).get("pairs", [])) or "none"
+    return (f"The tolerance (`--tolerance`): {text or 'none'}; every pair reports the cases "
+            "within it, and MuJoCo at a file's own settings is held to it (a `consistent` "
+            "verdict there can sit beside a large discrepancy, since that setup's own step "
+            f"error is large). Gated pairs (`--gate`; the exit code and JUnit failures): "
+            f"{gated}.")
 
 
 def _file_settings_section(summary: dict) -> list[str]:
@@ -322,6 +408,7 @@ def _file_settings_section(summary: dict) -> list[str]:
     lines = []
     if summary.get("imported"):
         lines += ["## The imported model", "", summary["imported"]["notes"] + ".", ""]
+        lines += _start_shift_lines(summary)
     if not found:
         return lines
     lines += ["## MuJoCo at the file's settings", "", f"**{found['sentence']}**", "",
@@ -334,14 +421,16 @@ def _file_settings_section(summary: dict) -> list[str]:
               "(Richardson on its first two levels), so that step error can hide a model error; "
               "the work-precision line below tells the two apart (a step error falls with dt, "
               "the solref's softness stays).", "",
-              f"Work-precision (max |d {found['variable']}| [{found['unit']}] against the exact "
-              "model extrapolated to zero step, over every case and sample; "
-              "`work_precision.png`):", "",
-              "| setup | dt [s] | steps per s | max discrepancy |", "|---|---|---|---|"]
+              "Work-precision (per unit, the largest |d| of any compared variable of that unit "
+              "against the exact model extrapolated to zero step, over every case and sample; "
+              "the variable named is the worst at the coarsest step; `work_precision.png`):",
+              "", "| setup | dt [s] | steps per s | max discrepancy |", "|---|---|---|---|"]
     for line in found["lines"]:
+        unit = line.get("unit", found["unit"])
         for h, w, d in zip(line["timesteps"], line["steps_per_second"],
                            line["max_discrepancy"]):
-            lines.append(f"| {line['setup']} | {h:.4g} | {w:.4g} | {_g(d)} |")
+            lines.append(f"| {line['setup']} | {h:.4g} | {w:.4g} | {_g(d)} {unit} "
+                         f"({line.get('variable') or found['variable']}) |")
     return lines + [""]
 
 

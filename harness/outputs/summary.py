@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..comparison import safety_factor
+from ..comparison import safety_factor, worst_by_unit
 from ..outcome import Outcome
+from ..pipeline import verdicts
+from ..pipeline.config import START_SHIFT_BOUND
 from ..pipeline.steps import SERVE_SHARE
+from ..runs import start_shift
 from ..studies.validate import ValidationResult
 from ..versions import versions
 
-__all__ = ["summary", "clean", "failures_by_model"]
+__all__ = ["summary", "clean", "failures_by_model", "pair_summary"]
 
 
 def clean(value):
@@ -91,7 +94,15 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         {"low": [0.0 - a.low for a in axes], "high": [a.half_width for a in axes]},
         "region_coordinates": [a.title for a in axes],
         "outcomes": outcomes,
-        "pairs": {key: pr.aggregates(idx) for key, pr in result.pairs.items()},
+        "pairs": {key: pair_summary(result, key) for key in result.pairs},
+        "gate": {"pairs": cfg.gated_pairs,
+                 "rule": "a gated pair fails a case unless it agrees (consistent, or both "
+                         "failing alike); a pair held to the tolerance (MuJoCo at a file's "
+                         "own settings) unless neither side fails alone and every variable "
+                         "stays within its tolerance; exit 1 when a gated pair fails a "
+                         "finished case"},
+        "tolerance": {name: {"value": tol, "unit": m.variable(name).unit}
+                      for name, tol in cfg.tolerance.items()},
         "failures": failures_by_model(result),
         "max_constraint_residual": {name: float(np.nanmax(o.max_residual[idx]))
                                     for name, o in result.outcomes.items()},
@@ -106,7 +117,7 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
                          "allowance": "Fs*max|eps_mujoco| + 2*max|eps_reduced| + floor",
                          "floors": dict(m.defaults.compared)},
         "plant": {"name": cfg.plant, "motor": cfg.plant_setup.drive,
-                  "integrator": cfg.integrator, "description": cfg.plant_setup.description,
+                  "integrator": cfg.integrator, "description": cfg.plant_description,
                   "legacy": cfg.plant == "dcmotor-euler"},
         "perturbation": None if not cfg.perturb else {
             **cfg.perturb.as_dict(), "relative": cfg.perturb.relative(cfg.params),
@@ -117,8 +128,8 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         "chunk_retries": int(result.retries),
         "exit_code": 130 if interrupted else result.exit_code,
         "interrupted": interrupted,
-        "warnings": list(warnings if warnings is not None
-                         else cfg.warnings() + result.outcome_warnings()),
+        "warnings": list(m.hints.warnings) + list(
+            warnings if warnings is not None else cfg.warnings() + result.outcome_warnings()),
         "observed_order": {**_stats(finite), "method": result.order_method,
                            "nominal": cfg.mujoco_order,
                            "within_0.2_of_nominal": int(np.sum(
@@ -133,12 +144,53 @@ def summary(result: ValidationResult, *, interrupted: bool = False,
         out["output_feedback"] = _output_feedback(result)
     if result.file_settings is not None:
         out["file_settings"] = result.file_settings.as_dict()
+    out["start_shift"] = _start_shift(result)
     if m.hints.source:
         out["imported"] = {"source": m.model.provenance.get(m.model.default_preset, ""),
                            "notes": m.hints.notes}
     if out["observed_order"] is None:
         del out["observed_order"]
     return clean(out)
+
+
+def _start_shift(result: ValidationResult) -> dict:
+    """How far the assembly moved the starts: at the reference itself (its own opening)
+    and over the finished cases (from the reference with each case's offsets)."""
+    cfg, idx, m = result.config, result.finished, result.config.mechanism
+    out = {"bound": START_SHIFT_BOUND, "reference_name": m.hints.reference or None}
+    if cfg.ics is None:
+        shift, coordinate, opening = cfg.reference_shift
+        out["reference"] = {"shift": shift, "coordinate": coordinate or None,
+                            "loop_opening": opening}
+    if result.initial is not None and len(idx):
+        shift, coordinate = start_shift(m, cfg.nominal[0], result.initial[idx])
+        k = int(np.argmax(shift))
+        out["cases"] = {"max": float(shift[k]), "coordinate": coordinate[k] or None,
+                        "case": int(idx[k])}
+    return out
+
+
+def pair_summary(result: ValidationResult, key: str) -> dict:
+    """summary.json's record of pair `key`: its aggregates (``PairMetrics.aggregates``),
+    the worst variable in each unit, and the gate's view: how many finished cases pass
+    its testcase, whether it is gated, held to the tolerance, and how many cases stay
+    within the tolerance."""
+    cfg, idx = result.config, result.finished
+    m = cfg.mechanism
+    pr = result.pairs[key]
+    agg = pr.aggregates(idx)
+    units = {v: m.variable(v).unit for v in pr.variables}
+    agg["by_unit"] = {unit: {"variable": var, "max_raw": value,
+                             "case_max_raw": agg[var]["case_max_raw"],
+                             "max_extrapolated": agg[var]["max_extrapolated"]}
+                      for unit, (var, value) in worst_by_unit(
+                          {v: agg[v]["max_raw"] for v in pr.variables}, units).items()}
+    within = verdicts.within_tolerance(pr, cfg.tolerance)
+    agg["within_tolerance"] = None if within is None else int(np.sum(within[idx]))
+    agg["passes"] = int(np.sum(verdicts.passes(key, pr, cfg.tolerance)[idx]))
+    agg["gated"] = key in cfg.gated_pairs
+    agg["held_to_tolerance"] = verdicts.held_to_tolerance(key)
+    return agg
 
 
 def _output_feedback(result: ValidationResult) -> dict:

@@ -33,13 +33,14 @@ from .. import sweep
 from ..comparison import REFERENCE_MODEL, pair_key
 from ..control import check_observable, control_period_of, design_for, law_for
 from ..drives import check_stability
-from ..forms import REDUCED_ORDER, all_models, runner, scheme_for
+from ..forms import REDUCED_ORDER, all_models, numeric_model, runner, scheme_for
 from ..mechanisms.base import Mechanism, PlantSetup, RegionAxis
 from ..perturb import Perturbation
-from ..plant import MujocoSetup, mujoco_model
-from ..runs import nominal, start_of
+from ..plant import MujocoSetup, mujoco_model, refsafe_raises
+from ..runs import nominal, start_of, start_shift
+from ..tolerance import parse_tolerance
 
-__all__ = ["SweepConfig", "ConfigError", "check_delay", "MIN_SAMPLES", "MAX_SAMPLES",
+__all__ = ["SweepConfig", "ConfigError", "check_delay", "GATES", "START_SHIFT_BOUND", "MIN_SAMPLES", "MAX_SAMPLES",
            "MAX_CHUNK_BYTES", "MAX_STEPS", "MAX_DELAY", "MUJOCO_MODELS"]
 
 #: Below this many samples over the horizon the error estimates, taken pointwise at
@@ -53,17 +54,33 @@ MAX_CHUNK_BYTES = 4 * 2**30
 MAX_STEPS = 5e7
 #: Longest measurement delay of output feedback, s.
 MAX_DELAY = 0.1
+#: The largest move of a dependent coordinate (rad or m) the assembly may make at the
+#: reference (a keyframe, qpos0, a declaration's nominal state) before a run refuses it:
+#: beyond it the reference does not close the loops, and MuJoCo's own run from there
+#: starts with a closing transient of that size. A keyframe written to four digits
+#: moves by 1e-4 or less.
+START_SHIFT_BOUND = 1e-3
+#: A move below this is the assembly's round-off, not the reference's opening.
+START_SHIFT_SILENT = 1e-9
 #: The MuJoCo runs of a sweep: at the harness's accurate setup, and (a mechanism with a
 #: ``file_setup``) at its file's own settings.
 MUJOCO_MODELS = ("mujoco", "mujoco_file")
+#: The names ``gate`` takes (besides pair keys), and what each gates.
+GATES = {"exact": "MuJoCo at the accurate settings against the redundant form (the default)",
+         "forms": "the two exact forms against each other (redundant~multipliers)",
+         "file": "MuJoCo at a file's own settings against the redundant form, held to the "
+                 "tolerance (mujoco_file~redundant)",
+         "all": "every pair of the run"}
 #: The configuration keys that are not the sweep's settings (what a power or roa
 #: study of the same settings shares with a validate run): the models compared, an
 #: injected error, the feedback.
-NOT_SETTINGS = ("models", "perturb", "feedback", "observer", "sensors")
+NOT_SETTINGS = ("models", "perturb", "feedback", "observer", "sensors", "tolerance", "gate",
+                "assemble")
 #: The configuration keys a region of attraction does not depend on (the sweep's own).
 SWEEP_ONLY = ("cases", "sampler", "seed", "ics", "duration", "levels", "mujoco_timesteps",
               "models", "perturb", "feedback", "observer", "sensors", "region",
-              "region_below", "floors", "mujoco_order", "reduced_order")
+              "region_below", "floors", "mujoco_order", "reduced_order", "tolerance", "gate",
+              "assemble")
 
 
 class ConfigError(ArgumentError):
@@ -133,6 +150,15 @@ class SweepConfig:
     feedback: str = "state"
     sensor_model: SensorModel | None = None
     observer: str = "kalman"
+    #: Per compared variable, the bound its discrepancy is held to (None: the defaults
+    #: per unit, ``harness.tolerance``); a variable missing from a mapping has none.
+    tolerance: Mapping[str, float | None] | None = None
+    #: The pairs the exit code (and a JUnit file's failures) counts: names of GATES or
+    #: pair keys (None: ``exact``, where the run has that pair).
+    gate: tuple[str, ...] | None = None
+    #: Run from a start the assembly moved farther than ``START_SHIFT_BOUND`` from the
+    #: reference (a keyframe that does not close the loops).
+    assemble: bool = False
 
     def __post_init__(self):
         m = self.mechanism
@@ -152,6 +178,12 @@ class SweepConfig:
         if self.models is None:
             object.__setattr__(self, "models", all_models(m))
         object.__setattr__(self, "models", tuple(self.models))
+        units = {v: m.variable(v).unit for v in m.defaults.compared}
+        tolerance = (parse_tolerance(None, units) if self.tolerance is None
+                     else {v: self.tolerance.get(v) for v in units})
+        object.__setattr__(self, "tolerance", tolerance)
+        if self.gate is not None:
+            object.__setattr__(self, "gate", tuple(self.gate))
         self._check()
 
     # -- the rules -------------------------------------------------------------------
@@ -183,6 +215,10 @@ class SweepConfig:
                               argument="cases")
         if self.seed < 0:
             raise ConfigError(f"{self.seed}: must be >= 0", argument="seed")
+        for name, tol in self.tolerance.items():
+            if tol is not None and not (np.isfinite(tol) and tol > 0):
+                raise ConfigError(f"{name}={tol!r}: a tolerance is a finite number > 0",
+                                  argument="tolerance")
         if not 2 <= self.levels <= 5:
             raise ConfigError(f"{self.levels}: must lie in 2..5", argument="levels")
         if not 0 <= self.chunk_size <= 100_000:
@@ -194,6 +230,7 @@ class SweepConfig:
             raise ConfigError(f"{','.join(models)!r}: a list of distinct names from "
                               f"{', '.join(known)} with mujoco and one reduced model",
                               argument="models")
+        self.gated_pairs                       # noqa: B018  (the gate's names, checked)
         for name in ("duration", "sample_period", "dt", "reduced_step", "control_period"):
             value = getattr(self, name)
             if value is None and name == "control_period":
@@ -280,6 +317,17 @@ class SweepConfig:
                     raise ConfigError(f"case {k}: its initial state already fails ({why})",
                                       argument="ics")
             return self
+        try:
+            shift, _, _ = self.reference_shift
+        except ArgumentError as exc:
+            raise ConfigError(f"the reference cannot be assembled: {exc}", argument="params",
+                              alternatives=("key",)) from None
+        if shift > START_SHIFT_BOUND and not self.assemble:
+            raise ConfigError(f"{self._reference_text()}; that is more than the bound "
+                              f"{START_SHIFT_BOUND:g} rad or m: correct the reference, or run "
+                              "from the assembled start (--assemble)",
+                              argument="key" if m.hints.reference not in ("", "qpos0")
+                              else "mjcf" if m.hints.source else "params")
         # The region's cases, sampled as the run will: each must close its loops (a case
         # whose start already fails its check is a case of the run, flagged, not refused).
         try:
@@ -290,6 +338,30 @@ class SweepConfig:
         except (ValueError, KeyError) as exc:          # a region that cannot be laid out
             raise ConfigError(str(exc), argument="params") from None
         return self
+
+    @cached_property
+    def reference_shift(self) -> tuple[float, str, float]:
+        """The reference's own opening: (the largest move of a dependent coordinate the
+        assembly makes there, that coordinate, max |F(q)| at the reference)."""
+        m = self.mechanism
+        q, qd, xa = self.nominal
+        base = np.concatenate([q, qd, xa])[[m.column[n] for n in m.independent_names]]
+        shift, coordinate = start_shift(m, q, start_of(m, self.params, base[None]).reported)
+        opening = 0.0
+        if m.system().m:
+            nm = numeric_model(m)
+            F = nm.constraints(q[None], m.model.parameter_vector(self.params))
+            opening = float(np.max(np.abs(F)))
+        return float(shift[0]), str(coordinate[0]), opening
+
+    def _reference_text(self) -> str:
+        m = self.mechanism
+        shift, coordinate, opening = self.reference_shift
+        ref = m.hints.reference or "the nominal state"
+        return (f"the reference {ref!r} leaves the loops open by {opening:.3g} (max |F(q)|, "
+                f"the constraints' units), and the assembly moves {coordinate} by "
+                f"{shift:.3g} {m.variable(coordinate).unit} to close them; MuJoCo's own run "
+                f"of the file from {ref!r} starts with a closing transient of that size")
 
     # -- what the configuration derives ------------------------------------------------
     def initial_values(self) -> tuple[np.ndarray, np.ndarray]:
@@ -322,6 +394,31 @@ class SweepConfig:
         return [x for x in self.models if x not in MUJOCO_MODELS]
 
     @property
+    def gated_pairs(self) -> list[str]:
+        """The pair keys `gate` names (ConfigError when it names a pair the run lacks)."""
+        keys = self.pair_keys
+        named = {"exact": [pair_key(REFERENCE_MODEL, "redundant")],
+                 "forms": [pair_key("redundant", "multipliers")],
+                 "file": [pair_key("mujoco_file", "redundant")], "all": keys}
+        if self.gate is None:
+            return [k for k in named["exact"] if k in keys]
+        out = []
+        if not self.gate:
+            raise ConfigError("no pair named; valid: " + ", ".join([*GATES, *keys]),
+                              argument="gate")
+        for name in self.gate:
+            if name not in named and "~" not in name:
+                raise ConfigError(f"{name!r}: neither a gate ({', '.join(GATES)}) nor a pair "
+                                  f"of this run ({', '.join(keys)})", argument="gate")
+            wanted = named.get(name, [name])
+            missing = [k for k in wanted if k not in keys]
+            if missing:
+                raise ConfigError(f"{name!r}: this run has no pair {', '.join(missing)}; "
+                                  f"valid: {', '.join([*GATES, *keys])}", argument="gate")
+            out += [k for k in wanted if k not in out]
+        return out
+
+    @property
     def pair_keys(self) -> list[str]:
         keys = ([pair_key(REFERENCE_MODEL, x) for x in self.reduced_models]
                 if REFERENCE_MODEL in self.models else [])
@@ -334,6 +431,38 @@ class SweepConfig:
     @property
     def plant_setup(self) -> PlantSetup:
         return self.mechanism.plant_setups[self.plant]
+
+    @property
+    def plant_description(self) -> str:
+        """What MuJoCo's runs are, in words: the setup's description, or, when the run
+        overrides its integrator or timestep, those as run and the setup's other
+        settings (the one description every report line takes)."""
+        s = self.plant_setup
+        if self.integrator == s.integrator and self.dt == s.dt:
+            return s.description
+        return (f"{self.integrator.upper()} at dt = {self.dt:g} s (and its halvings), given "
+                f"in place of the setup `{s.name}`'s {s.integrator.upper()} at {s.dt:g} s"
+                + (f"; {s.settings}" if s.settings else ""))
+
+    @cached_property
+    def refsafe_lines(self) -> dict[str, list[str]]:
+        """MuJoCo's refsafe at work, one line per equality whose solref time constant it
+        raises: at the accurate setup's coarsest level (``accurate``) and at the file's
+        own timestep (``file``)."""
+        m = self.mechanism
+        out = {"accurate": [], "file": []}
+        if not m.has_mujoco or "mujoco" not in self.models:
+            return out
+        runs = [("accurate", "the accurate setup", self.mujoco_setups[0])]
+        if self.file_setups:
+            runs.append(("file", "the file's settings", self.file_setups[0]))
+        for key, label, setup in runs:
+            for name, given, used in refsafe_raises(mujoco_model(m, self.params, setup)):
+                out[key].append(f"MuJoCo's refsafe runs equality {name!r}'s solref time "
+                                f"constant {given:g} s as {used:g} s (2 timesteps) at {label} "
+                                f"(dt = {setup.timestep:g} s); each finer level halves that "
+                                "floor")
+        return out
 
     @property
     def mujoco_setups(self) -> list[MujocoSetup]:
@@ -445,6 +574,14 @@ class SweepConfig:
                        f"{self.duration:g} s / sample period {self.sample_period:g} s): the error "
                        f"estimates are taken at the samples and can miss the error between "
                        f"them; at least {MIN_SAMPLES} are advised")
+        out += self.refsafe_lines["accurate"] + self.refsafe_lines["file"]
+        if self.ics is None:
+            try:
+                moved = self.reference_shift[0] > START_SHIFT_SILENT
+            except ArgumentError:          # preflight names it
+                moved = False
+            if moved:
+                out.append(f"the start was assembled: {self._reference_text()}")
         return out
 
     def as_dict(self) -> dict:
@@ -468,7 +605,9 @@ class SweepConfig:
             "reduced_steps": [self.reduced_step, self.reduced_step / 2],
             "reduced_first_steps": {name: self.first_steps_list(name)
                                     for name in self.reduced_models},
-            "reduced_order": REDUCED_ORDER, "models": list(self.models)})
+            "reduced_order": REDUCED_ORDER, "models": list(self.models),
+            "tolerance": dict(self.tolerance), "gate": self.gated_pairs,
+            "assemble": self.assemble})
         out.update(m.option_values)
         out.update({"integrator": self.integrator, "plant": self.plant,
                     "motor": self.plant_setup.drive, "perturb": self.perturb.as_dict(),

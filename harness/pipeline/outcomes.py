@@ -80,8 +80,9 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
     else:
         settling = np.full(n, np.nan)
     if limits is not None and tr.u.shape[-1]:
-        lo, hi = limits
-        tol = 1e-12 * np.maximum(np.abs(lo), np.abs(hi))
+        lo, hi = (np.asarray(x, dtype=float) for x in limits)
+        finite = np.isfinite(lo) & np.isfinite(hi)
+        tol = 1e-12 * np.where(finite, np.maximum(np.abs(lo), np.abs(hi)), 0.0)
         saturated = np.any((tr.u >= hi - tol) | (tr.u <= lo + tol), axis=(1, 2))
     else:
         saturated = np.zeros(n, dtype=bool)
@@ -109,7 +110,9 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     spec = m.control
     band = dict(spec.settle) if spec is not None else None
     point = None if band is None else np.array([design.point.get(k, 0.0) for k in band])
-    limits = None if design is None else (design.law.lo, design.law.hi)
+    law = design.law if design is not None else config.law
+    lo, hi = getattr(law, "lo", None), getattr(law, "hi", None)
+    limits = None if lo is None or hi is None else (lo, hi)
     return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits)
 
 

@@ -4,19 +4,25 @@ the cases a run keeps for its logs."""
 
 from __future__ import annotations
 
+from typing import Mapping
+
 import numpy as np
 
-from ..comparison import REFERENCE_MODEL, PairMetrics, compare_pair, pair_key
+from ..comparison import REFERENCE_MODEL, PairMetrics, compare_pair, pair_key, pair_models
 from ..outcome import Outcome
 from ..trajectories import Trajectories
 from .config import SweepConfig
 from .outcomes import CaseOutcomes
 
-__all__ = ["compare_models", "GATED_PAIR", "passes", "exit_code", "KEEP_WORST", "kept_cases"]
+__all__ = ["compare_models", "GATED_PAIR", "FILE_MODEL", "passes", "within_tolerance",
+           "held_to_tolerance", "exit_code", "KEEP_WORST", "kept_cases"]
 
-#: The pair whose verdicts decide a sweep's exit code (and its JUnit failures): MuJoCo at
-#: the harness's accurate settings against the exact redundant model.
+#: The pair whose verdicts decide a sweep's exit code (and its JUnit failures) unless a
+#: gate names others: MuJoCo at the harness's accurate settings against the exact
+#: redundant model.
 GATED_PAIR = pair_key(REFERENCE_MODEL, "redundant")
+#: The MuJoCo model at a file's own settings (``PlantSpec.file_setup``).
+FILE_MODEL = "mujoco_file"
 #: Candidates a chunk keeps per model pair (largest discrepancy of `rank_by`).
 KEEP_WORST = 3
 
@@ -40,16 +46,43 @@ def compare_models(config: SweepConfig, a: Trajectories, b: Trajectories, oa: Ca
     return pr
 
 
-def passes(pairs: dict[str, PairMetrics], key: str) -> np.ndarray | None:
-    """Per case, whether pair `key` agrees (consistent, or failing alike), or None when the
-    run has no such pair."""
-    return pairs[key].agrees() if key in pairs else None
+def within_tolerance(pr: PairMetrics, tolerance: Mapping[str, float | None]
+                     ) -> np.ndarray | None:
+    """Per case, whether every compared variable that has a tolerance keeps its largest
+    discrepancy within it (None: no variable has one)."""
+    bounded = [(v, t) for v, t in tolerance.items() if t is not None and v in pr.variables]
+    if not bounded:
+        return None
+    ok = np.ones(len(pr.verdict), dtype=bool)
+    for name, tol in bounded:
+        ok &= pr.variables[name].max <= tol
+    return ok
 
 
-def exit_code(pairs: dict[str, PairMetrics], finished: np.ndarray) -> int:
-    """0 when every finished case of the gated pair agrees (or there is none), else 1."""
-    ok = passes(pairs, GATED_PAIR)
-    return 0 if ok is None or np.all(ok[finished]) else 1
+def held_to_tolerance(key: str) -> bool:
+    """Is pair `key` judged by the tolerance (MuJoCo at a file's own settings, whose
+    coarse step can make a large discrepancy ``consistent``) rather than its verdict?"""
+    return pair_models(key)[0] == FILE_MODEL
+
+
+def passes(key: str, pr: PairMetrics, tolerance: Mapping[str, float | None]) -> np.ndarray:
+    """Per case, whether pair `key` passes its testcase: it agrees (consistent, or both
+    failing alike); or, for a pair held to the tolerance, neither side fails alone and
+    every bounded variable stays within its tolerance (its verdict when none is)."""
+    if held_to_tolerance(key):
+        within = within_tolerance(pr, tolerance)
+        if within is not None:
+            return within & (pr.failed_side.astype(str) == "")
+    return pr.agrees()
+
+
+def exit_code(pairs: dict[str, PairMetrics], finished: np.ndarray, gated: list[str],
+              tolerance: Mapping[str, float | None]) -> int:
+    """0 when every finished case of every `gated` pair passes, else 1: the one rule of
+    the exit code and of a JUnit file's failures (the run writes :func:`passes` per case
+    and pair to cases.csv)."""
+    ok = all(np.all(passes(k, pairs[k], tolerance)[finished]) for k in gated if k in pairs)
+    return 0 if ok else 1
 
 
 def kept_cases(kept, pairs: dict[str, PairMetrics], worst_by: str, typical: int,

@@ -40,7 +40,7 @@ def warm_up(executor, config: SweepConfig, prepared: Prepared, models=None) -> b
     cold = [m for m in models if not runner(config.mechanism, m, config.params).kernel_compiled()]
     if cold:
         print(f"harness: compiling the reduced models' kernels ({', '.join(cold)}; numba, "
-              "first run on this machine, shared among the workers)", file=sys.stderr,
+              "once per model, cached; shared among the workers)", file=sys.stderr,
               flush=True)
     try:
         for f in [executor.submit(compile_reduced, config, prepared, m) for m in models]:

@@ -293,8 +293,10 @@ class ValidationResult:
 
     @property
     def exit_code(self) -> int:
-        """0 when every finished case of the gated pair agrees, else 1."""
-        return verdicts.exit_code(self.pairs, self.finished)
+        """0 when every finished case of every gated pair passes (``verdicts.passes``),
+        else 1."""
+        return verdicts.exit_code(self.pairs, self.finished, self.config.gated_pairs,
+                                  self.config.tolerance)
 
     def performance_summary(self) -> dict:
         """Per model, output against full-state feedback over the finished cases: region of

@@ -20,20 +20,70 @@ class UnsupportedModelError(ValueError):
     line) names the element by name and index and says what is unsupported."""
 
 
+class MjcfReadError(ValueError):
+    """MuJoCo cannot read or compile the file: the message says where (the line) and what
+    is wrong in words, with MuJoCo's own text after it."""
+
+
+#: tinyxml2's parse errors (MuJoCo's "XML parse error"), in words.
+_XML_ERRORS = {
+    "XML_ERROR_MISMATCHED_ELEMENT": "the element <{element}> opened here is not closed "
+                                    "before an enclosing element's end tag",
+    "XML_ERROR_PARSING_ELEMENT": "an element cannot be read (a '<' or '>' missing or extra)",
+    "XML_ERROR_PARSING_ATTRIBUTE": "an attribute cannot be read (a missing '=' or quote)",
+    "XML_ERROR_PARSING_TEXT": "text between the elements cannot be read",
+    "XML_ERROR_PARSING_COMMENT": "a comment is not closed ('-->' missing)",
+    "XML_ERROR_PARSING_CDATA": "a CDATA section is not closed",
+    "XML_ERROR_PARSING_DECLARATION": "the XML declaration cannot be read",
+    "XML_ERROR_PARSING_UNKNOWN": "a '<!' construct cannot be read",
+    "XML_ERROR_EMPTY_DOCUMENT": "the file holds no XML element",
+    "XML_ERROR_PARSING": "the XML cannot be parsed",
+}
+
+
+def _read_error(text: str) -> str:
+    """MuJoCo's load error as 'line N: what is wrong (MuJoCo: ...)'."""
+    import re
+    raw = " ".join(text.split())
+    parse = re.search(r"Error=(XML_ERROR_\w+).*?Line number=(\d+)(?:: XMLElement name=(\w+))?",
+                      raw)
+    if parse:
+        name, line, element = parse.group(1), parse.group(2), parse.group(3) or "?"
+        words = _XML_ERRORS.get(name, "the XML cannot be parsed").format(element=element)
+        return f"line {line}: {words} (MuJoCo: {name})"
+    schema = re.search(r"Schema violation: (.*?)\s*Element '(\w+)', line (\d+)", raw)
+    if schema:
+        problem, element, line = schema.groups()
+        return f"line {line}: element <{element}>: {problem.rstrip(': ')} (MuJoCo's schema)"
+    located = re.search(r"^(?:XML )?Error:?\s*(.*?)\s*Element(?: name)? '?([\w-]*)'?,?"
+                        r"(?: id \d+,)? line (\d+)", raw)
+    if located:
+        problem, element, line = located.groups()
+        named = f"element {element!r}: " if element else ""
+        return f"line {line}: {named}{problem.rstrip(': ')}"
+    if "empty file" in raw:
+        return "the file is empty"
+    return raw
+
+
 def load_model(source) -> Any:
     """A compiled ``mujoco.MjModel`` from a path, an XML string, an ``MjSpec`` or an
-    ``MjModel`` (returned as is)."""
+    ``MjModel`` (returned as is); :class:`MjcfReadError` (the line and the problem in
+    words) when MuJoCo cannot read or compile it."""
     import mujoco
     if isinstance(source, mujoco.MjModel):
         return source
-    if isinstance(source, mujoco.MjSpec):
-        return source.compile()
-    if isinstance(source, Path):
-        return mujoco.MjModel.from_xml_path(str(source))
-    if isinstance(source, str):
-        if source.lstrip().startswith("<"):
-            return mujoco.MjModel.from_xml_string(source)
-        return mujoco.MjModel.from_xml_path(source)
+    try:
+        if isinstance(source, mujoco.MjSpec):
+            return source.compile()
+        if isinstance(source, Path):
+            return mujoco.MjModel.from_xml_path(str(source))
+        if isinstance(source, str):
+            if source.lstrip().startswith("<"):
+                return mujoco.MjModel.from_xml_string(source)
+            return mujoco.MjModel.from_xml_path(source)
+    except ValueError as exc:
+        raise MjcfReadError(_read_error(str(exc))) from None
     raise TypeError(f"source={type(source).__name__}: expected a path, an XML string, a "
                     "mujoco.MjSpec or a mujoco.MjModel")
 
