@@ -6,7 +6,8 @@ tolerance says whether it is small enough for the user's purpose. At a file's ow
 settings the two part: a coarse step makes the error estimate, and so the allowance,
 large enough that ``consistent`` can sit beside a discrepancy no one would accept.
 
-Syntax (``--tolerance``; the same for every command that takes one): ``TOL`` (every
+Syntax (validate's ``--tolerance``; roa's ``--tolerance`` is another thing, its bisection's
+resolution in half-widths): ``TOL`` (every
 compared variable), ``UNIT=TOL,..`` (every compared variable of that unit) and
 ``NAME=TOL,..`` (that variable), freely mixed. A name beats its unit, a unit beats a
 bare TOL, and a variable none of them covers takes :data:`DEFAULT_TOLERANCE` for its

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -55,6 +56,22 @@ def test_junit_has_one_testcase_per_case_and_pair_and_failures_carry_figures(run
     text = failing[0].find("failure").text
     assert "allowance" in text and "theta: max |d|" in text
     assert failing[0].find("failure").get("type") == "differs"
+    # The message: the worst variable of each unit, by its largest discrepancy as cases.csv
+    # holds it, each with its allowance and the default tolerance of its unit; the unit
+    # furthest beyond its allowance first.
+    row = _cases(runs["perturbed"])[0]
+    message = failing[0].find("failure").get("message")
+    found = dict((m[0], m) for m in re.findall(
+        r"(\w+) differs by ([0-9.e+-]+) (rad|m|A) \(allowance ([0-9.e+-]+) \3; tolerance "
+        r"([0-9.e+-]+) \3\)", message))
+    assert {v[2] for v in found.values()} == {"rad", "m", "A"}, message
+    for unit, names in (("rad", ("theta", "alpha")), ("m", ("r",)), ("A", ("i",))):
+        worst = max(names, key=lambda n: float(row[f"max_{n}"]))
+        assert worst in found and found[worst][2] == unit, (unit, message)
+        assert float(found[worst][1]) == pytest.approx(float(row[f"max_{worst}"]), rel=5e-3)
+        assert float(found[worst][3]) == pytest.approx(float(row[f"allowance_{worst}"]),
+                                                       rel=5e-3)
+    assert message.startswith("differs: ")
 
 
 def test_compare_names_changed_verdicts_and_exits_1(runs):

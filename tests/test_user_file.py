@@ -366,3 +366,20 @@ def test_a_new_model_is_not_announced_as_the_machines_first_run(tmp_path, monkey
     codegen.cached_module("a key no model has", lambda: "x = 1\n")
     err = capsys.readouterr().err
     assert "not cached yet" in err and "first run on this machine" not in err
+
+
+def test_a_held_pair_passes_a_case_both_sides_fail_alike():
+    """The file's pair is held to the tolerance, but a case where MuJoCo and the exact model
+    fail alike (nothing compared: the discrepancies are NaN) passes, as it does for every
+    other pair; one side failing alone fails; within the tolerance passes, beyond it not."""
+    from harness.comparison import PairMetrics, VariableMetrics
+    from harness.pipeline.verdicts import passes
+    nan = float("nan")
+    d = np.array([nan, 5e-4, 5e-3, 5e-4])
+    v = VariableMetrics(*([d] * 7))
+    pr = PairMetrics(verdict=np.array(["same_failure", "consistent", "consistent",
+                                       "failed_a"], dtype=object),
+                     failed_side=np.array(["", "", "", "a"], dtype=object),
+                     variables={"hip_L": v})
+    got = passes("mujoco_file~redundant", pr, {"hip_L": 1e-3})
+    assert got.tolist() == [True, True, False, False]

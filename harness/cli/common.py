@@ -21,7 +21,7 @@ from .. import parameters, sweep
 from ..control import control_period_of
 from ..equilibrium import resolved_setpoint
 from ..mechanisms.base import Mechanism
-from ..pipeline.config import GATES, MAX_DELAY, check_delay
+from ..pipeline.config import GATES, MAX_DELAY, START_SHIFT_BOUND, check_delay
 from ..tolerance import DEFAULT_TOLERANCE, parse_tolerance
 from .options import CLIError, positive_float
 
@@ -43,10 +43,10 @@ def add_verdict_options(p, mechanism: Mechanism) -> None:
                    help="the pairs the exit code and --junit failures count: "
                         + "; ".join(f"{k}: {v}" for k, v in GATES.items())
                         + "; or pair keys such as mujoco~multipliers (default exact)")
-    if mechanism.hints.source:
-        p.add_argument("--assemble", action="store_true",
-                       help="run from the start the assembly closes even when it moves the "
-                            "reference (keyframe or qpos0) by more than the bound")
+    p.add_argument("--assemble", action="store_true",
+                   help="run from the start the assembly closes even when it moves the "
+                        f"reference ({'keyframe or qpos0' if mechanism.hints.source else 'the nominal state'}) "
+                        f"by more than {START_SHIFT_BOUND:g} (rad or m)")
 
 
 def require(mechanism: Mechanism, what: str, command: str) -> None:

@@ -84,8 +84,7 @@ class CaseTable:
                 oa, ob = part.outcomes[a], part.outcomes[b]
                 row = {"case": int(case), "pair": key}
                 row.update({name: x0[local, k] for name, k in cols})
-                row.update({"verdict": pr.verdict[local], "passes": gate[key][0][local],
-                            "within_tolerance": gate[key][1][local],
+                row.update({"verdict": pr.verdict[local],
                             "failed_side": pr.failed_side[local],
                             "outcome_a": oa.outcome[local], "outcome_b": ob.outcome[local]})
                 for name, v in pr.variables.items():
@@ -97,6 +96,8 @@ class CaseTable:
                     row[f"max_residual_{side}"] = o.max_residual[local]
                     row[f"saturated_{side}"] = bool(o.saturated[local])
                 row["observed_order"] = part.orders[local] if part.orders is not None else ""
+                # Columns added after the layout was published go last (readers by position).
+                row["passes"], row["within_tolerance"] = gate[key][0][local], gate[key][1][local]
                 yield {k: _fmt(v) for k, v in row.items()}
 
     def _gate(self, part: ChunkResult) -> dict[str, tuple[list, list]]:
@@ -126,12 +127,15 @@ class CaseTable:
                 row[f"{key}:verdict"] = pr.verdict[local]
                 row.update({f"{key}:max_{c}": f"{pr.variables[c].max[local]:.6g}"
                             for c in m.defaults.compared})
+            if part.orders is not None:
+                row["observed_order"] = f"{part.orders[local]:.4f}"
+            # Columns added after the layout was published go last (readers by position).
+            for key in self.pair_keys:
+                pr = part.pairs[key]
                 row.update({f"{key}:allowance_{c}": f"{pr.variables[c].allowance[local]:.6g}"
                             for c in m.defaults.compared})
                 row[f"{key}:passes"] = str(gate[key][0][local])
                 row[f"{key}:within_tolerance"] = str(gate[key][1][local])
-            if part.orders is not None:
-                row["observed_order"] = f"{part.orders[local]:.4f}"
             yield row
 
     def _health(self, part: ChunkResult):

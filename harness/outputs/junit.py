@@ -6,8 +6,9 @@ A testcase fails exactly when the run's exit code counts it: its pair is gated
 (summary.json's ``gate``; ``--gate``) and the case does not pass (cases.csv's ``passes``,
 written by :func:`harness.pipeline.verdicts.passes`). Every other testcase carries its
 verdict as properties, not as a failure. A failure's message names the worst compared
-variable (the one furthest beyond its bound) with its discrepancy, the allowance the
-verdict used and the tolerance; its text holds the pair's figures for every variable.
+variable of each unit (its largest discrepancy) with that discrepancy, the allowance the
+verdict used and the tolerance, the unit furthest beyond its bound first; its text holds
+the pair's figures for every variable.
 A run stored before the gate was written gates ``mujoco~redundant`` on its verdicts, the
 rule its exit code followed.
 """
@@ -57,24 +58,40 @@ def _figures(row: dict, units: dict) -> str:
 
 def _message(row: dict, tolerance: dict, held: bool) -> str:
     """'differs: knee_R differs by 0.00526 rad (allowance 0.0011 rad; tolerance 0.001
-    rad)': the variable furthest beyond its bound (the tolerance for a pair held to it,
-    else the allowance)."""
-    def excess(name):
-        bound = (tolerance.get(name, {}).get("value") if held
-                 else _float(row, f"allowance_{name}"))
-        d = _float(row, f"max_{name}")
-        return 0.0 if not bound or d is None else d / bound
-    worst = max(variables_of(row), key=excess, default=None)
+    rad); r differs by ...': the worst compared variable of each unit (its largest
+    discrepancy), the unit furthest beyond its bound first (the tolerance for a pair held
+    to it, else the allowance; the discrepancy itself where neither was recorded)."""
     head = ("beyond tolerance" if held and row["verdict"] in AGREE else row["verdict"])
-    if worst is None:
+    worst: dict[str, str] = {}
+    for name in variables_of(row):
+        d = _float(row, f"max_{name}")
+        if d is None:
+            continue
+        unit = tolerance.get(name, {}).get("unit") or ""
+        if unit not in worst or d > _float(row, f"max_{worst[unit]}"):
+            worst[unit] = name
+    if not worst:
         return head
-    tol = tolerance.get(worst, {})
-    unit = f" {tol['unit']}" if tol.get("unit") else ""
-    allowance = _float(row, f"allowance_{worst}")
-    allowance = "not recorded" if allowance is None else f"{allowance:.3g}{unit}"
-    bound = "none" if tol.get("value") is None else f"{tol['value']:g}{unit}"
-    return (f"{head}: {worst} differs by {_float(row, f'max_{worst}'):.3g}{unit} (allowance "
-            f"{allowance}; tolerance {bound})")
+
+    def bound(name):
+        b = (tolerance.get(name, {}).get("value") if held
+             else _float(row, f"allowance_{name}"))
+        return b if b else None
+
+    def excess(name):
+        d, b = _float(row, f"max_{name}"), bound(name)
+        return (1, d / b) if b else (0, d)
+
+    parts = []
+    for name in sorted(worst.values(), key=excess, reverse=True):
+        tol = tolerance.get(name, {})
+        unit = f" {tol['unit']}" if tol.get("unit") else ""
+        allowance = _float(row, f"allowance_{name}")
+        allowance = "not recorded" if allowance is None else f"{allowance:.3g}{unit}"
+        limit = "none" if tol.get("value") is None else f"{tol['value']:g}{unit}"
+        parts.append(f"{name} differs by {_float(row, f'max_{name}'):.3g}{unit} (allowance "
+                     f"{allowance}; tolerance {limit})")
+    return f"{head}: " + "; ".join(parts)
 
 
 def _passes(row: dict) -> bool:

@@ -40,7 +40,7 @@ def _g(value, spec=".3g") -> str:
     return "n/a" if value is None else format(value, spec)
 
 
-def _units(summary: dict, mechanism) -> list[str]:
+def _units(mechanism) -> list[str]:
     """The compared variables' units, in the order they first appear."""
     return list(dict.fromkeys(mechanism.variable(v).unit for v in mechanism.defaults.compared))
 
@@ -58,7 +58,7 @@ def _gate_cell(agg: dict) -> str:
 
 
 def console_table(summary: dict, mechanism) -> str:
-    units = _units(summary, mechanism)
+    units = _units(mechanism)
     lines = [f"{'pair':<24} {'cases':>5}  {'verdicts':<36} "
              + " ".join(f"{'worst |d| [' + u + ']':<22} {'extrap [' + u + ']':>13}"
                         for u in units)
@@ -238,7 +238,7 @@ def report_md(result, summary: dict, figures: list[str], run_dir: Path) -> str:
     for w in summary.get("warnings", []):
         lines += [f"**Warning**: {w}.", ""]
     lines += _file_settings_section(summary)
-    unit_list = _units(summary, m)
+    unit_list = _units(m)
     lines += ["## Verdicts", "",
               "A pair is `consistent` when every compared variable's largest discrepancy is "
               f"within Fs = {summary['verdict_rule']['safety_factor']} times MuJoCo's measured "

@@ -319,7 +319,7 @@ class SweepConfig:
             return self
         try:
             shift, _, _ = self.reference_shift
-        except ArgumentError as exc:
+        except (ArgumentError, ValueError, np.linalg.LinAlgError) as exc:
             raise ConfigError(f"the reference cannot be assembled: {exc}", argument="params",
                               alternatives=("key",)) from None
         if shift > START_SHIFT_BOUND and not self.assemble:
@@ -361,7 +361,8 @@ class SweepConfig:
         return (f"the reference {ref!r} leaves the loops open by {opening:.3g} (max |F(q)|, "
                 f"the constraints' units), and the assembly moves {coordinate} by "
                 f"{shift:.3g} {m.variable(coordinate).unit} to close them; MuJoCo's own run "
-                f"of the file from {ref!r} starts with a closing transient of that size")
+                f"{'of the file ' if m.hints.source else ''}from {ref!r} starts with a "
+                "closing transient of that size")
 
     # -- what the configuration derives ------------------------------------------------
     def initial_values(self) -> tuple[np.ndarray, np.ndarray]:
@@ -578,7 +579,7 @@ class SweepConfig:
         if self.ics is None:
             try:
                 moved = self.reference_shift[0] > START_SHIFT_SILENT
-            except ArgumentError:          # preflight names it
+            except (ArgumentError, ValueError, np.linalg.LinAlgError):   # preflight names it
                 moved = False
             if moved:
                 out.append(f"the start was assembled: {self._reference_text()}")

@@ -8,7 +8,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..comparison import REFERENCE_MODEL, PairMetrics, compare_pair, pair_key, pair_models
+from ..comparison import REFERENCE_MODEL, PairMetrics, Verdict, compare_pair, pair_key, pair_models
 from ..outcome import Outcome
 from ..trajectories import Trajectories
 from .config import SweepConfig
@@ -68,11 +68,13 @@ def held_to_tolerance(key: str) -> bool:
 def passes(key: str, pr: PairMetrics, tolerance: Mapping[str, float | None]) -> np.ndarray:
     """Per case, whether pair `key` passes its testcase: it agrees (consistent, or both
     failing alike); or, for a pair held to the tolerance, neither side fails alone and
-    every bounded variable stays within its tolerance (its verdict when none is)."""
+    every bounded variable stays within its tolerance, or both sides fail alike (its
+    verdict when no variable has a tolerance)."""
     if held_to_tolerance(key):
         within = within_tolerance(pr, tolerance)
         if within is not None:
-            return within & (pr.failed_side.astype(str) == "")
+            alike = pr.verdict.astype(str) == Verdict.SAME_FAILURE.value
+            return (within | alike) & (pr.failed_side.astype(str) == "")
     return pr.agrees()
 
 
