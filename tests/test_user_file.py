@@ -92,6 +92,26 @@ def test_the_file_pair_is_held_to_the_tolerance_and_says_so(gated):
     assert f"tolerance: {tol:g} rad" in res.stdout
 
 
+def test_a_name_beats_its_unit_and_the_sentence_gives_each_bound(gated, tmp_path):
+    """--tolerance rad=T,knee_L=2T,knee_R=T/2: knee_L's and knee_R's own bounds, T for the
+    hips. Counted from cases.csv with those bounds, it is summary.json's count, and
+    report.md's sentence gives the bound of each variable, since they differ in one unit."""
+    _, _, _, tol = gated
+    bounds = {"hip_L": tol, "hip_R": tol, "knee_L": 2 * tol, "knee_R": tol / 2}
+    res = run_cli("validate", "--mjcf", LEG, *QUICK, "--out", tmp_path / "r", "--no-logs",
+                  "--tolerance", f"rad={tol},knee_L={2 * tol},knee_R={tol / 2}")
+    assert res.returncode == 0, res.stderr
+    rows = _rows(tmp_path / "r")
+    within = sum(all(float(r[f"{FILE_PAIR}:max_{j}"]) <= b for j, b in bounds.items())
+                 for r in rows)
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["pairs"][FILE_PAIR]["within_tolerance"] == within
+    assert summary["tolerance"]["knee_R"]["value"] == tol / 2
+    text = ", ".join(f"{j} {b:g} rad" for j, b in bounds.items())
+    assert f"Held to the tolerance {text}, the file's settings meet it in {within} of" in (
+        tmp_path / "r" / "report.md").read_text()
+
+
 @pytest.mark.parametrize("spec,needle", [
     ("rad=0", "a finite number > 0"), ("kg=1", "neither a compared variable"),
     ("1e-3,2e-3", "a bare TOL given twice"), ("knee_L=1e-3,knee_L=2e-3", "given twice")])

@@ -47,6 +47,9 @@ class UnitFindings:
     accurate: float
     accurate_variable: str
     tolerance: float | None
+    #: The unit's tolerances as the sentence gives them: "0.001 rad", or per variable
+    #: where they differ ("hip_L 0.001 rad, knee_L 0.002 rad"; '' where none has one).
+    tolerance_text: str = ""
 
 
 @dataclass(frozen=True)
@@ -94,9 +97,9 @@ class FileSettingsFindings:
                 f"up to {worst} within {self.horizon:g} s; at dt = {self.accurate_timestep:g} "
                 f"s with solref = ({self.accurate_solref:g}, 1) it differs by {accurate} "
                 f"(loops open by {self.accurate_loop_opening:.3g}).")
-        bounded = {u: f.tolerance for u, f in self.by_unit.items() if f.tolerance is not None}
+        bounded = [f.tolerance_text for f in self.by_unit.values() if f.tolerance_text]
         if self.within_tolerance is not None and bounded:
-            tol = ", ".join(f"{t:g} {u}" for u, t in bounded.items())
+            tol = ", ".join(bounded)
             text += (f" Held to the tolerance {tol}, the file's settings meet it in "
                      f"{self.within_tolerance} of {self.cases} cases"
                      + (": consistent verdicts there say the step error hides the rest, not "
@@ -160,10 +163,14 @@ def file_settings_findings(result) -> FileSettingsFindings | None:
     worst_file, worst_acc = worst_by_unit(file_max, units), worst_by_unit(acc_max, units)
     by_unit = {}
     for unit, (var, value) in worst_file.items():
-        tols = {cfg.tolerance.get(v) for v in compared if units[v] == unit} - {None}
+        own = {v: cfg.tolerance.get(v) for v in compared
+               if units[v] == unit and cfg.tolerance.get(v) is not None}
+        tols = set(own.values())
+        text = (f"{next(iter(tols)):g} {unit}" if len(tols) == 1 else
+                ", ".join(f"{v} {t:g} {unit}" for v, t in own.items()))
         acc_var, acc_value = worst_acc.get(unit, (var, float("nan")))
         by_unit[unit] = UnitFindings(var, value, acc_value, acc_var,
-                                     max(tols) if len(tols) == 1 else None)
+                                     max(tols) if len(tols) == 1 else None, text)
     lines = []
     for name, setups, label in ((FILE_MODEL, cfg.file_setups, "file"),
                                 ("mujoco", cfg.mujoco_setups, "accurate")):
