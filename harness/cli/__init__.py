@@ -24,7 +24,7 @@ __all__ = ["main", "SUBCOMMANDS"]
 SUBCOMMANDS = {"validate": "validate", "simulate": "simulate", "params": "params",
                "power": "power", "roa": "roa", "sensors": "sensors", "design": "design",
                "audit": "audit", "bench": "bench", "view": "view", "mechanisms": "mechanisms",
-               "compare": "compare", "fit": "fit"}
+               "compare": "compare", "fit": "fit", "tune": "tune"}
 
 DESCRIPTION = ("A physics-validation harness for mechanisms with parallel kinematics modelled "
                "as systems with geometric constraints (after Krasinskiy): MuJoCo against the "
@@ -104,7 +104,7 @@ def build_parser(mechanism):
 
 
 #: The subcommands that take a closed-chain MJCF of the user's own (--mjcf FILE.xml).
-MJCF_COMMANDS = ("validate", "simulate", "params")
+MJCF_COMMANDS = ("validate", "simulate", "params", "tune")
 #: The subcommands that need no mechanism: dispatched before any is loaded (no plugin, no
 #: entry point, no MuJoCo, numba, sympy or native build); each module has ``main(argv)``.
 NO_MECHANISM = ("compare",)

@@ -1,0 +1,125 @@
+"""The run directory of `harness tune`: tune.json (the ``--json`` document), tune.md (the
+headline, the front's table, the neighbour, the settings named unstable, the diff and the
+re-validation) and tune.png (the Pareto front of cost against discrepancy, one line per
+integrator, the tolerance and the chosen settings marked)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..studies.tune import TuneResult
+
+__all__ = ["write_tune", "front_table", "tune_text"]
+
+
+def _g(v) -> str:
+    return "-" if v is None else f"{v:.3g}"
+
+
+def front_table(res: TuneResult) -> str:
+    """One line per integrator and front point: timestep, solref, solimp (dmin, dmax),
+    cost, worst discrepancy (named), loop opening, status."""
+    lines = [f"{'integrator':<13}{'dt (s)':>10} {'solref':>9} {'solimp':>15} "
+             f"{'cost (s/s)':>11} {'worst':>10} {'in':<10} {'loop (m)':>9}  status"]
+    for integ, rows in res.front.items():
+        for e in rows:
+            s = e.settings
+            lines.append(f"{integ:<13}{s.timestep:>10.4g} {s.solref[0]:>9.4g} "
+                         f"{f'{s.solimp[0]:g},{s.solimp[1]:g}':>15} {e.cost:>11.3g} "
+                         f"{_g(e.worst_value):>10} {e.worst_variable:<10} "
+                         f"{_g(e.loop_opening):>9}  {e.status}")
+    return "\n".join(lines)
+
+
+def tune_text(res: TuneResult) -> str:
+    """What the terminal shows (and tune.md holds, with its diff)."""
+    out = [res.headline, "", "the Pareto front (per integrator, each timestep's best setting "
+                             "where it improves on every cheaper one):", front_table(res)]
+    if res.chosen is not None:
+        c = res.chosen
+        out.append("")
+        out.append(f"chosen: {c.settings.text}")
+        out.append(f"  cost {c.cost:.3g} s per simulated s (model: {c.settings.integrator} "
+                   f"{res.per_step_cost[c.settings.integrator]:.3g} s per step x "
+                   f"{1 / c.settings.timestep:g} steps; {res.cost_source}); measured wall time "
+                   f"{_g(res.wall_s_per_simulated_s)} s per simulated s, one core")
+        out.append("  worst discrepancy: " + "; ".join(
+            f"{d['max']:.3g} {u} in {d['variable']} (tolerance {d['tolerance']:g})"
+            for u, d in res.discrepancy_by_unit(c).items())
+            + f"; loops open by {c.loop_opening:.3g} m (tolerance {res.loop_tolerance:g}); "
+              f"margin {c.margin:.0%}")
+        out.append(f"  {res.cheaper_than_accurate:.3g}x cheaper than the harness's accurate "
+                   f"settings (RK4 at the file's dt / 8: {res.accurate_cost:.3g} s per "
+                   "simulated s)")
+        n = res.neighbour
+        if n is not None:
+            out.append(f"  cheapest rejected neighbour: {n.settings.text}: {n.status}, "
+                       f"{_g(n.worst_value)} {res.units[n.worst_variable]} in "
+                       f"{n.worst_variable} (case {n.worst_case}), loops open by "
+                       f"{_g(n.loop_opening)} m, cost {n.cost:.3g}")
+        else:
+            out.append("  cheapest rejected neighbour: none; every neighbour on the grid meets "
+                       "the tolerance too (the grid's end bounds the search)")
+    bad = res.unstable
+    if bad:
+        out.append("")
+        out.append(f"settings where MuJoCo is unstable or a case fails alone ({len(bad)}):")
+        for e in bad:
+            out.append(f"  {e.settings.text}: {e.status}")
+    loops = [e for e in res.evaluations if e.status == "loop open"]
+    if loops:
+        out.append(f"settings within the tolerance whose loops open beyond "
+                   f"{res.loop_tolerance:g} m: {len(loops)}, e.g. "
+                   f"{loops[0].settings.text} ({loops[0].loop_opening:.3g} m)")
+    if res.revalidation is not None:
+        r = res.revalidation
+        out.append("")
+        out.append(f"re-validated: `validate --mjcf {res.tuned_mjcf}` at its own settings, the "
+                   f"same {r['cases']} cases: {r['within_tolerance']} of {r['cases']} within "
+                   "the tolerance, worst " + "; ".join(
+                       f"{d['max']:.3g} {u} in {d['variable']}" for u, d in
+                       r["discrepancy"].items())
+                   + f", loops open by {r['loop_opening']:.3g} m: "
+                   + ("meets the tolerance" if r["meets"] else "DOES NOT meet the tolerance"))
+    for w in res.warnings:
+        out.append(f"warning: {w}")
+    return "\n".join(out)
+
+
+def _figure(res: TuneResult, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for integ, rows in res.front.items():
+        xs = [e.cost for e in rows if e.worst_value > 0]
+        ys = [e.worst_value for e in rows if e.worst_value > 0]
+        if xs:
+            ax.loglog(xs, ys, "o-", label=integ)
+    tols = [t for t in res.tolerance.values() if t is not None]
+    if tols:
+        ax.axhline(min(tols), color="k", ls="--", lw=1, label=f"tolerance {min(tols):g}")
+    if res.chosen is not None and res.chosen.worst_value > 0:
+        ax.loglog([res.chosen.cost], [res.chosen.worst_value], "*", ms=16, color="crimson",
+                  label="chosen")
+    ax.axvline(res.accurate_cost, color="grey", ls=":", lw=1, label="accurate settings' cost")
+    ax.set_xlabel("cost (s of one core per simulated s: per-step cost x steps)")
+    ax.set_ylabel("worst discrepancy from the exact model")
+    ax.set_title(f"{Path(res.mjcf).name}: the Pareto front per integrator", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_tune(res: TuneResult, out: Path, doc: dict) -> None:
+    """tune.json, tune.md, tune.png into `out`."""
+    out = Path(out)
+    (out / "tune.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    md = ["# harness tune", "", "```", tune_text(res), "```"]
+    if res.diff:
+        md += ["", "## The tuned file", "", "```diff", res.diff.rstrip("\n"), "```"]
+    (out / "tune.md").write_text("\n".join(md) + "\n")
+    _figure(res, out / "tune.png")
