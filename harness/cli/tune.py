@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from ..plant import mujoco_log
 from ..tolerance import DEFAULT_TOLERANCE
 from . import common
 from .console import study_dir
@@ -105,20 +106,33 @@ def run(args, mechanism) -> int:
     for warning in config.warnings():
         print(f"harness tune: warning: {warning}", file=sys.stderr)
     existed = args.out is not None and Path(args.out).exists()
+    made = [p for p in (Path(args.out) if args.out else Path("logs/x")).parents
+            if not p.exists()]
     out = study_dir(args, "tune")
     counted = [0]
 
     def progress(e):
         counted[0] += 1
-        if counted[0] % 25 == 0:
+        if counted[0] % 25 == 0 and sys.stderr.isatty():
             print(f"harness tune: {counted[0]} settings run", file=sys.stderr, flush=True)
     try:
-        res = tune(config, import_options=import_options, loop_tolerance=args.loop_tolerance,
-                   write=target, integrators=integrators, revalidate=not args.no_revalidate,
-                   progress=progress)
+        # MuJoCo's warnings (the unstable candidates') go to the report's MUJOCO_LOG.TXT,
+        # not the terminal: the report names every unstable setting itself.
+        with mujoco_log(out / "MUJOCO_LOG.TXT"):
+            import mujoco
+            log = mujoco.MjLogConfig.get()
+            log.logto_console = False
+            log.set()
+            res = tune(config, import_options=import_options,
+                       loop_tolerance=args.loop_tolerance, write=target,
+                       integrators=integrators, revalidate=not args.no_revalidate,
+                       progress=progress)
     except BaseException:
-        if not existed and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
+        # Bad input found by the study (an equality the text does not hold): nothing
+        # left behind, not even the report directory made for it.
+        for d in ([] if existed else [out]) + made:
+            if d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
         raise
     doc = res.as_dict()
     doc["run_dir"] = str(out)
@@ -134,7 +148,8 @@ def run(args, mechanism) -> int:
         print()
         print(res.diff, end="")
         print(f"wall time {res.wall:.1f} s, {len(res.evaluations)} settings run; tuned file "
-              f"{res.tuned_mjcf}; report {out}/ (tune.md, tune.png, tune.json)")
+              f"{res.tuned_mjcf}; report {out}/ (tune.md, tune.png, tune.json"
+              f"{', MUJOCO_LOG.TXT' if (out / 'MUJOCO_LOG.TXT').exists() else ''})")
     if res.revalidation is not None and not res.revalidation["meets"]:
         print("harness tune: the tuned file does not meet the tolerance when re-validated",
               file=sys.stderr)

@@ -48,7 +48,7 @@ def tune_text(res: TuneResult) -> str:
             f"{d['max']:.3g} {u} in {d['variable']} (tolerance {d['tolerance']:g})"
             for u, d in res.discrepancy_by_unit(c).items())
             + f"; loops open by {c.loop_opening:.3g} m (tolerance {res.loop_tolerance:g}); "
-              f"margin {c.margin:.0%}")
+              f"margin {c.margin:.0%}, set by {res.binds(c)}")
         out.append(f"  {res.cheaper_than_accurate:.3g}x cheaper than the harness's accurate "
                    f"settings (RK4 at the file's dt / 8: {res.accurate_cost:.3g} s per "
                    "simulated s)")

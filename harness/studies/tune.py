@@ -230,6 +230,12 @@ class TuneResult:
     def unstable(self) -> list[Evaluation]:
         return [e for e in self.evaluations if e.status.startswith(("unstable", "fails"))]
 
+    def binds(self, e: Evaluation) -> str:
+        """What sets `e`'s margin: 'the loops' opening' or its worst variable's name."""
+        if e.ratio > 0 and e.loop_opening / self.loop_tolerance >= e.ratio * (1 - 1e-12):
+            return "the loops' opening"
+        return e.worst_variable
+
     @property
     def cheaper_than_accurate(self) -> float | None:
         return None if self.chosen is None else self.accurate_cost / self.chosen.cost
@@ -255,7 +261,8 @@ class TuneResult:
                 f"on all {self.cases} cases: {c.settings.text}; cost {c.cost:.3g} s per "
                 f"simulated s, {self.cheaper_than_accurate:.3g}x cheaper than the accurate "
                 f"settings ({self.accurate_cost:.3g}); worst {c.worst_value:.3g} "
-                f"{self.units[c.worst_variable]} in {c.worst_variable}, margin {c.margin:.0%}")
+                f"{self.units[c.worst_variable]} in {c.worst_variable}, loops open by "
+                f"{c.loop_opening:.3g} m; margin {c.margin:.0%} (set by {self.binds(c)})")
 
     def as_dict(self) -> dict:
         c = self.chosen
@@ -269,6 +276,7 @@ class TuneResult:
             "discrepancy": None if c is None else self.discrepancy_by_unit(c),
             "loop_opening": None if c is None else c.loop_opening,
             "margin": None if c is None else c.margin,
+            "margin_set_by": None if c is None else self.binds(c),
             "meets": c is not None,
             "best": None if self.best is None else self.best.row(),
             "accurate_cost_s_per_simulated_s": self.accurate_cost,

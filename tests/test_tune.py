@@ -1,0 +1,300 @@
+"""`harness tune`: the chosen settings checked by runs the search did not make.
+
+The search runs MuJoCo through the harness's batched plant against the redundant form.
+The checks here re-run MuJoCo as a plain ``mj_step`` loop on one ``MjData``, on a model
+compiled from the *written* file (or from the original with the neighbour's settings set
+by hand), against the *multipliers* form of the exact model. Tolerances:
+
+* the multipliers and redundant forms agree to ~1e-12 rad on the crank-rocker
+  (docs/mjcf.md: redundant~multipliers 4.7e-13 rad), and a plain mj_step loop is
+  bit-identical to ``mujoco.batch`` (mujoco4.md), so an independent figure must equal the
+  one tune reports to within 1e-9 rad (the reduced forms' own step error is ~1e-10 at the
+  region's reference steps; 1e-9 leaves a factor ten) and sit within the tolerance;
+* the neighbour must fail by a clear factor (its figure above the tolerance, not at it).
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from helpers.cli import run_cli
+
+from harness.mechanisms import register
+from harness.mechanisms.from_mjcf import mjcf_mechanism
+from harness.pipeline.cases import prepare
+from harness.pipeline.config import SweepConfig
+from harness.pipeline.levels import mujoco_start, reduced_levels
+from harness.studies.tune import tune
+from harness.studies.tune_edit import edit_mjcf
+from harness.tolerance import parse_tolerance
+
+ROOT = Path(__file__).resolve().parent.parent
+CRANK = ROOT / "mjcf" / "examples" / "crank_rocker.xml"
+CTRL = {"drive": 0.05}
+TOL = 1e-3
+#: A quick region: 8 cases over 0.4 s (20 samples), RK4 and implicitfast only.
+QUICK = dict(cases=8, duration=0.4)
+INTEGRATORS = ("implicitfast", "rk4")
+
+
+def _config(path, tol=TOL, **kw):
+    m = register(mjcf_mechanism(path, ctrl=CTRL))
+    units = {v: m.variable(v).unit for v in m.defaults.compared}
+    return SweepConfig(mechanism=m, params=m.model.presets["file"], params_label="file",
+                       models=("mujoco", "mujoco_file", "redundant"),
+                       tolerance=parse_tolerance(f"{tol:g}", units), **{**QUICK, **kw}
+                       ).preflight()
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune") / "crank_rocker.tuned.xml"
+    config = _config(CRANK)
+    res = tune(config, import_options={"ctrl": CTRL}, write=out, integrators=INTEGRATORS)
+    return config, res, out
+
+
+@pytest.fixture(scope="module")
+def independent_reference(tuned):
+    """The multipliers form on the same cases (not the form the search compared with)."""
+    config, res, _ = tuned
+    _, _, x = prepare(config)
+    levels = reduced_levels(config, "multipliers", config.reduced_params, x, config.law)
+    return mujoco_start(config, x), levels[-1]
+
+
+def _plain_run(config, model, start, cases):
+    """MuJoCo as a plain mj_step loop, one case at a time, sampled at the sweep's sample
+    period with the held control: cases x samples x compared columns."""
+    m = config.mechanism
+    cols = [m.column[v] for v in m.defaults.compared]
+    steps = int(round(config.sample_period / model.opt.timestep))
+    nsample = int(round(config.duration / config.sample_period)) + 1
+    qpos, qvel, _ = m.plant.mujoco_state(config.params, model, start[cases])
+    out = np.empty((len(cases), nsample, len(cols)))
+    joints = [model.joint(v).qposadr[0] for v in m.defaults.compared]
+    for j in range(len(cases)):
+        data = mujoco.MjData(model)
+        data.qpos[:], data.qvel[:] = qpos[j], qvel[j]
+        data.ctrl[model.actuator("drive").id] = CTRL["drive"]
+        for k in range(nsample):
+            if k:
+                for _ in range(steps):
+                    mujoco.mj_step(model, data)
+            out[j, k] = data.qpos[joints]
+    return out
+
+
+def _independent_worst(config, model, reference, cases):
+    start, ref = reference
+    m = config.mechanism
+    cols = [m.column[v] for v in m.defaults.compared]
+    z = _plain_run(config, model, start, cases)
+    return float(np.max(np.abs(z - ref.z[cases][:, :, cols])))
+
+
+def test_chosen_settings_meet_tol_in_an_independent_run(tuned, independent_reference):
+    config, res, out = tuned
+    assert res.chosen is not None and res.chosen.meets
+    model = mujoco.MjModel.from_xml_path(str(out))
+    cases = np.arange(config.cases)
+    worst = _independent_worst(config, model, independent_reference, cases)
+    assert worst <= TOL
+    assert abs(worst - res.chosen.worst_value) <= 1e-9, (worst, res.chosen.worst_value)
+    # Cheaper than the accurate settings, and the figures the report gives are the model's.
+    assert res.chosen.cost < res.accurate_cost
+    s = res.chosen.settings
+    assert res.chosen.cost == pytest.approx(res.per_step_cost[s.integrator] / s.timestep)
+    assert 0 < res.chosen.margin < 1
+
+
+def test_the_cheapest_rejected_neighbour_really_fails(tuned, independent_reference):
+    config, res, _ = tuned
+    n = res.neighbour
+    assert n is not None and not n.meets
+    # Its settings set by hand on the original file (no harness code builds this model).
+    spec = mujoco.MjSpec.from_file(str(CRANK))
+    spec.option.timestep = n.settings.timestep
+    spec.option.integrator = getattr(mujoco.mjtIntegrator,
+                                     f"mjINT_{n.settings.integrator.upper()}")
+    spec.option.tolerance = n.settings.solver_tolerance
+    spec.option.iterations = n.settings.iterations
+    for eq in spec.equalities:
+        eq.solref, eq.solimp = list(n.settings.solref), list(n.settings.solimp)
+    model = spec.compile()
+    worst = _independent_worst(config, model, independent_reference, np.array([n.worst_case]))
+    assert worst > 1.2 * TOL, worst
+    assert abs(worst - n.worst_value) <= 1e-9
+    # Every neighbour differs from the chosen in one coordinate and none is cheaper and
+    # meeting (else it would have been chosen).
+    for e in res.neighbours:
+        assert not (e.meets and e.cost < res.chosen.cost)
+
+
+def test_tuned_xml_differs_only_in_the_intended_attributes(tuned):
+    _, res, out = tuned
+    before, after = CRANK.read_text(), out.read_text()
+    # MuJoCo's parser takes '--' inside a comment (the example's has one); ElementTree
+    # does not: the comments are compared as text below.
+    a, b = (ET.fromstring(re.sub(r"<!--.*?-->", "", t, flags=re.S)) for t in (before, after))
+    allowed = {"option": {"timestep", "integrator", "tolerance", "iterations"},
+               "connect": {"solref", "solimp"}}
+    changed = []
+    ea, eb = list(a.iter()), list(b.iter())
+    assert [e.tag for e in ea] == [e.tag for e in eb]
+    for x, y in zip(ea, eb):
+        keys = set(x.attrib) | set(y.attrib)
+        diff = {k for k in keys if x.attrib.get(k) != y.attrib.get(k)}
+        assert diff <= allowed.get(x.tag, set()), (x.tag, diff)
+        changed += [(x.tag, k) for k in diff]
+    assert changed, "the tuned file changes nothing"
+    # The comments and layout outside the edited tags are kept byte for byte.
+    assert before.split("-->")[0] in after
+    kept = [ln for ln in before.splitlines() if "<option" not in ln and "<connect" not in ln]
+    assert kept == [ln for ln in after.splitlines() if "<option" not in ln
+                    and "<connect" not in ln]
+    # MuJoCo compiles what tune chose.
+    model = mujoco.MjModel.from_xml_path(str(out))
+    s = res.chosen.settings
+    assert model.opt.timestep == s.timestep
+    assert mujoco.mjtIntegrator(model.opt.integrator).name == f"mjINT_{s.integrator.upper()}"
+    np.testing.assert_array_equal(model.eq_solref[0], s.solref)
+    np.testing.assert_array_equal(model.eq_solimp[0], s.solimp)
+    body = res.diff.splitlines()[2:]            # past the ---/+++ header
+    removed = [ln for ln in body if ln.startswith("-")]
+    added = [ln for ln in body if ln.startswith("+")]
+    assert len(removed) == len(added) == 2, res.diff     # the <option> and the <connect>
+
+
+def test_refsafe_every_written_solref_runs_as_written(tuned):
+    """With refsafe on (the file's default) no candidate asks for a solref below 2 dt:
+    the value written is the value MuJoCo runs, and the tuned model reports no raise."""
+    _, res, out = tuned
+    assert res.refsafe_on
+    for e in res.evaluations:
+        assert e.settings.solref[0] >= 2 * e.settings.timestep * (1 - 1e-12), e.settings
+    from harness.plant import refsafe_raises
+    assert refsafe_raises(mujoco.MjModel.from_xml_path(str(out))) == []
+
+
+def test_refsafe_disabled_searches_below_two_steps(tmp_path):
+    text = CRANK.read_text().replace(
+        '<option timestep="0.002" integrator="implicitfast" gravity="0 0 -9.81"/>',
+        '<option timestep="0.002" integrator="implicitfast" gravity="0 0 -9.81">'
+        '<flag refsafe="disable"/></option>')
+    path = tmp_path / "norefsafe.xml"
+    path.write_text(text)
+    config = _config(path, tol=1e-9, cases=2, duration=0.2)
+    res = tune(config, import_options={"ctrl": CTRL}, write=tmp_path / "t.xml",
+               integrators=("euler",), revalidate=False)
+    assert not res.refsafe_on
+    below = [e for e in res.evaluations if e.settings.solref[0] < 2 * e.settings.timestep]
+    assert below, "refsafe off: the ladder goes below 2 dt"
+    assert res.chosen is None and not (tmp_path / "t.xml").exists()
+
+
+def test_revalidation_of_the_tuned_file_meets_tol(tuned):
+    _, res, _ = tuned
+    r = res.revalidation
+    assert r["meets"] and r["within_tolerance"] == r["cases"] == 8
+    # validate's own pair reads the same figure as the search (same cases, same model).
+    assert r["discrepancy"]["rad"]["max"] == pytest.approx(res.chosen.worst_value, abs=1e-9)
+
+
+def test_the_json_keys(tuned):
+    _, res, out = tuned
+    doc = res.as_dict()
+    for key in ("settings", "cost_s_per_simulated_s", "discrepancy", "margin", "tuned_mjcf",
+                "front"):
+        assert key in doc
+    assert doc["tuned_mjcf"] == str(out)
+    assert set(doc["front"]) == set(INTEGRATORS)
+
+
+def test_edit_keeps_defaults_and_inserts_an_absent_option(tmp_path):
+    """A solref from a <default> class and no <option>: explicit attributes on the element
+    and a new <option/>, the rest of the text kept; MuJoCo reads what was written."""
+    text = """<mujoco>
+  <!-- a > inside a comment, and <connect> named in one -->
+  <default><equality solref="0.05 1"/></default>
+  <worldbody>
+    <body name="a"><joint name="j" type="hinge"/><geom size="0.1" mass="1"/>
+      <site name="s1" pos="0.1 0 0"/></body>
+    <body name="b" pos="0.1 0 0"><joint name="k" type="hinge"/><geom size="0.1" mass="1"/>
+      <site name="s2"/></body>
+  </worldbody>
+  <equality><connect site1="s1" site2="s2" solimp='0.9 0.95 0.001 0.5 2'/></equality>
+</mujoco>
+"""
+    out = edit_mjcf(text, {"timestep": "0.001", "integrator": "RK4"},
+                    {0: {"solref": "0.004 1", "solimp": "0.9999 0.9999 0.001 0.5 2"}}, [""])
+    assert "<!-- a > inside a comment, and <connect> named in one -->" in out
+    assert "solimp='0.9999 0.9999 0.001 0.5 2'" in out      # its own quotes kept
+    path = tmp_path / "m.xml"
+    path.write_text(out)
+    model = mujoco.MjModel.from_xml_path(str(path))
+    assert model.opt.timestep == 0.001
+    np.testing.assert_array_equal(model.eq_solref[0], [0.004, 1])
+    assert model.eq_solimp[0][0] == 0.9999
+
+
+def test_no_setting_meets_one_line_exit_1_nothing_written(tmp_path):
+    res = run_cli("tune", "--mjcf", CRANK, "--ctrl", "drive=0.05", "--tolerance", "1e-9",
+                  "--integrators", "rk4", "--cases", "2", "--duration", "0.2",
+                  "--write", tmp_path / "t.xml", "--out", tmp_path / "out")
+    assert res.returncode == 1, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if not ln.startswith(
+        ("harness tune: warning", "reduced_model: deriving", "harness: building"))]
+    assert len(lines) == 1 and "best reached is" in lines[0], res.stderr
+    # The best reached is a real figure above the tolerance.
+    best = float(lines[0].split("best reached is ")[1].split()[0])
+    assert 1e-9 < best < 1e-3
+    assert not (tmp_path / "t.xml").exists()
+
+
+@pytest.mark.parametrize("args,flag", [
+    (("--tolerance", "-1"), "--tolerance"),
+    (("--tolerance", "knee=1e-3"), "--tolerance"),
+    (("--loop-tolerance", "0"), "--loop-tolerance"),
+    (("--integrators", "discrete"), "--integrators"),
+    (("--write", "/nonexistent-dir/x.xml"), "--write"),
+    (("--sample", "0.007"), "--sample"),
+])
+def test_bad_arguments_one_line_exit_2_nothing_written(tmp_path, args, flag):
+    res = run_cli("tune", "--mjcf", CRANK, *args, cwd=tmp_path)
+    assert res.returncode == 2
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and f"argument {flag}" in lines[0], res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_tune_needs_an_mjcf(tmp_path):
+    res = run_cli("tune", "--tolerance", "1e-3", cwd=tmp_path)
+    assert res.returncode == 2 and "--mjcf" in res.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_crank_rocker_default_tunes_within_two_minutes(tmp_path, capsys):
+    """The issue's benchmark: the crank-rocker, 32 cases x 1 s, TOL = 1e-3 rad, every
+    integrator. The wall time is printed (a figure for docs/mjcf.md, not an assertion)."""
+    import time
+    t0 = time.perf_counter()
+    res = run_cli("tune", "--mjcf", CRANK, "--ctrl", "drive=0.05", "--tolerance", "1e-3",
+                  "--write", tmp_path / "t.xml", "--out", tmp_path / "out", "--json")
+    wall = time.perf_counter() - t0
+    assert res.returncode == 0, res.stderr
+    import json
+    doc = json.loads(res.stdout)
+    with capsys.disabled():
+        print(f"\ntune crank-rocker TOL=1e-3 rad: {wall:.1f} s wall, {doc['evaluations']} "
+              f"settings, chosen {doc['settings']['integrator']} dt {doc['settings']['timestep']}"
+              f", cost {doc['cost_s_per_simulated_s']:.3g} s/s, "
+              f"{doc['cheaper_than_accurate']:.3g}x cheaper than accurate")
+    assert doc["revalidation"]["meets"]
+    assert (tmp_path / "out" / "tune.png").stat().st_size > 0
