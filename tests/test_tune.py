@@ -298,3 +298,51 @@ def test_crank_rocker_default_tunes_within_two_minutes(tmp_path, capsys):
               f"{doc['cheaper_than_accurate']:.3g}x cheaper than accurate")
     assert doc["revalidation"]["meets"]
     assert (tmp_path / "out" / "tune.png").stat().st_size > 0
+
+
+def _two_loops(tmp_path) -> Path:
+    """Two crank-rockers in one file (the second passive, 0.5 m behind the first), each
+    closed by its own connect: `pin` (driven) and `pin_b`."""
+    text = CRANK.read_text()
+    body = text[text.index("<worldbody>") + len("<worldbody>"):text.index("</worldbody>")]
+    b = re.sub(r'name="(\w+)"', r'name="\1_b"', body)
+    b = re.sub(r'site(\d)="(\w+)"', r'site\1="\2_b"', b)
+    b = b.replace('name="crank_b" pos="0 0 0"', 'name="crank_b" pos="0 0.5 0"').replace(
+        'name="rocker_b" pos="0.35 0 0"', 'name="rocker_b" pos="0.35 0.5 0"')
+    two = text.replace("</worldbody>", b + "</worldbody>").replace(
+        '<connect name="pin" site1="coupler_end" site2="rocker_end"/>',
+        '<connect name="pin" site1="coupler_end" site2="rocker_end"/>\n'
+        '    <connect name="pin_b" site1="coupler_end_b" site2="rocker_end_b"/>')
+    path = tmp_path / "two.xml"
+    path.write_text(two)
+    return path
+
+
+def test_per_equality_refinement_returns_a_loop_that_needs_no_change(tmp_path):
+    """The passive copy is held to 1 rad only: its loop can keep the file's own solimp,
+    the driven one cannot (the file's solimp gives ~8e-3 rad at RK4 10-20 ms on the
+    crank-rocker, eight times the tolerance); the tuned file changes `pin` alone."""
+    path = _two_loops(tmp_path)
+    m = register(mjcf_mechanism(path, ctrl=CTRL))
+    units = {v: m.variable(v).unit for v in m.defaults.compared}
+    config = SweepConfig(mechanism=m, params=m.model.presets["file"], params_label="file",
+                         models=("mujoco", "mujoco_file", "redundant"), cases=4, duration=0.4,
+                         tolerance=parse_tolerance("1e-3,crank_b=1,coupler_b=1,rocker_b=1",
+                                                   units)).preflight()
+    out = tmp_path / "two.tuned.xml"
+    res = tune(config, import_options={"ctrl": CTRL}, loop_tolerance=1e-3, write=out,
+               integrators=("rk4",))
+    assert res.chosen is not None and res.revalidation["meets"]
+    names = res.equality_names
+    kept = {names[j] for j, _, _ in res.chosen.settings.per_equality}
+    assert kept == {"pin_b"}
+    # Returning the driven loop to the file's solimp was tried and fails.
+    tried = [e for e in res.evaluations if e.stage == "per-equality"
+             and any(names[j] == "pin" for j, _, _ in e.settings.per_equality)]
+    assert tried and not any(e.meets for e in tried)
+    model = mujoco.MjModel.from_xml_path(str(out))
+    original = mujoco.MjModel.from_xml_path(str(path))
+    b, a = model.equality("pin_b").id, model.equality("pin").id
+    np.testing.assert_array_equal(model.eq_solimp[b], original.eq_solimp[b])
+    assert model.eq_solimp[a][0] == 0.9999
+    assert '<connect name="pin_b" site1="coupler_end_b" site2="rocker_end_b"/>' in out.read_text()

@@ -32,14 +32,16 @@ def front_table(res: TuneResult) -> str:
     return "\n".join(lines)
 
 
-def tune_text(res: TuneResult) -> str:
-    """What the terminal shows (and tune.md holds, with its diff)."""
+def tune_text(res: TuneResult, full: bool = False) -> str:
+    """What the terminal shows (and tune.md holds, `full`: every setting named, with its
+    diff)."""
+    names = res.equality_names
     out = [res.headline, "", "the Pareto front (per integrator, each timestep's best setting "
                              "where it improves on every cheaper one):", front_table(res)]
     if res.chosen is not None:
         c = res.chosen
         out.append("")
-        out.append(f"chosen: {c.settings.text}")
+        out.append(f"chosen: {c.settings.describe(names)}")
         out.append(f"  cost {c.cost:.3g} s per simulated s (model: {c.settings.integrator} "
                    f"{res.per_step_cost[c.settings.integrator]:.3g} s per step x "
                    f"{1 / c.settings.timestep:g} steps; {res.cost_source}); measured wall time "
@@ -49,12 +51,15 @@ def tune_text(res: TuneResult) -> str:
             for u, d in res.discrepancy_by_unit(c).items())
             + f"; loops open by {c.loop_opening:.3g} m (tolerance {res.loop_tolerance:g}); "
               f"margin {c.margin:.0%}, set by {res.binds(c)}")
+        if c.refsafe:
+            out.append("  MuJoCo's refsafe raises (an equality kept at the file's own solref): "
+                       + "; ".join(c.refsafe))
         out.append(f"  {res.cheaper_than_accurate:.3g}x cheaper than the harness's accurate "
                    f"settings (RK4 at the file's dt / 8: {res.accurate_cost:.3g} s per "
                    "simulated s)")
         n = res.neighbour
         if n is not None:
-            out.append(f"  cheapest rejected neighbour: {n.settings.text}: {n.status}, "
+            out.append(f"  cheapest rejected neighbour: {n.settings.describe(names)}: {n.status}, "
                        f"{_g(n.worst_value)} {res.units[n.worst_variable]} in "
                        f"{n.worst_variable} (case {n.worst_case}), loops open by "
                        f"{_g(n.loop_opening)} m, cost {n.cost:.3g}")
@@ -66,12 +71,20 @@ def tune_text(res: TuneResult) -> str:
         out.append("")
         out.append(f"settings where MuJoCo is unstable or a case fails alone ({len(bad)}):")
         for e in bad:
-            out.append(f"  {e.settings.text}: {e.status}")
+            out.append(f"  {e.settings.describe(names)}: {e.status}")
     loops = [e for e in res.evaluations if e.status == "loop open"]
-    if loops:
+    if loops and full:
         out.append(f"settings within the tolerance whose loops open beyond "
-                   f"{res.loop_tolerance:g} m: {len(loops)}, e.g. "
-                   f"{loops[0].settings.text} ({loops[0].loop_opening:.3g} m)")
+                   f"{res.loop_tolerance:g} m ({len(loops)}):")
+        out += [f"  {e.settings.describe(names)}: {e.loop_opening:.3g} m" for e in loops]
+    elif loops:
+        out.append(f"settings within the tolerance whose loops open beyond "
+                   f"{res.loop_tolerance:g} m: {len(loops)} (each named in tune.md), e.g. "
+                   f"{loops[0].settings.describe(names)} ({loops[0].loop_opening:.3g} m)")
+    out.append("refsafe " + ("on: no solref below 2 timesteps is searched (MuJoCo would run it "
+                             "as 2 timesteps); the tuned file writes the value that runs"
+                             if res.refsafe_on else
+                             "disabled in the file: solref below 2 timesteps searched too"))
     if res.revalidation is not None:
         r = res.revalidation
         out.append("")
@@ -118,7 +131,7 @@ def write_tune(res: TuneResult, out: Path, doc: dict) -> None:
     """tune.json, tune.md, tune.png into `out`."""
     out = Path(out)
     (out / "tune.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-    md = ["# harness tune", "", "```", tune_text(res), "```"]
+    md = ["# harness tune", "", "```", tune_text(res, full=True), "```"]
     if res.diff:
         md += ["", "## The tuned file", "", "```diff", res.diff.rstrip("\n"), "```"]
     (out / "tune.md").write_text("\n".join(md) + "\n")

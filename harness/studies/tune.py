@@ -112,12 +112,19 @@ class Settings:
 
     @property
     def text(self) -> str:
+        return self.describe()
+
+    def describe(self, names: list[str] | None = None) -> str:
+        """The settings in words; `names` the equalities' names by index."""
+        names = names or []
         out = (f"{self.integrator} at dt {self.timestep:g} s, solref ({self.solref[0]:g}, "
                f"{self.solref[1]:g}), solimp ({', '.join(f'{v:g}' for v in self.solimp)}), "
                f"solver tolerance {self.solver_tolerance:g}, {self.iterations} iterations")
         if self.per_equality:
-            out += "; " + "; ".join(f"equality #{j} solref ({r[0]:g}, {r[1]:g})"
-                                    for j, r, _ in self.per_equality)
+            out += "; " + "; ".join(
+                f"equality {names[j] if j < len(names) and names[j] else f'#{j}'} solref "
+                f"({r[0]:g}, {r[1]:g}), solimp ({', '.join(f'{v:g}' for v in i)})"
+                for j, r, i in self.per_equality)
         return out
 
     def as_dict(self, names: list[str] | None = None) -> dict:
@@ -253,12 +260,12 @@ class TuneResult:
             reached = ("no setting ran stably" if b is None or not np.isfinite(b.ratio) else
                        f"the best reached is {b.worst_value:.3g} {self.units[b.worst_variable]} "
                        f"in {b.worst_variable} (loops open by {b.loop_opening:.3g}) at "
-                       f"{b.settings.text}")
+                       f"{b.settings.describe(self.equality_names)}")
             return (f"no searched setting meets the tolerance {tol} (loops within "
                     f"{self.loop_tolerance:g} m) on every case of the region: {reached}")
         c = self.chosen
         return (f"the cheapest settings meeting {tol} (loops within {self.loop_tolerance:g} m) "
-                f"on all {self.cases} cases: {c.settings.text}; cost {c.cost:.3g} s per "
+                f"on all {self.cases} cases: {c.settings.describe(self.equality_names)}; cost {c.cost:.3g} s per "
                 f"simulated s, {self.cheaper_than_accurate:.3g}x cheaper than the accurate "
                 f"settings ({self.accurate_cost:.3g}); worst {c.worst_value:.3g} "
                 f"{self.units[c.worst_variable]} in {c.worst_variable}, loops open by "
