@@ -5,11 +5,12 @@ The checks here re-run MuJoCo as a plain ``mj_step`` loop on one ``MjData``, on 
 compiled from the *written* file (or from the original with the neighbour's settings set
 by hand), against the *multipliers* form of the exact model. Tolerances:
 
-* the multipliers and redundant forms agree to ~1e-12 rad on the crank-rocker
-  (docs/mjcf.md: redundant~multipliers 4.7e-13 rad), and a plain mj_step loop is
-  bit-identical to ``mujoco.batch`` (mujoco4.md), so an independent figure must equal the
-  one tune reports to within 1e-9 rad (the reduced forms' own step error is ~1e-10 at the
-  region's reference steps; 1e-9 leaves a factor ten) and sit within the tolerance;
+* on this test's region (8 cases x 0.4 s) the multipliers and redundant forms, at the
+  sweep's reduced steps, differ by 1.6e-13 rad and each moves by 5e-12 rad between its two
+  steps (measured), and a plain mj_step loop is bit-identical to ``mujoco.batch``
+  (mujoco4.md), so an independent figure must equal the one tune reports to within 1e-9
+  rad (a hundred times the forms' own error, a million times below TOL) and sit within
+  the tolerance;
 * the neighbour must fail by a clear factor (its figure above the tolerance, not at it).
 """
 

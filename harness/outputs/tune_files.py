@@ -88,8 +88,8 @@ def tune_text(res: TuneResult, full: bool = False) -> str:
     if res.revalidation is not None:
         r = res.revalidation
         out.append("")
-        out.append(f"re-validated: `validate --mjcf {res.tuned_mjcf}` at its own settings, the "
-                   f"same {r['cases']} cases: {r['within_tolerance']} of {r['cases']} within "
+        out.append(f"re-validated: `{r['command']}` (the tuned file at its own settings, the "
+                   f"same {r['cases']} cases and samples): {r['within_tolerance']} of {r['cases']} within "
                    "the tolerance, worst " + "; ".join(
                        f"{d['max']:.3g} {u} in {d['variable']}" for u, d in
                        r["discrepancy"].items())

@@ -34,7 +34,10 @@ reported beside it, never used to choose.
 
 The exact model's runs are reused: the redundant form's trajectories of the region's
 cases are computed once (two steps, its own error estimate reported); only MuJoCo is run
-per candidate, one batch of all cases each.
+per candidate, one batch of all cases each. The held controls are applied over the sample
+period there (every grid step divides it), so MuJoCo's limits, contacts and forcerange are
+checked once per sample in the search; the re-validation checks them at every file
+timestep, as validate does.
 """
 
 from __future__ import annotations
@@ -749,7 +752,15 @@ def revalidate_file(config: SweepConfig, path: Path, import_options: dict, toler
     by_unit = ({u: {"variable": f.variable, "max": f.file, "tolerance": f.tolerance}
                 for u, f in fs.by_unit.items()} if fs is not None else {})
     meets = n_within == len(idx) == config.cases and loop <= loop_tolerance
-    return {"meets": bool(meets), "within_tolerance": n_within, "cases": int(len(idx)),
+    opts = "".join(
+        f" --{k} {','.join(v) if k == 'independent' else ','.join(f'{a}={b:g}' for a, b in v.items()) if isinstance(v, dict) else v}"
+        for k, v in import_options.items())
+    tol = ",".join(f"{v}={t:g}" for v, t in tolerance.items() if t is not None)
+    command = (f"harness validate --mjcf {path}{opts} --cases {config.cases} --sampler "
+               f"{config.sampler} --seed {config.seed} --duration {config.duration:g} --sample "
+               f"{config.sample_period:g} --tolerance {tol} --gate exact,file"
+               + (" --assemble" if getattr(config, "assemble", False) else ""))
+    return {"meets": bool(meets), "command": command, "within_tolerance": n_within, "cases": int(len(idx)),
             "discrepancy": by_unit, "loop_opening": loop,
             "file_plant": tcfg.mechanism.plant.file_setup.description,
             "sentence": fs.sentence if fs is not None else "",
