@@ -215,6 +215,11 @@ def test_the_json_keys(tuned):
         assert key in doc
     assert doc["tuned_mjcf"] == str(out)
     assert set(doc["front"]) == set(INTEGRATORS)
+    # The solver check: Newton at the file's 1e-8 has converged on this small model, so the
+    # tight solver (1e-10, >= 100 iterations) moves the figure by well under 1 %.
+    check = doc["solver_check"]
+    assert check["solver_tolerance"] == 1e-10
+    assert check["discrepancy"] == pytest.approx(doc["discrepancy"]["rad"]["max"], rel=1e-2)
 
 
 def test_edit_keeps_defaults_and_inserts_an_absent_option(tmp_path):

@@ -57,6 +57,14 @@ def tune_text(res: TuneResult, full: bool = False) -> str:
         out.append(f"  {res.cheaper_than_accurate:.3g}x cheaper than the harness's accurate "
                    f"settings (RK4 at the file's dt / 8: {res.accurate_cost:.3g} s per "
                    "simulated s)")
+        t = res.solver_check
+        if t is not None:
+            change = (t.worst_value - c.worst_value) / c.worst_value if c.worst_value else 0.0
+            out.append(f"  with the solver at tolerance {t.settings.solver_tolerance:g}, "
+                       f"{t.settings.iterations} iterations: {_g(t.worst_value)} "
+                       f"{res.units[t.worst_variable]} ({change:+.1%}): "
+                       + ("the file's solver settings are not what sets the discrepancy"
+                          if abs(change) < 0.01 else "the solver's settings matter here"))
         n = res.neighbour
         if n is not None:
             out.append(f"  cheapest rejected neighbour: {n.settings.describe(names)}: {n.status}, "

@@ -211,6 +211,9 @@ class TuneResult:
     cases: int = 0
     duration: float = 0.0
     warnings: list = field(default_factory=list)
+    #: The chosen settings again with :data:`TIGHT_SOLVER`: whether the solver sets any of
+    #: the discrepancy (None: nothing chosen, or the file's solver is that tight already).
+    solver_check: Evaluation | None = None
 
     @property
     def front(self) -> dict:
@@ -293,6 +296,7 @@ class TuneResult:
             "cheaper_than_accurate": self.cheaper_than_accurate,
             "cheapest_rejected_neighbour": None if self.neighbour is None else self.neighbour.row(),
             "neighbours": [e.row() for e in self.neighbours],
+            "solver_check": None if self.solver_check is None else self.solver_check.row(),
             "unstable": [e.row() for e in self.unstable],
             "front": {k: [e.row() for e in v] for k, v in self.front.items()},
             "per_step_cost_s": dict(self.per_step_cost), "cost_source": self.cost_source,
@@ -585,8 +589,9 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
     costs, cost_source = per_step_costs(m, params, probe.start[0], file, order)
     probe.costs = costs
     search = probe
-    accurate_cost = costs.get("rk4", per_step_costs(m, params, search.start[0], file,
-                                                    ("rk4",))[0]["rk4"]) / config.dt
+    rk4 = costs["rk4"] if "rk4" in costs else per_step_costs(
+        m, params, search.start[0], file, ("rk4",))[0]["rk4"]
+    accurate_cost = rk4 / config.dt
     grid = timestep_grid(config.sample_period)
     solimps = _solimp_ladder(file)
     solver = (file.solver_tolerance, file.iterations)
@@ -627,7 +632,13 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
     neighbours, neighbour = [], None
     if chosen is not None and len(file.names) > 1:
         chosen = _refine_per_equality(search, chosen, file)
+    solver_check = None
     if chosen is not None:
+        # Does the solver set any of it? The chosen settings again with a tight solver.
+        tight = replace(chosen.settings, solver_tolerance=TIGHT_SOLVER[0],
+                        iterations=max(TIGHT_SOLVER[1], file.iterations))
+        if tight != chosen.settings:
+            solver_check = search.evaluate(tight, stage="solver check")
         neighbours = _neighbours(search, chosen, file, grid, solimps, order, costs)
         failing = [e for e in neighbours if not e.meets]
         neighbour = min(failing, key=lambda e: (e.cost, -e.ratio)) if failing else None
@@ -640,7 +651,8 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
         chosen=chosen, best=best, accurate_cost=accurate_cost, neighbour=neighbour,
         neighbours=neighbours, evaluations=list(search.done.values()),
         equality_names=list(file.names), grid=grid, refsafe_on=file.refsafe,
-        cases=len(search.start), duration=float(config.duration), warnings=warnings)
+        cases=len(search.start), duration=float(config.duration), warnings=warnings,
+        solver_check=solver_check)
     if chosen is not None:
         result.wall_s_per_simulated_s = _wall_per_second(m, params, chosen.settings,
                                                          search.start[0])
