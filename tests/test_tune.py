@@ -352,3 +352,23 @@ def test_per_equality_refinement_returns_a_loop_that_needs_no_change(tmp_path):
     np.testing.assert_array_equal(model.eq_solimp[b], original.eq_solimp[b])
     assert model.eq_solimp[a][0] == 0.9999
     assert '<connect name="pin_b" site1="coupler_end_b" site2="rocker_end_b"/>' in out.read_text()
+
+
+def test_an_equality_in_an_included_file_is_refused_in_one_line(tmp_path):
+    """The edit writes one file: an equality only an <include>d file holds is refused before
+    the search, exit 2, nothing written (not even the report directory)."""
+    text = CRANK.read_text().replace(
+        '<equality>\n    <connect name="pin" site1="coupler_end" site2="rocker_end"/>\n  </equality>',
+        '<include file="loops.xml"/>')
+    (tmp_path / "input_main.xml").write_text(text)
+    (tmp_path / "loops.xml").write_text(
+        '<mujoco><equality><connect name="pin" site1="coupler_end" site2="rocker_end"/>'
+        '</equality></mujoco>')
+    before = sorted(p.name for p in tmp_path.iterdir())
+    res = run_cli("tune", "--mjcf", tmp_path / "input_main.xml", "--ctrl", "drive=0.05",
+                  "--cases", "2", "--duration", "0.2", cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip() and not ln.startswith(
+        ("harness tune: warning", "reduced_model: deriving"))]
+    assert len(lines) == 1 and "'pin'" in lines[0] and "--mjcf" in lines[0], res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
