@@ -30,6 +30,7 @@ from harness.mechanisms.from_mjcf import mjcf_mechanism
 from harness.pipeline.cases import prepare
 from harness.pipeline.config import SweepConfig
 from harness.pipeline.levels import mujoco_start, reduced_levels
+from harness.plant import mujoco_log
 from harness.studies.tune import tune
 from harness.studies.tune_edit import edit_mjcf
 from harness.tolerance import parse_tolerance
@@ -56,7 +57,8 @@ def _config(path, tol=TOL, **kw):
 def tuned(tmp_path_factory):
     out = tmp_path_factory.mktemp("tune") / "crank_rocker.tuned.xml"
     config = _config(CRANK)
-    res = tune(config, import_options={"ctrl": CTRL}, write=out, integrators=INTEGRATORS)
+    with mujoco_log(out.parent / "MUJOCO_LOG.TXT"):     # not the working directory's
+        res = tune(config, import_options={"ctrl": CTRL}, write=out, integrators=INTEGRATORS)
     return config, res, out
 
 
@@ -191,8 +193,9 @@ def test_refsafe_disabled_searches_below_two_steps(tmp_path):
     path = tmp_path / "norefsafe.xml"
     path.write_text(text)
     config = _config(path, tol=1e-9, cases=2, duration=0.2)
-    res = tune(config, import_options={"ctrl": CTRL}, write=tmp_path / "t.xml",
-               integrators=("euler",), revalidate=False)
+    with mujoco_log(tmp_path / "MUJOCO_LOG.TXT"):      # its unstable runs' warnings
+        res = tune(config, import_options={"ctrl": CTRL}, write=tmp_path / "t.xml",
+                   integrators=("euler",), revalidate=False)
     assert not res.refsafe_on
     below = [e for e in res.evaluations if e.settings.solref[0] < 2 * e.settings.timestep]
     assert below, "refsafe off: the ladder goes below 2 dt"
@@ -336,8 +339,9 @@ def test_per_equality_refinement_returns_a_loop_that_needs_no_change(tmp_path):
                          tolerance=parse_tolerance("1e-3,crank_b=1,coupler_b=1,rocker_b=1",
                                                    units)).preflight()
     out = tmp_path / "two.tuned.xml"
-    res = tune(config, import_options={"ctrl": CTRL}, loop_tolerance=1e-3, write=out,
-               integrators=("rk4",))
+    with mujoco_log(tmp_path / "MUJOCO_LOG.TXT"):
+        res = tune(config, import_options={"ctrl": CTRL}, loop_tolerance=1e-3, write=out,
+                   integrators=("rk4",))
     assert res.chosen is not None and res.revalidation["meets"]
     names = res.equality_names
     kept = {names[j] for j, _, _ in res.chosen.settings.per_equality}

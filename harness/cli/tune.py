@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from .. import sweep
 from ..plant import mujoco_log
 from ..tolerance import DEFAULT_TOLERANCE
 from . import common
@@ -40,7 +41,7 @@ def add_parser(sub, mechanism) -> None:
                    help="where the tuned file goes (FILE.tuned.xml beside FILE)")
     p.add_argument("--cases", type=int, default=None, metavar="N",
                    help=f"number of cases ({mechanism.defaults.cases})")
-    p.add_argument("--sampler", choices=("sobol", "lhs", "random", "grid"), default="sobol",
+    p.add_argument("--sampler", choices=sweep.SAMPLERS, default="sobol",
                    help="sampling of the region (sobol)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the sampler (0)")
     p.add_argument("--duration", type=positive_float("--duration"), default=None, metavar="S",
