@@ -29,7 +29,8 @@ __all__ = ["DRIVE_MODELS", "DRIVE_INTEGRATORS", "apply_drives", "install_callbac
 DRIVE_MODELS = ("current-ode", "dcmotor")
 #: MuJoCo integrators each drive model allows: RK4 integrates the dcmotor's inductance
 #: state to first order only (mujoco4.md: 60 % of the steady current after 10 ms); the
-#: user-dynamics current is an explicit ODE for RK4 and Euler.
+#: user-dynamics current is an explicit ODE for RK4 and Euler. ``discrete`` is refused with
+#: both (in one line): the drives' behaviour and order under it are not measured.
 DRIVE_INTEGRATORS = {"current-ode": ("rk4", "euler"),
                      "dcmotor": ("euler", "implicitfast", "implicit")}
 #: Real-axis stability limits of explicit integrators, in units of La/Ra.

@@ -106,7 +106,9 @@ class MujocoSetup:
             valid = dr.DRIVE_INTEGRATORS[self.drive]
             if self.integrator not in valid:
                 why = (" (RK4 mishandles the dcmotor's inductance)"
-                       if self.integrator == "rk4" else "")
+                       if self.integrator == "rk4" else
+                       " (the drives under discrete are not validated)"
+                       if self.integrator == "discrete" else "")
                 raise ModelError(f"integrator={self.integrator!r}: with the {self.drive} motor "
                                  f"valid integrators are {', '.join(valid)}" + why,
                                  argument="integrator")

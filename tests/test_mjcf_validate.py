@@ -13,6 +13,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from helpers.cli import run_cli
 
@@ -228,3 +229,35 @@ def test_a_keyframe_is_the_reference_and_its_loop_is_closed(tmp_path):
     assert doc["crank"][0] == 0.4
     # Newton's refinement moves the rocker by less than the keyframe's last digit.
     assert abs(doc["rocker"][0] - (-0.182065)) < 5e-9
+
+
+def _discrete_run(dt):
+    res = run_cli("validate", "--mjcf", CRANK_ROCKER, *QUICK, "--integrator", "discrete",
+                  "--dt", dt, "--levels", "2", "--json")
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def test_the_discrete_integrator_is_validated_at_its_measured_first_order():
+    """`--integrator discrete` (MuJoCo 4.2) is accepted, with nominal order 1 from the
+    measurement (harness/mechanisms/base.py): against the exact model the worst |d| at
+    2 ms over that at 1 ms is 2^1.025 here (measured), and the observed order validate
+    reports is 1.037 (median, measured). Tolerance 0.1 on both: 2.5x the largest deviation
+    from 1 measured on both examples from 2 ms to 0.2 ms (0.997 to 1.041), and a tenth of
+    the distance to RK4's nominal 2, so a wrong order (0 or 2) cannot pass."""
+    coarse, fine = _discrete_run("0.002"), _discrete_run("0.001")
+    for doc in (coarse, fine):
+        assert doc["configuration"]["mujoco_integrator"] == "DISCRETE"
+        assert doc["configuration"]["mujoco_order"] == 1.0
+        assert doc["observed_order"]["nominal"] == 1.0
+        assert abs(doc["observed_order"]["median"] - 1.0) <= 0.1, doc["observed_order"]
+    worst = [d["pairs"]["mujoco~redundant"]["by_unit"]["rad"]["max_raw"] for d in (coarse, fine)]
+    order = float(np.log2(worst[0] / worst[1]))
+    assert abs(order - 1.0) <= 0.1, (worst, order)
+
+
+def test_discrete_with_the_dc_drives_is_refused_in_one_line():
+    res = run_cli("validate", "--mechanism", "ballbeam", "--integrator", "discrete",
+                  "--cases", "2", "--no-logs")
+    assert res.returncode == 2
+    assert len(res.stderr.strip().splitlines()) == 1 and "discrete" in res.stderr

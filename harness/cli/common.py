@@ -112,7 +112,7 @@ def add_plant_options(p, mechanism: Mechanism, *, reduced: bool = True) -> None:
                         + f". Default {default.name}, or the setup of the --integrator given")
     p.add_argument("--integrator", default=None, metavar="NAME",
                    help="MuJoCo integrator within the plant (rk4, euler, implicitfast, "
-                        "implicit)")
+                        "implicit, discrete)")
     p.add_argument("--dt", type=positive_float("--dt"), default=None, metavar="S",
                    help="MuJoCo timestep of the coarse level (the plant's: "
                         + ", ".join(f"{k} {v.dt:g}" for k, v in plants.items()) + ")")

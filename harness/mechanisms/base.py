@@ -244,7 +244,15 @@ class ControlLaw(Protocol):
 #: MuJoCo's order of accuracy per integrator here: the loop closure's solref time
 #: constant is tied to 2 dt (the smallest refsafe allows), so the constraints'
 #: softness and the bias it leaves are O(dt^2) with RK4; the others are first order.
-NOMINAL_ORDER = {"rk4": 2.0, "implicitfast": 1.0, "euler": 1.0, "implicit": 1.0}
+#: ``discrete`` (MuJoCo 4.2's mjINT_DISCRETE, solref tied to 2 dt as for the others)
+#: measured first order against the exact model: `validate --mjcf --integrator discrete`
+#: on mjcf/examples/crank_rocker.xml (8 cases, drive 0.05 N m, 0.5 s) gives worst |d|
+#: 0.01106 rad at 2 ms and 0.005433 at 1 ms (order 1.025), and the observed order validate
+#: reports from MuJoCo's own levels a median of 1.037 at --dt 2 ms and 1.013 at 1 ms; on
+#: five_bar_leg.xml (8 cases, 1 s) worst |d| 3.42e-5 rad at 2 ms and 3.42e-6 at 0.2 ms
+#: (order 1.000), observed order 1.000.
+NOMINAL_ORDER = {"rk4": 2.0, "implicitfast": 1.0, "euler": 1.0, "implicit": 1.0,
+                 "discrete": 1.0}
 
 
 @dataclass(frozen=True)
