@@ -231,21 +231,22 @@ def test_a_keyframe_is_the_reference_and_its_loop_is_closed(tmp_path):
     assert abs(doc["rocker"][0] - (-0.182065)) < 5e-9
 
 
-def _discrete_run(dt):
+def _discrete_run(dt, out):
     res = run_cli("validate", "--mjcf", CRANK_ROCKER, *QUICK, "--integrator", "discrete",
-                  "--dt", dt, "--levels", "2", "--json")
+                  "--dt", dt, "--levels", "2", "--json", "--out", out)
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout)
 
 
-def test_the_discrete_integrator_is_validated_at_its_measured_first_order():
+def test_the_discrete_integrator_is_validated_at_its_measured_first_order(tmp_path):
     """`--integrator discrete` (MuJoCo 4.2) is accepted, with nominal order 1 from the
     measurement (harness/mechanisms/base.py): against the exact model the worst |d| at
     2 ms over that at 1 ms is 2^1.025 here (measured), and the observed order validate
     reports is 1.037 (median, measured). Tolerance 0.1 on both: 2.5x the largest deviation
     from 1 measured on both examples from 2 ms to 0.2 ms (0.997 to 1.041), and a tenth of
     the distance to RK4's nominal 2, so a wrong order (0 or 2) cannot pass."""
-    coarse, fine = _discrete_run("0.002"), _discrete_run("0.001")
+    coarse, fine = _discrete_run("0.002", tmp_path / "2ms"), _discrete_run("0.001",
+                                                                          tmp_path / "1ms")
     for doc in (coarse, fine):
         assert doc["configuration"]["mujoco_integrator"] == "DISCRETE"
         assert doc["configuration"]["mujoco_order"] == 1.0
@@ -256,8 +257,8 @@ def test_the_discrete_integrator_is_validated_at_its_measured_first_order():
     assert abs(order - 1.0) <= 0.1, (worst, order)
 
 
-def test_discrete_with_the_dc_drives_is_refused_in_one_line():
+def test_discrete_with_the_dc_drives_is_refused_in_one_line(tmp_path):
     res = run_cli("validate", "--mechanism", "ballbeam", "--integrator", "discrete",
-                  "--cases", "2", "--no-logs")
+                  "--cases", "2", "--no-logs", cwd=tmp_path)
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1 and "discrete" in res.stderr

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -39,9 +40,9 @@ ROOT = Path(__file__).resolve().parent.parent
 CRANK = ROOT / "mjcf" / "examples" / "crank_rocker.xml"
 CTRL = {"drive": 0.05}
 TOL = 1e-3
-#: A quick region: 8 cases over 0.4 s (20 samples), RK4 and implicitfast only.
+#: A quick region: 8 cases over 0.4 s (20 samples); RK4, implicitfast and discrete.
 QUICK = dict(cases=8, duration=0.4)
-INTEGRATORS = ("implicitfast", "rk4")
+INTEGRATORS = ("implicitfast", "rk4", "discrete")
 
 
 def _config(path, tol=TOL, **kw):
@@ -71,7 +72,7 @@ def independent_reference(tuned):
     return mujoco_start(config, x), levels[-1]
 
 
-def _plain_run(config, model, start, cases):
+def _plain_run(config, model, start, cases, ctrl=CTRL):
     """MuJoCo as a plain mj_step loop, one case at a time, sampled at the sweep's sample
     period with the held control: cases x samples x compared columns."""
     m = config.mechanism
@@ -84,7 +85,8 @@ def _plain_run(config, model, start, cases):
     for j in range(len(cases)):
         data = mujoco.MjData(model)
         data.qpos[:], data.qvel[:] = qpos[j], qvel[j]
-        data.ctrl[model.actuator("drive").id] = CTRL["drive"]
+        for name, value in ctrl.items():
+            data.ctrl[model.actuator(name).id] = value
         for k in range(nsample):
             if k:
                 for _ in range(steps):
@@ -93,11 +95,11 @@ def _plain_run(config, model, start, cases):
     return out
 
 
-def _independent_worst(config, model, reference, cases):
+def _independent_worst(config, model, reference, cases, ctrl=CTRL):
     start, ref = reference
     m = config.mechanism
     cols = [m.column[v] for v in m.defaults.compared]
-    z = _plain_run(config, model, start, cases)
+    z = _plain_run(config, model, start, cases, ctrl)
     return float(np.max(np.abs(z - ref.z[cases][:, :, cols])))
 
 
@@ -112,7 +114,12 @@ def test_chosen_settings_meet_tol_in_an_independent_run(tuned, independent_refer
     # Cheaper than the accurate settings, and the figures the report gives are the model's.
     assert res.chosen.cost < res.accurate_cost
     s = res.chosen.settings
-    assert res.chosen.cost == pytest.approx(res.per_step_cost[s.integrator] / s.timestep)
+    # The cost model: the per-step cost less the solver's share, plus the candidate's own
+    # mean iterations (RK4: 4 solves a step) times the per-iteration cost, per step.
+    solves = 4 if s.integrator == "rk4" else 1
+    assert res.chosen.cost == pytest.approx(
+        (res.base_cost[s.integrator] + res.per_iteration_cost * res.chosen.solver_iterations
+         * solves) / s.timestep, rel=1e-12)
     assert 0 < res.chosen.margin < 1
 
 
@@ -180,6 +187,8 @@ def test_refsafe_every_written_solref_runs_as_written(tuned):
     _, res, out = tuned
     assert res.refsafe_on
     for e in res.evaluations:
+        if e.settings.integrator == "discrete":      # refsafe leaves equalities as authored
+            continue
         assert e.settings.solref[0] >= 2 * e.settings.timestep * (1 - 1e-12), e.settings
     from harness.plant import refsafe_raises
     assert refsafe_raises(mujoco.MjModel.from_xml_path(str(out))) == []
@@ -270,7 +279,7 @@ def test_no_setting_meets_one_line_exit_1_nothing_written(tmp_path):
     (("--tolerance", "-1"), "--tolerance"),
     (("--tolerance", "knee=1e-3"), "--tolerance"),
     (("--loop-tolerance", "0"), "--loop-tolerance"),
-    (("--integrators", "discrete"), "--integrators"),
+    (("--integrators", "verlet"), "--integrators"),
     (("--write", "/nonexistent-dir/x.xml"), "--write"),
     (("--sample", "0.007"), "--sample"),
 ])
@@ -376,3 +385,205 @@ def test_an_equality_in_an_included_file_is_refused_in_one_line(tmp_path):
         ("harness tune: warning", "reduced_model: deriving"))]
     assert len(lines) == 1 and "'pin'" in lines[0] and "--mjcf" in lines[0], res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+# ----------------------------------------------------------------------------- discrete
+def _crank_model(integrator, timestep, solref0, refsafe=True):
+    spec = mujoco.MjSpec.from_file(str(CRANK))
+    spec.option.timestep = timestep
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+    if not refsafe:
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_REFSAFE
+    for eq in spec.equalities:
+        eq.solref = [solref0, 1.0]
+    return spec.compile()
+
+
+def _crank_motion(model, steps=200):
+    data = mujoco.MjData(model)
+    data.qvel[:] = 1.0
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    assert not any(w.number for w in data.warning)      # a stable run, not a reset
+    return np.array(data.qpos)
+
+
+def test_refsafe_under_discrete_leaves_the_equality_as_authored():
+    """MuJoCo's docs (computation/index.rst, "Discrete-time"): under ``discrete`` refsafe
+    replaces only contact and limit rows; equality rows run as authored. Checked against
+    MuJoCo itself (0.4 s from qvel 1 at h = 2 ms): under discrete a solref of 0.2 h runs
+    bit-identically with refsafe on and off, and not as 2 h would (measured 2.7e-4 rad
+    apart); under implicitfast a solref of 1.5 h (stable with the flag off, no warning)
+    runs with refsafe on bit-identically to authoring 2 h, and differs from the flag off
+    (measured 8.2e-5 rad). refsafe_raises reports exactly that. The thresholds (1e-5 rad)
+    are well below the measured differences and far above rounding (the equal runs are
+    bit-identical)."""
+    from harness.plant import refsafe_raises
+    h = 0.002
+    on = _crank_model("discrete", h, 0.2 * h)
+    off = _crank_model("discrete", h, 0.2 * h, refsafe=False)
+    np.testing.assert_array_equal(_crank_motion(on), _crank_motion(off))
+    raised = _crank_model("discrete", h, 2 * h)
+    assert np.max(np.abs(_crank_motion(on) - _crank_motion(raised))) > 1e-5
+    assert refsafe_raises(on) == []
+    fast_on = _crank_model("implicitfast", h, 1.5 * h)
+    fast_2h = _crank_model("implicitfast", h, 2 * h)
+    fast_off = _crank_model("implicitfast", h, 1.5 * h, refsafe=False)
+    np.testing.assert_array_equal(_crank_motion(fast_on), _crank_motion(fast_2h))
+    assert np.max(np.abs(_crank_motion(fast_on) - _crank_motion(fast_off))) > 1e-5
+    assert [(n, u) for n, _, u in refsafe_raises(fast_on)] == [("pin", 2 * h)]
+
+
+def test_discrete_is_searched_on_the_front_below_two_steps(tuned, independent_reference):
+    """discrete has its own line on the front; its solref ladder is not floored at 2 dt
+    (refsafe leaves equalities as authored); a discrete front point's figure is the one a
+    plain mj_step loop of the settings set by hand gives, against the multipliers form."""
+    config, res, _ = tuned
+    line = res.front["discrete"]
+    assert line
+    disc = [e for e in res.evaluations if e.settings.integrator == "discrete"]
+    assert any(e.settings.solref[0] < 2 * e.settings.timestep for e in disc)
+    e = min(line, key=lambda e: e.ratio)
+    model = _crank_model("discrete", e.settings.timestep, e.settings.solref[0])
+    model.eq_solimp[:] = e.settings.solimp
+    worst = _independent_worst(config, model, independent_reference, np.arange(config.cases))
+    assert abs(worst - e.worst_value) <= 1e-9, (worst, e.worst_value)
+
+
+# ----------------------------------------------------------------------------- solver
+def test_a_looser_solver_is_chosen_where_it_is_cheaper(tmp_path):
+    """On the crank-rocker with the PGS solver, whose iterations per step fall as its
+    tolerance loosens (measured: 5.4 at 1e-8, 3.0 at 1e-2 at 1 ms), tune picks a looser
+    solver than the file's: the cost model charges each candidate its own iterations, and
+    the same settings at the file's solver (evaluated in the grid) cost more. Checked
+    independently: the written file, run as a plain mj_step loop, meets TOL with the
+    reported figure (1e-9, as above) and takes the reported mean iterations per step."""
+    text = CRANK.read_text().replace('integrator="implicitfast"',
+                                     'integrator="implicitfast" solver="PGS"')
+    src = tmp_path / "pgs.xml"
+    src.write_text(text)
+    out = tmp_path / "pgs.tuned.xml"
+    config = _config(src)
+    with mujoco_log(tmp_path / "MUJOCO_LOG.TXT"):
+        res = tune(config, import_options={"ctrl": CTRL}, write=out, integrators=("rk4",),
+                   revalidate=False)
+    c = res.chosen
+    assert c is not None and c.meets
+    s = c.settings
+    assert (s.solver_tolerance, s.iterations) != (1e-8, 100), s
+    assert s.solver_tolerance >= 1e-8 and s.iterations <= 100
+    same_at_file = [e for e in res.evaluations if e.settings == replace(
+        s, solver_tolerance=1e-8, iterations=100)]
+    assert same_at_file and same_at_file[0].cost > c.cost
+    assert same_at_file[0].solver_iterations > c.solver_iterations
+    # The chosen solver is reported in the front's table and the JSON.
+    doc = res.as_dict()
+    assert doc["settings"]["solver_tolerance"] == s.solver_tolerance
+    assert doc["settings"]["iterations"] == s.iterations
+    assert doc["solver_iterations_per_step"] == c.solver_iterations
+    assert doc["per_iteration_cost_s"] > 0
+    assert any(r["solver_tolerance"] == s.solver_tolerance and r["iterations"] == s.iterations
+               for r in doc["front"]["rk4"])
+    # Independently: the written file, a plain loop.
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert (model.opt.tolerance, model.opt.iterations) == (s.solver_tolerance, s.iterations)
+    _, _, x = prepare(config)
+    ref = reduced_levels(config, "multipliers", config.reduced_params, x, config.law)[-1]
+    start = mujoco_start(config, x)
+    worst = _independent_worst(config, model, (start, ref), np.arange(config.cases))
+    assert worst <= TOL and abs(worst - c.worst_value) <= 1e-9, (worst, c.worst_value)
+    data = mujoco.MjData(model)
+    qpos, qvel, _ = config.mechanism.plant.mujoco_state(config.params, model, start[:1])
+    data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
+    data.ctrl[model.actuator("drive").id] = CTRL["drive"]
+    counts = []
+    for _ in range(int(round(config.duration / model.opt.timestep))):
+        mujoco.mj_step(model, data)
+        counts.append(int(data.solver_niter[:max(1, data.nisland)].sum()))
+    assert np.mean(counts) == c.solver_iterations
+
+
+def test_the_cost_model_ranks_solver_settings_by_their_measured_iterations(tuned):
+    """On the example (Newton, one iteration a step) no looser solver is cheaper: every
+    candidate costs what its own mean iterations say, so candidates of one (integrator,
+    step, solref, solimp) rank by iterations alone. The per-iteration cost is checked
+    against an independent timing: the chosen file with its solver forced to iterate
+    (tolerance 0, 20 iterations) against the file as written, each the fastest of five
+    plain mj_step loops; the model's predicted cost ratio must be within a factor 2 of the
+    measured one (measured on this machine: model and timing agree to about 30 %; a
+    per-iteration cost of zero would predict 1, an order of magnitude off)."""
+    import time
+    _, res, out = tuned
+    c = res.chosen
+    solves = 4 if c.settings.integrator == "rk4" else 1
+
+    def timed(model):
+        best, counts = np.inf, []
+        for _ in range(5):
+            data = mujoco.MjData(model)
+            data.qvel[:] = 1.0
+            t0 = time.perf_counter()
+            for _ in range(300):
+                mujoco.mj_step(model, data)
+            best = min(best, time.perf_counter() - t0)
+        data = mujoco.MjData(model)
+        data.qvel[:] = 1.0
+        for _ in range(300):
+            mujoco.mj_step(model, data)
+            counts.append(int(data.solver_niter[:max(1, data.nisland)].sum()))
+        return best, float(np.mean(counts))
+
+    written = mujoco.MjModel.from_xml_path(str(out))
+    forced = mujoco.MjModel.from_xml_path(str(out))
+    forced.opt.tolerance, forced.opt.iterations = 0.0, 20
+    t_w, n_w = timed(written)
+    t_f, n_f = timed(forced)
+    assert n_f > 5 * n_w                        # the forced solver really iterates more
+    base = res.base_cost[c.settings.integrator]
+    predicted = ((base + res.per_iteration_cost * n_f * solves)
+                 / (base + res.per_iteration_cost * n_w * solves))
+    assert 0.5 < predicted / (t_f / t_w) < 2.0, (predicted, t_f / t_w)
+    groups: dict = {}
+    for e in res.evaluations:
+        k = (e.settings.integrator, e.settings.timestep, e.settings.solref, e.settings.solimp,
+             e.settings.per_equality)
+        groups.setdefault(k, []).append(e)
+    assert any(len(rows) > 1 for rows in groups.values())   # the solver grid was run
+    for rows in groups.values():
+        for a in rows:
+            for b in rows:
+                if a.solver_iterations < b.solver_iterations:
+                    assert a.cost < b.cost
+                elif a.solver_iterations == b.solver_iterations:
+                    assert a.cost == b.cost
+
+
+@pytest.mark.slow
+def test_five_bar_default_region_takes_a_looser_solver(tmp_path):
+    """The issue's five-bar leg on its default region (32 cases x 1 s, TOL 1e-3 rad):
+    measured, discrete at 5 ms with the solver's tolerance loosened from 1e-8 to 1e-2
+    (0.655 mean Newton iterations a step instead of 1) is the cheapest meeting setting, 8 %
+    cheaper than the same with the file's solver. Checked independently: the written file,
+    as a plain mj_step loop, meets TOL against the multipliers form with the reported
+    figure (1e-9, as above), and the same settings at the file's solver cost more."""
+    path = ROOT / "mjcf" / "examples" / "five_bar_leg.xml"
+    m = register(mjcf_mechanism(path))
+    units = {v: m.variable(v).unit for v in m.defaults.compared}
+    config = SweepConfig(mechanism=m, params=m.model.presets["file"], params_label="file",
+                         models=("mujoco", "mujoco_file", "redundant"),
+                         tolerance=parse_tolerance("1e-3", units)).preflight()
+    out = tmp_path / "leg.tuned.xml"
+    with mujoco_log(tmp_path / "MUJOCO_LOG.TXT"):
+        res = tune(config, write=out, revalidate=False)
+    c = res.chosen
+    assert c is not None and c.settings.solver_tolerance > 1e-8, c and c.settings
+    at_file = [e for e in res.evaluations if e.settings == replace(
+        c.settings, solver_tolerance=1e-8, iterations=100)]
+    assert at_file and at_file[0].cost > c.cost
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert model.opt.tolerance == c.settings.solver_tolerance
+    _, _, x = prepare(config)
+    ref = reduced_levels(config, "multipliers", config.reduced_params, x, config.law)[-1]
+    worst = _independent_worst(config, model, (mujoco_start(config, x), ref),
+                               np.arange(config.cases), ctrl={})
+    assert worst <= TOL and abs(worst - c.worst_value) <= 1e-9, (worst, c.worst_value)

@@ -19,14 +19,18 @@ def _g(v) -> str:
 
 def front_table(res: TuneResult) -> str:
     """One line per integrator and front point: timestep, solref, solimp (dmin, dmax),
-    cost, worst discrepancy (named), loop opening, status."""
+    the solver's tolerance and iteration cap, its mean iterations per step, cost, worst
+    discrepancy (named), loop opening, status."""
     lines = [f"{'integrator':<13}{'dt (s)':>10} {'solref':>9} {'solimp':>15} "
+             f"{'solver':>10} {'iter/step':>9} "
              f"{'cost (s/s)':>11} {'worst':>10} {'in':<10} {'loop (m)':>9}  status"]
     for integ, rows in res.front.items():
         for e in rows:
             s = e.settings
             lines.append(f"{integ:<13}{s.timestep:>10.4g} {s.solref[0]:>9.4g} "
-                         f"{f'{s.solimp[0]:g},{s.solimp[1]:g}':>15} {e.cost:>11.3g} "
+                         f"{f'{s.solimp[0]:g},{s.solimp[1]:g}':>15} "
+                         f"{f'{s.solver_tolerance:g}/{s.iterations}':>10} "
+                         f"{e.solver_iterations:>9.3g} {e.cost:>11.3g} "
                          f"{_g(e.worst_value):>10} {e.worst_variable:<10} "
                          f"{_g(e.loop_opening):>9}  {e.status}")
     return "\n".join(lines)
@@ -36,15 +40,20 @@ def tune_text(res: TuneResult, full: bool = False) -> str:
     """What the terminal shows (and tune.md holds, `full`: every setting named, with its
     diff)."""
     names = res.equality_names
-    out = [res.headline, "", "the Pareto front (per integrator, each timestep's best setting "
-                             "where it improves on every cheaper one):", front_table(res)]
+    out = [res.headline, "", "the Pareto front (per integrator, each setting that does better "
+                             "than every cheaper one; solver: tolerance/iterations, iter/step: "
+                             "its mean solver iterations per step):", front_table(res)]
     if res.chosen is not None:
         c = res.chosen
         out.append("")
         out.append(f"chosen: {c.settings.describe(names)}")
         out.append(f"  cost {c.cost:.3g} s per simulated s (model: {c.settings.integrator} "
-                   f"{res.per_step_cost[c.settings.integrator]:.3g} s per step x "
-                   f"{1 / c.settings.timestep:g} steps; {res.cost_source}); measured wall time "
+                   f"{res.base_cost.get(c.settings.integrator, float('nan')):.3g} s per step "
+                   f"+ {c.solver_iterations:.3g} solver iterations x "
+                   f"{res.per_iteration_cost:.3g} s"
+                   + (" x 4 solves" if c.settings.integrator == "rk4" else "")
+                   + f", x {1 / c.settings.timestep:g} steps; "
+                   f"{res.cost_source}); measured wall time "
                    f"{_g(res.wall_s_per_simulated_s)} s per simulated s, one core")
         out.append("  worst discrepancy: " + "; ".join(
             f"{d['max']:.3g} {u} in {d['variable']} (tolerance {d['tolerance']:g})"

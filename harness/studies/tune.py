@@ -3,8 +3,7 @@ a tolerance of the exact model on every case of a region, written back into the 
 
 What is searched (module constants; every figure against the exact model):
 
-* ``integrator``: Euler, implicitfast, implicit, RK4 (:data:`INTEGRATORS`; ``discrete`` is
-  not searched: validate does not run it, so a tuned file could not be re-validated);
+* ``integrator``: Euler, implicitfast, implicit, RK4 and discrete (:data:`INTEGRATORS`);
 * ``timestep``: the grid ``sample_period / k`` for k in :data:`GRID_DIVISORS`, so every
   step divides the comparison's sample interval (the crank-rocker's 20 ms: 20, 10, 5, 4,
   2.5, 2, 1.25, 1, 0.5, 0.25 ms), every (integrator, step) in increasing cost, each
@@ -16,19 +15,34 @@ What is searched (module constants; every figure against the exact model):
   ``refsafe`` on (its default) a time constant below 2 timesteps runs as 2 timesteps, so
   the ladder is floored there and the floor itself is a candidate; the tuned file writes
   the value that runs. With ``refsafe`` disabled in the file the ladder is not floored,
-  and a setting that goes unstable there is named, not skipped;
+  and a setting that goes unstable there is named, not skipped. Under ``discrete`` the
+  ladder is not floored either: there refsafe leaves equality rows as authored (it
+  replaces only contact and limit rows stiffer than the step resolves; MuJoCo's
+  computation/index.rst, "Discrete-time"), which :func:`harness.plant.refsafe_raises`
+  follows and the tests check against runs with the flag disabled;
 * ``solimp``: the file's own and the tighter :data:`SOLIMP_LADDER` (dmin, dmax; width,
   midpoint and power the file's);
 * per equality, as a refinement of the chosen settings (a file with more than one): each
   equality returned to its own solref/solimp where the tolerance still holds, so the
   tuned file changes only the loops that need it;
-* the solver's tolerance and iterations: the file's own; where no setting meets the
-  tolerance with them, the best of each integrator again with :data:`TIGHT_SOLVER`.
+* the solver's ``tolerance`` and ``iterations``: the grid :data:`SOLVER_TOLERANCES` x
+  :data:`SOLVER_ITERATIONS` with the file's own of each, on each integrator's cheapest
+  meeting setting whose cost without any solver iteration could still beat the cheapest
+  found (a bound: only those can gain); an iteration cap at or above the most iterations
+  the candidate ever takes in a step is not run (it would run identically). The line
+  search's ``ls_tolerance``/``ls_iterations`` are kept as the file has them: the solver's
+  iteration count is what sets the solver's share of the cost. Where no setting meets the
+  tolerance, the best of each integrator again with :data:`TIGHT_SOLVER`.
 
-**Cheapest** is a deterministic cost model: the per-step cost of each integrator on this
-model (one ``mj_step`` of one ``MjData``, single-threaded, the fastest of repeated timings),
-measured once per file and MuJoCo version and kept in the harness's cache, times the
-steps per simulated second. Among settings of equal cost the one with the largest margin
+**Cheapest** is a deterministic cost model that sees the solver: per integrator, the
+per-step cost on this model (one ``mj_step`` of one ``MjData``, single-threaded, the
+fastest of repeated timings) less its solver iterations, plus a per-solver-iteration cost
+(measured once, at tolerance 0 with two iteration caps), times each candidate's own mean
+solver iterations per step (``data.solver_niter`` over a plain ``mj_step`` loop of the
+region's first case, held controls, the whole duration; RK4 solves four times a step and
+is counted so), times the steps per simulated second. The timings are measured once per
+file and MuJoCo version and kept in the harness's cache; MuJoCo is deterministic, so
+the iteration counts are too. Among settings of equal cost the one with the largest margin
 is chosen. The wall time per simulated second of the chosen settings is measured and
 reported beside it, never used to choose.
 
@@ -65,11 +79,12 @@ from ..tolerance import DEFAULT_TOLERANCE
 from .tune_edit import edit_mjcf, format_number, mjcf_diff
 
 __all__ = ["INTEGRATORS", "GRID_DIVISORS", "SOLREF_FACTORS", "SOLIMP_LADDER", "TIGHT_SOLVER",
+           "SOLVER_TOLERANCES", "SOLVER_ITERATIONS", "CostModel", "solver_iterations",
            "DEFAULT_LOOP_TOLERANCE", "Settings", "Evaluation", "TuneResult", "TuneError",
            "tune", "per_step_costs", "mujoco_model_of", "timestep_grid"]
 
 #: The integrators searched, by MuJoCo's name (lower case).
-INTEGRATORS = ("euler", "implicitfast", "implicit", "rk4")
+INTEGRATORS = ("euler", "implicitfast", "implicit", "rk4", "discrete")
 #: The timestep grid: the sample period over each k.
 GRID_DIVISORS = (1, 2, 4, 5, 8, 10, 16, 20, 40, 80)
 #: The one-for-all solref time constants, as fractions of the file's.
@@ -80,11 +95,17 @@ SOLIMP_LADDER = ((0.99, 0.999), (0.9999, 0.9999))
 FRONT_REACH = 4.0
 #: The solver tried where nothing meets the tolerance: (tolerance, least iterations).
 TIGHT_SOLVER = (1e-10, 100)
+#: The solver's tolerances searched beside the file's own (MuJoCo's default is 1e-8).
+SOLVER_TOLERANCES = (1e-6, 1e-4, 1e-3, 1e-2)
+#: The solver's iteration caps searched beside the file's own (MuJoCo's default is 100).
+SOLVER_ITERATIONS = (10, 3)
+#: Constraint solves per mj_step: RK4 runs the forward dynamics at each of its 4 stages.
+SOLVES_PER_STEP = {"rk4": 4}
 #: The default bound on the loops' opening, max |F(q)| in m: the position tolerance.
 DEFAULT_LOOP_TOLERANCE = DEFAULT_TOLERANCE["m"]
 #: MuJoCo's names of the integrators, as the tuned file writes them.
 MJCF_INTEGRATOR = {"euler": "Euler", "implicitfast": "implicitfast", "implicit": "implicit",
-                   "rk4": "RK4"}
+                   "rk4": "RK4", "discrete": "discrete"}
 #: A failure label that says MuJoCo went unstable (not a limit the exact model lacks).
 UNSTABLE = ("nan", "mujoco_warning")
 
@@ -158,6 +179,10 @@ class Evaluation:
     worst_case: int
     refsafe: tuple = ()
     stage: str = "grid"
+    #: Mean constraint-solver iterations per solve (``data.solver_niter``) and the most in
+    #: one step, over the region's first case: what the cost model charges the solver.
+    solver_iterations: float = float("nan")
+    max_solver_iterations: int = 0
 
     @property
     def meets(self) -> bool:
@@ -178,7 +203,9 @@ class Evaluation:
                 "discrepancy": self.worst_value, "variable": self.worst_variable,
                 "loop_opening": self.loop_opening, "status": self.status,
                 "worst_case": self.worst_case, "stage": self.stage,
-                "refsafe": list(self.refsafe)}
+                "refsafe": list(self.refsafe),
+                "solver_iterations_per_step": self.solver_iterations,
+                "max_solver_iterations": self.max_solver_iterations}
 
     @property
     def worst_value(self) -> float:
@@ -214,25 +241,25 @@ class TuneResult:
     #: The chosen settings again with :data:`TIGHT_SOLVER`: whether the solver sets any of
     #: the discrepancy (None: nothing chosen, or the file's solver is that tight already).
     solver_check: Evaluation | None = None
+    #: The cost model's per-solver-iteration cost (s) and each integrator's per-step cost
+    #: with no solver iteration (s), and the solver grid searched.
+    per_iteration_cost: float = 0.0
+    base_cost: dict = field(default_factory=dict)
+    solver_grid: list = field(default_factory=list)
 
     @property
     def front(self) -> dict:
-        """Per integrator, the Pareto front of cost against discrepancy: each timestep's
-        best setting (lowest ratio to the tolerance), kept where no cheaper one of any
-        step of that integrator did better."""
+        """Per integrator, the Pareto front of cost against discrepancy over its grid and
+        solver-search settings: each kept where no cheaper (or equally cheap) setting of
+        that integrator did as well (the ratio of its worst to the tolerance)."""
         out = {}
         for integ in INTEGRATORS:
             rows = [e for e in self.evaluations if e.settings.integrator == integ
                     and e.stage in ("grid", "solver")]
             if not rows:
                 continue
-            best_at: dict = {}
-            for e in rows:
-                k = e.settings.timestep
-                if k not in best_at or _rank(e) < _rank(best_at[k]):
-                    best_at[k] = e
             line, floor = [], np.inf
-            for e in sorted(best_at.values(), key=lambda e: (e.cost, -e.settings.timestep)):
+            for e in sorted(rows, key=lambda e: (e.cost, e.ratio, -e.settings.timestep)):
                 if e.ratio < floor:
                     line.append(e)
                     floor = e.ratio
@@ -300,6 +327,10 @@ class TuneResult:
             "unstable": [e.row() for e in self.unstable],
             "front": {k: [e.row() for e in v] for k, v in self.front.items()},
             "per_step_cost_s": dict(self.per_step_cost), "cost_source": self.cost_source,
+            "per_iteration_cost_s": self.per_iteration_cost,
+            "per_step_base_cost_s": dict(self.base_cost),
+            "solver_iterations_per_step": None if c is None else c.solver_iterations,
+            "solver_grid": [list(g) for g in self.solver_grid],
             "timestep_grid": list(self.grid), "refsafe": self.refsafe_on,
             "reference_error": self.reference_error,
             "tuned_mjcf": self.tuned_mjcf, "diff": self.diff,
@@ -374,13 +405,100 @@ def _cost_key(mechanism) -> str:
     return hashlib.sha256(text + (version_of("mujoco") or "").encode()).hexdigest()[:24]
 
 
-def per_step_costs(mechanism, params, start_row: np.ndarray, file: _FileSettings,
-                   integrators=INTEGRATORS, *, refresh: bool = False) -> tuple[dict, str]:
-    """Seconds per ``mj_step`` of each integrator on this model (one MjData, one thread, at
-    the file's timestep and settings, from the region's first start; the fastest of five
-    timings of 400 steps), read from the cache where this file and MuJoCo version were
-    measured before. Returns (costs, 'measured' or 'cached FILE')."""
+def _niter(data) -> int:
+    """The constraint solver's iterations in the last solve, summed over its islands."""
+    return int(np.sum(data.solver_niter[:max(1, int(data.nisland))]))
+
+
+@dataclass(frozen=True)
+class CostModel:
+    """Seconds of one core per mj_step of each integrator on this model: ``step`` the
+    measured per-step cost at the file's settings, ``niter`` the mean solver iterations per
+    solve during that timing, ``per_iteration`` the measured cost of one solver iteration.
+    A candidate's cost per simulated second is (step - per_iteration x niter x solves +
+    per_iteration x its own iterations x solves) / dt."""
+
+    step: dict
+    niter: dict
+    per_iteration: float
+
+    def base(self, integ: str) -> float:
+        """The per-step cost with no solver iteration (never below zero)."""
+        solves = SOLVES_PER_STEP.get(integ, 1)
+        return max(0.0, self.step[integ] - self.per_iteration * self.niter[integ] * solves)
+
+    def cost(self, integ: str, timestep: float, iterations: float) -> float:
+        solves = SOLVES_PER_STEP.get(integ, 1)
+        return (self.base(integ) + self.per_iteration * iterations * solves) / timestep
+
+    def lower_bound(self, integ: str, timestep: float) -> float:
+        """The cost with no solver iteration at all: what no solver setting can go below."""
+        return self.base(integ) / timestep
+
+
+def _start_data(mechanism, params, model, start_row, law=None):
     import mujoco
+    data = mujoco.MjData(model)
+    qpos, qvel, act = mujoco_state(mechanism, params, model, start_row[None, :])
+    data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
+    if model.na:
+        data.act[:] = act[0]
+    if law is not None and len(mechanism.plant.actuators):
+        from ..mechanisms.state_map import ids_of
+        ids = ids_of(model, mujoco.mjtObj.mjOBJ_ACTUATOR, mechanism.plant.actuators,
+                     "actuator", mechanism)
+        data.ctrl[ids] = np.asarray(law.values, dtype=float)
+    return data
+
+
+def solver_iterations(mechanism, params, model, start_row: np.ndarray, law,
+                      duration: float) -> tuple[float, int]:
+    """The mean solver iterations per step of `model` and the most in one step: a plain
+    ``mj_step`` loop of one MjData from `start_row` with the held controls of `law`, over
+    `duration` (deterministic: MuJoCo is)."""
+    import mujoco
+    data = _start_data(mechanism, params, model, start_row, law)
+    n = max(1, int(round(duration / model.opt.timestep)))
+    counts = np.empty(n)
+    for k in range(n):
+        mujoco.mj_step(model, data)
+        counts[k] = _niter(data)
+    return float(np.mean(counts)), int(counts.max())
+
+
+def _time_steps(mechanism, params, model, start_row, steps: int = 400,
+                repeats: int = 5) -> tuple[float, float]:
+    """(the fastest of `repeats` timings of `steps` mj_step, s per step; the mean solver
+    iterations over those steps)."""
+    import mujoco
+    best, counts = np.inf, []
+    for _ in range(repeats):
+        data = _start_data(mechanism, params, model, start_row)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        best = min(best, (time.perf_counter() - t0) / steps)
+    data = _start_data(mechanism, params, model, start_row)
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+        counts.append(_niter(data))
+    return best, float(np.mean(counts))
+
+
+#: The iteration caps of the per-iteration timing (at solver tolerance 0, so each runs to
+#: its cap or to the solver's own stall).
+_ITERATION_TIMING = (4, 24)
+
+
+def cost_model(mechanism, params, start_row: np.ndarray, file: _FileSettings,
+               integrators=INTEGRATORS, *, refresh: bool = False) -> tuple[CostModel, str]:
+    """The :class:`CostModel` of this model: each integrator's per-step cost (one MjData,
+    one thread, at the file's timestep and settings, from the region's first start; the
+    fastest of five timings of 400 steps) and the mean solver iterations in it, and the
+    cost of one solver iteration (the file's integrator at solver tolerance 0 with caps
+    :data:`_ITERATION_TIMING`: the difference of the two timings over the difference of
+    their iteration counts), read from the cache where this file and MuJoCo version were
+    measured before. Returns (the model, 'measured' or 'cached FILE')."""
     path = cache_dir() / "tune-costs" / f"{_cost_key(mechanism)}.json"
     cached = {}
     if path.is_file() and not refresh:
@@ -388,29 +506,39 @@ def per_step_costs(mechanism, params, start_row: np.ndarray, file: _FileSettings
             cached = json.loads(path.read_text())
         except (OSError, ValueError):
             cached = {}
-    missing = [i for i in integrators if i not in cached]
-    if not missing:
-        return {i: float(cached[i]) for i in integrators}, f"cached {path}"
-    for integ in missing:
+    steps, niters = cached.get("step", {}), cached.get("niter", {})
+    missing = [i for i in integrators if i not in steps or i not in niters]
+    per_iteration = cached.get("per_iteration")
+    if not missing and per_iteration is not None:
+        return (CostModel({i: float(steps[i]) for i in integrators},
+                          {i: float(niters[i]) for i in integrators}, float(per_iteration)),
+                f"cached {path}")
+
+    def file_model(integ, **solver):
         s = Settings(integ, file.timestep, tuple(file.solref[0]) if len(file.solref) else
                      (0.02, 1.0), tuple(file.solimp[0]) if len(file.solimp) else
-                     (0.9, 0.95, 0.001, 0.5, 2.0), file.solver_tolerance, file.iterations)
+                     (0.9, 0.95, 0.001, 0.5, 2.0),
+                     solver.get("tolerance", file.solver_tolerance),
+                     solver.get("iterations", file.iterations))
         model = mujoco_model_of(mechanism, params, s)
         # Every equality as the file has it: the cost of the file's own constraints.
         model.eq_solref[:] = file.solref
         model.eq_solimp[:] = file.solimp
-        data = mujoco.MjData(model)
-        qpos, qvel, act = mujoco_state(mechanism, params, model, start_row[None, :])
-        best = np.inf
-        for _ in range(5):
-            data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
-            if model.na:
-                data.act[:] = act[0]
-            t0 = time.perf_counter()
-            for _ in range(400):
-                mujoco.mj_step(model, data)
-            best = min(best, (time.perf_counter() - t0) / 400)
-        cached[integ] = best
+        return model
+
+    for integ in missing:
+        steps[integ], niters[integ] = _time_steps(mechanism, params, file_model(integ),
+                                                  start_row)
+    if per_iteration is None:
+        integ = file.integrator if file.integrator in INTEGRATORS else "euler"
+        (t1, n1), (t2, n2) = (
+            _time_steps(mechanism, params, file_model(integ, tolerance=0.0, iterations=k),
+                        start_row) for k in _ITERATION_TIMING)
+        solves = SOLVES_PER_STEP.get(integ, 1)
+        # No iterations to time (no constraint rows, or a solver that stops at once): the
+        # solver costs nothing the timestep does not already carry.
+        per_iteration = max(0.0, (t2 - t1) / ((n2 - n1) * solves)) if n2 - n1 >= 1 else 0.0
+    cached = {"step": steps, "niter": niters, "per_iteration": per_iteration}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
@@ -418,7 +546,18 @@ def per_step_costs(mechanism, params, start_row: np.ndarray, file: _FileSettings
         os.replace(tmp, path)
     except OSError:
         pass
-    return {i: float(cached[i]) for i in integrators}, "measured"
+    return (CostModel({i: float(steps[i]) for i in integrators},
+                      {i: float(niters[i]) for i in integrators}, float(per_iteration)),
+            "measured")
+
+
+def per_step_costs(mechanism, params, start_row: np.ndarray, file: _FileSettings,
+                   integrators=INTEGRATORS, *, refresh: bool = False) -> tuple[dict, str]:
+    """Seconds per ``mj_step`` of each integrator on this model at the file's settings
+    (:func:`cost_model`'s ``step``). Returns (costs, 'measured' or 'cached FILE')."""
+    model, source = cost_model(mechanism, params, start_row, file, integrators,
+                               refresh=refresh)
+    return dict(model.step), source
 
 
 def _wall_per_second(mechanism, params, s: Settings, start_row: np.ndarray) -> float:
@@ -480,7 +619,9 @@ class _Search:
                              sample_period=self.config.sample_period,
                              setup=MujocoSetup(s.timestep, s.integrator), law=self.law,
                              model=model, nthread=self.config.nthread)
-        cost = self.costs[s.integrator] / s.timestep
+        niter, most = solver_iterations(self.m, self.params, model, self.start[0], self.law,
+                                        self.config.duration)
+        cost = self.costs.cost(s.integrator, s.timestep, niter)
         ref = self.reference
         alone = (tr.failure != "") & ~((ref.failure != "") & (ref.failure == tr.failure))
         both = running_samples([tr]) & self.ref_running
@@ -512,20 +653,26 @@ class _Search:
         else:
             status = "meets"
         e = Evaluation(s, cost, disc, loop, status, float(ratio), worst_var, worst_case,
-                       raised, stage)
+                       raised, stage, niter, most)
         self.done[key] = e
         if self.progress is not None:
             self.progress(e)
         return e
 
 
-def _solref_ladder(file: _FileSettings, dt: float) -> list[tuple]:
+def _floored(file: _FileSettings, integ: str) -> bool:
+    """Whether MuJoCo's refsafe raises an equality's solref below 2 dt: with the flag on,
+    under every integrator but discrete (which leaves equality rows as authored)."""
+    return file.refsafe and integ != "discrete"
+
+
+def _solref_ladder(file: _FileSettings, dt: float, integ: str) -> list[tuple]:
     base = float(np.max(file.solref[:, 0])) if len(file.solref) else 0.02
     ratio = float(file.solref[0, 1]) if len(file.solref) else 1.0
     if base <= 0:           # a file in direct stiffness/damping: the default's ladder
         base = 0.02
     values = [base * f for f in SOLREF_FACTORS]
-    if file.refsafe:
+    if _floored(file, integ):
         values = sorted({max(v, 2 * dt) for v in values}, reverse=True)
     out = []
     for v in values:
@@ -586,11 +733,12 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
     edit_mjcf(text, {}, {k: {} for k in range(len(file.names))}, file.names)
     order = sorted(integrators, key=INTEGRATORS.index)
     probe = _Search(config, tolerance, loop_tolerance, {}, progress)
-    costs, cost_source = per_step_costs(m, params, probe.start[0], file, order)
-    probe.costs = costs
+    model_of_cost, cost_source = cost_model(m, params, probe.start[0], file, order)
+    probe.costs = model_of_cost
+    costs = dict(model_of_cost.step)
     search = probe
-    rk4 = costs["rk4"] if "rk4" in costs else per_step_costs(
-        m, params, search.start[0], file, ("rk4",))[0]["rk4"]
+    rk4 = costs["rk4"] if "rk4" in costs else cost_model(
+        m, params, search.start[0], file, ("rk4",))[0].step["rk4"]
     accurate_cost = rk4 / config.dt
     grid = timestep_grid(config.sample_period)
     solimps = _solimp_ladder(file)
@@ -608,7 +756,7 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
         if integ in ended:
             continue
         at_dt = [search.evaluate(Settings(integ, dt, ref, imp, *solver))
-                 for ref in _solref_ladder(file, dt) for imp in solimps]
+                 for ref in _solref_ladder(file, dt, integ) for imp in solimps]
         best = min(at_dt, key=_rank)
         if integ not in best_per_integrator or _rank(best) < _rank(best_per_integrator[integ]):
             best_per_integrator[integ] = best
@@ -616,6 +764,7 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
             ended.add(integ)
             reach = min(reach, FRONT_REACH * cost)
     warnings = []
+    _search_solver(search, file, model_of_cost)
     if not any(e.meets for e in search.done.values()):
         # The solver's own tolerance may be what is left: the best of each integrator with
         # a tight solver.
@@ -625,8 +774,10 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
                                         iterations=max(TIGHT_SOLVER[1], file.iterations)),
                                 stage="solver")
     meeting = [e for e in search.done.values() if e.meets]
-    chosen = min(meeting, key=lambda e: (e.cost, e.ratio, -e.settings.solref[0])) if meeting \
-        else None
+    # At equal cost the file's own solver is kept (a solver setting is written only where
+    # it makes the settings cheaper).
+    chosen = min(meeting, key=lambda e: (e.cost, _solver_changed(e.settings, file), e.ratio,
+                                         -e.settings.solref[0])) if meeting else None
     finite = [e for e in search.done.values() if np.isfinite(e.ratio)]
     best = min(finite, key=lambda e: e.ratio) if finite else None
     neighbours, neighbour = [], None
@@ -652,7 +803,8 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
         neighbours=neighbours, evaluations=list(search.done.values()),
         equality_names=list(file.names), grid=grid, refsafe_on=file.refsafe,
         cases=len(search.start), duration=float(config.duration), warnings=warnings,
-        solver_check=solver_check)
+        solver_check=solver_check, per_iteration_cost=model_of_cost.per_iteration,
+        base_cost={i: model_of_cost.base(i) for i in order}, solver_grid=_solver_grid(file))
     if chosen is not None:
         result.wall_s_per_simulated_s = _wall_per_second(m, params, chosen.settings,
                                                          search.start[0])
@@ -665,6 +817,46 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
                                                   tolerance, loop_tolerance)
     result.wall = time.perf_counter() - t_start
     return result
+
+
+def _solver_changed(s: Settings, file: _FileSettings) -> bool:
+    return (s.solver_tolerance, s.iterations) != (file.solver_tolerance, file.iterations)
+
+
+def _solver_grid(file: _FileSettings) -> list[tuple[float, int]]:
+    """(tolerance, iterations) searched: :data:`SOLVER_TOLERANCES` and the file's own, by
+    :data:`SOLVER_ITERATIONS` and the file's own, the file's pair first."""
+    tols = [file.solver_tolerance] + [t for t in SOLVER_TOLERANCES if t != file.solver_tolerance]
+    its = [file.iterations] + [k for k in SOLVER_ITERATIONS if k != file.iterations]
+    return [(t, k) for t in tols for k in its]
+
+
+def _search_solver(search: _Search, file: _FileSettings, costs: CostModel) -> None:
+    """The solver's tolerance and iterations on the solver grid, at each integrator's
+    cheapest meeting setting whose cost with no solver iteration at all could still beat
+    the cheapest meeting cost found (cheapest first, the bound rechecked as the cheapest
+    falls). An iteration cap at or above the most iterations the setting takes in a step
+    runs identically and is not run."""
+    meeting = [e for e in search.done.values() if e.meets]
+    if not meeting:
+        return
+    per_integ: dict = {}
+    for e in meeting:
+        i = e.settings.integrator
+        if i not in per_integ or e.cost < per_integ[i].cost:
+            per_integ[i] = e
+    cheapest = min(e.cost for e in meeting)
+    for e in sorted(per_integ.values(),
+                    key=lambda e: costs.lower_bound(e.settings.integrator, e.settings.timestep)):
+        if costs.lower_bound(e.settings.integrator, e.settings.timestep) >= cheapest:
+            break
+        for tol, its in _solver_grid(file)[1:]:
+            if its < file.iterations and its >= e.max_solver_iterations:
+                continue
+            trial = search.evaluate(replace(e.settings, solver_tolerance=tol, iterations=its),
+                                    stage="solver")
+            if trial.meets:
+                cheapest = min(cheapest, trial.cost)
 
 
 def _edits(s: Settings, file: _FileSettings) -> tuple[dict, dict, list]:
@@ -718,15 +910,24 @@ def _neighbours(search: _Search, chosen: Evaluation, file: _FileSettings, grid, 
     k = min(range(len(grid)), key=lambda j: abs(grid[j] - s.timestep))
     if k > 0:
         coarser = grid[k - 1]
-        ref = (max(s.solref[0], 2 * coarser) if file.refsafe else s.solref[0], s.solref[1])
+        ref = (max(s.solref[0], 2 * coarser) if _floored(file, s.integrator) else s.solref[0],
+               s.solref[1])
         out.append(replace(s, timestep=coarser, solref=ref))
-    ladder = _solref_ladder(file, s.timestep)
+    ladder = _solref_ladder(file, s.timestep, s.integrator)
     j = next((i for i, r in enumerate(ladder) if np.isclose(r[0], s.solref[0])), None)
     if j is not None and j > 0:
         out.append(replace(s, solref=ladder[j - 1]))
     i = next((i for i, imp in enumerate(solimps) if np.allclose(imp, s.solimp)), None)
     if i is not None and i > 0:
         out.append(replace(s, solimp=solimps[i - 1]))
+    # The next looser solver tolerance of the grid, and the next lower iteration cap.
+    looser = sorted(t for t in {file.solver_tolerance, *SOLVER_TOLERANCES}
+                    if t > s.solver_tolerance)
+    if looser:
+        out.append(replace(s, solver_tolerance=looser[0]))
+    fewer = sorted(k for k in {file.iterations, *SOLVER_ITERATIONS} if k < s.iterations)
+    if fewer:
+        out.append(replace(s, iterations=fewer[-1]))
     cheaper = [g for g in sorted(order, key=lambda g: costs[g]) if costs[g] < costs[s.integrator]]
     if cheaper:
         out.append(replace(s, integrator=cheaper[-1]))
