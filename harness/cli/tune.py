@@ -24,8 +24,10 @@ def add_parser(sub, mechanism) -> None:
         "tune", help="the cheapest MuJoCo settings of your MJCF that meet a tolerance",
         description="Search timestep (sample period / k, k in "
                     f"{', '.join(map(str, GRID_DIVISORS))}), integrator, the equalities' "
-                    "solref/solimp and the solver for the cheapest settings (per-step cost x "
-                    "steps) whose discrepancy from the exact model stays within --tolerance on "
+                    "solref/solimp and the solver's tolerance and iterations for the cheapest "
+                    "settings (per-step cost plus per-iteration cost x the candidate's own "
+                    "solver iterations, x steps) whose discrepancy from the exact model stays "
+                    "within --tolerance on "
                     "every case; write FILE.tuned.xml and re-validate it.")
     defaults = ", ".join(f"{u} {t:g}" for u, t in DEFAULT_TOLERANCE.items())
     p.add_argument("--tolerance", dest="tolerance_spec", metavar="TOL|UNIT=TOL|NAME=TOL,..",
