@@ -63,21 +63,10 @@ def mjcf_options(argv: list[str]) -> dict[str, str]:
 
 
 def mechanism_of_file(options: dict[str, str]):
-    """The mechanism of the import's `options` (:func:`mjcf_options`), registered."""
-    from ..mechanisms import register
-    from ..mechanisms.from_mjcf import mjcf_mechanism
-    from .common import parse_assignments
-    independent = None
-    if options.get("independent"):
-        independent = tuple(t.strip() for t in options["independent"].split(",") if t.strip())
-    mechanism = mjcf_mechanism(
-        options["mjcf"], key=options.get("key"), independent=independent,
-        ctrl=parse_assignments(options.get("ctrl"), "--ctrl", None, sign=True,
-                               names="an actuator of the file"),
-        region=parse_assignments(options.get("region"), "--region", None, sign=True,
-                                 names="an independent coordinate (a joint) or its rate "
-                                       "(JOINT_dot)"))
-    return register(mechanism)
+    """The mechanism of the import's `options` (:func:`mjcf_options`), registered (read by
+    :func:`harness.api.reading.mechanism_of_file`, which the API shares)."""
+    from ..api.reading import mechanism_of_file as read
+    return read(options)
 
 
 def build_parser(mechanism):

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
-from .options import CLIError, positive_float
+from .options import positive_float
 
 __all__ = ["add_parser", "run", "main"]
 
@@ -65,12 +64,8 @@ def _tag(c) -> str:
 
 
 def run(args, mechanism=None) -> int:
-    from ..studies.compare import CompareError, compare_runs
-    try:
-        result = compare_runs(Path(args.run_a), Path(args.run_b), args.factor,
-                              strict=args.strict)
-    except CompareError as exc:
-        raise CLIError(exc.argument, str(exc)) from None
+    from ..api.commands import compare_run
+    result = compare_run(args)
     for warning in result.warnings:
         print(f"harness compare: warning: {warning}", file=sys.stderr)
     if args.json:

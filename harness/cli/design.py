@@ -20,11 +20,9 @@ def add_parser(sub, mechanism) -> None:
 
 
 def run(args, mechanism) -> int:
-    from ..studies.design import design_json, design_text
-    common.require(mechanism, "control", "design")
-    params = common.load_params(args, mechanism)
-    design = common.run_design(mechanism, params, common.design_choice(args, mechanism))
-    d = design_json(mechanism, design)
+    from ..api.commands import design_run
+    from ..studies.design import design_text
+    _, d = design_run(args, mechanism)
     if args.json:
         json.dump(d, sys.stdout)
         sys.stdout.write("\n")

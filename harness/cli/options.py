@@ -13,64 +13,10 @@ import sys
 
 from reduced_model.errors import ArgumentError
 
+from ..api.arguments import CLIError, blamed, flag_of, given  # noqa: F401  (shared with the API)
+
 __all__ = ["CLIError", "run_command", "positive_float", "flag_of", "given", "Parser",
            "EXIT_CODES"]
-
-
-class CLIError(Exception):
-    """Bad input: printed as one line naming the argument; exit code 2."""
-
-    def __init__(self, argument: str, message: str):
-        super().__init__(f"argument {argument}: {message}")
-        self.argument = argument
-
-
-#: Arguments whose flag is not ``--`` and the argument's name with dashes.
-_FLAGS = {"sample_period": "--sample", "drive": "--plant", "initial_state": "--ic",
-          "reference": "--key"}
-
-
-def given(args, flag: str) -> bool:
-    """Did the command line give `flag` (``--flag V`` or ``--flag=V``)?"""
-    return any(a == flag or a.startswith(flag + "=") for a in getattr(args, "argv", ()))
-
-
-def _params_flag(args) -> str:
-    return "--params" if getattr(args, "params", None) else "--preset"
-
-
-def flag_of(argument: str, args, mechanism=None) -> str:
-    """The command-line flag of an error's `argument`: itself when it is one already (or a
-    positional such as RUN_A); the parameter options for ``params``; the set-point option
-    given (or the parameters) for ``setpoint``; the weights given (or the parameters) for
-    ``weights``; the mechanism's own option for a model option; else ``--name``."""
-    if argument.startswith("-") or argument.isupper():
-        return argument
-    if argument in ("params", "preset"):
-        return _params_flag(args)
-    if argument == "mechanism":
-        return "--mjcf" if getattr(args, "mjcf", None) else "--mechanism"
-    if argument == "setpoint":
-        spec = getattr(mechanism, "control", None)
-        flags = [o.flag for o in (spec.options if spec is not None else ())]
-        return next((f for f in flags if given(args, f)), _params_flag(args))
-    if argument == "weights":
-        return next((f for f in ("--r", "--q") if given(args, f)), _params_flag(args))
-    if mechanism is not None:
-        for option in mechanism.model.options:
-            if option.name == argument:
-                return option.flag
-    return _FLAGS.get(argument) or "--" + argument.replace("_", "-")
-
-
-def blamed(exc: ArgumentError, args, mechanism=None) -> str:
-    """The flag an error blames: its argument's, unless the user gave none of that and did
-    give one of the rule's other arguments (``ConfigError.alternatives``)."""
-    flags = [flag_of(a, args, mechanism)
-             for a in (exc.argument, *getattr(exc, "alternatives", ()))]
-    if not given(args, flags[0]):
-        return next((f for f in flags[1:] if given(args, f)), flags[0])
-    return flags[0]
 
 
 def run_command(command: str, handler, args, mechanism=None) -> int:

@@ -6,7 +6,7 @@ import json
 import sys
 
 from . import common
-from .console import Progress, StopFlag, make_pool, study_dir
+from .console import Progress, StopFlag
 
 __all__ = ["add_parser", "run"]
 
@@ -39,38 +39,13 @@ def add_parser(sub, mechanism) -> None:
                    help='print {param: {"+": rel, "-": rel, "ladder": {...}}} to stdout')
 
 
-def _power_config(args, mechanism):
-    from ..studies.power import PowerConfig, default_parameters
-    vc = common.sweep_config(args, mechanism, models=("mujoco", "redundant"))
-    names = (tuple(n.strip() for n in args.parameters.split(",") if n.strip())
-             if args.parameters else default_parameters(mechanism))
-    return PowerConfig(validate=vc, parameters=names, share=args.share,
-                       iterations=args.iterations, method=args.method)
-
-
 def run(args, mechanism) -> int:
     """The study, with MuJoCo's log (if it warns) in the study's directory."""
-    from ..plant import mujoco_log
-    config = _power_config(args, mechanism)
-    out = study_dir(args, "power")
-    with mujoco_log(out / "MUJOCO_LOG.TXT"):
-        return _run(args, config, out)
-
-
-def _run(args, config, out) -> int:
-    from ..outputs.power_files import power_table, write_power
-    from ..studies.power import run_power
-    pool = make_pool(args, config.validate)
-    progress = Progress(label="power")
-    try:
-        with StopFlag() as stop:
-            result = run_power(config, executor=pool.executor, reporter=progress, stop=stop,
-                               respawn=pool.respawn,
-                               lost_worker_retries=pool.lost_worker_retries)
-    finally:
-        pool.shutdown()
-        progress.close()
-    doc = write_power(result, out)
+    from ..api.commands import power_run
+    from ..outputs.power_files import power_table
+    with StopFlag() as stop:
+        outcome = power_run(args, mechanism, reporter=Progress(label="power"), stop=stop)
+    result, doc, out = outcome.result, outcome.doc, outcome.out
     if args.json:
         json.dump(doc["power"], sys.stdout, indent=2, sort_keys=True)
         sys.stdout.write("\n")

@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
 from ..forms import reduced_models
 from ..studies.roa import FIRST_REACH, S_MAX
 from . import common
-from .console import Progress, StopFlag, make_pool, study_dir
+from ..api.commands import ROA_JSON_KEYS, plane_default as _plane_default
+from .console import Progress, StopFlag
 from .options import positive_float
 
 __all__ = ["add_parser", "run"]
-
-
-def _plane_default(mechanism) -> str:
-    coords = [v.name for v in mechanism.coordinates if v.independent]
-    return ",".join((coords + [v.name for v in mechanism.rates if v.independent])[:2])
 
 
 def add_parser(sub, mechanism) -> None:
@@ -61,52 +56,14 @@ def add_parser(sub, mechanism) -> None:
     p.add_argument("--json", action="store_true", help="print roa.json to stdout")
 
 
-def _config(args, mechanism):
-    from ..studies.roa import RoaConfig
-    common.require(mechanism, "control", "roa")
-    # The validate configuration the study shares (design, plant, steps); sweep-only
-    # options at their defaults.
-    ns = argparse.Namespace(**vars(args))
-    for key, value in (("cases", None), ("sampler", "sobol"), ("seed", 0), ("ics", None),
-                       ("duration", None), ("levels", 2), ("control_period", None),
-                       ("sample", None), ("chunk_size", 0), ("perturb", None)):
-        setattr(ns, key, value)
-    vc = common.sweep_config(ns, mechanism)
-    lookup = {}
-    for axis in vc.region:
-        lookup.update({al: axis.name for al in mechanism.variable(axis.name).aliases})
-    text = args.plane or _plane_default(mechanism)
-    plane = tuple(lookup.get(c.strip(), c.strip()) for c in text.split(","))
-    return RoaConfig(validate=vc, plane=plane, rays=args.rays, tolerance=args.tolerance,
-                     s_max=args.s_max, horizon=args.horizon)
-
-
 def run(args, mechanism) -> int:
-    """The study, with MuJoCo's log (if it warns) in the study's directory."""
-    from ..plant import mujoco_log
-    config = _config(args, mechanism)
-    out = study_dir(args, "roa")
-    with mujoco_log(out / "MUJOCO_LOG.TXT"):
-        return _run(args, config, out)
-
-
-def _run(args, config, out) -> int:
-    from ..outputs.roa_files import roa_bound_note, roa_table, write_roa
-    from ..studies.roa import run_roa
-    pool = make_pool(args, config.validate)
-    progress = Progress(label="roa")
-    try:
-        with StopFlag() as stop:
-            result = run_roa(config, executor=pool.executor, reporter=progress, stop=stop,
-                             respawn=pool.respawn, lost_worker_retries=pool.lost_worker_retries)
-    finally:
-        pool.shutdown()
-        progress.close()
-    doc = write_roa(result, out)
+    from ..api.commands import roa_run
+    from ..outputs.roa_files import roa_bound_note, roa_table
+    with StopFlag() as stop:
+        outcome = roa_run(args, mechanism, reporter=Progress(label="roa"), stop=stop)
+    result, doc, out = outcome.result, outcome.doc, outcome.out
     if args.json:
-        json.dump({k: doc[k] for k in ("plane", "rays", "models", "disagreement", "horizon",
-                                       "scales", "tolerance", "interrupted", "s_max", "cap",
-                                       "cap_reason", "area_is_lower_bound")}, sys.stdout,
+        json.dump({k: doc[k] for k in ROA_JSON_KEYS}, sys.stdout,
                   indent=2)
         sys.stdout.write("\n")
     else:

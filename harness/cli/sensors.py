@@ -25,11 +25,9 @@ def add_parser(sub, mechanism) -> None:
 
 
 def run(args, mechanism) -> int:
-    from ..studies.sensors import sensor_names, sensor_study
-    common.require(mechanism, "control", "sensors")
-    params = common.load_params(args, mechanism)
-    design = common.run_design(mechanism, params, common.design_choice(args, mechanism))
-    doc = sensor_study(mechanism, design, rates=args.rates)
+    from ..api.commands import sensors_run
+    from ..studies.sensors import sensor_names
+    design, doc = sensors_run(args, mechanism)
     names = sensor_names(mechanism, args.rates)
     if args.json:
         json.dump(doc, sys.stdout)

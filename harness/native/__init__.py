@@ -90,9 +90,12 @@ def _build(target: Path) -> None:
 
 
 def install() -> None:
-    """Build (once per machine) and load the callback, and set it as ``mjcb_act_dyn``."""
+    """Build (once per machine) and load the callback (once per process), and set it as
+    ``mjcb_act_dyn`` (each time: a caller such as the Python API may have restored the
+    process's previous callback since)."""
     global _installed
     if _installed is not None:
+        mujoco.set_mjcb_act_dyn(_installed[1])
         return
     path = library_path()
     if not path.exists():

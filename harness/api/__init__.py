@@ -1,0 +1,355 @@
+"""The harness as a Python library: one function per subcommand, keyword arguments named
+as the subcommand's options, typed results (docs/api.md).
+
+>>> import harness
+>>> run = harness.validate(mjcf="mjcf/examples/crank_rocker.xml", cases=8, duration=0.5)
+>>> run.consistent, run.exit_code, run.worst(3)
+
+Every function takes ``mechanism="NAME"`` (a registered mechanism; default the stand) or,
+for ``validate``, ``simulate`` and ``params``, ``mjcf="FILE.xml"`` with the import's
+``key``, ``independent``, ``ctrl`` and ``region``. Option values are Python values: a
+mapping for ``NAME=V,..`` options (``ctrl={"motor": 0.2}``, ``inputs={"e": 1.0}``,
+``ic={"theta": 0.1}``, ``region``, ``noise``, ``quantization``), a sequence for lists
+(``models=("mujoco", "redundant")``, ``independent``, ``gate``, ``sensors``, ``q``), a number
+or a string in the CLI's syntax. Units are the state's (SI: m, rad, m/s, rad/s, A, V, s).
+
+What the CLI reports with exit 1 (a case differs, a fit that did not converge, a
+regression) is returned (``exit_code`` 1), not raised. Bad arguments raise
+:class:`HarnessArgumentError`, a ValueError whose ``argument`` is the keyword at fault
+and whose message is the CLI's. A call installs no signal handler (Ctrl-C raises
+KeyboardInterrupt as usual), writes no MUJOCO_LOG.TXT in the working directory, and
+restores MuJoCo's ``mjcb_act_dyn`` callback as it found it. ``harness.tune`` is not here
+yet (the tune study is being built separately)."""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+from pathlib import Path
+
+from .arguments import CLIError, HarnessArgumentError, keyword_of
+from .results import (CompareResult, DesignResult, FitResult, ParamsResult, PowerResult,
+                      RoaResult, Run, SensorsResult, read_run)
+
+__all__ = ["validate", "simulate", "params", "power", "roa", "sensors", "design", "fit",
+           "compare", "read_run", "Run", "PowerResult", "RoaResult", "FitResult",
+           "CompareResult", "DesignResult", "SensorsResult", "ParamsResult",
+           "HarnessArgumentError"]
+
+#: The subcommands that take an MJCF of the user's own (as the CLI's MJCF_COMMANDS).
+MJCF_COMMANDS = ("validate", "simulate", "params")
+_IMPORT = ("key", "independent", "ctrl", "region")
+
+
+def _error(exc, command: str, args=None, mechanism=None) -> HarnessArgumentError:
+    """A CLIError or an ArgumentError from below as the API's error, the CLI's message."""
+    from .arguments import blamed
+    if isinstance(exc, CLIError):
+        flag = exc.argument
+        message = str(exc)
+    else:
+        flag = blamed(exc, args, mechanism) if args is not None else f"--{exc.argument}"
+        message = f"argument {flag}: {' '.join(str(exc).split())}"
+    if command == "validate" and flag == "--tolerance":
+        keyword = "tolerance"
+    else:
+        keyword = keyword_of(flag)
+    return HarnessArgumentError(message, argument=keyword, flag=flag)
+
+
+def _text(value):
+    from .options import text_of
+    return text_of(value, "mjcf")
+
+
+def _mechanism(command: str, mechanism, mjcf, imported: dict, plugin):
+    """The mechanism a call names, as the CLI's main() finds it (plugins, entry points,
+    --mjcf and its options), configured later with the model options."""
+    import importlib
+
+    from reduced_model.errors import ArgumentError
+
+    from ..mechanisms import DEFAULT_MECHANISM, get_mechanism, mechanism_names
+    for module in plugin or ():
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise CLIError("--plugin", f"{module!r}: cannot import ({exc})") from None
+    mechanism_names()
+    given = {k: v for k, v in imported.items() if v is not None}
+    if mjcf is None:
+        if given:
+            raise CLIError(f"--{next(iter(given))}", "needs --mjcf FILE.xml")
+        if mechanism is not None and not isinstance(mechanism, str):
+            return mechanism            # a Mechanism declaration passed as it is
+        return get_mechanism(mechanism or DEFAULT_MECHANISM)
+    if mechanism is not None:
+        raise CLIError("--mjcf", "give either --mjcf or --mechanism")
+    if command not in MJCF_COMMANDS:
+        raise CLIError("--mjcf", f"`harness {command}` does not take an MJCF of your own "
+                                 f"(these do: {', '.join(MJCF_COMMANDS)})")
+    from .reading import mechanism_of_file
+    options = {"mjcf": str(mjcf), **{k: _text(v) for k, v in given.items()}}
+    try:
+        return mechanism_of_file(options)
+    except ArgumentError as exc:
+        if isinstance(exc, CLIError):
+            raise
+        flag = f"--{exc.argument}" if exc.argument in options else "--mjcf"
+        raise CLIError(flag, " ".join(str(exc).split())) from None
+
+
+@contextlib.contextmanager
+def _mujoco_left_alone(route_log: bool = True):
+    """MuJoCo as the call found it: its act_dyn callback restored, its log (no
+    MUJOCO_LOG.TXT in the working directory) restored."""
+    import mujoco
+
+    from ..plant import mujoco_log
+    before = mujoco.get_mjcb_act_dyn()
+    try:
+        with mujoco_log(None) if route_log else contextlib.nullcontext():
+            yield
+    finally:
+        mujoco.set_mjcb_act_dyn(before)
+
+
+def _call(command: str, options: dict, body, *, mujoco: bool = True):
+    """Run `body(args, mechanism)` for `command` with keyword `options` as the CLI would:
+    the mechanism found and configured, the namespace built, errors as the API's."""
+    from reduced_model.errors import ArgumentError
+
+    from .options import namespace
+    options = dict(options)
+    mechanism = options.pop("mechanism", None)
+    mjcf = options.pop("mjcf", None)
+    plugin = options.pop("plugin", None)
+    imported = {k: options.pop(k, None) for k in _IMPORT} if command in MJCF_COMMANDS else {}
+    args = None
+    mech = None
+    try:
+        mech = _mechanism(command, mechanism, mjcf, imported, plugin)
+        args = namespace(command, mech, options)
+        for warning in mech.hints.warnings:
+            warnings.warn(f"harness {command}: warning: {warning}", UserWarning, stacklevel=3)
+        mech = mech.configured({o.name: getattr(args, o.name, None) for o in mech.model.options})
+        with _mujoco_left_alone():
+            return body(args, mech)
+    except CLIError as exc:
+        raise _error(exc, command) from None
+    except ArgumentError as exc:
+        if isinstance(exc, HarnessArgumentError):
+            raise
+        raise _error(exc, command, args, mech) from None
+
+
+# ----------------------------------------------------------------------------- validate
+def validate(*, mechanism=None, mjcf=None, out=None, no_logs=False, **options) -> Run:
+    """``harness validate``: every case on MuJoCo (two timesteps) and the reduced models
+    under the same law, a verdict per case and pair; returns a :class:`Run`.
+
+    Keywords are validate's options with underscores (``cases``, ``duration`` in s,
+    ``seed``, ``sampler``, ``ics`` a CSV path, ``models`` a sequence with ``"mujoco"``,
+    ``perturb`` (``"Ra*1.01"``: the reduced models get the modified parameters),
+    ``preset``/``params``, ``dt``, ``integrator``, ``plant``, ``reduced_step``, ``levels``,
+    ``control_period``, ``sample`` (s), ``workers`` (0: one per core, inline below 16
+    cases), ``chunk_size``, ``scheduler``, ``feedback``, ``sensors``, ``noise``,
+    ``quantization``, ``delay``, ``observer``, ``gate`` (pair keys or a gate's name),
+    ``assemble``, ``log_cases``, ``junit`` (a path), the mechanism's own options (``ball``,
+    ``r0``, ``target``, ``q``, ``r``) and, with ``mjcf=``, ``key``, ``independent``,
+    ``ctrl`` ({actuator: control}) and ``region`` ({joint or JOINT_dot: half-width}).
+
+    ``tolerance``: the largest discrepancy from the exact model accepted per compared
+    variable, in its unit (a number for all, ``"rad=1e-3"``, ``{"theta": 1e-3}``, or
+    ``"UNIT=TOL,NAME=TOL"``): the CLI's ``--tolerance``. (Not roa's ``tolerance``, which is
+    the resolution of its bisection.)
+
+    Files: the run directory is ``out`` (an empty or absent directory) or
+    ``logs/<run-id>``, as the CLI's; ``no_logs=True`` writes no run.mcap/run.rrd, and
+    without ``out`` keeps no files at all: the run is staged in a temporary directory,
+    read back and removed, and ``Run.run_dir`` is None. A run that differs is returned
+    (``exit_code`` 1, ``consistent`` False), not raised."""
+    import shutil
+    import tempfile
+
+    from .commands import validate_run
+    from .results import read_cases
+    options.update(no_logs=no_logs)
+    if out is not None:
+        options["out"] = str(out)
+    keep = not (no_logs and out is None)
+
+    def body(args, mech):
+        scratch = None if keep else Path(tempfile.mkdtemp(prefix="harness-run-"))
+        try:
+            outcome = validate_run(args, mech, warn=_warn("validate"),
+                                   run_dir=None if keep else scratch / "run")
+            if outcome.summary is None:
+                raise KeyboardInterrupt("harness validate: stopped before any case finished")
+            import json
+            summary = json.loads((outcome.run_dir / "summary.json").read_text())
+            return Run(summary, read_cases(outcome.run_dir), outcome.exit_code,
+                       outcome.run_dir if keep else None)
+        finally:
+            if scratch is not None:
+                shutil.rmtree(scratch, ignore_errors=True)
+    return _call("validate", {"mechanism": mechanism, "mjcf": mjcf, **options}, body)
+
+
+def _warn(command):
+    def warn(text):
+        warnings.warn(f"harness {command}: {text}", UserWarning, stacklevel=5)
+    return warn
+
+
+# ----------------------------------------------------------------------------- simulate
+def simulate(*, mechanism=None, mjcf=None, **options) -> dict:
+    """``harness simulate``: one run of one model; returns its ``--json`` dict: ``t``
+    (samples, s), each state variable's samples by name in its unit (the coordinates,
+    rates, actuator states and their aliases), the inputs' (V), ``residual`` |F(q)| per
+    sample, ``failure`` (None or why the run stopped), the model, the step and the
+    parameters; with ``feedback="observer"`` also ``estimate``.
+
+    Keywords: ``model`` (``"redundant"``, ``"multipliers"``, ``"mujoco"``, ...), ``ic``
+    ({state: value}: the independent coordinates, rates and actuator states; the others from
+    the constraints), ``inputs`` ({input: V} held, open loop; ``voltage`` for a single
+    input), ``duration``, ``sample``, ``step`` (the reduced model's step, s), ``dt``,
+    ``integrator``, ``plant`` (MuJoCo's), ``control_period``, ``csv`` (also write the
+    samples there), ``preset``/``params``, the design's options and, with ``mjcf=``,
+    ``key``, ``independent``, ``ctrl`` and ``region``."""
+    from .commands import simulate_run
+
+    def body(args, mech):
+        rec, params, _, _ = simulate_run(args, mech)
+        return rec.as_json(mech, params)
+    return _call("simulate", {"mechanism": mechanism, "mjcf": mjcf, **options}, body)
+
+
+# ----------------------------------------------------------------------------- params
+def params(*, mechanism=None, mjcf=None, preset=None, params=None, **options) -> ParamsResult:
+    """``harness params``: a parameter set (``preset`` by name, or ``params`` a TOML file)
+    as a :class:`ParamsResult` (values in their units, the units, the label, and the TOML
+    text ``--toml`` prints)."""
+    from .. import parameters
+    from .reading import load_params, params_label
+
+    def body(args, mech):
+        ps = load_params(args, mech)
+        label = params_label(args, mech)
+        table = mech.field_table()
+        return ParamsResult({name: getattr(ps, name) for name, _, _ in table},
+                            {name: unit for name, unit, _ in table}, label,
+                            parameters.to_toml(mech, ps, preset=None if args.params else label))
+    return _call("params", {"mechanism": mechanism, "mjcf": mjcf, "preset": preset,
+                            "params": params, **options}, body)
+
+
+# ----------------------------------------------------------------------------- studies
+def power(*, mechanism=None, out=None, **options) -> PowerResult:
+    """``harness power``: per parameter and sign, the smallest relative error in the
+    reduced model that the MuJoCo/redundant verdict flags in ``share`` (0.95) of the
+    cases; a :class:`PowerResult` whose ``power`` is the ``--json`` content. Keywords:
+    validate's sweep options (``cases``, ``duration``, ``seed``, ``workers``, ...),
+    ``parameters`` (names, ``"a+b"`` a group), ``share`` in (0, 1], ``method``
+    (``"sensitivity"`` or ``"bisection"``), ``iterations`` (halvings of a decade, 1..10).
+    Files in ``out`` or logs/power-<time>."""
+    from .commands import power_run
+    if out is not None:
+        options["out"] = str(out)
+
+    def body(args, mech):
+        o = power_run(args, mech)
+        r = o.result
+        unconfirmed = [f"{p}{s}" for p, c in r.confirmation.items() for s in "+-"
+                       if c[s]["predicted"] is not None and not c[s]["confirmed"]]
+        return PowerResult(o.doc["power"], o.doc, o.out, unconfirmed,
+                           130 if r.interrupted else 0)
+    return _call("power", {"mechanism": mechanism, **options}, body)
+
+
+def roa(*, mechanism=None, out=None, **options) -> RoaResult:
+    """``harness roa``: each model's region of attraction along ``rays`` (32) rays in the
+    ``plane`` (two state names, ``"r,theta"``) of initial deviations; a
+    :class:`RoaResult` whose ``roa`` is the ``--json`` content. ``tolerance`` here is the
+    resolution of each ray's bisection, in units of the region's half-widths (0.02), not
+    validate's per-variable bound; ``s_max`` the widest amplitude searched (20),
+    ``horizon`` the run's length (s), ``models`` a sequence. Files in ``out`` or
+    logs/roa-<time>."""
+    from .commands import ROA_JSON_KEYS, roa_run
+    if out is not None:
+        options["out"] = str(out)
+
+    def body(args, mech):
+        o = roa_run(args, mech)
+        return RoaResult({k: o.doc[k] for k in ROA_JSON_KEYS}, o.doc, o.out,
+                         130 if o.result.interrupted else 0)
+    return _call("roa", {"mechanism": mechanism, **options}, body)
+
+
+def design(*, mechanism=None, **options) -> DesignResult:
+    """``harness design``: equilibrium, first approximation, controllability, LQR gain and
+    closed-loop eigenvalues (1/s) as ``DesignResult.design`` (the ``--json`` content).
+    Keywords: the set point's options (``r0``, ``target``), ``q``, ``r`` (weights),
+    ``preset``/``params``."""
+    from .commands import design_run
+    return _call("design", {"mechanism": mechanism, **options},
+                 lambda args, mech: DesignResult(design_run(args, mech)[1]))
+
+
+def sensors(*, mechanism=None, **options) -> SensorsResult:
+    """``harness sensors``: which sensor subsets make the LQR's controlled subsystem
+    observable (``rates=True``: the rates may be measured too); ``SensorsResult.sensors``
+    is the ``--json`` content."""
+    from .commands import sensors_run
+    return _call("sensors", {"mechanism": mechanism, **options},
+                 lambda args, mech: SensorsResult(sensors_run(args, mech)[1]))
+
+
+def fit(*, mechanism=None, data=None, parameters=None, out=None, **options) -> FitResult:
+    """``harness fit``: the reduced model's ``parameters`` (names or ``"a+b"`` groups)
+    fitted to the recording ``data`` (a CSV as ``simulate(csv=...)`` writes, or a run's
+    run.mcap with ``case`` and ``source``), with standard errors. Keywords: ``model``,
+    ``noise`` ({variable: standard deviation in its unit}), ``hold``, ``step`` (s),
+    ``richardson`` (a companion record), ``richardson_ratio``, ``richardson_order``,
+    ``max_iterations``. A fit that did not converge is returned (``exit_code`` 1)."""
+    from .commands import fit_run
+    if data is None or parameters is None:
+        flag = "--data" if data is None else "--parameters"
+        raise HarnessArgumentError(f"argument {flag}: required", argument=flag[2:], flag=flag)
+    options.update(data=str(data), parameters=parameters)
+    if out is not None:
+        options["out"] = str(out)
+
+    def body(args, mech):
+        res, _, doc, out_dir = fit_run(args, mech, warn=_warn("fit"))
+        return FitResult(doc, out_dir, bool(res.converged), 0 if res.converged else 1)
+    return _call("fit", {"mechanism": mechanism, **options}, body)
+
+
+# ----------------------------------------------------------------------------- compare
+def compare(run_a, run_b, *, factor: float = 2.0, strict: bool = False) -> CompareResult:
+    """``harness compare RUN_A RUN_B``: the cases whose verdict changed between two stored
+    runs of the same sweep (directories, or :class:`Run` objects with a run_dir), or whose
+    discrepancy grew or shrank more than ``factor``-fold; ``exit_code`` 1 on regressions
+    only (``strict``: any change), returned, not raised. Loads no mechanism nor MuJoCo."""
+    import argparse
+
+    from .commands import compare_run
+    dirs = []
+    for name, run in (("run_a", run_a), ("run_b", run_b)):
+        path = getattr(run, "run_dir", run)
+        if path is None:
+            raise HarnessArgumentError(f"argument {name.upper()}: this Run kept no files "
+                                       "(validate with out=DIR or without no_logs)",
+                                       argument=name, flag=name.upper())
+        dirs.append(str(path))
+    from .options import number_of
+    try:
+        args = argparse.Namespace(run_a=dirs[0], run_b=dirs[1],
+                                  factor=number_of(factor, "factor", float), strict=bool(strict))
+        result = compare_run(args)
+    except CLIError as exc:
+        raise _error(exc, "compare") from None
+    doc = result.as_json()
+    return CompareResult(doc, doc["regressions"], doc["improvements"], list(result.warnings),
+                         result.exit_code)

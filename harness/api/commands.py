@@ -1,0 +1,588 @@
+"""What each subcommand computes, from its options' namespace to a typed result, without
+printing: the command line (``harness/cli/``) prints these results, the Python API
+(:mod:`harness.api`) returns them. Neither installs a signal handler here: the CLI passes
+its stop flag (``stop``) and progress bar (``reporter``), the API passes none."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .arguments import CLIError
+
+__all__ = ["simulate_run", "parse_ic", "write_csv", "sample_default", "fit_run",
+           "ValidateOutcome", "validate_run", "power_config", "power_run", "roa_config",
+           "roa_run", "design_run", "sensors_run", "compare_run", "warn_python", "StudyOutcome"]
+
+
+def warn_python(command: str):
+    """The API's way of saying a warning: :func:`warnings.warn` (a UserWarning) with the
+    CLI's words."""
+    def warn(text: str) -> None:
+        warnings.warn(f"harness {command}: {text}", UserWarning, stacklevel=4)
+    return warn
+
+
+# ----------------------------------------------------------------------------- validate
+@dataclass
+class ValidateOutcome:
+    """A validate run as it ended: the study's result (None if nothing was run), the
+    summary write_run returned (None when interrupted before any case finished), the run
+    directory, whether the run was interrupted, whether run.mcap/run.rrd were written."""
+
+    config: object
+    result: object
+    summary: dict | None
+    run_dir: Path
+    interrupted: bool
+    logged: bool
+
+    @property
+    def exit_code(self) -> int:
+        if self.summary is None or self.interrupted:
+            return 130
+        return self.result.exit_code
+
+
+def check_junit(path: str | None) -> None:
+    """Before the run: a --junit file must be writable where it is named."""
+    import os
+    if path is None:
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise CLIError("--junit", f"{path!r}: is a directory; name the XML file")
+    if not target.parent.is_dir():
+        raise CLIError("--junit", f"{path!r}: no directory {str(target.parent)!r}")
+    if not os.access(target.parent, os.W_OK):
+        raise CLIError("--junit", f"{path!r}: directory not writable")
+
+
+def _warm_models(config) -> None:
+    """Generate (first run) or load the reduced models' code in the parent, so the
+    workers find it cached instead of each deriving it at once."""
+    from ..forms import runner
+    for name in config.reduced_models:
+        runner(config.mechanism, name, config.params).period_kernel()
+
+
+def validate_run(args, mechanism, *, reporter=None, stop=None, warn=None,
+                 run_dir: Path | None = None) -> ValidateOutcome:
+    """The sweep of `args` for `mechanism`, its files written into its run directory
+    (`run_dir`, else --out, else logs/<run-id>); `stop` a callable that says when to stop
+    (None: never), `reporter(stage, fraction)` the progress, `warn(text)` each warning of
+    the configuration."""
+    from ..mechanisms import DEFAULT_MECHANISM
+    from ..plant import mujoco_log
+    from . import reading
+    from .runtime import make_pool, run_dir_for, staging
+    check_junit(args.junit)
+    config = reading.sweep_config(args, mechanism)
+    stem = (f"csv-{Path(config.ics_label).stem}" if config.ics is not None
+            else f"{config.sampler}{config.seed}")
+    if mechanism.name != DEFAULT_MECHANISM:
+        stem = f"{mechanism.name}-{stem}"
+    run_dir = run_dir if run_dir is not None else run_dir_for(args, stem)
+    for warning in config.warnings():       # also in summary.json
+        if warn is not None:
+            warn(f"warning: {warning}")
+    _warm_models(config)
+    tmp, finish = staging(run_dir, "--out" if args.out else "logs/")
+    with mujoco_log(tmp / "MUJOCO_LOG.TXT"):       # the workers inherit the route
+        try:
+            pool = make_pool(args, config)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return _validate(args, config, run_dir, tmp, finish, pool, reporter, stop)
+
+
+def _validate(args, config, run_dir, tmp, finish, pool, reporter, stop) -> ValidateOutcome:
+    from ..outputs.cases import CaseTable
+    from ..outputs.mcap import McapLog
+    from ..outputs.rerun import RerunLog
+    from ..outputs.run_files import write_run
+    from ..studies.validate import run_validation
+    tables = {}
+    loggers = []
+    try:
+        if not args.no_logs:
+            loggers = [McapLog(tmp / "run.mcap", config.mechanism, config.params, config.models,
+                               config.as_dict(), config.pair_keys),
+                       RerunLog(tmp / "run.rrd", config.mechanism, config.params,
+                                config.models)]
+    except BaseException:
+        pool.shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+    def on_chunk(result, part):
+        if "cases" not in tables:
+            tables["cases"] = CaseTable(tmp, config, result.deviations)
+        tables["cases"].write_part(part)
+        for log in loggers:
+            log.write_chunk(part)
+
+    stopped = stop if stop is not None else (lambda: False)
+    try:
+        result = run_validation(config, reporter=reporter, executor=pool.executor,
+                                on_chunk=on_chunk, stop=stopped, respawn=pool.respawn,
+                                lost_worker_retries=pool.lost_worker_retries,
+                                worker_progress=pool.progress)
+        interrupted = stopped() or not result.done.all()
+        if reporter is not None and hasattr(reporter, "close"):
+            reporter.close()
+        kept = result.kept_cases() if result.kept else {}
+        for log in loggers:
+            log.close(kept=kept, interrupted=interrupted)
+        summary = (write_run(result, tmp, table=tables.get("cases"), interrupted=interrupted)
+                   if result.done.any() else None)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        pool.shutdown()
+    finish()
+    if summary is not None and args.junit:
+        from ..outputs.junit import write_junit
+        write_junit(run_dir, Path(args.junit))
+    return ValidateOutcome(config, result, summary, run_dir, bool(interrupted), bool(loggers))
+
+
+# ----------------------------------------------------------------------------- studies
+@dataclass
+class StudyOutcome:
+    """A study (power, roa) as it ended: its result, the document its files hold, its
+    directory."""
+
+    result: object
+    doc: dict
+    out: Path
+    extra: dict = field(default_factory=dict)
+
+
+def power_config(args, mechanism):
+    from ..studies.power import PowerConfig, default_parameters
+    from . import reading
+    vc = reading.sweep_config(args, mechanism, models=("mujoco", "redundant"))
+    names = (tuple(n.strip() for n in args.parameters.split(",") if n.strip())
+             if args.parameters else default_parameters(mechanism))
+    return PowerConfig(validate=vc, parameters=names, share=args.share,
+                       iterations=args.iterations, method=args.method)
+
+
+def power_run(args, mechanism, *, reporter=None, stop=None) -> StudyOutcome:
+    """`harness power`: the study, its files (power.json, power.md, power.png) in its
+    directory, with MuJoCo's log (if it warns) there."""
+    from ..outputs.power_files import write_power
+    from ..plant import mujoco_log
+    from ..studies.power import run_power
+    from .runtime import make_pool, study_dir
+    config = power_config(args, mechanism)
+    out = study_dir(args, "power")
+    with mujoco_log(out / "MUJOCO_LOG.TXT"):
+        pool = make_pool(args, config.validate)
+        try:
+            result = run_power(config, executor=pool.executor, reporter=reporter,
+                               stop=stop if stop is not None else (lambda: False),
+                               respawn=pool.respawn,
+                               lost_worker_retries=pool.lost_worker_retries)
+        finally:
+            pool.shutdown()
+            if reporter is not None and hasattr(reporter, "close"):
+                reporter.close()
+        doc = write_power(result, out)
+    return StudyOutcome(result, doc, out)
+
+
+def plane_default(mechanism) -> str:
+    coords = [v.name for v in mechanism.coordinates if v.independent]
+    return ",".join((coords + [v.name for v in mechanism.rates if v.independent])[:2])
+
+
+def roa_config(args, mechanism):
+    from ..studies.roa import RoaConfig
+    from . import reading
+    reading.require(mechanism, "control", "roa")
+    # The validate configuration the study shares (design, plant, steps); sweep-only
+    # options at their defaults.
+    ns = argparse.Namespace(**vars(args))
+    for key, value in (("cases", None), ("sampler", "sobol"), ("seed", 0), ("ics", None),
+                       ("duration", None), ("levels", 2), ("control_period", None),
+                       ("sample", None), ("chunk_size", 0), ("perturb", None)):
+        setattr(ns, key, value)
+    vc = reading.sweep_config(ns, mechanism)
+    lookup = {}
+    for axis in vc.region:
+        lookup.update({al: axis.name for al in mechanism.variable(axis.name).aliases})
+    text = args.plane or plane_default(mechanism)
+    plane = tuple(lookup.get(c.strip(), c.strip()) for c in text.split(","))
+    return RoaConfig(validate=vc, plane=plane, rays=args.rays, tolerance=args.tolerance,
+                     s_max=args.s_max, horizon=args.horizon)
+
+
+def roa_run(args, mechanism, *, reporter=None, stop=None) -> StudyOutcome:
+    """`harness roa`: the study, its files (roa.json, roa.md, roa.png) in its directory."""
+    from ..outputs.roa_files import write_roa
+    from ..plant import mujoco_log
+    from ..studies.roa import run_roa
+    from .runtime import make_pool, study_dir
+    config = roa_config(args, mechanism)
+    out = study_dir(args, "roa")
+    with mujoco_log(out / "MUJOCO_LOG.TXT"):
+        pool = make_pool(args, config.validate)
+        try:
+            result = run_roa(config, executor=pool.executor, reporter=reporter,
+                             stop=stop if stop is not None else (lambda: False),
+                             respawn=pool.respawn, lost_worker_retries=pool.lost_worker_retries)
+        finally:
+            pool.shutdown()
+            if reporter is not None and hasattr(reporter, "close"):
+                reporter.close()
+        doc = write_roa(result, out)
+    return StudyOutcome(result, doc, out)
+
+
+#: The keys of roa's --json (of roa.json).
+ROA_JSON_KEYS = ("plane", "rays", "models", "disagreement", "horizon", "scales", "tolerance",
+                 "interrupted", "s_max", "cap", "cap_reason", "area_is_lower_bound")
+
+
+def design_run(args, mechanism):
+    """`harness design`: (the design, its --json document)."""
+    from ..studies.design import design_json
+    from . import reading
+    reading.require(mechanism, "control", "design")
+    params = reading.load_params(args, mechanism)
+    design = reading.run_design(mechanism, params, reading.design_choice(args, mechanism))
+    return design, design_json(mechanism, design)
+
+
+def sensors_run(args, mechanism):
+    """`harness sensors`: (the design, the study's --json document)."""
+    from ..studies.sensors import sensor_study
+    from . import reading
+    reading.require(mechanism, "control", "sensors")
+    params = reading.load_params(args, mechanism)
+    design = reading.run_design(mechanism, params, reading.design_choice(args, mechanism))
+    return design, sensor_study(mechanism, design, rates=args.rates)
+
+
+def compare_run(args):
+    """`harness compare`: the Comparison of two stored runs."""
+    from ..studies.compare import CompareError, compare_runs
+    try:
+        return compare_runs(Path(args.run_a), Path(args.run_b), args.factor, strict=args.strict)
+    except CompareError as exc:
+        raise CLIError(exc.argument, str(exc)) from None
+
+
+# ----------------------------------------------------------------------------- simulate
+def sample_default(mechanism) -> float:
+    return mechanism.defaults.simulate_sample_period or mechanism.defaults.sample_period
+
+
+def write_csv(path: Path, rec, mechanism) -> None:
+    """The run's samples as CSV, written whole or not at all (a sibling .partial renamed)."""
+    names = [v.name for v in mechanism.state_table]
+    tmp = path.with_name(path.name + ".partial")
+    with open(tmp, "w") as fh:
+        fh.write(",".join(["t"] + names + list(mechanism.inputs)) + "\n")
+        for k in range(len(rec.t)):
+            row = [float(rec.t[k])] + [float(rec.z[k, mechanism.column[n]]) for n in names] + [
+                float(v) for v in rec.u[k]]
+            fh.write(",".join(repr(v) for v in row) + "\n")
+    tmp.replace(path)
+
+
+def parse_ic(text, mechanism) -> dict:
+    """'NAME=V,..' (repeatable) -> {state name: value} for the settable states (aliases
+    accepted)."""
+    allowed = {}
+    for v in mechanism.coordinates + mechanism.rates + mechanism.actuator_states:
+        if v.independent or v.role.value == "actuator":
+            allowed[v.name] = v.name
+            allowed.update({a: v.name for a in v.aliases})
+    out = {}
+    items = [i for t in (text or []) for i in t.split(",")]     # --ic may repeat
+    for item in items:
+        if not item.strip():
+            raise CLIError("--ic", f"{','.join(text)!r}: an empty item; expected NAME=VALUE,..")
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in allowed:
+            raise CLIError("--ic", f"{item!r}: expected NAME=VALUE with NAME one of "
+                                   f"{', '.join(dict.fromkeys(allowed.values()))}")
+        key = allowed[name]
+        if key in out:
+            raise CLIError("--ic", f"{item!r}: {key} is given twice")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise CLIError("--ic", f"{item!r}: {value!r} is not a number") from None
+        if not math.isfinite(out[key]):
+            raise CLIError("--ic", f"{item!r}: must be finite")
+    return out
+
+
+def _held(args, mechanism, params, period):
+    import numpy as np
+
+    from reduced_model.control import HeldInputs
+    from . import reading
+    values = {}
+    if getattr(args, "voltage", None) is not None:
+        if getattr(args, "inputs", None):
+            raise CLIError("--voltage", "give either --voltage or --inputs")
+        values = {mechanism.inputs[0]: args.voltage}
+        flag = "--voltage"
+    elif getattr(args, "inputs", None):
+        flag = "--inputs"
+        values = reading.parse_assignments(args.inputs, flag, mechanism.inputs, sign=True)
+    else:
+        return None
+    if mechanism.control is not None:
+        limits = mechanism.control.limits(params)
+        for name, v in values.items():
+            lo, hi = limits[name]
+            if not lo <= v <= hi:
+                raise CLIError(flag, f"{name}={v!r}: must lie within its limits [{lo:g}, {hi:g}]")
+    return HeldInputs(np.array([values.get(n, 0.0) for n in mechanism.inputs]), period)
+
+
+def simulate_run(args, mechanism) -> tuple:
+    """`harness simulate`: one run of one model; (the record, the parameters, the model,
+    the step in s). Writes --csv when given."""
+    from ..control import (check_observable, control_period_of, observer_design, observer_law,
+                           own_law)
+    from ..drives import check_stability
+    from ..equilibrium import rest_point
+    from ..pipeline.config import MAX_SAMPLES, MAX_STEPS
+    from ..plant import MujocoSetup, mujoco_model
+    import numpy as np
+
+    from reduced_model.integrators import steps_per
+
+    from ..runs import StateError, nominal, start_of
+    from ..studies.simulate import EstimateRecorder, simulate_one
+    from . import reading
+    params = reading.load_params(args, mechanism)
+    duration = args.duration or mechanism.defaults.duration
+    sample = args.sample or sample_default(mechanism)
+    if sample > duration:
+        raise CLIError("--sample", f"{sample!r}: must not exceed --duration={duration!r}")
+    model = args.model
+    setup = None
+    if model == "mujoco":
+        plant, integrator, dt, _ = reading.plant_choice(args, mechanism, params)
+        MujocoSetup(dt, integrator, plant.drive)      # an integrator the drive cannot take
+        if plant.drive == "current-ode":
+            check_stability(mechanism.plant.drives, params, integrator, dt)
+        step = dt
+    else:
+        step = args.step or mechanism.default_plant.reduced_step / 2
+    design = None
+    period = control_period_of(mechanism, params, getattr(args, "control_period", None))
+    period = sample if period is None else period
+    held = _held(args, mechanism, params, period if mechanism.closed_loop else sample)
+    if held is not None and getattr(args, "feedback", "state") == "observer":
+        raise CLIError("--inputs" if getattr(args, "inputs", None) else "--voltage",
+                       "held inputs are open loop; drop them for --feedback observer")
+    point = None
+    if mechanism.control is not None:
+        choice = reading.design_choice(args, mechanism)
+        if held is None:
+            design = reading.run_design(mechanism, params, choice, period)
+            point = design.point
+        else:
+            # Open loop: the run starts at the set point's rest point and no controller
+            # is designed; the held inputs were checked against its input limits above.
+            point = rest_point(mechanism, params, choice.setpoint).values
+    if getattr(args, "seed", 0) and getattr(args, "feedback", "state") == "state":
+        raise CLIError("--seed", f"{args.seed}: seeds the sensor noise, which only "
+                                 "--feedback observer has")
+    period = held.control_period if held is not None else (
+        period if mechanism.closed_loop else sample)
+    for outer, oname, inner, iname, flag in (
+            (duration, "--duration", sample, "--sample", "--duration"),
+            (sample, "--sample", period, "the control period", "--sample"),
+            (period, "the control period", step, "--step" if model != "mujoco" else "--dt",
+             "--step" if model != "mujoco" else "--dt")):
+        try:
+            steps_per(outer, inner, outer_name=oname, inner_name=iname)
+        except ValueError as exc:
+            raise CLIError(flag, str(exc)) from None
+    if duration / step > MAX_STEPS or duration / sample > MAX_SAMPLES:
+        raise CLIError("--duration", f"{duration!r} s at step {step!r} s is "
+                                     f"{duration / step:.3g} steps and {duration / sample:.3g} "
+                                     f"samples; at most {MAX_STEPS:.0e} steps and "
+                                     f"{MAX_SAMPLES:.0e} samples")
+    sensor_model = reading.sensor_model_from(args, mechanism, period, duration)
+    law = held
+    if held is None:
+        if design is not None:
+            law = design.law
+        elif mechanism.controller is not None:
+            law = own_law(mechanism, params)
+    if sensor_model is not None:
+        check_observable(mechanism, design, sensor_model.sensors)
+        obs = observer_design(mechanism, design, sensor_model, args.observer or "kalman")
+        law = EstimateRecorder(observer_law(mechanism, params, design, obs, [0], duration))
+    if args.csv:            # refuse an unwritable place now, not after the run
+        target = Path(args.csv)
+        if target.is_dir():
+            raise CLIError("--csv", f"{args.csv!r} is a directory")
+        probe = target.with_name(target.name + ".partial")
+        try:
+            probe.touch()
+            probe.unlink()
+        except OSError as exc:
+            raise CLIError("--csv", f"cannot write {args.csv!r}: {exc.strerror or exc}") from None
+    ic = parse_ic(args.ic, mechanism)
+    q0, v0, x0 = nominal(mechanism, params, point)
+    n = mechanism.n_independent
+    # Unlisted: coordinates from the nominal state, rates and actuator states 0 (a run
+    # starts at rest, its drives unpowered, unless --ic says otherwise).
+    qi, vi, xi = q0[:n].copy(), np.zeros(n), np.zeros_like(x0)
+    for k in range(n):
+        qi[k] = ic.get(mechanism.coordinates[k].name, qi[k])
+        vi[k] = ic.get(mechanism.rates[k].name, vi[k])
+    for k, var in enumerate(mechanism.actuator_states):
+        xi[k] = ic.get(var.name, xi[k])
+    variant = model if model in mechanism.model.variants else "redundant"
+    initial = np.concatenate([qi, vi, xi])[None]
+    try:
+        start = start_of(mechanism, params, initial, model=variant)
+        why = start.failure[0]
+    except StateError as exc:
+        raise CLIError("--ic", str(exc)) from None
+    except np.linalg.LinAlgError as exc:        # a singular constraint Jacobian
+        raise CLIError("--params", f"the initial state cannot be assembled with this "
+                                   f"parameter set: {exc}") from None
+    if why:
+        raise CLIError("--ic", f"{','.join(args.ic or ['the nominal state'])}: the initial "
+                               f"state already fails ({why})")
+    if model == "mujoco":
+        sensors = {}
+        if sensor_model is not None:
+            sensors = {"sensor_delay": sensor_model.delay,
+                       "sensor_noise": tuple(sensor_model.noise.items())}
+        setup = MujocoSetup(dt, integrator, plant.drive, **sensors)
+        # Before the run: a model MuJoCo cannot build names what is at fault.
+        mujoco_model(mechanism, params, setup)
+    rec = simulate_one(mechanism, params, model, start, law=law, duration=duration,
+                       sample=sample, step=step, setup=setup)
+    if sensor_model is not None:
+        est = law.at(rec.t)
+        rec.estimate = {name: est[:, k].tolist() for k, name in enumerate(design.controlled)}
+        for name in list(rec.estimate):
+            var = mechanism.variable(name)
+            for alias in var.aliases:
+                rec.estimate[alias] = rec.estimate[name]
+    if args.csv:
+        write_csv(Path(args.csv), rec, mechanism)
+    return rec, params, model, step
+
+
+# ----------------------------------------------------------------------------- fit
+def fit_run(args, mechanism, *, warn=None, progress=None) -> tuple:
+    """`harness fit`: the fit and its files (fit.json, fit.md, ...) in its directory;
+    (the fit's result, the record, the fit.json document, the directory). `warn(text)`
+    says each warning, `progress(iteration, chi2, lam)` each iteration."""
+    from ..recorded import RecordingError, read_recording
+    from ..studies.fit import FitError, fit
+    from ..outputs.fit_files import write_fit
+    from . import reading
+    from .runtime import staging, study_dir
+    warn = warn or (lambda text: None)
+    params = reading.load_params(args, mechanism)
+    if not 1 <= args.max_iterations <= 1000:
+        raise CLIError("--max-iterations", f"{args.max_iterations}: must lie in 1..1000")
+    if Path(args.data).suffix.lower() != ".mcap":
+        for flag, value, default in (("--case", args.case, None), ("--source", args.source,
+                                                                   "mujoco")):
+            if value != default:
+                raise CLIError(flag, f"{value!r}: applies to a run's MCAP only; {args.data!r} "
+                                     "is read as CSV")
+    try:
+        rec = read_recording(args.data, mechanism, case=args.case, model=args.source)
+    except RecordingError as exc:
+        raise CLIError(exc.argument, str(exc)) from None
+    companion = None
+    if args.richardson is None:
+        for flag, value in (("--richardson-ratio", args.richardson_ratio),
+                            ("--richardson-order", args.richardson_order)):
+            if value is not None:
+                raise CLIError(flag, f"{value:g}: applies with --richardson FILE only")
+    else:
+        from ..studies.fit import Companion
+        mcap = Path(args.richardson).suffix.lower() == ".mcap"
+        try:
+            other = read_recording(args.richardson, mechanism,
+                                   case=args.case if mcap else None,
+                                   model=args.source if mcap else "mujoco")
+        except RecordingError as exc:
+            raise CLIError("--richardson", str(exc)) from None
+        companion = Companion(other, 0.5 if args.richardson_ratio is None
+                              else args.richardson_ratio,
+                              mechanism.default_plant.order if args.richardson_order is None
+                              else args.richardson_order)
+    noise = reading.parse_assignments(args.noise, "--noise", list(rec.measured), positive=True)
+    if companion is not None and noise:
+        warn("warning: --richardson with --noise: the companion's difference "
+              "from the record is taken for the step's alone, so the record's noise enters "
+              "the systematic floor (4/3 of its own effect at ratio 0.5); the companion is "
+              "meant for a noise-free simulated record")
+    hold = None
+    if args.hold is not None:
+        hold = tuple(h.strip() for h in args.hold.split(",") if h.strip())
+    names = [n.strip() for n in args.parameters.split(",")]
+    period = rec.period
+    control = mechanism.control.control_period if mechanism.control is not None else None
+    if control is not None and period > control * (1 + 1e-9):
+        warn(f"warning: the record's sample period {period:g} s is longer than "
+              f"the control period {control:g} s: its inputs are replayed held over each "
+              "sample, which only approximates what drove the motion")
+    if args.step is not None:
+        from reduced_model.integrators import steps_per
+        try:
+            steps_per(period, args.step, outer_name="the record's sample period",
+                      inner_name="--step")
+        except ValueError as exc:
+            raise CLIError("--step", str(exc)) from None
+    # The run directory before the fit (an unwritable place is refused now, not after
+    # it), removed again if the fit refuses its data.
+    existed = args.out is not None and Path(args.out).exists()
+    out = study_dir(args, "fit")
+    try:
+        res = fit(mechanism, params, rec, names, model=args.model, step=args.step,
+                  noise=noise, hold=hold, max_iterations=args.max_iterations,
+                  progress=progress, companion=companion)
+    except FitError as exc:
+        if not existed:
+            out.rmdir()
+        raise CLIError(exc.argument, str(exc)) from None
+    doc = res.as_json()
+    for c in res.correlated_residuals:
+        warn(f"warning: the residuals of {c} are not white (lag-one "
+              f"autocorrelation {res.autocorrelation[c]:.2f}): the record differs from the "
+              "model by more than independent noise; its standard errors count it as "
+              f"{res.effective_samples[c]:.3g} effective samples of {res.samples}"
+              + ("" if companion is not None else
+                 ", and a bias the residuals cannot show (a simulated record's step "
+                 "error) is not in them: give --richardson FILE"))
+    for c in res.overstated_floor:
+        warn(f"warning: --richardson: its estimate of the record's error in "
+              f"{c} is {res.systematic['residual_ratio'][c]:.3g} times the residual the fit "
+              "leaves (equal for a right estimate): the companion is not in its "
+              "integrator's asymptotic range, and the systematic floor overstates (a "
+              "companion at a finer step does not)")
+    tmp, finish = staging(out, "--out")
+    doc["run_dir"] = str(out)
+    write_fit(res, tmp, doc)
+    finish()
+    return res, rec, doc, out
