@@ -231,11 +231,10 @@ def params(*, mechanism=None, mjcf=None, preset=None, params=None, **options) ->
     as a :class:`ParamsResult` (values in their units, the units, the label, and the TOML
     text ``--toml`` prints)."""
     from .. import parameters
-    from .reading import load_params, params_label
+    from .commands import params_run
 
     def body(args, mech):
-        ps = load_params(args, mech)
-        label = params_label(args, mech)
+        ps, label = params_run(args, mech)
         table = mech.field_table()
         return ParamsResult({name: getattr(ps, name) for name, _, _ in table},
                             {name: unit for name, unit, _ in table}, label,

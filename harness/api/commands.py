@@ -16,7 +16,7 @@ from .arguments import CLIError
 
 __all__ = ["simulate_run", "parse_ic", "write_csv", "sample_default", "fit_run",
            "ValidateOutcome", "validate_run", "power_config", "power_run", "roa_config",
-           "roa_run", "design_run", "sensors_run", "compare_run", "warn_python", "StudyOutcome"]
+           "roa_run", "params_run", "design_run", "sensors_run", "compare_run", "warn_python", "StudyOutcome"]
 
 
 def warn_python(command: str):
@@ -250,6 +250,12 @@ def roa_run(args, mechanism, *, reporter=None, stop=None) -> StudyOutcome:
 #: The keys of roa's --json (of roa.json).
 ROA_JSON_KEYS = ("plane", "rays", "models", "disagreement", "horizon", "scales", "tolerance",
                  "interrupted", "s_max", "cap", "cap_reason", "area_is_lower_bound")
+
+
+def params_run(args, mechanism):
+    """`harness params`: (the parameter set, its label: the preset's name or the file)."""
+    from . import reading
+    return reading.load_params(args, mechanism), reading.params_label(args, mechanism)
 
 
 def design_run(args, mechanism):

@@ -25,18 +25,18 @@ _PARAMS = {"preset": None, "params": None}
 _PLANT = {"plant": None, "integrator": None, "dt": None}
 _SWEEP = {**_PARAMS, "cases": None, "sampler": "sobol", "seed": 0, "ics": None,
           "duration": None, **_PLANT, "reduced_step": None, "levels": 2,
-          "control_period": None, "sample": None, "workers": 0, "chunk_size": 0}
+          "sample": None, "workers": 0, "chunk_size": 0}
 _FEEDBACK = {"feedback": "state", "sensors": None, "observer": None, "noise": None,
              "quantization": None, "delay": 0.0}
 
 #: Subcommand -> {attribute: default} of the options every mechanism gets.
 COMMANDS = {
-    "validate": {**_SWEEP, "models": None, "perturb": None, **_FEEDBACK,
+    "validate": {**_SWEEP, "models": None, "perturb": None,
                  "tolerance_spec": None, "gate": None, "assemble": False, "scheduler": None,
                  "log_cases": "worst", "no_logs": False, "out": None, "json": False,
                  "junit": None, **_MJCF},
     "simulate": {**_PARAMS, "model": "redundant", "ic": None, "duration": None,
-                 "sample": None, "step": None, "seed": 0, **_FEEDBACK, "csv": None,
+                 "sample": None, "step": None, "csv": None,
                  "json": False, **_MJCF},
     "params": {**_PARAMS, "toml": False, **_MJCF},
     "power": {**_SWEEP, "parameters": None, "share": 0.95, "method": "sensitivity",
@@ -72,6 +72,12 @@ def defaults_for(command: str, mechanism) -> dict:
             out[opt.name] = None
         out["q"] = None
         out["r"] = None
+        if command in ("validate", "power"):
+            out["control_period"] = None
+        if command in ("validate", "simulate"):
+            out.update(_FEEDBACK)
+        if command == "simulate":
+            out["seed"] = 0
     if command == "simulate":
         if mechanism.inputs:
             out["inputs"] = None
@@ -111,11 +117,10 @@ def flag(keyword: str) -> str:
 
 #: Options that are numbers on the command line (argparse's type), checked as it would.
 _POSITIVE = ("dt", "reduced_step", "control_period", "sample", "duration", "step", "horizon",
-             "delay_positive")
+             "richardson_ratio", "richardson_order")
 _INTS = ("cases", "seed", "levels", "workers", "chunk_size", "iterations", "rays",
-         "max_iterations", "case", "richardson_order")
-_FLOATS = ("delay", "share", "s_max", "factor", "voltage", "tolerance", "richardson",
-           "richardson_ratio")
+         "max_iterations", "case")
+_FLOATS = ("delay", "share", "s_max", "factor", "voltage", "tolerance")
 
 
 def number_of(value, keyword: str, kind):

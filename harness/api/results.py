@@ -25,19 +25,34 @@ def _value(text):
         return text
 
 
+def _start_columns(run_dir) -> list[str]:
+    """The initial-state columns of a cases.csv, in the file's order (as the store reads
+    them: before ``verdict`` in the per-pair layout, the unprefixed ones in the per-case
+    one)."""
+    with open(Path(run_dir) / "cases.csv", newline="") as fh:
+        keys = next(csv.reader(fh), [])
+    if "pair" in keys and "verdict" in keys:
+        return keys[2:keys.index("verdict")]
+    return [k for k in keys if ":" not in k and k not in ("case", "observed_order")]
+
+
 def read_cases(run_dir) -> list[dict]:
     """One dict per case and pair of a run's ``cases.csv``, whichever of its two layouts
     the run has: ``case`` (int), ``pair`` (``"mujoco~redundant"``), ``start`` (the case's
-    initial state, a tuple of floats in the state's units, in the file's column order),
-    ``verdict``, ``passes`` (bool), and the numbers as floats (``max_<var>`` the largest
-    discrepancy of variable <var> in its unit, ``allowance_<var>``, ``t_max_<var>`` in s,
-    ...); an empty cell is None."""
+    initial state, {column: value} in the state's units, named as cases.csv names them:
+    ``theta0``, ``crank_dot0``, the region's deviations ``d_crank``), those columns again
+    at the top level, ``verdict``, ``passes`` (bool), and the numbers as floats
+    (``max_<var>`` the largest discrepancy of variable <var> in its unit,
+    ``allowance_<var>``, ``t_max_<var>`` in s, ...); an empty cell is None."""
     from ..pipeline.store import read_cases as rows_of
+    names = _start_columns(run_dir)
     out = []
     for row in rows_of(Path(run_dir)):
-        item = {k: _value(v) for k, v in row.items() if k not in ("case", "pair", "start")}
-        out.append({"case": int(row["case"]), "pair": row["pair"],
-                    "start": tuple(float(v) for v in row["start"]), **item})
+        start = {k: float(v) for k, v in zip(names, row["start"])}
+        item = {k: _value(v) for k, v in row.items()
+                if k not in ("case", "pair", "start") and k not in start}
+        out.append({"case": int(row["case"]), "pair": row["pair"], "start": start,
+                    **start, **item})
     return out
 
 
@@ -207,11 +222,15 @@ class FitResult:
 
 @dataclass(frozen=True)
 class CompareResult:
-    """`harness compare`: ``comparison`` is its ``--json`` content (``changes``, each a
-    case, pair, kind ``verdict``/``grew``/``shrank``, the figures; ``regressions``,
-    ``improvements``, ``factor``, ``strict``, ``rows``); ``regressions`` and
-    ``improvements`` the changes of each kind (dicts as in ``changes``); ``exit_code`` 1
-    on regressions (any change with ``strict``), else 0 (returned, not raised)."""
+    """`harness compare`: ``comparison`` is its ``--json`` content (``run_a``, ``run_b``,
+    ``factor``, ``rows_compared``, ``verdict_changed``, ``discrepancy_grew``,
+    ``discrepancy_shrank``, ``regressions``, ``improvements``: lists of changes, each with
+    ``case``, ``pair``, ``kind`` (``verdict``, ``grew``, ``shrank``), ``verdict_a``,
+    ``verdict_b``, ``variable``, ``max_a``, ``max_b`` (in the variable's unit), ``ratio``,
+    ``direction``; ``changed``, ``regressed``, ``strict``, ``exit_code``, ``matched_by``,
+    ``mechanism_a``, ``mechanism_b``, ``warnings``); ``regressions`` and ``improvements``
+    as in it; ``exit_code`` 1 on regressions (any change with ``strict``), else 0
+    (returned, not raised)."""
 
     comparison: dict
     regressions: list

@@ -17,8 +17,8 @@ def add_parser(sub, mechanism) -> None:
 
 
 def run(args, mechanism) -> int:
-    params = common.load_params(args, mechanism)
-    label = common.params_label(args, mechanism)
+    from ..api.commands import params_run
+    params, label = params_run(args, mechanism)
     if args.toml:
         sys.stdout.write(parameters.to_toml(mechanism, params,
                                             preset=None if args.params else label))
