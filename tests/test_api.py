@@ -245,6 +245,13 @@ def test_the_example_script_runs(tmp_path):
 
 @pytest.mark.slow
 def test_studies_give_the_clis_json(tmp_path):
+    cli = run_cli("power", "--cases", "4", "--duration", "0.2", "--parameters", "Ra",
+                  "--workers", "1", "--json", "--out", tmp_path / "cli_power")
+    assert cli.returncode == 0, cli.stderr
+    got = harness.power(cases=4, duration=0.2, parameters=["Ra"], workers=1,
+                        out=tmp_path / "api_power")
+    assert got.power == json.loads(cli.stdout) and got.exit_code == 0
+    assert got.document == json.loads((tmp_path / "api_power" / "power.json").read_text())
     cli = run_cli("roa", "--rays", "4", "--json", "--out", tmp_path / "cli_roa")
     assert cli.returncode == 0, cli.stderr
     got = harness.roa(rays=4, out=tmp_path / "api_roa")
@@ -277,3 +284,20 @@ def test_cases_frame_with_and_without_pandas(runs, monkeypatch):
     monkeypatch.setitem(sys.modules, "pandas", None)     # as if pandas were not installed
     with pytest.raises(ImportError, match="needs pandas"):
         run.cases_frame()
+
+
+@pytest.mark.slow
+def test_fit_gives_the_clis_json_and_warns_as_python_warnings(tmp_path):
+    record = tmp_path / "rec.csv"
+    sim = harness.simulate(model="mujoco", duration=0.2, csv=record)
+    assert record.exists() and sim["model"] == "mujoco"
+    cli = run_cli("fit", "--data", record, "--parameters", "Ra", "--out", tmp_path / "cli",
+                  "--json")
+    assert cli.returncode == 0, cli.stderr
+    with pytest.warns(UserWarning, match="harness fit: warning: the record's sample period"):
+        got = harness.fit(data=record, parameters=["Ra"], out=tmp_path / "api")
+    want = json.loads(cli.stdout)
+    assert got.exit_code == 0 and got.converged and got.run_dir == tmp_path / "api"
+    drop = ("run_dir", "wall_s")
+    assert ({k: v for k, v in got.fit.items() if k not in drop}
+            == {k: v for k, v in want.items() if k not in drop})
