@@ -129,6 +129,14 @@ def test_bad_arguments_raise_value_errors_with_the_clis_message():
     with pytest.raises(ValueError) as exc:
         harness.validate(mechanism="ballbeam", mjcf=CRANK)
     assert exc.value.argument == "mjcf" and "give either --mjcf or --mechanism" in str(exc.value)
+    # The import's own options, given as mappings: the CLI's message for the same values.
+    for keyword, value, flag, text in (("ctrl", {"nosuch": 1.0}, "--ctrl", "nosuch=1.0"),
+                                       ("region", {"crank": "abc"}, "--region", "crank=abc")):
+        cli = run_cli("validate", "--mjcf", CRANK, flag, text)
+        with pytest.raises(ValueError) as exc:
+            harness.validate(mjcf=CRANK, **{keyword: value})
+        assert exc.value.argument == keyword
+        assert cli.stderr.strip() == f"harness validate: error: {exc.value}"
     with pytest.raises(ValueError) as exc:
         harness.power(cases=3, mjcf=CRANK)
     assert exc.value.argument == "mjcf"
