@@ -157,8 +157,11 @@ def test_the_keywords_are_the_parsers_options_with_its_defaults():
     from harness.api.options import COMMON, defaults_for
     from harness.cli import build_parser
     from harness.mechanisms import get_mechanism
-    for name in ("ballbeam", "andrews", "fivebar"):
-        mech = get_mechanism(name)
+    from harness.cli import mechanism_of_file
+    mechanisms = [get_mechanism(n) for n in ("ballbeam", "andrews", "fivebar")]
+    mechanisms.append(mechanism_of_file({"mjcf": str(CRANK)}))
+    for mech in mechanisms:
+        name = mech.name
         parser = build_parser(mech)
         sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
         for command in ("validate", "simulate", "params", "power", "roa", "sensors",
