@@ -291,3 +291,40 @@ def test_mujocos_log_goes_into_the_run_directory(tmp_path, workers):
     log = (tmp_path / "run" / "MUJOCO_LOG.TXT").read_text()
     assert "Nan, Inf or huge value" in log
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ics.csv", "run"]
+
+
+#: Ctrl-C delivered from inside a stage before the study (this process signals itself
+#: there), then the command line run as `python -m harness.cli` would run it.
+_CTRL_C_IN = """
+import os, signal, sys
+import {module} as where
+original = where.{name}
+def interrupted(*args, **kwargs):
+    os.kill(os.getpid(), signal.SIGINT)
+    return original(*args, **kwargs)
+where.{name} = interrupted
+from harness.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("command,module,name,args", [
+    # validate: during the first run's code generation (the reduced models warmed up)
+    ("validate", "harness.api.commands", "_warm_models", ["--cases", "4", "--duration", "0.1"]),
+    # power: while its pool starts
+    ("power", "harness.api.runtime", "make_pool",
+     ["--cases", "4", "--duration", "0.1", "--parameters", "Ra"])])
+def test_ctrl_c_before_the_study_stops_at_once_writing_nothing(tmp_path, command, module,
+                                                                name, args):
+    """The stop flag is armed around the study alone: Ctrl-C in the preflight, code
+    generation or pool start is KeyboardInterrupt, exit 130 at once with one line, no run
+    written (not noted and run on into a logs-only directory or empty study files)."""
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-c", _CTRL_C_IN.format(module=module, name=name),
+                           command, *args, "--workers", "1", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == f"harness {command}: interrupted"
+    assert not out.with_name("run.partial").exists()
+    assert not (out / "summary.json").exists() and not (out / f"{command}.json").exists()
+    assert not out.exists() or not any(out.iterdir())

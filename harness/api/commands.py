@@ -1,30 +1,33 @@
 """What each subcommand computes, from its options' namespace to a typed result, without
 printing: the command line (``harness/cli/``) prints these results, the Python API
 (:mod:`harness.api`) returns them. Neither installs a signal handler here: the CLI passes
-its stop flag (``stop``) and progress bar (``reporter``), the API passes none."""
+its stop flag's factory (``stopping``, entered around the study alone) and progress bar
+(``reporter``), the API passes none."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import shutil
-import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from .arguments import CLIError
 
 __all__ = ["simulate_run", "parse_ic", "write_csv", "sample_default", "fit_run",
            "ValidateOutcome", "validate_run", "power_config", "power_run", "roa_config",
-           "roa_run", "params_run", "design_run", "sensors_run", "compare_run", "warn_python", "StudyOutcome"]
+           "roa_run", "params_run", "design_run", "sensors_run",
+           "compare_run", "StudyOutcome", "never_stopping"]
 
 
-def warn_python(command: str):
-    """The API's way of saying a warning: :func:`warnings.warn` (a UserWarning) with the
-    CLI's words."""
-    def warn(text: str) -> None:
-        warnings.warn(f"harness {command}: {text}", UserWarning, stacklevel=4)
-    return warn
+@contextlib.contextmanager
+def never_stopping():
+    """The stop flag of a call without one (the API's): a callable that never says stop.
+    The CLI passes :class:`harness.cli.console.StopFlag` instead, armed only around the
+    study itself: a signal before it (preflight, code generation, the pool's start) or
+    after it (the files written) interrupts at once, as KeyboardInterrupt, exit 130."""
+    yield lambda: False
 
 
 # ----------------------------------------------------------------------------- validate
@@ -70,12 +73,12 @@ def _warm_models(config) -> None:
         runner(config.mechanism, name, config.params).period_kernel()
 
 
-def validate_run(args, mechanism, *, reporter=None, stop=None, warn=None,
+def validate_run(args, mechanism, *, reporter=None, stopping=never_stopping, warn=None,
                  run_dir: Path | None = None) -> ValidateOutcome:
     """The sweep of `args` for `mechanism`, its files written into its run directory
-    (`run_dir`, else --out, else logs/<run-id>); `stop` a callable that says when to stop
-    (None: never), `reporter(stage, fraction)` the progress, `warn(text)` each warning of
-    the configuration."""
+    (`run_dir`, else --out, else logs/<run-id>); `stopping()` a context manager around the
+    study alone giving a callable that says when to stop, `reporter(stage, fraction)` the
+    progress, `warn(text)` each warning of the configuration."""
     from ..mechanisms import DEFAULT_MECHANISM
     from ..plant import mujoco_log
     from . import reading
@@ -98,10 +101,10 @@ def validate_run(args, mechanism, *, reporter=None, stop=None, warn=None,
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
-        return _validate(args, config, run_dir, tmp, finish, pool, reporter, stop)
+        return _validate(args, config, run_dir, tmp, finish, pool, reporter, stopping)
 
 
-def _validate(args, config, run_dir, tmp, finish, pool, reporter, stop) -> ValidateOutcome:
+def _validate(args, config, run_dir, tmp, finish, pool, reporter, stopping) -> ValidateOutcome:
     from ..outputs.cases import CaseTable
     from ..outputs.mcap import McapLog
     from ..outputs.rerun import RerunLog
@@ -127,13 +130,13 @@ def _validate(args, config, run_dir, tmp, finish, pool, reporter, stop) -> Valid
         for log in loggers:
             log.write_chunk(part)
 
-    stopped = stop if stop is not None else (lambda: False)
     try:
-        result = run_validation(config, reporter=reporter, executor=pool.executor,
-                                on_chunk=on_chunk, stop=stopped, respawn=pool.respawn,
-                                lost_worker_retries=pool.lost_worker_retries,
-                                worker_progress=pool.progress)
-        interrupted = stopped() or not result.done.all()
+        with stopping() as stop:
+            result = run_validation(config, reporter=reporter, executor=pool.executor,
+                                    on_chunk=on_chunk, stop=stop, respawn=pool.respawn,
+                                    lost_worker_retries=pool.lost_worker_retries,
+                                    worker_progress=pool.progress)
+        interrupted = stop() or not result.done.all()
         if reporter is not None and hasattr(reporter, "close"):
             reporter.close()
         kept = result.kept_cases() if result.kept else {}
@@ -162,7 +165,6 @@ class StudyOutcome:
     result: object
     doc: dict
     out: Path
-    extra: dict = field(default_factory=dict)
 
 
 def power_config(args, mechanism):
@@ -175,7 +177,7 @@ def power_config(args, mechanism):
                        iterations=args.iterations, method=args.method)
 
 
-def power_run(args, mechanism, *, reporter=None, stop=None) -> StudyOutcome:
+def power_run(args, mechanism, *, reporter=None, stopping=never_stopping) -> StudyOutcome:
     """`harness power`: the study, its files (power.json, power.md, power.png) in its
     directory, with MuJoCo's log (if it warns) there."""
     from ..outputs.power_files import write_power
@@ -187,10 +189,10 @@ def power_run(args, mechanism, *, reporter=None, stop=None) -> StudyOutcome:
     with mujoco_log(out / "MUJOCO_LOG.TXT"):
         pool = make_pool(args, config.validate)
         try:
-            result = run_power(config, executor=pool.executor, reporter=reporter,
-                               stop=stop if stop is not None else (lambda: False),
-                               respawn=pool.respawn,
-                               lost_worker_retries=pool.lost_worker_retries)
+            with stopping() as stop:
+                result = run_power(config, executor=pool.executor, reporter=reporter,
+                                   stop=stop, respawn=pool.respawn,
+                                   lost_worker_retries=pool.lost_worker_retries)
         finally:
             pool.shutdown()
             if reporter is not None and hasattr(reporter, "close"):
@@ -225,7 +227,7 @@ def roa_config(args, mechanism):
                      s_max=args.s_max, horizon=args.horizon)
 
 
-def roa_run(args, mechanism, *, reporter=None, stop=None) -> StudyOutcome:
+def roa_run(args, mechanism, *, reporter=None, stopping=never_stopping) -> StudyOutcome:
     """`harness roa`: the study, its files (roa.json, roa.md, roa.png) in its directory."""
     from ..outputs.roa_files import write_roa
     from ..plant import mujoco_log
@@ -236,9 +238,10 @@ def roa_run(args, mechanism, *, reporter=None, stop=None) -> StudyOutcome:
     with mujoco_log(out / "MUJOCO_LOG.TXT"):
         pool = make_pool(args, config.validate)
         try:
-            result = run_roa(config, executor=pool.executor, reporter=reporter,
-                             stop=stop if stop is not None else (lambda: False),
-                             respawn=pool.respawn, lost_worker_retries=pool.lost_worker_retries)
+            with stopping() as stop:
+                result = run_roa(config, executor=pool.executor, reporter=reporter, stop=stop,
+                                 respawn=pool.respawn,
+                                 lost_worker_retries=pool.lost_worker_retries)
         finally:
             pool.shutdown()
             if reporter is not None and hasattr(reporter, "close"):

@@ -43,8 +43,8 @@ def run(args, mechanism) -> int:
     """The study, with MuJoCo's log (if it warns) in the study's directory."""
     from ..api.commands import power_run
     from ..outputs.power_files import power_table
-    with StopFlag() as stop:
-        outcome = power_run(args, mechanism, reporter=Progress(label="power"), stop=stop)
+    # The flag armed around the study alone: a signal before or after it exits 130 at once.
+    outcome = power_run(args, mechanism, reporter=Progress(label="power"), stopping=StopFlag)
     result, doc, out = outcome.result, outcome.doc, outcome.out
     if args.json:
         json.dump(doc["power"], sys.stdout, indent=2, sort_keys=True)

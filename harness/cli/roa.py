@@ -59,8 +59,8 @@ def add_parser(sub, mechanism) -> None:
 def run(args, mechanism) -> int:
     from ..api.commands import roa_run
     from ..outputs.roa_files import roa_bound_note, roa_table
-    with StopFlag() as stop:
-        outcome = roa_run(args, mechanism, reporter=Progress(label="roa"), stop=stop)
+    # The flag armed around the study alone: a signal before or after it exits 130 at once.
+    outcome = roa_run(args, mechanism, reporter=Progress(label="roa"), stopping=StopFlag)
     result, doc, out = outcome.result, outcome.doc, outcome.out
     if args.json:
         json.dump({k: doc[k] for k in ROA_JSON_KEYS}, sys.stdout,

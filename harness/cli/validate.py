@@ -46,8 +46,8 @@ def run(args, mechanism) -> int:
 
     def warn(text):
         print(f"harness validate: {text}", file=sys.stderr)
-    with StopFlag() as stop:
-        outcome = validate_run(args, mechanism, reporter=Progress(), stop=stop, warn=warn)
+    # The flag armed around the study alone: a signal before or after it exits 130 at once.
+    outcome = validate_run(args, mechanism, reporter=Progress(), stopping=StopFlag, warn=warn)
     config, result, summary, run_dir = (outcome.config, outcome.result, outcome.summary,
                                         outcome.run_dir)
     interrupted, loggers = outcome.interrupted, outcome.logged
