@@ -32,16 +32,11 @@ def _unit(run, variable: str) -> str:
 
 
 def _worst(run, row) -> str:
-    """The row's variable whose discrepancy is largest relative to its allowance, with its
+    """The row's variable ranked worst (:func:`harness.api.results.severity`: its
+    discrepancy over its allowance, by the raw discrepancy where it has none), with its
     figures."""
-    best, ratio = None, -1.0
-    for v in run.variables:
-        d, a = row.get(f"max_{v}"), row.get(f"allowance_{v}")
-        if d is None:
-            continue
-        r = d / a if a else float("inf")
-        if r > ratio:
-            best, ratio = v, r
+    from .api.results import worst_variable
+    best = worst_variable(row, run.variables)
     if best is None:
         return "no discrepancy recorded"
     return (f"max |d{best}| {row[f'max_{best}']:.3g} {_unit(run, best)} > allowance "

@@ -76,6 +76,7 @@ def test_import_harness_builds_and_compiles_nothing():
     assert out == "[] [] True", out
 
 
+@pytest.mark.slow
 def test_validate_gives_the_clis_files_and_a_run(runs):
     run = runs["api"]
     assert isinstance(run, harness.Run) and run.run_dir == runs["root"] / "api"
@@ -97,6 +98,7 @@ def test_validate_gives_the_clis_files_and_a_run(runs):
     assert "mujoco~redundant" in run._repr_html_()
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_returned_not_raised(runs):
     bad = runs["bad"]
     assert bad.exit_code == 1 and bad.consistent is False and bad.run_dir is None
@@ -108,6 +110,7 @@ def test_a_failing_run_is_returned_not_raised(runs):
     assert worst["max_theta"] == max(r["max_theta"] for r in cli.cases)
 
 
+@pytest.mark.slow
 def test_a_call_leaves_no_signal_handler_nor_mujoco_callback(runs):
     before, after = runs["handlers"]
     assert before == after and runs["installed"] == []
@@ -168,12 +171,14 @@ def test_the_keywords_are_the_parsers_options_with_its_defaults():
                         "design", "fit", "compare"):
             p = sub.choices[command]
             want = {a.dest: a.default for a in p._actions if a.dest != "help"}
-            skip = set(COMMON) | ({"mjcf", "key", "independent", "ctrl", "region"}
+            # --json says how the CLI prints; a function returns the result instead.
+            skip = set(COMMON) | {"json"} | ({"mjcf", "key", "independent", "ctrl", "region"}
                                   if command in ("validate", "simulate", "params") else set())
             got = {k: v for k, v in defaults_for(command, mech).items() if k not in skip}
             assert got == {k: v for k, v in want.items() if k not in skip}, (name, command)
 
 
+@pytest.mark.slow
 def test_simulate_design_sensors_params_give_the_clis_json():
     opts = ("--mechanism", "andrews", "--duration", "0.01")
     cli = run_cli("simulate", *opts, "--json")
@@ -195,6 +200,7 @@ def test_simulate_design_sensors_params_give_the_clis_json():
     assert p.values and set(p.units) == set(p.values)
 
 
+@pytest.mark.slow
 def test_testing_helpers_pass_and_fail_naming_cases_and_figures(runs):
     good, bad = runs["api"], runs["bad"]
     ht.assert_consistent(good)
@@ -234,6 +240,7 @@ def test_testing_helpers_pass_and_fail_naming_cases_and_figures(runs):
         ht.assert_no_regression(runs["bad"], runs["cli"])    # kept no files
 
 
+@pytest.mark.slow
 def test_compare_gives_the_clis_json(runs):
     cli = run_cli("compare", runs["cli"], runs["cli_bad"], "--json")
     assert cli.returncode == 1
@@ -286,6 +293,7 @@ def test_the_ci_example_pins_a_users_mjcf_against_a_stored_run(tmp_path):
     assert run.cases == harness.read_run(stored).cases
 
 
+@pytest.mark.slow
 def test_cases_frame_with_and_without_pandas(runs, monkeypatch):
     run = runs["bad"]
     pandas = pytest.importorskip("pandas")
@@ -312,3 +320,201 @@ def test_fit_gives_the_clis_json_and_warns_as_python_warnings(tmp_path):
     drop = ("run_dir", "wall_s")
     assert ({k: v for k, v in got.fit.items() if k not in drop}
             == {k: v for k, v in want.items() if k not in drop})
+
+
+def test_numpy_values_are_written_as_the_cli_reads_them():
+    """numpy scalars and arrays in a call are the numbers they hold, in the CLI's syntax:
+    np.float64(0.05) is ``0.05`` (not ``np.float64(0.05)``), np.int64(3) is ``3`` (not
+    ``3.0``), an array is a list."""
+    np = pytest.importorskip("numpy")
+    from harness.api.options import text_of
+    assert text_of(np.float64(0.05), "ic") == "0.05" == text_of(0.05, "ic")
+    assert text_of(np.float32(0.5), "ic") == "0.5"
+    assert text_of(np.int64(3), "cases") == "3" == text_of(3, "cases")
+    assert text_of({"theta": np.float64(0.05), "r": np.int32(0)}, "ic") == "theta=0.05,r=0"
+    assert text_of(np.array([1.5, 2.0]), "q") == "1.5,2.0" == text_of((1.5, 2.0), "q")
+    assert text_of(np.array(0.25), "dt") == "0.25"
+    assert text_of(np.array(["mujoco", "redundant"]), "models") == "mujoco,redundant"
+    from harness.api.arguments import CLIError
+    with pytest.raises(CLIError, match="not a bool"):
+        text_of(np.bool_(True), "cases")
+    # ctrl and region of an import, validate's tolerance and an int option as numpy values:
+    # the same namespace as the Python values give.
+    from harness.api.options import namespace
+    from harness.api.reading import mechanism_of_file, resolve_mechanism
+    mech = mechanism_of_file({"mjcf": str(CRANK)})
+    plain = namespace("validate", mech, {"cases": 3, "tolerance": {"crank": 1e-3},
+                                         "workers": 1})
+    numpy = namespace("validate", mech, {"cases": np.int64(3),
+                                         "tolerance": {"crank": np.float64(1e-3)},
+                                         "workers": np.array(1)})
+    assert vars(plain) == vars(numpy) and numpy.tolerance_spec == "crank=0.001"
+    assert numpy.cases == 3 and isinstance(numpy.cases, int)
+    region = {"crank": np.float64(0.2), "crank_dot": np.float32(0.5)}
+    got = resolve_mechanism("validate", None, {"mjcf": str(CRANK),
+                                               "ctrl": text_of({"drive": np.float64(0.0)},
+                                                               "ctrl"),
+                                               "region": text_of(region, "region")})
+    assert [(a.name, a.half_width) for a in got.defaults.region][:1] == [("crank", 0.2)]
+
+
+@pytest.mark.slow       # the stand's simulate generates its code on an empty cache (~12 s)
+def test_numpy_values_in_a_call_run_as_python_values():
+    """harness.simulate(ic={"theta": np.float64(0.05)}) runs as with a Python float."""
+    np = pytest.importorskip("numpy")
+    want = harness.simulate(duration=0.02, ic={"theta": 0.05})
+    assert harness.simulate(duration=np.float64(0.02), ic={"theta": np.float64(0.05)}) == want
+    assert want["theta"][0] == 0.05
+
+
+def test_an_import_option_at_fault_is_blamed_by_its_own_keyword():
+    """A bad ctrl, region, key or independent is reported against that keyword (and its
+    flag), with the CLI's message for the same value, not against --mjcf."""
+    for keyword, value, text in (("ctrl", {"motor": "fast"}, "motor=fast"),
+                                 ("region", {"crank": True}, None),
+                                 ("key", ("a", True), None),
+                                 ("independent", [True], None)):
+        with pytest.raises(ValueError) as exc:
+            harness.validate(mjcf=CRANK, **{keyword: value})
+        assert exc.value.argument == keyword, (keyword, str(exc.value))
+        assert exc.value.flag == f"--{keyword}"
+        assert str(exc.value).startswith(f"argument --{keyword}: ")
+        if text is not None:
+            cli = run_cli("validate", "--mjcf", CRANK, f"--{keyword}", text)
+            assert cli.stderr.strip() == f"harness validate: error: {exc.value}"
+    with pytest.raises(ValueError) as exc:
+        harness.validate(mjcf=CRANK, key="nosuchkey")
+    cli = run_cli("validate", "--mjcf", CRANK, "--key", "nosuchkey")
+    assert exc.value.argument == "key", str(exc.value)
+    assert cli.stderr.strip() == f"harness validate: error: {exc.value}"
+
+
+def test_argparse_words_for_argparse_errors():
+    """What argparse checks on the command line is checked by argparse for a call too,
+    with its words: an int's and a float's text, a positive number as the user wrote it,
+    a choice, a required option, --preset with --params."""
+    cases = [(dict(cases="x"), ("--cases", "x"), "cases"),
+             (dict(cases=3.0), ("--cases", "3.0"), "cases"),
+             (dict(dt=0), ("--dt=0",), "dt"),
+             (dict(dt="-1e-3"), ("--dt=-1e-3",), "dt"),
+             (dict(sampler="halton"), ("--sampler", "halton"), "sampler"),
+             (dict(delay="soon"), ("--delay", "soon"), "delay"),
+             (dict(preset="quanser", params="p.toml"),
+              ("--preset", "quanser", "--params", "p.toml"), "params")]
+    for keywords, argv, keyword in cases:
+        cli = run_cli("validate", *argv)
+        assert cli.returncode == 2
+        with pytest.raises(ValueError) as exc:
+            harness.validate(**keywords)
+        assert exc.value.argument == keyword, keywords
+        assert cli.stderr.strip() == (f"harness validate: error: {exc.value} "
+                                      "(see harness validate --help)"), keywords
+    assert "invalid int value: 'x'" in str(_raised(harness.validate, cases="x"))
+    assert str(_raised(harness.validate, dt=0)) == ("argument --dt: --dt=0: must be a finite "
+                                                    "number > 0")
+    for keywords, argv, keyword in ((dict(), (), "data"),
+                                    (dict(data="rec.csv"), ("--data", "rec.csv"), "parameters"),
+                                    (dict(parameters="Ra"), ("--parameters", "Ra"), "data")):
+        cli = run_cli("fit", *argv)
+        exc = _raised(harness.fit, **keywords)
+        assert exc.argument == keyword
+        assert cli.stderr.strip() == f"harness fit: error: {exc} (see harness fit --help)"
+    assert str(_raised(harness.fit)) == ("the following arguments are required: --data, "
+                                         "--parameters")
+
+
+def _raised(fn, **keywords):
+    with pytest.raises(harness.HarnessArgumentError) as exc:
+        fn(**keywords)
+    return exc.value
+
+
+def test_json_is_no_keyword_of_a_function():
+    """--json only says how the CLI prints; a function returns the result: json= is an
+    unknown keyword, as any other."""
+    for fn in (harness.validate, harness.simulate, harness.params, harness.design,
+               harness.sensors, harness.power, harness.roa):
+        exc = _raised(fn, json=True)
+        assert exc.argument == "json" and "no option 'json'" in str(exc), fn.__name__
+
+
+class _Stopped(Exception):
+    pass
+
+
+def test_a_warning_is_attributed_to_the_callers_line(monkeypatch):
+    """validate's configuration warnings are UserWarnings whose file and line are the
+    caller's (this test's), not the API's. (The run is stopped after its preflight,
+    where they are said: the quick tier generates no code.)"""
+    import warnings
+
+    from harness.api import commands
+
+    def stopped(config):
+        raise _Stopped
+    monkeypatch.setattr(commands, "_warm_models", stopped)
+    with warnings.catch_warnings(record=True) as caught, pytest.raises(_Stopped):
+        warnings.simplefilter("always")
+        short = dict(cases=1, duration=0.02, models=("mujoco", "redundant"), no_logs=True,
+                     workers=1)
+        line = sys._getframe().f_lineno + 1
+        harness.validate(**short)
+    said = [w for w in caught if "harness validate: warning: only 4 samples" in str(w.message)]
+    assert said, [str(w.message) for w in caught]
+    assert all(w.category is UserWarning for w in said)
+    assert [(w.filename, w.lineno) for w in said] == [(__file__, line)] * len(said)
+
+
+@pytest.mark.filterwarnings("ignore:harness validate. warning. only")
+def test_no_case_finished_without_a_stop_flag_is_a_runtime_error(monkeypatch):
+    """No stop flag in a call, so a run with no case finished was not interrupted: it
+    raises RuntimeError, not KeyboardInterrupt."""
+    from harness.api import commands
+    monkeypatch.setattr(commands, "_warm_models", lambda config: None)
+    monkeypatch.setattr(commands, "_validate", lambda *a, **k: commands.ValidateOutcome(
+        None, None, None, Path("/nonexistent"), False, False))
+    with pytest.raises(RuntimeError, match="no case finished"):
+        harness.validate(cases=1, duration=0.02, no_logs=True, workers=1)
+
+
+def test_worst_and_the_helpers_rank_alike_without_an_allowance():
+    """One ranking for Run.worst() and harness.testing: the discrepancy over its
+    allowance, and the raw discrepancy where the allowance is missing or zero."""
+    summary = {"mechanism": "x", "gate": {"pairs": ["mujoco~redundant"]},
+               "tolerance": {"theta": {"unit": "rad"}, "r": {"unit": "m"}}}
+
+    def row(case, theta, a_theta, r, a_r):
+        return {"case": case, "pair": "mujoco~redundant", "verdict": "differs",
+                "passes": False, "max_theta": theta, "allowance_theta": a_theta,
+                "max_r": r, "allowance_r": a_r}
+    # Case 0: theta 0.5 rad with no allowance (0.5 raw) against r 10x its allowance.
+    # Case 1: theta 3 rad with a zero allowance (3 raw) against r 2x its allowance.
+    run = harness.Run(summary, [row(0, 0.5, None, 1e-3, 1e-4), row(1, 3.0, 0.0, 2e-4, 1e-4)],
+                      1, None)
+    # Case 0 ranks 10 (r), case 1 ranks 3 (theta, raw).
+    assert [r["case"] for r in run.worst(2)] == [0, 1]
+    with pytest.raises(AssertionError) as exc:
+        ht.assert_consistent(run)
+    text = str(exc.value)
+    assert "case 0 mujoco~redundant: differs; max |dr| 0.001 m > allowance 0.0001" in text
+    assert "case 1 mujoco~redundant: differs; max |dtheta| 3 rad > allowance 0" in text
+    assert "case 0: max |dr| 0.001 (allowance 0.0001)" in run._repr_html_()
+
+
+def test_the_readme_shows_the_ci_example_of_docs_verdict():
+    """The README's pytest CI example for a user's MJCF is docs/verdict.md's (which the
+    slow tier runs on the crank-rocker, test_the_ci_example_pins_a_users_mjcf_against_a_
+    stored_run), word for word, beside its pointer to the JUnit route."""
+    import re
+
+    def block(text):
+        found = [b for b in re.findall(r"```python\n(.*?)```", text, re.S)
+                 if "harness.testing" in b]
+        assert len(found) == 1, found
+        return found[0]
+    readme = (ROOT / "README.md").read_text()
+    verdict = (ROOT / "docs" / "verdict.md").read_text()
+    assert block(readme) == block(verdict)
+    assert "ht.assert_no_regression(run, \"tests/runs/leg\"" in block(readme)
+    head = readme[:readme.index(block(readme))]
+    assert "docs/verdict.md#junit-and-harness-compare-in-your-ci" in head[-600:]

@@ -27,7 +27,7 @@ import contextlib
 import warnings
 from pathlib import Path
 
-from .arguments import CLIError, HarnessArgumentError, keyword_of
+from .arguments import MJCF_COMMANDS, CLIError, HarnessArgumentError, keyword_of
 from .results import (CompareResult, DesignResult, FitResult, ParamsResult, PowerResult,
                       RoaResult, Run, SensorsResult, read_run)
 
@@ -36,8 +36,6 @@ __all__ = ["validate", "simulate", "params", "power", "roa", "sensors", "design"
            "CompareResult", "DesignResult", "SensorsResult", "ParamsResult",
            "HarnessArgumentError"]
 
-#: The subcommands that take an MJCF of the user's own (as the CLI's MJCF_COMMANDS).
-MJCF_COMMANDS = ("validate", "simulate", "params")
 _IMPORT = ("key", "independent", "ctrl", "region")
 
 
@@ -50,53 +48,37 @@ def _error(exc, command: str, args=None, mechanism=None) -> HarnessArgumentError
     else:
         flag = blamed(exc, args, mechanism) if args is not None else f"--{exc.argument}"
         message = f"argument {flag}: {' '.join(str(exc).split())}"
-    if command == "validate" and flag == "--tolerance":
-        keyword = "tolerance"
-    else:
-        keyword = keyword_of(flag)
-    return HarnessArgumentError(message, argument=keyword, flag=flag)
-
-
-def _text(value):
-    from .options import text_of
-    return text_of(value, "mjcf")
+    return HarnessArgumentError(message, argument=keyword_of(flag), flag=flag)
 
 
 def _mechanism(command: str, mechanism, mjcf, imported: dict, plugin):
-    """The mechanism a call names, as the CLI's main() finds it (plugins, entry points,
+    """The mechanism a call names, found as the CLI's main() finds it (the one
+    resolution, :func:`harness.api.reading.resolve_mechanism`: plugins, entry points,
     --mjcf and its options), configured later with the model options."""
-    import importlib
+    from .options import text_of
+    from .reading import import_plugins, resolve_mechanism
+    if isinstance(plugin, str):
+        plugin = [plugin]
+    import_plugins(plugin)
+    options = {k: text_of(v, k) for k, v in imported.items() if v is not None}
+    if mjcf is not None:
+        options = {"mjcf": text_of(mjcf, "mjcf"), **options}
+    return resolve_mechanism(command, mechanism, options)
 
-    from reduced_model.errors import ArgumentError
 
-    from ..mechanisms import DEFAULT_MECHANISM, get_mechanism, mechanism_names
-    for module in plugin or ():
-        try:
-            importlib.import_module(module)
-        except ImportError as exc:
-            raise CLIError("--plugin", f"{module!r}: cannot import ({exc})") from None
-    mechanism_names()
-    given = {k: v for k, v in imported.items() if v is not None}
-    if mjcf is None:
-        if given:
-            raise CLIError(f"--{next(iter(given))}", "needs --mjcf FILE.xml")
-        if mechanism is not None and not isinstance(mechanism, str):
-            return mechanism            # a Mechanism declaration passed as it is
-        return get_mechanism(mechanism or DEFAULT_MECHANISM)
-    if mechanism is not None:
-        raise CLIError("--mjcf", "give either --mjcf or --mechanism")
-    if command not in MJCF_COMMANDS:
-        raise CLIError("--mjcf", f"`harness {command}` does not take an MJCF of your own "
-                                 f"(these do: {', '.join(MJCF_COMMANDS)})")
-    from .reading import mechanism_of_file
-    options = {"mjcf": str(mjcf), **{k: _text(v) for k, v in given.items()}}
-    try:
-        return mechanism_of_file(options)
-    except ArgumentError as exc:
-        if isinstance(exc, CLIError):
-            raise
-        flag = f"--{exc.argument}" if exc.argument in options else "--mjcf"
-        raise CLIError(flag, " ".join(str(exc).split())) from None
+def _caller_level() -> int:
+    """The `stacklevel` that attributes a warning said by the function calling this one
+    to the first frame outside the harness package: the user's code that called the
+    API (Python 3.12's ``skip_file_prefixes``, computed on 3.11 as well)."""
+    import sys
+    package = str(Path(__file__).resolve().parent.parent)
+    frame = sys._getframe(2)            # the caller of the function saying the warning
+    level = 2
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(
+            package + "/"):
+        frame = frame.f_back
+        level += 1
+    return level
 
 
 @contextlib.contextmanager
@@ -131,7 +113,8 @@ def _call(command: str, options: dict, body, *, mujoco: bool = True):
         mech = _mechanism(command, mechanism, mjcf, imported, plugin)
         args = namespace(command, mech, options)
         for warning in mech.hints.warnings:
-            warnings.warn(f"harness {command}: warning: {warning}", UserWarning, stacklevel=3)
+            warnings.warn(f"harness {command}: warning: {warning}", UserWarning,
+                          stacklevel=_caller_level())
         mech = mech.configured({o.name: getattr(args, o.name, None) for o in mech.model.options})
         with _mujoco_left_alone():
             return body(args, mech)
@@ -184,8 +167,8 @@ def validate(*, mechanism=None, mjcf=None, out=None, no_logs=False, **options) -
         try:
             outcome = validate_run(args, mech, warn=_warn("validate"),
                                    run_dir=None if keep else scratch / "run")
-            if outcome.summary is None:
-                raise KeyboardInterrupt("harness validate: stopped before any case finished")
+            if outcome.summary is None:         # no stop flag here: every case lost
+                raise RuntimeError("harness validate: the run ended with no case finished")
             import json
             summary = json.loads((outcome.run_dir / "summary.json").read_text())
             return Run(summary, read_cases(outcome.run_dir), outcome.exit_code,
@@ -197,8 +180,10 @@ def validate(*, mechanism=None, mjcf=None, out=None, no_logs=False, **options) -
 
 
 def _warn(command):
+    """What the CLI prints as ``harness COMMAND: warning: ...``, as a UserWarning
+    attributed to the user's line that called the API."""
     def warn(text):
-        warnings.warn(f"harness {command}: {text}", UserWarning, stacklevel=5)
+        warnings.warn(f"harness {command}: {text}", UserWarning, stacklevel=_caller_level())
     return warn
 
 
@@ -252,17 +237,14 @@ def power(*, mechanism=None, out=None, **options) -> PowerResult:
     ``parameters`` (names, ``"a+b"`` a group), ``share`` in (0, 1], ``method``
     (``"sensitivity"`` or ``"bisection"``), ``iterations`` (halvings of a decade, 1..10).
     Files in ``out`` or logs/power-<time>."""
-    from .commands import power_run
+    from .commands import power_run, unconfirmed_thresholds
     if out is not None:
         options["out"] = str(out)
 
     def body(args, mech):
         o = power_run(args, mech)
-        r = o.result
-        unconfirmed = [f"{p}{s}" for p, c in r.confirmation.items() for s in "+-"
-                       if c[s]["predicted"] is not None and not c[s]["confirmed"]]
-        return PowerResult(o.doc["power"], o.doc, o.out, unconfirmed,
-                           130 if r.interrupted else 0)
+        return PowerResult(o.doc["power"], o.doc, o.out, unconfirmed_thresholds(o.result),
+                           130 if o.result.interrupted else 0)
     return _call("power", {"mechanism": mechanism, **options}, body)
 
 
@@ -312,10 +294,7 @@ def fit(*, mechanism=None, data=None, parameters=None, out=None, **options) -> F
     ``richardson`` (a companion record), ``richardson_ratio``, ``richardson_order``,
     ``max_iterations``. A fit that did not converge is returned (``exit_code`` 1)."""
     from .commands import fit_run
-    if data is None or parameters is None:
-        flag = "--data" if data is None else "--parameters"
-        raise HarnessArgumentError(f"argument {flag}: required", argument=flag[2:], flag=flag)
-    options.update(data=str(data), parameters=parameters)
+    options.update(data=data, parameters=parameters)    # required: argparse's words if not
     if out is not None:
         options["out"] = str(out)
 

@@ -7,9 +7,19 @@ whose ``argument`` is the keyword argument and whose message is the CLI's."""
 
 from __future__ import annotations
 
+import argparse
+import math
+
 from reduced_model.errors import ArgumentError
 
-__all__ = ["CLIError", "HarnessArgumentError", "flag_of", "given", "blamed", "keyword_of"]
+__all__ = ["MJCF_COMMANDS", "CLIError", "UsageError", "HarnessArgumentError", "flag_of", "given", "blamed",
+           "keyword_of", "positive_float"]
+
+
+#: The subcommands that take a closed-chain MJCF of the user's own (``--mjcf FILE.xml``,
+#: with the import's ``--key``, ``--independent``, ``--ctrl``, ``--region``): the command
+#: line's and the API's one list.
+MJCF_COMMANDS = ("validate", "simulate", "params")
 
 
 class CLIError(Exception):
@@ -18,6 +28,29 @@ class CLIError(Exception):
     def __init__(self, argument: str, message: str):
         super().__init__(f"argument {argument}: {message}")
         self.argument = argument
+
+
+class UsageError(CLIError):
+    """argparse's own message about `argument` (``argument --cases: invalid int value:
+    'x'``, ``the following arguments are required: --data``), as it words it."""
+
+    def __init__(self, argument: str, message: str):
+        Exception.__init__(self, message)
+        self.argument = argument
+
+
+def positive_float(name: str):
+    """argparse's type of a finite number > 0, the message naming `name` and the text given
+    (``--dt=0: must be a finite number > 0``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{name}={text}: must be a finite number > 0")
+        return value
+    return parse
 
 
 #: Arguments whose flag is not ``--`` and the argument's name with dashes.

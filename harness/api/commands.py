@@ -18,7 +18,7 @@ from .arguments import CLIError
 __all__ = ["simulate_run", "parse_ic", "write_csv", "sample_default", "fit_run",
            "ValidateOutcome", "validate_run", "power_config", "power_run", "roa_config",
            "roa_run", "params_run", "design_run", "sensors_run",
-           "compare_run", "StudyOutcome", "never_stopping"]
+           "compare_run", "StudyOutcome", "never_stopping", "unconfirmed_thresholds"]
 
 
 @contextlib.contextmanager
@@ -199,6 +199,13 @@ def power_run(args, mechanism, *, reporter=None, stopping=never_stopping) -> Stu
                 reporter.close()
         doc = write_power(result, out)
     return StudyOutcome(result, doc, out)
+
+
+def unconfirmed_thresholds(result) -> list[str]:
+    """The power thresholds the linear prediction missed (``Ra+``, ...): measured by
+    bisection from it instead."""
+    return [f"{p}{s}" for p, c in result.confirmation.items() for s in "+-"
+            if c[s]["predicted"] is not None and not c[s]["confirmed"]]
 
 
 def plane_default(mechanism) -> str:

@@ -11,10 +11,10 @@ CLI's syntax, so that the same readers check it and blame the same flag."""
 from __future__ import annotations
 
 import argparse
-import math
-from collections.abc import Mapping
+import numbers
+from collections.abc import Mapping, Sequence
 
-from .arguments import CLIError
+from .arguments import CLIError, UsageError, positive_float
 
 __all__ = ["COMMON", "COMMANDS", "namespace", "defaults_for", "text_of"]
 
@@ -29,28 +29,29 @@ _SWEEP = {**_PARAMS, "cases": None, "sampler": "sobol", "seed": 0, "ics": None,
 _FEEDBACK = {"feedback": "state", "sensors": None, "observer": None, "noise": None,
              "quantization": None, "delay": 0.0}
 
-#: Subcommand -> {attribute: default} of the options every mechanism gets.
+#: Subcommand -> {attribute: default} of the options every mechanism gets (not ``--json``,
+#: which only says how the CLI prints the result a function returns).
 COMMANDS = {
     "validate": {**_SWEEP, "models": None, "perturb": None,
                  "tolerance_spec": None, "gate": None, "assemble": False, "scheduler": None,
-                 "log_cases": "worst", "no_logs": False, "out": None, "json": False,
+                 "log_cases": "worst", "no_logs": False, "out": None,
                  "junit": None, **_MJCF},
     "simulate": {**_PARAMS, "model": "redundant", "ic": None, "duration": None,
                  "sample": None, "step": None, "csv": None,
-                 "json": False, **_MJCF},
+                 **_MJCF},
     "params": {**_PARAMS, "toml": False, **_MJCF},
     "power": {**_SWEEP, "parameters": None, "share": 0.95, "method": "sensitivity",
-              "iterations": 4, "out": None, "json": False},
+              "iterations": 4, "out": None},
     "roa": {**_PARAMS, **_PLANT, "reduced_step": None, "plane": None, "rays": 32,
             "models": None, "tolerance": 0.02, "s_max": 20.0, "horizon": None, "workers": 0,
-            "out": None, "json": False},
-    "sensors": {**_PARAMS, "rates": False, "json": False},
-    "design": {**_PARAMS, "json": False},
+            "out": None},
+    "sensors": {**_PARAMS, "rates": False},
+    "design": {**_PARAMS},
     "fit": {**_PARAMS, "data": None, "parameters": None, "model": "redundant", "noise": None,
             "hold": None, "case": None, "source": "mujoco", "step": None, "richardson": None,
             "richardson_ratio": None, "richardson_order": None, "max_iterations": 40,
-            "out": None, "json": False},
-    "compare": {"run_a": None, "run_b": None, "factor": 2.0, "strict": False, "json": False},
+            "out": None},
+    "compare": {"run_a": None, "run_b": None, "factor": 2.0, "strict": False},
 }
 
 #: The options whose presence depends on the mechanism, per subcommand.
@@ -91,20 +92,25 @@ def defaults_for(command: str, mechanism) -> dict:
 
 
 def text_of(value, keyword: str) -> str | None:
-    """A Python value in the CLI's syntax: a mapping as ``NAME=V,..``, a sequence as
-    ``A,B,..``, a number exactly (``repr``), a string as it is."""
+    """A Python value in the CLI's syntax: a mapping as ``NAME=V,..``, a sequence or an
+    array (numpy's, via ``tolist()``) as ``A,B,..``, an integer (int, numpy's) as its
+    digits, a real number (float, numpy's) exactly (``repr(float(v))``: ``0.05``, not
+    ``np.float64(0.05)``), a path as its text, a string as it is."""
     if value is None or isinstance(value, str):
         return value
-    if isinstance(value, bool):
+    if isinstance(value, bool) or type(value).__name__ == "bool_":
         raise CLIError(flag(keyword), f"{value!r}: a value expected, not a bool")
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
     if isinstance(value, Mapping):
         return ",".join(f"{k}={text_of(v, keyword)}" for k, v in value.items())
-    if isinstance(value, (list, tuple)):
+    if hasattr(value, "tolist") and not isinstance(value, Sequence):    # an ndarray
+        listed = value.tolist()
+        return text_of(listed if isinstance(listed, list) else [listed], keyword)
+    if isinstance(value, (Sequence, set, frozenset)):
         return ",".join(text_of(v, keyword) for v in value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, int) or hasattr(value, "__float__"):
-        return repr(float(value)) if not isinstance(value, int) else str(value)
     if hasattr(value, "__fspath__"):
         import os
         return os.fspath(value)
@@ -148,19 +154,82 @@ def _samplers(mechanism):
     return tuple(SAMPLERS)
 
 
-#: Options with a fixed set of values (argparse's choices).
+def _observers(mechanism):
+    from reduced_model.observer import OBSERVERS
+    return tuple(OBSERVERS)
+
+
+def _reduced(mechanism):
+    from ..forms import reduced_models
+    return reduced_models(mechanism)
+
+
+#: Options with a fixed set of values (argparse's choices), as the CLI's parser has them.
 _CHOICES = {"sampler": _samplers, "log_cases": lambda m: ("worst", "all"),
             "feedback": lambda m: ("state", "observer"),
             "method": lambda m: ("sensitivity", "bisection"),
-            "plant": lambda m: tuple(m.plant_setups)}
+            "plant": lambda m: tuple(m.plant_setups), "observer": _observers}
+#: Per subcommand, the options argparse requires.
+_REQUIRED = {"fit": ("data", "parameters")}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's checks and words, raised (a :class:`UsageError` naming the flag)
+    instead of printed with exit 2."""
+
+    def error(self, message):
+        if message.startswith("argument "):
+            raise UsageError(message[len("argument "):].split(":", 1)[0].split("/")[0],
+                             message)
+        required = "the following arguments are required: "
+        if message.startswith(required):
+            raise UsageError(message[len(required):].split(",")[0].strip(), message)
+        raise UsageError(f"harness {self.prog}", message)
+
+
+def _parser(command: str, mechanism, defaults: dict) -> tuple[_Parser, dict]:
+    """`command`'s options for `mechanism` in argparse, typed and checked as the CLI's
+    parser has them (types, choices, required, --preset/--params exclusive); with
+    {attribute: flag}."""
+    parser = _Parser(prog=command, add_help=False, allow_abbrev=False)
+    own = {o.name: o for o in mechanism.model.options}
+    if mechanism.control is not None and command != "params":
+        own.update({o.name: o for o in mechanism.control.options})
+    flags = {attr: own[attr].flag if attr in own else flag(attr) for attr in defaults}
+    exclusive = parser.add_mutually_exclusive_group()
+    for attr, default in defaults.items():
+        where = exclusive if attr in ("preset", "params") else parser
+        kw = {"dest": attr, "default": default}
+        if isinstance(default, bool):
+            kw["action"] = "store_true"
+        elif attr == "ic":
+            kw["action"] = "append"
+        elif attr in _INTS:
+            kw["type"] = int
+        elif attr in _POSITIVE:
+            kw["type"] = positive_float(flags[attr])
+        elif attr in _FLOATS:
+            kw["type"] = float
+        if attr in _CHOICES:
+            kw["choices"] = _CHOICES[attr](mechanism)
+        elif attr == "model":
+            kw["choices"] = _reduced(mechanism) if command == "fit" else _models(mechanism)
+        elif attr in own and own[attr].choices:
+            kw["choices"] = own[attr].choices
+        if attr in _REQUIRED.get(command, ()):
+            kw["required"] = True
+        where.add_argument(flags[attr], **kw)
+    return parser, flags
 
 
 def namespace(command: str, mechanism, given: dict) -> argparse.Namespace:
     """The namespace of `command` for `mechanism` with the keyword arguments `given` (the
-    API's names: ``tolerance`` is validate's ``--tolerance`` spec; mappings and sequences
-    in Python), with ``argv`` listing the flags given (what an error blames)."""
+    API's names: ``tolerance`` is validate's ``--tolerance`` spec; mappings, sequences and
+    arrays in Python), parsed by argparse from the command line they spell (so that its
+    errors are the CLI's words), with ``argv`` listing the flags given (what an error
+    blames)."""
     defaults = defaults_for(command, mechanism)
-    values = dict(defaults)
+    parser, flags = _parser(command, mechanism, defaults)
     argv = []
     for keyword, value in given.items():
         attr = "tolerance_spec" if (command == "validate" and keyword == "tolerance") else keyword
@@ -171,33 +240,14 @@ def namespace(command: str, mechanism, given: dict) -> argparse.Namespace:
                            f"{getattr(mechanism, 'name', '')!r} (keywords: {', '.join(known)})")
         if value is None:
             continue
-        if attr in _INTS:
-            value = number_of(value, attr, int)
-        elif attr in _POSITIVE:
-            value = number_of(value, attr, float)
-            if not (math.isfinite(value) and value > 0):
-                raise CLIError(flag(attr), f"{flag(attr)}={value!r}: must be a finite number > 0")
-        elif attr in _FLOATS:
-            value = number_of(value, attr, float)
-        elif isinstance(defaults[attr], bool):
+        if isinstance(defaults[attr], bool):
             if not isinstance(value, bool):
-                raise CLIError(flag(attr), f"{value!r}: True or False expected")
-        elif attr == "ic":
-            items = value.items() if isinstance(value, Mapping) else None
-            value = ([f"{k}={text_of(v, attr)}" for k, v in items] if items is not None
-                     else [text_of(value, attr)])
-        elif attr in _CHOICES:
-            choices = _CHOICES[attr](mechanism)
-            if value not in choices:
-                raise CLIError(flag(attr), f"invalid choice: {value!r} (choose from "
-                                           f"{', '.join(map(repr, choices))})")
-        elif attr == "plugin":
-            value = list(value)
-        else:
-            value = text_of(value, attr)
-        values[attr] = value
-        argv += [flag(attr), str(value)]
-    ns = argparse.Namespace(**values)
+                raise CLIError(flags[attr], f"{value!r}: True or False expected")
+            if value:
+                argv.append(flags[attr])
+            continue
+        argv.append(f"{flags[attr]}={text_of(value, attr)}")
+    ns = parser.parse_args(argv)
     ns.command = command
     ns.argv = argv
     return ns

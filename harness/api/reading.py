@@ -21,11 +21,11 @@ from ..equilibrium import resolved_setpoint
 from ..mechanisms.base import Mechanism
 from ..pipeline.config import check_delay
 from ..tolerance import parse_tolerance
-from .arguments import CLIError
+from .arguments import MJCF_COMMANDS, CLIError
 
 __all__ = ["load_params", "params_label", "design_choice", "run_design", "plant_choice",
            "sensor_model_from", "sweep_config", "require", "DesignChoice", "parse_assignments",
-           "mechanism_of_file"]
+           "mechanism_of_file", "import_plugins", "resolve_mechanism"]
 
 def require(mechanism: Mechanism, what: str, command: str) -> None:
     """One line, exit 2, when `mechanism` cannot support `command`: it needs `what`
@@ -309,3 +309,57 @@ def mechanism_of_file(options: dict[str, str]):
                                  names="an independent coordinate (a joint) or its rate "
                                        "(JOINT_dot)"))
     return register(mechanism)
+
+
+def import_plugins(modules) -> None:
+    """Import each ``--plugin`` module (it registers more mechanisms), then the entry
+    points' declarations; a module that cannot be imported, or raises anything on import,
+    is a :class:`CLIError` in one line naming ``--plugin``."""
+    import importlib
+
+    from reduced_model.errors import ArgumentError
+
+    from ..mechanisms import mechanism_names
+    for module in modules or ():
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise CLIError("--plugin", f"{module!r}: cannot import ({exc})") from None
+        except ArgumentError as exc:
+            raise CLIError("--plugin", f"{module!r}: {exc}") from None
+        except Exception as exc:       # the module's own error, in one line
+            raise CLIError("--plugin", f"{module!r}: {type(exc).__name__}: "
+                                       f"{' '.join(str(exc).split())}") from None
+    mechanism_names()                  # the entry points' declarations, loaded here
+
+
+def resolve_mechanism(command: str, name, imported: dict[str, str]):
+    """The mechanism `command` runs, for the command line and the API alike: `name` (a
+    registered mechanism's, None for the default, or a Mechanism declaration itself) or
+    the MJCF import's options `imported` (``{"mjcf": FILE, "key": .., "ctrl": "NAME=V,.."}``,
+    as text; empty without ``--mjcf``). Bad input is a :class:`CLIError` naming the flag
+    at fault: an import option without ``--mjcf``, both ``--mjcf`` and ``--mechanism``, an
+    MJCF for a subcommand that takes none, or what the import or the mechanism refuses."""
+    from reduced_model.errors import ArgumentError
+
+    from ..mechanisms import DEFAULT_MECHANISM, get_mechanism
+    try:
+        if imported:
+            if "mjcf" not in imported:
+                raise CLIError(f"--{next(iter(imported))}", "needs --mjcf FILE.xml")
+            if name is not None:
+                raise CLIError("--mjcf", "give either --mjcf or --mechanism")
+            if command not in MJCF_COMMANDS:
+                raise CLIError("--mjcf", f"`harness {command}` does not take an MJCF of your "
+                                         f"own (these do: {', '.join(MJCF_COMMANDS)})")
+            return mechanism_of_file(imported)
+        if name is not None and not isinstance(name, str):
+            return name                 # a Mechanism declaration passed as it is
+        return get_mechanism(name or DEFAULT_MECHANISM)
+    except CLIError:
+        raise
+    except ArgumentError as exc:
+        # The import's own options, or the mechanism (a declaration or file at fault).
+        flag = (f"--{exc.argument}" if imported and exc.argument in imported
+                else "--mjcf" if imported else "--mechanism")
+        raise CLIError(flag, " ".join(str(exc).split())) from None

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["Run", "PowerResult", "RoaResult", "FitResult", "CompareResult", "DesignResult",
-           "SensorsResult", "ParamsResult", "read_cases", "read_run"]
+           "SensorsResult", "ParamsResult", "read_cases", "read_run", "severity",
+           "worst_variable"]
 
 
 def _value(text):
@@ -54,6 +55,24 @@ def read_cases(run_dir) -> list[dict]:
         out.append({"case": int(row["case"]), "pair": row["pair"], "start": start,
                     **start, **item})
     return out
+
+
+def severity(row: dict, variable: str) -> float | None:
+    """How far a row's `variable` is from passing, the one ranking of the API and of
+    :mod:`harness.testing`: its largest discrepancy over its allowance; with no allowance
+    (missing or zero) the raw discrepancy; None when no discrepancy is recorded."""
+    d = row.get(f"max_{variable}")
+    if d is None:
+        return None
+    a = row.get(f"allowance_{variable}")
+    return d / a if a else d
+
+
+def worst_variable(row: dict, variables) -> str | None:
+    """The row's variable of the largest :func:`severity` (None if none is recorded)."""
+    ranked = [(severity(row, v), v) for v in variables]
+    ranked = [(s, v) for s, v in ranked if s is not None]
+    return max(ranked, key=lambda sv: sv[0])[1] if ranked else None
 
 
 def _variables(rows) -> list[str]:
@@ -106,14 +125,15 @@ class Run:
         return [r for r in self.cases if r["pair"] in self.gated and r.get("passes") is False]
 
     def worst(self, n: int = 5, *, variable: str | None = None, pair: str | None = None) -> list:
-        """The `n` rows with the largest ``max_<variable>`` (default: the one whose largest
-        discrepancy relative to its allowance is biggest), of `pair` (default: every
-        pair), largest first."""
+        """The `n` rows with the largest ``max_<variable>`` (default: ranked by
+        :func:`severity`, the largest discrepancy relative to its allowance, a missing or
+        zero allowance by the raw discrepancy), of `pair` (default: every pair), largest
+        first."""
         rows = [r for r in self.cases if pair is None or r["pair"] == pair]
         if variable is None:
             def key(r):
-                return max(((r.get(f"max_{v}") or 0.0) / (r.get(f"allowance_{v}") or 1.0))
-                           for v in self.variables) if self.variables else 0.0
+                v = worst_variable(r, self.variables)
+                return severity(r, v) if v is not None else float("-inf")
         else:
             if variable not in self.variables:
                 raise ValueError(f"variable {variable!r}: not compared in this run "
@@ -155,8 +175,7 @@ class Run:
             figure = ""
             if worst and self.variables:
                 r = worst[0]
-                v = max(self.variables, key=lambda v: (r.get(f"max_{v}") or 0.0)
-                        / (r.get(f"allowance_{v}") or 1.0))
+                v = worst_variable(r, self.variables) or self.variables[0]
                 figure = (f"case {r['case']}: max |d{v}| {r.get(f'max_{v}') or 0:.3g} "
                           f"(allowance {r.get(f'allowance_{v}') or 0:.3g})")
             rows.append(f"<tr><td>{html.escape(p)}{' (gated)' if p in self.gated else ''}</td>"
@@ -266,8 +285,3 @@ class ParamsResult:
     label: str
     toml: str
 
-
-def cases_csv_rows(run_dir) -> list[dict]:
-    """cases.csv's rows as text, as the file has them (for a byte-level comparison)."""
-    with open(Path(run_dir) / "cases.csv", newline="") as fh:
-        return list(csv.DictReader(fh))

@@ -18,6 +18,8 @@ import importlib
 import sys
 import warnings
 
+from ..api.arguments import MJCF_COMMANDS
+
 __all__ = ["main", "SUBCOMMANDS"]
 
 #: Subcommand -> its module under harness.cli (each has add_parser and run).
@@ -92,8 +94,8 @@ def build_parser(mechanism):
     return parser
 
 
-#: The subcommands that take a closed-chain MJCF of the user's own (--mjcf FILE.xml).
-MJCF_COMMANDS = ("validate", "simulate", "params")
+#: The subcommands that take a closed-chain MJCF of the user's own (--mjcf FILE.xml):
+#: MJCF_COMMANDS, shared with the API (harness.api.arguments).
 #: The subcommands that need no mechanism: dispatched before any is loaded (no plugin, no
 #: entry point, no MuJoCo, numba, sympy or native build); each module has ``main(argv)``.
 NO_MECHANISM = ("compare",)
@@ -132,11 +134,6 @@ def _deprecations_shown():
                     print(f"harness: warning: {w.message}", file=sys.stderr)
                 else:
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-
-
-def _refuse(command: str, flag: str, message: str) -> int:
-    print(f"harness {command}: error: argument {flag}: {message}", file=sys.stderr)
-    return 2
 
 
 def _subcommand(argv: list[str]) -> str | None:
@@ -179,45 +176,17 @@ def main(argv=None) -> int:
 
 
 def _main(argv: list[str], command: str) -> int:
-    from reduced_model.errors import ArgumentError
-
-    from ..mechanisms import DEFAULT_MECHANISM, get_mechanism, mechanism_names
+    from ..api.reading import import_plugins, resolve_mechanism
     from .options import CLIError, run_command
-    with _deprecations_shown():
-        for module in _peek(argv, "--plugin"):
-            try:
-                importlib.import_module(module)
-            except ImportError as exc:
-                return _refuse(command, "--plugin", f"{module!r}: cannot import ({exc})")
-            except ArgumentError as exc:
-                return _refuse(command, "--plugin", f"{module!r}: {exc}")
-            except Exception as exc:       # the module's own error, in one line
-                return _refuse(command, "--plugin", f"{module!r}: {type(exc).__name__}: "
-                                                    f"{' '.join(str(exc).split())}")
-        mechanism_names()                  # the entry points' declarations, loaded here
     names = _peek(argv, "--mechanism")
-    imported = mjcf_options(argv)
     try:
-        if imported:
-            if "mjcf" not in imported:
-                return _refuse(command, f"--{next(iter(imported))}", "needs --mjcf FILE.xml")
-            if names:
-                return _refuse(command, "--mjcf", "give either --mjcf or --mechanism")
-            if command not in MJCF_COMMANDS:
-                return _refuse(command, "--mjcf", f"`harness {command}` does not take an MJCF "
-                                                  f"of your own (these do: "
-                                                  f"{', '.join(MJCF_COMMANDS)})")
-            mechanism = mechanism_of_file(imported)
-        else:
-            mechanism = get_mechanism(names[-1] if names else DEFAULT_MECHANISM)
+        with _deprecations_shown():
+            import_plugins(_peek(argv, "--plugin"))
+        mechanism = resolve_mechanism(command, names[-1] if names else None,
+                                      mjcf_options(argv))
     except CLIError as exc:
         print(f"harness {command}: error: {exc}", file=sys.stderr)
         return 2
-    except ArgumentError as exc:
-        # The import's own options, or the mechanism (a declaration or file at fault).
-        flag = (f"--{exc.argument}" if imported and exc.argument in imported
-                else "--mjcf" if imported else "--mechanism")
-        return _refuse(command, flag, " ".join(str(exc).split()))
     parser = build_parser(mechanism)
     if not argv:
         parser.print_help()

@@ -8,6 +8,7 @@ import sys
 
 from reduced_model.linear_design import EquilibriumError
 
+from ..api.reading import load_params, require
 from . import common
 from .options import CLIError
 
@@ -33,8 +34,8 @@ def audit_text(rows: list[dict]) -> str:
 
 
 def run(args, mechanism) -> int:
-    common.require(mechanism, "audit", "audit")
-    params = common.load_params(args, mechanism)
+    require(mechanism, "audit", "audit")
+    params = load_params(args, mechanism)
     try:
         rows = mechanism.model.audit(params)
     except (EquilibriumError, ValueError) as exc:

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..mechanisms import DEFAULT_MECHANISM
 from ..pipeline.config import ConfigError
+from ..api.reading import load_params, params_label, require
 from . import common
 from .options import CLIError
 
@@ -115,10 +116,10 @@ def run(args, mechanism) -> int:
     from ..outputs.bench_files import memory_text, throughput_text
     from ..outputs.run_files import write_run
     from ..studies.bench import bench_config, cores, measure_memory, measure_throughput
-    common.require(mechanism, "mujoco", "bench")
+    require(mechanism, "mujoco", "bench")
     _check(args)
-    params = common.load_params(args, mechanism)
-    label = common.params_label(args, mechanism)
+    params = load_params(args, mechanism)
+    label = params_label(args, mechanism)
     if args.memory is not None:
         cases = _memory_cases(args.memory)
         duration = args.memory_duration or mechanism.defaults.duration / 4

@@ -7,6 +7,7 @@ mean is checked where it is defined (a sweep's rules by
 anything is written; each error names the argument it blames, which
 :func:`~harness.cli.options.flag_of` turns into the flag (one line, exit 2). What is the
 command line's own (a list's syntax, the workers, a scheduler's address) is checked here.
+The options' values are read by :mod:`harness.api.reading`, which the API shares.
 """
 
 from __future__ import annotations
@@ -20,10 +21,9 @@ from ..pipeline.config import GATES, MAX_DELAY, START_SHIFT_BOUND
 from ..tolerance import DEFAULT_TOLERANCE
 from .options import CLIError, positive_float  # noqa: F401  (common.CLIError)
 
-__all__ = ["add_verdict_options", "add_parameter_options", "add_model_options", "add_design_options",
-           "add_plant_options", "add_sweep_options", "add_feedback_options", "configured",
-           "load_params", "params_label", "design_choice", "run_design", "plant_choice",
-           "sensor_model_from", "sweep_config", "require", "DesignChoice", "parse_assignments"]
+__all__ = ["add_verdict_options", "add_parameter_options", "add_model_options",
+           "add_design_options", "add_plant_options", "add_sweep_options",
+           "add_feedback_options", "configured"]
 
 
 def add_verdict_options(p, mechanism: Mechanism) -> None:
@@ -169,14 +169,6 @@ def add_feedback_options(p, mechanism: Mechanism, *, seed: bool = False) -> None
     p.add_argument("--delay", type=float, default=0.0, metavar="S",
                    help=f"measurement delay, s: a multiple of the control period in "
                         f"[0, {MAX_DELAY:g}] and shorter than --duration (0)")
-
-
-# ----------------------------------------------------------------------------- values
-# ----------------------------------------------------------------------------- values
-# Read by the Python API's layer (harness/api/reading.py), which the CLI shares.
-from ..api.reading import (DesignChoice, design_choice, load_params, params_label,  # noqa: E402,F401
-                           parse_assignments, plant_choice, require, run_design,
-                           sensor_model_from, sweep_config)
 
 
 def configured(args, mechanism: Mechanism) -> Mechanism:

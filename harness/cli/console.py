@@ -1,16 +1,12 @@
-"""What the subcommands share at run time: progress on stderr, the worker pool, the run
-directory under logs/ (written as ``<name>.partial`` and renamed when done), and the
-stop flag Ctrl-C and SIGTERM set."""
+"""What the subcommands share at run time on a terminal: progress on stderr and the stop
+flag Ctrl-C and SIGTERM set (the worker pool and the run directory are
+:mod:`harness.api.runtime`'s)."""
 
 from __future__ import annotations
 
 import signal
 import sys
 import time
-
-from ..api.runtime import (POOL_FROM_CASES, make_pool, run_dir_for, staging,  # noqa: F401
-                           study_dir, worker_count)
-
 
 class Progress:
     """A bar on a terminal; plain lines every 10 % of each stage elsewhere (CI logs)."""

@@ -8,12 +8,12 @@ Errors below the command line carry the argument they blame
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 from reduced_model.errors import ArgumentError
 
-from ..api.arguments import CLIError, blamed, flag_of, given  # noqa: F401  (shared with the API)
+from ..api.arguments import (CLIError, blamed, flag_of, given,  # noqa: F401  (shared with the API)
+                             positive_float)
 
 __all__ = ["CLIError", "run_command", "positive_float", "flag_of", "given", "Parser",
            "EXIT_CODES"]
@@ -39,18 +39,6 @@ def run_command(command: str, handler, args, mechanism=None) -> int:
     except BrokenPipeError:
         sys.stderr.close()
         return 0
-
-
-def positive_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"{name}={text}: must be a finite number > 0")
-        return value
-    return parse
 
 
 EXIT_CODES = ("exit codes: 0 success (validate: every MuJoCo/redundant case consistent, "

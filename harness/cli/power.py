@@ -41,7 +41,7 @@ def add_parser(sub, mechanism) -> None:
 
 def run(args, mechanism) -> int:
     """The study, with MuJoCo's log (if it warns) in the study's directory."""
-    from ..api.commands import power_run
+    from ..api.commands import power_run, unconfirmed_thresholds
     from ..outputs.power_files import power_table
     # The flag armed around the study alone: a signal before or after it exits 130 at once.
     outcome = power_run(args, mechanism, reporter=Progress(label="power"), stopping=StopFlag)
@@ -58,8 +58,7 @@ def run(args, mechanism) -> int:
         print("harness power: interrupted; the files hold the brackets found so far",
               file=sys.stderr)
         return 130
-    unconfirmed = [f"{p}{s}" for p, c in result.confirmation.items() for s in "+-"
-                   if c[s]["predicted"] is not None and not c[s]["confirmed"]]
+    unconfirmed = unconfirmed_thresholds(result)
     if unconfirmed:
         print("harness power: the linear prediction missed "
               f"{', '.join(unconfirmed)} (a parameter entering beyond first order there); "

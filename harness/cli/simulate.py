@@ -6,12 +6,12 @@ from __future__ import annotations
 import json
 import sys
 
-from ..api.commands import parse_ic, sample_default as _sample_default  # noqa: F401
+from ..api.commands import sample_default as _sample_default
 from ..forms import reduced_models
 from . import common
 from .options import positive_float
 
-__all__ = ["add_parser", "run", "parse_ic"]
+__all__ = ["add_parser", "run"]
 
 
 def add_parser(sub, mechanism) -> None:
