@@ -518,3 +518,19 @@ def test_the_readme_shows_the_ci_example_of_docs_verdict():
     assert "ht.assert_no_regression(run, \"tests/runs/leg\"" in block(readme)
     head = readme[:readme.index(block(readme))]
     assert "docs/verdict.md#junit-and-harness-compare-in-your-ci" in head[-600:]
+
+
+def test_a_plugin_that_fails_is_refused_as_the_cli_refuses_it(tmp_path, monkeypatch):
+    """One resolution of --plugin for both routes: a module raising anything on import is
+    the CLI's one line naming --plugin, raised as HarnessArgumentError (not the module's
+    own exception)."""
+    (tmp_path / "broken_plugin_for_api.py").write_text("raise RuntimeError('no  table\\nhere')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    cli = run_cli("validate", "--plugin", "broken_plugin_for_api")
+    assert cli.returncode == 2
+    sys.modules.pop("broken_plugin_for_api", None)
+    exc = _raised(harness.validate, plugin=["broken_plugin_for_api"])
+    assert exc.argument == "plugin" and exc.flag == "--plugin"
+    assert cli.stderr.strip() == f"harness validate: error: {exc}"
+    assert str(exc) == ("argument --plugin: 'broken_plugin_for_api': RuntimeError: no table "
+                        "here")
