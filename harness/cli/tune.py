@@ -4,16 +4,12 @@ keep its motion within TOL of the exact model on every case, written as FILE.tun
 from __future__ import annotations
 
 import json
-import math
 import sys
-from pathlib import Path
 
 from .. import sweep
-from ..plant import mujoco_log
+from ..api.commands import TUNE_FIXED
 from ..tolerance import DEFAULT_TOLERANCE
-from . import common
-from .console import study_dir
-from .options import CLIError, positive_float
+from .options import positive_float
 
 __all__ = ["add_parser", "run"]
 
@@ -58,94 +54,31 @@ def add_parser(sub, mechanism) -> None:
                    help="skip validate's run of the tuned file (the check that it meets TOL)")
     p.add_argument("--out", metavar="DIR", help="report directory (default logs/tune-<time>)")
     p.add_argument("--json", action="store_true", help="print tune.json to stdout")
-    p.set_defaults(plant=None, integrator=None, dt=None, reduced_step=None, levels=2,
-                   workers=1, chunk_size=0, ics=None, params=None, preset=None)
-
-
-def _integrators(text: str) -> tuple[str, ...]:
-    from ..studies.tune import INTEGRATORS
-    names = tuple(t.strip().lower() for t in text.split(",") if t.strip())
-    bad = [n for n in names if n not in INTEGRATORS]
-    if bad or not names:
-        raise CLIError("--integrators", f"{text!r}: choose from {', '.join(INTEGRATORS)}")
-    return names
-
-
-def _write_target(args) -> Path:
-    src = Path(args.mjcf)
-    target = Path(args.write) if args.write else src.with_name(src.stem + ".tuned.xml")
-    if target.resolve() == src.resolve():
-        raise CLIError("--write", f"{str(target)!r}: is the file being tuned; name another")
-    if target.is_dir() or not target.parent.is_dir():
-        raise CLIError("--write", f"{str(target)!r}: not a file in an existing directory")
-    return target
+    p.set_defaults(**TUNE_FIXED)
 
 
 def run(args, mechanism) -> int:
-    from ..outputs.tune_files import tune_text, write_tune
-    from ..studies.tune import tune
-    if not getattr(args, "mjcf", None):
-        raise CLIError("--mjcf", "`harness tune` tunes an MJCF of your own: give --mjcf FILE.xml")
-    integrators = _integrators(args.integrators)
-    if not math.isfinite(args.loop_tolerance):
-        raise CLIError("--loop-tolerance", f"{args.loop_tolerance}: must be finite")
-    target = _write_target(args)
-    config = common.sweep_config(args, mechanism, models=("mujoco", "mujoco_file",
-                                                          "redundant"))
+    from ..api.commands import tune_exit_code, tune_import_options, tune_run
+    from ..outputs.tune_files import tune_text
     from . import mjcf_options
-    imported = mjcf_options(args.argv)
-    import_options = {}
-    if imported.get("key"):
-        import_options["key"] = imported["key"]
-    if imported.get("independent"):
-        import_options["independent"] = tuple(
-            t.strip() for t in imported["independent"].split(",") if t.strip())
-    if imported.get("ctrl"):
-        import_options["ctrl"] = common.parse_assignments(imported["ctrl"], "--ctrl", None,
-                                                          sign=True)
-    if imported.get("region"):
-        import_options["region"] = common.parse_assignments(imported["region"], "--region",
-                                                            None, sign=True)
-    for warning in config.warnings():
-        print(f"harness tune: warning: {warning}", file=sys.stderr)
-    existed = args.out is not None and Path(args.out).exists()
-    made = [p for p in (Path(args.out) if args.out else Path("logs/x")).parents
-            if not p.exists()]
-    out = study_dir(args, "tune")
+    import_options = tune_import_options(mjcf_options(args.argv))
     counted = [0]
 
     def progress(e):
         counted[0] += 1
         if counted[0] % 25 == 0 and sys.stderr.isatty():
             print(f"harness tune: {counted[0]} settings run", file=sys.stderr, flush=True)
-    try:
-        # MuJoCo's warnings (the unstable candidates') go to the report's MUJOCO_LOG.TXT,
-        # not the terminal: the report names every unstable setting itself.
-        with mujoco_log(out / "MUJOCO_LOG.TXT"):
-            import mujoco
-            log = mujoco.MjLogConfig.get()
-            log.logto_console = False
-            log.set()
-            res = tune(config, import_options=import_options,
-                       loop_tolerance=args.loop_tolerance, write=target,
-                       integrators=integrators, revalidate=not args.no_revalidate,
-                       progress=progress)
-    except BaseException:
-        # Bad input found by the study (an equality the text does not hold): nothing
-        # left behind, not even the report directory made for it.
-        for d in ([] if existed else [out]) + made:
-            if d.is_dir() and not any(d.iterdir()):
-                d.rmdir()
-        raise
-    doc = res.as_dict()
-    doc["run_dir"] = str(out)
-    write_tune(res, out, doc)
+
+    def warn(text):
+        print(f"harness tune: {text}", file=sys.stderr)
+    res, doc, out = tune_run(args, mechanism, import_options=import_options, warn=warn,
+                             progress=progress)
     if args.json:
         json.dump(doc, sys.stdout, indent=2, sort_keys=True)
         sys.stdout.write("\n")
     if res.chosen is None:
         print(f"harness tune: {res.headline}", file=sys.stderr)
-        return 1
+        return tune_exit_code(res)
     if not args.json:
         print(tune_text(res))
         print()
@@ -153,8 +86,7 @@ def run(args, mechanism) -> int:
         print(f"wall time {res.wall:.1f} s, {len(res.evaluations)} settings run; tuned file "
               f"{res.tuned_mjcf}; report {out}/ (tune.md, tune.png, tune.json"
               f"{', MUJOCO_LOG.TXT' if (out / 'MUJOCO_LOG.TXT').exists() else ''})")
-    if res.revalidation is not None and not res.revalidation["meets"]:
+    if tune_exit_code(res):
         print("harness tune: the tuned file does not meet the tolerance when re-validated",
               file=sys.stderr)
-        return 1
-    return 0
+    return tune_exit_code(res)
