@@ -367,24 +367,135 @@ def test_per_equality_refinement_returns_a_loop_that_needs_no_change(tmp_path):
     assert '<connect name="pin_b" site1="coupler_end_b" site2="rocker_end_b"/>' in out.read_text()
 
 
-def test_an_equality_in_an_included_file_is_refused_in_one_line(tmp_path):
-    """The edit writes one file: an equality only an <include>d file holds is refused before
-    the search, exit 2, nothing written (not even the report directory)."""
+_PIN = '<equality>\n    <connect name="pin" site1="coupler_end" site2="rocker_end"/>\n  </equality>'
+_LOOPS = ('<mujoco>\n  <!-- the loop, kept apart -->\n  <equality>\n'
+          '    <connect name="pin" site1="coupler_end" site2="rocker_end"/>\n'
+          '  </equality>\n</mujoco>\n')
+
+
+def _elements(text):
+    return list(ET.fromstring(re.sub(r"<!--.*?-->", "", text, flags=re.S)).iter())
+
+
+def _changed_attributes(before, after):
+    """(tag, attribute) pairs whose values differ, element by element (same structure)."""
+    ea, eb = _elements(before), _elements(after)
+    assert [e.tag for e in ea] == [e.tag for e in eb]
+    return {(x.tag, k) for x, y in zip(ea, eb) for k in set(x.attrib) | set(y.attrib)
+            if x.attrib.get(k) != y.attrib.get(k)}
+
+
+def test_an_equality_in_an_included_file_is_tuned_in_a_copy(tmp_path):
+    """The crank-rocker with its equality in an <include>d file (in a subdirectory, the
+    tuned file written to another directory): the included file is written as
+    ``loops.tuned.xml`` beside the tuned main file with only the connect's solref/solimp
+    changed, the main file changes only its <option> and the <include>'s file attribute,
+    the originals are untouched and MuJoCo compiles the chosen settings from the tuned
+    pair. The re-validation reads the figure of the same model written as one file and
+    tuned alike (measured 3.5652e-4 rad on both, RK4 at 20 ms, solref 0.04): a figure of
+    the chosen solref/solimp, which the included original does not hold, so it loaded the
+    tuned copy."""
+    (tmp_path / "parts").mkdir()
+    main_text = CRANK.read_text().replace(_PIN, '<include file="parts/loops.xml"/>')
+    assert main_text != CRANK.read_text()
+    main, loops = tmp_path / "main.xml", tmp_path / "parts" / "loops.xml"
+    main.write_text(main_text)
+    loops.write_text(_LOOPS)
+    (tmp_path / "out").mkdir()
+    out = tmp_path / "out" / "main.tuned.xml"
+    config = _config(main, cases=4)
+    with mujoco_log(tmp_path / "MUJOCO_LOG.TXT"):
+        res = tune(config, import_options={"ctrl": CTRL}, write=out, integrators=("rk4",))
+    assert res.chosen is not None
+    copy = tmp_path / "out" / "loops.tuned.xml"
+    assert res.tuned_files == [str(out), str(copy)]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        "loops.tuned.xml", "main.tuned.xml"]
+    # The originals are untouched.
+    assert main.read_text() == main_text and loops.read_text() == _LOOPS
+    # Only the intended attributes changed, file by file.
+    main_changed = _changed_attributes(main_text, out.read_text())
+    assert ("include", "file") in main_changed
+    assert main_changed - {("include", "file")} <= {
+        ("option", a) for a in ("timestep", "integrator", "tolerance", "iterations")}
+    assert 'include file="loops.tuned.xml"' in out.read_text()   # relative to out/
+    loops_changed = _changed_attributes(_LOOPS, copy.read_text())
+    assert loops_changed and loops_changed <= {("connect", "solref"), ("connect", "solimp")}
+    assert "<!-- the loop, kept apart -->" in copy.read_text()
+    # MuJoCo compiles the chosen settings from the tuned pair; the original keeps its own.
+    s = res.chosen.settings
+    model = mujoco.MjModel.from_xml_path(str(out))
+    original = mujoco.MjModel.from_xml_path(str(main))
+    assert model.opt.timestep == s.timestep
+    assert mujoco.mjtIntegrator(model.opt.integrator).name == f"mjINT_{s.integrator.upper()}"
+    np.testing.assert_array_equal(model.eq_solref[0], s.equality(0)[0])
+    np.testing.assert_array_equal(model.eq_solimp[0], s.equality(0)[1])
+    assert not (np.array_equal(original.eq_solref[0], model.eq_solref[0])
+                and np.array_equal(original.eq_solimp[0], model.eq_solimp[0]))
+    # The printed diff shows both files.
+    assert f"+++ {out}" in res.diff and f"+++ {copy}" in res.diff
+    assert f"--- {main}" in res.diff and f"--- {loops}" in res.diff
+    # The re-validation loaded the tuned copy: the same model written as one file, tuned
+    # on the same region, chooses the same settings and re-validates to the same figure
+    # (the compiled models are identical, so to rounding: 1e-12 rad), a figure the file's
+    # own solref/solimp in the original loops.xml would not give.
+    one = tmp_path / "one.xml"
+    one.write_text(CRANK.read_text())
+    with mujoco_log(tmp_path / "MUJOCO_LOG.TXT"):
+        single = tune(_config(one, cases=4), import_options={"ctrl": CTRL},
+                      write=tmp_path / "one.tuned.xml", integrators=("rk4",))
+    assert single.chosen.settings == s
+    r, r1 = res.revalidation, single.revalidation
+    assert r["meets"] and r["within_tolerance"] == r["cases"] == 4
+    assert r["discrepancy"]["rad"]["max"] == pytest.approx(r1["discrepancy"]["rad"]["max"],
+                                                           abs=1e-12)
+    assert r["discrepancy"]["rad"]["max"] < TOL
+
+
+def test_nested_includes_are_copied_along_their_chain(tmp_path):
+    """An equality two includes deep (main -> mid -> loops): both included files are
+    copied, each <include> pointed at the next copy, paths relative to the main file's
+    directory as MuJoCo resolves nested includes too; MuJoCo compiles the edited value."""
+    from harness.studies.tune_edit import edit_mjcf_files
+    (tmp_path / "sub").mkdir()
+    main_text = CRANK.read_text().replace(_PIN, '<include file="sub/mid.xml"/>')
+    (tmp_path / "main.xml").write_text(main_text)
+    (tmp_path / "sub" / "mid.xml").write_text('<mujoco><include file="sub/loops.xml"/></mujoco>')
+    (tmp_path / "sub" / "loops.xml").write_text(_LOOPS)
+    edited = edit_mjcf_files(tmp_path / "main.xml", tmp_path / "main.tuned.xml", {},
+                             {0: {"solref": "0.013 1"}}, ["pin"])
+    assert [e.target.name for e in edited] == ["main.tuned.xml", "mid.tuned.xml",
+                                               "loops.tuned.xml"]
+    for e in edited:
+        e.target.write_text(e.after)
+    assert _changed_attributes(main_text, edited[0].after) == {("include", "file")}
+    assert 'file="loops.tuned.xml"' in edited[1].after
+    assert _changed_attributes(_LOOPS, edited[2].after) == {("connect", "solref")}
+    model = mujoco.MjModel.from_xml_path(str(tmp_path / "main.tuned.xml"))
+    np.testing.assert_array_equal(model.eq_solref[0], [0.013, 1.0])
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "main.xml")).eq_solref[0][0] != 0.013
+
+
+def test_a_tuned_copy_that_would_overwrite_a_model_file_is_refused_in_one_line(tmp_path):
+    """What is still refused: the included file's copy, ``loops.tuned.xml``, would
+    overwrite another file of the model. Refused before the search, exit 2, one line
+    naming the file, nothing written (not even the report directory)."""
     text = CRANK.read_text().replace(
-        '<equality>\n    <connect name="pin" site1="coupler_end" site2="rocker_end"/>\n  </equality>',
-        '<include file="loops.xml"/>')
+        _PIN, '<include file="loops.xml"/>\n  <include file="loops.tuned.xml"/>')
     (tmp_path / "input_main.xml").write_text(text)
-    (tmp_path / "loops.xml").write_text(
-        '<mujoco><equality><connect name="pin" site1="coupler_end" site2="rocker_end"/>'
-        '</equality></mujoco>')
-    before = sorted(p.name for p in tmp_path.iterdir())
+    (tmp_path / "loops.xml").write_text(_LOOPS)
+    (tmp_path / "loops.tuned.xml").write_text(
+        '<mujoco><sensor><jointpos joint="crank"/></sensor></mujoco>')
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "input_main.xml")).neq == 1
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     res = run_cli("tune", "--mjcf", tmp_path / "input_main.xml", "--ctrl", "drive=0.05",
                   "--cases", "2", "--duration", "0.2", cwd=tmp_path)
     assert res.returncode == 2, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.strip() and not ln.startswith(
         ("harness tune: warning", "reduced_model: deriving"))]
-    assert len(lines) == 1 and "'pin'" in lines[0] and "--mjcf" in lines[0], res.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    assert len(lines) == 1 and "loops.tuned.xml" in lines[0] and "--mjcf" in lines[0], \
+        res.stderr
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
 # ----------------------------------------------------------------------------- discrete

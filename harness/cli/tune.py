@@ -84,7 +84,9 @@ def run(args, mechanism) -> int:
         print()
         print(res.diff, end="")
         print(f"wall time {res.wall:.1f} s, {len(res.evaluations)} settings run; tuned file "
-              f"{res.tuned_mjcf}; report {out}/ (tune.md, tune.png, tune.json"
+              f"{res.tuned_mjcf}"
+              + (f" (with {', '.join(res.tuned_files[1:])})" if res.tuned_files[1:] else "")
+              + f"; report {out}/ (tune.md, tune.png, tune.json"
               f"{', MUJOCO_LOG.TXT' if (out / 'MUJOCO_LOG.TXT').exists() else ''})")
     if tune_exit_code(res):
         print("harness tune: the tuned file does not meet the tolerance when re-validated",

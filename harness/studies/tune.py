@@ -76,7 +76,7 @@ from ..pipeline.config import SweepConfig
 from ..pipeline.levels import mujoco_start, reduced_levels
 from ..plant import MujocoSetup, mujoco_state, refsafe_raises, simulate_mujoco
 from ..tolerance import DEFAULT_TOLERANCE
-from .tune_edit import edit_mjcf, format_number, mjcf_diff
+from .tune_edit import edit_mjcf_files, format_number, mjcf_diff
 
 __all__ = ["INTEGRATORS", "GRID_DIVISORS", "SOLREF_FACTORS", "SOLIMP_LADDER", "TIGHT_SOLVER",
            "SOLVER_TOLERANCES", "SOLVER_ITERATIONS", "CostModel", "solver_iterations",
@@ -231,6 +231,8 @@ class TuneResult:
     grid: list
     refsafe_on: bool
     tuned_mjcf: str | None = None
+    #: Every file written: the tuned main file, then the tuned copies of included files.
+    tuned_files: list = field(default_factory=list)
     diff: str = ""
     revalidation: dict | None = None
     wall_s_per_simulated_s: float | None = None
@@ -333,7 +335,8 @@ class TuneResult:
             "solver_grid": [list(g) for g in self.solver_grid],
             "timestep_grid": list(self.grid), "refsafe": self.refsafe_on,
             "reference_error": self.reference_error,
-            "tuned_mjcf": self.tuned_mjcf, "diff": self.diff,
+            "tuned_mjcf": self.tuned_mjcf, "tuned_files": list(self.tuned_files),
+            "diff": self.diff,
             "revalidation": self.revalidation, "evaluations": len(self.evaluations),
             "cases": self.cases, "duration": self.duration, "wall_s": self.wall,
             "warnings": list(self.warnings), "headline": self.headline,
@@ -722,15 +725,18 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
     if target.is_dir() or not target.parent.is_dir():
         raise TuneError(f"{str(target)!r}: not a file in an existing directory",
                         argument="write")
-    text = src.read_text()
     params = config.params
     file = _file_settings(m, params)
     units = {v: m.variable(v).unit for v in m.defaults.compared}
     tolerance = {v: config.tolerance.get(v) for v in units}
     if not any(t is not None for t in tolerance.values()):
         raise TuneError("no compared variable has a tolerance", argument="tolerance")
-    # The edit is checked before the search: an equality the text does not hold is refused.
-    edit_mjcf(text, {}, {k: {} for k in range(len(file.names))}, file.names)
+    # The edit is checked before the search: an equality the files' text does not hold, an
+    # unreadable include or a copy that would overwrite a file of the model is refused.
+    # (Every element tune may set is given a value here, so that each file concerned is
+    # checked; the tuned model writes only those whose values change.)
+    edit_mjcf_files(src, target, {"timestep": "0"},
+                    {k: {"solref": "0"} for k in range(len(file.names))}, file.names)
     order = sorted(integrators, key=INTEGRATORS.index)
     probe = _Search(config, tolerance, loop_tolerance, {}, progress)
     model_of_cost, cost_source = cost_model(m, params, probe.start[0], file, order)
@@ -808,15 +814,36 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
     if chosen is not None:
         result.wall_s_per_simulated_s = _wall_per_second(m, params, chosen.settings,
                                                          search.start[0])
-        tuned = edit_mjcf(text, *_edits(chosen.settings, file))
-        target.write_text(tuned)
+        edited = edit_mjcf_files(src, target, *_edits(chosen.settings, file))
+        _write_all(edited)
         result.tuned_mjcf = str(target)
-        result.diff = mjcf_diff(text, tuned, str(src), str(target))
+        result.tuned_files = [str(e.target) for e in edited]
+        result.diff = "".join(mjcf_diff(e.before, e.after, str(e.source), str(e.target))
+                              for e in edited)
         if revalidate:
             result.revalidation = revalidate_file(config, target, dict(import_options or {}),
                                                   tolerance, loop_tolerance)
     result.wall = time.perf_counter() - t_start
     return result
+
+
+def _write_all(edited) -> None:
+    """The tuned files written so that none is left half-written: each to a temporary name
+    beside it, then, once all are written, each renamed into place (a failure writing
+    them removes the temporaries and leaves no tuned file)."""
+    temps = []
+    try:
+        for e in edited:
+            tmp = e.target.with_name(f".{e.target.name}.{os.getpid()}.tmp")
+            temps.append(tmp)
+            tmp.write_text(e.after)
+        for e, tmp in zip(edited, temps):
+            os.replace(tmp, e.target)
+    except OSError as exc:
+        for tmp in temps:
+            tmp.unlink(missing_ok=True)
+        raise TuneError(f"{e.target}: cannot write the tuned file ({exc.strerror or exc})",
+                        argument="write") from None
 
 
 def _solver_changed(s: Settings, file: _FileSettings) -> bool:
