@@ -1,6 +1,7 @@
-"""Validate an MJCF of your own from Python, look at its worst cases, plot one.
+"""Validate an MJCF of your own from Python, look at its worst cases, plot one, tune it.
 
     python examples/validate_mjcf.py [--mjcf FILE.xml] [--out DIR] [--figure case.png]
+                                     [--tuned FILE.tuned.xml]
 
 The default file is the harness's crank-rocker (mjcf/examples/crank_rocker.xml): one
 independent joint (the crank), the loop closed by a connect equality. The run compares
@@ -9,13 +10,19 @@ models derived from the file; the worst cases are those with the largest discrep
 relative to the allowance (what MuJoCo's own step error explains). The plot runs the worst
 case of the gated pair (MuJoCo at the accurate settings against the redundant model) again
 from its start on both (harness.simulate, whose MuJoCo runs the accurate settings) and
-shows the angles and their difference. (Tuning the file's settings, `harness.tune`, comes with the
-tune study.)
+shows the angles and their difference. Last, harness.tune searches the file's MuJoCo
+settings (timestep, integrator, the equalities' solref/solimp, the solver) for the cheapest
+that keep every case of a small region within 1e-3 rad of the exact model, writes the tuned
+file (FILE.tuned.xml beside the figure, or --tuned; an equality held in an <include>d file
+is edited in a tuned copy of that file beside it) and re-validates it; the chosen settings
+and the tuned file are printed. The tune runs a few cases over a short duration and two
+integrators, to keep the example quick; `harness tune` searches all five.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 import harness
@@ -34,6 +41,8 @@ def main() -> int:
     ap.add_argument("--figure", default="worst_case.png")
     ap.add_argument("--cases", type=int, default=16)
     ap.add_argument("--duration", type=float, default=1.0)
+    ap.add_argument("--tuned", default=None,
+                    help="the tuned file (default FILE.tuned.xml beside the figure)")
     opts = ap.parse_args()
     independent = tuple(opts.independent.split(","))
 
@@ -93,6 +102,34 @@ def main() -> int:
     fig.tight_layout()
     fig.savefig(opts.figure, dpi=100)
     print(f"case {int(worst['case'])} plotted in {opts.figure}")
+
+    # 4. The file tuned: the cheapest settings within 1e-3 rad on a small region (4 cases
+    # over 0.4 s, RK4 and implicitfast), written and re-validated by tune itself.
+    tuned_path = (Path(opts.tuned) if opts.tuned else
+                  Path(opts.figure).resolve().with_name(Path(opts.mjcf).stem + ".tuned.xml"))
+    with tempfile.TemporaryDirectory() as scratch:
+        report = Path(opts.out) / "tune" if opts.out else Path(scratch) / "tune"
+        tuned = harness.tune(mjcf=opts.mjcf, independent=independent, tolerance=1e-3,
+                             cases=4, duration=0.4, seed=1,
+                             integrators=("rk4", "implicitfast"), write=tuned_path,
+                             out=report)
+    doc = tuned.tune
+    if tuned.tuned_mjcf is None:
+        print(f"tune: no setting searched meets 1e-3 rad (exit code {tuned.exit_code})")
+        return 0
+    s = doc["settings"]
+    print(f"tuned settings: {s['integrator']} at dt = {s['timestep']:g} s, solref "
+          f"{' '.join(f'{v:g}' for v in s['solref'])}, solimp "
+          f"{' '.join(f'{v:g}' for v in s['solimp'])}, solver tolerance "
+          f"{s['solver_tolerance']:g}, {s['iterations']} iterations"
+          + (f", per equality {s['per_equality']}" if s["per_equality"] else ""))
+    worst = ", ".join(f"{d['variable']} {d['max']:.3g} {unit} (tolerance {d['tolerance']:g})"
+                      for unit, d in doc["discrepancy"].items())
+    print(f"  worst discrepancy {worst}; margin {doc['margin']:.0%} of it; cost "
+          f"{doc['cost_s_per_simulated_s']:.3g} s per simulated s")
+    print(f"tuned file {tuned.tuned_mjcf}"
+          + (f" (with {', '.join(doc['tuned_files'][1:])})" if doc["tuned_files"][1:] else "")
+          + f"; re-validated: {'meets' if doc['revalidation']['meets'] else 'fails'} 1e-3 rad")
     return 0
 
 

@@ -254,12 +254,29 @@ def test_compare_gives_the_clis_json(runs):
 @pytest.mark.slow
 def test_the_example_script_runs(tmp_path):
     pytest.importorskip("matplotlib")
+    import mujoco
+    import numpy as np
     out = subprocess.run([sys.executable, str(ROOT / "examples" / "validate_mjcf.py"),
                           "--out", str(tmp_path / "run"), "--figure", str(tmp_path / "case.png")],
                          capture_output=True, text=True, timeout=900, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "case.png").stat().st_size > 10_000
     assert "worst cases" in out.stdout and (tmp_path / "run" / "summary.json").exists()
+    # The tune: the tuned file beside the figure (the repository's example untouched), its
+    # settings those tune.json reports and the script prints, compiled by MuJoCo; the
+    # re-validation meets 1e-3 rad.
+    tuned = tmp_path / "crank_rocker.tuned.xml"
+    doc = json.loads((tmp_path / "run" / "tune" / "tune.json").read_text())
+    assert doc["tuned_mjcf"] == str(tuned) and doc["revalidation"]["meets"]
+    assert not (ROOT / "mjcf" / "examples" / "crank_rocker.tuned.xml").exists()
+    s = doc["settings"]
+    model = mujoco.MjModel.from_xml_path(str(tuned))
+    assert model.opt.timestep == s["timestep"]
+    np.testing.assert_array_equal(model.eq_solref[0], s["solref"])
+    np.testing.assert_array_equal(model.eq_solimp[0], s["solimp"])
+    assert f"tuned settings: {s['integrator']} at dt = {s['timestep']:g} s" in out.stdout
+    assert f"tuned file {tuned}; re-validated: meets" in out.stdout
+    assert doc["discrepancy"]["rad"]["max"] <= 1e-3
 
 
 @pytest.mark.slow
