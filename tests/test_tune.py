@@ -476,6 +476,23 @@ def test_nested_includes_are_copied_along_their_chain(tmp_path):
     assert mujoco.MjModel.from_xml_path(str(tmp_path / "main.xml")).eq_solref[0][0] != 0.013
 
 
+def test_the_cost_cache_key_covers_included_files(tmp_path):
+    """The measured per-step costs are cached by the model's text: an edit to an included
+    file alone (a second equality) must give another key, the same files the same key."""
+    from types import SimpleNamespace
+
+    from harness.studies.tune import _cost_key
+    main = tmp_path / "main.xml"
+    main.write_text(CRANK.read_text().replace(_PIN, '<include file="loops.xml"/>'))
+    mech = SimpleNamespace(hints=SimpleNamespace(source=str(main)))
+    (tmp_path / "loops.xml").write_text(_LOOPS)
+    first = _cost_key(mech)
+    assert _cost_key(mech) == first
+    (tmp_path / "loops.xml").write_text(_LOOPS.replace(
+        "  </equality>", '    <connect site1="coupler_end" site2="rocker_end"/>\n  </equality>'))
+    assert _cost_key(mech) != first
+
+
 def test_a_tuned_copy_that_would_overwrite_a_model_file_is_refused_in_one_line(tmp_path):
     """What is still refused: the included file's copy, ``loops.tuned.xml``, would
     overwrite another file of the model. Refused before the search, exit 2, one line

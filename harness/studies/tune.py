@@ -404,7 +404,9 @@ def mujoco_model_of(mechanism, params, s: Settings):
 
 def _cost_key(mechanism) -> str:
     from ..versions import version_of
-    text = Path(mechanism.hints.source).read_bytes()
+    from .tune_edit import model_texts
+    # Every file of the model (its <include>d files too): an edit to one changes the cost.
+    text = b"".join(t.encode() for t in model_texts(mechanism.hints.source))
     return hashlib.sha256(text + (version_of("mujoco") or "").encode()).hexdigest()[:24]
 
 

@@ -31,7 +31,7 @@ from typing import Mapping
 from reduced_model.errors import ArgumentError
 
 __all__ = ["EQUALITY_TAGS", "EditedFile", "edit_mjcf", "edit_mjcf_files", "format_number",
-           "mjcf_diff", "TuneEditError"]
+           "mjcf_diff", "model_texts", "TuneEditError"]
 
 #: The children of <equality> MuJoCo reads (each one equality row-group, in order).
 EQUALITY_TAGS = ("connect", "weld", "joint", "tendon", "flex", "flexvert", "flexstrain",
@@ -186,6 +186,15 @@ def _read_tree(main: Path) -> dict[Path, _File]:
                 read(ev[2], ev[3])
     read(main, None)
     return files
+
+
+def model_texts(main: str | Path) -> list[str]:
+    """The texts of the model's files, the main one first, then its included files in
+    the order they are read (a file whose includes cannot be followed: its own text)."""
+    try:
+        return [f.text for f in _read_tree(Path(main)).values()]
+    except TuneEditError:
+        return [Path(main).read_text()]
 
 
 def _expanded(files: dict[Path, _File], key: Path):
