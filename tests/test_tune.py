@@ -110,16 +110,13 @@ def test_chosen_settings_meet_tol_in_an_independent_run(tuned, independent_refer
     cases = np.arange(config.cases)
     worst = _independent_worst(config, model, independent_reference, cases)
     assert worst <= TOL
+    # Measured: the independent figure (multipliers form, plain loop) and tune's (redundant
+    # form, batch) differ by 8.3e-14 rad here; 1e-9 is ~10^4 times that, 10^-6 of TOL.
     assert abs(worst - res.chosen.worst_value) <= 1e-9, (worst, res.chosen.worst_value)
-    # Cheaper than the accurate settings, and the figures the report gives are the model's.
+    # Cheaper than the accurate settings. (The cost formula itself is not recomputed here:
+    # that would only restate the code; the per-iteration cost is checked against an
+    # independent timing in the slow tier.)
     assert res.chosen.cost < res.accurate_cost
-    s = res.chosen.settings
-    # The cost model: the per-step cost less the solver's share, plus the candidate's own
-    # mean iterations (RK4: 4 solves a step) times the per-iteration cost, per step.
-    solves = 4 if s.integrator == "rk4" else 1
-    assert res.chosen.cost == pytest.approx(
-        (res.base_cost[s.integrator] + res.per_iteration_cost * res.chosen.solver_iterations
-         * solves) / s.timestep, rel=1e-12)
     assert 0 < res.chosen.margin < 1
 
 
@@ -139,6 +136,7 @@ def test_the_cheapest_rejected_neighbour_really_fails(tuned, independent_referen
     model = spec.compile()
     worst = _independent_worst(config, model, independent_reference, np.array([n.worst_case]))
     assert worst > 1.2 * TOL, worst
+    # Measured difference of the two forms' figures here: 2.9e-14 rad (bound 1e-9).
     assert abs(worst - n.worst_value) <= 1e-9
     # Every neighbour differs from the chosen in one coordinate and none is cheaper and
     # meeting (else it would have been chosen).
@@ -575,6 +573,7 @@ def test_discrete_is_searched_on_the_front_below_two_steps(tuned, independent_re
     model = _crank_model("discrete", e.settings.timestep, e.settings.solref[0])
     model.eq_solimp[:] = e.settings.solimp
     worst = _independent_worst(config, model, independent_reference, np.arange(config.cases))
+    # Measured difference of the two forms' figures here: 1.9e-14 rad (bound 1e-9).
     assert abs(worst - e.worst_value) <= 1e-9, (worst, e.worst_value)
 
 
@@ -619,6 +618,7 @@ def test_a_looser_solver_is_chosen_where_it_is_cheaper(tmp_path):
     ref = reduced_levels(config, "multipliers", config.reduced_params, x, config.law)[-1]
     start = mujoco_start(config, x)
     worst = _independent_worst(config, model, (start, ref), np.arange(config.cases))
+    # Measured difference of the two forms' figures here: 8.3e-14 rad (bound 1e-9).
     assert worst <= TOL and abs(worst - c.worst_value) <= 1e-9, (worst, c.worst_value)
     data = mujoco.MjData(model)
     qpos, qvel, _ = config.mechanism.plant.mujoco_state(config.params, model, start[:1])
@@ -631,10 +631,24 @@ def test_a_looser_solver_is_chosen_where_it_is_cheaper(tmp_path):
     assert np.mean(counts) == c.solver_iterations
 
 
-def test_the_cost_model_ranks_solver_settings_by_their_measured_iterations(tuned):
-    """On the example (Newton, one iteration a step) no looser solver is cheaper: every
-    candidate costs what its own mean iterations say, so candidates of one (integrator,
-    step, solref, solimp) rank by iterations alone. The per-iteration cost is checked
+def test_the_solver_grid_is_run_on_the_chosen_setting(tuned):
+    """The solver search ran: some (integrator, step, solref, solimp) was evaluated at more
+    than one solver setting. (The cost's monotonicity in iterations is not asserted: the
+    cost is computed by a formula monotone in them, so such a check could not fail; the
+    per-iteration cost is checked against an independent timing in the slow tier.)"""
+    _, res, _ = tuned
+    groups: dict = {}
+    for e in res.evaluations:
+        k = (e.settings.integrator, e.settings.timestep, e.settings.solref, e.settings.solimp,
+             e.settings.per_equality)
+        groups.setdefault(k, []).append(e)
+    assert any(len(rows) > 1 for rows in groups.values())
+
+
+@pytest.mark.slow
+def test_the_per_iteration_cost_predicts_an_independent_timing(tuned):
+    """Slow tier: a wall-clock check, flaky on a shared 2-core CI machine, where another
+    job can stretch one timing and not the other. The per-iteration cost is checked
     against an independent timing: the chosen file with its solver forced to iterate
     (tolerance 0, 20 iterations) against the file as written, each the fastest of five
     plain mj_step loops; the model's predicted cost ratio must be within a factor 2 of the
@@ -671,19 +685,6 @@ def test_the_cost_model_ranks_solver_settings_by_their_measured_iterations(tuned
     predicted = ((base + res.per_iteration_cost * n_f * solves)
                  / (base + res.per_iteration_cost * n_w * solves))
     assert 0.5 < predicted / (t_f / t_w) < 2.0, (predicted, t_f / t_w)
-    groups: dict = {}
-    for e in res.evaluations:
-        k = (e.settings.integrator, e.settings.timestep, e.settings.solref, e.settings.solimp,
-             e.settings.per_equality)
-        groups.setdefault(k, []).append(e)
-    assert any(len(rows) > 1 for rows in groups.values())   # the solver grid was run
-    for rows in groups.values():
-        for a in rows:
-            for b in rows:
-                if a.solver_iterations < b.solver_iterations:
-                    assert a.cost < b.cost
-                elif a.solver_iterations == b.solver_iterations:
-                    assert a.cost == b.cost
 
 
 @pytest.mark.slow
@@ -715,3 +716,198 @@ def test_five_bar_default_region_takes_a_looser_solver(tmp_path):
     worst = _independent_worst(config, model, (mujoco_start(config, x), ref),
                                np.arange(config.cases), ctrl={})
     assert worst <= TOL and abs(worst - c.worst_value) <= 1e-9, (worst, c.worst_value)
+
+
+# ----------------------------------------------------------------------------- review fixes
+def test_a_case_the_exact_model_fails_alone_is_a_failure_not_a_meet(tuned):
+    """The chosen settings meet on the real cases; with the exact model's case 0 marked as
+    failing at a limit half-way (MuJoCo's run unchanged: it does not fail), the same
+    settings fail, as validate's pair (failed_side 'b', rejected by passes()) does. The
+    old search compared the case up to the failure and called it met."""
+    from harness.studies.tune import _Search
+    config, res, _ = tuned
+
+    class Flat:             # the cost is not what this test checks
+        def cost(self, integ, dt, niter):
+            return 1.0
+
+    search = _Search(config, res.tolerance, res.loop_tolerance, Flat(), None)
+    assert search.evaluate(res.chosen.settings).meets
+    ref = search.reference
+    failure = np.array(ref.failure, dtype=object)
+    failed_at = np.array(ref.failed_at, dtype=float)
+    failure[0], failed_at[0] = "limit: rocker", config.duration / 2
+    search.reference = replace(ref, failure=failure, failed_at=failed_at)
+    search.ref_running = search.ref_running & (ref.t[None, :] < np.where(
+        np.isnan(failed_at), np.inf, failed_at)[:, None])
+    search.done.clear()
+    e = search.evaluate(res.chosen.settings)
+    assert not e.meets and e.status.startswith("fails: the exact model's limit: rocker"), e.status
+    assert e.worst_case == 0 and e.ratio == np.inf
+
+
+def test_revalidation_meets_agrees_with_validates_exit_code(tuned, monkeypatch):
+    """The tuned file's re-validation with one case marked as failing on one side alone
+    (the exact model's, within the tolerance otherwise: the real run's numbers): validate's
+    exit code is 1, and so the re-validation must not say it meets. The old count used
+    within_tolerance only and said 'meets'."""
+    import harness.studies.validate as validate
+    from harness.comparison import pair_key
+    from harness.pipeline import verdicts
+    from harness.studies.tune import revalidate_file
+    config, res, out = tuned
+    real = validate.run_validation
+    seen = {}
+
+    def marked(cfg):
+        result = real(cfg)
+        key = pair_key(verdicts.FILE_MODEL, "redundant")
+        result.pairs[key].failed_side[result.finished[0]] = "b"
+        seen["code"] = verdicts.exit_code(result.pairs, result.finished, [key], cfg.tolerance)
+        return result
+
+    monkeypatch.setattr(validate, "run_validation", marked)
+    r = revalidate_file(config, out, {"ctrl": CTRL}, res.tolerance, res.loop_tolerance)
+    assert seen["code"] == 1
+    assert not r["meets"] and r["passing"] == r["cases"] - 1 == config.cases - 1
+
+
+def test_the_per_equality_refinement_refuses_a_dearer_trial():
+    """A trial that meets but costs more than the current choice is not kept (the old
+    refinement kept any meeting trial, whatever it cost); one that meets at equal cost is
+    (the file's own: the smaller edit). Synthetic evaluations: the rule, not the physics."""
+    from harness.studies.tune import Evaluation, Settings, _FileSettings, _refine_per_equality
+    imp_file, imp_tight = (0.9, 0.95, 0.001, 0.5, 2.0), (0.9999, 0.9999, 0.001, 0.5, 2.0)
+    file = _FileSettings(0.002, "rk4", np.array([[0.02, 1.0], [0.02, 1.0]]),
+                         np.array([imp_file, imp_file]), 1e-8, 100, True, ["a", "b"])
+    chosen = Evaluation(Settings("rk4", 0.005, (0.02, 1.0), imp_tight, 1e-8, 100), 1.0, {},
+                        0.0, "meets", 0.4, "crank", 0)
+
+    class Search:
+        def __init__(self, cost_of):
+            self.cost_of = cost_of
+
+        def evaluate(self, s, stage="grid"):
+            k = s.per_equality[-1][0] if s.per_equality else None
+            return Evaluation(s, self.cost_of[k], {}, 0.0, "meets", 0.6, "crank", 0,
+                              stage=stage)
+
+    dearer = _refine_per_equality(Search({0: 1.5, 1: 1.2}), chosen, file)
+    assert dearer is chosen
+    equal = _refine_per_equality(Search({0: 1.0, 1: 2.0}), chosen, file)
+    assert [j for j, _, _ in equal.settings.per_equality] == [0] and equal.cost == 1.0
+
+
+def test_near_equal_costs_are_ties_broken_by_integrator_order_then_margin():
+    """Costs within COST_TIE (2 %) of the cheapest are ties: euler at 1.0 beats
+    implicitfast at 0.99 (the fixed order), implicitfast at 0.97 wins outright, and within
+    one integrator the larger margin wins a tie. Synthetic cost table."""
+    from harness.studies.tune import COST_TIE, Evaluation, Settings, _FileSettings, choose
+    assert COST_TIE == 0.02
+    imp = (0.9, 0.95, 0.001, 0.5, 2.0)
+    file = _FileSettings(0.002, "euler", np.array([[0.02, 1.0]]), np.array([imp]), 1e-8,
+                         100, True, ["pin"])
+
+    def ev(integ, cost, ratio, dt=0.002):
+        return Evaluation(Settings(integ, dt, (0.02, 1.0), imp, 1e-8, 100), cost, {}, 0.0,
+                          "meets", ratio, "crank", 0)
+
+    e, fast = ev("euler", 1.0, 0.5), ev("implicitfast", 0.99, 0.5)
+    assert choose([fast, e], file) is e
+    cheaper = ev("implicitfast", 0.97, 0.5)
+    assert choose([cheaper, e], file) is cheaper
+    a, b = ev("euler", 1.0, 0.6), ev("euler", 1.01, 0.3, dt=0.001)
+    assert choose([a, b], file) is b
+    assert choose([], file) is None
+
+
+def test_the_reported_front_is_pareto_in_what_is_plotted(tuned):
+    """No point of an integrator's plotted front is dominated by another in (cost, the
+    plotted value): tune.png plots the ratio the front is built on."""
+    from harness.outputs.tune_files import front_points
+    _, res, _ = tuned
+    pts = front_points(res)
+    assert pts and all(pts.values())
+    for integ, line in pts.items():
+        for c1, y1 in line:
+            for c2, y2 in line:
+                assert not (c2 <= c1 and y2 <= y1 and (c2 < c1 or y2 < y1)), (integ, line)
+
+
+def test_the_report_says_no_neighbour_and_that_discrete_goes_below_the_floor(tuned):
+    from harness.outputs.tune_files import tune_text
+    _, res, _ = tuned
+    text = tune_text(replace(res, neighbour=None, neighbours=[]))
+    assert "no neighbour on the grid" in text and "every neighbour" not in text
+    assert res.refsafe_on and "except under discrete" in tune_text(res)
+
+
+def test_a_tolerance_on_no_compared_variable_is_refused_in_one_line(tmp_path):
+    from harness.studies.tune import TuneError
+    m = register(mjcf_mechanism(CRANK, ctrl=CTRL))
+    config = SweepConfig(mechanism=m, params=m.model.presets["file"], params_label="file",
+                         models=("mujoco", "mujoco_file", "redundant"),
+                         tolerance={"nosuch": 1e-3}, cases=2, duration=0.2).preflight()
+    with pytest.raises(TuneError) as err:
+        tune(config, write=tmp_path / "x.xml", revalidate=False)
+    assert err.value.argument == "tolerance" and "\n" not in str(err.value)
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_crlf_file_keeps_every_byte_but_the_edits(tmp_path):
+    """A CRLF copy of the crank-rocker, edited (option and equality) and written: the
+    output is CRLF throughout, and equal byte for byte to the LF file's edit with its line
+    ends made CRLF (the LF edit changes only the intended attributes: the test above)."""
+    from harness.studies.tune import _write_all
+    from harness.studies.tune_edit import edit_mjcf_files
+    lf = CRANK.read_bytes()
+    assert b"\r\n" not in lf
+    src = tmp_path / "crlf.xml"
+    src.write_bytes(lf.replace(b"\n", b"\r\n"))
+    option, eqs = {"timestep": "0.005", "integrator": "RK4"}, {0: {"solref": "0.01 1"}}
+    edited = edit_mjcf_files(src, tmp_path / "crlf.tuned.xml", option, eqs, ["pin"])
+    _write_all(edited)
+    out = (tmp_path / "crlf.tuned.xml").read_bytes()
+    expect = edit_mjcf(CRANK.read_text(encoding="utf-8"), option, eqs, ["pin"])
+    assert out == expect.encode("utf-8").replace(b"\n", b"\r\n")
+    assert out.count(b"\r\n") == out.count(b"\n") == lf.count(b"\n")
+
+
+def test_an_entity_in_an_equality_name_is_decoded():
+    """`name="p&gt;q"` is the compiled equality `p>q` (MuJoCo's XML parser decodes it);
+    the edit finds it by that name (the old edit compared the raw text and refused)."""
+    text = CRANK.read_text(encoding="utf-8").replace('name="pin"', 'name="p&gt;q&quot;"')
+    model = mujoco.MjModel.from_xml_string(text)
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, 0)
+    assert name == 'p>q"'
+    out = edit_mjcf(text, {}, {0: {"solref": "0.01 1"}}, [name])
+    assert 'name="p&gt;q&quot;"' in out
+    assert mujoco.MjModel.from_xml_string(out).eq_solref[0][0] == 0.01
+
+
+@pytest.mark.parametrize("fail_on", ["main", "copy"])
+def test_a_failed_rename_leaves_no_temporary_and_no_half_set(tmp_path, monkeypatch, fail_on):
+    """Two files to write (an included copy and the main file): a rename that raises (not
+    an OSError) leaves no .tmp and neither tuned file; the main file is renamed last. The
+    old writer renamed the main first (a copy's failure left a main naming a missing copy)
+    and caught OSError only (a RuntimeError left the temporaries)."""
+    import os
+
+    from harness.studies import tune as tune_mod
+    from harness.studies.tune import TuneError
+    from harness.studies.tune_edit import EditedFile
+    main, copy = tmp_path / "m.tuned.xml", tmp_path / "inc.tuned.xml"
+    edited = [EditedFile(tmp_path / "m.xml", main, "<mujoco/>", '<mujoco><include file="inc.tuned.xml"/></mujoco>'),
+              EditedFile(tmp_path / "inc.xml", copy, "<mujoco/>", "<mujoco><option/></mujoco>")]
+    real = os.replace
+    target = main if fail_on == "main" else copy
+
+    def replace_(a, b):
+        if Path(b) == target:
+            raise RuntimeError("rename refused")
+        return real(a, b)
+
+    monkeypatch.setattr(tune_mod.os, "replace", replace_)
+    with pytest.raises(TuneError):
+        tune_mod._write_all(edited)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..studies.tune import TuneResult
 
-__all__ = ["write_tune", "front_table", "tune_text"]
+__all__ = ["write_tune", "front_table", "front_points", "tune_text"]
 
 
 def _g(v) -> str:
@@ -23,7 +23,7 @@ def front_table(res: TuneResult) -> str:
     discrepancy (named), loop opening, status."""
     lines = [f"{'integrator':<13}{'dt (s)':>10} {'solref':>9} {'solimp':>15} "
              f"{'solver':>10} {'iter/step':>9} "
-             f"{'cost (s/s)':>11} {'worst':>10} {'in':<10} {'loop (m)':>9}  status"]
+             f"{'cost (s/s)':>11} {'worst':>10} {'in':<10} {'loop (m)':>9} {'ratio':>7}  status"]
     for integ, rows in res.front.items():
         for e in rows:
             s = e.settings
@@ -32,8 +32,16 @@ def front_table(res: TuneResult) -> str:
                          f"{f'{s.solver_tolerance:g}/{s.iterations}':>10} "
                          f"{e.solver_iterations:>9.3g} {e.cost:>11.3g} "
                          f"{_g(e.worst_value):>10} {e.worst_variable:<10} "
-                         f"{_g(e.loop_opening):>9}  {e.status}")
+                         f"{_g(e.loop_opening):>9} {_g(e.ratio):>7}  {e.status}")
     return "\n".join(lines)
+
+
+def front_points(res: TuneResult) -> dict:
+    """Per integrator, the (cost, ratio) points tune.png plots: the front's, on the axes
+    it is built on (ratio: the worst |d| over its tolerance, the loops' opening over the
+    loop tolerance included; a point at ratio 0 cannot be drawn on a log axis)."""
+    return {integ: [(e.cost, e.ratio) for e in rows if e.ratio > 0]
+            for integ, rows in res.front.items()}
 
 
 def tune_text(res: TuneResult, full: bool = False) -> str:
@@ -41,7 +49,8 @@ def tune_text(res: TuneResult, full: bool = False) -> str:
     diff)."""
     names = res.equality_names
     out = [res.headline, "", "the Pareto front (per integrator, each setting that does better "
-                             "than every cheaper one; solver: tolerance/iterations, iter/step: "
+                             "than every cheaper one in ratio, the worst |d| / tolerance with the loops' "
+                             "opening / loop tolerance; solver: tolerance/iterations, iter/step: "
                              "its mean solver iterations per step):", front_table(res)]
     if res.chosen is not None:
         c = res.chosen
@@ -80,6 +89,9 @@ def tune_text(res: TuneResult, full: bool = False) -> str:
                        f"{_g(n.worst_value)} {res.units[n.worst_variable]} in "
                        f"{n.worst_variable} (case {n.worst_case}), loops open by "
                        f"{_g(n.loop_opening)} m, cost {n.cost:.3g}")
+        elif not res.neighbours:
+            out.append("  cheapest rejected neighbour: none; no neighbour on the grid (the "
+                       "chosen setting is at every grid edge)")
         else:
             out.append("  cheapest rejected neighbour: none; every neighbour on the grid meets "
                        "the tolerance too (the grid's end bounds the search)")
@@ -99,15 +111,17 @@ def tune_text(res: TuneResult, full: bool = False) -> str:
                    f"{res.loop_tolerance:g} m: {len(loops)} (each named in tune.md), e.g. "
                    f"{loops[0].settings.describe(names)} ({loops[0].loop_opening:.3g} m)")
     out.append("refsafe " + ("on: no solref below 2 timesteps is searched (MuJoCo would run it "
-                             "as 2 timesteps); the tuned file writes the value that runs"
+                             "as 2 timesteps) except under discrete, whose ladder goes below "
+                             "(there refsafe leaves equality rows as authored); the tuned "
+                             "file writes the value that runs"
                              if res.refsafe_on else
                              "disabled in the file: solref below 2 timesteps searched too"))
     if res.revalidation is not None:
         r = res.revalidation
         out.append("")
         out.append(f"re-validated: `{r['command']}` (the tuned file at its own settings, the "
-                   f"same {r['cases']} cases and samples): {r['within_tolerance']} of {r['cases']} within "
-                   "the tolerance, worst " + "; ".join(
+                   f"same {r['cases']} cases and samples): {r['passing']} of {r['cases']} pass "
+                   "(within the tolerance, no side failing alone, as validate's exit code), worst " + "; ".join(
                        f"{d['max']:.3g} {u} in {d['variable']}" for u, d in
                        r["discrepancy"].items())
                    + f", loops open by {r['loop_opening']:.3g} m: "
@@ -122,20 +136,16 @@ def _figure(res: TuneResult, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7.5, 5))
-    for integ, rows in res.front.items():
-        xs = [e.cost for e in rows if e.worst_value > 0]
-        ys = [e.worst_value for e in rows if e.worst_value > 0]
-        if xs:
-            ax.loglog(xs, ys, "o-", label=integ)
-    tols = [t for t in res.tolerance.values() if t is not None]
-    if tols:
-        ax.axhline(min(tols), color="k", ls="--", lw=1, label=f"tolerance {min(tols):g}")
-    if res.chosen is not None and res.chosen.worst_value > 0:
-        ax.loglog([res.chosen.cost], [res.chosen.worst_value], "*", ms=16, color="crimson",
+    for integ, pts in front_points(res).items():
+        if pts:
+            ax.loglog(*zip(*pts), "o-", label=integ)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="tolerance (ratio 1)")
+    if res.chosen is not None and res.chosen.ratio > 0:
+        ax.loglog([res.chosen.cost], [res.chosen.ratio], "*", ms=16, color="crimson",
                   label="chosen")
     ax.axvline(res.accurate_cost, color="grey", ls=":", lw=1, label="accurate settings' cost")
     ax.set_xlabel("cost (s of one core per simulated s: per-step cost x steps)")
-    ax.set_ylabel("worst discrepancy from the exact model")
+    ax.set_ylabel("worst |d| / tolerance (loops' opening / loop tolerance included)")
     ax.set_title(f"{Path(res.mjcf).name}: the Pareto front per integrator", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(True, which="both", alpha=0.3)

@@ -15,7 +15,9 @@ What is searched (module constants; every figure against the exact model):
   ``refsafe`` on (its default) a time constant below 2 timesteps runs as 2 timesteps, so
   the ladder is floored there and the floor itself is a candidate; the tuned file writes
   the value that runs. With ``refsafe`` disabled in the file the ladder is not floored,
-  and a setting that goes unstable there is named, not skipped. Under ``discrete`` the
+  and a setting that goes unstable there is named, not skipped. A case counts as failing
+  where either side fails alone (MuJoCo, or the exact model at a limit or singularity
+  MuJoCo does not share), as validate's pair does. Under ``discrete`` the
   ladder is not floored either: there refsafe leaves equality rows as authored (it
   replaces only contact and limit rows stiffer than the step resolves; MuJoCo's
   computation/index.rst, "Discrete-time"), which :func:`harness.plant.refsafe_raises`
@@ -23,8 +25,8 @@ What is searched (module constants; every figure against the exact model):
 * ``solimp``: the file's own and the tighter :data:`SOLIMP_LADDER` (dmin, dmax; width,
   midpoint and power the file's);
 * per equality, as a refinement of the chosen settings (a file with more than one): each
-  equality returned to its own solref/solimp where the tolerance still holds, so the
-  tuned file changes only the loops that need it;
+  equality returned to its own solref/solimp where the tolerance still holds at no extra
+  cost, so the tuned file changes only the loops that need it;
 * the solver's ``tolerance`` and ``iterations``: the grid :data:`SOLVER_TOLERANCES` x
   :data:`SOLVER_ITERATIONS` with the file's own of each, on each integrator's cheapest
   meeting setting whose cost without any solver iteration could still beat the cheapest
@@ -42,8 +44,10 @@ solver iterations per step (``data.solver_niter`` over a plain ``mj_step`` loop 
 region's first case, held controls, the whole duration; RK4 solves four times a step and
 is counted so), times the steps per simulated second. The timings are measured once per
 file and MuJoCo version and kept in the harness's cache; MuJoCo is deterministic, so
-the iteration counts are too. Among settings of equal cost the one with the largest margin
-is chosen. The wall time per simulated second of the chosen settings is measured and
+the iteration counts are too: the choice is deterministic per machine. Costs within
+:data:`COST_TIE` (2 %) of the cheapest are ties, broken by the fixed integrator order then
+the largest margin (:func:`choose`), so integrators of near-equal measured cost do not swap
+from one machine to another. The wall time per simulated second of the chosen settings is measured and
 reported beside it, never used to choose.
 
 The exact model's runs are reused: the redundant form's trajectories of the region's
@@ -81,7 +85,7 @@ from .tune_edit import edit_mjcf_files, format_number, mjcf_diff
 __all__ = ["INTEGRATORS", "GRID_DIVISORS", "SOLREF_FACTORS", "SOLIMP_LADDER", "TIGHT_SOLVER",
            "SOLVER_TOLERANCES", "SOLVER_ITERATIONS", "CostModel", "solver_iterations",
            "DEFAULT_LOOP_TOLERANCE", "Settings", "Evaluation", "TuneResult", "TuneError",
-           "tune", "per_step_costs", "mujoco_model_of", "timestep_grid"]
+           "tune", "choose", "COST_TIE", "per_step_costs", "mujoco_model_of", "timestep_grid"]
 
 #: The integrators searched, by MuJoCo's name (lower case).
 INTEGRATORS = ("euler", "implicitfast", "implicit", "rk4", "discrete")
@@ -201,6 +205,7 @@ class Evaluation:
                 "iterations": self.settings.iterations,
                 "cost_s_per_simulated_s": self.cost,
                 "discrepancy": self.worst_value, "variable": self.worst_variable,
+                "ratio": self.ratio,
                 "loop_opening": self.loop_opening, "status": self.status,
                 "worst_case": self.worst_case, "stage": self.stage,
                 "refsafe": list(self.refsafe),
@@ -253,7 +258,9 @@ class TuneResult:
     def front(self) -> dict:
         """Per integrator, the Pareto front of cost against discrepancy over its grid and
         solver-search settings: each kept where no cheaper (or equally cheap) setting of
-        that integrator did as well (the ratio of its worst to the tolerance)."""
+        that integrator did as well, both measured by the ratio (the largest of each
+        variable's worst over its tolerance and the loops' opening over the loop tolerance):
+        a Pareto front in (cost, ratio), the axes tune.png plots."""
         out = {}
         for integ in INTEGRATORS:
             rows = [e for e in self.evaluations if e.settings.integrator == integ
@@ -628,7 +635,14 @@ class _Search:
                                         self.config.duration)
         cost = self.costs.cost(s.integrator, s.timestep, niter)
         ref = self.reference
-        alone = (tr.failure != "") & ~((ref.failure != "") & (ref.failure == tr.failure))
+        # A case fails alone where either side fails and the other does not fail alike
+        # (the pair's failed_side, which validate's passes() rejects): MuJoCo's failure, or
+        # the exact model's (a limit, a singularity) that MuJoCo does not share.
+        tr_fail = tr.failure.astype(str) != ""
+        ref_fail = np.asarray(ref.failure).astype(str) != ""
+        same = tr_fail & ref_fail & (np.asarray(ref.failure).astype(str)
+                                     == tr.failure.astype(str))
+        alone = (tr_fail | ref_fail) & ~same
         both = running_samples([tr]) & self.ref_running
         dz = np.where(both[:, :, None], np.abs(tr.z[:, :, self.cols] - ref.z[:, :, self.cols]),
                       0.0)
@@ -644,7 +658,9 @@ class _Search:
                              if self.tolerance.get(v) is not None], axis=0)
         worst_case = int(np.argmax(case_ratio))
         if alone.any():
-            label = str(tr.failure[np.flatnonzero(alone)[0]])
+            first = int(np.flatnonzero(alone)[0])
+            label = (str(tr.failure[first]) if tr_fail[first] else
+                     f"the exact model's {ref.failure[first]}")
             kind = "unstable" if label.split(":")[0] in UNSTABLE else "fails"
             status = f"{kind}: {label} in {int(alone.sum())} of {len(alone)} cases"
             ratio = np.inf
@@ -732,7 +748,8 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
     units = {v: m.variable(v).unit for v in m.defaults.compared}
     tolerance = {v: config.tolerance.get(v) for v in units}
     if not any(t is not None for t in tolerance.values()):
-        raise TuneError("no compared variable has a tolerance", argument="tolerance")
+        raise TuneError(f"no compared variable ({', '.join(units)}) has a tolerance: "
+                        "nothing to tune against", argument="tolerance")
     # The edit is checked before the search: an equality the files' text does not hold, an
     # unreadable include or a copy that would overwrite a file of the model is refused.
     # (Every element tune may set is given a value here, so that each file concerned is
@@ -782,10 +799,7 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
                                         iterations=max(TIGHT_SOLVER[1], file.iterations)),
                                 stage="solver")
     meeting = [e for e in search.done.values() if e.meets]
-    # At equal cost the file's own solver is kept (a solver setting is written only where
-    # it makes the settings cheaper).
-    chosen = min(meeting, key=lambda e: (e.cost, _solver_changed(e.settings, file), e.ratio,
-                                         -e.settings.solref[0])) if meeting else None
+    chosen = choose(meeting, file)
     finite = [e for e in search.done.values() if np.isfinite(e.ratio)]
     best = min(finite, key=lambda e: e.ratio) if finite else None
     neighbours, neighbour = [], None
@@ -834,18 +848,51 @@ def _write_all(edited) -> None:
     beside it, then, once all are written, each renamed into place (a failure writing
     them removes the temporaries and leaves no tuned file)."""
     temps = []
+    # The included copies are renamed into place first and the main file last: until the
+    # main file is in place no tuned model refers to any copy, so a failure part-way leaves
+    # no half set under the main file's name (only copies nothing includes yet, removed).
+    order = list(edited[1:]) + list(edited[:1])
+    placed = []
+    e = order[0] if order else None
     try:
-        for e in edited:
+        for e in order:
             tmp = e.target.with_name(f".{e.target.name}.{os.getpid()}.tmp")
             temps.append(tmp)
-            tmp.write_text(e.after)
-        for e, tmp in zip(edited, temps):
+            # newline="": every byte as the edit has it (a CRLF file stays CRLF).
+            tmp.write_text(e.after, encoding="utf-8", newline="")
+        for e, tmp in zip(order, temps):
+            existed = e.target.exists()
             os.replace(tmp, e.target)
-    except OSError as exc:
+            if not existed:
+                placed.append(e.target)
+    except Exception as exc:
         for tmp in temps:
             tmp.unlink(missing_ok=True)
-        raise TuneError(f"{e.target}: cannot write the tuned file ({exc.strerror or exc})",
-                        argument="write") from None
+        # The main file (renamed last) did not land: the new copies renamed before it
+        # belong to no model and are removed.
+        for p in placed:
+            p.unlink(missing_ok=True)
+        raise TuneError(f"{e.target}: cannot write the tuned file "
+                        f"({getattr(exc, 'strerror', None) or exc})", argument="write") from None
+
+
+#: Costs within this share of the cheapest meeting cost are ties: measured per-step costs
+#: of integrators this close (euler and implicitfast) can swap order on another machine.
+COST_TIE = 0.02
+
+
+def choose(meeting: list[Evaluation], file: _FileSettings) -> Evaluation | None:
+    """The chosen settings among those that meet: of those costing within :data:`COST_TIE`
+    of the cheapest, the first integrator in :data:`INTEGRATORS`'s fixed order, then the
+    largest margin; then (equal margins) the file's own solver (a solver setting is
+    written only where it gains), the cheaper, the softer solref."""
+    if not meeting:
+        return None
+    cheapest = min(e.cost for e in meeting)
+    ties = [e for e in meeting if e.cost <= cheapest * (1 + COST_TIE)]
+    return min(ties, key=lambda e: (INTEGRATORS.index(e.settings.integrator), e.ratio,
+                                    _solver_changed(e.settings, file), e.cost,
+                                    -e.settings.solref[0]))
 
 
 def _solver_changed(s: Settings, file: _FileSettings) -> bool:
@@ -924,7 +971,12 @@ def _refine_per_equality(search: _Search, chosen: Evaluation, file: _FileSetting
         per = tuple(p for p in current.settings.per_equality if p[0] != k) + ((k, *own),)
         trial = search.evaluate(replace(current.settings, per_equality=tuple(sorted(per))),
                                 stage="per-equality")
-        if trial.meets:
+        # Kept only where it still meets at no extra cost: returning a loop to its own
+        # settings must not make the choice dearer. At equal cost it is kept (the smaller
+        # edit) even with less margin: the trial is the file's own, and a margin
+        # tie-break would refuse nearly every return (the two-loop test: equal cost,
+        # margin 0.50 against 0.63).
+        if trial.meets and trial.cost <= current.cost:
             current = trial
     return current
 
@@ -987,8 +1039,10 @@ def revalidate_file(config: SweepConfig, path: Path, import_options: dict, toler
     result = run_validation(tcfg)
     pf = result.pairs[pair_key(FILE_MODEL, "redundant")]
     idx = result.finished
-    within = verdicts.within_tolerance(pf, tolerance)
-    n_within = int(np.sum(within[idx])) if within is not None else len(idx)
+    # validate's own rule of the exit code (passes: within the tolerance and no side
+    # failing alone), so that "meets" agrees with the printed command's exit code.
+    ok = verdicts.passes(pair_key(FILE_MODEL, "redundant"), pf, tolerance)
+    n_within = int(np.sum(ok[idx]))
     fs = result.file_settings
     loop = float(fs.file_loop_opening) if fs is not None else float("nan")
     by_unit = ({u: {"variable": f.variable, "max": f.file, "tolerance": f.tolerance}
@@ -1002,7 +1056,7 @@ def revalidate_file(config: SweepConfig, path: Path, import_options: dict, toler
                f"{config.sampler} --seed {config.seed} --duration {config.duration:g} --sample "
                f"{config.sample_period:g} --tolerance {tol} --gate exact,file"
                + (" --assemble" if getattr(config, "assemble", False) else ""))
-    return {"meets": bool(meets), "command": command, "within_tolerance": n_within, "cases": int(len(idx)),
+    return {"meets": bool(meets), "command": command, "within_tolerance": n_within, "passing": n_within, "cases": int(len(idx)),
             "discrepancy": by_unit, "loop_opening": loop,
             "file_plant": tcfg.mechanism.plant.file_setup.description,
             "sentence": fs.sentence if fs is not None else "",

@@ -27,11 +27,12 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
+from xml.sax.saxutils import unescape
 
 from reduced_model.errors import ArgumentError
 
 __all__ = ["EQUALITY_TAGS", "EditedFile", "edit_mjcf", "edit_mjcf_files", "format_number",
-           "mjcf_diff", "model_texts", "TuneEditError"]
+           "mjcf_diff", "model_texts", "read_exact", "TuneEditError"]
 
 #: The children of <equality> MuJoCo reads (each one equality row-group, in order).
 EQUALITY_TAGS = ("connect", "weld", "joint", "tendon", "flex", "flexvert", "flexstrain",
@@ -82,7 +83,16 @@ def _tags(text: str):
 
 
 def _attributes(attrs: str) -> dict[str, str]:
-    return {m.group(2): m.group(4)[1:-1] for m in _ATTR.finditer(attrs)}
+    """The start tag's attributes, their values entity-decoded as the XML parser MuJoCo
+    uses decodes them (``name="p&gt;q"`` is the equality ``p>q``)."""
+    return {m.group(2): _unescape(m.group(4)[1:-1]) for m in _ATTR.finditer(attrs)}
+
+
+def _unescape(value: str) -> str:
+    value = unescape(value, {"&quot;": '"', "&apos;": "'"})
+    return re.sub(r"&#(x[0-9A-Fa-f]+|[0-9]+);",
+                  lambda m: chr(int(m.group(1)[1:], 16) if m.group(1)[0] == "x"
+                                else int(m.group(1))), value)
 
 
 def _set_attributes(text: str, tag: _Tag, values: Mapping[str, str]) -> str:
@@ -175,7 +185,8 @@ def _read_tree(main: Path) -> dict[Path, _File]:
         if key in files:
             raise TuneEditError(f"{path}: included twice (MuJoCo allows a file once)")
         try:
-            text = path.read_text()
+            # newline="": the text as its bytes have it (a CRLF file stays CRLF).
+            text = read_exact(path)
         except OSError as exc:
             raise TuneEditError(f"{path}: cannot read the included file "
                                 f"({exc.strerror or exc})") from None
@@ -188,13 +199,20 @@ def _read_tree(main: Path) -> dict[Path, _File]:
     return files
 
 
+def read_exact(path: Path) -> str:
+    """The file's text with its line ends as its bytes have them (no newline translation:
+    a CRLF file stays CRLF when the edit is written back with ``newline=""``)."""
+    with open(path, encoding="utf-8", newline="") as fh:
+        return fh.read()
+
+
 def model_texts(main: str | Path) -> list[str]:
     """The texts of the model's files, the main one first, then its included files in
     the order they are read (a file whose includes cannot be followed: its own text)."""
     try:
         return [f.text for f in _read_tree(Path(main)).values()]
     except TuneEditError:
-        return [Path(main).read_text()]
+        return [read_exact(Path(main))]
 
 
 def _expanded(files: dict[Path, _File], key: Path):
@@ -252,7 +270,8 @@ def _apply(files: dict[Path, _File], main: Path, option, equalities, names,
                 attrs = "".join(f' {a}="{v}"' for a, v in values.items())
                 line_start = f.text.rfind("\n", 0, mujoco_tag.start) + 1
                 indent = re.match(r"[ \t]*", f.text[line_start:]).group(0) + "  "
-                text = text[:mujoco_tag.end] + f"\n{indent}<option{attrs}/>" + text[mujoco_tag.end:]
+                eol = "\r\n" if "\r\n" in f.text else "\n"      # the file's own line ends
+                text = text[:mujoco_tag.end] + f"{eol}{indent}<option{attrs}/>" + text[mujoco_tag.end:]
             else:
                 text = _set_attributes(text, tag, values)
         out[k] = text
