@@ -178,28 +178,36 @@ def power_config(args, mechanism):
                        iterations=args.iterations, method=args.method)
 
 
-def power_run(args, mechanism, *, reporter=None, stopping=never_stopping) -> StudyOutcome:
-    """`harness power`: the study, its files (power.json, power.md, power.png) in its
-    directory, with MuJoCo's log (if it warns) there."""
-    from ..outputs.power_files import write_power
+def _pooled_study(args, config, prefix: str, run, write, reporter, stopping) -> StudyOutcome:
+    """A study over the worker pool (power, roa): `run(config, executor=..., reporter=...,
+    stop=..., respawn=..., lost_worker_retries=...)` with the stop flag armed around it
+    alone, its files by `write(result, directory)` in logs/<prefix>-<time> (or --out),
+    MuJoCo's log (if it warns) there."""
     from ..plant import mujoco_log
-    from ..studies.power import run_power
     from .runtime import make_pool, study_dir
-    config = power_config(args, mechanism)
-    out = study_dir(args, "power")
+    out = study_dir(args, prefix)
     with mujoco_log(out / "MUJOCO_LOG.TXT"):
         pool = make_pool(args, config.validate)
         try:
             with stopping() as stop:
-                result = run_power(config, executor=pool.executor, reporter=reporter,
-                                   stop=stop, respawn=pool.respawn,
-                                   lost_worker_retries=pool.lost_worker_retries)
+                result = run(config, executor=pool.executor, reporter=reporter, stop=stop,
+                             respawn=pool.respawn,
+                             lost_worker_retries=pool.lost_worker_retries)
         finally:
             pool.shutdown()
             if reporter is not None and hasattr(reporter, "close"):
                 reporter.close()
-        doc = write_power(result, out)
+        doc = write(result, out)
     return StudyOutcome(result, doc, out)
+
+
+def power_run(args, mechanism, *, reporter=None, stopping=never_stopping) -> StudyOutcome:
+    """`harness power`: the study, its files (power.json, power.md, power.png) in its
+    directory, with MuJoCo's log (if it warns) there."""
+    from ..outputs.power_files import write_power
+    from ..studies.power import run_power
+    return _pooled_study(args, power_config(args, mechanism), "power", run_power, write_power,
+                         reporter, stopping)
 
 
 def unconfirmed_thresholds(result) -> list[str]:
@@ -238,24 +246,9 @@ def roa_config(args, mechanism):
 def roa_run(args, mechanism, *, reporter=None, stopping=never_stopping) -> StudyOutcome:
     """`harness roa`: the study, its files (roa.json, roa.md, roa.png) in its directory."""
     from ..outputs.roa_files import write_roa
-    from ..plant import mujoco_log
     from ..studies.roa import run_roa
-    from .runtime import make_pool, study_dir
-    config = roa_config(args, mechanism)
-    out = study_dir(args, "roa")
-    with mujoco_log(out / "MUJOCO_LOG.TXT"):
-        pool = make_pool(args, config.validate)
-        try:
-            with stopping() as stop:
-                result = run_roa(config, executor=pool.executor, reporter=reporter, stop=stop,
-                                 respawn=pool.respawn,
-                                 lost_worker_retries=pool.lost_worker_retries)
-        finally:
-            pool.shutdown()
-            if reporter is not None and hasattr(reporter, "close"):
-                reporter.close()
-        doc = write_roa(result, out)
-    return StudyOutcome(result, doc, out)
+    return _pooled_study(args, roa_config(args, mechanism), "roa", run_roa, write_roa,
+                         reporter, stopping)
 
 
 #: The keys of roa's --json (of roa.json).
