@@ -122,6 +122,7 @@ def _envelopes(result, path: Path) -> None:
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"|d {name}| [{m.variable(name).unit}]")
         ax.set_title(f"error envelope of {name} over all cases")
+        _plain_log_labels(ax)
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -312,6 +313,7 @@ def _trajectories(result, path: Path) -> None:
             if a in kept and b in kept:
                 d = np.abs(kept[a]["z"][:, k] - kept[b]["z"][:, k])
                 axes[row, 1].semilogy(kept[a]["t"], np.maximum(d, 1e-18), lw=1, label=key)
+        _plain_log_labels(axes[row, 1])
     axes[0, 0].legend(fontsize=7)
     axes[0, 1].legend(fontsize=7)
     axes[0, 0].set_title(f"{m.name}: typical case {c}")
