@@ -238,6 +238,23 @@ def test_a_keyframe_that_does_not_close_the_loop_is_refused_then_named(tmp_path)
         assert math.isclose(float(row["start_shift"]), np.max(np.abs(want)), rel_tol=1e-8)
 
 
+def test_one_run_from_an_open_keyframe_says_how_far_the_assembly_moved_it():
+    """`simulate` runs one case from `crouch` (it does not refuse, as validate does) but
+    warns with the coordinate and the shift MuJoCo's own kinematics give; from qpos0,
+    which closes the loop, it says nothing."""
+    knees = _closed_knees((0.3, 0.0))
+    shift = float(np.max(np.abs(knees)))
+    coords = [c for c, k in zip(("knee_L", "knee_R"), knees) if abs(k) > shift * (1 - 1e-9)]
+    res = run_cli("simulate", "--mjcf", LEG, "--key", "crouch", "--duration", "0.02")
+    assert res.returncode == 0, res.stderr
+    warnings = [ln for ln in res.stderr.splitlines() if ln.startswith("harness simulate: warning:")]
+    assert len(warnings) == 1, res.stderr
+    assert "'crouch'" in warnings[0]
+    assert any(f"moved {c} by {shift:.3g} rad" in warnings[0] for c in coords), warnings[0]
+    res = run_cli("simulate", "--mjcf", LEG, "--duration", "0.02", "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["warnings"] == [], res.stderr
+
+
 def test_a_file_whose_sites_do_not_meet_is_refused(tmp_path):
     """The right foot site moved 1 cm: qpos0 leaves the loop open by 0.01 m."""
     text = LEG.read_text().replace('site name="foot_R" pos="-0.05 0', 'site name="foot_R" '

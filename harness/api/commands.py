@@ -486,6 +486,9 @@ def simulate_run(args, mechanism) -> tuple:
         mujoco_model(mechanism, params, setup)
     rec = simulate_one(mechanism, params, model, start, law=law, duration=duration,
                        sample=sample, step=step, setup=setup)
+    moved = _start_moved(mechanism, params, q0, variant)
+    if moved:
+        rec.warnings.insert(0, moved)
     if sensor_model is not None:
         est = law.at(rec.t)
         rec.estimate = {name: est[:, k].tolist() for k, name in enumerate(design.controlled)}
@@ -496,6 +499,29 @@ def simulate_run(args, mechanism) -> tuple:
     if args.csv:
         write_csv(Path(args.csv), rec, mechanism)
     return rec, params, model, step
+
+
+def _start_moved(mechanism, params, q0, variant) -> str:
+    """The warning of a reference that does not close the loops (its assembly moves a
+    dependent coordinate beyond round-off), '' otherwise: validate refuses such a
+    reference beyond START_SHIFT_BOUND unless --assemble; one run says so and runs. Only
+    the reference's own opening counts: --ic offsets of the independent coordinates move
+    the dependent ones by construction."""
+    import numpy as np
+
+    from ..runs import start_of, start_shift
+    n = mechanism.n_independent
+    base = np.concatenate([q0[:n], np.zeros(n), np.zeros(len(mechanism.actuator_states))])
+    reported = start_of(mechanism, params, base[None], model=variant).reported
+    shift, coordinate = start_shift(mechanism, q0, reported)
+    if not shift[0] > 1e-9:
+        return ""
+    var = mechanism.variable(str(coordinate[0]))
+    ref = mechanism.hints.reference or "the nominal state"
+    return (f"the reference {ref!r} does not close the loops: the assembly moved "
+            f"{var.name} by {shift[0]:.3g} {var.unit} to close them, and the run starts "
+            "from the assembled state (MuJoCo's own run of the unassembled reference would "
+            "start with a closing transient of that size)")
 
 
 # ----------------------------------------------------------------------------- fit

@@ -62,6 +62,8 @@ def add_parser(sub, mechanism) -> None:
 def run(args, mechanism) -> int:
     from ..api.commands import simulate_run
     rec, params, model, step = simulate_run(args, mechanism)
+    for warning in rec.warnings:
+        print(f"harness simulate: warning: {warning}", file=sys.stderr)
     if args.json:
         json.dump(rec.as_json(mechanism, params), sys.stdout)
         sys.stdout.write("\n")
