@@ -102,9 +102,14 @@ def _harness(*args, cwd=None):
 def test_perturbed_run_says_so_and_legacy_plant_is_labelled(tmp_path):
     res = _harness("validate", "--cases", "2", "--duration", "0.2", "--models",
                    "mujoco,redundant", "--perturb", "Ra*1.01", "--no-logs", "--out",
-                   str(tmp_path / "a"), "--json")
+                   str(tmp_path / "a"))
     assert res.returncode == 1, res.stderr             # the wrong model is flagged
-    summary = json.loads(res.stdout)
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    # A 1 % armature resistance error dominates MuJoCo's step error at both levels, so
+    # the "observed order" of the approach to the perturbed model is near 0, and the
+    # console says why beside it.
+    assert abs(summary["observed_order"]["median"]) < 0.5, summary["observed_order"]
+    assert "not MuJoCo's convergence" in res.stdout, res.stdout
     assert summary["perturbation"]["spec"] == "Ra*1.01"
     assert summary["perturbation"]["relative"]["Ra"] == pytest.approx(0.01)
     assert summary["configuration"]["perturb"]["changes"][0]["name"] == "Ra"

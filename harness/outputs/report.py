@@ -86,7 +86,9 @@ def console_table(summary: dict, mechanism) -> str:
                      f"{order['nominal']:g})")
     if summary.get("perturbation"):
         lines.append(f"reduced models perturbed: {summary['perturbation']['spec']} "
-                     "(MuJoCo keeps the true parameters)")
+                     "(MuJoCo keeps the true parameters; the observed order above is then "
+                     "the rate of approach to the perturbed model, near 0 where the model "
+                     "error dominates, not MuJoCo's convergence)")
     if mechanism.control is not None:
         roa = ", ".join(f"{m} {o['region_of_attraction_fraction']:.0%}"
                         for m, o in summary["outcomes"].items())
