@@ -158,6 +158,29 @@ def test_the_friction_free_neck_is_refused_at_the_default_rank_tolerance():
     message = str(info.value)
     assert "6 independent constraint rows on 6 coordinates" in message
     assert "no degree of freedom is left" in message and "\n" not in message
+    # The refusal names the widest gap in the pivots (the genuine rows end at 0.23, the
+    # file's rounding starts at 4.5e-7) and the tolerance in it that leaves 2 freedoms.
+    assert "between 0.23 and 4.5e-07" in message, message
+    assert "--rank-tol) = 0.0003 drops 2 of them and leaves 2 degree(s)" in message, message
+
+
+def test_the_command_line_takes_the_rank_tolerance_the_refusal_suggests(tmp_path):
+    """`--rank-tol` reaches the derivation and the declaration check (MuJoCo's own rank of
+    its equality rows at qpos0, counted at the same tolerance: 6 - 4 = 2 freedoms); a
+    value outside (0, 1) is one line naming it, exit 2."""
+    from helpers.cli import run_cli
+    res = run_cli("params", "--mjcf", NOFRICTION, "--rank-tol", "3e-4")
+    assert res.returncode == 0, res.stderr
+    assert "independent coordinates neck_yaw_drive, neck_pitch_act" in res.stdout, res.stdout
+    res = run_cli("validate", "--mjcf", NOFRICTION, "--cases", "2", "--out", tmp_path / "r")
+    assert res.returncode == 2 and "argument --mjcf:" in res.stderr
+    assert "--rank-tol) = 0.0003" in res.stderr
+    for bad in ("2", "0", "x"):
+        res = run_cli("validate", "--mjcf", NOFRICTION, "--rank-tol", bad, "--out",
+                      tmp_path / "r")
+        assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+        assert res.stderr.startswith("harness validate: error: argument --rank-tol: "), res.stderr
+    assert not (tmp_path / "r").exists()
 
 
 def test_the_friction_free_neck_derives_with_two_freedoms_and_matches_mj_fullM():

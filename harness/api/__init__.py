@@ -35,7 +35,7 @@ __all__ = ["validate", "simulate", "params", "power", "roa", "sensors", "design"
            "TuneResult", "CompareResult", "DesignResult", "SensorsResult", "ParamsResult",
            "HarnessArgumentError"]
 
-_IMPORT = ("key", "independent", "ctrl", "region")
+_IMPORT = ("key", "independent", "ctrl", "region", "rank_tol")
 
 
 def _error(exc, command: str, args=None, mechanism=None) -> HarnessArgumentError:

@@ -666,6 +666,8 @@ def tune_import_options(given: dict) -> dict:
     for name in ("ctrl", "region"):
         if given.get(name):
             out[name] = parse_assignments(given[name], f"--{name}", None, sign=True)
+    if given.get("rank_tol"):
+        out["rank_tol"] = float(given["rank_tol"])
     return out
 
 

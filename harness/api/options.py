@@ -20,7 +20,8 @@ __all__ = ["COMMON", "COMMANDS", "namespace", "defaults_for", "text_of"]
 
 #: What every subcommand with a mechanism takes.
 COMMON = {"mechanism": None, "plugin": []}
-_MJCF = {"mjcf": None, "key": None, "independent": None, "ctrl": None, "region": None}
+_MJCF = {"mjcf": None, "key": None, "independent": None, "ctrl": None, "region": None,
+         "rank_tol": None}
 _PARAMS = {"preset": None, "params": None}
 _PLANT = {"plant": None, "integrator": None, "dt": None}
 _SWEEP = {**_PARAMS, "cases": None, "sampler": "sobol", "seed": 0, "ics": None,

@@ -301,8 +301,15 @@ def mechanism_of_file(options: dict[str, str]):
     independent = None
     if options.get("independent"):
         independent = tuple(t.strip() for t in options["independent"].split(",") if t.strip())
+    rank_tol = None
+    if options.get("rank_tol") is not None:
+        try:
+            rank_tol = float(options["rank_tol"])
+        except ValueError:
+            raise CLIError("--rank-tol", f"{options['rank_tol']!r}: a number in (0, 1) "
+                           "expected") from None
     mechanism = mjcf_mechanism(
-        options["mjcf"], key=options.get("key"), independent=independent,
+        options["mjcf"], key=options.get("key"), independent=independent, rank_tol=rank_tol,
         ctrl=parse_assignments(options.get("ctrl"), "--ctrl", None, sign=True,
                                names="an actuator of the file"),
         region=parse_assignments(options.get("region"), "--region", None, sign=True,
@@ -360,6 +367,6 @@ def resolve_mechanism(command: str, name, imported: dict[str, str]):
         raise
     except ArgumentError as exc:
         # The import's own options, or the mechanism (a declaration or file at fault).
-        flag = (f"--{exc.argument}" if imported and exc.argument in imported
+        flag = (f"--{exc.argument.replace('_', '-')}" if imported and exc.argument in imported
                 else "--mjcf" if imported else "--mechanism")
         raise CLIError(flag, " ".join(str(exc).split())) from None

@@ -58,7 +58,7 @@ def mjcf_options(argv: list[str]) -> dict[str, str]:
     from ..mechanisms.from_mjcf import IMPORT_OPTIONS
     out = {}
     for name in IMPORT_OPTIONS:
-        got = _peek(argv, f"--{name}")
+        got = _peek(argv, f"--{name.replace('_', '-')}")
         if got:
             out[name] = got[-1]
     return out
@@ -118,6 +118,12 @@ def _add_mjcf_options(p) -> None:
                    help="with --mjcf: half-widths of the region about the reference, over the "
                         "independent coordinates and rates (default +-0.1 rad / +-0.01 m "
                         "within 90 %% of the joint ranges, +-0.2 rad/s / +-0.02 m/s)")
+    g.add_argument("--rank-tol", metavar="T",
+                   help="with --mjcf: a constraint row whose pivot is below T (relative, in "
+                        "(0, 1)) in the pivoted QR at the reference is a combination of the "
+                        "others and dropped (default round-off: max(rows, columns) eps; a "
+                        "file whose loops close only to its printed digits needs more, and "
+                        "the refusal names the gap)")
 
 
 @contextlib.contextmanager

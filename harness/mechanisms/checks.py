@@ -152,7 +152,8 @@ def _check_mjcf(mechanism: Mechanism, s) -> None:
         _fail(mechanism, f"the engine has {s.m} constraints but the MJCF no active equality")
     if rows.any() and np.abs(data.efc_pos[rows]).max() < 1e-6:
         J = np.asarray(data.efc_J).reshape(data.nefc, model.nv)[rows] if data.nefc else None
-        rank = int(np.linalg.matrix_rank(J, tol=1e-9 * max(1.0, np.abs(J).max())))
+        tol = mechanism.model.rank_tolerance * max(1.0, np.abs(J).max())
+        rank = int(np.linalg.matrix_rank(J, tol=tol))
         dof = model.nv - rank
         if dof != s.n:
             _fail(mechanism, f"its MJCF has {model.nv} degrees of freedom less {rank} "

@@ -72,8 +72,8 @@ ACCURATE_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 
 
 #: The import's options, as :func:`mjcf_mechanism` names them (and the command line,
-#: with ``--``).
-IMPORT_OPTIONS = ("mjcf", "key", "independent", "ctrl", "region")
+#: with ``--`` and ``-`` for ``_``: ``--rank-tol``).
+IMPORT_OPTIONS = ("mjcf", "key", "independent", "ctrl", "region", "rank_tol")
 
 
 class MjcfError(ArgumentError):
@@ -107,25 +107,34 @@ def _name_of(path: Path) -> str:
 def mjcf_mechanism(path: str | Path, *, key: str | None = None,
                    independent: tuple[str, ...] | None = None,
                    ctrl: Mapping[str, float] | None = None,
-                   region: Mapping[str, float] | None = None) -> Mechanism:
+                   region: Mapping[str, float] | None = None,
+                   rank_tol: float | None = None) -> Mechanism:
     """The mechanism of the MJCF at `path` (cached per file and options; a file changed on
     disk is read again). `key`: the keyframe of the reference configuration (None: qpos0);
     `independent`: joint names of the independent coordinates (None: chosen by pivoted QR
     so that condition (3) holds there); `ctrl`: actuator name -> its held control;
-    `region`: independent coordinate or rate name -> the half-width of its axis."""
+    `region`: independent coordinate or rate name -> the half-width of its axis;
+    `rank_tol`: the relative pivot below which a constraint row counts as a combination
+    of the others at the reference (None: round-off, max(rows, columns) eps; a file
+    whose loops close only to its printed digits needs more: the refusal says how much)."""
     p = Path(path).expanduser()
     if not p.is_file():
         raise MjcfError(f"{str(path)!r}: no such file", argument="mjcf")
+    if rank_tol is not None and not 0 < rank_tol < 1:
+        raise MjcfError(f"{rank_tol!r}: the rank tolerance is relative, in (0, 1)",
+                        argument="rank_tol")
     p = p.resolve()
     stamp = p.stat().st_mtime_ns
     return _cached(str(p), stamp, key, tuple(independent) if independent else None,
-                   tuple(sorted((ctrl or {}).items())), tuple(sorted((region or {}).items())))
+                   tuple(sorted((ctrl or {}).items())), tuple(sorted((region or {}).items())),
+                   None if rank_tol is None else float(rank_tol))
 
 
 @lru_cache(maxsize=8)
-def _cached(path: str, stamp: int, key, independent, ctrl: tuple, region: tuple) -> Mechanism:
+def _cached(path: str, stamp: int, key, independent, ctrl: tuple, region: tuple,
+            rank_tol: float | None = None) -> Mechanism:
     try:
-        dm = derive_mjcf(path, reference=key, independent=independent)
+        dm = derive_mjcf(path, reference=key, independent=independent, rank_tol=rank_tol)
     except IndependentChoiceError as exc:
         raise MjcfError(" ".join(str(exc).split()), argument="independent") from None
     except (UnsupportedModelError, ConstraintConditionError) as exc:
@@ -138,14 +147,14 @@ def _cached(path: str, stamp: int, key, independent, ctrl: tuple, region: tuple)
             raise MjcfError(text, argument=blamed) from None
         raise MjcfError(f"{path!r}: {text}", argument="mjcf") from None
     mechanism = _declare(dm, Path(path), key, independent, dict(ctrl), dict(region))
-    return travels_by(mechanism, _rebuilt, (path, key, independent, ctrl, region))
+    return travels_by(mechanism, _rebuilt, (path, key, independent, ctrl, region, rank_tol))
 
 
-def _rebuilt(path, key, independent, ctrl, region) -> Mechanism:
+def _rebuilt(path, key, independent, ctrl, region, rank_tol=None) -> Mechanism:
     """In a worker process: the same mechanism, derived again (cheap; the generated code
     is cached on disk)."""
     return mjcf_mechanism(path, key=key, independent=independent, ctrl=dict(ctrl),
-                          region=dict(region))
+                          region=dict(region), rank_tol=rank_tol)
 
 
 def _unit(kind: str) -> str:
@@ -366,7 +375,8 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         system=lambda: s, parameter_vector=lambda params: dm.parameters,
         coordinates=coords, rates=rates, actuator_states=acts,
         nominal=lambda params: (q_ref, np.zeros(len(q_ref)), np.zeros(len(acts))),
-        failure=watch if has_watch else None)
+        failure=watch if has_watch else None,
+        rank_tolerance=max(1e-9, float(dm.rank_tolerance)))
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),

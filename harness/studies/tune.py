@@ -1049,7 +1049,7 @@ def revalidate_file(config: SweepConfig, path: Path, import_options: dict, toler
                 for u, f in fs.by_unit.items()} if fs is not None else {})
     meets = n_within == len(idx) == config.cases and loop <= loop_tolerance
     opts = "".join(
-        f" --{k} {','.join(v) if k == 'independent' else ','.join(f'{a}={b:g}' for a, b in v.items()) if isinstance(v, dict) else v}"
+        f" --{k.replace('_', '-')} {','.join(v) if k == 'independent' else ','.join(f'{a}={b:g}' for a, b in v.items()) if isinstance(v, dict) else v}"
         for k, v in import_options.items())
     tol = ",".join(f"{v}={t:g}" for v, t in tolerance.items() if t is not None)
     command = (f"harness validate --mjcf {path}{opts} --cases {config.cases} --sampler "

@@ -223,6 +223,26 @@ def default_rank_tol(shape) -> float:
     return max(shape) * np.finfo(float).eps
 
 
+def _rank_gap(ratios: np.ndarray, N: int, tol: float) -> str:
+    """What a rigid verdict's pivots say: the widest gap that would leave a degree of
+    freedom, as the rank tolerance that takes it. Loops a file closes only to its printed
+    digits leave their redundant rows at that level (1e-8 for 8 decimals), not at
+    round-off."""
+    r = np.asarray(ratios, dtype=float)
+    text = ", ".join(f"{x:.2g}" for x in r)
+    keep = [j for j in range(1, min(len(r), N)) if r[j] > 0]
+    if not keep:
+        return f"pivots |R_kk|/|R_00| {text}; a nearly planar loop?"
+    j = max(keep, key=lambda j: r[j - 1] / r[j])
+    low, high = r[j], r[j - 1]
+    suggest = float(f"{np.sqrt(low * high):.0e}")
+    return (f"pivots |R_kk|/|R_00| {text}, against the rank tolerance {tol:.2g}; the widest "
+            f"gap is between {high:.2g} and {low:.2g}: rows below it are redundant to the "
+            f"file's own precision if its loops close only to its printed digits, and "
+            f"rank_tol (the command line's --rank-tol) = {suggest:g} drops {len(r) - j} of "
+            f"them and leaves {N - j} degree(s) of freedom; a nearly planar loop otherwise")
+
+
 @dataclass(frozen=True)
 class RankDecision:
     """The rows kept (indices, in row order) and dropped, with the row-scaled Jacobian
@@ -265,5 +285,5 @@ def keep_independent_rows(rows: Rows, J_ref: np.ndarray, rank_tol: float | None,
     if m_dep >= N:
         raise ValueError(f"model {model_name!r}: {m_dep} independent constraint rows on {N} "
                          f"coordinates at the reference {ref_name!r}: no degree of freedom is left "
-                         "(a nearly planar loop? see rank_tol)")
+                         f"({_rank_gap(diag[:m_dep] / top, N, tol)})")
     return RankDecision(kept_idx, dropped, Js, tol)
