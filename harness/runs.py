@@ -115,16 +115,21 @@ def start_of(mechanism: Mechanism, params, x: np.ndarray, *, model: str = "redun
     return Start(z0, reported, HealthCheck(mechanism, params)(reported))
 
 
-def conditioning(nm: NumericModel, q: np.ndarray, p) -> np.ndarray:
+def conditioning(nm: NumericModel, q: np.ndarray, p, row_scale=None) -> np.ndarray:
     """Condition (3) per row of coordinates q: sigma_min/sigma_max of dF/dq_dependent
     (for one constraint, whose 1 x 1 matrix is singular only at 0, |dF/dq_d| / |dF/dq|:
     how far the constraint's gradient is from being blind to the dependent coordinate).
-    1 when there are no constraints."""
+    1 when there are no constraints. `row_scale` (one per constraint row, the
+    declaration's ``constraint_scale``) divides the rows first, so that rows in different
+    units weigh alike; ignored when its length is not the model's row count (a variant's
+    own constraints)."""
     s = nm.system
     if not s.m:
         return np.ones(q.shape[0])
     with np.errstate(invalid="ignore", divide="ignore"):
         J = nm.constraint_jacobian(q, p)
+        if row_scale is not None and len(row_scale) == s.m:
+            J = J / np.asarray(row_scale, dtype=float)[None, :, None]
         if s.m == 1:
             return np.abs(J[:, 0, s.n]) / np.linalg.norm(J[:, 0, :], axis=1)
         ok = np.all(np.isfinite(J), axis=(1, 2))
@@ -149,7 +154,8 @@ def constraint_measures(mechanism: Mechanism, params, Z: np.ndarray, model: str 
         else:
             F = nm.constraints(q, p)
         residual = (np.abs(F).max(axis=1) if F.shape[1] else np.zeros(len(q)))
-    return (residual.reshape(Z.shape[:-1]), conditioning(nm, q, p).reshape(Z.shape[:-1]))
+    return (residual.reshape(Z.shape[:-1]),
+            conditioning(nm, q, p, mechanism.model.constraint_scale).reshape(Z.shape[:-1]))
 
 
 def drift_tolerance(mechanism: Mechanism, params, q: np.ndarray) -> float:
@@ -228,7 +234,8 @@ class HealthCheck:
         cond = None
         if self.bound > 0 or measure:
             with np.errstate(invalid="ignore"):
-                cond = conditioning(self.nm, z[:, :self.nc], self.p)
+                cond = conditioning(self.nm, z[:, :self.nc], self.p,
+                                    self.mechanism.model.constraint_scale)
         if self.bound > 0:
             reason = np.where((reason == "") & (cond < self.bound),
                               Outcome.NEAR_SINGULAR.value, reason)

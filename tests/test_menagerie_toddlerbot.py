@@ -217,3 +217,22 @@ def test_the_friction_free_neck_derives_with_two_freedoms_and_matches_mj_fullM()
         eq = [r for r in range(data.nefc)
               if data.efc_type[r] == mujoco.mjtConstraint.mjCNSTR_EQUALITY]
         assert np.abs(data.efc_pos[eq]).max() < 2e-7
+
+
+def test_the_watch_measures_condition_3_as_the_derivation_chose_the_coordinates():
+    """The derivation picks the dependent coordinates on rows scaled per equality (the
+    connects' rows in m, the yaw gear's in rad); the watch along a run divides the rows by
+    the same scales, so at the reference it reads the derivation's own 0.16, not the 0.0068
+    of the unscaled rows that made every case of the neck `near_singular` at once."""
+    from harness.api.reading import mechanism_of_file
+    from harness.runs import conditioning
+    from harness.forms import numeric_model
+    mechanism = mechanism_of_file({"mjcf": str(NOFRICTION), "rank_tol": "3e-4"})
+    dm = derive_mjcf(NOFRICTION, rank_tol=3e-4)
+    nm = numeric_model(mechanism)
+    q = np.asarray(dm.reference.coordinates, dtype=float)[None]
+    p = mechanism.model.parameter_vector(mechanism.preset())
+    scaled = conditioning(nm, q, p, mechanism.model.constraint_scale)[0]
+    # the same SVD of the same matrix, up to round-off
+    assert scaled == pytest.approx(dm.condition, rel=1e-12)
+    assert dm.condition > 0.1 and conditioning(nm, q, p)[0] < 0.01

@@ -364,6 +364,9 @@ class ModelSpec:
         this fails as ``near_singular`` on every model.
     drift_tolerance : a reduced run whose own |F(q)| exceeds this (the constraints'
         units) is ``drifted``; None: 1e-8 times the largest |F_q| at the run's start.
+    constraint_scale : per constraint row, the scale condition (3) divides the row by
+        (rows of different equalities in different units: an imported file's rows are
+        scaled per equality as its derivation chose the coordinates); None: unscaled.
     rank_tolerance : the declaration check's relative tolerance on the singular values of
         MuJoCo's equality rows at qpos0 when it counts the degrees of freedom (an imported
         file's ``--rank-tol``, which drops rows redundant to the file's printed digits).
@@ -389,6 +392,7 @@ class ModelSpec:
     singular_bound: float = 1e-2
     drift_tolerance: float | None = None
     rank_tolerance: float = 1e-9
+    constraint_scale: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -376,7 +376,8 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         coordinates=coords, rates=rates, actuator_states=acts,
         nominal=lambda params: (q_ref, np.zeros(len(q_ref)), np.zeros(len(acts))),
         failure=watch if has_watch else None,
-        rank_tolerance=max(1e-9, float(dm.rank_tolerance)))
+        rank_tolerance=max(1e-9, float(dm.rank_tolerance)),
+        constraint_scale=dm.row_scale or None)
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),

@@ -508,5 +508,5 @@ def _singular_grid(vc: SweepConfig, base, scales, names, region, a, b, reach, n:
         closed = np.isfinite(z0[:, 0])
         if closed.any():
             cond[k + np.flatnonzero(closed)] = conditioning(
-                nm, z0[closed, :len(m.coordinates)], p)
+                nm, z0[closed, :len(m.coordinates)], p, m.model.constraint_scale)
     return np.stack([X, Y, cond.reshape(n, n)])

@@ -246,12 +246,13 @@ def _rank_gap(ratios: np.ndarray, N: int, tol: float) -> str:
 @dataclass(frozen=True)
 class RankDecision:
     """The rows kept (indices, in row order) and dropped, with the row-scaled Jacobian
-    at the reference (``scaled``) and the relative tolerance used."""
+    at the reference (``scaled``), each row's scale and the relative tolerance used."""
 
     kept: list[int]
     dropped: list[DroppedRow]
     scaled: np.ndarray
     tolerance: float
+    scale: np.ndarray
 
 
 def keep_independent_rows(rows: Rows, J_ref: np.ndarray, rank_tol: float | None,
@@ -286,4 +287,4 @@ def keep_independent_rows(rows: Rows, J_ref: np.ndarray, rank_tol: float | None,
         raise ValueError(f"model {model_name!r}: {m_dep} independent constraint rows on {N} "
                          f"coordinates at the reference {ref_name!r}: no degree of freedom is left "
                          f"({_rank_gap(diag[:m_dep] / top, N, tol)})")
-    return RankDecision(kept_idx, dropped, Js, tol)
+    return RankDecision(kept_idx, dropped, Js, tol, scale)

@@ -147,4 +147,5 @@ def derive_mjcf(source, *, reference: str | None = None,
         limits=tuple(limits(model, reader, coords, lengths, ref)),
         force_limits=tuple(force_limits(model, reader, coords, lengths, acts.infos)),
         contacts=contacts(reader), settings=reader.settings(),
-        excluded=tuple(scope.notes), nq=int(model.nq), nv=int(model.nv), _kinematics=ctx.kinematics)
+        excluded=tuple(scope.notes), nq=int(model.nq), nv=int(model.nv),
+        row_scale=tuple(float(rank.scale[k]) for k in rank.kept), _kinematics=ctx.kinematics)

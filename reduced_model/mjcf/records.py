@@ -222,6 +222,11 @@ class DerivedModel:
     settings : ModelSettings
     excluded : tuple of str
         What was left out and why (uncoupled free bodies, inactive equalities, ...).
+    row_scale : tuple of float
+        Per kept row, in the order of ``system.constraints``, its equality's largest row
+        norm at the reference: condition (3) divides the rows by it, so that ``condition``
+        here and the watch along a run measure the same quantity (rows of different
+        equalities need not share units).
     """
 
     system: ConstrainedSystem
@@ -246,6 +251,7 @@ class DerivedModel:
     excluded: tuple[str, ...]
     nq: int
     nv: int
+    row_scale: tuple[float, ...] = ()
     _kinematics: Any = field(default=None, repr=False, compare=False)
 
     @property
