@@ -76,6 +76,11 @@ class ConstrainedSystem:
     actuator_states, actuator_rates : sequences
         First-order states appended to the mechanics (e.g. armature current) and
         their time derivatives.
+    actuator_ranges : sequence, optional
+        Per actuator state, its range ``(lo, hi)`` or None; empty (the default) when
+        none has one. A state with a range follows the projected ODE: held in range,
+        its rate zeroed while it sits at a bound with the rate pointing out (MuJoCo's
+        ``actrange``; :mod:`reduced_model.projection` integrates it).
     inputs : sequence of Symbol
         Control inputs (e.g. drive voltage).
     parameters : sequence of Symbol
@@ -105,6 +110,7 @@ class ConstrainedSystem:
     actuator_rates: tuple[sp.Expr, ...] = ()
     inputs: tuple[sp.Symbol, ...] = ()
     shulgin: str = "symbolic"
+    actuator_ranges: tuple = ()
 
     def __post_init__(self) -> None:
         if self.shulgin not in ("symbolic", "projected"):
@@ -121,6 +127,17 @@ class ConstrainedSystem:
             )
         if len(self.actuator_rates) != len(self.actuator_states):
             raise ValueError("actuator_rates: one rate per actuator state is required")
+        ranges = tuple(None if r is None else (float(r[0]), float(r[1]))
+                       for r in self.actuator_ranges)
+        if any(r is not None for r in ranges):
+            if len(ranges) != len(self.actuator_states):
+                raise ValueError("actuator_ranges: one range (or None) per actuator state")
+            bad = [r for r in ranges if r is not None and not r[0] < r[1]]
+            if bad:
+                raise ValueError(f"actuator_ranges: {bad[0]!r} is empty (lo < hi required)")
+        else:
+            ranges = ()
+        object.__setattr__(self, "actuator_ranges", ranges)
         missing = [q for q in self.coordinates if q not in self.velocities]
         if missing:
             raise ValueError(f"velocities: no velocity symbol for {missing}")
@@ -162,6 +179,8 @@ class ConstrainedSystem:
                  *map(sp.srepr, self.inputs), str(self.n), str(self.m)]
         if self.shulgin != "symbolic":
             parts.append(self.shulgin)
+        if self.actuator_ranges:
+            parts.append(repr(self.actuator_ranges))
         return hashlib.sha256("\x1f".join(parts).encode()).hexdigest()[:20]
 
     @property

@@ -109,7 +109,8 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                   control_period: float, substeps: int, sample_period: float,
                   check: Callable[[np.ndarray], np.ndarray] | None = None,
                   progress: Callable[[float], None] | None = None,
-                  period_kernel: Callable | None = None) -> ZOHResult:
+                  period_kernel: Callable | None = None,
+                  stepper: Callable | None = None) -> ZOHResult:
     """Integrate a batch under a zero-order-hold controller.
 
     Parameters
@@ -125,6 +126,9 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     progress : optional callable receiving the fraction done, every 1 % of the periods.
     period_kernel : optional compiled ``(z, u, nsteps, stepper) -> z`` doing `nsteps`
         ETDRK4 steps of the same scheme in one call (see :mod:`reduced_model.fast_kernels`).
+    stepper : optional ``(rhs, linear, h) -> object with step(z, u)``, the scheme's
+        stepper in place of :class:`ETDRK4` (a projected ODE's,
+        :class:`reduced_model.projection.ProjectedStepper`).
     """
     # float64, or complex128 for a complex-step derivative (the controller's inputs
     # then carry the step too; the failure check sees the real part).
@@ -136,7 +140,7 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     per_sample = steps_per(sample_period, control_period, outer_name="sample",
                            inner_name="control_period")
     nsample = periods // per_sample + 1
-    stepper = ETDRK4(rhs, linear, control_period / substeps)
+    stepper = (stepper or ETDRK4)(rhs, linear, control_period / substeps)
     u = np.asarray(controller(0.0, z), dtype=dtype)
     Z = np.empty((nbatch, nsample, z.shape[1]), dtype=dtype)
     U = np.empty((nbatch, nsample, u.shape[1]), dtype=dtype)

@@ -61,15 +61,45 @@ class FormRunner:
         self.linear = numeric.linear_coefficients(self.p.real,
                                                   multiplier_form=self.multiplier_form)
         self.order = INTEGRATOR_ORDER
+        # Actuator states with a range (MuJoCo's actrange): the projected ODE, stepped
+        # by reduced_model.projection with its switches located; their runs take the
+        # NumPy path (the compiled kernels integrate the unprojected ODE).
+        ranged = [(int(numeric.layout.act[k]), r)
+                  for k, r in enumerate(numeric.system.actuator_ranges) if r is not None]
+        self.ranged = tuple(ranged)
+        self.locate_switches = True
+        if ranged:
+            from .projection import projected_rhs
+            self._projected = projected_rhs(self._rhs, [k for k, _ in ranged],
+                                            [r for _, r in ranged])
 
     @property
     def system(self):
         return self.numeric.system
 
     def rhs(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if self.ranged:
+            return self._projected(z, u, None)
+        return self._rhs(z, u)
+
+    def _rhs(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         if self.multiplier_form:
             return self.numeric.multiplier_rhs(z, u, self.p)
         return self.numeric.redundant_rhs(z, u, self.p)
+
+
+    def stepper_factory(self):
+        """The stepper class integrate_zoh uses: ETDRK4, or for a system with ranged
+        actuator states the projected one (:mod:`reduced_model.projection`)."""
+        if not self.ranged:
+            return None
+        from .projection import ProjectedStepper
+        index, ranges = [k for k, _ in self.ranged], [r for _, r in self.ranged]
+
+        def make(_rhs, linear, h):
+            return ProjectedStepper(self._rhs, linear, h, index, ranges,
+                                    locate=self.locate_switches)
+        return make
 
     def internal_state(self, z: np.ndarray) -> np.ndarray:
         """The form's state from a redundant-form state (batch rows)."""
@@ -93,7 +123,7 @@ class FormRunner:
     def period_kernel(self):
         """The compiled ETDRK4 period of this form (its classical RK4 variant where the
         linear part is zero), or None (the NumPy path; also with REDUCED_MODEL_KERNELS=0)."""
-        if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0":
+        if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0" or self.ranged:
             return None
         module = kernels_for(self.system, self.numeric.state_order, self.complex)
         if module is None:
@@ -137,7 +167,7 @@ class FormRunner:
         dim)``; None without numba (or REDUCED_MODEL_KERNELS=0), for complex runs, and for
         any other law, which then runs period by period."""
         from .control import StateFeedback
-        if (self.complex or not isinstance(law, StateFeedback)
+        if (self.complex or not isinstance(law, StateFeedback) or self.ranged
                 or os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0"):
             return None
         idx = self.law_indices(law.columns)
@@ -182,7 +212,8 @@ class FormRunner:
         return integrate_zoh(self.rhs, linear, z0, controller, duration=duration,
                              control_period=control_period, substeps=substeps,
                              sample_period=sample_period, check=check, progress=progress,
-                             period_kernel=self.period_kernel())
+                             period_kernel=self.period_kernel(),
+                             stepper=self.stepper_factory())
 
     def energy(self, z: np.ndarray) -> np.ndarray:
         T, Pi = self.numeric.energy_parts(z, self.p, multiplier_form=self.multiplier_form)
