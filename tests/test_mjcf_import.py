@@ -691,12 +691,18 @@ def _loop(ja="", jb='type="hinge" axis="0 1 0"', extra=""):
     (_loop(extra='<tendon><spatial name="wrap" stiffness="10"><site site="tip"/>'
                  '<geom geom="cyl" sidesite="side"/><site site="ctip"/></spatial></tendon>'),
      "tendon 'wrap' (index 0): a path through mjWRAP_CYLINDER"),
-    (_loop(extra='<actuator><intvelocity name="iv" joint="ja" kp="1" actrange="-1 1"/></actuator>'),
-     "actuator 'iv' (index 0): dyntype mjDYN_INTEGRATOR"),
+    (_loop(extra='<actuator><muscle name="mu" joint="ja" lengthrange="-1 1"/>'
+                 '</actuator>'),
+     "actuator 'mu' (index 0): dyntype mjDYN_MUSCLE"),
     (_loop(extra='<actuator><motor name="push" site="tip"/></actuator>'),
      "actuator 'push' (index 0): transmission mjTRN_SITE"),
-    (_loop(extra='<actuator><position name="slow" joint="ja" kp="1" timeconst="0.1"/></actuator>'),
-     "actuator 'slow' (index 0): dyntype mjDYN_FILTEREXACT"),
+    (_loop(extra='<actuator><general name="late" joint="ja" nsample="4" delay="0.004"/>'
+                 '</actuator>'), "actuator 'late' (index 0): delay=0.004 s"),
+    (_loop(extra='<actuator><general name="buf" joint="ja" nsample="4"/></actuator>'),
+     "actuator 'buf' (index 0): nsample=4 (a control history buffer)"),
+    (_loop(extra='<actuator><general name="f0" joint="ja" dyntype="filter" dynprm="0"/>'
+                 '</actuator>'), "actuator 'f0' (index 0): dyntype filter with time constant "
+                                 "dynprm[0]=0.0 (must be > 0)"),
     (_loop(ja='damping="0.1 0.2 0"'), "joint 'ja' (index 0): damping with a quadratic term"),
 ])
 def test_unsupported_elements_name_themselves_in_one_line(xml, fragment):

@@ -35,17 +35,25 @@ from .symbols import Names
 
 #: The actuator kinds whose armature current is a state of the system.
 WITH_CURRENT = ("dcmotor", "harness-dcmotor")
+#: The actuator kinds with an activation state (MuJoCo's dyntype of the same name).
+WITH_ACTIVATION = ("integrator", "filter", "filterexact")
 
 
 def actuator_symbols(reader: Reader, actuators, kinds: dict[int, str], names: Names
                      ) -> dict[int, tuple[sp.Symbol, sp.Symbol | None]]:
-    """Actuator id -> (its input symbol, its current's symbol or None)."""
+    """Actuator id -> (its input symbol, its state's symbol or None): the state is the
+    current ``i_NAME`` of a DC motor, the activation ``act_NAME`` of an actuator with
+    dynamics."""
     out = {}
     for a in actuators:
         an = reader.act_name[a]
-        out[a] = (sp.Symbol(names.take(f"u_{an}"), real=True),
-                  sp.Symbol(names.take(f"i_{an}"), real=True) if kinds[a] in WITH_CURRENT
-                  else None)
+        u = sp.Symbol(names.take(f"u_{an}"), real=True)
+        if kinds[a] in WITH_CURRENT:
+            out[a] = (u, sp.Symbol(names.take(f"i_{an}"), real=True))
+        elif kinds[a] in WITH_ACTIVATION:
+            out[a] = (u, sp.Symbol(names.take(f"act_{an}"), real=True))
+        else:
+            out[a] = (u, None)
     return out
 
 
@@ -77,6 +85,26 @@ def _affine_force(ctx: Context, a: int, u, length, ldot) -> sp.Expr:
                   + P(f"bias1_{an}", bp[1], f"biasprm[1] of {an!r}") * length
                   + P(f"bias2_{an}", bp[2], f"biasprm[2] of {an!r}") * ldot)
     return force
+
+
+def _activation_rate(ctx: Context, a: int, kind: str, u, act) -> sp.Expr:
+    """d act/dt of MuJoCo's dyntype `kind` (engine_forward.c ``mj_fwdActuation``):
+    integrator u, filter and filterexact (u - act)/tau, tau = dynprm[0] (> 0: the
+    reader refuses tau = 0). -1/tau is a parameter-only linear coefficient, which the
+    engine's ETDRK4 integrates exactly (``numeric.linear_coefficients``)."""
+    if kind == "integrator":
+        return u
+    an = ctx.reader.act_name[a]
+    tau = ctx.params.named(f"tau_{an}", ctx.model.actuator_dynprm[a, 0],
+                           f"dynprm[0] (activation time constant) of {an!r}")
+    return (u - act) / tau
+
+
+def _activation_range(model, a: int) -> tuple[float, float] | None:
+    """The activation's range when ``actlimited`` (None otherwise)."""
+    if not model.actuator_actlimited[a]:
+        return None
+    return float(model.actuator_actrange[a, 0]), float(model.actuator_actrange[a, 1])
 
 
 def _dcmotor_constants(ctx: Context, a: int):
@@ -153,6 +181,11 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
         motor = None
         if kind == "affine":
             force = _affine_force(ctx, a, u, length, ldot)
+        elif kind in WITH_ACTIVATION:
+            # MuJoCo's force uses the activation in place of ctrl: gain * act + bias.
+            force = _affine_force(ctx, a, cur, length, ldot)
+            out.states.append(cur)
+            out.rates.append(_activation_rate(ctx, a, kind, u, cur))
         elif kind == "dcmotor-algebraic":
             R, K = _dcmotor_constants(ctx, a)
             force = K / R * u - K * K / R * ldot
@@ -188,6 +221,15 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
         ctrlrange, forcerange = _ranges(ctx, a, cadr)
         out.infos.append(ActuatorInfo(
             name=an, actuator_id=a, kind=kind, transmission=transmission, target=target,
-            gear=gear_v, input=u, current=cur, motor=motor, force=force, length=length,
-            ctrlrange=ctrlrange, forcerange=forcerange, ctrladr=cadr))
+            gear=gear_v, input=u, current=cur if kind in WITH_CURRENT else None, motor=motor,
+            force=force, length=length, ctrlrange=ctrlrange, forcerange=forcerange,
+            ctrladr=cadr, **_activation_info(model, a, kind, cur)))
     return out
+
+
+def _activation_info(model, a: int, kind: str, act) -> dict:
+    """The ActuatorInfo fields of an actuator with dynamics (none for the others)."""
+    if kind not in WITH_ACTIVATION:
+        return {}
+    return {"activation": act, "actrange": _activation_range(model, a),
+            "actearly": bool(model.actuator_actearly[a])}

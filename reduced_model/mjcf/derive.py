@@ -126,6 +126,7 @@ def derive_mjcf(source, *, reference: str | None = None,
         actuator_states=tuple(acts.states),
         actuator_rates=tuple(acts.rates),
         inputs=tuple(acts.inputs),
+        actuator_ranges=tuple(a.actrange for a in acts.infos if a.state is not None),
         shulgin=shulgin or ("symbolic" if len(dep) == 1 else "projected"),
     )
     coordinates = tuple(Coordinate(
@@ -137,7 +138,8 @@ def derive_mjcf(source, *, reference: str | None = None,
         coordinates=coordinates,
         joint_symbols={c.joint: c.symbol for c in coordinates},
         reference=ReferenceInfo(ref.name, ref.qpos, ref.q[order],
-                                float(np.max(np.abs(F_ref[rank.kept])))),
+                                float(np.max(np.abs(F_ref[rank.kept]))),
+                                _reference_states(model, ref, acts.infos)),
         constraint_rows=tuple(rows.records[k] for k in rank.kept),
         dropped_rows=tuple(rank.dropped), rank_tolerance=rank.tolerance,
         independent=tuple(coords[k].name for k in ind),
@@ -148,3 +150,16 @@ def derive_mjcf(source, *, reference: str | None = None,
         force_limits=tuple(force_limits(model, reader, coords, lengths, acts.infos)),
         contacts=contacts(reader), settings=reader.settings(),
         excluded=tuple(scope.notes), nq=int(model.nq), nv=int(model.nv), _kinematics=ctx.kinematics)
+
+
+def _reference_states(model, ref, infos) -> np.ndarray:
+    """The actuator states at the reference: an activation's ``act`` there (the
+    keyframe's), a DC motor's current 0 (the harness starts every motor at rest)."""
+    out = []
+    for a in infos:
+        if a.state is None:
+            continue
+        act = (float(ref.act[int(model.actuator_actadr[a.actuator_id])])
+               if a.activation is not None else 0.0)
+        out.append(act)
+    return np.array(out, dtype=float)

@@ -107,6 +107,13 @@ def enum_name(enum, value) -> str:
         return str(int(value))
 
 
+def ACTIVATION_KINDS_OF(dyn_enum) -> dict[int, str]:
+    """MuJoCo's dyntypes the exact model carries as one activation state, by value: the
+    actuator kind each becomes (reduced_model.mjcf.actuators)."""
+    return {int(dyn_enum.mjDYN_INTEGRATOR): "integrator", int(dyn_enum.mjDYN_FILTER): "filter",
+            int(dyn_enum.mjDYN_FILTEREXACT): "filterexact"}
+
+
 @dataclass(frozen=True)
 class Scope:
     """What enters the system, as the support checks found it: the bodies of the
@@ -333,8 +340,11 @@ class Reader:
             self.refuse(what, f"transmission {enum_name(mj.mjtTrn, trn)} (joint and tendon only)")
         if m.actuator_plugin[a] >= 0:
             self.refuse(what, "an actuator plugin")
-        if m.actuator_delay[a] > 0 or m.actuator_history[a, 0] > 0:
-            self.refuse(what, f"a delay ({float(m.actuator_delay[a])!r} s)")
+        if m.actuator_delay[a] > 0:
+            self.refuse(what, f"delay={float(m.actuator_delay[a])!r} s (a delayed control)")
+        if m.actuator_history[a, 0] > 0:
+            self.refuse(what, f"nsample={int(m.actuator_history[a, 0])} (a control history "
+                        "buffer)")
         if m.actuator_ctrlnum[a] != 1:
             self.refuse(what, f"{int(m.actuator_ctrlnum[a])} controls (one control per actuator)")
         if m.actuator_dampingpoly[a, 0] != 0:
@@ -342,9 +352,12 @@ class Reader:
         dyn, gain, bias = (int(m.actuator_dyntype[a]), int(m.actuator_gaintype[a]),
                            int(m.actuator_biastype[a]))
         D, G, Bt = mj.mjtDyn, mj.mjtGain, mj.mjtBias
-        if (dyn == int(D.mjDYN_NONE) and gain in (int(G.mjGAIN_FIXED), int(G.mjGAIN_AFFINE))
-                and bias in (int(Bt.mjBIAS_NONE), int(Bt.mjBIAS_AFFINE))):
+        affine = (gain in (int(G.mjGAIN_FIXED), int(G.mjGAIN_AFFINE))
+                  and bias in (int(Bt.mjBIAS_NONE), int(Bt.mjBIAS_AFFINE)))
+        if dyn == int(D.mjDYN_NONE) and affine:
             return "affine"
+        if affine and dyn in ACTIVATION_KINDS_OF(D):
+            return self._activation_kind(a, what, ACTIVATION_KINDS_OF(D)[dyn])
         if (dyn == int(D.mjDYN_DCMOTOR) or gain == int(G.mjGAIN_DCMOTOR)
                 or bias == int(Bt.mjBIAS_DCMOTOR)):
             if not (dyn == int(D.mjDYN_DCMOTOR) and gain == int(G.mjGAIN_DCMOTOR)
@@ -378,8 +391,29 @@ class Reader:
             return "harness-dcmotor"
         self.refuse(what, f"dyntype {enum_name(D, dyn)} with gaintype {enum_name(G, gain)} and "
                     f"biastype {enum_name(Bt, bias)} (supported: none/fixed or affine/none or "
-                    "affine, the plain dcmotor, and the harness's DC motor: user/fixed/none with "
-                    "dynprm = (La, Ra, k1))")
+                    "affine, with dyntype none, integrator, filter or filterexact; the plain "
+                    "dcmotor; the harness's DC motor: user/fixed/none with dynprm = (La, Ra, "
+                    "k1))")
+
+    def _activation_kind(self, a: int, what: str, kind: str) -> str:
+        """An affine actuator with one activation state of dyntype integrator, filter or
+        filterexact (reduced_model.mjcf.actuators): its kind, or the refusal of what the
+        exact model does not carry."""
+        m = self.m
+        if int(m.actuator_actnum[a]) != 1:
+            self.refuse(what, f"actdim={int(m.actuator_actnum[a])} (one activation per "
+                        "actuator)")
+        if kind != "integrator" and not m.actuator_dynprm[a, 0] > 0:
+            # MuJoCo divides by max(mjMINVAL, dynprm[0]): a time constant of 1e-15 s, a
+            # filter no fixed step resolves (and filterexact then holds act at ctrl).
+            self.refuse(what, f"dyntype {kind} with time constant dynprm[0]="
+                        f"{float(m.actuator_dynprm[a, 0])!r} (must be > 0)")
+        if m.actuator_actlimited[a]:
+            lo, hi = (float(x) for x in m.actuator_actrange[a])
+            if not lo < hi:
+                self.refuse(what, f"actrange=({lo!r}, {hi!r}) (empty: lower must be below "
+                            "upper)")
+        return kind
 
     # -- the file's own settings ---------------------------------------------------------
     def settings(self) -> ModelSettings:

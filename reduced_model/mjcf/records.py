@@ -63,13 +63,20 @@ class ActuatorInfo:
     ``kind``: ``'affine'`` (motor, position, velocity, damper, general with fixed or
     affine gain and affine bias), ``'dcmotor'`` (MuJoCo's, with inductance),
     ``'dcmotor-algebraic'`` (MuJoCo's without inductance: affine in voltage and
-    velocity), ``'harness-dcmotor'`` (the harness's dyntype="user" form).
+    velocity), ``'harness-dcmotor'`` (the harness's dyntype="user" form),
+    ``'integrator'``, ``'filter'``, ``'filterexact'`` (an affine actuator with an
+    activation state of that dyntype: position with timeconst, cylinder, intvelocity,
+    general; its force is gain * act + bias).
     ``input`` is the system's input symbol (the clamped ctrl; the voltage of a DC
     motor), ``current`` the actuator state of a DC motor (else None), ``motor`` its
     :class:`~reduced_model.drives.DCMotor`, ``force`` the actuator force (scalar, in
     the transmission's units) and ``length`` its length expression, ``ctrlrange`` the
     clamp (None when unclamped), ``forcerange`` the range the harness must watch (None
-    when unlimited).
+    when unlimited). ``activation`` is the activation state of an actuator with
+    dynamics (else None), ``actrange`` its range when ``actlimited`` (None otherwise:
+    the exact model then holds it in range, a projected ODE), ``actearly`` MuJoCo's
+    flag (the same ODE; MuJoCo's force then uses the next step's activation).
+    :attr:`state` is the actuator's state, whichever it is.
     """
 
     name: str
@@ -86,6 +93,15 @@ class ActuatorInfo:
     ctrlrange: tuple[float, float] | None
     forcerange: tuple[float, float] | None
     ctrladr: int
+    activation: sp.Symbol | None = None
+    actrange: tuple[float, float] | None = None
+    actearly: bool = False
+
+    @property
+    def state(self) -> sp.Symbol | None:
+        """The actuator's state of the system: a DC motor's current, an activation, or
+        None."""
+        return self.current if self.current is not None else self.activation
 
 
 @dataclass(frozen=True)
@@ -167,12 +183,15 @@ class ModelSettings:
 class ReferenceInfo:
     """The reference configuration: ``name`` (``'qpos0'`` or the keyframe's name),
     MuJoCo's full ``qpos`` there, the coordinates' values (system order) and the
-    largest |F| of the kept rows there (0 when the loops are closed)."""
+    largest |F| of the kept rows there (0 when the loops are closed); ``actuator_states``
+    the actuator states' values there (system order: a keyframe's ``act`` for an
+    activation, zero for qpos0 and for a DC motor's current)."""
 
     name: str
     qpos: np.ndarray
     coordinates: np.ndarray
     residual: float
+    actuator_states: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -259,6 +278,12 @@ class DerivedModel:
         """DC motor name -> its armature current, an actuator state of the system."""
         return {a.name: a.current for a in self.actuators if a.current is not None}
 
+    @property
+    def actuator_activations(self) -> dict[str, sp.Symbol]:
+        """Name of an actuator with dynamics (integrator, filter, filterexact) -> its
+        activation, an actuator state of the system."""
+        return {a.name: a.activation for a in self.actuators if a.activation is not None}
+
     # -- maps between the system's coordinates and MuJoCo's qpos/qvel -----------------
     def coordinate(self, joint: str) -> Coordinate:
         """The :class:`Coordinate` of joint `joint`."""
@@ -328,7 +353,10 @@ class DerivedModel:
                          f"{d.reason}")
         for a in self.actuators:
             lines.append(f"actuator {a.name!r} ({a.kind}) on {a.transmission} {a.target!r}: "
-                         f"input {a.input}" + (f", current {a.current}" if a.current else ""))
+                         f"input {a.input}" + (f", current {a.current}" if a.current else "")
+                         + (f", activation {a.activation}" if a.activation is not None else "")
+                         + (f" in actrange {a.actrange}" if a.actrange is not None else "")
+                         + (" (actearly)" if a.actearly else ""))
         for lim in self.limits:
             lines.append(f"watch {lim.kind} limit {lim.name!r} in {lim.range} "
                          f"(at reference {lim.at_reference:.6g})")

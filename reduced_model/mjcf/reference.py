@@ -18,12 +18,14 @@ from .symbols import ParameterTable
 
 class Reference:
     """``name`` (``'qpos0'`` or the keyframe's), MuJoCo's full ``qpos`` there and ``q``,
-    the coordinates' values (in coordinate order)."""
+    the coordinates' values (in coordinate order), and MuJoCo's ``act`` there (``act``:
+    the keyframe's ``key_act``, zero for qpos0, as ``mj_resetData`` leaves it)."""
 
     def __init__(self, model, reader: Reader, keyframe: str | None, coords: Coordinates,
                  params: ParameterTable):
         if keyframe is None:
             self.name, self.qpos = "qpos0", np.array(model.qpos0, dtype=float)
+            self.act = np.zeros(model.na)
         else:
             keys = [obj_name(model, reader.mj.mjtObj.mjOBJ_KEY, k, "key")
                     for k in range(model.nkey)]
@@ -32,6 +34,7 @@ class Reference:
                                     f"{', '.join(keys) or 'none'}", argument="reference")
             self.name = keyframe
             self.qpos = np.array(model.key_qpos[keys.index(keyframe)], dtype=float)
+            self.act = np.array(model.key_act[keys.index(keyframe)], dtype=float)
         self.q = np.array([self.qpos[c.qposadr] for c in coords])
         self._coords = coords
         self._params = params
