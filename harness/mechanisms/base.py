@@ -425,6 +425,11 @@ class PlantSpec:
         when cases end so, since their verdicts hold up to that moment only.
     user_dynamics : the MJCF's own actuators carry the harness's armature-current
         dynamics (``dyntype="user"``): the plant installs its callback.
+    order_cap : the highest order any MuJoCo integrator reaches on this model, when its
+        actuators cap it below :data:`NOMINAL_ORDER` (an imported MJCF with an
+        activation of dyntype filterexact or with actearly: MuJoCo's step of it is
+        first order, measured); None: the integrators' nominal orders.
+        :meth:`order_of` applies it.
     """
 
     mjcf_spec: Callable[[Any], Any] | None = None
@@ -439,6 +444,13 @@ class PlantSpec:
     check_every: str = "period"
     outside_model: tuple[str, ...] = ()
     user_dynamics: bool = False
+    order_cap: float | None = None
+
+    def order_of(self, integrator: str) -> float:
+        """MuJoCo's nominal order on this model with `integrator`: the integrator's
+        (:data:`NOMINAL_ORDER`), capped by :attr:`order_cap`."""
+        nominal = NOMINAL_ORDER[integrator.lower()]
+        return nominal if self.order_cap is None else min(nominal, self.order_cap)
 
     def __post_init__(self):
         if self.check_every not in ("period", "sample"):

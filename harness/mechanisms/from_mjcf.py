@@ -18,6 +18,25 @@ What the declaration chooses (stated in every run's summary and report):
   +-0.02 m/s for the rates.
 * Inputs: the actuators' controls held at ``--ctrl NAME=V,..`` (`ctrl`; zero
   otherwise), clamped to ``ctrlrange`` as MuJoCo clamps them.
+* Actuator states: a DC motor's current and an activation (dyntype integrator, filter,
+  filterexact) are their actuator's ``act``; an activation starts at the reference's
+  (the keyframe's ``key_act``, 0 at qpos0), a current at 0. An activation with
+  ``actrange`` is held in range by the exact model (a projected ODE whose switches its
+  steps locate, :mod:`reduced_model.projection`); case_health.csv gives per case and
+  model the first sample at which an activation sat at a bound (``act_range_at``,
+  ``act_range_actuator``). MuJoCo's nominal order on a model with a filterexact,
+  actearly or actrange-clamped activation is 1 whatever the integrator
+  (``PlantSpec.order_cap``). With RK4: filterexact's exact update takes RK4's averaged
+  act_dot in place of the filter's own; actearly's force uses act + dt act_dot, an
+  O(dt) change of the force; a clamped act is clamped after the step only, so while it
+  sits at its bound RK4's inner stages see it O(dt) beyond. Measured on one slide (no
+  constraint, MuJoCo 4.2): a filtered servo's error against the closed form halves with
+  each halving of dt from 10 ms to 1.25 ms (orders 0.998-1.000 for filterexact, and for
+  filter or filterexact with actearly), where filter without actearly converges at
+  order 4.00; an integrator (intvelocity) sitting at its actrange self-converges at
+  order 1.00-1.03, without a range at 4.0. The cap is the model's: a case whose
+  activation never reaches its range converges faster than it says (its Richardson
+  error estimate is then conservative).
 * Two MuJoCo setups. ``accurate`` (the model ``mujoco``): RK4 at an eighth of the
   file's timestep, every equality's solref time constant tied to ``SOLREF_STEPS``
   timesteps (its softness vanishes as dt -> 0, O(dt^2)), solimp
@@ -160,10 +179,25 @@ def _state_table(dm):
                                     f"{c.kind} joint {c.joint!r}"))
         rates.append(StateVariable(str(c.velocity), f"{u}/s", Role.RATE, c.joint,
                                    c.independent, f"rate of {c.kind} joint {c.joint!r}"))
-    acts = tuple(StateVariable(str(a.current), "A", Role.ACTUATOR, doc=f"armature current of "
-                               f"{a.name!r}", actuator=a.name)
-                 for a in dm.actuators if a.current is not None)
+    acts = tuple(StateVariable(str(a.state), _state_unit(a), Role.ACTUATOR,
+                               doc=_state_doc(a), actuator=a.name)
+                 for a in dm.actuators if a.state is not None)
     return tuple(coords), tuple(rates), acts
+
+
+def _state_unit(a) -> str:
+    """An actuator state's unit: a current's A; an activation's is its control's (the
+    file does not say which, so it is named by the dyntype)."""
+    return "A" if a.current is not None else "act"
+
+
+def _state_doc(a) -> str:
+    if a.current is not None:
+        return f"armature current of {a.name!r}"
+    text = f"activation ({a.kind}) of {a.name!r}"
+    if a.actrange is not None:
+        text += f", held in actrange [{a.actrange[0]:g}, {a.actrange[1]:g}]"
+    return text + (" (actearly in MuJoCo)" if a.actearly else "")
 
 
 def _region(dm, half_widths: Mapping[str, float]) -> tuple[RegionAxis, ...]:
@@ -269,8 +303,9 @@ class _Watch:
 
 
 def _mujoco_state(dm, na: int):
+    # Every actuator state (a DC motor's current, an activation) is its actuator's act.
     currents = [(k, a.name) for k, a in enumerate(a for a in dm.actuators
-                                                   if a.current is not None)]
+                                                   if a.state is not None)]
 
     def state(params, model, z):
         import mujoco
@@ -283,6 +318,15 @@ def _mujoco_state(dm, na: int):
             act[:, model.actuator_actadr[aid]] = z[:, 2 * nc + k]
         return qpos, qvel, act
     return state
+
+
+def _order_cap(dm) -> float | None:
+    """1 when an activation is filterexact, actearly or clamped to an actrange, else None
+    (module docstring)."""
+    if any(a.kind == "filterexact" or a.actearly or a.actrange is not None
+           for a in dm.actuators if a.activation is not None):
+        return 1.0
+    return None
 
 
 def _accurate(spec, timestep: float) -> None:
@@ -345,6 +389,10 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
             return _law
         law = controller
     q_ref = np.asarray(dm.reference.coordinates, dtype=float)
+    # The actuator states start at the reference's: an activation at the keyframe's act
+    # (0 at qpos0), a current at 0.
+    act_ref = (np.zeros(len(acts)) if dm.reference.actuator_states is None
+               else np.asarray(dm.reference.actuator_states, dtype=float))
     watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
     has_watch = bool(watch.limits or watch.forces or watch.contacts)
 
@@ -365,13 +413,14 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         provenance={"file": f"the numbers of {path}"},
         system=lambda: s, parameter_vector=lambda params: dm.parameters,
         coordinates=coords, rates=rates, actuator_states=acts,
-        nominal=lambda params: (q_ref, np.zeros(len(q_ref)), np.zeros(len(acts))),
+        nominal=lambda params: (q_ref, np.zeros(len(q_ref)), act_ref),
         failure=watch if has_watch else None)
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),
         solref_steps=SOLREF_STEPS, check_every="period", user_dynamics=needs_callback,
-        outside_model=("joint_limit", "tendon_limit", "force_limit", "contact"))
+        outside_model=("joint_limit", "tendon_limit", "force_limit", "contact"),
+        order_cap=_order_cap(dm))
     defaults = SweepDefaults(
         region=_region(dm, region), compared={v.name: 1e-9 for v in coords},
         rank_by=independent_coords[0] if independent_coords else None,

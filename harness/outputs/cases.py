@@ -19,7 +19,10 @@ case_health.csv (every mechanism): per case and model, the outcome, the failure 
 the smallest condition (3) measure over the run and when, the largest |F(q)|, and how far
 the assembly moved the start: from the reference (keyframe, qpos0, nominal state) with the
 case's independent offsets to the start that closes the loops, the largest move of a
-dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``).
+dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``);
+for a mechanism with ranged actuator states (an activation's actrange) two more, last:
+the first sample at which one sat at a bound (``act_range_at``, s; empty when none) and
+its actuator (``act_range_actuator``).
 """
 
 from __future__ import annotations
@@ -58,6 +61,16 @@ def _fmt(value):
     if isinstance(value, (float, np.floating)):
         return "" if not np.isfinite(value) else repr(float(value))
     return str(value)
+
+
+def _range_columns(o, local: int, ranged: bool) -> dict:
+    """case_health.csv's last columns for a mechanism with ranged actuator states: the
+    first sample at which one sat at its range, and its actuator (empty when none)."""
+    if not ranged:
+        return {}
+    at = o.act_range_at[local] if o.act_range_at is not None else np.nan
+    who = o.act_range_actuator[local] if o.act_range_actuator is not None else ""
+    return {"act_range_at": _fmt(at), "act_range_actuator": who}
 
 
 class CaseTable:
@@ -140,6 +153,7 @@ class CaseTable:
 
     def _health(self, part: ChunkResult):
         shift, coordinate = start_shift(self.mechanism, self.config.nominal[0], part.initial)
+        ranged = bool(self.mechanism.system().actuator_ranges)
         for local, case in enumerate(part.ids):
             for model, o in part.outcomes.items():
                 yield {"case": int(case), "model": model, "outcome": o.outcome[local],
@@ -150,7 +164,8 @@ class CaseTable:
                        "failure_detail": (o.failure_detail[local]
                                           if o.failure_detail is not None else ""),
                        "start_shift": _fmt(shift[local]),
-                       "start_shift_coordinate": coordinate[local]}
+                       "start_shift_coordinate": coordinate[local],
+                       **_range_columns(o, local, ranged)}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:

@@ -487,7 +487,9 @@ class SweepConfig:
 
     @property
     def mujoco_order(self) -> float:
-        return self.mujoco_setups[0].order
+        # The integrator's nominal order, capped by what the model's actuators allow
+        # (PlantSpec.order_cap: an imported filterexact or actearly activation).
+        return self.mechanism.plant.order_of(self.mujoco_setups[0].integrator)
 
     @property
     def reduced_params(self):

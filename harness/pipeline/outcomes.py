@@ -41,6 +41,10 @@ class CaseOutcomes(CaseArrays):
     #: What failed, beyond the outcome's label: the part of the failure's reason after
     #: ':' (the limit, contact or MuJoCo warning by name), '' when none.
     failure_detail: np.ndarray | None = None
+    #: s: the first sample at which an actuator state with a range (an activation's
+    #: actrange) sat at a bound, NaN when none did; and that state's actuator ('').
+    act_range_at: np.ndarray | None = None
+    act_range_actuator: np.ndarray | None = None
 
     def failure_labels(self) -> np.ndarray:
         """The failure per case ('' when none), as the verdict rules take it."""
@@ -48,11 +52,29 @@ class CaseOutcomes(CaseArrays):
                         self.outcome).astype(object)
 
 
+def range_reached(tr: Trajectories, ranged) -> tuple[np.ndarray, np.ndarray]:
+    """Per case, the first sample time at which a state of `ranged` ((column, lo, hi,
+    label) each) sat at a bound of its range (to 1e-12 relative: the exact model sets
+    it there, MuJoCo clamps it there), NaN when none; and the label ('' when none)."""
+    n = tr.z.shape[0]
+    at, who = np.full(n, np.nan), np.full(n, "", dtype=object)
+    for col, lo, hi, label in ranged:
+        a = tr.z[:, :, col]
+        tol = 1e-12 * max(1.0, abs(lo), abs(hi))
+        hit = (a <= lo + tol) | (a >= hi - tol)
+        first = np.argmax(hit, axis=1)
+        t = np.where(hit.any(axis=1), tr.t[first], np.nan)
+        earlier = np.isfinite(t) & ~(at <= t)
+        at, who = np.where(earlier, t, at), np.where(earlier, label, who)
+    return at, who
+
+
 def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: np.ndarray | None,
-                  limits: tuple[np.ndarray, np.ndarray] | None) -> CaseOutcomes:
+                  limits: tuple[np.ndarray, np.ndarray] | None, ranged=()) -> CaseOutcomes:
     """Per case: converged/unsettled/diverged of a closed loop (`band`: state -> settle
     band, `columns` their columns, `point` the equilibrium's values there), completed
-    otherwise, or the run's failure; and whether an input hit its `limits` (lo, hi)."""
+    otherwise, or the run's failure; whether an input hit its `limits` (lo, hi); and
+    when a ranged actuator state first reached its range (`ranged`: :func:`range_reached`)."""
     z = tr.z
     n = z.shape[0]
     if band:
@@ -99,7 +121,9 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
     return CaseOutcomes(outcome=outcome, final_distance=final, settling_time=settling,
                         saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
                         failed_at=tr.failed_at, min_conditioning=smallest,
-                        t_min_conditioning=t_smallest, failure_detail=detail)
+                        t_min_conditioning=t_smallest, failure_detail=detail,
+                        **dict(zip(("act_range_at", "act_range_actuator"),
+                                   range_reached(tr, ranged) if ranged else (None, None))))
 
 
 def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
@@ -113,7 +137,17 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     law = design.law if design is not None else config.law
     lo, hi = getattr(law, "lo", None), getattr(law, "hi", None)
     limits = None if lo is None or hi is None else (lo, hi)
-    return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits)
+    return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits,
+                         ranged=ranged_states(m))
+
+
+def ranged_states(m) -> list[tuple[int, float, float, str]]:
+    """(column, lo, hi, actuator) of each actuator state of mechanism `m` with a range."""
+    ranges = m.system().actuator_ranges
+    if not ranges:
+        return []
+    return [(m.column[v.name], r[0], r[1], v.actuator or v.name)
+            for v, r in zip(m.actuator_states, ranges) if r is not None]
 
 
 @dataclass

@@ -195,7 +195,9 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     if file_levels:
         # The error of the coarse level, the file's own.
         errors["mujoco_file"] = richardson_error(file_levels[0].z, file_levels[1].z,
-                                                 file_setups[0].order, level="coarse")
+                                                 config.mechanism.plant.order_of(
+                                                     file_setups[0].integrator),
+                                                 level="coarse")
     running = {name: running_samples(r) for name, r in runs_.items()}
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
