@@ -1,0 +1,434 @@
+"""Actuator dynamics of an imported MJCF: activations of dyntype integrator, filter and
+filterexact as actuator states of the exact model, actrange as a projected ODE, actearly,
+and the refusals of what the exact model does not carry (delay, nsample, muscle).
+
+Independent references: MuJoCo's own ``act_dot`` and ``actuator_force`` at random states
+(which the derivation never calls), and closed forms: a filtered position servo on a
+slide with no gravity is the linear ODE x' = v, v' = (kp a - kp x - kv v)/M,
+a' = (u - a)/tau, solved by the matrix exponential of its augmented 4 x 4 system
+(scipy.linalg.expm); an integrated-velocity servo (intvelocity) whose activation a' = u
+reaches its actrange is that linear ODE up to t* = (hi - a0)/u and the 3 x 3 one with
+a = hi after it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import scipy.linalg as sl
+import sympy as sp
+from helpers.cli import run_cli
+
+from reduced_model.mjcf import UnsupportedModelError, derive_mjcf, load_model
+from reduced_model.simulation import FormRunner
+
+ROOT = Path(__file__).resolve().parents[1]
+FILTERED_SERVO = ROOT / "mjcf" / "examples" / "filtered_servo.xml"
+#: Round-off with a margin of ~100 (as tests/test_mjcf_import.py: both sides evaluate the
+#: same quantities from the same doubles through different formulas).
+RTOL = 1e-12
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(np.abs(a).max(), np.abs(b).max(), 1e-300)
+    return float(np.abs(a - b).max() / scale)
+
+
+# =====================================================================================
+# 1. Per element: the activation's rate and the force against MuJoCo
+# =====================================================================================
+
+#: A hinge loop closed by a connect, with one actuator of each dynamics the importer
+#: takes, on joints and on a fixed tendon, and a keyframe that sets their act.
+ACTUATED = """
+<mujoco model="actdyn">
+  <option gravity="0 0 -9.81" timestep="0.002"/>
+  <worldbody>
+    <body name="a"><joint name="ja" type="hinge" axis="0 1 0" damping="0.02"/>
+      <inertial pos="0.1 0 0" mass="0.3" diaginertia="1e-3 2e-3 1e-3"/>
+      <body name="b" pos="0.2 0 0"><joint name="jb" type="hinge" axis="0 1 0"/>
+        <inertial pos="0.1 0 0" mass="0.2" diaginertia="1e-3 2e-3 1e-3"/>
+        <site name="tip" pos="0.2 0 0"/></body></body>
+    <body name="c" pos="0.3 0 0"><joint name="jc" type="hinge" axis="0 1 0"/>
+      <inertial pos="0.1 0 0" mass="0.3" diaginertia="1e-3 2e-3 1e-3"/>
+      <site name="ctip" pos="0.15 0 0"/></body>
+  </worldbody>
+  <equality><connect name="close" site1="tip" site2="ctip"/></equality>
+  <tendon><fixed name="fx"><joint joint="ja" coef="0.5"/><joint joint="jc" coef="-1.2"/></fixed>
+  </tendon>
+  <actuator>
+    <general name="flt" joint="ja" gear="1.5" dyntype="filter" dynprm="0.07" gainprm="2"
+             biastype="affine" biasprm="0.1 -1 -0.2"/>
+    <position name="pos" joint="jb" kp="3" kv="0.2" timeconst="0.05"/>
+    <intvelocity name="iv" joint="jc" kp="2" kv="0.1" actrange="-1 1"/>
+    <cylinder name="cyl" tendon="fx" timeconst="0.03" area="0.4" bias="0.2 -0.5 -0.1"/>
+    <general name="aff" joint="ja" dyntype="filterexact" dynprm="0.2" gaintype="affine"
+             gainprm="1 0.5 -0.3" actlimited="true" actrange="-2 3"/>
+  </actuator>
+  <keyframe><key name="home" qpos="0 0 0" act="0.1 -0.2 0.3 0.4 -0.5"/></keyframe>
+</mujoco>
+"""
+
+
+def _set(dm, model, data, q, w, x, u):
+    qpos, qvel = dm.to_mujoco(q[None, :], w[None, :])
+    data.qpos[:], data.qvel[:] = qpos[0], qvel[0]
+    for k, a in enumerate(a for a in dm.actuators if a.state is not None):
+        data.act[model.actuator_actadr[a.actuator_id]] = x[k]
+    for k, a in enumerate(dm.actuators):
+        data.ctrl[a.ctrladr] = u[k]
+    mujoco.mj_forward(model, data)
+
+
+def _forces(dm):
+    """Each actuator's force as a function of (q, w, x, u), in actuator order."""
+    s = dm.system
+    args = ([c.symbol for c in dm.coordinates] + [c.velocity for c in dm.coordinates]
+            + list(s.actuator_states) + list(s.inputs))
+    values = dict(zip(s.parameters, dm.parameters))
+    return [sp.lambdify(args, sp.sympify(a.force).subs(values), "numpy") for a in dm.actuators]
+
+
+def test_activation_kinds_states_and_ranges_are_read_as_mujoco_compiles_them():
+    dm = derive_mjcf(ACTUATED, reference="home")
+    kinds = {a.name: a.kind for a in dm.actuators}
+    assert kinds == {"flt": "filter", "pos": "filterexact", "iv": "integrator",
+                     "cyl": "filter", "aff": "filterexact"}
+    assert [str(x) for x in dm.system.actuator_states] == [
+        "act_flt", "act_pos", "act_iv", "act_cyl", "act_aff"]
+    assert dm.system.actuator_ranges == (None, None, (-1.0, 1.0), None, (-2.0, 3.0))
+    # The keyframe's act is the reference's activation, actuator by actuator.
+    assert list(dm.reference.actuator_states) == [0.1, -0.2, 0.3, 0.4, -0.5]
+    # -1/tau of each filter is a parameter-only linear coefficient (ETDRK4's exact pole);
+    # the integrator has none. Compared exactly: both are 1/tau of the same double.
+    lin = dm.numeric().linear_coefficients(dm.parameters)[-5:]
+    assert list(lin) == [-1 / 0.07, -1 / 0.05, 0.0, -1 / 0.03, -1 / 0.2]
+
+
+def test_activation_rates_and_forces_equal_mujocos_at_random_states():
+    dm = derive_mjcf(ACTUATED)
+    model = load_model(ACTUATED)
+    data = mujoco.MjData(model)
+    nm = dm.numeric()
+    forces = _forces(dm)
+    rng = np.random.default_rng(5)
+    dofs = [c.dofadr for c in dm.coordinates]
+    for _ in range(6):
+        q = dm.reference.coordinates + rng.uniform(-0.4, 0.4, 3)
+        w = rng.uniform(-2, 2, 3)
+        # Inside every actrange: there the projected rate is the raw one MuJoCo reports
+        # (MuJoCo clamps act after its step, not act_dot).
+        x = rng.uniform(-0.9, 0.9, 5)
+        u = rng.uniform(-1, 1, 5)
+        _set(dm, model, data, q, w, x, u)
+        rate = nm.actuator_rates_full(q[None], w[None], x[None], u[None], dm.parameters)[0]
+        assert _rel(rate, data.act_dot) < RTOL
+        ours = [float(f(*q, *w, *x, *u)) for f in forces]
+        assert _rel(ours, data.actuator_force) < RTOL
+        h = nm.full_forcing(q[None], w[None], x[None], u[None], dm.parameters)[0]
+        theirs = (data.qfrc_passive - data.qfrc_bias + data.qfrc_actuator)[dofs]
+        assert _rel(h, theirs) < RTOL
+
+
+def test_actearly_is_the_same_ode_and_mujocos_force_takes_the_next_steps_act():
+    """actearly changes only MuJoCo's step: its force is gain * act_next + bias with
+    act_next = act + dt act_dot (filter), act + (u - act)(1 - exp(-dt/tau))
+    (filterexact), the exact model's force at that act: an O(dt) difference."""
+    xml = ACTUATED.replace('dynprm="0.07"', 'dynprm="0.07" actearly="true"').replace(
+        'dynprm="0.2"', 'dynprm="0.2" actearly="true"')
+    dm = derive_mjcf(xml)
+    assert [a.actearly for a in dm.actuators] == [True, False, False, False, True]
+    assert dm.system.actuator_rates == derive_mjcf(ACTUATED).system.actuator_rates
+    model = load_model(xml)
+    data = mujoco.MjData(model)
+    forces = _forces(dm)
+    dt = model.opt.timestep
+    q, w = dm.reference.coordinates + 0.1, np.array([0.5, -0.3, 0.2])
+    x, u = np.array([0.3, -0.1, 0.2, 0.4, -0.6]), np.array([0.8, 0.2, -0.4, 0.5, 0.9])
+    _set(dm, model, data, q, w, x, u)
+    x_next = x.copy()
+    x_next[0] = x[0] + dt * (u[0] - x[0]) / 0.07
+    x_next[4] = x[4] + (u[4] - x[4]) * -np.expm1(-dt / 0.2)
+    for k in (0, 4):
+        assert float(forces[k](*q, *w, *x_next, *u)) == pytest.approx(
+            data.actuator_force[k], rel=RTOL)
+        # ... and not the force at the current act: the difference is gain * dt * rate.
+        assert abs(float(forces[k](*q, *w, *x, *u)) - data.actuator_force[k]) > 1e-3
+
+
+# =====================================================================================
+# 2. Closed forms
+# =====================================================================================
+
+KP, KV, TAU, M = 10.0, 1.0, 0.1, 1.0
+
+
+def _slides(actuator: str) -> str:
+    """Two carts of total mass M = 1 kg held at equal travel (one coordinate, one row),
+    no gravity, driven by `actuator` on the first."""
+    return f"""
+    <mujoco model="carts"><option gravity="0 0 0" timestep="0.002" integrator="RK4"/>
+      <worldbody>
+        <body name="a"><joint name="x1" type="slide" axis="1 0 0"/>
+          <inertial pos="0 0 0" mass="0.6" diaginertia="1 1 1"/></body>
+        <body name="b" pos="0 1 0"><joint name="x2" type="slide" axis="1 0 0"/>
+          <inertial pos="0 0 0" mass="0.4" diaginertia="1 1 1"/></body>
+      </worldbody>
+      <equality><joint joint1="x2" joint2="x1" polycoef="0 1 0 0 0"/></equality>
+      <actuator>{actuator}</actuator>
+    </mujoco>"""
+
+
+def _one_slide(dyntype: str, actearly: bool) -> str:
+    """The same dynamics in MuJoCo with no constraint (so nothing soft): one 1 kg slide."""
+    return f"""
+    <mujoco><option gravity="0 0 0" integrator="RK4"/>
+      <worldbody><body><joint name="x" type="slide" axis="1 0 0"/>
+        <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></worldbody>
+      <actuator><general joint="x" dyntype="{dyntype}" dynprm="{TAU}" gainprm="{KP}"
+        biastype="affine" biasprm="0 -{KP} -{KV}" actearly="{str(actearly).lower()}"/>
+      </actuator></mujoco>"""
+
+
+def _servo_closed_form(t: np.ndarray, u: float) -> np.ndarray:
+    """(x, v, a) of the filtered servo from rest at times `t`: expm of the augmented
+    linear system [x, v, a, 1]."""
+    A = np.zeros((4, 4))
+    A[0, 1] = 1.0
+    A[1, :3] = [-KP / M, -KV / M, KP / M]
+    A[2, 2], A[2, 3] = -1 / TAU, u / TAU
+    return np.array([(sl.expm(A * tk) @ [0, 0, 0, 1.0])[:3] for tk in t])
+
+
+def _exact_run(dm, u, h, duration, sample, locate=True):
+    runner = FormRunner(dm.numeric(), dm.parameters)
+    runner.locate_switches = locate
+    s = dm.system
+    z0 = np.zeros((len(np.atleast_1d(u)), len(runner.numeric.state_order)))
+    uu = np.asarray(u, dtype=float).reshape(-1, 1)
+    res = runner.simulate(z0, lambda t, z: uu[:len(z)], duration=duration, control_period=h,
+                          substeps=1, sample_period=sample, scheme="rk4")
+    order = runner.numeric.state_order
+    cols = [order.index(c) for c in (s.independent[0], s.independent_velocities[0],
+                                     s.actuator_states[0])]
+    return res.t, res.z[:, :, cols]
+
+
+@pytest.mark.parametrize("shortcut", [
+    f'<general name="s" joint="x1" dyntype="filter" dynprm="{TAU}" gainprm="{KP}" '
+    f'biastype="affine" biasprm="0 -{KP} -{KV}"/>',
+    f'<position name="s" joint="x1" kp="{KP}" kv="{KV}" timeconst="{TAU}"/>'],
+    ids=["filter", "filterexact"])
+def test_filtered_servo_follows_its_closed_form_to_rk4_step_error(shortcut):
+    dm = derive_mjcf(_slides(shortcut))
+    u = 0.05
+    errors = []
+    for h in (4e-3, 2e-3):
+        t, z = _exact_run(dm, u, h, 1.0, 0.02)
+        errors.append(np.abs(z[0] - _servo_closed_form(t, u)).max())
+    # filter and filterexact are the same ODE in continuous time: the exact model is
+    # that ODE, integrated by RK4 with the filter's pole -1/tau (h/tau = 0.04) inside
+    # its accurate range. Its error is RK4's, fourth order: halving h divides it by 16
+    # (measured 16.3); 4.1e-10 at 4 ms (measured; x2.5 margin) on a motion of 0.05 m.
+    assert errors[0] / errors[1] == pytest.approx(16, rel=0.1)
+    assert errors[0] < 1e-9
+
+
+@pytest.mark.parametrize("dyntype, actearly, order", [
+    ("filter", False, 4.0), ("filterexact", False, 1.0), ("filter", True, 1.0),
+    ("filterexact", True, 1.0)])
+def test_mujoco_converges_to_the_closed_form_at_the_order_the_harness_expects(
+        dyntype, actearly, order):
+    """MuJoCo's RK4 on the servo of one slide (nothing soft), against the closed form:
+    the plain filter is RK4's fourth order; filterexact (its exact update takes RK4's
+    averaged act_dot) and actearly (the force at act + dt act_dot) are first order, the
+    cap the harness puts on such a model's nominal order (PlantSpec.order_cap)."""
+    u, T = 0.05, 1.0
+    exact = _servo_closed_form(np.array([T]), u)[0]
+    model = load_model(_one_slide(dyntype, actearly))
+    errors = []
+    for dt in (4e-3, 2e-3, 1e-3):
+        model.opt.timestep = dt
+        data = mujoco.MjData(model)
+        data.ctrl[0] = u
+        for _ in range(round(T / dt)):
+            mujoco.mj_step(model, data)
+        errors.append(np.abs(np.r_[data.qpos[0], data.qvel[0], data.act[0]] - exact).max())
+    observed = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    # Measured 4.002-4.005 (filter) and 0.997-1.000 (the others) over these halvings; 0.1 is
+    # well inside the 0.2 band the harness judges an observed order by.
+    assert np.all(np.abs(observed - order) < 0.1), observed
+
+
+INTVEL_KP, INTVEL_KV, HI = 10.0, 2.0, 0.0314159
+
+
+def _intvelocity_closed_form(T: float, u: float) -> np.ndarray:
+    """(x, v, a) at T of the integrated-velocity servo from rest, a' = u until a = HI at
+    t* = HI/u, then a = HI: expm of each piece's augmented linear system."""
+    ts = HI / u
+    A = np.zeros((4, 4))
+    A[0, 1] = 1.0
+    A[1, :3] = [-INTVEL_KP / M, -INTVEL_KV / M, INTVEL_KP / M]
+    A[2, 3] = u
+    if T <= ts:
+        return (sl.expm(A * T) @ [0, 0, 0, 1.0])[:3]
+    z = sl.expm(A * ts) @ [0, 0, 0, 1.0]
+    B = np.array([[0, 1, 0], [-INTVEL_KP / M, -INTVEL_KV / M, INTVEL_KP * HI / M], [0, 0, 0]])
+    y = sl.expm(B * (T - ts)) @ [z[0], z[1], 1.0]
+    return np.array([y[0], y[1], HI])
+
+
+@pytest.fixture(scope="module")
+def intvelocity():
+    return derive_mjcf(_slides(f'<intvelocity name="iv" joint="x1" kp="{INTVEL_KP}" '
+                              f'kv="{INTVEL_KV}" actrange="-0.01 {HI}"/>'))
+
+
+def test_a_clamped_integrator_follows_its_piecewise_closed_form(intvelocity):
+    dm = intvelocity
+    assert dm.system.actuator_ranges == ((-0.01, HI),)
+    # Held inputs that put the switch t* = HI/u at different fractions of the step.
+    us = np.array([0.1, 0.0981, 0.0913, 0.0877, 0.0805])
+    T = 1.0
+    exact = np.array([_intvelocity_closed_form(T, u) for u in us])
+    worst = {}
+    for locate in (True, False):
+        worst[locate] = []
+        for h in (1e-2, 5e-3, 2.5e-3):
+            _, z = _exact_run(dm, us, h, T, T, locate=locate)
+            worst[locate].append(np.abs(z[:, -1] - exact).max())
+            # The activation sits exactly at its bound once it got there (it is set
+            # there at the switch and its outward rate is zeroed).
+            assert np.all(z[:, -1, 2] == HI)
+    located, clipped = np.array(worst[True]), np.array(worst[False])
+    # With the switch located the step across it is split there and RK4 keeps its fourth
+    # order: measured 7.8e-10, 4.8e-11, 3.0e-12 (orders 4.01, 4.01) over five switch
+    # positions; without, the step across is O(h^2) in the state, and how much of that
+    # a run keeps depends on where in its step the switch falls (measured 4.7e-6,
+    # 2.2e-7, 1.95e-7 here; over eleven positions the worst case went 4.6e-6, 1.2e-6,
+    # 2.9e-7: order 2.00). So: within 0.1 h^2 (the measured worst 0.046 h^2) and far
+    # above the located error at every step.
+    assert np.all(np.abs(np.log2(located[:-1] / located[1:]) - 4) < 0.2), located
+    assert located[0] < 2e-9
+    hs = np.array([1e-2, 5e-3, 2.5e-3])
+    assert np.all(clipped <= 0.1 * hs**2), clipped
+    assert np.all(clipped > 1e3 * located), (clipped, located)
+
+
+def test_the_range_holds_and_leaves_with_the_input(intvelocity):
+    """At the bound the rate points out (u > 0): held there; a negative input moves it
+    away at once (a' = u < 0 is inward: not zeroed)."""
+    dm = intvelocity
+    runner = FormRunner(dm.numeric(), dm.parameters)
+    order = [str(x) for x in runner.numeric.state_order]
+    z = np.zeros((2, len(order)))
+    z[:, order.index("act_iv")] = HI
+    dz = runner.rhs(z, np.array([[0.3], [-0.3]]))
+    assert dz[0, order.index("act_iv")] == 0.0 and dz[1, order.index("act_iv")] == -0.3
+
+
+# =====================================================================================
+# 3. The harness: validate on the example, the keyframe's act, refusals
+# =====================================================================================
+
+def test_params_lists_the_activations_in_the_state_table():
+    res = run_cli("params", "--mjcf", FILTERED_SERVO)
+    assert res.returncode == 0, res.stderr
+    names = [ln.split()[1] for ln in res.stdout.splitlines() if ln.startswith("   ")]
+    assert names[-2:] == ["act_servo", "act_push"]
+
+
+@pytest.mark.slow
+def test_validate_maps_act_and_mujoco_agrees_with_the_exact_model(tmp_path):
+    out = tmp_path / "run"
+    res = run_cli("validate", "--mjcf", FILTERED_SERVO, "--ctrl", "servo=0.02,push=0.1",
+                  "--cases", "4", "--duration", "0.5", "--workers", "1", "--no-logs",
+                  "--seed", "3", "--out", out, "--json")
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 4}
+    assert s["pairs"]["mujoco_file~redundant"]["verdicts"] == {"consistent": 4}
+    # The two exact forms: the same projected ODE, the same located switch (measured
+    # 3.5e-18 m apart; the bound 1e-12 is RK4's O(h^4) difference of two forms, as the
+    # crank-rocker's 1e-10 on a motion 100x larger).
+    assert s["pairs"]["redundant~multipliers"]["lead"]["max_raw"] < 1e-12
+    # A filterexact servo and a clamped intvelocity: MuJoCo's nominal order here is 1
+    # (order_cap), and its observed order sits there (measured 1.0002 on every case).
+    order = s["observed_order"]
+    assert order["nominal"] == 1.0 and order["within_0.2_of_nominal"] == 4
+    with open(out / "case_health.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    header = list(rows[0])
+    assert header[-2:] == ["act_range_at", "act_range_actuator"]
+    assert header[:10] == ["case", "model", "outcome", "failed_at", "min_conditioning",
+                           "t_min_conditioning", "max_residual", "failure_detail",
+                           "start_shift", "start_shift_coordinate"]
+    # push's act = 0.1 t reaches 0.0314 at t = 0.314 s: the first sample (every 0.02 s)
+    # at the bound is 0.32 s, on every model.
+    assert {(r["act_range_at"], r["act_range_actuator"]) for r in rows} == {("0.32", "push")}
+
+
+def test_a_keyframes_act_is_the_cases_start_and_maps_onto_mujocos_act(tmp_path):
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    path = tmp_path / "keyed.xml"
+    path.write_text(FILTERED_SERVO.read_text().replace(
+        "</mujoco>", '  <keyframe><key name="set" qpos="0.01 0.01" act="0.015 0.02"/>'
+                     "</keyframe>\n</mujoco>"))
+    m = mjcf_mechanism(path, key="set")
+    # validate's cases start at the nominal state: the keyframe's act (qpos0: zero).
+    q, qd, x = m.nominal_state(m.preset())
+    assert list(x) == [0.015, 0.02]
+    assert list(mjcf_mechanism(FILTERED_SERVO).nominal_state(m.preset())[2]) == [0.0, 0.0]
+    model = mujoco.MjModel.from_xml_path(str(path))
+    z = np.concatenate([q, qd, [0.011, -0.007]])[None]
+    _, _, act = m.plant.mujoco_state(m.preset(), model, z)
+    assert list(act[0, model.actuator_actadr]) == [0.011, -0.007]
+    # simulate starts its actuator states at 0 unless --ic sets them: set, they are
+    # MuJoCo's act and the exact model's activation alike, and with ctrl equal to the
+    # servo's activation and a zero push both hold.
+    for model_name in ("redundant", "mujoco"):
+        res = run_cli("simulate", "--mjcf", path, "--key", "set", "--model", model_name,
+                      "--ctrl", "servo=0.015,push=0", "--ic", "act_servo=0.015,act_push=0.02",
+                      "--duration", "0.02", "--sample", "0.01", "--json")
+        assert res.returncode == 0, res.stderr
+        doc = json.loads(res.stdout)
+        assert doc["act_servo"][0] == 0.015 and doc["act_push"][0] == 0.02
+        # a' = (u - a)/tau = 0 exactly and a' = u = 0: the same doubles throughout.
+        assert doc["act_servo"][-1] == 0.015 and doc["act_push"][-1] == 0.02
+
+
+@pytest.mark.parametrize("attribute, fragment", [
+    ('nsample="4" delay="0.004"', "actuator 'push' (index 1): delay=0.004 s"),
+    ('nsample="4"', "actuator 'push' (index 1): nsample=4"),
+])
+def test_delay_and_nsample_are_refused_in_one_line_exit_2(tmp_path, attribute, fragment):
+    path = tmp_path / "late.xml"
+    path.write_text(FILTERED_SERVO.read_text().replace(
+        '<intvelocity name="push"', f'<intvelocity name="push" {attribute}'))
+    res = run_cli("validate", "--mjcf", path, "--out", tmp_path / "run")
+    assert res.returncode == 2 and fragment in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+def test_muscle_is_refused_in_one_line_exit_2(tmp_path):
+    path = tmp_path / "muscle.xml"
+    path.write_text(FILTERED_SERVO.read_text().replace(
+        "</actuator>", '  <muscle name="mu" joint="lead" lengthrange="-1 1"/>\n  </actuator>'))
+    res = run_cli("validate", "--mjcf", path, "--out", tmp_path / "run")
+    assert res.returncode == 2 and "actuator 'mu' (index 2): dyntype mjDYN_MUSCLE" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_filter_of_zero_time_constant_is_refused():
+    xml = _slides('<general name="f0" joint="x1" dyntype="filter" dynprm="0" gainprm="1"/>')
+    with pytest.raises(UnsupportedModelError, match=r"actuator 'f0' \(index 0\): dyntype "
+                       r"filter with time constant dynprm\[0\]=0.0 \(must be > 0\)"):
+        derive_mjcf(xml)
