@@ -39,8 +39,9 @@ Only the compiled model's static data, through MuJoCo's parser and compiler
 * actuators: ``actuator_trntype``/``trnid``, ``gear``, ``dyntype``/``gaintype``/
   ``biastype`` and their ``prm``, ``ctrlrange``/``ctrllimited``,
   ``forcerange``/``forcelimited``, ``actuator_damping``, ``actuator_armature``,
-  ``ctrladr``/``ctrlnum``/``ctrlspec``, ``outadr``, ``delay``, the dcmotor's compiled
-  parameters;
+  ``ctrladr``/``ctrlnum``/``ctrlspec``, ``outadr``, ``delay``, ``history`` (nsample),
+  ``actnum``/``actadr``, ``actlimited``/``actrange``, ``actearly``, the dcmotor's
+  compiled parameters; keyframes' ``key_act``;
 * ``opt`` (gravity, flags, timestep, integrator, solver), keyframes, geoms' contact
   filters (``contype``/``conaffinity``, ``exclude_signature``, ``pair_*``) and names.
 
@@ -68,13 +69,17 @@ Hinge and slide joints in a tree with armature, damping, stiffness and springref
 loops closed by ``connect`` (body or site form) and ``weld``; ``joint`` and
 ``tendon`` equalities; fixed and spatial tendons through sites; gravity (and
 gravcomp); ``motor``/``position``/``general`` actuators with fixed or affine gain and
-none or affine bias; the plain dcmotor and the harness's DC motor. Everything else
+none or affine bias, without dynamics or with an activation of dyntype integrator,
+filter or filterexact (``position`` with ``timeconst``, ``cylinder``, ``intvelocity``;
+``actrange`` and ``actearly``: :mod:`.actuators`); the plain dcmotor and the harness's
+DC motor. Everything else
 that would change the motion raises :class:`UnsupportedModelError` with one line
 naming the element: ball and free joints in the mechanism (a kinematic tree that
 holds one and is coupled to nothing else by an equality, tendon or actuator, e.g. a
 free object in the scene, is left out and reported in ``DerivedModel.excluded``),
 frictionloss, flex, plugins, tendons wrapping geoms or through pulleys (when they
-carry anything), other actuator dynamics/gains/biases/transmissions, actuator delay,
+carry anything), other actuator dynamics (muscle)/gains/biases/transmissions, actuator
+delay and nsample,
 dcmotor options beyond the plain voltage-driven motor, polynomial damping v|v|,
 spring deadbands and plasticity, fluid forces, mocap bodies in the mechanism.
 

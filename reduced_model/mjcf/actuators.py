@@ -19,6 +19,23 @@ current is algebraic: force = (K/R) V - (K^2/R) l', an affine actuator. The harn
 own DC motor (a ``general`` actuator with ``dyntype="user"``, ``dynprm = (La, Ra, k1)``,
 fixed gain k2, whose activation is the armature current; harness/native/
 armature_current.c) is the DCMotor with La, Ra, k1 and k2 reduced by the gear.
+
+Activation dynamics (XMLreference general/dyntype; computation, "Stateful actuators"):
+an affine actuator of dyntype integrator, filter or filterexact (``position`` with
+``timeconst`` > 0 compiles to filterexact, ``cylinder`` to filter, ``intvelocity`` to
+integrator) has one activation ``act_NAME``, an actuator state of the system, with
+da/dt = ctrl (integrator) or (ctrl - a)/tau, tau = ``dynprm[0]`` (filter and
+filterexact: the same ODE; MuJoCo steps the first by Euler and the second exactly), and
+force = gain * act + bias: MuJoCo uses the activation in place of ctrl. -1/tau is a
+parameter-only linear coefficient, which ETDRK4 integrates exactly. tau = 0 is refused
+(MuJoCo divides by max(mjMINVAL, tau)). ``actlimited``/``actrange`` keeps the
+activation in range: the system's ``actuator_ranges`` (a projected ODE, integrated by
+:mod:`reduced_model.projection` with its switches located). ``actearly`` is the same ODE:
+MuJoCo's force then takes the next step's activation (act + dt act_dot, or the exact
+update), an O(dt) difference that vanishes as dt -> 0; it is recorded
+(``ActuatorInfo.actearly``) and accepted, and the harness counts MuJoCo's order on such
+a model as 1 (harness.mechanisms.from_mjcf). Refused (reading.py): delay, nsample,
+muscle, more than one activation per actuator.
 """
 
 from __future__ import annotations
