@@ -206,14 +206,14 @@ def _servo_closed_form(t: np.ndarray, u: float) -> np.ndarray:
     return np.array([(sl.expm(A * tk) @ [0, 0, 0, 1.0])[:3] for tk in t])
 
 
-def _exact_run(dm, u, h, duration, sample, locate=True):
+def _exact_run(dm, u, h, duration, sample, locate=True, scheme="rk4"):
     runner = FormRunner(dm.numeric(), dm.parameters)
     runner.locate_switches = locate
     s = dm.system
     z0 = np.zeros((len(np.atleast_1d(u)), len(runner.numeric.state_order)))
     uu = np.asarray(u, dtype=float).reshape(-1, 1)
     res = runner.simulate(z0, lambda t, z: uu[:len(z)], duration=duration, control_period=h,
-                          substeps=1, sample_period=sample, scheme="rk4")
+                          substeps=1, sample_period=sample, scheme=scheme)
     order = runner.numeric.state_order
     cols = [order.index(c) for c in (s.independent[0], s.independent_velocities[0],
                                      s.actuator_states[0])]
@@ -320,6 +320,43 @@ def test_a_clamped_integrator_follows_its_piecewise_closed_form(intvelocity):
     hs = np.array([1e-2, 5e-3, 2.5e-3])
     assert np.all(clipped <= 0.1 * hs**2), clipped
     assert np.all(clipped > 1e3 * located), (clipped, located)
+
+
+def _clamped_filter_closed_form(T: float, u: float, hi: float) -> np.ndarray:
+    """(x, v, a) at T of the filtered servo from rest with a clamped at `hi` < u:
+    a = u (1 - exp(-t/tau)) reaches hi at t* = -tau log(1 - hi/u), then stays."""
+    ts = -TAU * np.log1p(-hi / u)
+    A = np.zeros((4, 4))
+    A[0, 1] = 1.0
+    A[1, :3] = [-KP / M, -KV / M, KP / M]
+    A[2, 2], A[2, 3] = -1 / TAU, u / TAU
+    z = sl.expm(A * ts) @ [0, 0, 0, 1.0]
+    B = np.array([[0, 1, 0], [-KP / M, -KV / M, KP * hi / M], [0, 0, 0]])
+    y = sl.expm(B * (T - ts)) @ [z[0], z[1], 1.0]
+    return np.array([y[0], y[1], hi])
+
+
+@pytest.mark.parametrize("scheme", ["rk4", "etdrk4"])
+def test_a_clamped_filter_follows_its_closed_form_on_either_scheme(scheme):
+    """The located switch of a state with a linear part: ETDRK4's sub-steps take their
+    coefficients per row (projection._coefficients), RK4's are ETDRK4's with c = 0."""
+    hi = 0.03
+    dm = derive_mjcf(_slides(
+        f'<general name="s" joint="x1" dyntype="filterexact" dynprm="{TAU}" gainprm="{KP}" '
+        f'biastype="affine" biasprm="0 -{KP} -{KV}" actlimited="true" '
+        f'actrange="-0.01 {hi}"/>'))
+    us = np.array([0.05, 0.047, 0.043, 0.041, 0.038])
+    exact = np.array([_clamped_filter_closed_form(1.0, u, hi) for u in us])
+    errors = []
+    for h in (1e-2, 5e-3, 2.5e-3):
+        _, z = _exact_run(dm, us, h, 1.0, 1.0, scheme=scheme)
+        errors.append(np.abs(z[:, -1] - exact).max())
+    errors = np.array(errors)
+    # Fourth order across the switch: measured 8.0e-9, 4.8e-10, 2.9e-11 (RK4: orders
+    # 4.07, 4.03) and 1.6e-9, 1.0e-10, 6.3e-12 (ETDRK4, the pole -1/tau exact: 4.00,
+    # 4.00); x3 over the coarsest as the bound.
+    assert np.all(np.abs(np.log2(errors[:-1] / errors[1:]) - 4) < 0.2), errors
+    assert errors[0] < 3 * (8.0e-9 if scheme == "rk4" else 1.6e-9)
 
 
 def test_the_range_holds_and_leaves_with_the_input(intvelocity):
