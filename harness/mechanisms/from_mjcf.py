@@ -8,7 +8,8 @@ from it, so every study of the harness that needs no designed controller runs on
 What the declaration chooses (stated in every run's summary and report):
 
 * The state table: the derived coordinates (independent first, as the derivation chose
-  them or ``--independent`` named them), their rates, the DC motors' currents. Each
+  them or ``--independent`` named them), their rates, the DC motors' currents and the
+  activations of actuators with dynamics (``act_NAME``). Each
   coordinate is its joint's qpos; joints outside the mechanism (a free object left out)
   stay at the reference configuration.
 * Initial states: the reference configuration (the keyframe ``--key NAME``, or qpos0),
