@@ -539,7 +539,8 @@ def fit_run(args, mechanism, *, warn=None, progress=None) -> tuple:
             raise CLIError("--richardson", str(exc)) from None
         companion = Companion(other, 0.5 if args.richardson_ratio is None
                               else args.richardson_ratio,
-                              mechanism.default_plant.order if args.richardson_order is None
+                              mechanism.plant.order_of(mechanism.default_plant.integrator)
+                              if args.richardson_order is None
                               else args.richardson_order)
     noise = reading.parse_assignments(args.noise, "--noise", list(rec.measured), positive=True)
     if companion is not None and noise:

@@ -55,7 +55,8 @@ def add_parser(sub, mechanism) -> None:
     p.add_argument("--richardson-order", type=positive_float("--richardson-order"),
                    default=None, metavar="P",
                    help="with --richardson: the integrator's order of convergence (the "
-                        f"mechanism's MuJoCo plant's, {mechanism.default_plant.order:g})")
+                        f"mechanism's MuJoCo plant's, "
+                        f"{mechanism.plant.order_of(mechanism.default_plant.integrator):g})")
     p.add_argument("--max-iterations", type=int, default=40, metavar="N",
                    help="Levenberg-Marquardt iterations, 1..1000 (40)")
     p.add_argument("--out", metavar="DIR", help="run directory (default logs/fit-<time>)")
