@@ -375,6 +375,29 @@ def test_the_range_holds_and_leaves_with_the_input(intvelocity):
 # 3. The harness: validate on the example, the keyframe's act, refusals
 # =====================================================================================
 
+@pytest.mark.parametrize("actuator, cap", [
+    (f'<general name="s" joint="x1" dyntype="filter" dynprm="{TAU}" gainprm="{KP}"/>', None),
+    (f'<general name="s" joint="x1" dyntype="integrator" gainprm="{KP}"/>', None),
+    (f'<position name="s" joint="x1" kp="{KP}" timeconst="{TAU}"/>', 1.0),
+    (f'<general name="s" joint="x1" dyntype="filter" dynprm="{TAU}" gainprm="{KP}" '
+     'actearly="true"/>', 1.0),
+    (f'<intvelocity name="s" joint="x1" kp="{KP}" actrange="-1 1"/>', 1.0),
+    ('<motor name="s" joint="x1"/>', None)])
+def test_mujocos_nominal_order_is_capped_where_its_step_of_act_is_first_order(
+        tmp_path, actuator, cap):
+    """The cap of test_mujoco_converges_to_the_closed_form_at_the_order_the_harness_expects
+    (filterexact, actearly) and of a clamped act (MuJoCo clamps after the step: RK4's
+    inner stages see act beyond the bound), on the plant; RK4's nominal 2 is left to the
+    plain filter, integrator and motor."""
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    path = tmp_path / "m.xml"
+    path.write_text(_slides(actuator))
+    plant = mjcf_mechanism(path).plant
+    assert plant.order_cap == cap
+    assert plant.order_of("rk4") == (2.0 if cap is None else 1.0)
+    assert plant.order_of("implicitfast") == 1.0
+
+
 def test_params_lists_the_activations_in_the_state_table():
     res = run_cli("params", "--mjcf", FILTERED_SERVO)
     assert res.returncode == 0, res.stderr
