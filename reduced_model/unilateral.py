@@ -1,0 +1,560 @@
+r"""Joint and tendon limits as unilateral constraints of the exact model: a hybrid
+integrator with located events, plastic impacts and contact phases.
+
+A limit is a scalar function ``value(q)`` kept inside ``[lower, upper]``; each finite
+bound is one unilateral row :math:`g_i(q) \ge 0` (``value - lower`` or
+``upper - value``), with gradient :math:`a_i = \partial g_i/\partial q` and the
+velocity-product term :math:`\beta_i = \dot q^T (\partial^2 g_i/\partial q^2)\dot q`
+(so :math:`\ddot g_i = a_i \ddot q + \beta_i`), generated once from the sympy
+expressions (:func:`reduced_model.codegen.generate`, cached like the forms' code).
+A joint limit is linear in q (:math:`\beta = 0`); a tendon limit's gradient is the
+tendon length's.
+
+The equations of motion with the active rows :math:`S`, in either form's own velocities
+:math:`y` (all n+m rates for the multiplier form, the n independent ones for the
+redundant form):
+
+.. math:: \ddot y = \ddot y_{\rm free} + W A_y^T \mu,\qquad
+          \ddot g_S = A_y \ddot y + e = 0,\qquad \mu \ge 0,
+
+where :math:`\ddot y_{\rm free}` is the form's own right-hand side (the fast generated
+one), :math:`W` its inverse mass on the bilateral constraints' tangent space
+(multiplier form: :math:`M^{-1} - M^{-1}F_q^T(F_qM^{-1}F_q^T)^{-1}F_qM^{-1}`, i.e. the
+KKT system of :math:`M\ddot q = h + F_q^T\lambda + A^T\mu` with :math:`F_q\ddot q =
+-\gamma`; redundant form: :math:`M^{*-1}`, :math:`M^* = S_B^TMS_B`, :math:`S_B = [I; B]`),
+:math:`A_y` the rows' gradients in those velocities (:math:`A` or :math:`AS_B`) and
+:math:`e` their bias (:math:`\beta`, or :math:`\beta + A s_0` with :math:`s_0 = [0;
+-F_{q_d}^{-1}\gamma]`). Both forms thus carry the same contact force, each in its own
+coordinates: they agree in contact as in free flight.
+
+Events, per case (rows of the batch):
+
+* **impact**: an inactive row's :math:`g_i` changes sign over a step. The step fraction
+  :math:`\theta` with :math:`g_i(\Phi_{\theta h}(z)) = 0` (:math:`\Phi` the RK4 step) is
+  found by the Illinois variant of regula falsi to round-off; the case steps there,
+  takes the impact, and goes on with the rest of the step (the fixed step grid is kept).
+* **plastic impact law** (Moreau): every row with :math:`g_i \le` :data:`ON_LIMIT` is a
+  candidate; the impulses :math:`P \ge 0` solve the LCP
+  :math:`A_y v^+ \ge 0,\ P \ge 0,\ P^T A_y v^+ = 0` with :math:`v^+ = v^- + W A_y^T P`
+  (bilateral rows kept: :math:`F_q v^+ = 0`). That is the velocity projected onto the
+  tangent cone of the active limits in the mass-matrix metric; the kinetic energy lost is
+  exactly :math:`\frac12 (v^- - v^+)^T M (v^- - v^+)`, recorded per event.
+* **contact set**: after an impact (and at every control-period boundary, where the held
+  input jumps) the rows on the limit with zero normal velocity form the acceleration LCP
+  :math:`\ddot g = A_y\ddot y_{\rm free} + e + D\mu \ge 0,\ \mu\ge0,\ \mu^T\ddot g = 0`,
+  :math:`D = A_yWA_y^T`; the rows with :math:`\mu` in the solution's set stay in contact.
+* **release**: an active row's multiplier :math:`\mu_i` (compressive > 0) changes sign
+  over a step: located like an impact on :math:`\mu_i(\Phi_{\theta h}(z))`; the row is
+  dropped there.
+
+Simultaneous events are settled together: the LCPs are solved exactly by enumerating
+active sets (:func:`solve_lcp`; the sets of a few limits), never one row at a time.
+A case that starts with :math:`g_i \le` :data:`ON_LIMIT` starts in contact: an inward
+velocity is an impact at t = 0, a pressing force a contact phase.
+
+Free cases take the form's own batched step; only the cases in contact or crossing a
+limit in a step are stepped row by row.
+
+Limitations (stated): a row that enters and leaves within one step (a graze shorter
+than a step) is not seen; the root is that of the RK4 step's continuous extension in
+the step size, so the located time carries RK4's own error, O(h^4).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import sympy as sp
+
+from . import codegen
+from .integrators import ETDRK4, ZOHResult, steps_per
+from .numeric import NumericModel
+
+__all__ = ["UnilateralLimit", "LimitRows", "HybridStepper", "Event", "solve_lcp",
+           "integrate_hybrid", "ON_LIMIT"]
+
+#: |g| within which a row counts as on its limit (rad or m): the candidates of an impact
+#: or contact LCP. Located events leave |g| at round-off (~1e-16); a drift below this in
+#: a tendon row held for a long contact is still counted on the limit.
+ON_LIMIT = 1e-9
+#: Normal velocity below which a row on its limit is a contact candidate (after a plastic
+#: impact the LCP leaves it at round-off).
+AT_REST = 1e-9
+#: Illinois iterations at most (each one RK4 step of a fraction of h).
+ROOT_ITERATIONS = 60
+
+
+@dataclass(frozen=True)
+class UnilateralLimit:
+    """One limit: ``value(q)`` (sympy, in the system's coordinates and parameters) kept in
+    ``[lower, upper]`` (either may be infinite). ``kind`` ('joint'/'tendon') and ``name``
+    label its events."""
+
+    kind: str
+    name: str
+    value: sp.Expr
+    lower: float
+    upper: float
+
+
+@dataclass
+class Event:
+    """One event of a case: ``time``, ``limit`` (name), ``side`` ('lower'/'upper'),
+    ``kind`` ('impact', 'release' or 'contact' when a row joins the contact set without
+    an impulse), ``jump`` (the change of the row's value rate, d value/dt, across the
+    event), ``dissipated`` (kinetic energy lost, (v- - v+)^T M (v- - v+)/2),
+    ``residual`` (|event function| at the located time)."""
+
+    time: float
+    limit: str
+    side: str
+    kind: str
+    jump: float = 0.0
+    dissipated: float = 0.0
+    residual: float = 0.0
+
+
+def solve_lcp(D: np.ndarray, q: np.ndarray, *, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Solve w = D x + q, x >= 0, w >= 0, x.w = 0 exactly by enumerating the active sets
+    (smallest first): returns (x, w). D is a Delassus matrix A W A^T, symmetric positive
+    semi-definite; with D positive definite the solution is unique. Raises
+    ValueError when no set is feasible to `tol` (relative to the data's scale)."""
+    q = np.asarray(q, dtype=float)
+    k = len(q)
+    scale = max(1.0, float(np.max(np.abs(q), initial=0.0)),
+                float(np.max(np.abs(D), initial=0.0)))
+    best = None
+    for size in range(k + 1):
+        for S in itertools.combinations(range(k), size):
+            S = list(S)
+            x = np.zeros(k)
+            if S:
+                DS = D[np.ix_(S, S)]
+                try:
+                    x[S] = np.linalg.solve(DS, -q[S])
+                except np.linalg.LinAlgError:
+                    x[S] = np.linalg.lstsq(DS, -q[S], rcond=None)[0]
+            w = D @ x + q
+            viol = max(float(np.max(-x, initial=0.0)),
+                       float(np.max(-np.delete(w, S), initial=0.0)),
+                       float(np.max(np.abs(w[S]), initial=0.0)))
+            if viol <= tol * scale:
+                w[S] = 0.0
+                return np.maximum(x, 0.0), w
+            if best is None or viol < best[0]:
+                best = (viol, x, w)
+    raise ValueError(f"LCP: no complementary set within {tol:g} (best violation {best[0]:.3g})")
+
+
+class LimitRows:
+    """The unilateral rows of `limits` on a :class:`NumericModel`'s coordinates: values,
+    gradients (n+m) and the velocity-product terms, generated once and cached."""
+
+    def __init__(self, numeric: NumericModel, limits: Sequence[UnilateralLimit]):
+        self.numeric = numeric
+        s = numeric.system
+        self.limits = tuple(limits)
+        rows = []
+        for k, lim in enumerate(self.limits):
+            if np.isfinite(lim.lower):
+                rows.append((k, "lower", 1.0, float(lim.lower)))
+            if np.isfinite(lim.upper):
+                rows.append((k, "upper", -1.0, float(lim.upper)))
+        self.rows = rows
+        self.limit_of = np.array([r[0] for r in rows], dtype=int)
+        self.sign = np.array([r[2] for r in rows])
+        self.bound = np.array([r[3] for r in rows])
+        self.side = [r[1] for r in rows]
+        self.names = [self.limits[r[0]].name for r in rows]
+        exprs = [sp.sympify(lim.value) for lim in self.limits]
+        key = "unilateral:" + s.fingerprint() + ":" + "|".join(sp.srepr(e) for e in exprs)
+        source = codegen.cached_module(key, lambda: self._source(exprs))
+        self._value = codegen.compile_source(source, "limit_values")
+        self._grad = codegen.compile_source(source, "limit_gradients")
+        self._bias = codegen.compile_source(source, "limit_bias")
+
+    def _source(self, exprs) -> str:
+        s = self.numeric.system
+        q, w = sp.Matrix(s.coordinates), sp.Matrix(s.all_velocities)
+        L, N = len(exprs), len(s.coordinates)
+        grads = [sp.Matrix([e]).jacobian(q) for e in exprs]
+        bias = [(g * w).jacobian(q) * w for g in grads]
+        gen = codegen.generate
+        qa, wa = ("q", s.coordinates), ("w", s.all_velocities)
+        return "\n".join([
+            gen("limit_values", [qa], s.parameters, exprs, (L,)),
+            gen("limit_gradients", [qa], s.parameters, [g[0, j] for g in grads for j in range(N)],
+                (L, N)),
+            gen("limit_bias", [qa, wa], s.parameters, [b[0, 0] for b in bias], (L,)),
+        ])
+
+    def values(self, q, p) -> np.ndarray:
+        """The limits' values, batch x limits."""
+        return self._value(q, p)
+
+    def g(self, q, p) -> np.ndarray:
+        """The rows' distances g >= 0, batch x rows."""
+        return self.sign * (self._value(q, p)[:, self.limit_of] - self.bound)
+
+    def gradient(self, q, p) -> np.ndarray:
+        """dg/dq, batch x rows x (n+m)."""
+        return self.sign[:, None] * self._grad(q, p)[:, self.limit_of]
+
+    def bias(self, q, w, p) -> np.ndarray:
+        """w^T g_qq w, batch x rows."""
+        return self.sign * self._bias(q, w, p)[:, self.limit_of]
+
+
+@dataclass
+class _Contact:
+    """Per-case terms of the contact equations in the form's velocities (one row)."""
+
+    acc_free: np.ndarray   # the form's free accelerations
+    W: np.ndarray          # its inverse mass on the bilateral tangent space
+    Ay: np.ndarray         # rows' gradients in its velocities (rows x dim y)
+    e: np.ndarray          # rows' bias: gdd = Ay ydd + e
+    M: np.ndarray          # its mass matrix (for the dissipated energy)
+
+
+class HybridStepper:
+    """One form (redundant or multiplier) of `numeric` at parameters `p` with the rows
+    `rows`: the free RK4/ETDRK4 step, the contact step with an active set, the impact and
+    the contact LCPs, per case."""
+
+    def __init__(self, numeric: NumericModel, p: np.ndarray, rows: LimitRows, *,
+                 multiplier_form: bool, rhs: Callable, linear: np.ndarray, h: float):
+        self.numeric, self.p, self.rows = numeric, np.asarray(p, dtype=float), rows
+        self.multiplier_form = multiplier_form
+        self.rhs = rhs
+        self.linear = np.asarray(linear, dtype=float)
+        self.h = float(h)
+        L = numeric.layout
+        self.vel = (np.concatenate([L.vel_ind, L.vel_dep]) if multiplier_form
+                    else np.asarray(L.vel_ind))
+        self._steppers: dict[float, ETDRK4] = {}
+
+    # -- states --------------------------------------------------------------------
+    def q(self, z):
+        return z[:, self.numeric.layout.coords]
+
+    def w(self, z):
+        """All n+m velocities of form states."""
+        if self.multiplier_form:
+            return z[:, self.vel]
+        return self.numeric.all_velocities(z, self.p)
+
+    def g(self, z):
+        return self.rows.g(self.q(z), self.p)
+
+    def gdot(self, z):
+        """dg/dt per row, batch x rows."""
+        A = self.rows.gradient(self.q(z), self.p)
+        return np.einsum("brj,bj->br", A, self.w(z))
+
+    def value_rates(self, z):
+        """d value/dt of every row's limit (sign removed), batch x rows."""
+        return self.gdot(z) * self.rows.sign
+
+    # -- the contact terms -----------------------------------------------------------
+    def contact_terms(self, z, u) -> _Contact:
+        nm, p = self.numeric, self.p
+        n = nm.system.n
+        q, w = self.q(z), self.w(z)
+        acc_free = self.rhs(z, u)[:, self.vel][0]
+        M = nm.full_mass(q, p)[0]
+        A = self.rows.gradient(q, p)[0]
+        beta = self.rows.bias(q, w, p)[0]
+        Fq = nm.constraint_jacobian(q, p)[0]
+        if self.multiplier_form:
+            G = np.linalg.inv(M)
+            GF = G @ Fq.T
+            W = G - GF @ np.linalg.solve(Fq @ GF, GF.T)
+            W = (W + W.T) / 2
+            return _Contact(acc_free, W, A, beta, M)
+        B = nm.dependent_velocity_matrix(q, p)[0]
+        SB = np.vstack([np.eye(n), B])
+        Ms = SB.T @ M @ SB
+        gamma = nm.constraint_bias(q, w, p)[0]
+        s0 = np.concatenate([np.zeros(n), -np.linalg.solve(Fq[:, n:], gamma)])
+        return _Contact(acc_free, np.linalg.inv(Ms), A @ SB, beta + A @ s0, Ms)
+
+    def multipliers(self, z, u, active: Sequence[int]) -> np.ndarray:
+        """The active rows' multipliers (equality-held), one case."""
+        if not len(active):
+            return np.zeros(0)
+        c = self.contact_terms(z, u)
+        A = c.Ay[list(active)]
+        D = A @ c.W @ A.T
+        return np.linalg.solve(D, -(A @ c.acc_free + c.e[list(active)]))
+
+    def contact_rhs(self, active: Sequence[int]):
+        """dz/dt of one case with `active` rows held (equality) at acceleration level."""
+        active = list(active)
+        if not active:
+            return self.rhs
+
+        def rhs(z, u):
+            out = self.rhs(z, u).copy()
+            c = self.contact_terms(z, u)
+            A = c.Ay[active]
+            mu = np.linalg.solve(A @ c.W @ A.T, -(A @ c.acc_free + c.e[active]))
+            out[0, self.vel] += c.W @ A.T @ mu
+            return out
+        return rhs
+
+    def step(self, z, u, active, h):
+        """One RK4/ETDRK4 step of size `h` of one case with `active` rows held."""
+        key = (tuple(active), float(h))
+        st = self._steppers.get(key)
+        if st is None:
+            if len(self._steppers) > 256:
+                self._steppers.clear()
+            st = ETDRK4(self.contact_rhs(active), self.linear, h)
+            self._steppers[key] = st
+        return st.step(z, u)
+
+    # -- the LCPs ----------------------------------------------------------------------
+    def impact(self, z, u, candidates: Sequence[int]):
+        """Plastic impact of one case on `candidates` (rows on their limits): the
+        post-impact state, the impulses, the dissipated kinetic energy."""
+        cand = list(candidates)
+        c = self.contact_terms(z, u)
+        A = c.Ay[cand]
+        v = z[0, self.vel]
+        P, _ = solve_lcp(A @ c.W @ A.T, A @ v)
+        dv = c.W @ A.T @ P
+        out = z.copy()
+        out[0, self.vel] = v + dv
+        return out, P, 0.5 * float(dv @ c.M @ dv)
+
+    def contact_set(self, z, u, candidates: Sequence[int]) -> list[int]:
+        """The rows of `candidates` that stay in contact: the acceleration LCP."""
+        cand = list(candidates)
+        if not cand:
+            return []
+        c = self.contact_terms(z, u)
+        A = c.Ay[cand]
+        mu, _ = solve_lcp(A @ c.W @ A.T, A @ c.acc_free + c.e[cand])
+        # Rows with a multiplier at round-off are left free (their gdd >= 0 then).
+        D = A @ c.W @ A.T
+        tiny = 1e-12 * max(1.0, float(np.max(np.abs(D))) * float(np.max(np.abs(mu), initial=0)))
+        return [r for r, m in zip(cand, mu) if m > tiny]
+
+
+def _illinois(f, f0: float, f1: float, *, tol: float) -> tuple[float, float]:
+    """The root theta in (0, 1] of f with f(0) = f0 >= 0 > f1 = f(1), by the Illinois
+    variant of regula falsi; returns (theta, f(theta)) with |f| at round-off or the
+    bracket at one ulp."""
+    a, fa, b, fb = 0.0, f0, 1.0, f1
+    side = 0
+    theta, ft = b, fb
+    for _ in range(ROOT_ITERATIONS):
+        theta = (a * fb - b * fa) / (fb - fa)
+        if not a < theta < b:
+            theta = 0.5 * (a + b)
+        ft = f(theta)
+        if abs(ft) <= tol or b - a <= 4 * np.finfo(float).eps:
+            break
+        if ft >= 0:
+            a, fa = theta, ft
+            if side == -1:
+                fb /= 2
+            side = -1
+        else:
+            b, fb = theta, ft
+            if side == 1:
+                fa /= 2
+            side = 1
+    return theta, ft
+
+
+@dataclass
+class _Case:
+    active: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    dissipated: float = 0.0
+    max_violation: float = 0.0
+
+
+class _Runner:
+    """The event logic of one case over one step (module docstring)."""
+
+    def __init__(self, stepper: HybridStepper):
+        self.s = stepper
+        self.R = stepper.rows
+
+    def _record(self, case: _Case, t, rows, kind, before, after, dissipated=0.0, residual=0.0):
+        rates0, rates1 = self.s.value_rates(before)[0], self.s.value_rates(after)[0]
+        for r in rows:
+            case.events.append(Event(t, self.R.names[r], self.R.side[r], kind,
+                                     float(rates1[r] - rates0[r]), dissipated, residual))
+            dissipated = 0.0
+
+    def settle(self, case: _Case, z, u, t, *, located=(), residual=0.0):
+        """At an instant: the impact LCP on the rows on their limits (when one moves in),
+        then the contact LCP on those at rest; `located` are the rows whose located
+        event brought the case here. Returns the (post-impact) state."""
+        s = self.s
+        g = s.g(z)[0]
+        on = [r for r in range(len(g)) if g[r] <= ON_LIMIT]
+        gd = s.gdot(z)[0]
+        impacted: list[int] = []
+        if any(gd[r] < -AT_REST for r in on):
+            before = z
+            z, P, lost = s.impact(z, u, on)
+            case.dissipated += lost
+            impacted = [r for r, Pr in zip(on, P) if Pr > 0] or list(located)
+            self._record(case, t, impacted, "impact", before, z, lost, residual)
+            gd = s.gdot(z)[0]
+        rest = [r for r in on if abs(gd[r]) <= AT_REST or r in case.active]
+        new = s.contact_set(z, u, rest)
+        for r in new:
+            if r not in case.active and r not in impacted:
+                case.events.append(Event(t, self.R.names[r], self.R.side[r], "contact",
+                                         residual=residual))
+        case.active = new
+        return z
+
+    def advance(self, case: _Case, z, u, t, h):
+        """One step of size `h` of one case from time `t`, through its events."""
+        s = self.s
+        left = h
+        for _ in range(64):
+            active = list(case.active)
+            z1 = s.step(z, u, active, left)
+            g0, g1 = s.g(z)[0], s.g(z1)[0]
+            cands = []   # (theta, row, kind, |event function| there)
+            for r in range(len(g1)):
+                if r in active or g1[r] >= 0:
+                    continue
+                if g0[r] > 0:
+                    def f(th, r=r):
+                        return float(s.g(s.step(z, u, active, th * left))[0, r])
+                    tol = 4 * np.finfo(float).eps * max(1.0, abs(self.R.bound[r]))
+                    th, ft = _illinois(f, g0[r], g1[r], tol=tol)
+                    cands.append((th, r, "impact", abs(ft)))
+                else:
+                    # On (or through) the limit at the step's start and going in.
+                    cands.append((0.0, r, "impact", abs(g0[r])))
+            if active:
+                mu0 = s.multipliers(z, u, active)
+                mu1 = s.multipliers(z1, u, active)
+                for j, r in enumerate(active):
+                    if mu1[j] < 0 <= mu0[j]:
+                        def f(th, j=j):
+                            return float(s.multipliers(s.step(z, u, active, th * left), u,
+                                                       active)[j])
+                        tol = 1e-14 * max(1.0, abs(mu0[j]))
+                        th, ft = _illinois(f, mu0[j], mu1[j], tol=tol)
+                        cands.append((th, r, "release", abs(ft)))
+            if not cands:
+                case.max_violation = max(case.max_violation, float(-min(g1.min(initial=0), 0)))
+                return z1
+            th = min(c[0] for c in cands)
+            first = [c for c in cands if c[0] == th]
+            dt = th * left
+            zt = s.step(z, u, active, dt) if dt > 0 else z
+            te = t + (h - left) + dt
+            residual = max(c[3] for c in first)
+            released = [c[1] for c in first if c[2] == "release"]
+            nev = len(case.events)
+            if released:
+                case.active = [r for r in case.active if r not in released]
+                self._record(case, te, released, "release", zt, zt, 0.0, residual)
+                case.active = s.contact_set(zt, u, case.active)
+            else:
+                zt = self.settle(case, zt, u, te, located=[c[1] for c in first],
+                                 residual=residual)
+            if dt == 0 and len(case.events) == nev and case.active == active:
+                # An event at the step's start that changes nothing (a row at round-off
+                # of its limit, at rest and not pressed): the step stands as taken.
+                return z1
+            z = zt
+            left -= dt
+        raise RuntimeError(f"unilateral: more than 64 events in one step at t = {t:g}")
+
+
+def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, duration: float,
+                     control_period: float, substeps: int, sample_period: float,
+                     check: Callable | None = None, free_step: Callable | None = None
+                     ) -> ZOHResult:
+    """:func:`~reduced_model.integrators.integrate_zoh` with the limits of `stepper`
+    (module docstring). The cases with no active row take `free_step(z, u)` (the form's
+    batched step; default the stepper's own) and only those that cross a row in the step
+    are redone row by row through their events. ``extra['events']`` holds each case's
+    list of :class:`Event`, ``extra['dissipated']`` the kinetic energy lost at impacts,
+    ``extra['max_violation']`` the largest -g seen at a step's end (round-off, or a
+    crossing inside a step that no step's end saw)."""
+    z = np.array(z0, dtype=float)
+    nb = z.shape[0]
+    periods = steps_per(duration, control_period, outer_name="duration",
+                        inner_name="control_period")
+    per_sample = steps_per(sample_period, control_period, outer_name="sample",
+                           inner_name="control_period")
+    nsample = periods // per_sample + 1
+    h = control_period / substeps
+    free = ETDRK4(stepper.rhs, stepper.linear, h)
+    free_step = free_step or free.step
+    runner = _Runner(stepper)
+    cases = [_Case() for _ in range(nb)]
+    u = np.asarray(controller(0.0, z), dtype=float)
+    g0 = stepper.g(z)
+    for b in range(nb):
+        if np.any(g0[b] < -ON_LIMIT):
+            cases[b].max_violation = float(-g0[b].min())
+        z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
+    Z = np.empty((nb, nsample, z.shape[1]))
+    U = np.empty((nb, nsample, u.shape[1]))
+    failed_at = np.full(nb, np.nan)
+    failure = np.full(nb, "", dtype=object)
+    alive = np.ones(nb, dtype=bool)
+    Z[:, 0], U[:, 0] = z, u
+    for k in range(periods):
+        t = k * control_period
+        u = np.asarray(controller(t, z), dtype=float)
+        z_start = z.copy()
+        if k % per_sample == 0:
+            U[:, k // per_sample] = u
+        if k:
+            # The held input jumps here: the contact set is settled again.
+            for b in np.flatnonzero(alive):
+                if cases[b].active:
+                    cases[b].active = stepper.contact_set(z[b:b + 1], u[b:b + 1],
+                                                          cases[b].active)
+        for j in range(substeps):
+            tj = t + j * h
+            contact = np.array([bool(c.active) for c in cases]) & alive
+            fr = np.flatnonzero(alive & ~contact)
+            if fr.size:
+                zf = free_step(z[fr], u[fr])
+                gf = stepper.g(zf)
+                cross = np.any(gf < 0, axis=1) if gf.shape[1] else np.zeros(len(fr), bool)
+                keep = fr[~cross]
+                z[keep] = zf[~cross]
+                for b in fr[cross]:
+                    z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+            for b in np.flatnonzero(contact):
+                z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+        idx = np.flatnonzero(alive)
+        reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
+        if check is not None and idx.size:
+            extra = check(z[idx])
+            reason = np.where(reason == "", extra, reason)
+        bad = reason != ""
+        if np.any(bad):
+            failure[idx[bad]] = reason[bad]
+            failed_at[idx[bad]] = (k + 1) * control_period
+            alive[idx[bad]] = False
+            # A failed case is frozen at its last healthy state, as integrate_zoh does.
+            z[idx[bad]] = z_start[idx[bad]]
+        if (k + 1) % per_sample == 0:
+            Z[:, (k + 1) // per_sample] = z
+    U[:, -1] = np.asarray(controller(duration, z), dtype=float)
+    return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
+                     failure=failure, steps=periods * substeps,
+                     extra={"events": [c.events for c in cases],
+                            "dissipated": np.array([c.dissipated for c in cases]),
+                            "max_violation": np.array([c.max_violation for c in cases])})

@@ -1,0 +1,238 @@
+"""Limits as unilateral constraints of the exact model (reduced_model.unilateral): the
+located impact against the closed-form pendulum, the plastic impact law, the contact
+held while its multiplier is compressive, the release located where it turns tensile,
+a closed loop's limit in both forms with its energy balance, and the LCP of
+simultaneous rows against an independent solution."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.optimize import nnls
+from scipy.special import ellipk, ellipkinc
+
+from reduced_model.constrained_system import ConstrainedSystem
+from reduced_model.numeric import NumericModel
+from reduced_model.unilateral import (HybridStepper, LimitRows, UnilateralLimit,
+                                      integrate_hybrid, solve_lcp)
+
+EPS = np.finfo(float).eps
+REPO = Path(__file__).resolve().parents[1]
+
+th, x, y, thd, xd, yd = sp.symbols("theta x y theta_dot x_dot y_dot", real=True)
+tau = sp.Symbol("tau", real=True)
+u_cmd = sp.Symbol("u_cmd", real=True)
+m, g, l, J, T_lag = sp.symbols("m g l J T_lag", positive=True)
+# Unround values; the bob's inertia J about the pivot besides the point mass at l.
+M_, G_, L_, J_, T_ = 0.7, 9.81, 0.45, 0.01, 0.05
+I_ = J_ + M_ * L_**2                  # inertia about the pivot
+W0 = np.sqrt(M_ * G_ * L_ / I_)       # small-oscillation frequency, 1/s
+THETA_L = 0.3                         # the joint's lower limit, rad
+
+
+def pendulum(with_lag: bool) -> ConstrainedSystem:
+    """A pendulum in redundant coordinates (theta, and the bob's x, y: two constraint
+    rows), theta = 0 hanging down; with a torque tau on the hinge through a first-order
+    lag T_lag tau' = u_cmd - tau (an actuator state) when `with_lag`."""
+    extra = dict(forces={th: tau}, actuator_states=(tau,),
+                 actuator_rates=((u_cmd - tau) / T_lag,), inputs=(u_cmd,)) if with_lag else {}
+    return ConstrainedSystem(
+        name="unilateral-test-pendulum" + ("-lag" if with_lag else ""),
+        independent=(th,), dependent=(x, y), velocities={th: thd, x: xd, y: yd},
+        kinetic_energy=J * thd**2 / 2 + m * (xd**2 + yd**2) / 2, potential_energy=m * g * y,
+        constraints=(x - l * sp.sin(th), y + l * sp.cos(th)),
+        parameters=(m, g, l, J) + ((T_lag,) if with_lag else ()), **extra)
+
+
+def _stepper(nm, p, rows, form, h):
+    mf = form == "multipliers"
+    rhs = ((lambda z, u: nm.multiplier_rhs(z, u, p)) if mf
+           else (lambda z, u: nm.redundant_rhs(z, u, p)))
+    dim = len(nm.multiplier_state_order if mf else nm.state_order)
+    return HybridStepper(nm, p, rows, multiplier_form=mf, rhs=rhs, linear=np.zeros(dim), h=h)
+
+
+def _start(nm, p, q_guess, v_ind, form, act=()):
+    q, res = nm.close_constraints(np.atleast_2d(q_guess), p)
+    assert res.max() < 1e-14
+    z = np.concatenate([q, np.atleast_2d(v_ind), np.atleast_2d(np.asarray(act, float))
+                        .reshape(1, -1)], axis=1)
+    return nm.to_multiplier_state(z, p) if form == "multipliers" else z
+
+
+def _run(st, z0, u, duration, h, sample):
+    return integrate_hybrid(st, z0, lambda t, z: np.tile(u, (len(z), 1)), duration=duration,
+                            control_period=h, substeps=1, sample_period=sample)
+
+
+@pytest.fixture(scope="module")
+def free_pendulum():
+    nm = NumericModel(pendulum(False))
+    p = np.array([M_, G_, L_, J_])
+    rows = LimitRows(nm, [UnilateralLimit("joint", "hinge", th, THETA_L, np.inf)])
+    return nm, p, rows
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_pendulum_strikes_its_limit_at_the_closed_form_time_and_stays(free_pendulum, form):
+    nm, p, rows = free_pendulum
+    theta0 = 1.0
+    # Released at rest from theta0, it reaches theta_L after (K(k) - F(phi_L, k)) / w0:
+    # sin(theta/2) = k sn(w0 t', k) measured from the bottom, k = sin(theta0/2).
+    k = np.sin(theta0 / 2)
+    phi_l = np.arcsin(np.sin(THETA_L / 2) / k)
+    t_exact = (ellipk(k**2) - ellipkinc(phi_l, k**2)) / W0
+    q_guess = [theta0, L_ * np.sin(theta0), -L_ * np.cos(theta0)]
+    errors = []
+    for h in (2e-3, 1e-3):
+        res = _run(_stepper(nm, p, rows, form, h), _start(nm, p, q_guess, [0.0], form),
+                   np.zeros(0), 0.5, h, 0.05)
+        events = res.extra["events"][0]
+        assert [(e.kind, e.limit, e.side) for e in events] == [("impact", "hinge", "lower")]
+        e = events[0]
+        # The event function is zeroed to round-off at the located time (a few ulps of
+        # theta_L = 0.3: |g| <= 4 eps, the Illinois iteration's stopping rule).
+        assert e.residual <= 4 * EPS
+        errors.append(abs(e.time - t_exact))
+        # Plastic impact: the rate before, -sqrt(2 m g l (cos th_L - cos th0) / I), is the
+        # whole jump; the kinetic energy lost is all of it, m g l (cos th_L - cos th0).
+        drop = M_ * G_ * L_ * (np.cos(THETA_L) - np.cos(theta0))
+        assert e.jump == pytest.approx(np.sqrt(2 * drop / I_), rel=1e-8)
+        assert e.dissipated == pytest.approx(drop, rel=1e-8)
+        # Gravity presses it onto the limit: it stays there at rest to round-off (a joint
+        # limit is linear in q, an invariant RK4 keeps exactly).
+        z_end = res.z[0, -1]
+        assert abs(z_end[nm.layout.coords[0]] - THETA_L) <= 4 * EPS
+        assert abs(z_end[nm.layout.vel_ind[0]]) <= 1e-12
+    # The located time carries RK4's own error: about 1e-11 at h = 2 ms (w0 h = 0.009),
+    # falling as h^4 (measured: 9.97e-12, 6.24e-13, ratio 16.0).
+    assert errors[0] < 1e-10
+    assert 12 < errors[0] / errors[1] < 20
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_pendulum_started_on_its_limit_is_held_until_the_torque_pulls_it_off(form):
+    nm = NumericModel(pendulum(True))
+    p = np.array([M_, G_, L_, J_, T_])
+    rows = LimitRows(nm, [UnilateralLimit("joint", "hinge", th, THETA_L, np.inf)])
+    # On the limit at rest, gravity pressing (m g l sin th_L = 0.913 N m); the held command
+    # U lifts the torque as U (1 - exp(-t/T)), so the multiplier m g l sin th_L - tau(t)
+    # turns tensile at t* = -T ln(1 - m g l sin th_L / U) = 0.047 s.
+    U = 1.5
+    press = M_ * G_ * L_ * np.sin(THETA_L)
+    t_release = -T_ * np.log(1 - press / U)
+    q_guess = [THETA_L, L_ * np.sin(THETA_L), -L_ * np.cos(THETA_L)]
+    errors = []
+    for h in (2e-3, 1e-3):
+        st = _stepper(nm, p, rows, form, h)
+        z0 = _start(nm, p, q_guess, [0.0], form, act=[0.0])
+        # Starting on the limit with a pressing force is starting in contact: the
+        # multiplier there is the gravity torque.
+        assert st.contact_set(z0, np.array([[U]]), [0]) == [0]
+        assert st.multipliers(z0, np.array([[0.0]]), [0])[0] == pytest.approx(press, rel=1e-12)
+        res = _run(st, z0, np.array([U]), 0.1, h, 0.01)
+        kinds = [(e.kind, e.time) for e in res.extra["events"][0]]
+        assert [k for k, _ in kinds] == ["contact", "release"], kinds
+        assert kinds[0][1] == 0.0
+        errors.append(abs(kinds[1][1] - t_release))
+        # The multiplier is zeroed at the located release to round-off of its size
+        # (the iteration stops at 1e-14 relative; measured <= 4.4e-15 N m).
+        assert res.extra["events"][0][1].residual <= 1e-14 * press
+        # Held at the limit until then: theta stays at theta_L while in contact, and
+        # leaves it after (the torque exceeds gravity's).
+        samples = res.t < t_release - h
+        th_idx = nm.layout.coords[0]
+        assert np.all(np.abs(res.z[0, samples, th_idx] - THETA_L) <= 4 * EPS)
+        assert res.z[0, -1, th_idx] > THETA_L + 1e-4
+    # The located release carries RK4's error on the lag's exponential (h/T = 0.04):
+    # measured 1.02e-9 at 2 ms, 6.33e-11 at 1 ms (both forms), as h^4 (ratio 16.0).
+    assert errors[0] < 1e-8
+    assert 12 < errors[0] / errors[1] < 20
+
+
+def _crank_rocker(tmp_path):
+    from reduced_model.mjcf import derive_mjcf
+    # The example with the rocker's range narrowed to +-0.3 rad and no damping, so that
+    # the energy balance has no other loss than the impact's.
+    src = (REPO / "mjcf/examples/crank_rocker.xml").read_text()
+    src = src.replace('range="-2.5 2.5"', 'range="-0.3 0.3"').replace('damping="0.002"',
+                                                                        'damping="0"')
+    path = tmp_path / "cr.xml"
+    path.write_text(src)
+    dm = derive_mjcf(path)
+    nm = NumericModel(dm.system)
+    lims = [UnilateralLimit(lim.kind, lim.name, lim.value, lim.range[0] + lim.margin,
+                            lim.range[1] - lim.margin) for lim in dm.limits]
+    return dm, nm, LimitRows(nm, lims)
+
+
+def test_a_closed_loop_limit_both_forms_agree_and_the_energy_balance_closes(tmp_path):
+    dm, nm, rows = _crank_rocker(tmp_path)
+    p = dm.parameters
+    q0 = np.asarray(dm.reference.coordinates)
+    out = {}
+    for form in ("redundant", "multipliers"):
+        for h in (1e-3, 5e-4):
+            st = _stepper(nm, p, rows, form, h)
+            z0 = _start(nm, p, q0, [2.0], form)
+            res = _run(st, z0, np.zeros(len(dm.system.inputs)), 0.2, h, 0.02)
+            E = np.array([sum(nm.energy_parts(res.z[:, j], p, multiplier_form=form ==
+                                              "multipliers"))[0] for j in range(len(res.t))])
+            events = res.extra["events"][0]
+            assert [(e.kind, e.limit, e.side) for e in events] == [
+                ("impact", "rocker", "lower")]
+            # T + Pi now = T + Pi at the start - the impact's loss (no input, no damping).
+            out[form, h] = (events[0], E[-1] - E[0] + res.extra["dissipated"][0],
+                            res.z[0, -1, nm.layout.coords])
+    for form in ("redundant", "multipliers"):
+        (e1, r1, _), (e2, r2, _) = out[form, 1e-3], out[form, 5e-4]
+        # The balance closes to RK4's error, falling as h^4 (measured: redundant 1.2e-11
+        # -> 7.4e-13, multipliers 6.5e-10 -> 4.1e-11; ratios 15.8, 15.9).
+        assert abs(r1) < 2e-9
+        assert 10 < abs(r1) / max(abs(r2), 1e-300) < 22
+        # The located time moves by RK4's error only between the two steps.
+        assert abs(e1.time - e2.time) < 1e-9
+    # The two forms agree on the event (time, jump, loss) to the steps' error, and the
+    # loop then stays locked on the limit (a one-dof loop held by one row).
+    a, b = out["redundant", 5e-4], out["multipliers", 5e-4]
+    assert abs(a[0].time - b[0].time) < 1e-10
+    assert a[0].jump == pytest.approx(b[0].jump, rel=1e-9)
+    assert a[0].dissipated == pytest.approx(b[0].dissipated, rel=1e-9)
+    assert np.max(np.abs(a[2] - b[2])) < 1e-9
+    assert a[2][list(dm.system.coordinates).index(rows.limits[0].value)] == pytest.approx(-0.3,
+                                                                                        abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_simultaneous_rows_solve_one_lcp_as_the_independent_nnls_solution(seed):
+    # The plastic impact of rows with Delassus D = A W A^T is the LCP w = D x + q >= 0,
+    # x >= 0, x.w = 0; with D = L L^T positive definite it is min ||L^T x + L^-1 q||
+    # over x >= 0 (the QP's optimality conditions), which NNLS solves independently.
+    rng = np.random.default_rng(seed)
+    k = 2 + seed % 2
+    A = rng.normal(size=(k, k + 1))
+    Wm = rng.normal(size=(k + 1, k + 1))
+    D = A @ (Wm @ Wm.T + 0.1 * np.eye(k + 1)) @ A.T
+    q = rng.normal(size=k)
+    x, w = solve_lcp(D, q)
+    Lc = np.linalg.cholesky(D)
+    ref, _ = nnls(Lc.T, -np.linalg.solve(Lc, q))
+    np.testing.assert_allclose(x, ref, atol=1e-10 * max(1, np.abs(ref).max()))
+    assert np.all(x >= 0) and np.all(w >= -1e-12) and abs(x @ w) < 1e-12
+
+
+def test_two_rows_met_at_once_take_one_impulse_set_not_one_at_a_time():
+    # Two rows of a coupled mass: hitting both at once with v- = (-1, -0.2) and
+    # D = [[1, 0.8], [0.8, 1]]: the first row's impulse alone (x1 = 1) already sends the
+    # second away (w2 = 0.8 - 0.2 > 0): the LCP's answer is that set, not both rows.
+    D = np.array([[1.0, 0.8], [0.8, 1.0]])
+    x, w = solve_lcp(D, np.array([-1.0, -0.2]))
+    np.testing.assert_allclose(x, [1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(w, [0.0, 0.6], atol=1e-15)
+    # Both in: v- = (-1, -1): x = D^-1 (1, 1) = (1/1.8, 1/1.8).
+    x, w = solve_lcp(D, np.array([-1.0, -1.0]))
+    np.testing.assert_allclose(x, [1 / 1.8, 1 / 1.8], rtol=1e-14)
+    np.testing.assert_allclose(w, [0.0, 0.0], atol=1e-15)
