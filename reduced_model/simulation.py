@@ -8,6 +8,11 @@ Schemes: classical RK4 while the step times the stiffest actuator pole (an
 armature's -Ra/La) stays within :data:`RK4_STIFFNESS`, ETDRK4 beyond it, which
 integrates that pole exactly at any step (both fourth order; classical RK4 is
 ETDRK4 with no linear part, :mod:`reduced_model.integrators`).
+
+A runner with ``limits`` (a :class:`~reduced_model.unilateral.LimitRows`) integrates its
+form as a hybrid system: the limits are unilateral constraints, with located impacts,
+contact phases and releases (:mod:`reduced_model.unilateral`); the free cases still take
+the batched step of the form. Complex (sensitivity) runs ignore the limits.
 """
 
 from __future__ import annotations
@@ -47,7 +52,8 @@ class FormRunner:
     States are the form's own (``numeric.state_order``, and for the multiplier form
     the dependent rates appended)."""
 
-    def __init__(self, numeric: NumericModel, p: np.ndarray, form: str = "redundant"):
+    def __init__(self, numeric: NumericModel, p: np.ndarray, form: str = "redundant",
+                 limits=None):
         if form not in FORMS:
             raise ValueError(f"form={form!r}: valid forms {', '.join(FORMS)}")
         self.numeric = numeric
@@ -61,6 +67,8 @@ class FormRunner:
         self.linear = numeric.linear_coefficients(self.p.real,
                                                   multiplier_form=self.multiplier_form)
         self.order = INTEGRATOR_ORDER
+        #: The unilateral rows (None: the form has no limits).
+        self.limits = limits if limits is not None and limits.rows else None
 
     @property
     def system(self):
@@ -171,6 +179,15 @@ class FormRunner:
         if scheme not in SCHEMES:
             raise ValueError(f"scheme={scheme!r}: valid schemes {', '.join(SCHEMES)}")
         linear = np.zeros_like(self.linear) if scheme == "rk4" else self.linear
+        if self.limits is not None and not self.complex:
+            from .unilateral import HybridStepper, integrate_hybrid
+            stepper = HybridStepper(self.numeric, self.p, self.limits,
+                                    multiplier_form=self.multiplier_form, rhs=self.rhs,
+                                    linear=linear, h=control_period / substeps)
+            return integrate_hybrid(stepper, z0, controller, duration=duration,
+                                    control_period=control_period, substeps=substeps,
+                                    sample_period=sample_period, check=check,
+                                    progress=progress)
         stretch = None if law is None or health is None else self.interval_kernel(law)
         if stretch is not None and sample_period >= control_period:
             return integrate_zoh_stretches(

@@ -259,49 +259,67 @@ class HybridStepper:
         return self.gdot(z) * self.rows.sign
 
     # -- the contact terms -----------------------------------------------------------
-    def contact_terms(self, z, u) -> _Contact:
+    def batch_terms(self, z, u, free=None) -> _Contact:
+        """The contact terms of every row of `z` (batch arrays); `free` the form's
+        right-hand side there when already evaluated."""
         nm, p = self.numeric, self.p
         n = nm.system.n
         q, w = self.q(z), self.w(z)
-        acc_free = self.rhs(z, u)[:, self.vel][0]
-        M = nm.full_mass(q, p)[0]
-        A = self.rows.gradient(q, p)[0]
-        beta = self.rows.bias(q, w, p)[0]
-        Fq = nm.constraint_jacobian(q, p)[0]
+        free = self.rhs(z, u) if free is None else free
+        acc_free = free[:, self.vel]
+        M = nm.full_mass(q, p)
+        A = self.rows.gradient(q, p)
+        beta = self.rows.bias(q, w, p)
+        Fq = nm.constraint_jacobian(q, p)
         if self.multiplier_form:
             G = np.linalg.inv(M)
-            GF = G @ Fq.T
-            W = G - GF @ np.linalg.solve(Fq @ GF, GF.T)
-            W = (W + W.T) / 2
+            GF = G @ np.swapaxes(Fq, 1, 2)
+            W = G - GF @ np.linalg.solve(Fq @ GF, np.swapaxes(GF, 1, 2))
+            W = (W + np.swapaxes(W, 1, 2)) / 2
             return _Contact(acc_free, W, A, beta, M)
-        B = nm.dependent_velocity_matrix(q, p)[0]
-        SB = np.vstack([np.eye(n), B])
-        Ms = SB.T @ M @ SB
-        gamma = nm.constraint_bias(q, w, p)[0]
-        s0 = np.concatenate([np.zeros(n), -np.linalg.solve(Fq[:, n:], gamma)])
-        return _Contact(acc_free, np.linalg.inv(Ms), A @ SB, beta + A @ s0, Ms)
+        B = nm.dependent_velocity_matrix(q, p)
+        SB = np.concatenate([np.broadcast_to(np.eye(n), (len(z), n, n)), B], axis=1)
+        Ms = np.swapaxes(SB, 1, 2) @ M @ SB
+        gamma = nm.constraint_bias(q, w, p)
+        s0 = np.concatenate([np.zeros((len(z), n)),
+                             -np.linalg.solve(Fq[:, :, n:], gamma[..., None])[..., 0]], axis=1)
+        return _Contact(acc_free, np.linalg.inv(Ms), A @ SB,
+                        beta + np.einsum("brj,bj->br", A, s0), Ms)
+
+    def contact_terms(self, z, u) -> _Contact:
+        """The contact terms of one case (a one-row `z`)."""
+        c = self.batch_terms(z, u)
+        return _Contact(c.acc_free[0], c.W[0], c.Ay[0], c.e[0], c.M[0])
+
+    def _held(self, c: _Contact, active):
+        """Multipliers (batch x active) holding the `active` rows at gdd = 0, and the
+        rows' gradients."""
+        A = c.Ay[:, active]
+        D = A @ c.W @ np.swapaxes(A, 1, 2)
+        rhs = -(np.einsum("brj,bj->br", A, c.acc_free) + c.e[:, active])
+        return np.linalg.solve(D, rhs[..., None])[..., 0], A
+
+    def batch_multipliers(self, z, u, active: Sequence[int]) -> np.ndarray:
+        """The active rows' multipliers (equality-held), batch x active."""
+        if not len(active):
+            return np.zeros((len(z), 0))
+        return self._held(self.batch_terms(z, u), list(active))[0]
 
     def multipliers(self, z, u, active: Sequence[int]) -> np.ndarray:
         """The active rows' multipliers (equality-held), one case."""
-        if not len(active):
-            return np.zeros(0)
-        c = self.contact_terms(z, u)
-        A = c.Ay[list(active)]
-        D = A @ c.W @ A.T
-        return np.linalg.solve(D, -(A @ c.acc_free + c.e[list(active)]))
+        return self.batch_multipliers(z, u, active)[0]
 
     def contact_rhs(self, active: Sequence[int]):
-        """dz/dt of one case with `active` rows held (equality) at acceleration level."""
+        """dz/dt (batched) with the `active` rows held (equality) at acceleration level."""
         active = list(active)
         if not active:
             return self.rhs
 
         def rhs(z, u):
             out = self.rhs(z, u).copy()
-            c = self.contact_terms(z, u)
-            A = c.Ay[active]
-            mu = np.linalg.solve(A @ c.W @ A.T, -(A @ c.acc_free + c.e[active]))
-            out[0, self.vel] += c.W @ A.T @ mu
+            c = self.batch_terms(z, u, out)
+            mu, A = self._held(c, active)
+            out[:, self.vel] += np.einsum("bij,bi->bj", A @ c.W, mu)
             return out
         return rhs
 
@@ -479,8 +497,8 @@ class _Runner:
 
 def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, duration: float,
                      control_period: float, substeps: int, sample_period: float,
-                     check: Callable | None = None, free_step: Callable | None = None
-                     ) -> ZOHResult:
+                     check: Callable | None = None, free_step: Callable | None = None,
+                     progress: Callable[[float], None] | None = None) -> ZOHResult:
     """:func:`~reduced_model.integrators.integrate_zoh` with the limits of `stepper`
     (module docstring). The cases with no active row take `free_step(z, u)` (the form's
     batched step; default the stepper's own) and only those that cross a row in the step
@@ -536,8 +554,23 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                 z[keep] = zf[~cross]
                 for b in fr[cross]:
                     z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+            groups: dict[tuple, list[int]] = {}
             for b in np.flatnonzero(contact):
-                z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+                groups.setdefault(tuple(cases[b].active), []).append(int(b))
+            for active, members in groups.items():
+                # The cases holding the same rows step together; those with an event
+                # in the step (a row crossed, a multiplier turned) are redone alone.
+                rows_ = np.array(members)
+                zc, uc = z[rows_], u[rows_]
+                z1 = stepper.step(zc, uc, list(active), h)
+                g1 = stepper.g(z1)
+                g1[:, list(active)] = np.inf
+                mu0 = stepper.batch_multipliers(zc, uc, active)
+                mu1 = stepper.batch_multipliers(z1, uc, active)
+                event = np.any(g1 < 0, axis=1) | np.any((mu1 < 0) & (mu0 >= 0), axis=1)
+                z[rows_[~event]] = z1[~event]
+                for b in rows_[event]:
+                    z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
         idx = np.flatnonzero(alive)
         reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
         if check is not None and idx.size:
@@ -552,6 +585,8 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
             z[idx[bad]] = z_start[idx[bad]]
         if (k + 1) % per_sample == 0:
             Z[:, (k + 1) // per_sample] = z
+        if progress is not None and (k + 1) % max(1, periods // 100) == 0:
+            progress((k + 1) / periods)
     U[:, -1] = np.asarray(controller(duration, z), dtype=float)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps,

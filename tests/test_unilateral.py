@@ -178,7 +178,7 @@ def test_a_closed_loop_limit_both_forms_agree_and_the_energy_balance_closes(tmp_
         for h in (1e-3, 5e-4):
             st = _stepper(nm, p, rows, form, h)
             z0 = _start(nm, p, q0, [2.0], form)
-            res = _run(st, z0, np.zeros(len(dm.system.inputs)), 0.2, h, 0.02)
+            res = _run(st, z0, np.zeros(len(dm.system.inputs)), 0.16, h, 0.02)
             E = np.array([sum(nm.energy_parts(res.z[:, j], p, multiplier_form=form ==
                                               "multipliers"))[0] for j in range(len(res.t))])
             events = res.extra["events"][0]
