@@ -27,7 +27,10 @@ import numpy as np
 __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "compare_pair",
            "safety_factor", "allowance", "richardson_error", "self_error", "running_samples",
            "levels_disagree", "failure_verdicts", "chunks", "concatenate", "scatter",
-           "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit"]
+           "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit",
+           "EVENT_WINDOW_STEPS", "EVENT_TIME_STEPS", "EVENT_JUMP_REL", "event_window",
+           "first_event_after",
+           "events_agree"]
 
 
 class Verdict(str, enum.Enum):
@@ -45,6 +48,21 @@ AGREE = (Verdict.CONSISTENT.value, Verdict.SAME_FAILURE.value)
 
 #: The model every reduced model is compared with first: MuJoCo at the accurate settings.
 REFERENCE_MODEL = "mujoco"
+
+#: Around each event of the exact model (a limit's impact or release) the samples within
+#: this many MuJoCo steps (of the pair's coarsest MuJoCo level) are left out of the
+#: comparison: MuJoCo's soft limit acts over its solref time constant (4 steps at the
+#: accurate settings: a critically damped approach leaves (1 + 10) e^-10 = 5e-4 of the
+#: rate after 40 steps), and across it its step is first order, so neither the
+#: discrepancy nor a p = 2 extrapolation there says anything about MuJoCo's physics.
+EVENT_WINDOW_STEPS = 40
+#: MuJoCo's entry into a limit must come within this many of its own (finest) steps of
+#: the exact model's impact: the soft limit starts pushing at the exact bound, so the two
+#: differ by the step's error on the approach and one step of detection.
+EVENT_TIME_STEPS = 2
+#: MuJoCo's velocity jump (its limit's rate EVENT_WINDOW_STEPS steps after the entry
+#: less the rate at it) must be within this fraction of the exact plastic impact's.
+EVENT_JUMP_REL = 0.05
 
 
 def pair_key(a: str, b: str) -> str:
@@ -294,6 +312,49 @@ def compare_pair(za, zb, ea, eb, *, columns: Mapping[str, int], floors: Mapping[
     if undecided is not None:
         verdict[undecided & np.isin(verdict.astype(str), AGREE)] = Verdict.DIFFERS.value
     return PairMetrics(verdict=verdict, failed_side=side, variables=variables)
+
+
+def _impacts(case) -> list:
+    return [e for e in case if e[3] in ("impact", "release")]
+
+
+def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
+    """Cases x samples: True within `width` (s) of an impact or release of the exact
+    model's `events` (:attr:`Trajectories.events`)."""
+    out = np.zeros((len(events), len(t)), dtype=bool)
+    for b, case in enumerate(events):
+        for e in _impacts(case):
+            out[b] |= np.abs(t - e[0]) <= width
+    return out
+
+
+def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
+    """Cases x samples: True from `width` (s) before the exact model's first impact or
+    release on (MuJoCo's step is first order from there)."""
+    out = np.zeros((len(events), len(t)), dtype=bool)
+    for b, case in enumerate(events):
+        hits = _impacts(case)
+        if hits:
+            out[b] = t >= hits[0][0] - width
+    return out
+
+
+def events_agree(exact, mujoco, dt: float) -> np.ndarray:
+    """Per case: MuJoCo's entries (`mujoco`, :class:`harness.plant.LimitMonitor`) match
+    the exact model's impacts one to one, each on the same limit and side within
+    EVENT_TIME_STEPS steps `dt`, and with its velocity jump within EVENT_JUMP_REL of the
+    exact one."""
+    out = np.ones(len(exact), dtype=bool)
+    for b, (ex, mj) in enumerate(zip(exact, mujoco)):
+        hits = [e for e in ex if e[3] == "impact"]
+        if len(hits) != len(mj):
+            out[b] = False
+            continue
+        for e, f in zip(hits, mj):
+            out[b] &= (e[1], e[2]) == (f[1], f[2])
+            out[b] &= abs(e[0] - f[0]) <= EVENT_TIME_STEPS * dt
+            out[b] &= abs(e[4] - f[4]) <= EVENT_JUMP_REL * abs(e[4])
+    return out
 
 
 def chunks(n: int, size: int) -> list[np.ndarray]:

@@ -17,11 +17,12 @@ import numpy as np
 from reduced_model.constrained_system import RedundantForm
 from reduced_model.numeric import NumericModel
 from reduced_model.simulation import FORMS, RK4_UNSTABLE, FormRunner
+from reduced_model.unilateral import LimitRows
 
 from .mechanisms.base import Mechanism, MechanismError
 
 __all__ = ["FORMS", "REDUCED_ORDER", "model_system", "reduced_models", "all_models",
-           "numeric_model", "redundant_form", "runner", "scheme_for", "columns_of"]
+           "numeric_model", "redundant_form", "runner", "limit_rows", "scheme_for", "columns_of"]
 
 #: Classical RK4 and ETDRK4 are both fourth order.
 REDUCED_ORDER = 4
@@ -67,10 +68,26 @@ def numeric_model(mechanism: Mechanism, model: str = "redundant") -> NumericMode
     return _numeric(model_system(mechanism, model))
 
 
+@lru_cache(maxsize=None)
+def _limit_rows(nm: NumericModel, limits: tuple) -> LimitRows:
+    return LimitRows(nm, limits)
+
+
+def limit_rows(mechanism: Mechanism, model: str, params) -> LimitRows | None:
+    """The unilateral rows of the mechanism's limits (``ModelSpec.limits``) on `model`'s
+    coordinates, or None when it declares none."""
+    if mechanism.model.limits is None:
+        return None
+    limits = tuple(mechanism.model.limits(params))
+    return _limit_rows(numeric_model(mechanism, model), limits) if limits else None
+
+
 def runner(mechanism: Mechanism, model: str, params) -> FormRunner:
-    """The integrator of reduced model `model` with `params`."""
+    """The integrator of reduced model `model` with `params` (a hybrid one when the
+    mechanism declares limits)."""
     return FormRunner(numeric_model(mechanism, model), mechanism.model.parameter_vector(params),
-                      "multipliers" if model == "multipliers" else "redundant")
+                      "multipliers" if model == "multipliers" else "redundant",
+                      limits=limit_rows(mechanism, model, params))
 
 
 def scheme_for(mechanism: Mechanism, model: str, params, step: float, true_params=None) -> str:

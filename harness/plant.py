@@ -13,6 +13,13 @@ so, once per sample period: the checks cost as much as the physics of a small ba
 NaN, a MuJoCo warning (named), the mechanism's failure check, and condition (3)
 falling below ``ModelSpec.singular_bound``. A failed case is frozen where MuJoCo
 noticed it; the others go on.
+
+A mechanism with limits (``ModelSpec.limits``) is stepped one MuJoCo step at a time and
+its limits watched at every step (:class:`LimitMonitor`): when a limit's distance to the
+exact model's bound turns negative (MuJoCo's limit row is then active and pushing), the
+entry time (interpolated linearly between the two steps), the largest penetration and
+the velocity jump (the limit's rate after :data:`~harness.comparison.EVENT_WINDOW_STEPS`
+steps less its rate at the entry) are recorded as the run's events.
 """
 
 from __future__ import annotations
@@ -30,7 +37,9 @@ from . import drives as dr
 from .mechanisms.base import NOMINAL_ORDER, Mechanism, ModelError, PlantSetup
 from .mechanisms.state_map import addresses, ids_of
 from .outcome import Outcome, failure_label
-from .runs import HealthCheck, checked_inputs, constraint_measures
+from .comparison import EVENT_WINDOW_STEPS
+from .forms import limit_rows
+from .runs import HealthCheck, checked_inputs, constraint_measures, event_array
 from .trajectories import Trajectories
 
 __all__ = ["MujocoSetup", "mujoco_model", "mujoco_state", "simulate_mujoco", "setup_of",
@@ -334,6 +343,7 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
     Z[:, 0] = z
     health = HealthCheck(mechanism, params)
     every_period = mechanism.plant.check_every == "period"
+    monitor = LimitMonitor.of(mechanism, params, z, float(model.opt.timestep))
     for k in range(periods):
         u = control(k * period, z)
         if k % per_sample == 0:
@@ -343,7 +353,13 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
             full[:, inputs] = u
             ctrl[:] = full
         if alive.any():
-            sim.step(alive if not alive.all() else None, substeps, **step_kwargs)
+            if monitor is None:
+                sim.step(alive if not alive.all() else None, substeps, **step_kwargs)
+            else:
+                for j in range(substeps):
+                    sim.step(alive if not alive.all() else None, 1, **step_kwargs)
+                    monitor.after_step(state(), (k * substeps + j + 1) * model.opt.timestep,
+                                       alive)
         z = state()
         if every_period or (k + 1) % per_sample == 0 or k + 1 == periods:
             _mark_failures(sim, z, alive, failure, failed_at, (k + 1) * period, health)
@@ -355,7 +371,71 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
     residual, conditioning = constraint_measures(mechanism, params, Z)
     return Trajectories(model="mujoco", t=np.arange(nsample) * sample_period, z=Z, u=U,
                         residual=residual, failure=failure, failed_at=failed_at,
-                        conditioning=conditioning, steps=periods * substeps)
+                        conditioning=conditioning, steps=periods * substeps,
+                        events=None if monitor is None else monitor.events())
+
+
+class LimitMonitor:
+    """MuJoCo's limit events, watched at every step of a run (module docstring): per
+    case, a tuple of (time, limit, side, 'entry', jump, penetration) per entry."""
+
+    def __init__(self, rows, p, z0: np.ndarray, timestep: float):
+        self.rows, self.p, self.dt = rows, p, timestep
+        self.nc = rows.numeric.system.n + rows.numeric.system.m
+        self.g = self._g(z0)
+        self.rates = self._rates(z0)
+        n = len(z0)
+        self._events: list[list] = [[] for _ in range(n)]
+        self._pending: list = []        # (case, event index, time to measure the rate at)
+        self.penetration = np.zeros(n)
+
+    @classmethod
+    def of(cls, mechanism: Mechanism, params, z0, timestep: float):
+        rows = limit_rows(mechanism, "redundant", params)
+        if rows is None:
+            return None
+        p = np.asarray(mechanism.model.parameter_vector(params), dtype=float)
+        return cls(rows, p, z0, timestep)
+
+    def _g(self, z):
+        return self.rows.g(z[:, :self.nc], self.p)
+
+    def _rates(self, z):
+        q, w = z[:, :self.nc], z[:, self.nc:2 * self.nc]
+        return np.einsum("brj,bj->br", self.rows.gradient(q, self.p), w) * self.rows.sign
+
+    def after_step(self, z: np.ndarray, t: float, alive: np.ndarray) -> None:
+        g = self._g(z)
+        rates = self._rates(z)
+        entered = (self.g > 0) & (g <= 0) & alive[:, None]
+        window = EVENT_WINDOW_STEPS * self.dt
+        for b, r in zip(*np.nonzero(entered)):
+            frac = self.g[b, r] / (self.g[b, r] - g[b, r])
+            te = t - self.dt + frac * self.dt
+            last = [e for e in self._events[b] if e[6] == r]
+            if last and te - last[-1][0] <= window:
+                continue        # a re-entry within the window is the same event
+            # The rate before: at the step before the entry (the limit not yet acting).
+            self._events[b].append([te, self.rows.names[r], self.rows.side[r], "entry",
+                                    -float(self.rates[b, r]), 0.0, r])
+            self._pending.append((b, len(self._events[b]) - 1, te + window))
+        self.rates = np.where(alive[:, None], rates, self.rates)
+        keep = []
+        for b, i, when in self._pending:
+            if t >= when:
+                self._events[b][i][4] += float(rates[b, self._events[b][i][6]])
+            else:
+                keep.append((b, i, when))
+        self._pending = keep
+        pen = np.where(alive[:, None], -g, 0.0)
+        for b in range(len(g)):
+            for e in self._events[b]:
+                e[5] = max(e[5], float(pen[b, e[6]]))
+        self.penetration = np.maximum(self.penetration, np.max(pen, axis=1, initial=0.0))
+        self.g = np.where(alive[:, None], g, self.g)
+
+    def events(self) -> np.ndarray:
+        return event_array([[tuple(e[:6]) for e in case] for case in self._events])
 
 
 def _mark_failures(sim, z, alive, failure, failed_at, t, health) -> None:

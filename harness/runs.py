@@ -38,7 +38,8 @@ from .trajectories import Trajectories
 
 __all__ = ["assemble", "start_of", "Start", "simulate_reduced", "StateError", "HealthCheck",
            "constraint_measures", "drift_tolerance", "conditioning", "nominal",
-           "checked_inputs", "parameter_directions", "sensitivities", "start_shift"]
+           "checked_inputs", "parameter_directions", "sensitivities", "start_shift",
+           "event_array"]
 
 
 class StateError(ArgumentError):
@@ -337,9 +338,24 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
         failed_at = failed_at.copy()
         failure[drifted] = Outcome.DRIFTED.value
         failed_at[drifted] = res.t[first[drifted]]
+    events = None
+    if "events" in res.extra:
+        # The exact model's penetration is its largest -g at a step's end (round-off).
+        events = event_array([[(e.time, e.limit, e.side, e.kind, e.jump, float(pen))
+                               for e in case] for case, pen in
+                              zip(res.extra["events"], res.extra["max_violation"])])
     return Trajectories(model=model, t=res.t, z=z, u=res.u, residual=residual,
                         failure=failure, failed_at=failed_at, conditioning=cond,
-                        own_residual=own, steps=res.steps, checked_conditioning=checked)
+                        own_residual=own, steps=res.steps, checked_conditioning=checked,
+                        events=events)
+
+
+def event_array(per_case) -> np.ndarray:
+    """A per-case object array of event tuples (:attr:`Trajectories.events`)."""
+    out = np.empty(len(per_case), dtype=object)
+    for k, case in enumerate(per_case):
+        out[k] = tuple(case)
+    return out
 
 
 def parameter_directions(mechanism: Mechanism, params, names, rel: float = 1e-7

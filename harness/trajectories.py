@@ -11,9 +11,9 @@ import numpy as np
 
 __all__ = ["Trajectories", "CASE_FIELDS"]
 
-#: The per-case fields of a Trajectories (first axis: cases; the last two may be None).
+#: The per-case fields of a Trajectories (first axis: cases; the last three may be None).
 CASE_FIELDS = ("z", "u", "residual", "failure", "failed_at", "conditioning", "own_residual",
-               "checked_conditioning")
+               "checked_conditioning", "events")
 
 
 @dataclass
@@ -41,6 +41,10 @@ class Trajectories:
     own_residual: np.ndarray | None = None
     steps: int = 0
     checked_conditioning: np.ndarray | None = None
+    #: Per case (object array) the limit events as a tuple of
+    #: (time, limit, side, kind, jump, penetration) tuples, or None for a run of a model
+    #: without limits (:func:`harness.runs.limit_events`).
+    events: np.ndarray | None = None
 
     def per_case(self, fn: Callable[[str, np.ndarray], np.ndarray]) -> "Trajectories":
         """These trajectories with `fn(field, array)` applied to each per-case field

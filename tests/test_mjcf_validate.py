@@ -116,25 +116,85 @@ def _variant(tmp_path, old, new, name) -> Path:
     return path
 
 
-def test_a_joint_limit_reached_mid_run_is_a_per_case_outcome_on_every_model(tmp_path):
-    # The rocker swings to -0.59 rad by 0.2 s: a range of +-0.3 rad is reached mid-run.
+def test_a_joint_limit_reached_mid_run_is_a_plastic_impact_of_the_exact_model(tmp_path):
+    # The rocker swings to -0.59 rad by 0.2 s: a range of +-0.3 rad is reached mid-run
+    # (at 0.125-0.139 s over these cases). The exact model takes it as a unilateral
+    # constraint (located plastic impact, then held: the drive and the spring press the
+    # one-dof loop onto it); no case ends there any more.
     path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.3 0.3"', "narrow.xml")
     out = tmp_path / "run"
     res = run_cli("validate", "--mjcf", path, *SHORT, "--out", out, "--json")
-    # Every model stops at the same limit within a sample of the others, and the runs
-    # agree up to there: consistent on every case (exit 0), the outcome in case_health.
     assert res.returncode == 0, res.stderr
     rows = _health(out)
     assert {r["model"] for r in rows} == {"mujoco", "mujoco_file", "redundant", "multipliers"}
-    for r in rows:
-        assert (r["outcome"], r["failure_detail"]) == ("joint_limit", "rocker"), r
-        assert 0.02 < float(r["failed_at"]) < 0.3, r
+    assert all(r["outcome"] == "completed" for r in rows), rows
+    by = {(r["case"], r["model"]): r for r in rows}
+    for case in map(str, range(4)):
+        red, mul, mj, mf = (by[case, m] for m in ("redundant", "multipliers", "mujoco",
+                                                   "mujoco_file"))
+        assert red["limit_events"] == mul["limit_events"] == mj["limit_events"] == "1"
+        t_red = float(red["first_event_time"])
+        assert 0.12 < t_red < 0.14
+        # The two exact forms locate the impact alike, to their RK4 error (~1e-13 s).
+        assert abs(float(mul["first_event_time"]) - t_red) < 1e-11
+        # MuJoCo enters the limit where the exact bound is: before it the runs agree to
+        # ~1.5e-9 rad at 4 rad/s, and the entry is interpolated linearly over a step
+        # (error ~ dt^2 g''/8 / v ~ 1e-8 s); measured 2.4e-9 s. The verdict's own check is
+        # EVENT_TIME_STEPS = 2 steps (2.5e-4 s).
+        assert abs(float(mj["first_event_time"]) - t_red) < 2e-8
+        # The jump of the rocker's rate: the exact one is the whole pre-impact rate
+        # (plastic); MuJoCo's, measured 40 steps after its entry, is within 3e-4
+        # (restitution ~3e-4 at damping ratio 30, LIMIT_DAMPRATIO, and the slow creep of
+        # its penetration), measured 1.2e-4..3.0e-4 relative.
+        jump = float(red["velocity_jump"])
+        assert 3.5 < jump < 4.6
+        assert abs(float(mj["velocity_jump"]) / jump - 1) < 1e-3
+        # Penetration: round-off in the exact model; MuJoCo's soft limit at solref 4 dt
+        # lets in about v tau, 4 rad/s x 1.25e-4 s x 2 = 1e-3 rad (measured 0.91e-3..1.27e-3);
+        # at the file's solref (0.02 s, damping ratio 1) 30 times more (0.033 rad).
+        assert float(red["max_penetration"]) < 1e-15
+        assert 3e-4 < float(mj["max_penetration"]) < 3e-3
+        assert 0.02 < float(mf["max_penetration"]) < 0.05
     s = json.loads(res.stdout)
-    assert any("does not describe" in w and "joint_limit" in w for w in s["warnings"])
-    # Every model stops at the same limit, at the same check: alike, not a model error
-    # (compared up to the failure; same_failure only when it comes by the first sample).
-    for pair, p in s["pairs"].items():
-        assert p["verdicts"] == {"consistent": 4}, (pair, p["verdicts"])
+    assert not any("does not describe" in w for w in s["warnings"])
+    # At the accurate settings MuJoCo agrees with the exact model's impact (the samples
+    # within 40 steps of it left out, its error estimate first order from there on); the
+    # exact forms agree. At the file's soft solref the impact differs: MuJoCo's entry
+    # comes a millisecond early and its jump is 5 % larger (a bounce: restitution
+    # e^-2 of a damping ratio 1 soft limit), beyond EVENT_JUMP_REL.
+    assert s["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 4}
+    assert s["pairs"]["redundant~multipliers"]["verdicts"] == {"consistent": 4}
+    assert s["pairs"]["mujoco_file~redundant"]["verdicts"] == {"differs": 4}
+
+
+def test_the_exact_limit_sits_at_range_less_margin_where_mujocos_limit_pushes_to(tmp_path):
+    # A margin of 0.05 on a range of -0.35: MuJoCo's limit row is active from distance
+    # margin on and its reference acceleration -b v - k (r - margin) pushes toward
+    # r = margin, so the pressed loop rests at -0.35 + 0.05 = -0.30, and the exact
+    # model's bound is there.
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.plant import setup_of, simulate_mujoco
+    from harness.runs import simulate_reduced, start_of
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.35 0.3" margin="0.05"',
+                    "margin.xml")
+    m = mjcf_mechanism(path, ctrl={"drive": 0.05})
+    params = m.model.presets["file"]
+    (limit,) = m.model.limits(params)
+    assert (limit.lower, limit.upper) == pytest.approx((-0.30, 0.25), abs=1e-15)
+    start = start_of(m, params, np.array([[0.04, 0.0139]]))
+    law = m.controller(params)
+    acc = m.plant.setups[0]
+    mj = simulate_mujoco(m, params, start.reported, duration=0.25, sample_period=0.05,
+                         setup=setup_of(acc), law=law)
+    ex = simulate_reduced(m, "redundant", params, start.z0, duration=0.25, sample_period=0.05,
+                          step=acc.dt, law=law)
+    rocker = m.column["rocker"]
+    assert ex.z[0, -1, rocker] == pytest.approx(-0.30, abs=1e-12)
+    # MuJoCo held at -0.30 to its penetration (~2e-3 rad at dt = 2.5e-4, first order in
+    # dt), 0.05 away from the range itself.
+    assert abs(mj.z[0, -1, rocker] + 0.30) < 4e-3
+    assert mj.events[0][0][1:4] == ("rocker", "lower", "entry")
+    assert abs(mj.events[0][0][0] - ex.events[0][0][0]) < 2 * acc.dt
 
 
 def test_a_contact_made_mid_run_is_a_per_case_outcome(tmp_path):

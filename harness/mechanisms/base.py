@@ -364,6 +364,10 @@ class ModelSpec:
         this fails as ``near_singular`` on every model.
     drift_tolerance : a reduced run whose own |F(q)| exceeds this (the constraints'
         units) is ``drifted``; None: 1e-8 times the largest |F_q| at the run's start.
+    limits : params -> the joint and tendon limits the exact model holds as unilateral
+        constraints (:class:`reduced_model.unilateral.UnilateralLimit`, on the engine's
+        coordinates); the reduced forms then integrate as hybrid systems (events, plastic
+        impacts, contact) and MuJoCo's runs record when it meets them. None: no limits.
     """
 
     parameters: type
@@ -385,6 +389,7 @@ class ModelSpec:
     audit: Callable[[Any], list] | None = None
     singular_bound: float = 1e-2
     drift_tolerance: float | None = None
+    limits: Callable[[Any], tuple] | None = None
 
 
 @dataclass(frozen=True)

@@ -20,14 +20,20 @@ What the declaration chooses (stated in every run's summary and report):
   otherwise), clamped to ``ctrlrange`` as MuJoCo clamps them.
 * Two MuJoCo setups. ``accurate`` (the model ``mujoco``): RK4 at an eighth of the
   file's timestep, every equality's solref time constant tied to ``SOLREF_STEPS``
-  timesteps (its softness vanishes as dt -> 0, O(dt^2)), solimp
+  timesteps (its softness vanishes as dt -> 0, O(dt^2)), every limit's solref and
+  solimp likewise, solimp
   (0.9999, 0.9999, 0.001, 0.5, 2), Newton's solver at tolerance 1e-12 with at least
   50 iterations. ``file`` (the model ``mujoco_file``): the file's own timestep,
   integrator, solref/solimp and solver, at that timestep and three halvings of it (the
   work-precision line at the file's solref).
-* Watched per case, at every check (each file timestep), on every model alike: a joint
-  or tendon limit reached (``joint_limit:NAME``, ``tendon_limit:NAME``: MuJoCo's limit
-  then acts, the exact model has none), an actuator's forcerange reached
+* Joint and tendon limits: unilateral constraints of the exact model
+  (:func:`exact_limits`, :mod:`reduced_model.unilateral`: located impacts, plastic
+  impact law, contact while the multiplier is compressive), at ``range`` moved inward by
+  ``margin`` (where MuJoCo's limit pushes to); the accurate setup ties each limit's
+  ``solref`` to ``SOLREF_STEPS`` timesteps and sets the tight solimp, as the
+  equalities'; the file setup keeps the file's. A limit no longer ends a case.
+* Watched per case, at every check (each file timestep), on every model alike: an
+  actuator's forcerange reached
   (``force_limit:NAME``: MuJoCo clamps, the exact model does not), a contact between a
   mechanism geom and another (``contact:GEOM1/GEOM2``, by MuJoCo's own collision
   detection on the run's configuration), and condition (3).
@@ -52,13 +58,22 @@ from reduced_model.parameters import ParameterSet
 from .base import (NOMINAL_ORDER, Mechanism, ModelSpec, OutputHints, PlantSetup, PlantSpec,
                    RegionAxis, Role, StateVariable, SweepDefaults, travels_by)
 
-__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "SOLREF_STEPS",
+__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "SOLREF_STEPS", "exact_limits", "LIMIT_DAMPRATIO",
            "DEFAULT_HALF_WIDTHS", "IMPORT_OPTIONS"]
 
 #: The accurate setup's solref time constant, in timesteps. 2 is the smallest refsafe
 #: allows; there RK4 meets the constraint's own fast mode at h/tau = 1/2 and leaves an
 #: O(dt) velocity error (the five-bar needed 4 or more), so the import takes 4.
 SOLREF_STEPS = 4.0
+#: The accurate setup's damping ratio of the limits' solref (time constant SOLREF_STEPS
+#: dt). A unilateral spring-damper lets go when its force would turn adhesive, while the
+#: body still moves out: MuJoCo's soft limit is an impact with a restitution that does
+#: not vanish as dt -> 0, e^-2 = 0.135 in the linear regime at damping ratio 1 and about
+#: 1/(4 zeta^2) at a large zeta (measured on a hinge at 1 rad/s, solref (4 dt, zeta),
+#: dt = 2.5e-4, 1.25e-4: zeta 1: 0.147, 0.124; zeta 10: 2.6e-3, 2.2e-3; zeta 30: 3.0e-4,
+#: 2.5e-4). The exact model's impact is plastic: 30 leaves a rebound of 3e-4 of the
+#: impact's velocity, the remaining model difference, stated in the report.
+LIMIT_DAMPRATIO = 30.0
 #: The accurate setup's timestep as a fraction of the file's.
 ACCURATE_FRACTION = 8
 #: Default region half-widths: (coordinate, rate) per joint kind.
@@ -224,9 +239,9 @@ class _Watch:
         def compiled(expr):
             e = sp.sympify(expr).subs(values).subs(inputs)
             return sp.lambdify(args, e, "numpy")
-        self.limits = [(f"{lim.kind}_limit:{lim.name}", compiled(lim.value),
-                        lim.range[0] + lim.margin, lim.range[1] - lim.margin)
-                       for lim in dm.limits]
+        # Joint and tendon limits are the exact model's unilateral constraints
+        # (exact_limits): they no longer end a case.
+        self.limits: list = []
         by_name = {a.name: a for a in dm.actuators}
         self.forces = [(f"force_limit:{f.name}", compiled(by_name[f.name].force), *f.range)
                        for f in dm.force_limits if f.kind == "actuator" and f.name in by_name]
@@ -285,11 +300,32 @@ def _mujoco_state(dm, na: int):
     return state
 
 
+def exact_limits(dm) -> tuple:
+    """The derived model's joint and tendon limits as the exact model's unilateral
+    constraints. The exact limit sits at ``range`` moved inward by ``margin``: MuJoCo's
+    limit row is active from distance ``margin`` on and its reference acceleration
+    -b J v - k (r - margin) pushes toward ``r = margin`` (measured: a hinge pressed by
+    gravity onto range 0.7 with margin 0.05 rests at 0.65 at the accurate settings,
+    tests/test_mjcf_validate.py), so with a stiff solref MuJoCo's limit is a hard one at
+    ``range -+ margin``."""
+    from reduced_model.unilateral import UnilateralLimit
+    return tuple(UnilateralLimit(lim.kind, lim.name, lim.value, lim.range[0] + lim.margin,
+                                 lim.range[1] - lim.margin) for lim in dm.limits)
+
+
 def _accurate(spec, timestep: float) -> None:
-    """The accurate setup's edits (module docstring); solref is tied by the plant."""
+    """The accurate setup's edits (module docstring); the equalities' solref is tied by
+    the plant, the limits' here, to the same SOLREF_STEPS timesteps."""
     import mujoco
     for eq in spec.equalities:
         eq.solimp = list(ACCURATE_SOLIMP)
+    # The limits as the equalities: a solref time constant of SOLREF_STEPS timesteps and
+    # the tight solimp, so that MuJoCo's soft limit tends to a hard one as dt -> 0; its
+    # damping ratio LIMIT_DAMPRATIO (not 1) so that the impact it tends to is plastic, as
+    # the exact model's, to a restitution of 3e-4 (LIMIT_DAMPRATIO's comment).
+    for element in list(spec.joints) + list(spec.tendons):
+        element.solref_limit = [SOLREF_STEPS * timestep, LIMIT_DAMPRATIO]
+        element.solimp_limit = list(ACCURATE_SOLIMP)
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.option.tolerance = 1e-12
     spec.option.iterations = max(50, int(spec.option.iterations))
@@ -319,8 +355,10 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     dt = file_dt / ACCURATE_FRACTION
     sample = SAMPLE_FILE_STEPS * file_dt
     needs_callback = any(a.kind == "harness-dcmotor" for a in dm.actuators)
-    accurate_settings = (f"every equality's solref = ({SOLREF_STEPS:g} dt, 1), solimp = "
-                         f"{ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
+    limits_text = (f", every limit's solref = ({SOLREF_STEPS:g} dt, {LIMIT_DAMPRATIO:g}) "
+                   "(plastic to a restitution of 3e-4)" if dm.limits else "")
+    accurate_settings = (f"every equality's solref = ({SOLREF_STEPS:g} dt, 1){limits_text}, "
+                         f"solimp = {ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
     accurate = PlantSetup(
         "accurate", "rk4", dt, dt,
         f"RK4 at dt = file timestep / {ACCURATE_FRACTION} = {dt:g} s (and its halvings), "
@@ -366,12 +404,13 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         system=lambda: s, parameter_vector=lambda params: dm.parameters,
         coordinates=coords, rates=rates, actuator_states=acts,
         nominal=lambda params: (q_ref, np.zeros(len(q_ref)), np.zeros(len(acts))),
-        failure=watch if has_watch else None)
+        failure=watch if has_watch else None,
+        limits=(lambda params, _limits=exact_limits(dm): _limits) if dm.limits else None)
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),
         solref_steps=SOLREF_STEPS, check_every="period", user_dynamics=needs_callback,
-        outside_model=("joint_limit", "tendon_limit", "force_limit", "contact"))
+        outside_model=("force_limit", "contact"))
     defaults = SweepDefaults(
         region=_region(dm, region), compared={v.name: 1e-9 for v in coords},
         rank_by=independent_coords[0] if independent_coords else None,

@@ -19,7 +19,11 @@ case_health.csv (every mechanism): per case and model, the outcome, the failure 
 the smallest condition (3) measure over the run and when, the largest |F(q)|, and how far
 the assembly moved the start: from the reference (keyframe, qpos0, nominal state) with the
 case's independent offsets to the start that closes the loops, the largest move of a
-dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``).
+dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``);
+then, for a mechanism with limits (empty otherwise), the limit events (``limit_events``:
+the exact model's impacts and releases, MuJoCo's entries), the first one's time
+(``first_event_time``), the largest penetration past the exact bound
+(``max_penetration``) and the first event's jump of the limit's rate (``velocity_jump``).
 """
 
 from __future__ import annotations
@@ -37,7 +41,11 @@ from ..pipeline import verdicts
 from ..runs import start_shift
 from ..studies.validate import ChunkResult
 
-__all__ = ["CaseTable", "initial_columns"]
+__all__ = ["CaseTable", "initial_columns", "EVENT_COLUMNS"]
+
+#: case_health.csv's limit-event columns (after every earlier column; empty for a
+#: mechanism without limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
+EVENT_COLUMNS = ("limit_events", "first_event_time", "max_penetration", "velocity_jump")
 
 
 def initial_columns(mechanism) -> list[tuple[str, int]]:
@@ -150,7 +158,9 @@ class CaseTable:
                        "failure_detail": (o.failure_detail[local]
                                           if o.failure_detail is not None else ""),
                        "start_shift": _fmt(shift[local]),
-                       "start_shift_coordinate": coordinate[local]}
+                       "start_shift_coordinate": coordinate[local],
+                       **{name: ("" if getattr(o, name) is None else
+                                 _fmt(getattr(o, name)[local])) for name in EVENT_COLUMNS}}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:

@@ -41,6 +41,15 @@ class CaseOutcomes(CaseArrays):
     #: What failed, beyond the outcome's label: the part of the failure's reason after
     #: ':' (the limit, contact or MuJoCo warning by name), '' when none.
     failure_detail: np.ndarray | None = None
+    #: A mechanism with limits (None otherwise): per case the number of limit events
+    #: (the exact model's impacts and releases; MuJoCo's entries into a limit), the first
+    #: one's time (s, NaN when none), the largest penetration past the exact bound (the
+    #: limit's unit; round-off for the exact model) and the first event's jump of the
+    #: limit's rate (d value/dt after less before).
+    limit_events: np.ndarray | None = None
+    first_event_time: np.ndarray | None = None
+    max_penetration: np.ndarray | None = None
+    velocity_jump: np.ndarray | None = None
 
     def failure_labels(self) -> np.ndarray:
         """The failure per case ('' when none), as the verdict rules take it."""
@@ -96,10 +105,28 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
         finer = tr.checked_conditioning < smallest
         smallest = np.where(finer, tr.checked_conditioning, smallest)
         t_smallest = np.where(finer & np.isfinite(tr.failed_at), tr.failed_at, t_smallest)
+    ev = _event_columns(tr.events)
     return CaseOutcomes(outcome=outcome, final_distance=final, settling_time=settling,
                         saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
                         failed_at=tr.failed_at, min_conditioning=smallest,
-                        t_min_conditioning=t_smallest, failure_detail=detail)
+                        t_min_conditioning=t_smallest, failure_detail=detail, **ev)
+
+
+def _event_columns(events) -> dict:
+    """The per-case event fields of :class:`CaseOutcomes` from ``Trajectories.events``."""
+    if events is None:
+        return {}
+    n = len(events)
+    count, first, pen, jump = np.zeros(n, dtype=int), np.full(n, np.nan), np.zeros(n), \
+        np.full(n, np.nan)
+    for b, case in enumerate(events):
+        kept = [e for e in case if e[3] in ("impact", "release", "entry")]
+        count[b] = len(kept)
+        if kept:
+            first[b], jump[b] = kept[0][0], kept[0][4]
+            pen[b] = max(e[5] for e in kept)
+    return {"limit_events": count, "first_event_time": first, "max_penetration": pen,
+            "velocity_jump": jump}
 
 
 def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:

@@ -38,9 +38,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..comparison import (CaseArrays, PairMetrics, chunks, concatenate, levels_disagree,
-                          observed_orders, pair_models, richardson_error, running_samples,
-                          safety_factor, scatter, self_error)
+from ..comparison import (AGREE, EVENT_WINDOW_STEPS, CaseArrays, PairMetrics, Verdict, chunks,
+                          concatenate, event_window, events_agree, first_event_after,
+                          levels_disagree, observed_orders, pair_models, richardson_error,
+                          running_samples, safety_factor, scatter, self_error)
 from ..control import observer_law
 from ..outcome import MESSAGES, Outcome
 from ..pipeline.cases import Prepared, prepare
@@ -197,15 +198,46 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         errors["mujoco_file"] = richardson_error(file_levels[0].z, file_levels[1].z,
                                                  file_setups[0].order, level="coarse")
     running = {name: running_samples(r) for name, r in runs_.items()}
+    # The exact model's limit events (a mechanism with limits): MuJoCo's soft limit is
+    # first order across an event, so its error estimate after the first event is
+    # Richardson's at order 1, the samples near each event are left out, and its
+    # entries must match the exact impacts (limit_events_agree).
+    exact_events = runs_["redundant"][-1].events if "redundant" in runs_ else None
+    mj_steps = {"mujoco": [s.timestep for s in config.mujoco_setups],
+                "mujoco_file": [s.timestep for s in config.file_setups][:2][::-1]}
+    near_event, events_ok = {}, {}
+    if exact_events is not None:
+        for name in ("mujoco", "mujoco_file"):
+            if name not in runs_:
+                continue
+            coarse = max(mj_steps[name])
+            near_event[name] = event_window(t, exact_events, EVENT_WINDOW_STEPS * coarse)
+            after = first_event_after(t, exact_events, EVENT_WINDOW_STEPS * coarse)
+            lv = runs_[name]
+            if name == "mujoco":
+                first_order = richardson_error(lv[-2].z, lv[-1].z, 1.0)
+            else:
+                first_order = richardson_error(file_levels[0].z, file_levels[1].z, 1.0,
+                                               level="coarse")
+            errors[name] = np.where(after[:, :, None], first_order, errors[name])
+            # The compared run's own step: the accurate setup's finest, the file's own.
+            own_dt = min(mj_steps[name]) if name == "mujoco" else max(mj_steps[name])
+            events_ok[name] = events_agree(exact_events, lv[-1].events, own_dt)
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
         a, b = pair_models(key)
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
         both = running[a] & running[b]
+        if a in near_event:
+            both = both & ~near_event[a]
         # A case whose levels disagree on failing is decided by the step: never consistent.
         pairs[key] = verdicts.compare_models(
             config, runs_[a][-1], runs_[b][-1], outcomes[a], outcomes[b], errors[a], errors[b],
             fs, both, levels_disagree(runs_[a]) | levels_disagree(runs_[b]))
+        if a in events_ok:
+            # MuJoCo's events must match the exact model's (time, jump): else it differs.
+            v = pairs[key].verdict
+            v[~events_ok[a] & np.isin(v.astype(str), AGREE)] = Verdict.DIFFERS.value
         d = np.where(both[:, :, None], np.abs(runs_[a][-1].z - runs_[b][-1].z), 0.0)
         envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0), "count": both.sum(axis=0)}
     mj_err = np.where(running["mujoco"][:, :, None], np.abs(errors["mujoco"]), 0.0)
