@@ -139,13 +139,13 @@ def test_a_joint_limit_reached_mid_run_is_a_plastic_impact_of_the_exact_model(tm
         assert abs(float(mul["first_event_time"]) - t_red) < 1e-11
         # MuJoCo enters the limit where the exact bound is: before it the runs agree to
         # ~1.5e-9 rad at 4 rad/s, and the entry is interpolated linearly over a step
-        # (error ~ dt^2 g''/8 / v ~ 1e-8 s); measured 2.4e-9 s. The verdict's own check is
+        # (error ~ dt^2 g''/8 / v ~ 1e-8 s); measured 0.5e-9..7.3e-9 s. The verdict's check is
         # EVENT_TIME_STEPS = 2 steps (2.5e-4 s).
         assert abs(float(mj["first_event_time"]) - t_red) < 2e-8
         # The jump of the rocker's rate: the exact one is the whole pre-impact rate
-        # (plastic); MuJoCo's, measured 40 steps after its entry, is within 3e-4
+        # (plastic); MuJoCo's, measured 40 steps after its entry, is close to it
         # (restitution ~3e-4 at damping ratio 30, LIMIT_DAMPRATIO, and the slow creep of
-        # its penetration), measured 1.2e-4..3.0e-4 relative.
+        # its penetration), measured 0.8e-4..3.3e-4 relative.
         jump = float(red["velocity_jump"])
         assert 3.5 < jump < 4.6
         assert abs(float(mj["velocity_jump"]) / jump - 1) < 1e-3
@@ -160,8 +160,8 @@ def test_a_joint_limit_reached_mid_run_is_a_plastic_impact_of_the_exact_model(tm
     # At the accurate settings MuJoCo agrees with the exact model's impact (the samples
     # within 40 steps of it left out, its error estimate first order from there on); the
     # exact forms agree. At the file's soft solref the impact differs: MuJoCo's entry
-    # comes a millisecond early and its jump is 5 % larger (a bounce: restitution
-    # e^-2 of a damping ratio 1 soft limit), beyond EVENT_JUMP_REL.
+    # comes a millisecond early, it penetrates 0.033 rad and rebounds (restitution ~e^-2
+    # of a damping ratio 1 soft limit; jump 4.9-6.0 % larger), beyond the allowance.
     assert s["pairs"]["mujoco~redundant"]["verdicts"] == {"consistent": 4}
     assert s["pairs"]["redundant~multipliers"]["verdicts"] == {"consistent": 4}
     assert s["pairs"]["mujoco_file~redundant"]["verdicts"] == {"differs": 4}
@@ -190,8 +190,8 @@ def test_the_exact_limit_sits_at_range_less_margin_where_mujocos_limit_pushes_to
                           step=acc.dt, law=law)
     rocker = m.column["rocker"]
     assert ex.z[0, -1, rocker] == pytest.approx(-0.30, abs=1e-12)
-    # MuJoCo held at -0.30 to its penetration (~2e-3 rad at dt = 2.5e-4, first order in
-    # dt), 0.05 away from the range itself.
+    # MuJoCo held at -0.30 to its penetration (measured -0.3018 at dt = 2.5e-4, first
+    # order in dt, as without a margin), 0.048 away from the range itself.
     assert abs(mj.z[0, -1, rocker] + 0.30) < 4e-3
     assert mj.events[0][0][1:4] == ("rocker", "lower", "entry")
     assert abs(mj.events[0][0][0] - ex.events[0][0][0]) < 2 * acc.dt

@@ -85,9 +85,9 @@ configuration (redundant rows dropped, :attr:`DerivedModel.dropped_rows`); condi
 (3), det dF/dq_d != 0, at the reference for the independent coordinates chosen or
 named (:attr:`DerivedModel.condition`); the reference's own loop residual, joint values
 against their limits there, and which geom pairs can collide at all. During a run,
-case by case (the harness): whether a joint or tendon limit
-(:attr:`DerivedModel.limits`) is reached (MuJoCo's limit then acts, the exact model
-has none), whether an actuator's ``forcerange`` or a joint's ``actuatorfrcrange``
+case by case (the harness): the joint and tendon limits
+(:attr:`DerivedModel.limits`) as unilateral constraints of the exact model (the
+harness's hybrid integration, :mod:`reduced_model.unilateral`), whether an actuator's ``forcerange`` or a joint's ``actuatorfrcrange``
 (:attr:`DerivedModel.force_limits`) clamps (the exact model does not clamp), whether
 a contact occurs (``mjData.ncon``; candidates in :attr:`DerivedModel.contacts`), and
 whether condition (3) keeps holding along the motion (the engine's B(q)).

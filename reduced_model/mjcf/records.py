@@ -109,9 +109,10 @@ class TendonInfo:
 
 @dataclass(frozen=True)
 class LimitInfo:
-    """A joint or tendon limit, inactive in the exact model: the harness checks per
-    case whether ``value`` leaves ``range`` (less ``margin``) during a run.
-    ``at_reference`` is the value at the reference configuration."""
+    """A joint or tendon limit: ``value`` kept within ``range`` moved inward by ``margin``
+    (where MuJoCo's limit pushes to), which the harness gives the exact model as a
+    unilateral constraint (:mod:`reduced_model.unilateral`). ``at_reference`` is the value
+    at the reference configuration."""
 
     kind: str
     name: str

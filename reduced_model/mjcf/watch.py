@@ -1,5 +1,6 @@
-"""What MuJoCo applies and the exact model does not, for the harness to watch during a
-run: joint and tendon limits, force clamps, and contacts."""
+"""What MuJoCo applies beyond the equalities, for the harness: joint and tendon limits
+(the exact model's unilateral constraints, :mod:`reduced_model.unilateral`), and what the
+exact model does not describe, to watch during a run: force clamps and contacts."""
 
 from __future__ import annotations
 
