@@ -236,3 +236,88 @@ def test_two_rows_met_at_once_take_one_impulse_set_not_one_at_a_time():
     x, w = solve_lcp(D, np.array([-1.0, -1.0]))
     np.testing.assert_allclose(x, [1 / 1.8, 1 / 1.8], rtol=1e-14)
     np.testing.assert_allclose(w, [0.0, 0.0], atol=1e-15)
+
+
+# A double pendulum (point masses m1, m2 on links l1, l2) in redundant coordinates: the
+# joint angles th1, th2 and the second link's absolute angle phi = th1 + th2; a small
+# inertia J2 on the second joint's relative rate keeps the full mass matrix regular.
+th1, th2, phi, th1d, th2d, phid = sp.symbols("theta1 theta2 phi theta1_dot theta2_dot phi_dot",
+                                             real=True)
+m1, m2, l1, l2, J2 = sp.symbols("m1 m2 l1 l2 J2", positive=True)
+P_DOUBLE = np.array([0.8, 0.5, 0.4, 0.3, 1e-3, 9.81])
+A1, B2 = 0.2, 0.6          # th1 >= A1, th2 <= B2
+
+
+def _double_pendulum_T(w1, w2, wphi, a1, aphi):
+    vx = l1 * sp.cos(a1) * w1 + l2 * sp.cos(aphi) * wphi
+    vy = l1 * sp.sin(a1) * w1 + l2 * sp.sin(aphi) * wphi
+    return m1 * l1**2 * w1**2 / 2 + m2 * (vx**2 + vy**2) / 2 + J2 * w2**2 / 2
+
+
+@pytest.fixture(scope="module")
+def double_pendulum():
+    system = ConstrainedSystem(
+        name="unilateral-test-double-pendulum", independent=(th1, th2), dependent=(phi,),
+        velocities={th1: th1d, th2: th2d, phi: phid},
+        kinetic_energy=_double_pendulum_T(th1d, th2d, phid, th1, phi),
+        potential_energy=-g * (m1 * l1 * sp.cos(th1) + m2 * (l1 * sp.cos(th1) + l2 * sp.cos(phi))),
+        constraints=(phi - th1 - th2,), parameters=(m1, m2, l1, l2, J2, g))
+    nm = NumericModel(system)
+    rows = LimitRows(nm, [UnilateralLimit("joint", "j1", th1, A1, np.inf),
+                          UnilateralLimit("joint", "j2", th2, -np.inf, B2)])
+    # The reference: the mass matrix in the minimal coordinates (th1, th2), phi
+    # substituted, from the same T by sympy (no engine code).
+    a, b, wa, wb = sp.symbols("a b wa wb", real=True)
+    T_min = _double_pendulum_T(wa, wb, wa + wb, a, a + b)
+    M_min = sp.hessian(T_min, (wa, wb)).subs(dict(zip((m1, m2, l1, l2, J2), P_DOUBLE[:5])))
+    M_fn = sp.lambdify((a, b), M_min, "numpy")
+    return nm, rows, M_fn
+
+
+def _plastic_by_enumeration(M, v, normals):
+    """The plastic impact in minimal coordinates by enumerating the active sets of the
+    rows n_i . v >= 0: for each set S, v+ = v + M^-1 N_S^T P_S with N_S v+ = 0; the one
+    with P_S >= 0 and the other rows' n . v+ >= 0."""
+    Minv = np.linalg.inv(M)
+    k = len(normals)
+    for size in range(k + 1):
+        for S in __import__("itertools").combinations(range(k), size):
+            N = normals[list(S)]
+            P = (np.linalg.solve(N @ Minv @ N.T, -N @ v) if size else np.zeros(0))
+            vp = v + (Minv @ N.T @ P if size else 0.0)
+            if np.all(P >= -1e-14) and np.all(normals @ vp >= -1e-14):
+                return vp, S
+    raise AssertionError("no plastic impact")
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+# Rates (th1, th2) with both rows moving in (th1 down onto A1, th2 up onto B2): both take
+# an impulse; only j1 (its impulse alone sends th2 out, to -0.55 rad/s: a row-by-row
+# treatment starting from j2 would stop it too); only j2 (its impulse alone sends th1 out,
+# to 0.17 rad/s: one starting from j1 would be wrong). M = [[0.352, 0.0945], [0.0945,
+# 0.046]] there.
+@pytest.mark.parametrize("rates, expected", [((-1.0, 3.0), (0, 1)), ((-1.0, 1.5), (0,)),
+                                             ((-0.1, 1.0), (1,))])
+def test_two_limits_met_at_once_are_one_plastic_impact(double_pendulum, form, rates,
+                                                       expected):
+    nm, rows, M_fn = double_pendulum
+    p = P_DOUBLE
+    st = _stepper(nm, p, rows, form, 1e-3)
+    z = _start(nm, p, [A1, B2, A1 + B2], list(rates), form)
+    assert np.all(np.abs(st.g(z)[0]) <= 4 * EPS)        # both on their limits
+    z_plus, P, lost = st.impact(z, np.zeros((1, 0)), [0, 1])
+    M = M_fn(A1, B2)
+    normals = np.array([[1.0, 0.0], [0.0, -1.0]])   # d g / d(th1, th2): th1 - A1, B2 - th2
+    v_ref, S = _plastic_by_enumeration(M, np.array(rates), normals)
+    assert S == expected
+    assert tuple(np.flatnonzero(P > 0)) == expected
+    v_plus = z_plus[0, nm.layout.vel_ind]
+    # The engine's LCP in its redundant coordinates against the enumeration in minimal
+    # ones: the same velocities to round-off of the solves (M's condition ~ 1e3).
+    np.testing.assert_allclose(v_plus, v_ref, rtol=0, atol=1e-12)
+    # The loss is the kinetic energy's drop, (v- - v+)^T M (v- - v+) / 2.
+    dv = np.array(rates) - v_ref
+    assert lost == pytest.approx(0.5 * dv @ M @ dv, rel=1e-12)
+    T0 = nm.energy_parts(z, p, multiplier_form=form == "multipliers")[0][0]
+    T1 = nm.energy_parts(z_plus, p, multiplier_form=form == "multipliers")[0][0]
+    assert T0 - T1 == pytest.approx(lost, rel=1e-10)
