@@ -315,12 +315,14 @@ def compare_pair(za, zb, ea, eb, *, columns: Mapping[str, int], floors: Mapping[
 
 
 def _impacts(case) -> list:
-    return [e for e in case if e[3] in ("impact", "release")]
+    """The events where MuJoCo's soft limit starts or stops acting: the exact model's
+    impacts, releases and contacts made without an impulse (a start on a limit)."""
+    return [e for e in case if e[3] in ("impact", "release", "contact")]
 
 
 def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
-    """Cases x samples: True within `width` (s) of an impact or release of the exact
-    model's `events` (:attr:`Trajectories.events`)."""
+    """Cases x samples: True within `width` (s) of an impact, release or contact of the
+    exact model's `events` (:attr:`Trajectories.events`)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         for e in _impacts(case):
@@ -329,8 +331,8 @@ def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
 
 
 def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
-    """Cases x samples: True from `width` (s) before the exact model's first impact or
-    release on (MuJoCo's step is first order from there)."""
+    """Cases x samples: True from `width` (s) before the exact model's first impact,
+    release or contact on (MuJoCo's step is first order from there)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         hits = _impacts(case)
