@@ -189,8 +189,9 @@ def test_a_closed_loop_limit_both_forms_agree_and_the_energy_balance_closes(tmp_
                             res.z[0, -1, nm.layout.coords])
     for form in ("redundant", "multipliers"):
         (e1, r1, _), (e2, r2, _) = out[form, 1e-3], out[form, 5e-4]
-        # The balance closes to RK4's error, falling as h^4 (measured: redundant 1.2e-11
-        # -> 7.4e-13, multipliers 6.5e-10 -> 4.1e-11; ratios 15.8, 15.9).
+        # The balance closes to RK4's error, falling as h^4 (measured over 0.16 s, h = 1,
+        # 0.5, 0.25 ms: redundant 1.17e-11, 7.42e-13, 4.70e-14 J; multipliers 1.03e-10,
+        # 6.44e-12, 4.04e-13 J; ratios 15.8-16.0).
         assert abs(r1) < 2e-9
         assert 10 < abs(r1) / max(abs(r2), 1e-300) < 22
         # The located time moves by RK4's error only between the two steps.
