@@ -322,3 +322,55 @@ def test_two_limits_met_at_once_are_one_plastic_impact(double_pendulum, form, ra
     T0 = nm.energy_parts(z, p, multiplier_form=form == "multipliers")[0][0]
     T1 = nm.energy_parts(z_plus, p, multiplier_form=form == "multipliers")[0][0]
     assert T0 - T1 == pytest.approx(lost, rel=1e-10)
+
+
+def test_a_spatial_tendon_limit_is_met_and_held_in_both_forms(tmp_path):
+    from reduced_model.mjcf import derive_mjcf
+    # A tether from a fixed site 0.3 m above the crank's pivot to the crank's end (0.1 m):
+    # its length sqrt(c7 + c8 sin(crank)) is nonlinear in q, so its row has the bias term
+    # w^T g_qq w. Started at 6 rad/s, the crank stretches it to its range's end, 0.36 m.
+    src = (REPO / "mjcf/examples/crank_rocker.xml").read_text().replace('damping="0.002"',
+                                                                        'damping="0"')
+    src = src.replace('<geom fromto="0 0 0 0.1 0 0"/>',
+                      '<geom fromto="0 0 0 0.1 0 0"/>\n      <site name="crank_end" pos="0.1 0 0"/>', 1)
+    src = src.replace('<worldbody>', '<worldbody>\n    <site name="anchor" pos="0 0 0.3"/>')
+    src = src.replace('</equality>', '</equality>\n  <tendon>\n    <spatial name="tether" '
+                      'limited="true" range="0 0.36">\n      <site site="anchor"/>\n'
+                      '      <site site="crank_end"/>\n    </spatial>\n  </tendon>')
+    path = tmp_path / "tether.xml"
+    path.write_text(src)
+    dm = derive_mjcf(path)
+    nm = NumericModel(dm.system)
+    rows = LimitRows(nm, [UnilateralLimit(lim.kind, lim.name, lim.value, lim.range[0],
+                                          lim.range[1]) for lim in dm.limits])
+    p, q0 = dm.parameters, np.asarray(dm.reference.coordinates)
+    tether = [k for k, lim in enumerate(rows.limits) if lim.name == "tether"][0]
+    row = [r for r, k in enumerate(rows.limit_of) if k == tether and rows.side[r] == "upper"][0]
+    out = {}
+    for form in ("redundant", "multipliers"):
+        for h in (1e-3, 5e-4):
+            st = _stepper(nm, p, rows, form, h)
+            res = _run(st, _start(nm, p, q0, [6.0], form), np.zeros(len(dm.system.inputs)),
+                       0.12, h, 0.02)
+            E = [sum(nm.energy_parts(res.z[:, j], p, multiplier_form=form == "multipliers"))[0]
+                 for j in range(len(res.t))]
+            (e,) = res.extra["events"][0]
+            assert (e.kind, e.limit, e.side) == ("impact", "tether", "upper")
+            # Located to round-off of the length (|g| <= 4 eps), held there to round-off
+            # (the one-dof loop locks: no motion to drift along).
+            assert e.residual <= 4 * EPS
+            assert abs(st.g(res.z[:, -1])[0, row]) <= 4 * EPS
+            out[form, h] = (e, E[-1] - E[0] + res.extra["dissipated"][0])
+    for form in ("redundant", "multipliers"):
+        (e1, r1), (e2, r2) = out[form, 1e-3], out[form, 5e-4]
+        # The energy balance to RK4's error, as h^4 (measured over 0.12 s at h = 1, 0.5,
+        # 0.25 ms: redundant 4.15e-12, 2.42e-13, 1.52e-14 J; multipliers 4.79e-11,
+        # 3.02e-12, 1.93e-13 J; ratios 15.7-17.1).
+        assert abs(r1) < 1e-9
+        assert 10 < abs(r1) / max(abs(r2), 1e-300) < 22
+    # The forms locate the impact alike (measured 8e-13 s apart at 1 ms) with the same
+    # jump of the tether's rate (-0.681 m/s: it stops).
+    a, b = out["redundant", 5e-4][0], out["multipliers", 5e-4][0]
+    assert abs(a.time - b.time) < 1e-10
+    assert a.jump == pytest.approx(b.jump, rel=1e-9)
+    assert a.jump == pytest.approx(-0.6812, abs=1e-4)
