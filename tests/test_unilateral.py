@@ -368,6 +368,8 @@ def test_a_spatial_tendon_limit_is_met_and_held_in_both_forms(tmp_path):
         # 3.02e-12, 1.93e-13 J; ratios 15.7-17.1).
         assert abs(r1) < 1e-9
         assert 10 < abs(r1) / max(abs(r2), 1e-300) < 22
+        # The located time moves by RK4's error only between the steps (measured 4e-12 s).
+        assert abs(e1.time - e2.time) < 1e-10
     # The forms locate the impact alike (measured 8e-13 s apart at 1 ms) with the same
     # jump of the tether's rate (-0.681 m/s: it stops).
     a, b = out["redundant", 5e-4][0], out["multipliers", 5e-4][0]
