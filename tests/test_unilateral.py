@@ -368,7 +368,8 @@ def test_a_spatial_tendon_limit_is_met_and_held_in_both_forms(tmp_path):
         # 3.02e-12, 1.93e-13 J; ratios 15.7-17.1).
         assert abs(r1) < 1e-9
         assert 10 < abs(r1) / max(abs(r2), 1e-300) < 22
-        # The located time moves by RK4's error only between the steps (measured 4e-12 s).
+        # The located time moves by RK4's error only between the steps (measured 4.2e-12,
+        # 5.0e-12 s).
         assert abs(e1.time - e2.time) < 1e-10
     # The forms locate the impact alike (measured 8e-13 s apart at 1 ms) with the same
     # jump of the tether's rate (-0.681 m/s: it stops).
@@ -376,3 +377,29 @@ def test_a_spatial_tendon_limit_is_met_and_held_in_both_forms(tmp_path):
     assert abs(a.time - b.time) < 1e-10
     assert a.jump == pytest.approx(b.jump, rel=1e-9)
     assert a.jump == pytest.approx(-0.6812, abs=1e-4)
+
+
+def test_mujocos_events_must_match_the_exact_impacts_in_time_and_jump():
+    from harness.comparison import (EVENT_JUMP_REL, EVENT_TIME_STEPS, event_window,
+                                    events_agree, first_event_after)
+    dt = 1e-4
+    exact = [((0.1, "rocker", "lower", "impact", 4.0, 0.0),)]
+
+    def mj(t, jump, side="lower", name="rocker"):
+        return [((t, name, side, "entry", jump, 1e-3),)]
+    within_t = 0.1 + 0.9 * EVENT_TIME_STEPS * dt
+    assert events_agree(exact, mj(within_t, 4.0 * (1 + 0.9 * EVENT_JUMP_REL)), dt)[0]
+    # Late by more than EVENT_TIME_STEPS steps, a jump off by more than EVENT_JUMP_REL, the
+    # other side or limit, a missing or an extra entry: each differs.
+    assert not events_agree(exact, mj(0.1 + 1.1 * EVENT_TIME_STEPS * dt, 4.0), dt)[0]
+    assert not events_agree(exact, mj(0.1, 4.0 * (1 + 1.1 * EVENT_JUMP_REL)), dt)[0]
+    assert not events_agree(exact, mj(0.1, 4.0, side="upper"), dt)[0]
+    assert not events_agree(exact, mj(0.1, 4.0, name="crank"), dt)[0]
+    assert not events_agree(exact, [()], dt)[0]
+    assert not events_agree(exact, [mj(0.1, 4.0)[0] * 2], dt)[0]
+    # The window and the first-order region around the exact impact at 0.1 s.
+    t = np.arange(0, 0.2001, 0.01)
+    w = event_window(t, exact, 0.015)[0]
+    np.testing.assert_array_equal(np.flatnonzero(w), [9, 10, 11])
+    after = first_event_after(t, exact, 0.015)[0]
+    assert np.flatnonzero(after)[0] == 9 and after[-1]
