@@ -370,6 +370,10 @@ class ModelSpec:
     rank_tolerance : the declaration check's relative tolerance on the singular values of
         MuJoCo's equality rows at qpos0 when it counts the degrees of freedom (an imported
         file's ``--rank-tol``, which drops rows redundant to the file's printed digits).
+    limits : params -> the joint and tendon limits the exact model holds as unilateral
+        constraints (:class:`reduced_model.unilateral.UnilateralLimit`, on the engine's
+        coordinates); the reduced forms then integrate as hybrid systems (events, plastic
+        impacts, contact) and MuJoCo's runs record when it meets them. None: no limits.
     """
 
     parameters: type
@@ -393,6 +397,7 @@ class ModelSpec:
     drift_tolerance: float | None = None
     rank_tolerance: float = 1e-9
     constraint_scale: tuple[float, ...] | None = None
+    limits: Callable[[Any], tuple] | None = None
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,13 @@ the smallest condition (3) measure over the run and when, the largest |F(q)|, an
 the assembly moved the start: from the reference (keyframe, qpos0, nominal state) with the
 case's independent offsets to the start that closes the loops, the largest move of a
 dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``);
-for a mechanism with ranged actuator states (an activation's actrange) two more, last:
+for a mechanism with ranged actuator states (an activation's actrange) two more:
 the first sample at which one sat at a bound (``act_range_at``, s; empty when none) and
 its actuator (``act_range_actuator``).
+then, for a mechanism with limits (empty otherwise), the limit events (``limit_events``:
+the exact model's impacts and releases, MuJoCo's entries), the first one's time
+(``first_event_time``), the largest penetration past the exact bound
+(``max_penetration``) and the first event's jump of the limit's rate (``velocity_jump``).
 """
 
 from __future__ import annotations
@@ -40,7 +44,11 @@ from ..pipeline import verdicts
 from ..runs import start_shift
 from ..studies.validate import ChunkResult
 
-__all__ = ["CaseTable", "initial_columns"]
+__all__ = ["CaseTable", "initial_columns", "EVENT_COLUMNS"]
+
+#: case_health.csv's limit-event columns (after every earlier column; empty for a
+#: mechanism without limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
+EVENT_COLUMNS = ("limit_events", "first_event_time", "max_penetration", "velocity_jump")
 
 
 def initial_columns(mechanism) -> list[tuple[str, int]]:
@@ -165,7 +173,9 @@ class CaseTable:
                                           if o.failure_detail is not None else ""),
                        "start_shift": _fmt(shift[local]),
                        "start_shift_coordinate": coordinate[local],
-                       **_range_columns(o, local, ranged)}
+                       **_range_columns(o, local, ranged),
+                       **{name: ("" if getattr(o, name) is None else
+                                 _fmt(getattr(o, name)[local])) for name in EVENT_COLUMNS}}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:
