@@ -38,7 +38,7 @@ from .constrained_system import ConstraintKinematics, MultiplierForm, RedundantF
 __all__ = ["renderings", "complex_rendering", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "7"
+PROGRAM_VERSION = "8"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
 
@@ -74,6 +74,22 @@ class _Printer(NumPyPrinter):
             chain = f"_ipow({root}, {abs(e.p)})"
             return chain if e.p > 0 else f"(1.0/{chain})"
         return super()._print_Pow(expr, rational=rational)
+
+    # A clamp (MuJoCo's forcerange, actuatorfrcrange) as the same selection in every
+    # rendering: _max(a, b) is a where a > b (on the real parts) or a is NaN, else b:
+    # one operand exactly, so the renderings agree bit for bit; a NaN passes through.
+    def _minmax(self, expr, fn: str) -> str:
+        args = [self._print(a) for a in expr.args]
+        out = args[-1]
+        for a in reversed(args[:-1]):
+            out = f"{fn}({a}, {out})"
+        return out
+
+    def _print_Max(self, expr):
+        return self._minmax(expr, "_max")
+
+    def _print_Min(self, expr):
+        return self._minmax(expr, "_min")
 
 
 def _flat(m):
@@ -374,6 +390,16 @@ def _ipow(x, n):
     for _ in range(n - 1):
         r = r * x
     return r
+
+
+@njit(cache=True, error_model="numpy")
+def _max(a, b):
+    return a if (a > b or a != a) else b
+
+
+@njit(cache=True, error_model="numpy")
+def _min(a, b):
+    return a if (a < b or a != a) else b
 """
 
 # The same elimination on a batch (A: batch x nn x nn, X: batch x nn x nc): every row of
@@ -412,6 +438,16 @@ def _ipow(x, n):
     for _ in range(n - 1):
         r = r * x
     return r
+
+
+def _max(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return np.where((a.real > b.real) | (a.real != a.real), a, b)
+
+
+def _min(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return np.where((a.real < b.real) | (a.real != a.real), a, b)
 """
 
 _NAMES = ("sin, cos, tan, sqrt, exp, log = {m}.sin, {m}.cos, {m}.tan, {m}.sqrt, {m}.exp, {m}.log\n"
@@ -445,7 +481,8 @@ def complex_rendering(system, state_order) -> str:
                 "", _ATAN2_COMPLEX,
                 _NAMES.format(m="cmath", asin="asin", acos="acos", atan="atan",
                               atan2="atan2").replace("cmath.atan2", "_atan2"),
-                _SOLVE_SCALAR]
+                _SOLVE_SCALAR.replace("a > b or a != a", "a.real > b.real or a.real != a.real")
+                .replace("a < b or a != a", "a.real < b.real or a.real != a.real")]
         return "\n".join(head + prog.redundant() + [""] + prog.multipliers() + [""])
     return codegen.cached_module(key, build)
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import sympy as sp
 
 from ..drives import DCMotor
@@ -61,6 +62,9 @@ class ActuatorTerms:
     rates: list[sp.Expr] = field(default_factory=list)
     kinetic: list[sp.Expr] = field(default_factory=list)
     forces: list[tuple[sp.Symbol, sp.Expr]] = field(default_factory=list)
+    #: The joints' and tendons' actuatorfrcrange clamps: (kind, name, range, the total
+    #: actuator force they clamp).
+    clamps: list[tuple] = field(default_factory=list)
 
 
 def _affine_force(ctx: Context, a: int, u, length, ldot) -> sp.Expr:
@@ -134,12 +138,91 @@ def _ranges(ctx: Context, a: int, cadr: int):
     return ctrlrange, forcerange
 
 
+def clip(value: sp.Expr, bounds) -> sp.Expr:
+    """`value` clamped to `bounds` (lo, hi: parameter symbols or exact numbers, None for
+    an open end) as MuJoCo clamps it (``mju_clip``: below the low end the low end, above
+    the high end the high end), as ``Min(Max(value, lo), hi)``; `bounds` None: `value`."""
+    if bounds is None:
+        return value
+    lo, hi = bounds
+    out = value
+    if lo is not None:
+        out = sp.Max(out, lo)
+    if hi is not None:
+        out = sp.Min(out, hi)
+    return out
+
+
+def _bounds(ctx: Context, base: str, rng, what: str):
+    """The range `rng` as parameters ``{base}_lo``/``{base}_hi`` (None for an infinite
+    end): every number of the expressions is a parameter (the package docstring)."""
+    lo, hi = (float(x) for x in rng)
+    P = ctx.params.named
+    return (P(f"{base}_lo", lo, f"low end of {what}") if np.isfinite(lo) else None,
+            P(f"{base}_hi", hi, f"high end of {what}") if np.isfinite(hi) else None)
+
+
+def _clamped_forces(ctx: Context, pending, lengths: dict[int, sp.Expr]):
+    """The generalized forces of the actuators' (clamped) forces, in MuJoCo's order
+    (``mj_fwdActuation``): each actuator's force is already clamped to its
+    ``forcerange``; then a tendon's ``actuatorfrcrange`` scales every actuator force on
+    it by bound / total where their total leaves the range; then the generalized forces
+    moment^T force are summed per joint and a joint's ``actuatorfrcrange`` clamps that
+    sum (MuJoCo's ``qfrc_actuator``: actuator damping is passive there, so it is not in
+    the sum). `pending`: (transmission, tendon id or None, length, force) per actuator.
+    Returns (coordinate, force) pairs and the joint and tendon clamps as
+    ``(kind, name, range, unclamped value)``."""
+    model, rd, coords = ctx.model, ctx.reader, ctx.coords
+    clamps = []
+    totals: dict[int, sp.Expr] = {}
+    for _, t, _, force in pending:
+        if t is not None and model.tendon_actfrclimited[t]:
+            totals[t] = totals.get(t, sp.Integer(0)) + force
+    scale = {}
+    for t, total in totals.items():
+        lo, hi = (float(x) for x in model.tendon_actfrcrange[t])
+        if not lo < 0 < hi:
+            raise UnsupportedModelError(
+                f"tendon {rd.tendon_name[t]!r} (index {t}): actuatorfrcrange [{lo:g}, {hi:g}] "
+                "does not contain 0 (MuJoCo then scales a zero total by a bound / 0)")
+        tn = rd.tendon_name[t]
+        slo, shi = _bounds(ctx, f"actfrc_{tn}", (lo, hi), f"actuatorfrcrange of tendon {tn!r}")
+        # bound / total outside the range, exactly 1 inside (x / x is 1 in IEEE).
+        scale[t] = shi / sp.Max(total, shi) * (slo / sp.Min(total, slo))
+        clamps.append(("tendon", rd.tendon_name[t], (lo, hi), total))
+    per_q: dict[sp.Symbol, list[sp.Expr]] = {}
+    for _, t, length, force in pending:
+        if t in scale:
+            force = force * scale[t]
+        for q, f in coords.generalized_force(length, force):
+            per_q.setdefault(q, []).append(f)
+    out = []
+    for q, fs in per_q.items():
+        c = coords[coords.q.index(q)]
+        total = sp.Add(*fs)
+        if model.jnt_actfrclimited[c.joint_id]:
+            rng = tuple(float(x) for x in model.jnt_actfrcrange[c.joint_id])
+            clamps.append(("joint", c.name, rng, total))
+            out.append((q, clip(total, _bounds(ctx, f"actfrc_{c.name}", rng,
+                                               f"actuatorfrcrange of joint {c.name!r}"))))
+        else:
+            out += [(q, f) for f in fs]
+    return out, clamps
+
+
 def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
                    lengths: dict[int, sp.Expr]) -> ActuatorTerms:
     """Every enabled actuator's record, input, current and its rate, force and armature
     (`symbols`: from :func:`actuator_symbols`)."""
     model, rd, params, coords = ctx.model, ctx.reader, ctx.params, ctx.coords
     out = ActuatorTerms()
+    # A model with a clamp (forcerange, a joint's or tendon's actuatorfrcrange) has its
+    # actuator forces gathered and clamped as MuJoCo clamps them (_clamped_forces); one
+    # without keeps the expressions it always had.
+    clamping = any(model.actuator_forcelimited[a] for a in actuators) or any(
+        model.jnt_actfrclimited[c.joint_id] for c in coords) or any(
+        model.tendon_actfrclimited[t] for t in lengths)
+    pending = []
     for a in actuators:
         an = rd.act_name[a]
         kind = kinds[a]
@@ -176,7 +259,16 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
             arm = params.named(f"armature_{an}", model.actuator_armature[a],
                                f"actuator_armature of {an!r}")
             out.kinetic.append(sp.Rational(1, 2) * arm * ldot ** 2)
-        if motor is not None:
+        cadr = int(model.actuator_ctrladr[a])
+        ctrlrange, forcerange = _ranges(ctx, a, cadr)
+        if clamping:
+            tendon = (int(model.actuator_trnid[a, 0]) if transmission == "tendon" else None)
+            bounds = None if forcerange is None else _bounds(
+                ctx, f"frc_{an}", forcerange, f"forcerange of {an!r}")
+            pending.append((transmission, tendon, length, clip(force, bounds)))
+            if total is not force:
+                out.forces += coords.generalized_force(length, total - force)
+        elif motor is not None:
             # The motor's torque acts on its coordinate directly (the DCMotor carries the
             # gear); only the damping goes through the transmission.
             out.forces.append((motor.coordinate, motor.torque()))
@@ -184,10 +276,11 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
                 out.forces += coords.generalized_force(length, total - force)
         else:
             out.forces += coords.generalized_force(length, total)
-        cadr = int(model.actuator_ctrladr[a])
-        ctrlrange, forcerange = _ranges(ctx, a, cadr)
         out.infos.append(ActuatorInfo(
             name=an, actuator_id=a, kind=kind, transmission=transmission, target=target,
             gear=gear_v, input=u, current=cur, motor=motor, force=force, length=length,
             ctrlrange=ctrlrange, forcerange=forcerange, ctrladr=cadr))
+    if clamping:
+        forces, out.clamps = _clamped_forces(ctx, pending, lengths)
+        out.forces += forces
     return out

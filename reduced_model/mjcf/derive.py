@@ -145,6 +145,7 @@ def derive_mjcf(source, *, reference: str | None = None,
         independent_choice=choice.how, condition=choice.condition,
         actuators=tuple(acts.infos), tendons=tuple(tendons),
         limits=tuple(limits(model, reader, coords, lengths, ref)),
-        force_limits=tuple(force_limits(model, reader, coords, lengths, acts.infos)),
+        force_limits=tuple(force_limits(model, reader, coords, lengths, acts.infos,
+                                              acts.clamps)),
         contacts=contacts(reader), settings=reader.settings(),
         excluded=tuple(scope.notes), nq=int(model.nq), nv=int(model.nv), _kinematics=ctx.kinematics)

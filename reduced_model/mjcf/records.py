@@ -68,8 +68,8 @@ class ActuatorInfo:
     motor), ``current`` the actuator state of a DC motor (else None), ``motor`` its
     :class:`~reduced_model.drives.DCMotor`, ``force`` the actuator force (scalar, in
     the transmission's units) and ``length`` its length expression, ``ctrlrange`` the
-    clamp (None when unclamped), ``forcerange`` the range the harness must watch (None
-    when unlimited).
+    clamp (None when unclamped), ``forcerange`` the range it is clamped to (None when
+    unlimited): ``force`` is the force before that clamp.
     """
 
     name: str
@@ -123,13 +123,18 @@ class LimitInfo:
 
 @dataclass(frozen=True)
 class ForceLimit:
-    """A force clamp MuJoCo applies and the exact model does not: an actuator's
-    ``forcerange`` (``kind='actuator'``, on :attr:`ActuatorInfo.force`) or a joint's
-    ``actuatorfrcrange`` (``kind='joint'``, on the sum of the actuator forces on it)."""
+    """A force clamp, applied by MuJoCo and by the exact model alike (``mj_fwdActuation``'s
+    order): an actuator's ``forcerange`` (``kind='actuator'``, on
+    :attr:`ActuatorInfo.force`), a tendon's ``actuatorfrcrange`` (``kind='tendon'``, on the
+    sum of the actuator forces on it, each scaled by bound / sum outside the range) or a
+    joint's (``kind='joint'``, on the sum of the actuators' generalized forces on it).
+    ``value`` is the unclamped quantity (None for a joint or tendon no actuator acts on):
+    the harness reports per case how long it is outside ``range`` (the clamp active)."""
 
     kind: str
     name: str
     range: tuple[float, float]
+    value: sp.Expr | None = None
 
 
 @dataclass(frozen=True)
@@ -333,7 +338,7 @@ class DerivedModel:
             lines.append(f"watch {lim.kind} limit {lim.name!r} in {lim.range} "
                          f"(at reference {lim.at_reference:.6g})")
         for f in self.force_limits:
-            lines.append(f"watch {f.kind} force limit {f.name!r} in {f.range}")
+            lines.append(f"clamp {f.kind} force {f.name!r} to {f.range}")
         if self.contacts.enabled and self.contacts.candidate_pairs:
             lines.append(f"watch contacts: {len(self.contacts.candidate_pairs)} candidate "
                          "geom pair(s)")

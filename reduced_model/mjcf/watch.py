@@ -1,5 +1,6 @@
-"""What MuJoCo applies and the exact model does not, for the harness to watch during a
-run: joint and tendon limits, force clamps, and contacts."""
+"""What the harness watches during a run: joint and tendon limits and contacts (MuJoCo
+applies them, the exact model does not), and the force clamps (both apply them; the
+harness reports how long each is active)."""
 
 from __future__ import annotations
 
@@ -35,19 +36,23 @@ def limits(model, reader: Reader, coords: Coordinates, lengths: dict[int, sp.Exp
 
 
 def force_limits(model, reader: Reader, coords: Coordinates, lengths: dict[int, sp.Expr],
-                 actuators: list[ActuatorInfo]) -> list[ForceLimit]:
+                 actuators: list[ActuatorInfo], clamps=()) -> list[ForceLimit]:
     """The actuators' ``forcerange``, then the joints' and the tendons'
-    ``actuatorfrcrange``."""
-    out = [ForceLimit("actuator", a.name, a.forcerange) for a in actuators
+    ``actuatorfrcrange`` (each with the unclamped value it clamps: `clamps` from
+    :func:`~reduced_model.mjcf.actuators.actuator_terms`)."""
+    out = [ForceLimit("actuator", a.name, a.forcerange, a.force) for a in actuators
            if a.forcerange is not None]
+    values = {(kind, name): value for kind, name, _, value in clamps}
     for c in coords:
         if model.jnt_actfrclimited[c.joint_id]:
             out.append(ForceLimit("joint", c.name,
-                                  tuple(float(x) for x in model.jnt_actfrcrange[c.joint_id])))
+                                  tuple(float(x) for x in model.jnt_actfrcrange[c.joint_id]),
+                                  values.get(("joint", c.name))))
     for t in lengths:
         if model.tendon_actfrclimited[t]:
             out.append(ForceLimit("tendon", reader.tendon_name[t],
-                                  tuple(float(x) for x in model.tendon_actfrcrange[t])))
+                                  tuple(float(x) for x in model.tendon_actfrcrange[t]),
+                                  values.get(("tendon", reader.tendon_name[t]))))
     return out
 
 
