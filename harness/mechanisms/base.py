@@ -364,6 +364,10 @@ class ModelSpec:
         this fails as ``near_singular`` on every model.
     drift_tolerance : a reduced run whose own |F(q)| exceeds this (the constraints'
         units) is ``drifted``; None: 1e-8 times the largest |F_q| at the run's start.
+    clamps : (params, z) -> batch x k booleans, which of the model's force clamps
+        (``clamp_names``) is active at reported states `z`; None: the model has none.
+        A clamp ends no case (every model applies it): case_health.csv reports per case
+        how long one was active and how often a clamp switched on or off.
     """
 
     parameters: type
@@ -385,6 +389,8 @@ class ModelSpec:
     audit: Callable[[Any], list] | None = None
     singular_bound: float = 1e-2
     drift_tolerance: float | None = None
+    clamps: Callable[[Any, np.ndarray], np.ndarray] | None = None
+    clamp_names: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -227,9 +227,10 @@ class _Watch:
         self.limits = [(f"{lim.kind}_limit:{lim.name}", compiled(lim.value),
                         lim.range[0] + lim.margin, lim.range[1] - lim.margin)
                        for lim in dm.limits]
-        by_name = {a.name: a for a in dm.actuators}
-        self.forces = [(f"force_limit:{f.name}", compiled(by_name[f.name].force), *f.range)
-                       for f in dm.force_limits if f.kind == "actuator" and f.name in by_name]
+        # The force clamps: every model applies them (the exact model as MuJoCo does), so
+        # they end no case; `clamped` says which is active, for case_health.csv.
+        self.forces = [(f"{f.kind}:{f.name}", compiled(f.value), *f.range)
+                       for f in dm.force_limits if f.value is not None]
         self.contacts = None
         if dm.contacts.enabled and dm.contacts.candidate_pairs:
             import mujoco
@@ -247,7 +248,7 @@ class _Watch:
         n = self.nc
         cols = [z[:, k] for k in range(z.shape[1])]
         reason = np.full(z.shape[0], "", dtype=object)
-        for label, fn, lo, hi in self.limits + self.forces:
+        for label, fn, lo, hi in self.limits:
             value = np.broadcast_to(np.asarray(fn(*cols), dtype=float), (z.shape[0],))
             hit = (reason == "") & ((value < lo) | (value > hi))
             reason[hit] = label
@@ -266,6 +267,18 @@ class _Watch:
                                      f"{m.geom(g[1]).name or g[1]}")
                         break
         return reason
+
+
+    def clamped(self, params, z: np.ndarray) -> np.ndarray:
+        """Which force clamp (``self.forces``' order) is active at each of the reported
+        states `z` (batch x columns): the unclamped value outside its range."""
+        z = np.asarray(z, dtype=float)
+        cols = [z[:, k] for k in range(z.shape[1])]
+        out = np.zeros((z.shape[0], len(self.forces)), dtype=bool)
+        for k, (_, fn, lo, hi) in enumerate(self.forces):
+            value = np.broadcast_to(np.asarray(fn(*cols), dtype=float), (z.shape[0],))
+            out[:, k] = (value < lo) | (value > hi)
+        return out
 
 
 def _mujoco_state(dm, na: int):
@@ -346,7 +359,7 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         law = controller
     q_ref = np.asarray(dm.reference.coordinates, dtype=float)
     watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
-    has_watch = bool(watch.limits or watch.forces or watch.contacts)
+    has_watch = bool(watch.limits or watch.contacts)
 
     def spec_of(params):
         import mujoco
@@ -366,12 +379,14 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         system=lambda: s, parameter_vector=lambda params: dm.parameters,
         coordinates=coords, rates=rates, actuator_states=acts,
         nominal=lambda params: (q_ref, np.zeros(len(q_ref)), np.zeros(len(acts))),
-        failure=watch if has_watch else None)
+        failure=watch if has_watch else None,
+        clamps=watch.clamped if watch.forces else None,
+        clamp_names=tuple(label for label, *_ in watch.forces))
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),
         solref_steps=SOLREF_STEPS, check_every="period", user_dynamics=needs_callback,
-        outside_model=("joint_limit", "tendon_limit", "force_limit", "contact"))
+        outside_model=("joint_limit", "tendon_limit", "contact"))
     defaults = SweepDefaults(
         region=_region(dm, region), compared={v.name: 1e-9 for v in coords},
         rank_by=independent_coords[0] if independent_coords else None,

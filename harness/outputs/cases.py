@@ -19,7 +19,10 @@ case_health.csv (every mechanism): per case and model, the outcome, the failure 
 the smallest condition (3) measure over the run and when, the largest |F(q)|, and how far
 the assembly moved the start: from the reference (keyframe, qpos0, nominal state) with the
 case's independent offsets to the start that closes the loops, the largest move of a
-dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``).
+dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``);
+for a model with force clamps (an MJCF's ``forcerange``/``actuatorfrcrange``), last, the
+time a clamp was active (``clamped_time``, s, at the samples' resolution), how often a clamp
+switched on or off between samples (``clamp_crossings``) and which (``clamped_by``).
 """
 
 from __future__ import annotations
@@ -150,7 +153,13 @@ class CaseTable:
                        "failure_detail": (o.failure_detail[local]
                                           if o.failure_detail is not None else ""),
                        "start_shift": _fmt(shift[local]),
-                       "start_shift_coordinate": coordinate[local]}
+                       "start_shift_coordinate": coordinate[local],
+                       # Columns added later go last, and only for a model with force
+                       # clamps (the other mechanisms' files are unchanged).
+                       **({} if o.clamped_time is None else {
+                           "clamped_time": _fmt(o.clamped_time[local]),
+                           "clamp_crossings": str(int(o.clamp_crossings[local])),
+                           "clamped_by": o.clamped_by[local]})}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:

@@ -23,7 +23,8 @@ from ..comparison import CaseArrays
 from ..outcome import HEALTHY, Outcome, detail_of, label_of
 from ..trajectories import Trajectories
 
-__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "outcomes_of", "performance"]
+__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "clamp_activity", "outcomes_of",
+           "performance"]
 
 
 @dataclass
@@ -41,6 +42,12 @@ class CaseOutcomes(CaseArrays):
     #: What failed, beyond the outcome's label: the part of the failure's reason after
     #: ':' (the limit, contact or MuJoCo warning by name), '' when none.
     failure_detail: np.ndarray | None = None
+    #: A model with force clamps (``ModelSpec.clamps``): per case the time a clamp was
+    #: active (s, the samples' left sums up to the failure or the horizon), how often a
+    #: clamp switched on or off between samples, and which clamps were active ('|'-joined).
+    clamped_time: np.ndarray | None = None
+    clamp_crossings: np.ndarray | None = None
+    clamped_by: np.ndarray | None = None
 
     def failure_labels(self) -> np.ndarray:
         """The failure per case ('' when none), as the verdict rules take it."""
@@ -113,7 +120,32 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     law = design.law if design is not None else config.law
     lo, hi = getattr(law, "lo", None), getattr(law, "hi", None)
     limits = None if lo is None or hi is None else (lo, hi)
-    return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits)
+    out = case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits)
+    if m.model.clamps is not None:
+        out.clamped_time, out.clamp_crossings, out.clamped_by = clamp_activity(
+            tr, m.model.clamps(config.params, tr.z.reshape(-1, tr.z.shape[-1])).reshape(
+                tr.z.shape[0], tr.z.shape[1], -1), m.model.clamp_names)
+    return out
+
+
+def clamp_activity(tr: Trajectories, active: np.ndarray, names) -> tuple:
+    """Per case, from `active` (cases x samples x clamps, at the samples of `tr`): the
+    time any clamp was active (each sample's state held to the next sample: the
+    resolution is the sample period), the number of switches of every clamp between
+    consecutive samples, and the active clamps' names; only samples up to a failure
+    count (a failed run is frozen after it)."""
+    t = np.asarray(tr.t, dtype=float)
+    dt = np.diff(t)
+    failed = np.where(np.isnan(tr.failed_at), np.inf, tr.failed_at)
+    alive = t[None, :] <= failed[:, None]                    # cases x samples
+    active = active & alive[:, :, None]
+    anyon = active.any(axis=2)
+    time = (anyon[:, :-1] * dt[None, :]).sum(axis=1) if len(t) > 1 else np.zeros(len(anyon))
+    both = alive[:, 1:] & alive[:, :-1]
+    switches = ((active[:, 1:] != active[:, :-1]) & both[:, :, None]).sum(axis=(1, 2))
+    by = np.array(["|".join(n for n, on in zip(names, row) if on) for row in active.any(axis=1)],
+                  dtype=object)
+    return time, switches.astype(int), by
 
 
 @dataclass

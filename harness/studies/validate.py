@@ -351,6 +351,18 @@ class ValidationResult:
             out.append(f"cases reached what the derived model does not describe "
                        f"({'/'.join(outside)}; {counts} cases): their verdicts hold up "
                        "to that moment only; case_health.csv names the element and the time")
+        clamped = {name: o.clamped_time[idx] for name, o in self.outcomes.items()
+                   if o.clamped_time is not None}
+        clamped = {k: v for k, v in clamped.items() if np.any(v > 0)}
+        if clamped:
+            counts = ", ".join(f"{k} {int(np.count_nonzero(v > 0))}" for k, v in clamped.items())
+            longest = max(float(v.max()) for v in clamped.values())
+            names = sorted({n for o in self.outcomes.values() if o.clamped_by is not None
+                            for row in o.clamped_by[idx] for n in str(row).split("|") if n})
+            out.append(f"a force clamp was active ({', '.join(names)}; {counts} cases, up to "
+                       f"{longest:.3g} s): every model clamps it as MuJoCo does, so the cases "
+                       "run on and the verdicts cover the clamped motion; case_health.csv "
+                       "gives each case's clamped_time and clamp_crossings")
         return out
 
     @property
