@@ -13,6 +13,19 @@ mean of Kassam & Trefethen (SIAM J. Sci. Comput. 26, 2005), accurate for every
 
 The control input is held over each control period (zero-order hold), which
 is an integer number of steps, so the integrator never steps across a jump.
+
+A right-hand side with kinks (a force clamp: ``Min``/``Max``, continuous with a jump
+in its derivative) makes a fixed step that straddles one locally second order (the
+stages sample both branches: an O(h^2) local error, which no later step corrects).
+Given the kinks' switching functions (``switching(z, u)``, batch x k, each changing
+sign where its kink is crossed), :func:`integrate_zoh` locates every crossing instead
+(:func:`located_step`): a period whose start and end differ in a switching function's
+sign is redone step by step, and a step whose ends differ is split at the root of
+that function in the step's fraction theta (Illinois' regula falsi on
+theta -> g(step(z, theta h)), to |delta theta| < 1e-13, the root's new side kept), so
+each sub-step integrates one smooth branch and the scheme keeps its order. A kink
+crossed and crossed back within one control period is not seen (the switching
+functions are compared at the period's ends).
 """
 
 from __future__ import annotations
@@ -24,8 +37,8 @@ import numpy as np
 
 from .errors import ArgumentError
 
-__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "steps_per",
-           "whole_ratio"]
+__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "located_step",
+           "steps_per", "whole_ratio"]
 
 INTEGRATOR_ORDER = 4
 
@@ -90,6 +103,64 @@ class ETDRK4:
         return self.E * z + self.f1 * Nz + 2 * self.f2 * (Na + Nb) + self.f3 * Nc
 
 
+#: Root of a switching function in the step fraction: the bracket's width at which
+#: Illinois' iteration stops (round-off of theta near 1), and its iteration cap.
+ROOT_TOL = 1e-13
+ROOT_ITERATIONS = 60
+#: Splits of one step at most (each at the earliest crossing left in it).
+MAX_SPLITS = 4
+
+
+def _root(phi, fa: float, fb: float) -> float:
+    """theta in (0, 1] on phi's new side (phi(theta) has fb's sign), within ROOT_TOL of
+    its root; fa = phi(0), fb = phi(1) of opposite signs (Illinois' regula falsi)."""
+    a, b = 0.0, 1.0
+    side = 0
+    for _ in range(ROOT_ITERATIONS):
+        if b - a < ROOT_TOL:
+            break
+        c = (a * fb - b * fa) / (fb - fa)
+        if not a < c < b:
+            c = 0.5 * (a + b)
+        fc = phi(c)
+        if fc == 0.0:
+            return c
+        if (fc > 0) == (fb > 0):
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
+        else:
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+    return b
+
+
+def located_step(z: np.ndarray, u: np.ndarray, h: float, step, switching,
+                 splits: int = MAX_SPLITS) -> np.ndarray:
+    """One step of size `h` of rows `z` (inputs `u`) with every kink crossed located:
+    `step(z, u, h)` is the scheme's step, `switching(z, u)` the kinks' switching
+    functions (batch x k). A row whose switching functions change sign over the step is
+    stepped to the earliest root (:func:`_root`) and on from there (module docstring)."""
+    z1 = step(z, u, h)
+    g0 = np.asarray(switching(z.real, u.real), dtype=float)
+    g1 = np.asarray(switching(z1.real, u.real), dtype=float)
+    for r in np.flatnonzero(np.any(g0 * g1 < 0, axis=1)) if splits > 0 else ():
+        zr, ur = z[r:r + 1], u[r:r + 1]
+        theta = 1.0
+        for k in np.flatnonzero(g0[r] * g1[r] < 0):
+            def phi(c, k=k):
+                return float(np.asarray(switching(step(zr, ur, c * h).real, ur.real))[0, k])
+            theta = min(theta, _root(phi, float(g0[r, k]), float(g1[r, k])))
+        if theta >= 1.0:
+            continue
+        mid = step(zr, ur, theta * h)
+        z1[r] = located_step(mid, ur, (1.0 - theta) * h, step, switching, splits - 1)[0]
+    return z1
+
+
 @dataclass
 class ZOHResult:
     """Sampled trajectories of a batch: ``t`` (nsample), ``z`` (batch x nsample x dim),
@@ -109,7 +180,8 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                   control_period: float, substeps: int, sample_period: float,
                   check: Callable[[np.ndarray], np.ndarray] | None = None,
                   progress: Callable[[float], None] | None = None,
-                  period_kernel: Callable | None = None) -> ZOHResult:
+                  period_kernel: Callable | None = None,
+                  switching: Callable | None = None) -> ZOHResult:
     """Integrate a batch under a zero-order-hold controller.
 
     Parameters
@@ -125,6 +197,9 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     progress : optional callable receiving the fraction done, every 1 % of the periods.
     period_kernel : optional compiled ``(z, u, nsteps, stepper) -> z`` doing `nsteps`
         ETDRK4 steps of the same scheme in one call (see :mod:`reduced_model.fast_kernels`).
+    switching : optional ``(z, u) -> g`` (batch x k), the switching functions of the
+        right-hand side's kinks: a period over which a row's g changes sign is redone
+        with every crossing located (:func:`located_step`, the module docstring).
     """
     # float64, or complex128 for a complex-step derivative (the controller's inputs
     # then carry the step too; the failure check sees the real part).
@@ -152,11 +227,15 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
         idx = np.flatnonzero(alive)
         if idx.size:
             zi, ui = z[idx], u[idx]
+            start = zi.copy() if switching is not None else None
             if period_kernel is not None:
                 zi = period_kernel(zi, np.ascontiguousarray(ui), substeps, stepper)
             else:
                 for _ in range(substeps):
                     zi = stepper.step(zi, ui)
+            if switching is not None:
+                zi = _locate_period(start, zi, ui, substeps, stepper, period_kernel,
+                                    switching)
             reason = np.where(np.all(np.isfinite(zi), axis=1), "", "nan").astype(object)
             if check is not None:
                 extra = check(zi.real if dtype is complex else zi)
@@ -177,6 +256,31 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     U[:, -1] = np.asarray(controller(duration, z), dtype=dtype)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps)
+
+
+def _locate_period(start, end, u, substeps, stepper, period_kernel, switching):
+    """`end` with the rows whose switching functions differ in sign between `start` and
+    `end` redone from `start` step by step, each crossing located (:func:`located_step`)."""
+    g0 = np.asarray(switching(start.real, u.real), dtype=float)
+    g1 = np.asarray(switching(end.real, u.real), dtype=float)
+    rows = np.flatnonzero(np.any(g0 * g1 < 0, axis=1))
+    if not rows.size:
+        return end
+    steppers = {stepper.h: stepper}
+
+    def step(z, uu, h):
+        st = steppers.get(h)
+        if st is None:
+            st = steppers[h] = ETDRK4(stepper.rhs, stepper.c, h)
+        if period_kernel is not None:
+            return period_kernel(np.array(z), np.ascontiguousarray(uu), 1, st)
+        return st.step(z, uu)
+    zr, ur = start[rows], u[rows]
+    for _ in range(substeps):
+        zr = located_step(zr, ur, stepper.h, step, switching)
+    end = end.copy()
+    end[rows] = zr
+    return end
 
 
 #: Control periods per compiled call of :func:`integrate_zoh_stretches` (rounded down to

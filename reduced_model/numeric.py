@@ -65,6 +65,17 @@ class NumericModel:
         source = codegen.cached_module(f"numeric:{s.fingerprint()}", self._build_source)
         self._fn = {name: codegen.compile_source(source, name) for name in _FUNCTION_NAMES
                     if not (s.shulgin == "projected" and name in _SYMBOLIC_SHULGIN)}
+        # The kinks of the forces (Min/Max: a force clamp) and their switching functions.
+        self.kinks = kinks(s)
+        if self.kinks:
+            ksrc = codegen.cached_module(
+                f"switching:{s.fingerprint()}",
+                lambda: codegen.generate("switching", [("q", s.coordinates),
+                                                       ("w", s.all_velocities),
+                                                       ("x", s.actuator_states),
+                                                       ("u", s.inputs)],
+                                         s.parameters, self.kinks, (len(self.kinks),)))
+            self._fn["switching"] = codegen.compile_source(ksrc, "switching")
         rhs_source = rhs_program.renderings(s, state_order)[1]
         self._rhs = {name: codegen.compile_source(rhs_source, name)
                      for name in ("redundant_rhs", "multiplier_rhs")}
@@ -233,6 +244,22 @@ class NumericModel:
         B = self.dependent_velocity_matrix(q, p)
         return np.concatenate([v, np.einsum("bij,bj->bi", B, v)], axis=1)
 
+    def switching(self, z: np.ndarray, u: np.ndarray, p: np.ndarray, *,
+                  multiplier_form: bool = False) -> np.ndarray | None:
+        """The switching functions of the forces' kinks (:func:`kinks`) at form states
+        `z` (batch x k; None for a system without kinks): each changes sign where the
+        motion crosses its kink."""
+        if not self.kinks:
+            return None
+        L = self.layout
+        q = z[:, L.coords]
+        if multiplier_form:
+            w = np.concatenate([z[:, L.vel_ind], z[:, L.vel_dep]], axis=1)
+        else:
+            w = self.all_velocities(z, p)
+        x = z[:, L.act] if len(L.act) else np.zeros((len(z), 0))
+        return self._fn["switching"](q, w, x, np.atleast_2d(u), p)
+
     def to_multiplier_state(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Append the dependent velocities (7) to a redundant-form state."""
         w = self.all_velocities(z, p)
@@ -248,6 +275,21 @@ class NumericModel:
             w = self.all_velocities(z, p)
         out = self.energy(q, w, p)
         return out[:, 0], out[:, 1]
+
+
+def kinks(system) -> list[sp.Expr]:
+    """The switching functions of the kinks of `system`'s forces: a - b for every pair
+    of arguments of each Min/Max in them (a force clamp), in a fixed order."""
+    found = set()
+    for q in system.coordinates:
+        f = system.forces.get(q)
+        if f is not None:
+            found |= sp.sympify(f).atoms(sp.Min, sp.Max)
+    out = []
+    for atom in sorted(found, key=sp.default_sort_key):
+        args = atom.args
+        out += [args[i] - args[j] for i in range(len(args)) for j in range(i + 1, len(args))]
+    return out
 
 
 _SYMBOLIC_SHULGIN = ("dependent_velocity_matrix", "shulgin_mass", "shulgin_forcing",

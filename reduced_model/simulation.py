@@ -7,7 +7,9 @@ it at a given step, and the compiled period kernel (numba) when there is one.
 Schemes: classical RK4 while the step times the stiffest actuator pole (an
 armature's -Ra/La) stays within :data:`RK4_STIFFNESS`, ETDRK4 beyond it, which
 integrates that pole exactly at any step (both fourth order; classical RK4 is
-ETDRK4 with no linear part, :mod:`reduced_model.integrators`).
+ETDRK4 with no linear part, :mod:`reduced_model.integrators`). A system whose forces
+have kinks (a clamp) runs with every crossing located, so both keep their order
+(:func:`~reduced_model.integrators.located_step`).
 """
 
 from __future__ import annotations
@@ -171,7 +173,10 @@ class FormRunner:
         if scheme not in SCHEMES:
             raise ValueError(f"scheme={scheme!r}: valid schemes {', '.join(SCHEMES)}")
         linear = np.zeros_like(self.linear) if scheme == "rk4" else self.linear
-        stretch = None if law is None or health is None else self.interval_kernel(law)
+        switching = self.switching if self.numeric.kinks else None
+        # A right-hand side with kinks runs period by period, every crossing located.
+        stretch = (None if law is None or health is None or switching is not None
+                   else self.interval_kernel(law))
         if stretch is not None and sample_period >= control_period:
             return integrate_zoh_stretches(
                 stretch, lambda z: controller(0.0, z), z0, duration=duration,
@@ -182,7 +187,12 @@ class FormRunner:
         return integrate_zoh(self.rhs, linear, z0, controller, duration=duration,
                              control_period=control_period, substeps=substeps,
                              sample_period=sample_period, check=check, progress=progress,
-                             period_kernel=self.period_kernel())
+                             period_kernel=self.period_kernel(), switching=switching)
+
+    def switching(self, z: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        """The switching functions of the right-hand side's kinks at form states `z`
+        (:meth:`NumericModel.switching`), for the crossings' location."""
+        return self.numeric.switching(z, u, self.p.real, multiplier_form=self.multiplier_form)
 
     def energy(self, z: np.ndarray) -> np.ndarray:
         T, Pi = self.numeric.energy_parts(z, self.p, multiplier_form=self.multiplier_form)
