@@ -84,12 +84,12 @@ def compare_with_mujoco(source, *, samples=4, spread=0.6, velocity=2.0, ctrl=0.5
     MuJoCo: body frames (xpos, xmat), mass matrix (mj_fullM), forces at zero velocity and
     control (qfrc_passive - qfrc_bias + qfrc_actuator: gravity, springs, the actuators'
     position bias) and at random velocities and controls (damping, Coriolis, actuators
-    too), and the kept constraint rows (efc_pos, efc_J of the equality rows). Actuator force clamping is switched off on MuJoCo's side
-    (the exact model never clamps; the harness watches forcerange during a run); controls
-    go through DerivedModel.clamp_inputs on ours."""
+    too), and the kept constraint rows (efc_pos, efc_J of the equality rows). Both sides
+    clamp the actuator forces (forcerange, actuatorfrcrange: the exact model as MuJoCo
+    does, tests/test_mjcf_clamp.py); controls go through DerivedModel.clamp_inputs on
+    ours."""
     dm = derive_mjcf(source, **kwargs)
     model = load_model(source)
-    model.actuator_forcelimited[:] = 0
     data = mujoco.MjData(model)
     nm = dm.numeric()
     rng = np.random.default_rng(seed)
@@ -855,7 +855,8 @@ def test_menagerie_model_derives_and_matches_mujoco_mass_matrix(name):
         eq = [r for r in range(data.nefc)
               if data.efc_type[r] == mujoco.mjtConstraint.mjCNSTR_EQUALITY]
         assert np.abs(data.efc_pos[eq]).max() < 1e-12
-    # what the harness must watch: every joint is limited, and the actuator's forcerange
+    # what the harness must watch: every joint is limited; the actuator's forcerange is
+    # clamped in the exact model (and reported when active)
     assert {lim.name for lim in dm.limits} == {c.joint for c in dm.coordinates}
     assert [f.kind for f in dm.force_limits] == ["actuator"]
     assert dm.contacts.enabled and dm.contacts.candidate_pairs

@@ -23,8 +23,8 @@ from ..comparison import CaseArrays
 from ..outcome import HEALTHY, Outcome, detail_of, label_of
 from ..trajectories import Trajectories
 
-__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "clamp_activity", "outcomes_of",
-           "performance"]
+__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "clamp_activity", "clamp_switched",
+           "kink_error", "outcomes_of", "performance"]
 
 
 @dataclass
@@ -126,6 +126,38 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
             tr, m.model.clamps(config.params, tr.z.reshape(-1, tr.z.shape[-1])).reshape(
                 tr.z.shape[0], tr.z.shape[1], -1), m.model.clamp_names)
     return out
+
+
+def clamp_switched(config, runs) -> np.ndarray | None:
+    """Per case: did a force clamp of the mechanism (``ModelSpec.clamps``) switch on or
+    off between samples in any of a model's `runs` (its timestep levels)? None for a
+    mechanism without clamps. Where one did, MuJoCo's step straddled the clamp's kink:
+    see :func:`kink_error`."""
+    m = config.mechanism
+    if m.model.clamps is None:
+        return None
+    out = np.zeros(runs[-1].z.shape[0], dtype=bool)
+    for tr in runs:
+        z = tr.z.real if np.iscomplexobj(tr.z) else tr.z
+        active = m.model.clamps(config.params, z.reshape(-1, z.shape[-1])).reshape(
+            z.shape[0], z.shape[1], -1)
+        out |= clamp_activity(tr, active, m.model.clamp_names)[1] > 0
+    return out
+
+
+def kink_error(error: np.ndarray, first_order: np.ndarray, switched: np.ndarray | None
+               ) -> np.ndarray:
+    """MuJoCo's error estimate `error` (Richardson at its nominal order) where a case's
+    clamp switched (`switched`, :func:`clamp_switched`) replaced, where larger, by the
+    first-order estimate `first_order` (Richardson with p = 1, the difference of the two
+    finest levels itself): MuJoCo clamps inside its step, so a step straddling a kink has
+    a local error of order h^2 whose coefficient depends on where in the step the kink
+    falls, and the halving does not scale it by 2^-p (the observed order there is what
+    it is); p = 1 takes the levels' whole difference as the estimate."""
+    if switched is None or not switched.any():
+        return error
+    wider = switched[:, None, None] & (np.abs(first_order) > np.abs(error))
+    return np.where(wider, first_order, error)
 
 
 def clamp_activity(tr: Trajectories, active: np.ndarray, names) -> tuple:

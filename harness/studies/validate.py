@@ -46,7 +46,8 @@ from ..outcome import MESSAGES, Outcome
 from ..pipeline.cases import Prepared, prepare
 from ..pipeline.config import SweepConfig
 from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_levels
-from ..pipeline.outcomes import CaseOutcomes, Performance, outcomes_of, performance
+from ..pipeline.outcomes import (CaseOutcomes, Performance, clamp_switched, kink_error,
+                                 outcomes_of, performance)
 from ..pipeline.steps import forms_agree, reduced_runs, refine
 from ..pipeline import verdicts
 from ..pipeline.warmup import warm_up
@@ -151,6 +152,10 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         timings["mujoco_file"] = time.perf_counter() - t0
     params_r = config.reduced_params
     errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
+    # A case where a force clamp switched: MuJoCo's step error at the kink does not
+    # scale with the nominal order (kink_error).
+    errors["mujoco"] = kink_error(errors["mujoco"], self_error(runs_["mujoco"], 1.0),
+                                  clamp_switched(config, runs_["mujoco"]))
     mj_running = running_samples(runs_["mujoco"])
     reduced_ = {}
     for j, name in enumerate(reduced):
@@ -194,8 +199,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                 for fb, tr in (("observer", r[0]), ("state", sr))}
     if file_levels:
         # The error of the coarse level, the file's own.
-        errors["mujoco_file"] = richardson_error(file_levels[0].z, file_levels[1].z,
-                                                 file_setups[0].order, level="coarse")
+        errors["mujoco_file"] = kink_error(
+            richardson_error(file_levels[0].z, file_levels[1].z, file_setups[0].order,
+                             level="coarse"),
+            richardson_error(file_levels[0].z, file_levels[1].z, 1.0, level="coarse"),
+            clamp_switched(config, file_levels[:2]))
     running = {name: running_samples(r) for name, r in runs_.items()}
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
