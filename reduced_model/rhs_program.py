@@ -21,7 +21,10 @@ vectorized ``power`` and libm's differ in the last bit); half-integer exponents
 as chains of ``sqrt``. Other elementary functions (exp, log, tan, the inverse
 trigonometric ones) and other exponents go to NumPy's SIMD loops on one side and
 libm on the other, which may differ by an ulp; none of the mechanisms here uses
-them.
+them. ``Min``/``Max`` (a force clamp) are printed as ``_max(a, b)``/``_min(a, b)``, a
+selection of one operand (a where a > b, resp. a < b, on the real parts, or a is NaN;
+else b), the same in both renderings, so bit for bit too; on complex numbers the
+selected operand keeps its imaginary part (the derivative of the branch taken).
 """
 
 from __future__ import annotations

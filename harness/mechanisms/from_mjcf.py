@@ -27,10 +27,20 @@ What the declaration chooses (stated in every run's summary and report):
   work-precision line at the file's solref).
 * Watched per case, at every check (each file timestep), on every model alike: a joint
   or tendon limit reached (``joint_limit:NAME``, ``tendon_limit:NAME``: MuJoCo's limit
-  then acts, the exact model has none), an actuator's forcerange reached
-  (``force_limit:NAME``: MuJoCo clamps, the exact model does not), a contact between a
-  mechanism geom and another (``contact:GEOM1/GEOM2``, by MuJoCo's own collision
-  detection on the run's configuration), and condition (3).
+  then acts, the exact model has none), a contact between a mechanism geom and another
+  (``contact:GEOM1/GEOM2``, by MuJoCo's own collision detection on the run's
+  configuration), and condition (3).
+* Force clamps end no case: an actuator's ``forcerange`` and a joint's or tendon's
+  ``actuatorfrcrange`` clamp the exact model's forces as MuJoCo clamps them
+  (:mod:`reduced_model.mjcf.actuators`), so every model runs on through them. Which is
+  active is evaluated at the samples (``ModelSpec.clamps``: the unclamped value outside
+  its range), for case_health.csv's ``clamped_time``, ``clamp_crossings`` and
+  ``clamped_by`` and a warning. The error estimates account for the kink: the exact model
+  locates each crossing in its integration (:func:`reduced_model.integrators.
+  located_step`: RK4/ETDRK4 keep order 4 through it), and where a case's clamp switched,
+  MuJoCo's estimate is the first-order one where that is larger
+  (:func:`harness.pipeline.outcomes.kink_error`: MuJoCo clamps inside its step, and at the
+  kink its error does not scale with the nominal order).
 """
 
 from __future__ import annotations

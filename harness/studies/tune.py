@@ -53,8 +53,8 @@ reported beside it, never used to choose.
 The exact model's runs are reused: the redundant form's trajectories of the region's
 cases are computed once (two steps, its own error estimate reported); only MuJoCo is run
 per candidate, one batch of all cases each. The held controls are applied over the sample
-period there (every grid step divides it), so MuJoCo's limits, contacts and forcerange are
-checked once per sample in the search; the re-validation checks them at every file
+period there (every grid step divides it), so MuJoCo's limits and contacts are
+checked once per sample in the search (a force clamp ends no case: both sides clamp); the re-validation checks them at every file
 timestep, as validate does.
 """
 

@@ -60,7 +60,8 @@ site frames), :mod:`.energies` (the mass matrix with its armatures, springs, gra
 gravcomp), :mod:`.damping` (polynomial damping), :mod:`.constraints` (``connect``,
 ``weld``, ``joint`` and ``tendon`` equalities, as ``mj_instantiateEquality``),
 :mod:`.tendons` (fixed and spatial lengths) and :mod:`.actuators` (``mj_fwdActuation``:
-gains, biases, the control clamp, MuJoCo's dcmotor and the harness's DC motor).
+gains, biases, the control clamp, the force clamps, MuJoCo's dcmotor and the harness's
+DC motor).
 
 What is supported, and what is refused
 --------------------------------------
@@ -87,9 +88,10 @@ named (:attr:`DerivedModel.condition`); the reference's own loop residual, joint
 against their limits there, and which geom pairs can collide at all. During a run,
 case by case (the harness): whether a joint or tendon limit
 (:attr:`DerivedModel.limits`) is reached (MuJoCo's limit then acts, the exact model
-has none), whether an actuator's ``forcerange`` or a joint's ``actuatorfrcrange``
-(:attr:`DerivedModel.force_limits`) clamps (the exact model does not clamp), whether
-a contact occurs (``mjData.ncon``; candidates in :attr:`DerivedModel.contacts`), and
+has none), how long an actuator's ``forcerange`` or a joint's or tendon's
+``actuatorfrcrange`` (:attr:`DerivedModel.force_limits`) clamps (the exact model clamps
+as MuJoCo does: :func:`~reduced_model.mjcf.actuators.clip`, ``Min``/``Max`` in the
+forces), whether a contact occurs (``mjData.ncon``; candidates in :attr:`DerivedModel.contacts`), and
 whether condition (3) keeps holding along the motion (the engine's B(q)).
 
 Numbers, expression size
