@@ -379,3 +379,23 @@ def test_validate_runs_a_clamping_model_to_the_end(tmp_path):
         assert 0.6 < float(r["clamped_time"]) < 1.0, r
         assert int(r["clamp_crossings"]) == 2 and r["clamped_by"] == "actuator:servo", r
     assert any("force clamp was active" in w for w in s["warnings"])
+
+
+def test_a_tendon_actuatorfrcrange_without_zero_is_refused_in_one_line(tmp_path):
+    """MuJoCo scales a tendon's actuator forces by bound / total: with a range that does
+    not contain 0, a zero total would be scaled by bound / 0. MuJoCo's compiler refuses
+    such a range in a file (one line, exit 2); a compiled model edited to hold one is
+    refused by the import, naming the tendon and the range."""
+    xml = CLAMPS.replace('actuatorfrcrange="-0.5 0.6"', 'actuatorfrcrange="0.1 0.6"')
+    path = tmp_path / "bad.xml"
+    path.write_text(xml)
+    res = run_cli("params", "--mjcf", path)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "invalid actuatorfrcrange in tendon" in lines[0], res.stderr
+    from reduced_model.mjcf import UnsupportedModelError
+    model = load_model(CLAMPS)
+    model.tendon_actfrcrange[0] = [0.1, 0.6]
+    with pytest.raises(UnsupportedModelError, match=r"tendon 't' \(index 0\): "
+                       r"actuatorfrcrange \[0.1, 0.6\] does not contain 0"):
+        derive_mjcf(model)
