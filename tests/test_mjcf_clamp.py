@@ -189,8 +189,15 @@ def test_the_renderings_of_a_clamp_agree_bit_for_bit_and_its_complex_step_is_one
         # held at +-F beyond |x| = 0.025 m: no slope; inside, -kp/I
         assert r[0, k_acc].imag / 1e-20 == pytest.approx(expect, abs=1e-12), x
         assert r[0, k_acc].real == pytest.approx(float(np.clip(-40 * x, -1, 1)), rel=1e-15)
+        ck = kernels_for(sd.system, snm.state_order, True)
+        if ck is not None:
+            # numba's complex rendering compares the real parts too: the same selection
+            out = np.empty_like(zs)
+            ck.redundant_rhs(zs, np.zeros((1, 1), dtype=complex),
+                             sd.parameters.astype(complex), out)
+            assert np.array_equal(out, r)
     # On the kink (kp x = F exactly) the selection takes one branch whole: the slope is
-    # one of the two one-sided slopes, never a mixture.
+    # one of the two one-sided slopes, never a mixture (measured: the linear one).
     zs = np.array([[0.025, 0.025, 0.0]], dtype=complex)
     zs[0, kx] += 1e-20j
     r = snm.redundant_rhs(zs, np.zeros((1, 1), dtype=complex), sd.parameters)
