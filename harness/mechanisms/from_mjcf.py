@@ -382,7 +382,10 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
              f"(3) sigma_min/sigma_max = {dm.condition:.3g}); controls held at {held_text}"
              + "".join(f"; dropped row {d.row.label} of {d.row.kind} {d.row.equality!r} "
                        f"({d.reason})" for d in dm.dropped_rows)
-             + "".join(f"; excluded {e}" for e in dm.excluded))
+             + "".join(f"; excluded {e}" for e in dm.excluded)
+             + "".join(f"; clamps the {f.kind} force of {f.name!r} to [{f.range[0]:g}, "
+                       f"{f.range[1]:g}] as MuJoCo does" for f in dm.force_limits
+                       if f.value is not None))
     model = ModelSpec(
         parameters=MjcfParameters, presets={"file": MjcfParameters()}, default_preset="file",
         provenance={"file": f"the numbers of {path}"},
