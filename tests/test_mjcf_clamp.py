@@ -87,6 +87,9 @@ def test_every_clamp_equals_mujocos_at_random_states(clamps):
     model = load_model(CLAMPS)
     data = mujoco.MjData(model)
     nm = dm.numeric()
+    # Two kinks per clamp (each end), every one located in a run: Max/Min of the two
+    # actuators' forces, of the tendon's total (its scale) and of the joint's sum.
+    assert len(nm.kinks) == 8
     args = [c.symbol for c in dm.coordinates] + [c.velocity for c in dm.coordinates] + list(
         dm.system.inputs)
     values = dict(zip(dm.system.parameters, dm.parameters))
