@@ -24,6 +24,8 @@ import numpy as np
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
+from .selections import SelectionPrinter, numpy_functions
+
 __all__ = ["generate", "compile_source", "cache_dir", "store_atomically", "CODEGEN_VERSION",
            "Printer"]
 
@@ -37,36 +39,10 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-class Printer(NumPyPrinter):
+class Printer(SelectionPrinter, NumPyPrinter):
     def __init__(self):
         super().__init__({"fully_qualified_modules": False, "inline": True,
                           "allow_unknown_functions": False})
-
-    # Min/Max (a force clamp) as the selection reduced_model.rhs_program renders: one
-    # operand exactly, compared on the real parts (a complex step keeps the imaginary
-    # part of the selected branch), a NaN passing through.
-    def _minmax(self, expr, fn: str) -> str:
-        args = [self._print(a) for a in expr.args]
-        out = args[-1]
-        for a in reversed(args[:-1]):
-            out = f"{fn}({a}, {out})"
-        return out
-
-    def _print_Max(self, expr):
-        return self._minmax(expr, "_max")
-
-    def _print_Min(self, expr):
-        return self._minmax(expr, "_min")
-
-
-def _max(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    return np.where((a.real > b.real) | (a.real != a.real), a, b)
-
-
-def _min(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    return np.where((a.real < b.real) | (a.real != a.real), a, b)
 
 
 def generate(name: str, arg_groups: Sequence[tuple[str, Sequence[sp.Symbol]]],
@@ -100,7 +76,7 @@ def generate(name: str, arg_groups: Sequence[tuple[str, Sequence[sp.Symbol]]],
     return "\n".join(lines) + "\n"
 
 
-_NAMESPACE = {"np": np, "numpy": np, "_max": _max, "_min": _min}
+_NAMESPACE = {"np": np, "numpy": np, **numpy_functions()}
 
 
 def compile_source(source: str, name: str) -> Callable[..., np.ndarray]:

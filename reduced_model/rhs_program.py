@@ -24,7 +24,8 @@ libm on the other, which may differ by an ulp; none of the mechanisms here uses
 them. ``Min``/``Max`` (a force clamp) are printed as ``_max(a, b)``/``_min(a, b)``, a
 selection of one operand (a where a > b, resp. a < b, on the real parts, or a is NaN;
 else b), the same in both renderings, so bit for bit too; on complex numbers the
-selected operand keeps its imaginary part (the derivative of the branch taken).
+selected operand keeps its imaginary part (the derivative of the branch taken); one
+definition for every rendering, :mod:`reduced_model.selections`.
 """
 
 from __future__ import annotations
@@ -37,11 +38,12 @@ from sympy.printing.precedence import PRECEDENCE
 
 from . import codegen
 from .constrained_system import ConstraintKinematics, MultiplierForm, RedundantForm
+from .selections import NUMPY_SOURCE, SCALAR_SOURCE, SelectionPrinter
 
 __all__ = ["renderings", "complex_rendering", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "8"
+PROGRAM_VERSION = "9"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
 
@@ -50,7 +52,7 @@ _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication c
 _NJIT = '@njit(cache=True, error_model="numpy")'
 
 
-class _Printer(NumPyPrinter):
+class _Printer(SelectionPrinter, NumPyPrinter):
     """Unqualified function names (the rendering's header binds them) and powers
     as the same multiplication chains in both renderings."""
 
@@ -77,22 +79,6 @@ class _Printer(NumPyPrinter):
             chain = f"_ipow({root}, {abs(e.p)})"
             return chain if e.p > 0 else f"(1.0/{chain})"
         return super()._print_Pow(expr, rational=rational)
-
-    # A clamp (MuJoCo's forcerange, actuatorfrcrange) as the same selection in every
-    # rendering: _max(a, b) is a where a > b (on the real parts) or a is NaN, else b:
-    # one operand exactly, so the renderings agree bit for bit; a NaN passes through.
-    def _minmax(self, expr, fn: str) -> str:
-        args = [self._print(a) for a in expr.args]
-        out = args[-1]
-        for a in reversed(args[:-1]):
-            out = f"{fn}({a}, {out})"
-        return out
-
-    def _print_Max(self, expr):
-        return self._minmax(expr, "_max")
-
-    def _print_Min(self, expr):
-        return self._minmax(expr, "_min")
 
 
 def _flat(m):
@@ -394,16 +380,7 @@ def _ipow(x, n):
         r = r * x
     return r
 
-
-@njit(cache=True, error_model="numpy")
-def _max(a, b):
-    return a if (a > b or a != a) else b
-
-
-@njit(cache=True, error_model="numpy")
-def _min(a, b):
-    return a if (a < b or a != a) else b
-"""
+""" + SCALAR_SOURCE
 
 # The same elimination on a batch (A: batch x nn x nn, X: batch x nn x nc): every row of
 # the batch pivots on its own, with the same comparisons and operations as above.
@@ -442,16 +419,7 @@ def _ipow(x, n):
         r = r * x
     return r
 
-
-def _max(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    return np.where((a.real > b.real) | (a.real != a.real), a, b)
-
-
-def _min(a, b):
-    a, b = np.asarray(a), np.asarray(b)
-    return np.where((a.real < b.real) | (a.real != a.real), a, b)
-"""
+""" + NUMPY_SOURCE
 
 _NAMES = ("sin, cos, tan, sqrt, exp, log = {m}.sin, {m}.cos, {m}.tan, {m}.sqrt, {m}.exp, {m}.log\n"
           "arcsin, arccos, arctan, arctan2 = {m}.{asin}, {m}.{acos}, {m}.{atan}, {m}.{atan2}\n")
@@ -484,8 +452,7 @@ def complex_rendering(system, state_order) -> str:
                 "", _ATAN2_COMPLEX,
                 _NAMES.format(m="cmath", asin="asin", acos="acos", atan="atan",
                               atan2="atan2").replace("cmath.atan2", "_atan2"),
-                _SOLVE_SCALAR.replace("a > b or a != a", "a.real > b.real or a.real != a.real")
-                .replace("a < b or a != a", "a.real < b.real or a.real != a.real")]
+                _SOLVE_SCALAR]
         return "\n".join(head + prog.redundant() + [""] + prog.multipliers() + [""])
     return codegen.cached_module(key, build)
 
