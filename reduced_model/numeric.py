@@ -22,6 +22,7 @@ import numpy as np
 import sympy as sp
 
 from . import codegen, rhs_program
+from .selections import Step
 from .constrained_system import (ConstrainedSystem, ConstraintKinematics, MultiplierForm,
                                  RedundantForm)
 
@@ -279,15 +280,19 @@ class NumericModel:
 
 def kinks(system) -> list[sp.Expr]:
     """The switching functions of the kinks of `system`'s forces: a - b for every pair
-    of arguments of each Min/Max in them (a force clamp), in a fixed order."""
+    of arguments of each Min/Max in them (a force clamp), and the argument of each
+    :class:`~reduced_model.selections.Step` (a tendon clamp's zero end), in a fixed order."""
     found = set()
     for q in system.coordinates:
         f = system.forces.get(q)
         if f is not None:
-            found |= sp.sympify(f).atoms(sp.Min, sp.Max)
+            found |= sp.sympify(f).atoms(sp.Min, sp.Max, Step)
     out = []
     for atom in sorted(found, key=sp.default_sort_key):
         args = atom.args
+        if isinstance(atom, Step):
+            out.append(args[0])
+            continue
         out += [args[i] - args[j] for i in range(len(args)) for j in range(i + 1, len(args))]
     return out
 

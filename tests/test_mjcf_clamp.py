@@ -122,6 +122,43 @@ def test_every_clamp_equals_mujocos_at_random_states(clamps):
         assert 5 <= count <= samples - 5, (name, count)
 
 
+@pytest.mark.parametrize("rng_", ["0 0.6", "-0.5 0"])
+def test_a_tendon_actuatorfrcrange_with_a_zero_end_scales_as_mujoco(rng_):
+    """MuJoCo compiles a tendon's actuatorfrcrange with a zero end and scales its
+    actuator forces by 0 / total beyond it (to zero), unchanged on the range's side: the
+    exact model's selection (Step) gives MuJoCo's forces to round-off (both sides of the
+    zero end sampled) and adds its switching function to the kinks located in a run."""
+    xml = CLAMPS.replace('actuatorfrcrange="-0.5 0.6"', f'actuatorfrcrange="{rng_}"')
+    model = load_model(xml)
+    assert tuple(model.tendon_actfrcrange[0]) == tuple(float(x) for x in rng_.split())
+    dm = derive_mjcf(xml)
+    nm = dm.numeric()
+    assert len(nm.kinks) == 8      # still two per clamp: the zero end's is the total
+    data = mujoco.MjData(model)
+    limit = next(f for f in dm.force_limits if f.kind == "tendon")
+    args = [c.symbol for c in dm.coordinates] + [c.velocity for c in dm.coordinates] + list(
+        dm.system.inputs)
+    total = sp.lambdify(args, limit.value.subs(dict(zip(dm.system.parameters, dm.parameters))),
+                        "math")
+    rng = np.random.default_rng(7)
+    N = len(dm.coordinates)
+    dofs = [c.dofadr for c in dm.coordinates]
+    worst, beyond, samples = 0.0, 0, 60
+    for _ in range(samples):
+        q = dm.reference.coordinates + rng.uniform(-0.6, 0.6, N)
+        w = rng.uniform(-2.0, 2.0, N)
+        u = rng.uniform(-1.5, 1.5, len(dm.system.inputs))
+        _set(dm, model, data, q, w, u)
+        h = nm.full_forcing(q[None], w[None], np.zeros((1, 0)), u[None], dm.parameters)[0]
+        worst = max(worst, _rel(h, (data.qfrc_passive - data.qfrc_bias
+                                    + data.qfrc_actuator)[dofs]))
+        value = total(*q, *w, *u)
+        beyond += not limit.range[0] <= value <= limit.range[1]
+    # round-off of the same sums (the selection picks MuJoCo's branch exactly)
+    assert worst < RTOL, worst
+    assert 5 <= beyond <= samples - 5, beyond
+
+
 #: One slide driven by a motor (gear 2) and a position servo (kp 3), the joint's
 #: actuatorfrcrange [-0.7, 0.9] clamping their sum; a twin slide tied to it by a joint
 #: equality (the model's constraint row). No gravity.
@@ -393,7 +430,8 @@ def test_validate_runs_a_clamping_model_to_the_end(tmp_path):
 
 def test_a_tendon_actuatorfrcrange_without_zero_is_refused_in_one_line(tmp_path):
     """MuJoCo scales a tendon's actuator forces by bound / total: with a range that does
-    not contain 0, a zero total would be scaled by bound / 0. MuJoCo's compiler refuses
+    not contain 0, a zero total would be scaled by bound / 0 (a zero end is no such
+    range: test_a_tendon_actuatorfrcrange_with_a_zero_end_scales_as_mujoco). MuJoCo's compiler refuses
     such a range in a file (one line, exit 2); a compiled model edited to hold one is
     refused by the import, naming the tendon and the range."""
     xml = CLAMPS.replace('actuatorfrcrange="-0.5 0.6"', 'actuatorfrcrange="0.1 0.6"')

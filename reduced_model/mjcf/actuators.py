@@ -29,6 +29,7 @@ import numpy as np
 import sympy as sp
 
 from ..drives import DCMotor
+from ..selections import Step
 from .context import Context
 from .reading import Reader, UnsupportedModelError
 from .records import ActuatorInfo
@@ -162,7 +163,22 @@ def _bounds(ctx: Context, base: str, rng, what: str):
             P(f"{base}_hi", hi, f"high end of {what}") if np.isfinite(hi) else None)
 
 
-def _clamped_forces(ctx: Context, pending, lengths: dict[int, sp.Expr]):
+def _tendon_factor(total: sp.Expr, bound, value: float, *, above: bool) -> sp.Expr:
+    """MuJoCo's factor on a tendon's actuator forces for one end of its
+    ``actuatorfrcrange`` (``mj_fwdActuation``: force *= bound / total where total is
+    beyond the end, else unchanged): bound / Max(total, bound) for the high end (`above`),
+    bound / Min(total, bound) for the low one, exactly 1 inside (x / x is 1 in IEEE); at
+    a zero end (`value` 0) bound / total is 0 beyond it, so the factor is a selection, 1
+    on the range's side (total == 0 included: MuJoCo scales only strictly beyond) and 0
+    beyond: Step(-total) for a high end 0, Step(total) for a low end 0; None: no end."""
+    if value == 0.0:
+        return Step(-total) if above else Step(total)
+    if bound is None:
+        return sp.Integer(1)
+    return bound / (sp.Max(total, bound) if above else sp.Min(total, bound))
+
+
+def _clamped_forces(ctx: Context, pending):
     """The generalized forces of the actuators' (clamped) forces, in MuJoCo's order
     (``mj_fwdActuation``): each actuator's force is already clamped to its
     ``forcerange``; then a tendon's ``actuatorfrcrange`` scales every actuator force on
@@ -175,23 +191,25 @@ def _clamped_forces(ctx: Context, pending, lengths: dict[int, sp.Expr]):
     model, rd, coords = ctx.model, ctx.reader, ctx.coords
     clamps = []
     totals: dict[int, sp.Expr] = {}
-    for _, t, _, force in pending:
+    for t, _, force in pending:
         if t is not None and model.tendon_actfrclimited[t]:
             totals[t] = totals.get(t, sp.Integer(0)) + force
     scale = {}
     for t, total in totals.items():
         lo, hi = (float(x) for x in model.tendon_actfrcrange[t])
-        if not lo < 0 < hi:
+        if not lo <= 0 <= hi:
             raise UnsupportedModelError(
                 f"tendon {rd.tendon_name[t]!r} (index {t}): actuatorfrcrange [{lo:g}, {hi:g}] "
                 "does not contain 0 (MuJoCo then scales a zero total by a bound / 0)")
         tn = rd.tendon_name[t]
-        slo, shi = _bounds(ctx, f"actfrc_{tn}", (lo, hi), f"actuatorfrcrange of tendon {tn!r}")
-        # bound / total outside the range, exactly 1 inside (x / x is 1 in IEEE).
-        scale[t] = shi / sp.Max(total, shi) * (slo / sp.Min(total, slo))
+        # A zero end is structural (a selection, no parameter): only the others are.
+        slo, shi = _bounds(ctx, f"actfrc_{tn}", (lo or -np.inf, hi or np.inf),
+                           f"actuatorfrcrange of tendon {tn!r}")
+        scale[t] = (_tendon_factor(total, shi, hi, above=True)
+                    * _tendon_factor(total, slo, lo, above=False))
         clamps.append(("tendon", rd.tendon_name[t], (lo, hi), total))
     per_q: dict[sp.Symbol, list[sp.Expr]] = {}
-    for _, t, length, force in pending:
+    for t, length, force in pending:
         if t in scale:
             force = force * scale[t]
         for q, f in coords.generalized_force(length, force):
@@ -265,7 +283,7 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
             tendon = (int(model.actuator_trnid[a, 0]) if transmission == "tendon" else None)
             bounds = None if forcerange is None else _bounds(
                 ctx, f"frc_{an}", forcerange, f"forcerange of {an!r}")
-            pending.append((transmission, tendon, length, clip(force, bounds)))
+            pending.append((tendon, length, clip(force, bounds)))
             if total is not force:
                 out.forces += coords.generalized_force(length, total - force)
         elif motor is not None:
@@ -281,6 +299,6 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
             gear=gear_v, input=u, current=cur, motor=motor, force=force, length=length,
             ctrlrange=ctrlrange, forcerange=forcerange, ctrladr=cadr))
     if clamping:
-        forces, out.clamps = _clamped_forces(ctx, pending, lengths)
+        forces, out.clamps = _clamped_forces(ctx, pending)
         out.forces += forces
     return out
