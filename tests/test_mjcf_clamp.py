@@ -159,6 +159,47 @@ def test_a_tendon_actuatorfrcrange_with_a_zero_end_scales_as_mujoco(rng_):
     assert 5 <= beyond <= samples - 5, beyond
 
 
+def test_a_joints_actuatorgravcomp_is_clamped_with_its_actuators():
+    """MuJoCo adds the gravity compensation of a joint with actuatorgravcomp to its
+    qfrc_actuator before the joint's actuatorfrcrange clamps it: the exact model's forces
+    (that compensation in the clamped sum, out of the passive part) equal MuJoCo's to
+    round-off, with the joint's clamp active at some of the states and not at others
+    (before, the compensation stayed unclamped in the potential: 0.34 relative error)."""
+    xml = CLAMPS.replace('actuatorfrcrange="-0.7 0.9"/>',
+                         'actuatorfrcrange="-0.7 0.9" actuatorgravcomp="true"/>').replace(
+                         '<body name="a">', '<body name="a" gravcomp="1">')
+    model = load_model(xml)
+    assert model.jnt_actgravcomp[0] and model.body_gravcomp[1] == 1.0
+    dm = derive_mjcf(xml)
+    nm = dm.numeric()
+    data = mujoco.MjData(model)
+    limit = next(f for f in dm.force_limits if f.kind == "joint")
+    args = [c.symbol for c in dm.coordinates] + [c.velocity for c in dm.coordinates] + list(
+        dm.system.inputs)
+    total = sp.lambdify(args, limit.value.subs(dict(zip(dm.system.parameters, dm.parameters))),
+                        "math")
+    rng = np.random.default_rng(7)
+    N = len(dm.coordinates)
+    dofs = [c.dofadr for c in dm.coordinates]
+    worst, beyond, samples = 0.0, 0, 60
+    for _ in range(samples):
+        q = dm.reference.coordinates + rng.uniform(-0.6, 0.6, N)
+        w = rng.uniform(-2.0, 2.0, N)
+        u = rng.uniform(-1.5, 1.5, len(dm.system.inputs))
+        _set(dm, model, data, q, w, u)
+        h = nm.full_forcing(q[None], w[None], np.zeros((1, 0)), u[None], dm.parameters)[0]
+        worst = max(worst, _rel(h, (data.qfrc_passive - data.qfrc_bias
+                                    + data.qfrc_actuator)[dofs]))
+        # the clamped sum as MuJoCo's: qfrc_actuator at ja is it, clipped
+        value = total(*q, *w, *u)
+        ja = dofs[[c.joint for c in dm.coordinates].index("ja")]
+        assert abs(np.clip(value, *limit.range) - data.qfrc_actuator[ja]) <= RTOL * max(
+            1.0, abs(value))
+        beyond += not limit.range[0] <= value <= limit.range[1]
+    assert worst < RTOL, worst
+    assert 5 <= beyond <= samples - 5, beyond
+
+
 #: One slide driven by a motor (gear 2) and a position servo (kp 3), the joint's
 #: actuatorfrcrange [-0.7, 0.9] clamping their sum; a twin slide tied to it by a joint
 #: equality (the model's constraint row). No gravity.

@@ -178,7 +178,7 @@ def _tendon_factor(total: sp.Expr, bound, value: float, *, above: bool) -> sp.Ex
     return bound / (sp.Max(total, bound) if above else sp.Min(total, bound))
 
 
-def _clamped_forces(ctx: Context, pending):
+def _clamped_forces(ctx: Context, pending, gravcomp: dict):
     """The generalized forces of the actuators' (clamped) forces, in MuJoCo's order
     (``mj_fwdActuation``): each actuator's force is already clamped to its
     ``forcerange``; then a tendon's ``actuatorfrcrange`` scales every actuator force on
@@ -214,9 +214,14 @@ def _clamped_forces(ctx: Context, pending):
             force = force * scale[t]
         for q, f in coords.generalized_force(length, force):
             per_q.setdefault(q, []).append(f)
+    for q, f in gravcomp.items():
+        per_q.setdefault(q, [])
     out = []
     for q, fs in per_q.items():
         c = coords[coords.q.index(q)]
+        if q in gravcomp:
+            fs = fs + [gravcomp[q]]
+            out.append((q, -gravcomp[q]))
         total = sp.Add(*fs)
         if model.jnt_actfrclimited[c.joint_id]:
             rng = tuple(float(x) for x in model.jnt_actfrcrange[c.joint_id])
@@ -229,9 +234,12 @@ def _clamped_forces(ctx: Context, pending):
 
 
 def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
-                   lengths: dict[int, sp.Expr]) -> ActuatorTerms:
+                   lengths: dict[int, sp.Expr], gravcomp=None) -> ActuatorTerms:
     """Every enabled actuator's record, input, current and its rate, force and armature
-    (`symbols`: from :func:`actuator_symbols`)."""
+    (`symbols`: from :func:`actuator_symbols`); `gravcomp`: the gravity compensation on
+    the coordinates of joints with ``actuatorgravcomp`` and ``actuatorfrcrange``
+    (:func:`~reduced_model.mjcf.energies.gravcomp_forces`), clamped with their actuators'
+    sum as MuJoCo does."""
     model, rd, params, coords = ctx.model, ctx.reader, ctx.params, ctx.coords
     out = ActuatorTerms()
     # A model with a clamp (forcerange, a joint's or tendon's actuatorfrcrange) has its
@@ -299,6 +307,6 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
             gear=gear_v, input=u, current=cur, motor=motor, force=force, length=length,
             ctrlrange=ctrlrange, forcerange=forcerange, ctrladr=cadr))
     if clamping:
-        forces, out.clamps = _clamped_forces(ctx, pending)
+        forces, out.clamps = _clamped_forces(ctx, pending, gravcomp or {})
         out.forces += forces
     return out

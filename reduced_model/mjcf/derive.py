@@ -15,7 +15,7 @@ from .context import Context
 from .coordinates import Coordinates
 from .damping import damping_forces
 from .emit import Emitter
-from .energies import kinetic_terms, potential_terms, tendon_armature_terms
+from .energies import gravcomp_forces, kinetic_terms, potential_terms, tendon_armature_terms
 from .independent import actuated_coordinates, choose_independent
 from .kinematics import Kinematics
 from .reading import Reader, load_model
@@ -92,7 +92,8 @@ def derive_mjcf(source, *, reference: str | None = None,
     kinetic += tendon_armature_terms(ctx, lengths)
     potential = potential_terms(ctx, scope.bodies, lengths)
     forces = damping_forces(ctx, lengths)
-    acts = actuator_terms(ctx, scope.actuators, kinds, act_symbols, lengths)
+    acts = actuator_terms(ctx, scope.actuators, kinds, act_symbols, lengths,
+                          gravcomp_forces(ctx, scope.bodies))
     kinetic += acts.kinetic
     for q, f in acts.forces:
         forces[q].append(f)

@@ -100,3 +100,31 @@ def potential_terms(ctx: Context, bodies: Sequence[int],
                                    f"tendon_lengthspring of tendon {tn!r}")
                 terms += spring(lengths[t] - ref, a, b3, c4, tn, f"tendon {tn!r}")
     return terms
+
+
+def gravcomp_forces(ctx: Context, bodies: Sequence[int]) -> dict[sp.Symbol, sp.Expr]:
+    """The gravity compensation's generalized force on every coordinate whose joint has
+    ``actuatorgravcomp`` and ``actuatorfrcrange`` (MuJoCo adds it to qfrc_actuator there,
+    before that joint's clamp: the actuators' stage clamps it with their sum): dW/dq for
+    W = -sum_b gravcomp_b m_b g . x_com,b (the part of gravity :func:`potential_terms`
+    leaves out, so -W's gradient is the compensation it already applies). Empty without
+    such a joint, without gravity or without gravcomp."""
+    model, rd = ctx.model, ctx.reader
+    wanted = [c for c in ctx.coords if model.jnt_actgravcomp[c.joint_id]
+              and model.jnt_actfrclimited[c.joint_id]]
+    g = np.array(model.opt.gravity, dtype=float)
+    if not wanted or rd.off("GRAVITY") or not g.any():
+        return {}
+    acc = TrigPoly()
+    for b in bodies:
+        mass = float(model.body_mass[b]) * float(model.body_gravcomp[b])
+        if mass:
+            com = ctx.kinematics.point(b, model.body_ipos[b])
+            acc.accumulate(vec.dot_const(g, com), -mass)
+    W = ctx.emitter.emit(acc.prune())
+    out = {}
+    for c in wanted:
+        f = sp.diff(W, c.symbol)
+        if f != 0:
+            out[c.symbol] = f
+    return out
