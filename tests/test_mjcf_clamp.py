@@ -488,3 +488,19 @@ def test_a_tendon_actuatorfrcrange_without_zero_is_refused_in_one_line(tmp_path)
     with pytest.raises(UnsupportedModelError, match=r"tendon 't' \(index 0\): "
                        r"actuatorfrcrange \[0.1, 0.6\] does not contain 0"):
         derive_mjcf(model)
+
+
+def test_the_clamp_watch_takes_a_complex_trajectorys_real_part():
+    """`_Watch.clamped` on a complex-step trajectory (sensitivities) takes the real part
+    explicitly (no ComplexWarning, which this test makes an error) at the run's
+    parameters: the servo's clamp (|kp x| > F, kp 40, F 1: |x| > 0.025 m) is active at
+    x = 0.1 m and not at 0.01 m."""
+    import warnings
+    from harness.mechanisms.from_mjcf import _Watch
+    dm = derive_mjcf(SERVO.read_text())
+    watch = _Watch(dm, SERVO, np.zeros(len(dm.system.inputs)))
+    z = np.array([[0.1, 0.1, 0.0, 0.0], [0.01, 0.01, 0.0, 0.0]]) + 1e-20j
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        active = watch.clamped(None, z)
+    assert active[:, 0].tolist() == [True, False]

@@ -239,8 +239,15 @@ class _Watch:
                        for lim in dm.limits]
         # The force clamps: every model applies them (the exact model as MuJoCo does), so
         # they end no case; `clamped` says which is active, for case_health.csv.
-        self.forces = [(f"{f.kind}:{f.name}", compiled(f.value), *f.range)
+        # Their values take the parameters as arguments, evaluated at the run's
+        # (`clamped`'s params: the model's parameter_vector, an imported file's numbers,
+        # so the ranges are the file's too).
+        def with_parameters(expr):
+            return sp.lambdify(args + list(s.parameters), sp.sympify(expr).subs(inputs),
+                               "numpy")
+        self.forces = [(f"{f.kind}:{f.name}", with_parameters(f.value), *f.range)
                        for f in dm.force_limits if f.value is not None]
+        self.parameter_vector = lambda params: dm.parameters
         self.contacts = None
         if dm.contacts.enabled and dm.contacts.candidate_pairs:
             import mujoco
@@ -254,7 +261,7 @@ class _Watch:
             self.contacts = pairs
 
     def __call__(self, params, z: np.ndarray) -> np.ndarray:
-        z = np.asarray(z, dtype=float)
+        z = np.real(np.asarray(z))
         n = self.nc
         cols = [z[:, k] for k in range(z.shape[1])]
         reason = np.full(z.shape[0], "", dtype=object)
@@ -281,12 +288,14 @@ class _Watch:
 
     def clamped(self, params, z: np.ndarray) -> np.ndarray:
         """Which force clamp (``self.forces``' order) is active at each of the reported
-        states `z` (batch x columns): the unclamped value outside its range."""
-        z = np.asarray(z, dtype=float)
+        states `z` (batch x columns; a complex-step trajectory's real part): the unclamped
+        value at the run's parameters `params` outside its range."""
+        z = np.real(np.asarray(z))
         cols = [z[:, k] for k in range(z.shape[1])]
+        p = [float(x) for x in np.real(np.asarray(self.parameter_vector(params)))]
         out = np.zeros((z.shape[0], len(self.forces)), dtype=bool)
         for k, (_, fn, lo, hi) in enumerate(self.forces):
-            value = np.broadcast_to(np.asarray(fn(*cols), dtype=float), (z.shape[0],))
+            value = np.broadcast_to(np.asarray(fn(*cols, *p), dtype=float), (z.shape[0],))
             out[:, k] = (value < lo) | (value > hi)
         return out
 
