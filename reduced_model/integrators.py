@@ -111,9 +111,10 @@ ROOT_ITERATIONS = 60
 MAX_SPLITS = 4
 
 
-def _root(phi, fa: float, fb: float) -> float:
+def _root(phi, fa: float, fb: float) -> float | None:
     """theta in (0, 1] on phi's new side (phi(theta) has fb's sign), within ROOT_TOL of
-    its root; fa = phi(0), fb = phi(1) of opposite signs (Illinois' regula falsi)."""
+    its root; fa = phi(0), fb = phi(1) of opposite signs (Illinois' regula falsi). None
+    where phi is not finite at an iterate (a NaN lies on neither side: no root to keep)."""
     a, b = 0.0, 1.0
     side = 0
     for _ in range(ROOT_ITERATIONS):
@@ -123,6 +124,8 @@ def _root(phi, fa: float, fb: float) -> float:
         if not a < c < b:
             c = 0.5 * (a + b)
         fc = phi(c)
+        if not np.isfinite(fc):
+            return None
         if fc == 0.0:
             return c
         if (fc > 0) == (fb > 0):
@@ -153,7 +156,9 @@ def located_step(z: np.ndarray, u: np.ndarray, h: float, step, switching,
         for k in np.flatnonzero(g0[r] * g1[r] < 0):
             def phi(c, k=k):
                 return float(np.asarray(switching(step(zr, ur, c * h).real, ur.real))[0, k])
-            theta = min(theta, _root(phi, float(g0[r, k]), float(g1[r, k])))
+            root = _root(phi, float(g0[r, k]), float(g1[r, k]))
+            if root is not None:          # a non-finite value: that split is skipped
+                theta = min(theta, root)
         if theta >= 1.0:
             continue
         mid = step(zr, ur, theta * h)

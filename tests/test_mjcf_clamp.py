@@ -504,3 +504,23 @@ def test_the_clamp_watch_takes_a_complex_trajectorys_real_part():
         warnings.simplefilter("error")
         active = watch.clamped(None, z)
     assert active[:, 0].tolist() == [True, False]
+
+
+def test_a_non_finite_switching_value_stops_the_root_and_skips_the_split():
+    """Illinois' iteration on a switching function that is NaN inside the step returns
+    no root (a NaN lies on neither side), and the step is then taken whole: the located
+    step equals the plain one bit for bit."""
+    from reduced_model.integrators import _root, located_step
+    assert _root(lambda c: float("nan"), -1.0, 1.0) is None
+    assert abs(_root(lambda c: c - 0.3, -0.3, 0.7) - 0.3) < 1e-12   # a finite one is found
+
+    def step(z, u, h):
+        return z + h                          # dz/dt = 1
+
+    def switching(z, u):
+        x = z[:, :1]
+        # a sign change over the step from 0 to 1, NaN strictly inside it
+        return np.where((x > 0.0) & (x < 1.0), np.nan, x - 0.5)
+    z = np.zeros((1, 1))
+    out = located_step(z, np.zeros((1, 1)), 1.0, step, switching)
+    assert out.tolist() == step(z, None, 1.0).tolist()
