@@ -19,13 +19,13 @@ in its derivative) makes a fixed step that straddles one locally second order (t
 stages sample both branches: an O(h^2) local error, which no later step corrects).
 Given the kinks' switching functions (``switching(z, u)``, batch x k, each changing
 sign where its kink is crossed), :func:`integrate_zoh` locates every crossing instead
-(:func:`located_step`): a period whose start and end differ in a switching function's
-sign is redone step by step, and a step whose ends differ is split at the root of
-that function in the step's fraction theta (Illinois' regula falsi on
+(:func:`located_step`): the switching functions are evaluated after every step (one
+batch evaluation per step), and a step whose ends differ in a sign is split at the root
+of that function in the step's fraction theta (Illinois' regula falsi on
 theta -> g(step(z, theta h)), to |delta theta| < 1e-13, the root's new side kept), so
-each sub-step integrates one smooth branch and the scheme keeps its order. A kink
-crossed and crossed back within one control period is not seen (the switching
-functions are compared at the period's ends).
+each sub-step integrates one smooth branch and the scheme keeps its order, whatever the
+number of crossings in a control period. A kink crossed and crossed back within one
+step is not seen.
 """
 
 from __future__ import annotations
@@ -203,8 +203,9 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     period_kernel : optional compiled ``(z, u, nsteps, stepper) -> z`` doing `nsteps`
         ETDRK4 steps of the same scheme in one call (see :mod:`reduced_model.fast_kernels`).
     switching : optional ``(z, u) -> g`` (batch x k), the switching functions of the
-        right-hand side's kinks: a period over which a row's g changes sign is redone
-        with every crossing located (:func:`located_step`, the module docstring).
+        right-hand side's kinks, compared after every step: a step over which a row's g
+        changes sign is redone with its crossing located (:func:`located_step`, the
+        module docstring).
     """
     # float64, or complex128 for a complex-step derivative (the controller's inputs
     # then carry the step too; the failure check sees the real part).
@@ -217,6 +218,7 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                            inner_name="control_period")
     nsample = periods // per_sample + 1
     stepper = ETDRK4(rhs, linear, control_period / substeps)
+    steppers = {stepper.h: stepper}         # by step size, for the located crossings
     u = np.asarray(controller(0.0, z), dtype=dtype)
     Z = np.empty((nbatch, nsample, z.shape[1]), dtype=dtype)
     U = np.empty((nbatch, nsample, u.shape[1]), dtype=dtype)
@@ -232,15 +234,14 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
         idx = np.flatnonzero(alive)
         if idx.size:
             zi, ui = z[idx], u[idx]
-            start = zi.copy() if switching is not None else None
-            if period_kernel is not None:
+            if switching is not None:
+                zi = _located_period(zi, ui, substeps, stepper, period_kernel, switching,
+                                     steppers)
+            elif period_kernel is not None:
                 zi = period_kernel(zi, np.ascontiguousarray(ui), substeps, stepper)
             else:
                 for _ in range(substeps):
                     zi = stepper.step(zi, ui)
-            if switching is not None:
-                zi = _locate_period(start, zi, ui, substeps, stepper, period_kernel,
-                                    switching)
             reason = np.where(np.all(np.isfinite(zi), axis=1), "", "nan").astype(object)
             if check is not None:
                 extra = check(zi.real if dtype is complex else zi)
@@ -263,29 +264,29 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                      failure=failure, steps=periods * substeps)
 
 
-def _locate_period(start, end, u, substeps, stepper, period_kernel, switching):
-    """`end` with the rows whose switching functions differ in sign between `start` and
-    `end` redone from `start` step by step, each crossing located (:func:`located_step`)."""
-    g0 = np.asarray(switching(start.real, u.real), dtype=float)
-    g1 = np.asarray(switching(end.real, u.real), dtype=float)
-    rows = np.flatnonzero(np.any(g0 * g1 < 0, axis=1))
-    if not rows.size:
-        return end
-    steppers = {stepper.h: stepper}
-
-    def step(z, uu, h):
+def _located_period(z, u, substeps, stepper, period_kernel, switching, steppers):
+    """`substeps` steps of rows `z` (inputs `u`) with the switching functions evaluated
+    after every step (one batch evaluation each): a row whose signs differ between a
+    step's ends has that step redone with its crossing located (:func:`located_step`), so
+    a period with any number of crossings, an even one included, keeps the order.
+    `steppers`: the schemes by step size, kept over the whole integration."""
+    def step(zz, uu, h):
         st = steppers.get(h)
         if st is None:
             st = steppers[h] = ETDRK4(stepper.rhs, stepper.c, h)
         if period_kernel is not None:
-            return period_kernel(np.array(z), np.ascontiguousarray(uu), 1, st)
-        return st.step(z, uu)
-    zr, ur = start[rows], u[rows]
+            return period_kernel(np.array(zz), np.ascontiguousarray(uu), 1, st)
+        return st.step(zz, uu)
+    g = np.asarray(switching(z.real, u.real), dtype=float)
     for _ in range(substeps):
-        zr = located_step(zr, ur, stepper.h, step, switching)
-    end = end.copy()
-    end[rows] = zr
-    return end
+        z1 = step(z, u, stepper.h)
+        g1 = np.asarray(switching(z1.real, u.real), dtype=float)
+        rows = np.flatnonzero(np.any(g * g1 < 0, axis=1))
+        if rows.size:
+            z1[rows] = located_step(z[rows], u[rows], stepper.h, step, switching)
+            g1[rows] = np.asarray(switching(z1[rows].real, u[rows].real), dtype=float)
+        z, g = z1, g1
+    return z
 
 
 #: Control periods per compiled call of :func:`integrate_zoh_stretches` (rounded down to

@@ -336,7 +336,7 @@ X0, MASS, KP, F = 0.1, 1.0, 40.0, 1.0
 PERIOD, DURATION = 0.02, 2.0
 
 
-def _exact_servo(substeps, locate=True):
+def _exact_servo(substeps, locate=True, control_period=PERIOD):
     dm = derive_mjcf(SERVO, reference="away")
     nm = dm.numeric()
     kinks = nm.kinks
@@ -345,8 +345,8 @@ def _exact_servo(substeps, locate=True):
     try:
         run = FormRunner(nm, dm.parameters)
         res = run.simulate(np.array([[X0, X0, 0.0]]), lambda t, z: np.zeros((len(z), 1)),
-                           duration=DURATION, control_period=PERIOD, substeps=substeps,
-                           sample_period=PERIOD, scheme="rk4")
+                           duration=DURATION, control_period=control_period,
+                           substeps=substeps, sample_period=control_period, scheme="rk4")
     finally:
         nm.kinks = kinks
     order = [str(s) for s in nm.state_order]
@@ -373,6 +373,27 @@ def test_exact_servo_through_its_clamp_equals_the_closed_form_at_fourth_order():
     unlocated = np.abs(_exact_servo(16, locate=False)[1] - ref).max(axis=0)
     # the O(h^2) kink error at 1.25 ms, far above the located run's O(h^4)
     assert unlocated[0] > 1e3 * errors[-1][0], (unlocated, errors[-1])
+
+
+def test_every_crossing_inside_one_long_control_period_is_located():
+    """One control period over the whole run (2 s) holds the servo's four crossings, an
+    even number, so the period's ends agree in every switching function's sign: compared
+    after every step, each is still located and RK4 keeps order 4 (end state against the
+    closed form at h = 10, 5, 2.5 ms: the 20 ms periods' errors, bit for bit; compared at
+    the period's ends only, none was located: 4.2e-7, 8.2e-8, 4.0e-8 m at h = 1, 0.5,
+    0.25 ms, orders 2.4 and 1.0)."""
+    errors = []
+    for h in (10e-3, 5e-3, 2.5e-3):
+        t, z = _exact_servo(int(round(DURATION / h)), control_period=DURATION)
+        assert t[-1] == DURATION
+        errors.append(np.abs(z[-1] - servo_closed_form(X0, 0.0, MASS, KP, F, t)[-1]).max())
+        # the same steps as in 20 ms periods (the controls are zero: only the location
+        # could differ)
+        per_period = _exact_servo(int(round(PERIOD / h)))[1][-1]
+        assert np.array_equal(z[-1], per_period), (z[-1], per_period)
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    # RK4's order 4, less its pre-asymptotic approach at 10 ms (omega h = 0.063)
+    assert np.all(orders > 3.5), (errors, orders)
 
 
 def _mujoco_servo(dt):
