@@ -424,22 +424,76 @@ def test_mujoco_converges_to_the_servos_closed_form_and_the_kink_estimate_bounds
     with a coefficient that depends on where in the step the kink falls, so the error
     falls at order 2 over a ladder of steps but not by 4 at every halving (measured max
     |x error| 1.04e-6, 4.18e-7, 8.17e-8, 4.02e-8, 4.66e-9, 5.39e-10, 4.59e-10 m at dt = 2
-    ms ... 31.25 us: per-halving orders 1.32, 2.36, 1.02, 3.11, 3.11, 0.23). Richardson's
-    estimate at p = 2, |x_h - x_h/2| / 3, then misses the finer run's error (3.3e-10 for
-    4.6e-10 at 31.25 us); at p = 1, |x_h - x_h/2|, the estimate validate takes where a clamp
-    switched (harness.pipeline.outcomes.kink_error), bounds it at every halving (by 2.2x
-    to 9.6x)."""
+    ms ... 31.25 us: per-halving orders 1.32, 2.36, 1.02, 3.11, 3.11, 0.23).
+
+    The verdict's estimate (kink_error: RK4's nominal p = 2 until the first switch, at
+    0.4 s, then the first-order one) times the verdict's safety factor (Roache's: 3 from
+    two levels, 1.25 from three) bounds MuJoCo's error as the verdict takes it, the
+    maxima over time (harness.comparison.compare_pair), at every halving. With three
+    levels, the larger of the two consecutive differences, it bounds it at every sample
+    too (the error at most 0.85 of it, measured); from two levels it does not, per sample
+    (27x at a sample where |x_h - x_h/2| passes through zero: dt = 0.5 ms)."""
+    from harness.comparison import richardson_error, safety_factor
+    from harness.pipeline.outcomes import kink_error
     t = np.arange(int(round(DURATION / PERIOD)) + 1) * PERIOD
     ref = servo_closed_form(X0, 0.0, MASS, KP, F, t)[:, 0]
     dts = 2e-3 / 2.0 ** np.arange(7)
-    runs = [_mujoco_servo(dt)[:, 0] for dt in dts]
-    errors = np.array([np.abs(r - ref).max() for r in runs])
+    runs = [_mujoco_servo(dt)[:, :1] for dt in dts]        # x only: samples x 1
+    errors = np.array([np.abs(r[:, 0] - ref).max() for r in runs])
     slope = np.polyfit(np.log(dts), np.log(errors), 1)[0]
     # second order over the ladder (the tie's softness, solref 4 dt, and the kinks)
     assert 1.6 < slope < 2.6, (slope, errors)
     assert errors[-1] < 1e-9, errors
-    for coarse, fine in zip(runs[:-1], runs[1:]):
-        assert np.abs(fine - ref).max() <= np.abs(fine - coarse).max(), errors
+
+    class Level:                      # a level as kink_error takes it: z cases x samples x 1
+        def __init__(self, x):
+            self.z = x[None]
+
+    def first_switch(levels):
+        # clamp_switched's rule on the servo's clamp (|kp x| > F), any level
+        k = [np.flatnonzero(np.diff(np.abs(KP * lv.z[0, :, 0]) > F)) for lv in levels]
+        return np.array([min(int(kk[0]) + 1 if kk.size else len(t) for kk in k)])
+    for n in (2, 3):
+        fs = safety_factor(n)
+        for j in range(n - 1, len(runs)):
+            levels = [Level(r) for r in runs[j - n + 1:j + 1]]
+            first = first_switch(levels)
+            assert t[first[0]] == pytest.approx(0.4)
+            nominal = richardson_error(levels[-2].z, levels[-1].z, 2.0)
+            est = np.abs(kink_error(nominal, levels, first)[0, :, 0])
+            err = np.abs(runs[j][:, 0] - ref)
+            assert err.max() <= fs * est.max(), (n, dts[j], err.max(), est.max())
+            if n == 3:
+                # per sample, the first one (both exact) left out
+                assert np.all(err[1:] <= fs * est[1:]), (dts[j], np.max(err[1:] / est[1:]))
+
+
+def test_the_kink_estimate_starts_at_a_cases_first_switch():
+    """kink_error keeps the nominal estimate on a case's samples before its first clamp
+    switch and takes the first-order one from there: |x_h - x_h/2| (2^p - 1 times the
+    nominal) from two levels, the larger consecutive difference from three, and
+    2 |x_h - x_h/2| for the coarse level; a case without a switch keeps the nominal."""
+    from harness.comparison import richardson_error
+    from harness.pipeline.outcomes import kink_error
+
+    class Level:
+        def __init__(self, z):
+            self.z = z
+    rng = np.random.default_rng(3)
+    z = [rng.normal(size=(2, 6, 1)) for _ in range(3)]
+    levels = [Level(x) for x in z]
+    nominal = richardson_error(z[1], z[2], 2.0)
+    first = np.array([3, 6])                 # case 0 switches over (2, 3]; case 1 never
+    out = kink_error(nominal, levels, first)
+    assert np.array_equal(out[0, :3], nominal[0, :3]) and np.array_equal(out[1], nominal[1])
+    assert np.array_equal(out[0, 3:], np.maximum(np.abs(z[2] - z[1]),
+                                                 np.abs(z[1] - z[0]))[0, 3:])
+    two = kink_error(nominal, levels[1:], first)
+    assert np.allclose(np.abs(two[0, 3:]), 3.0 * np.abs(nominal[0, 3:]), rtol=1e-14)
+    coarse = richardson_error(z[0], z[1], 2.0, level="coarse")
+    out = kink_error(coarse, levels[:2], first, level="coarse")
+    assert np.array_equal(out[0, 3:], 2.0 * np.abs(z[1] - z[0])[0, 3:])
+    assert np.array_equal(out[0, :3], coarse[0, :3])
 
 
 def test_linearization_on_a_kink_is_the_mean_of_its_one_sided_slopes():

@@ -129,35 +129,59 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
 
 
 def clamp_switched(config, runs) -> np.ndarray | None:
-    """Per case: did a force clamp of the mechanism (``ModelSpec.clamps``) switch on or
-    off between samples in any of a model's `runs` (its timestep levels)? None for a
-    mechanism without clamps. Where one did, MuJoCo's step straddled the clamp's kink:
-    see :func:`kink_error`."""
+    """Per case, the first sample after a force clamp of the mechanism
+    (``ModelSpec.clamps``) switched on or off in any of a model's `runs` (its timestep
+    levels, on one sample grid): the index k of the first sample interval (k-1, k] over
+    which one did, up to a run's failure; the number of samples where none did. None for
+    a mechanism without clamps. From there on MuJoCo's steps have straddled a kink: see
+    :func:`kink_error`."""
     m = config.mechanism
     if m.model.clamps is None:
         return None
-    out = np.zeros(runs[-1].z.shape[0], dtype=bool)
+    cases, n = runs[-1].z.shape[:2]
+    first = np.full(cases, n, dtype=int)
     for tr in runs:
-        z = tr.z.real if np.iscomplexobj(tr.z) else tr.z
+        z = np.real(tr.z)
         active = m.model.clamps(config.params, z.reshape(-1, z.shape[-1])).reshape(
             z.shape[0], z.shape[1], -1)
-        out |= clamp_activity(tr, active, m.model.clamp_names)[1] > 0
-    return out
+        t = np.asarray(tr.t, dtype=float)
+        failed = np.where(np.isnan(tr.failed_at), np.inf, tr.failed_at)
+        alive = t[None, :] <= failed[:, None]
+        switch = ((active[:, 1:] != active[:, :-1]).any(axis=2)
+                  & alive[:, 1:] & alive[:, :-1])                      # cases x (n - 1)
+        first = np.minimum(first, np.where(switch.any(axis=1),
+                                           np.argmax(switch, axis=1) + 1, n))
+    return first
 
 
-def kink_error(error: np.ndarray, first_order: np.ndarray, switched: np.ndarray | None
-               ) -> np.ndarray:
-    """MuJoCo's error estimate `error` (Richardson at its nominal order) where a case's
-    clamp switched (`switched`, :func:`clamp_switched`) replaced, where larger, by the
-    first-order estimate `first_order` (Richardson with p = 1, the difference of the two
-    finest levels itself): MuJoCo clamps inside its step, so a step straddling a kink has
-    a local error of order h^2 whose coefficient depends on where in the step the kink
-    falls, and the halving does not scale it by 2^-p (the observed order there is what
-    it is); p = 1 takes the levels' whole difference as the estimate."""
-    if switched is None or not switched.any():
+def kink_error(error: np.ndarray, levels, switched_from: np.ndarray | None, *,
+               level: str = "fine") -> np.ndarray:
+    """MuJoCo's error estimate for the verdict, `error` (Richardson at its nominal order p
+    from its `levels`, each with ``z``, steps halving) replaced from the sample
+    `switched_from` on (per case, :func:`clamp_switched`) by the first-order one: MuJoCo
+    clamps inside its step, so a step straddling a kink has a local error of order h^2
+    whose coefficient depends on where in the step the kink falls, and a halving does not
+    scale it by 2^-p. For the finest level (`level` 'fine') that is the levels' whole
+    difference |x_h - x_h/2| (Richardson with p = 1: 2^p - 1 times the nominal estimate),
+    with three levels or more the larger of the two finest consecutive differences at
+    each sample (one difference can pass through zero where the error does not); for the
+    coarse level (the file's own step, from `levels` [h, h/2]) 2 |x_h - x_h/2|. Before a
+    case's first switch the nominal estimate stands. Magnitudes from the switch on (the
+    verdict takes magnitudes); the raw `error` is what the other uses (a step check, an
+    envelope) keep."""
+    if switched_from is None or np.all(switched_from >= error.shape[1]):
         return error
-    wider = switched[:, None, None] & (np.abs(first_order) > np.abs(error))
-    return np.where(wider, first_order, error)
+    z = [np.asarray(r.z) for r in levels]
+    if level == "fine":
+        first_order = np.abs(z[-1] - z[-2])
+        if len(z) >= 3:
+            first_order = np.maximum(first_order, np.abs(z[-2] - z[-3]))
+    elif level == "coarse":
+        first_order = 2.0 * np.abs(z[1] - z[0])
+    else:
+        raise ValueError(f"level={level!r}: valid levels fine, coarse")
+    after = np.arange(error.shape[1])[None, :] >= np.asarray(switched_from)[:, None]
+    return np.where(after[:, :, None], first_order, error)
 
 
 def clamp_activity(tr: Trajectories, active: np.ndarray, names) -> tuple:

@@ -159,10 +159,11 @@ def _mujoco_chunk(config: SweepConfig, prepared: Prepared, x: np.ndarray, progre
                   attempt: int = 0) -> dict:
     """MuJoCo's finest trajectories, error estimate and outcomes on one chunk."""
     runs_ = mujoco_levels(config, config.law, mujoco_start(config, x))
-    # The verdict's estimate, as validate takes it (kink_error where a clamp switched).
-    err = kink_error(self_error(runs_, config.mujoco_order), self_error(runs_, 1.0),
-                     clamp_switched(config, runs_))
+    # The raw estimate (the exact model's step check), and the verdict's, as validate
+    # takes it (kink_error from a case's first clamp switch on).
+    err = self_error(runs_, config.mujoco_order)
     return {"tr": runs_[-1], "err": err,
+            "verdict_err": kink_error(err, runs_, clamp_switched(config, runs_)),
             "outcome": outcomes_of(config, runs_[-1], prepared.design),
             "running": running_samples(runs_)}
 
@@ -194,7 +195,7 @@ def _flagged(config: SweepConfig, prepared: Prepared, x: np.ndarray, mj: dict, p
                  else np.where(refined, fine, first[1]))
         runs_ = [reduced_at(config, "redundant", params, x, config.law, steps)]
     ob = outcomes_of(config, runs_[-1], prepared.design)
-    pr = compare_models(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
+    pr = compare_models(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["verdict_err"], own,
                         safety_factor(config.levels), mj["running"] & running_samples(runs_),
                         None)
     return ~pr.agrees()
@@ -218,6 +219,7 @@ def _evaluate(config, prepared, x, mj, name, sign, eps, progress=None, attempt: 
 def _merge_mujoco(parts: list[dict]) -> dict:
     tr = Trajectories.concatenated([p["tr"] for p in parts])
     return {"tr": tr, "err": np.concatenate([p["err"] for p in parts]),
+            "verdict_err": np.concatenate([p["verdict_err"] for p in parts]),
             "running": np.concatenate([p["running"] for p in parts]),
             "outcome": concatenate([p["outcome"] for p in parts])}
 

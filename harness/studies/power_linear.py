@@ -73,7 +73,9 @@ def nominal_margins(config: SweepConfig, prepared, x: np.ndarray, mj: dict) -> M
     ob = outcomes_of(config, runs_[-1], prepared.design)
     running = mj["running"] & running_samples(runs_)
     own = rr.error
-    pr = compare_models(config, mj["tr"], runs_[-1], mj["outcome"], ob, mj["err"], own,
+    # the verdict's MuJoCo estimate (kink_error's where a clamp switched), as validate's
+    pr = compare_models(config, mj["tr"], runs_[-1], mj["outcome"], ob,
+                        mj.get("verdict_err", mj["err"]), own,
                         safety_factor(config.levels), running, None)
     verdict = pr.verdict.astype(str)
     d0 = {v: runs_[-1].z[:, :, m.column[v]] - mj["tr"].z[:, :, m.column[v]]

@@ -152,10 +152,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         timings["mujoco_file"] = time.perf_counter() - t0
     params_r = config.reduced_params
     errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
-    # A case where a force clamp switched: MuJoCo's step error at the kink does not
-    # scale with the nominal order (kink_error).
-    errors["mujoco"] = kink_error(errors["mujoco"], self_error(runs_["mujoco"], 1.0),
-                                  clamp_switched(config, runs_["mujoco"]))
+    # For the verdict only (the exact model's step check and the numerical-error envelope
+    # keep the raw estimate): from a case's first clamp switch on, MuJoCo's step error at
+    # the kink does not scale with the nominal order (kink_error).
+    verdict_errors = {"mujoco": kink_error(errors["mujoco"], runs_["mujoco"],
+                                           clamp_switched(config, runs_["mujoco"]))}
     mj_running = running_samples(runs_["mujoco"])
     reduced_ = {}
     for j, name in enumerate(reduced):
@@ -199,11 +200,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                 for fb, tr in (("observer", r[0]), ("state", sr))}
     if file_levels:
         # The error of the coarse level, the file's own.
-        errors["mujoco_file"] = kink_error(
-            richardson_error(file_levels[0].z, file_levels[1].z, file_setups[0].order,
-                             level="coarse"),
-            richardson_error(file_levels[0].z, file_levels[1].z, 1.0, level="coarse"),
-            clamp_switched(config, file_levels[:2]))
+        errors["mujoco_file"] = richardson_error(file_levels[0].z, file_levels[1].z,
+                                                 file_setups[0].order, level="coarse")
+        verdict_errors["mujoco_file"] = kink_error(
+            errors["mujoco_file"], file_levels[:2], clamp_switched(config, file_levels[:2]),
+            level="coarse")
     running = {name: running_samples(r) for name, r in runs_.items()}
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
@@ -212,7 +213,8 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         both = running[a] & running[b]
         # A case whose levels disagree on failing is decided by the step: never consistent.
         pairs[key] = verdicts.compare_models(
-            config, runs_[a][-1], runs_[b][-1], outcomes[a], outcomes[b], errors[a], errors[b],
+            config, runs_[a][-1], runs_[b][-1], outcomes[a], outcomes[b],
+            verdict_errors.get(a, errors[a]), verdict_errors.get(b, errors[b]),
             fs, both, levels_disagree(runs_[a]) | levels_disagree(runs_[b]))
         d = np.where(both[:, :, None], np.abs(runs_[a][-1].z - runs_[b][-1].z), 0.0)
         envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0), "count": both.sum(axis=0)}
