@@ -37,8 +37,8 @@ What the declaration chooses (stated in every run's summary and report):
   its range), for case_health.csv's ``clamped_time``, ``clamp_crossings`` and
   ``clamped_by`` and a warning. The error estimates account for the kink: the exact model
   locates each crossing in its integration (:func:`reduced_model.integrators.
-  located_step`: RK4/ETDRK4 keep order 4 through it), and where a case's clamp switched,
-  MuJoCo's estimate is the first-order one where that is larger
+  located_step`: RK4/ETDRK4 keep order 4 through it), and from a case's first clamp
+  switch on, the verdict takes MuJoCo's first-order estimate
   (:func:`harness.pipeline.outcomes.kink_error`: MuJoCo clamps inside its step, and at the
   kink its error does not scale with the nominal order).
 """
