@@ -234,6 +234,58 @@ def test_a_joints_actuatorfrcrange_clamps_the_sum_of_two_actuators(u_m, u_p, x):
     assert abs(h[1 - k]) == 0.0
 
 
+#: TWO_ON_ONE with its actuators on a fixed tendon over x instead (the motor gear 2, the
+#: servo kp 3, gear 0.5), the tendon's actuatorfrcrange [-0.5, 0.6] scaling them.
+TENDON_ON_ONE = TWO_ON_ONE.replace(' actuatorfrcrange="-0.7 0.9"', '').replace(
+    '<actuator><motor name="m" joint="x" gear="2"/><position name="p" joint="x" kp="3"/>'
+    '</actuator>',
+    '<tendon><fixed name="t" actuatorfrcrange="-0.5 0.6"><joint joint="x" coef="1"/></fixed>'
+    '</tendon><actuator><motor name="m" tendon="t" gear="2"/>'
+    '<position name="p" tendon="t" kp="3" gear="0.5"/></actuator>')
+
+
+@pytest.mark.parametrize("xml, u, start", [
+    # the joint's sum 2 u_m + 3 (u_p - x) = -3 x from x = 0.5 at rest: below -0.7, then
+    # through the range and above 0.9 within 2 s (omega = 1.73 rad/s)
+    (TWO_ON_ONE, {"m": 0.0, "p": 0.0}, (0.5, 0.0)),
+    # the tendon's total 0.1 - 1.5 x from x = 0.6 at -1 m/s: scaled (below -0.5), then
+    # through the range and above 0.6
+    (TENDON_ON_ONE, {"m": 0.1, "p": 0.0}, (0.6, -1.0))], ids=["joint", "tendon"])
+def test_a_run_through_a_joint_or_tendon_clamp_keeps_fourth_order(xml, u, start):
+    """A run crossing each kink of a joint's actuatorfrcrange (or of a tendon's scaling)
+    once: with the crossings located, RK4 converges to a fine run (h / 64) at order 4
+    (measured at h = 10, 5, 2.5 ms: joint 5.2e-10, 3.3e-11, 2.1e-12; tendon 1.9e-10,
+    1.2e-11, 7.8e-13; orders 3.95-4.01); without, the kink's O(h^2) local error stays
+    (joint 1.6e-7, tendon 6.7e-8 at 2.5 ms)."""
+    dm = derive_mjcf(xml)
+    nm = dm.numeric()
+    assert len(nm.kinks) == 2
+    run = FormRunner(nm, dm.parameters)
+    U = np.array([[u[a.name] for a in dm.actuators]])
+    x0, v0 = start
+
+    def go(substeps, locate=True):
+        kinks = nm.kinks
+        if not locate:
+            nm.kinks = []
+        try:
+            return run.simulate(np.array([[x0, x0, v0]]), lambda t, z: np.repeat(U, len(z), 0),
+                                duration=2.0, control_period=0.02, substeps=substeps,
+                                sample_period=0.02, scheme="rk4").z[0]
+        finally:
+            nm.kinks = kinks
+    ref = go(128)
+    g = run.switching(ref, np.repeat(U, len(ref), 0))
+    # each kink crossed once (its switching function changes sign once)
+    assert np.count_nonzero(np.diff(np.sign(g), axis=0), axis=0).tolist() == [1, 1]
+    errors = np.array([np.abs(go(k) - ref).max() for k in (2, 4, 8)])
+    orders = np.log2(errors[:-1] / errors[1:])
+    # RK4's order 4 (the reference's own error, C (h/64)^4, is below 1e-16)
+    assert np.all(orders > 3.5), (errors, orders)
+    # the unlocated kink's O(h^2) local error, 1e4 times the located run's at 2.5 ms
+    assert np.abs(go(8, locate=False) - ref).max() > 1e3 * errors[-1], errors
+
+
 def test_the_renderings_of_a_clamp_agree_bit_for_bit_and_its_complex_step_is_one_sided(clamps):
     """numba's per-row and NumPy's per-column renderings select the same operand of every
     clamp (bit for bit); a complex step through a clamp carries the derivative of the
