@@ -218,7 +218,6 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                            inner_name="control_period")
     nsample = periods // per_sample + 1
     stepper = ETDRK4(rhs, linear, control_period / substeps)
-    steppers = {stepper.h: stepper}         # by step size, for the located crossings
     u = np.asarray(controller(0.0, z), dtype=dtype)
     Z = np.empty((nbatch, nsample, z.shape[1]), dtype=dtype)
     U = np.empty((nbatch, nsample, u.shape[1]), dtype=dtype)
@@ -235,8 +234,7 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
         if idx.size:
             zi, ui = z[idx], u[idx]
             if switching is not None:
-                zi = _located_period(zi, ui, substeps, stepper, period_kernel, switching,
-                                     steppers)
+                zi = _located_period(zi, ui, substeps, stepper, period_kernel, switching)
             elif period_kernel is not None:
                 zi = period_kernel(zi, np.ascontiguousarray(ui), substeps, stepper)
             else:
@@ -264,16 +262,15 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                      failure=failure, steps=periods * substeps)
 
 
-def _located_period(z, u, substeps, stepper, period_kernel, switching, steppers):
+def _located_period(z, u, substeps, stepper, period_kernel, switching):
     """`substeps` steps of rows `z` (inputs `u`) with the switching functions evaluated
     after every step (one batch evaluation each): a row whose signs differ between a
     step's ends has that step redone with its crossing located (:func:`located_step`), so
-    a period with any number of crossings, an even one included, keeps the order.
-    `steppers`: the schemes by step size, kept over the whole integration."""
+    a period with any number of crossings, an even one included, keeps the order. A
+    fractional step (a root's iterate, a split's rest) builds its scheme afresh: each
+    fraction is used once, so keeping them would only grow a cache."""
     def step(zz, uu, h):
-        st = steppers.get(h)
-        if st is None:
-            st = steppers[h] = ETDRK4(stepper.rhs, stepper.c, h)
+        st = stepper if h == stepper.h else ETDRK4(stepper.rhs, stepper.c, h)
         if period_kernel is not None:
             return period_kernel(np.array(zz), np.ascontiguousarray(uu), 1, st)
         return st.step(zz, uu)
