@@ -262,28 +262,55 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                      failure=failure, steps=periods * substeps)
 
 
+#: States (numbers) kept at once by :func:`_located_period` for the batch evaluation of
+#: the switching functions: a long control period is taken in blocks of steps.
+LOCATE_BLOCK = 1 << 20
+
+
 def _located_period(z, u, substeps, stepper, period_kernel, switching):
-    """`substeps` steps of rows `z` (inputs `u`) with the switching functions evaluated
-    after every step (one batch evaluation each): a row whose signs differ between a
-    step's ends has that step redone with its crossing located (:func:`located_step`), so
-    a period with any number of crossings, an even one included, keeps the order. A
-    fractional step (a root's iterate, a split's rest) builds its scheme afresh: each
-    fraction is used once, so keeping them would only grow a cache."""
+    """`substeps` steps of rows `z` (inputs `u`) with the switching functions compared
+    across every step: the period's states after each step are evaluated in one batch,
+    and a row whose signs differ between a step's ends has that step redone with its
+    crossing located (:func:`located_step`) and the rest of its period stepped (and
+    checked) again from there, so a period with any number of crossings, an even one
+    included, keeps the order. A fractional step (a root's iterate, a split's rest)
+    builds its scheme afresh: each fraction is used once."""
     def step(zz, uu, h):
         st = stepper if h == stepper.h else ETDRK4(stepper.rhs, stepper.c, h)
         if period_kernel is not None:
             return period_kernel(np.array(zz), np.ascontiguousarray(uu), 1, st)
         return st.step(zz, uu)
-    g = np.asarray(switching(z.real, u.real), dtype=float)
-    for _ in range(substeps):
-        z1 = step(z, u, stepper.h)
-        g1 = np.asarray(switching(z1.real, u.real), dtype=float)
-        rows = np.flatnonzero(np.any(g * g1 < 0, axis=1))
-        if rows.size:
-            z1[rows] = located_step(z[rows], u[rows], stepper.h, step, switching)
-            g1[rows] = np.asarray(switching(z1[rows].real, u[rows].real), dtype=float)
-        z, g = z1, g1
+    # In blocks of steps, so the states kept at once stay within LOCATE_BLOCK.
+    block = max(1, LOCATE_BLOCK // max(1, z.size))
+    done = 0
+    while done < substeps and len(z):
+        n = min(block, substeps - done)
+        z = _located_block(z, u, n, stepper, step, switching)
+        done += n
     return z
+
+
+def _located_block(z, u, substeps, stepper, step, switching):
+    """:func:`_located_period`'s `substeps` steps, the states after each kept and their
+    switching functions evaluated in one batch."""
+    states = [z]
+    for _ in range(substeps):
+        states.append(step(states[-1], u, stepper.h))
+    Z = np.stack(states)                                   # (substeps + 1) x rows x dim
+    rows, dim = z.shape
+    G = np.asarray(switching(Z.reshape(-1, dim).real,
+                             np.tile(u.real, (substeps + 1, 1))), dtype=float)
+    G = G.reshape(substeps + 1, rows, -1)
+    change = np.any(G[1:] * G[:-1] < 0, axis=2)            # substeps x rows
+    out = Z[-1].copy()
+    for r in np.flatnonzero(change.any(axis=0)):
+        j = int(np.argmax(change[:, r]))                   # its first straddling step
+        zr, ur = Z[j, r:r + 1], u[r:r + 1]
+        zr = located_step(zr, ur, stepper.h, step, switching)
+        if substeps - j - 1:
+            zr = _located_block(zr, ur, substeps - j - 1, stepper, step, switching)
+        out[r] = zr[0]
+    return out
 
 
 #: Control periods per compiled call of :func:`integrate_zoh_stretches` (rounded down to

@@ -651,3 +651,13 @@ def test_a_non_finite_switching_value_stops_the_root_and_skips_the_split():
     z = np.zeros((1, 1))
     out = located_step(z, np.zeros((1, 1)), 1.0, step, switching)
     assert out.tolist() == step(z, None, 1.0).tolist()
+
+
+def test_a_long_period_located_in_blocks_of_steps_is_the_same_run(monkeypatch):
+    """The located period keeps its states in blocks of steps (LOCATE_BLOCK numbers):
+    blocks of two steps give the run of one block, bit for bit (the same steps, the same
+    crossings located)."""
+    import reduced_model.integrators as integrators
+    whole = _exact_servo(200, control_period=DURATION)[1]
+    monkeypatch.setattr(integrators, "LOCATE_BLOCK", 7)     # 2 steps of a 3-number row
+    assert np.array_equal(_exact_servo(200, control_period=DURATION)[1], whole)
