@@ -19,8 +19,9 @@ in its derivative) makes a fixed step that straddles one locally second order (t
 stages sample both branches: an O(h^2) local error, which no later step corrects).
 Given the kinks' switching functions (``switching(z, u)``, batch x k, each changing
 sign where its kink is crossed), :func:`integrate_zoh` locates every crossing instead
-(:func:`located_step`): the switching functions are evaluated after every step (one
-batch evaluation per step), and a step whose ends differ in a sign is split at the root
+(:func:`located_step`): the switching functions are compared across every step (the
+period's states after each step evaluated in one batch), and a step whose ends differ
+in a sign is split at the root
 of that function in the step's fraction theta (Illinois' regula falsi on
 theta -> g(step(z, theta h)), to |delta theta| < 1e-13, the root's new side kept), so
 each sub-step integrates one smooth branch and the scheme keeps its order, whatever the
@@ -203,7 +204,7 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     period_kernel : optional compiled ``(z, u, nsteps, stepper) -> z`` doing `nsteps`
         ETDRK4 steps of the same scheme in one call (see :mod:`reduced_model.fast_kernels`).
     switching : optional ``(z, u) -> g`` (batch x k), the switching functions of the
-        right-hand side's kinks, compared after every step: a step over which a row's g
+        right-hand side's kinks, compared across every step: a step over which a row's g
         changes sign is redone with its crossing located (:func:`located_step`, the
         module docstring).
     """
