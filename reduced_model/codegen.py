@@ -24,6 +24,8 @@ import numpy as np
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
+from .selections import SelectionPrinter, numpy_functions
+
 __all__ = ["generate", "compile_source", "cache_dir", "store_atomically", "CODEGEN_VERSION",
            "Printer"]
 
@@ -37,7 +39,7 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-class Printer(NumPyPrinter):
+class Printer(SelectionPrinter, NumPyPrinter):
     def __init__(self):
         super().__init__({"fully_qualified_modules": False, "inline": True,
                           "allow_unknown_functions": False})
@@ -74,7 +76,7 @@ def generate(name: str, arg_groups: Sequence[tuple[str, Sequence[sp.Symbol]]],
     return "\n".join(lines) + "\n"
 
 
-_NAMESPACE = {"np": np, "numpy": np}
+_NAMESPACE = {"np": np, "numpy": np, **numpy_functions()}
 
 
 def compile_source(source: str, name: str) -> Callable[..., np.ndarray]:

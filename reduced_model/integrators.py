@@ -13,6 +13,20 @@ mean of Kassam & Trefethen (SIAM J. Sci. Comput. 26, 2005), accurate for every
 
 The control input is held over each control period (zero-order hold), which
 is an integer number of steps, so the integrator never steps across a jump.
+
+A right-hand side with kinks (a force clamp: ``Min``/``Max``, continuous with a jump
+in its derivative) makes a fixed step that straddles one locally second order (the
+stages sample both branches: an O(h^2) local error, which no later step corrects).
+Given the kinks' switching functions (``switching(z, u)``, batch x k, each changing
+sign where its kink is crossed), :func:`integrate_zoh` locates every crossing instead
+(:func:`located_step`): the switching functions are compared across every step (the
+period's states after each step evaluated in one batch), and a step whose ends differ
+in a sign is split at the root
+of that function in the step's fraction theta (Illinois' regula falsi on
+theta -> g(step(z, theta h)), to |delta theta| < 1e-13, the root's new side kept), so
+each sub-step integrates one smooth branch and the scheme keeps its order, whatever the
+number of crossings in a control period. A kink crossed and crossed back within one
+step is not seen.
 """
 
 from __future__ import annotations
@@ -24,8 +38,8 @@ import numpy as np
 
 from .errors import ArgumentError
 
-__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "steps_per",
-           "whole_ratio"]
+__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "located_step",
+           "steps_per", "whole_ratio"]
 
 INTEGRATOR_ORDER = 4
 
@@ -90,6 +104,69 @@ class ETDRK4:
         return self.E * z + self.f1 * Nz + 2 * self.f2 * (Na + Nb) + self.f3 * Nc
 
 
+#: Root of a switching function in the step fraction: the bracket's width at which
+#: Illinois' iteration stops (round-off of theta near 1), and its iteration cap.
+ROOT_TOL = 1e-13
+ROOT_ITERATIONS = 60
+#: Splits of one step at most (each at the earliest crossing left in it).
+MAX_SPLITS = 4
+
+
+def _root(phi, fa: float, fb: float) -> float | None:
+    """theta in (0, 1] on phi's new side (phi(theta) has fb's sign), within ROOT_TOL of
+    its root; fa = phi(0), fb = phi(1) of opposite signs (Illinois' regula falsi). None
+    where phi is not finite at an iterate (a NaN lies on neither side: no root to keep)."""
+    a, b = 0.0, 1.0
+    side = 0
+    for _ in range(ROOT_ITERATIONS):
+        if b - a < ROOT_TOL:
+            break
+        c = (a * fb - b * fa) / (fb - fa)
+        if not a < c < b:
+            c = 0.5 * (a + b)
+        fc = phi(c)
+        if not np.isfinite(fc):
+            return None
+        if fc == 0.0:
+            return c
+        if (fc > 0) == (fb > 0):
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
+        else:
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+    return b
+
+
+def located_step(z: np.ndarray, u: np.ndarray, h: float, step, switching,
+                 splits: int = MAX_SPLITS) -> np.ndarray:
+    """One step of size `h` of rows `z` (inputs `u`) with every kink crossed located:
+    `step(z, u, h)` is the scheme's step, `switching(z, u)` the kinks' switching
+    functions (batch x k). A row whose switching functions change sign over the step is
+    stepped to the earliest root (:func:`_root`) and on from there (module docstring)."""
+    z1 = step(z, u, h)
+    g0 = np.asarray(switching(z.real, u.real), dtype=float)
+    g1 = np.asarray(switching(z1.real, u.real), dtype=float)
+    for r in np.flatnonzero(np.any(g0 * g1 < 0, axis=1)) if splits > 0 else ():
+        zr, ur = z[r:r + 1], u[r:r + 1]
+        theta = 1.0
+        for k in np.flatnonzero(g0[r] * g1[r] < 0):
+            def phi(c, k=k):
+                return float(np.asarray(switching(step(zr, ur, c * h).real, ur.real))[0, k])
+            root = _root(phi, float(g0[r, k]), float(g1[r, k]))
+            if root is not None:          # a non-finite value: that split is skipped
+                theta = min(theta, root)
+        if theta >= 1.0:
+            continue
+        mid = step(zr, ur, theta * h)
+        z1[r] = located_step(mid, ur, (1.0 - theta) * h, step, switching, splits - 1)[0]
+    return z1
+
+
 @dataclass
 class ZOHResult:
     """Sampled trajectories of a batch: ``t`` (nsample), ``z`` (batch x nsample x dim),
@@ -110,7 +187,8 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
                   check: Callable[[np.ndarray], np.ndarray] | None = None,
                   progress: Callable[[float], None] | None = None,
                   period_kernel: Callable | None = None,
-                  stepper: Callable | None = None) -> ZOHResult:
+                  stepper: Callable | None = None,
+                  switching: Callable | None = None) -> ZOHResult:
     """Integrate a batch under a zero-order-hold controller.
 
     Parameters
@@ -129,6 +207,10 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     stepper : optional ``(rhs, linear, h) -> object with step(z, u)``, the scheme's
         stepper in place of :class:`ETDRK4` (a projected ODE's,
         :class:`reduced_model.projection.ProjectedStepper`).
+    switching : optional ``(z, u) -> g`` (batch x k), the switching functions of the
+        right-hand side's kinks, compared across every step: a step over which a row's g
+        changes sign is redone with its crossing located (:func:`located_step`, the
+        module docstring).
     """
     # float64, or complex128 for a complex-step derivative (the controller's inputs
     # then carry the step too; the failure check sees the real part).
@@ -140,7 +222,8 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     per_sample = steps_per(sample_period, control_period, outer_name="sample",
                            inner_name="control_period")
     nsample = periods // per_sample + 1
-    stepper = (stepper or ETDRK4)(rhs, linear, control_period / substeps)
+    make = stepper or ETDRK4
+    stepper = make(rhs, linear, control_period / substeps)
     u = np.asarray(controller(0.0, z), dtype=dtype)
     Z = np.empty((nbatch, nsample, z.shape[1]), dtype=dtype)
     U = np.empty((nbatch, nsample, u.shape[1]), dtype=dtype)
@@ -156,7 +239,10 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
         idx = np.flatnonzero(alive)
         if idx.size:
             zi, ui = z[idx], u[idx]
-            if period_kernel is not None:
+            if switching is not None:
+                zi = _located_period(zi, ui, substeps, stepper, period_kernel, switching,
+                                     make)
+            elif period_kernel is not None:
                 zi = period_kernel(zi, np.ascontiguousarray(ui), substeps, stepper)
             else:
                 for _ in range(substeps):
@@ -181,6 +267,57 @@ def integrate_zoh(rhs, linear, z0: np.ndarray, controller, *, duration: float,
     U[:, -1] = np.asarray(controller(duration, z), dtype=dtype)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps)
+
+
+#: States (numbers) kept at once by :func:`_located_period` for the batch evaluation of
+#: the switching functions: a long control period is taken in blocks of steps.
+LOCATE_BLOCK = 1 << 20
+
+
+def _located_period(z, u, substeps, stepper, period_kernel, switching, make=ETDRK4):
+    """`substeps` steps of rows `z` (inputs `u`) with the switching functions compared
+    across every step: the period's states after each step are evaluated in one batch,
+    and a row whose signs differ between a step's ends has that step redone with its
+    crossing located (:func:`located_step`) and the rest of its period stepped (and
+    checked) again from there, so a period with any number of crossings, an even one
+    included, keeps the order. A fractional step (a root's iterate, a split's rest)
+    builds its scheme afresh: each fraction is used once."""
+    def step(zz, uu, h):
+        st = stepper if h == stepper.h else make(stepper.rhs, stepper.c, h)
+        if period_kernel is not None:
+            return period_kernel(np.array(zz), np.ascontiguousarray(uu), 1, st)
+        return st.step(zz, uu)
+    # In blocks of steps, so the states kept at once stay within LOCATE_BLOCK.
+    block = max(1, LOCATE_BLOCK // max(1, z.size))
+    done = 0
+    while done < substeps and len(z):
+        n = min(block, substeps - done)
+        z = _located_block(z, u, n, stepper, step, switching)
+        done += n
+    return z
+
+
+def _located_block(z, u, substeps, stepper, step, switching):
+    """:func:`_located_period`'s `substeps` steps, the states after each kept and their
+    switching functions evaluated in one batch."""
+    states = [z]
+    for _ in range(substeps):
+        states.append(step(states[-1], u, stepper.h))
+    Z = np.stack(states)                                   # (substeps + 1) x rows x dim
+    rows, dim = z.shape
+    G = np.asarray(switching(Z.reshape(-1, dim).real,
+                             np.tile(u.real, (substeps + 1, 1))), dtype=float)
+    G = G.reshape(substeps + 1, rows, -1)
+    change = np.any(G[1:] * G[:-1] < 0, axis=2)            # substeps x rows
+    out = Z[-1].copy()
+    for r in np.flatnonzero(change.any(axis=0)):
+        j = int(np.argmax(change[:, r]))                   # its first straddling step
+        zr, ur = Z[j, r:r + 1], u[r:r + 1]
+        zr = located_step(zr, ur, stepper.h, step, switching)
+        if substeps - j - 1:
+            zr = _located_block(zr, ur, substeps - j - 1, stepper, step, switching)
+        out[r] = zr[0]
+    return out
 
 
 #: Control periods per compiled call of :func:`integrate_zoh_stretches` (rounded down to

@@ -21,7 +21,11 @@ vectorized ``power`` and libm's differ in the last bit); half-integer exponents
 as chains of ``sqrt``. Other elementary functions (exp, log, tan, the inverse
 trigonometric ones) and other exponents go to NumPy's SIMD loops on one side and
 libm on the other, which may differ by an ulp; none of the mechanisms here uses
-them.
+them. ``Min``/``Max`` (a force clamp) are printed as ``_max(a, b)``/``_min(a, b)``, a
+selection of one operand (a where a > b, resp. a < b, on the real parts, or a is NaN;
+else b), the same in both renderings, so bit for bit too; on complex numbers the
+selected operand keeps its imaginary part (the derivative of the branch taken); one
+definition for every rendering, :mod:`reduced_model.selections`.
 """
 
 from __future__ import annotations
@@ -34,11 +38,12 @@ from sympy.printing.precedence import PRECEDENCE
 
 from . import codegen
 from .constrained_system import ConstraintKinematics, MultiplierForm, RedundantForm
+from .selections import NUMPY_SOURCE, SCALAR_SOURCE, SelectionPrinter
 
 __all__ = ["renderings", "complex_rendering", "PROGRAM_VERSION"]
 
 #: Bump when the program's text changes, to invalidate cached renderings.
-PROGRAM_VERSION = "7"
+PROGRAM_VERSION = "9"
 
 _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication chain
 
@@ -47,7 +52,7 @@ _MAX_CHAIN = 16  # |exponent| up to which an integer power is a multiplication c
 _NJIT = '@njit(cache=True, error_model="numpy")'
 
 
-class _Printer(NumPyPrinter):
+class _Printer(SelectionPrinter, NumPyPrinter):
     """Unqualified function names (the rendering's header binds them) and powers
     as the same multiplication chains in both renderings."""
 
@@ -374,7 +379,8 @@ def _ipow(x, n):
     for _ in range(n - 1):
         r = r * x
     return r
-"""
+
+""" + SCALAR_SOURCE
 
 # The same elimination on a batch (A: batch x nn x nn, X: batch x nn x nc): every row of
 # the batch pivots on its own, with the same comparisons and operations as above.
@@ -412,7 +418,8 @@ def _ipow(x, n):
     for _ in range(n - 1):
         r = r * x
     return r
-"""
+
+""" + NUMPY_SOURCE
 
 _NAMES = ("sin, cos, tan, sqrt, exp, log = {m}.sin, {m}.cos, {m}.tan, {m}.sqrt, {m}.exp, {m}.log\n"
           "arcsin, arccos, arctan, arctan2 = {m}.{asin}, {m}.{acos}, {m}.{atan}, {m}.{atan2}\n")

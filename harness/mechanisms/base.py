@@ -374,6 +374,10 @@ class ModelSpec:
         constraints (:class:`reduced_model.unilateral.UnilateralLimit`, on the engine's
         coordinates); the reduced forms then integrate as hybrid systems (events, plastic
         impacts, contact) and MuJoCo's runs record when it meets them. None: no limits.
+    clamps : (params, z) -> batch x k booleans, which of the model's force clamps
+        (``clamp_names``) is active at reported states `z`; None: the model has none.
+        A clamp ends no case (every model applies it): case_health.csv reports per case
+        how long one was active and how often a clamp switched on or off.
     """
 
     parameters: type
@@ -398,6 +402,8 @@ class ModelSpec:
     rank_tolerance: float = 1e-9
     constraint_scale: tuple[float, ...] | None = None
     limits: Callable[[Any], tuple] | None = None
+    clamps: Callable[[Any, np.ndarray], np.ndarray] | None = None
+    clamp_names: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -52,11 +52,20 @@ What the declaration chooses (stated in every run's summary and report):
   ``margin`` (where MuJoCo's limit pushes to); the accurate setup ties each limit's
   ``solref`` to ``SOLREF_STEPS`` timesteps and sets the tight solimp, as the
   equalities'; the file setup keeps the file's. A limit no longer ends a case.
-* Watched per case, at every check (each file timestep), on every model alike: an
-  actuator's forcerange reached
-  (``force_limit:NAME``: MuJoCo clamps, the exact model does not), a contact between a
-  mechanism geom and another (``contact:GEOM1/GEOM2``, by MuJoCo's own collision
+* Watched per case, at every check (each file timestep), on every model alike: a contact
+  between a mechanism geom and another (``contact:GEOM1/GEOM2``, by MuJoCo's own collision
   detection on the run's configuration), and condition (3).
+* Force clamps end no case: an actuator's ``forcerange`` and a joint's or tendon's
+  ``actuatorfrcrange`` clamp the exact model's forces as MuJoCo clamps them
+  (:mod:`reduced_model.mjcf.actuators`), so every model runs on through them. Which is
+  active is evaluated at the samples (``ModelSpec.clamps``: the unclamped value outside
+  its range), for case_health.csv's ``clamped_time``, ``clamp_crossings`` and
+  ``clamped_by`` and a warning. The error estimates account for the kink: the exact model
+  locates each crossing in its integration (:func:`reduced_model.integrators.
+  located_step`: RK4/ETDRK4 keep order 4 through it), and from a case's first clamp
+  switch on, the verdict takes MuJoCo's first-order estimate
+  (:func:`harness.pipeline.outcomes.kink_error`: MuJoCo clamps inside its step, and at the
+  kink its error does not scale with the nominal order).
 """
 
 from __future__ import annotations
@@ -286,9 +295,17 @@ class _Watch:
         # Joint and tendon limits are the exact model's unilateral constraints
         # (exact_limits): they no longer end a case.
         self.limits: list = []
-        by_name = {a.name: a for a in dm.actuators}
-        self.forces = [(f"force_limit:{f.name}", compiled(by_name[f.name].force), *f.range)
-                       for f in dm.force_limits if f.kind == "actuator" and f.name in by_name]
+        # The force clamps: every model applies them (the exact model as MuJoCo does), so
+        # they end no case; `clamped` says which is active, for case_health.csv.
+        # Their values take the parameters as arguments, evaluated at the run's
+        # (`clamped`'s params: the model's parameter_vector, an imported file's numbers,
+        # so the ranges are the file's too).
+        def with_parameters(expr):
+            return sp.lambdify(args + list(s.parameters), sp.sympify(expr).subs(inputs),
+                               "numpy")
+        self.forces = [(f"{f.kind}:{f.name}", with_parameters(f.value), *f.range)
+                       for f in dm.force_limits if f.value is not None]
+        self.parameter_vector = lambda params: dm.parameters
         self.contacts = None
         if dm.contacts.enabled and dm.contacts.candidate_pairs:
             import mujoco
@@ -302,11 +319,11 @@ class _Watch:
             self.contacts = pairs
 
     def __call__(self, params, z: np.ndarray) -> np.ndarray:
-        z = np.asarray(z, dtype=float)
+        z = np.real(np.asarray(z))
         n = self.nc
         cols = [z[:, k] for k in range(z.shape[1])]
         reason = np.full(z.shape[0], "", dtype=object)
-        for label, fn, lo, hi in self.limits + self.forces:
+        for label, fn, lo, hi in self.limits:
             value = np.broadcast_to(np.asarray(fn(*cols), dtype=float), (z.shape[0],))
             hit = (reason == "") & ((value < lo) | (value > hi))
             reason[hit] = label
@@ -325,6 +342,20 @@ class _Watch:
                                      f"{m.geom(g[1]).name or g[1]}")
                         break
         return reason
+
+
+    def clamped(self, params, z: np.ndarray) -> np.ndarray:
+        """Which force clamp (``self.forces``' order) is active at each of the reported
+        states `z` (batch x columns; a complex-step trajectory's real part): the unclamped
+        value at the run's parameters `params` outside its range."""
+        z = np.real(np.asarray(z))
+        cols = [z[:, k] for k in range(z.shape[1])]
+        p = [float(x) for x in np.real(np.asarray(self.parameter_vector(params)))]
+        out = np.zeros((z.shape[0], len(self.forces)), dtype=bool)
+        for k, (_, fn, lo, hi) in enumerate(self.forces):
+            value = np.broadcast_to(np.asarray(fn(*cols, *p), dtype=float), (z.shape[0],))
+            out[:, k] = (value < lo) | (value > hi)
+        return out
 
 
 def _mujoco_state(dm, na: int):
@@ -442,7 +473,7 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     act_ref = (np.zeros(len(acts)) if dm.reference.actuator_states is None
                else np.asarray(dm.reference.actuator_states, dtype=float))
     watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
-    has_watch = bool(watch.limits or watch.forces or watch.contacts)
+    has_watch = bool(watch.limits or watch.contacts)
 
     def spec_of(params):
         import mujoco
@@ -455,7 +486,10 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
              f"(3) sigma_min/sigma_max = {dm.condition:.3g}); controls held at {held_text}"
              + "".join(f"; dropped row {d.row.label} of {d.row.kind} {d.row.equality!r} "
                        f"({d.reason})" for d in dm.dropped_rows)
-             + "".join(f"; excluded {e}" for e in dm.excluded))
+             + "".join(f"; excluded {e}" for e in dm.excluded)
+             + "".join(f"; clamps the {f.kind} force of {f.name!r} to [{f.range[0]:g}, "
+                       f"{f.range[1]:g}] as MuJoCo does" for f in dm.force_limits
+                       if f.value is not None))
     model = ModelSpec(
         parameters=MjcfParameters, presets={"file": MjcfParameters()}, default_preset="file",
         provenance={"file": f"the numbers of {path}"},
@@ -465,12 +499,14 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         failure=watch if has_watch else None,
         rank_tolerance=max(1e-9, float(dm.rank_tolerance)),
         constraint_scale=dm.row_scale or None,
-        limits=(lambda params, _limits=exact_limits(dm): _limits) if dm.limits else None)
+        limits=(lambda params, _limits=exact_limits(dm): _limits) if dm.limits else None,
+        clamps=watch.clamped if watch.forces else None,
+        clamp_names=tuple(label for label, *_ in watch.forces))
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),
         solref_steps=SOLREF_STEPS, check_every="period", user_dynamics=needs_callback,
-        outside_model=("force_limit", "contact"),
+        outside_model=("contact",),
         order_cap=_order_cap(dm))
     defaults = SweepDefaults(
         region=_region(dm, region), compared={v.name: 1e-9 for v in coords},

@@ -27,6 +27,9 @@ then, for a mechanism with limits (empty otherwise), the limit events (``limit_e
 the exact model's impacts and releases, MuJoCo's entries), the first one's time
 (``first_event_time``), the largest penetration past the exact bound
 (``max_penetration``) and the first event's jump of the limit's rate (``velocity_jump``).
+for a model with force clamps (an MJCF's ``forcerange``/``actuatorfrcrange``), then the
+time a clamp was active (``clamped_time``, s, at the samples' resolution), how often a clamp
+switched on or off between samples (``clamp_crossings``) and which (``clamped_by``).
 """
 
 from __future__ import annotations
@@ -175,7 +178,13 @@ class CaseTable:
                        "start_shift_coordinate": coordinate[local],
                        **_range_columns(o, local, ranged),
                        **{name: ("" if getattr(o, name) is None else
-                                 _fmt(getattr(o, name)[local])) for name in EVENT_COLUMNS}}
+                                 _fmt(getattr(o, name)[local])) for name in EVENT_COLUMNS},
+                       # Columns added later go last, and only for a model with force
+                       # clamps (the other mechanisms' files are unchanged).
+                       **({} if o.clamped_time is None else {
+                           "clamped_time": _fmt(o.clamped_time[local]),
+                           "clamp_crossings": str(int(o.clamp_crossings[local])),
+                           "clamped_by": o.clamped_by[local]})}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:

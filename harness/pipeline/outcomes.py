@@ -23,7 +23,8 @@ from ..comparison import CaseArrays
 from ..outcome import HEALTHY, Outcome, detail_of, label_of
 from ..trajectories import Trajectories
 
-__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "outcomes_of", "performance"]
+__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "clamp_activity", "clamp_switched",
+           "kink_error", "outcomes_of", "performance"]
 
 
 @dataclass
@@ -54,6 +55,12 @@ class CaseOutcomes(CaseArrays):
     first_event_time: np.ndarray | None = None
     max_penetration: np.ndarray | None = None
     velocity_jump: np.ndarray | None = None
+    #: A model with force clamps (``ModelSpec.clamps``): per case the time a clamp was
+    #: active (s, the samples' left sums up to the failure or the horizon), how often a
+    #: clamp switched on or off between samples, and which clamps were active ('|'-joined).
+    clamped_time: np.ndarray | None = None
+    clamp_crossings: np.ndarray | None = None
+    clamped_by: np.ndarray | None = None
 
     def failure_labels(self) -> np.ndarray:
         """The failure per case ('' when none), as the verdict rules take it."""
@@ -164,8 +171,13 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     law = design.law if design is not None else config.law
     lo, hi = getattr(law, "lo", None), getattr(law, "hi", None)
     limits = None if lo is None or hi is None else (lo, hi)
-    return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits,
-                         ranged=ranged_states(m))
+    out = case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits,
+                        ranged=ranged_states(m))
+    if m.model.clamps is not None:
+        out.clamped_time, out.clamp_crossings, out.clamped_by = clamp_activity(
+            tr, m.model.clamps(config.params, tr.z.reshape(-1, tr.z.shape[-1])).reshape(
+                tr.z.shape[0], tr.z.shape[1], -1), m.model.clamp_names)
+    return out
 
 
 def ranged_states(m) -> list[tuple[int, float, float, str]]:
@@ -175,6 +187,82 @@ def ranged_states(m) -> list[tuple[int, float, float, str]]:
         return []
     return [(m.column[v.name], r[0], r[1], v.actuator or v.name)
             for v, r in zip(m.actuator_states, ranges) if r is not None]
+
+
+def clamp_switched(config, runs) -> np.ndarray | None:
+    """Per case, the first sample after a force clamp of the mechanism
+    (``ModelSpec.clamps``) switched on or off in any of a model's `runs` (its timestep
+    levels, on one sample grid): the index k of the first sample interval (k-1, k] over
+    which one did, up to a run's failure; the number of samples where none did. None for
+    a mechanism without clamps. From there on MuJoCo's steps have straddled a kink: see
+    :func:`kink_error`."""
+    m = config.mechanism
+    if m.model.clamps is None:
+        return None
+    cases, n = runs[-1].z.shape[:2]
+    first = np.full(cases, n, dtype=int)
+    for tr in runs:
+        z = np.real(tr.z)
+        active = m.model.clamps(config.params, z.reshape(-1, z.shape[-1])).reshape(
+            z.shape[0], z.shape[1], -1)
+        t = np.asarray(tr.t, dtype=float)
+        failed = np.where(np.isnan(tr.failed_at), np.inf, tr.failed_at)
+        alive = t[None, :] <= failed[:, None]
+        switch = ((active[:, 1:] != active[:, :-1]).any(axis=2)
+                  & alive[:, 1:] & alive[:, :-1])                      # cases x (n - 1)
+        first = np.minimum(first, np.where(switch.any(axis=1),
+                                           np.argmax(switch, axis=1) + 1, n))
+    return first
+
+
+def kink_error(error: np.ndarray, levels, switched_from: np.ndarray | None, *,
+               level: str = "fine") -> np.ndarray:
+    """MuJoCo's error estimate for the verdict, `error` (Richardson at its nominal order p
+    from its `levels`, each with ``z``, steps halving) replaced from the sample
+    `switched_from` on (per case, :func:`clamp_switched`) by the first-order one: MuJoCo
+    clamps inside its step, so a step straddling a kink has a local error of order h^2
+    whose coefficient depends on where in the step the kink falls, and a halving does not
+    scale it by 2^-p. For the finest level (`level` 'fine') that is the levels' whole
+    difference |x_h - x_h/2| (Richardson with p = 1: 2^p - 1 times the nominal estimate),
+    with three levels or more the larger of the two finest consecutive differences at
+    each sample (one difference can pass through zero where the error does not); for the
+    coarse level (the file's own step, from `levels` [h, h/2]) 2 |x_h - x_h/2|. Before a
+    case's first switch the nominal estimate stands. Magnitudes from the switch on (the
+    verdict takes magnitudes); the raw `error` is what the other uses (a step check, an
+    envelope) keep."""
+    if switched_from is None or np.all(switched_from >= error.shape[1]):
+        return error
+    z = [np.asarray(r.z) for r in levels]
+    if level == "fine":
+        first_order = np.abs(z[-1] - z[-2])
+        if len(z) >= 3:
+            first_order = np.maximum(first_order, np.abs(z[-2] - z[-3]))
+    elif level == "coarse":
+        first_order = 2.0 * np.abs(z[1] - z[0])
+    else:
+        raise ValueError(f"level={level!r}: valid levels fine, coarse")
+    after = np.arange(error.shape[1])[None, :] >= np.asarray(switched_from)[:, None]
+    return np.where(after[:, :, None], first_order, error)
+
+
+def clamp_activity(tr: Trajectories, active: np.ndarray, names) -> tuple:
+    """Per case, from `active` (cases x samples x clamps, at the samples of `tr`): the
+    time any clamp was active (each sample's state held to the next sample: the
+    resolution is the sample period), the number of switches of every clamp between
+    consecutive samples, and the active clamps' names; only samples up to a failure
+    count (a failed run is frozen after it)."""
+    t = np.asarray(tr.t, dtype=float)
+    dt = np.diff(t)
+    failed = np.where(np.isnan(tr.failed_at), np.inf, tr.failed_at)
+    alive = t[None, :] <= failed[:, None]                    # cases x samples
+    active = active & alive[:, :, None]
+    anyon = active.any(axis=2)
+    time = (anyon[:, :-1] * dt[None, :]).sum(axis=1) if len(t) > 1 else np.zeros(len(anyon))
+    both = alive[:, 1:] & alive[:, :-1]
+    switches = ((active[:, 1:] != active[:, :-1]) & both[:, :, None]).sum(axis=(1, 2))
+    by = np.array(["|".join(n for n, on in zip(names, row) if on) for row in active.any(axis=1)],
+                  dtype=object)
+    return time, switches.astype(int), by
 
 
 @dataclass

@@ -47,7 +47,8 @@ from ..outcome import MESSAGES, Outcome
 from ..pipeline.cases import Prepared, prepare
 from ..pipeline.config import SweepConfig
 from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_levels
-from ..pipeline.outcomes import CaseOutcomes, Performance, outcomes_of, performance
+from ..pipeline.outcomes import (CaseOutcomes, Performance, clamp_switched, kink_error,
+                                 outcomes_of, performance)
 from ..pipeline.steps import forms_agree, reduced_runs, refine
 from ..pipeline import verdicts
 from ..pipeline.warmup import warm_up
@@ -152,6 +153,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         timings["mujoco_file"] = time.perf_counter() - t0
     params_r = config.reduced_params
     errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
+    # For the verdict only (the exact model's step check and the numerical-error envelope
+    # keep the raw estimate): from a case's first clamp switch on, MuJoCo's step error at
+    # the kink does not scale with the nominal order (kink_error).
+    verdict_errors = {"mujoco": kink_error(errors["mujoco"], runs_["mujoco"],
+                                           clamp_switched(config, runs_["mujoco"]))}
     mj_running = running_samples(runs_["mujoco"])
     reduced_ = {}
     for j, name in enumerate(reduced):
@@ -199,6 +205,9 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                                                  config.mechanism.plant.order_of(
                                                      file_setups[0].integrator),
                                                  level="coarse")
+        verdict_errors["mujoco_file"] = kink_error(
+            errors["mujoco_file"], file_levels[:2], clamp_switched(config, file_levels[:2]),
+            level="coarse")
     running = {name: running_samples(r) for name, r in runs_.items()}
     # The exact model's limit events (a mechanism with limits): MuJoCo's soft limit is
     # first order across an event, so its error estimate after the first event is
@@ -222,6 +231,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                 first_order = richardson_error(file_levels[0].z, file_levels[1].z, 1.0,
                                                level="coarse")
             errors[name] = np.where(after[:, :, None], first_order, errors[name])
+            # The verdict's estimate (a clamp's kink version, where there is one) takes
+            # the same order 1 after the first event: the larger of the two.
+            base = verdict_errors.get(name, errors[name])
+            verdict_errors[name] = np.where(after[:, :, None],
+                                            np.maximum(np.abs(first_order), np.abs(base)), base)
             # The compared run's own step: the accurate setup's finest, the file's own.
             own_dt = min(mj_steps[name]) if name == "mujoco" else max(mj_steps[name])
             events_ok[name] = events_agree(exact_events, lv[-1].events, own_dt)
@@ -234,7 +248,8 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
             both = both & ~near_event[a]
         # A case whose levels disagree on failing is decided by the step: never consistent.
         pairs[key] = verdicts.compare_models(
-            config, runs_[a][-1], runs_[b][-1], outcomes[a], outcomes[b], errors[a], errors[b],
+            config, runs_[a][-1], runs_[b][-1], outcomes[a], outcomes[b],
+            verdict_errors.get(a, errors[a]), verdict_errors.get(b, errors[b]),
             fs, both, levels_disagree(runs_[a]) | levels_disagree(runs_[b]))
         if a in events_ok:
             # MuJoCo's events must match the exact model's (time, jump): else it differs.
@@ -385,6 +400,18 @@ class ValidationResult:
             out.append(f"cases reached what the derived model does not describe "
                        f"({'/'.join(outside)}; {counts} cases): their verdicts hold up "
                        "to that moment only; case_health.csv names the element and the time")
+        clamped = {name: o.clamped_time[idx] for name, o in self.outcomes.items()
+                   if o.clamped_time is not None}
+        clamped = {k: v for k, v in clamped.items() if np.any(v > 0)}
+        if clamped:
+            counts = ", ".join(f"{k} {int(np.count_nonzero(v > 0))}" for k, v in clamped.items())
+            longest = max(float(v.max()) for v in clamped.values())
+            names = sorted({n for o in self.outcomes.values() if o.clamped_by is not None
+                            for row in o.clamped_by[idx] for n in str(row).split("|") if n})
+            out.append(f"a force clamp was active ({', '.join(names)}; {counts} cases, up to "
+                       f"{longest:.3g} s): every model clamps it as MuJoCo does, so the cases "
+                       "run on and the verdicts cover the clamped motion; case_health.csv "
+                       "gives each case's clamped_time and clamp_crossings")
         return out
 
     @property

@@ -1,6 +1,7 @@
 """What MuJoCo applies beyond the equalities, for the harness: joint and tendon limits
-(the exact model's unilateral constraints, :mod:`reduced_model.unilateral`), and what the
-exact model does not describe, to watch during a run: force clamps and contacts."""
+(the exact model's unilateral constraints, :mod:`reduced_model.unilateral`), the force
+clamps (both models apply them; the harness reports how long each is active), and what
+the exact model does not describe, to watch during a run: contacts."""
 
 from __future__ import annotations
 
@@ -36,19 +37,23 @@ def limits(model, reader: Reader, coords: Coordinates, lengths: dict[int, sp.Exp
 
 
 def force_limits(model, reader: Reader, coords: Coordinates, lengths: dict[int, sp.Expr],
-                 actuators: list[ActuatorInfo]) -> list[ForceLimit]:
+                 actuators: list[ActuatorInfo], clamps=()) -> list[ForceLimit]:
     """The actuators' ``forcerange``, then the joints' and the tendons'
-    ``actuatorfrcrange``."""
-    out = [ForceLimit("actuator", a.name, a.forcerange) for a in actuators
+    ``actuatorfrcrange`` (each with the unclamped value it clamps: `clamps` from
+    :func:`~reduced_model.mjcf.actuators.actuator_terms`)."""
+    out = [ForceLimit("actuator", a.name, a.forcerange, a.force) for a in actuators
            if a.forcerange is not None]
+    values = {(kind, name): value for kind, name, _, value in clamps}
     for c in coords:
         if model.jnt_actfrclimited[c.joint_id]:
             out.append(ForceLimit("joint", c.name,
-                                  tuple(float(x) for x in model.jnt_actfrcrange[c.joint_id])))
+                                  tuple(float(x) for x in model.jnt_actfrcrange[c.joint_id]),
+                                  values.get(("joint", c.name))))
     for t in lengths:
         if model.tendon_actfrclimited[t]:
             out.append(ForceLimit("tendon", reader.tendon_name[t],
-                                  tuple(float(x) for x in model.tendon_actfrcrange[t])))
+                                  tuple(float(x) for x in model.tendon_actfrcrange[t]),
+                                  values.get(("tendon", reader.tendon_name[t]))))
     return out
 
 
