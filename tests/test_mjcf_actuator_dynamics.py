@@ -381,14 +381,14 @@ def test_the_range_holds_and_leaves_with_the_input(intvelocity):
     (f'<position name="s" joint="x1" kp="{KP}" timeconst="{TAU}"/>', 1.0),
     (f'<general name="s" joint="x1" dyntype="filter" dynprm="{TAU}" gainprm="{KP}" '
      'actearly="true"/>', 1.0),
-    (f'<intvelocity name="s" joint="x1" kp="{KP}" actrange="-1 1"/>', 1.0),
+    (f'<intvelocity name="s" joint="x1" kp="{KP}" actrange="-1 1"/>', None),
     ('<motor name="s" joint="x1"/>', None)])
 def test_mujocos_nominal_order_is_capped_where_its_step_of_act_is_first_order(
         tmp_path, actuator, cap):
     """The cap of test_mujoco_converges_to_the_closed_form_at_the_order_the_harness_expects
-    (filterexact, actearly) and of a clamped act (MuJoCo clamps after the step: RK4's
-    inner stages see act beyond the bound), on the plant; RK4's nominal 2 is left to the
-    plain filter, integrator and motor."""
+    (filterexact, actearly), on the plant; RK4's nominal 2 is left to the plain filter,
+    integrator and motor, and to a ranged activation: its cap is per case, from the
+    first sample at the range (test_mujocos_error_estimate_is_first_order_from_...)."""
     from harness.mechanisms.from_mjcf import mjcf_mechanism
     path = tmp_path / "m.xml"
     path.write_text(_slides(actuator))
@@ -396,6 +396,77 @@ def test_mujocos_nominal_order_is_capped_where_its_step_of_act_is_first_order(
     assert plant.order_cap == cap
     assert plant.order_of("rk4") == (2.0 if cap is None else 1.0)
     assert plant.order_of("implicitfast") == 1.0
+
+
+def _one_slide_intvelocity(us, T, sample, dts):
+    """MuJoCo's RK4 on one 1 kg slide (nothing soft) with the clamped intvelocity of
+    _intvelocity_closed_form, per held input of `us`, sampled every `sample` s: one
+    level (t, z (cases x samples x (x, v, act)), failed_at) per timestep of `dts`."""
+    from types import SimpleNamespace
+    model = load_model(f"""
+    <mujoco><option gravity="0 0 0" integrator="RK4"/>
+      <worldbody><body><joint name="x" type="slide" axis="1 0 0"/>
+        <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></worldbody>
+      <actuator><intvelocity joint="x" kp="{INTVEL_KP}" kv="{INTVEL_KV}"
+        actrange="-0.01 {HI}"/></actuator></mujoco>""")
+    n = round(T / sample) + 1
+    levels = []
+    for dt in dts:
+        model.opt.timestep = dt
+        z = np.zeros((len(us), n, 3))
+        for c, u in enumerate(us):
+            data = mujoco.MjData(model)
+            data.ctrl[0] = u
+            for k in range(1, n):
+                for _ in range(round(sample / dt)):
+                    mujoco.mj_step(model, data)
+                z[c, k] = data.qpos[0], data.qvel[0], data.act[0]
+        levels.append(SimpleNamespace(t=np.arange(n) * sample, z=z,
+                                      failed_at=np.full(len(us), np.nan)))
+    return levels
+
+
+def test_mujocos_error_estimate_is_first_order_from_a_cases_first_sample_at_its_range():
+    """MuJoCo at its actrange, isolated (one slide, nothing soft): it clamps act after
+    its step, so from the first sample at the bound its self-convergence is first order
+    (p4 of the review: 1.01, 1.00) and Richardson at RK4's nominal order 2 would
+    underestimate its error 3x; a case that never reaches its range keeps the nominal
+    estimate. Against the piecewise closed form."""
+    from types import SimpleNamespace
+    from harness.comparison import self_error
+    from harness.pipeline.outcomes import first_order_from, range_switched
+    us, T, sample = np.array([0.1, 0.0981, 0.02]), 1.0, 0.02
+    levels = _one_slide_intvelocity(us, T, sample, (4e-3, 2e-3, 1e-3))
+    mechanism = SimpleNamespace(
+        system=lambda: SimpleNamespace(actuator_ranges=((-0.01, HI),)),
+        actuator_states=[SimpleNamespace(name="act_x", actuator="iv")], column={"act_x": 2})
+    switched = range_switched(SimpleNamespace(mechanism=mechanism), levels)
+    # t* = HI/u = 0.314, 0.320, 1.57 s: the first samples at the bound are 0.32 s and
+    # 0.34 s (indices 16, 17); the third never gets there (51: the number of samples).
+    assert switched.tolist() == [16, 17, 51]
+    nominal = self_error(levels, 2.0)
+    estimate = first_order_from(nominal, levels, switched)
+    t = levels[-1].t
+    exact = np.array([[_intvelocity_closed_form(tk, u) if tk > 0 else np.zeros(3)
+                       for tk in t] for u in us])
+    true = np.abs(exact - levels[-1].z).max(axis=2)
+    est, nom = np.abs(estimate).max(axis=2), np.abs(nominal).max(axis=2)
+    for c in range(len(us)):
+        after = np.arange(len(t)) >= switched[c]
+        before = ~after
+        before[0] = False
+        # Before the switch: the nominal estimate, conservative (MuJoCo is fourth order
+        # there, so Richardson at order 2 overstates it (2^4 - 1)/(2^2 - 1) = 5x:
+        # measured 5.0-5.2x, 5e-14 m against 2.5e-13 m).
+        assert np.array_equal(estimate[c, before], nominal[c, before])
+        assert est[c, before].max() >= true[c, before].max()
+        if after.any():
+            # From it on: first order, the levels' difference is the error (measured
+            # 0.996-1.002 of the true error, 1e-4 m, at every sample), where the nominal
+            # estimate is a third of it (measured 0.332-0.334).
+            assert np.all(est[c, after] >= 0.9 * true[c, after])
+            assert np.all(est[c, after] <= 1.1 * true[c, after])
+            assert np.all(nom[c, after] < 0.4 * true[c, after])
 
 
 def test_params_lists_the_activations_in_the_state_table():

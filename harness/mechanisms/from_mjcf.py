@@ -25,9 +25,10 @@ What the declaration chooses (stated in every run's summary and report):
   ``actrange`` is held in range by the exact model (a projected ODE whose switches its
   steps locate, :mod:`reduced_model.projection`); case_health.csv gives per case and
   model the first sample at which an activation sat at a bound (``act_range_at``,
-  ``act_range_actuator``). MuJoCo's nominal order on a model with a filterexact,
-  actearly or actrange-clamped activation is 1 whatever the integrator
-  (``PlantSpec.order_cap``). With RK4: filterexact's exact update takes RK4's averaged
+  ``act_range_actuator``). MuJoCo's nominal order on a model with a filterexact or
+  actearly activation is 1 whatever the integrator (``PlantSpec.order_cap``), and on a
+  case from its first sample with an activation at its actrange on (per case:
+  ``harness.pipeline.outcomes.first_order_from``). With RK4: filterexact's exact update takes RK4's averaged
   act_dot in place of the filter's own; actearly's force uses act + dt act_dot, an
   O(dt) change of the force; a clamped act is clamped after the step only, so while it
   sits at its bound RK4's inner stages see it O(dt) beyond. Measured on one slide (no
@@ -35,9 +36,8 @@ What the declaration chooses (stated in every run's summary and report):
   each halving of dt from 10 ms to 1.25 ms (orders 0.998-1.000 for filterexact, and for
   filter or filterexact with actearly), where filter without actearly converges at
   order 4.00; an integrator (intvelocity) sitting at its actrange self-converges at
-  order 1.00-1.03, without a range at 4.0. The cap is the model's: a case whose
-  activation never reaches its range converges faster than it says (its Richardson
-  error estimate is then conservative).
+  order 1.00-1.03, without a range at 4.0. The actrange cap is per case: before its
+  first sample at the range a case keeps the integrator's order.
 * Two MuJoCo setups. ``accurate`` (the model ``mujoco``): RK4 at an eighth of the
   file's timestep, every equality's solref time constant tied to ``SOLREF_STEPS``
   timesteps (its softness vanishes as dt -> 0, O(dt^2)), solimp
@@ -322,9 +322,10 @@ def _mujoco_state(dm, na: int):
 
 
 def _order_cap(dm) -> float | None:
-    """1 when an activation is filterexact, actearly or clamped to an actrange, else None
-    (module docstring)."""
-    if any(a.kind == "filterexact" or a.actearly or a.actrange is not None
+    """1 when an activation is filterexact or actearly, else None (module docstring). An
+    actrange caps it per case only, from MuJoCo's first sample at the range on
+    (harness.pipeline.outcomes.first_order_from)."""
+    if any(a.kind == "filterexact" or a.actearly
            for a in dm.actuators if a.activation is not None):
         return 1.0
     return None

@@ -488,7 +488,8 @@ class SweepConfig:
     @property
     def mujoco_order(self) -> float:
         # The integrator's nominal order, capped by what the model's actuators allow
-        # (PlantSpec.order_cap: an imported filterexact or actearly activation).
+        # (PlantSpec.order_cap: an imported filterexact or actearly activation; an
+        # actrange caps it per case from its first switch, outcomes.first_order_from).
         return self.mechanism.plant.order_of(self.mujoco_setups[0].integrator)
 
     @property

@@ -23,7 +23,8 @@ from ..comparison import CaseArrays
 from ..outcome import HEALTHY, Outcome, detail_of, label_of
 from ..trajectories import Trajectories
 
-__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "outcomes_of", "performance"]
+__all__ = ["CaseOutcomes", "Performance", "case_outcomes", "first_order_from", "outcomes_of",
+           "performance", "range_switched"]
 
 
 @dataclass
@@ -139,6 +140,53 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     limits = None if lo is None or hi is None else (lo, hi)
     return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits,
                          ranged=ranged_states(m))
+
+
+def range_switched(config, runs) -> np.ndarray | None:
+    """Per case, the index of MuJoCo's first sample at which one of the mechanism's
+    ranged actuator states (:func:`ranged_states`) sat at a bound in any of a model's
+    `runs` (its timestep levels, on one sample grid; :func:`range_reached`'s test), up to
+    a run's failure; the number of samples where none did. None for a mechanism without
+    ranges. From there on MuJoCo's steps have clamped act inside a step (its order is 1
+    there): see :func:`first_order_from`."""
+    ranged = ranged_states(config.mechanism)
+    if not ranged:
+        return None
+    cases, n = runs[-1].z.shape[:2]
+    first = np.full(cases, n, dtype=int)
+    for tr in runs:
+        z = np.real(np.asarray(tr.z))
+        t = np.asarray(tr.t, dtype=float)
+        failed = np.where(np.isnan(tr.failed_at), np.inf, tr.failed_at)
+        alive = t[None, :] <= failed[:, None]
+        for col, lo, hi, _ in ranged:
+            tol = 1e-12 * max(1.0, abs(lo), abs(hi))
+            hit = ((z[:, :, col] <= lo + tol) | (z[:, :, col] >= hi - tol)) & alive
+            first = np.minimum(first, np.where(hit.any(axis=1), np.argmax(hit, axis=1), n))
+    return first
+
+
+def first_order_from(error: np.ndarray, levels, switched_from: np.ndarray | None, *,
+                     level: str = "fine") -> np.ndarray:
+    """A model's Richardson estimate `error` (at its nominal order, from its `levels`,
+    each with ``z``, steps halving) replaced per case from the sample `switched_from` on
+    (:func:`range_switched`) by the first-order one (Richardson with p = 1: for the
+    finest level (`level` 'fine') the two finest levels' difference x_h/2 - x_h, for the
+    coarse one (the file's own step, `levels` [h, h/2]) twice it), signed as `error`.
+    Before a case's first switch the nominal estimate stands. (The limits branch's
+    ``first_event_after`` mask and the clamp branch's ``kink_error`` do the same from
+    their own first switch.)"""
+    if switched_from is None or np.all(switched_from >= error.shape[1]):
+        return error
+    from ..comparison import richardson_error
+    if level == "fine":
+        first_order = richardson_error(levels[-2].z, levels[-1].z, 1.0)
+    elif level == "coarse":
+        first_order = richardson_error(levels[0].z, levels[1].z, 1.0, level="coarse")
+    else:
+        raise ValueError(f"level={level!r}: valid levels fine, coarse")
+    after = np.arange(error.shape[1])[None, :] >= np.asarray(switched_from)[:, None]
+    return np.where(after[:, :, None], first_order, error)
 
 
 def ranged_states(m) -> list[tuple[int, float, float, str]]:

@@ -36,7 +36,7 @@ from ..perturb import PerturbationError, parameter_changes
 from ..pipeline.cases import Prepared, prepare
 from ..pipeline.config import MAX_CHUNK_BYTES, SweepConfig
 from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_at
-from ..pipeline.outcomes import outcomes_of
+from ..pipeline.outcomes import first_order_from, outcomes_of, range_switched
 from ..pipeline.steps import reduced_runs
 from ..pipeline.verdicts import compare_models
 from ..pipeline.warmup import warm_up
@@ -159,7 +159,10 @@ def _mujoco_chunk(config: SweepConfig, prepared: Prepared, x: np.ndarray, progre
                   attempt: int = 0) -> dict:
     """MuJoCo's finest trajectories, error estimate and outcomes on one chunk."""
     runs_ = mujoco_levels(config, config.law, mujoco_start(config, x))
-    return {"tr": runs_[-1], "err": self_error(runs_, config.mujoco_order),
+    # First order from a case's first sample at an actrange on (first_order_from).
+    err = first_order_from(self_error(runs_, config.mujoco_order), runs_,
+                           range_switched(config, runs_))
+    return {"tr": runs_[-1], "err": err,
             "outcome": outcomes_of(config, runs_[-1], prepared.design),
             "running": running_samples(runs_)}
 

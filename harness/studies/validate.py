@@ -46,7 +46,8 @@ from ..outcome import MESSAGES, Outcome
 from ..pipeline.cases import Prepared, prepare
 from ..pipeline.config import SweepConfig
 from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_levels
-from ..pipeline.outcomes import CaseOutcomes, Performance, outcomes_of, performance
+from ..pipeline.outcomes import (CaseOutcomes, Performance, first_order_from, outcomes_of,
+                                 performance, range_switched)
 from ..pipeline.steps import forms_agree, reduced_runs, refine
 from ..pipeline import verdicts
 from ..pipeline.warmup import warm_up
@@ -151,6 +152,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         timings["mujoco_file"] = time.perf_counter() - t0
     params_r = config.reduced_params
     errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
+    # MuJoCo clamps a ranged act after its step (RK4's inner stages see it beyond the
+    # bound): first order from a case's first sample at its range on, the nominal order
+    # before (first_order_from).
+    errors["mujoco"] = first_order_from(errors["mujoco"], runs_["mujoco"],
+                                        range_switched(config, runs_["mujoco"]))
     mj_running = running_samples(runs_["mujoco"])
     reduced_ = {}
     for j, name in enumerate(reduced):
@@ -198,6 +204,9 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                                                  config.mechanism.plant.order_of(
                                                      file_setups[0].integrator),
                                                  level="coarse")
+        errors["mujoco_file"] = first_order_from(
+            errors["mujoco_file"], file_levels[:2], range_switched(config, file_levels[:2]),
+            level="coarse")
     running = {name: running_samples(r) for name, r in runs_.items()}
     pairs, envelopes = {}, {}
     for key in config.pair_keys:
