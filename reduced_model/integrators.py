@@ -24,8 +24,8 @@ import numpy as np
 
 from .errors import ArgumentError
 
-__all__ = ["ETDRK4", "ZOHResult", "integrate_zoh", "integrate_zoh_stretches", "steps_per",
-           "whole_ratio"]
+__all__ = ["ETDRK4", "ZOHResult", "etdrk4_coefficients", "integrate_zoh",
+           "integrate_zoh_stretches", "steps_per", "whole_ratio"]
 
 INTEGRATOR_ORDER = 4
 
@@ -51,6 +51,31 @@ def steps_per(outer: float, inner: float, *, outer_name: str, inner_name: str) -
     return k
 
 
+def etdrk4_coefficients(c: np.ndarray, h, contour_points: int = 32) -> tuple:
+    """ETDRK4's coefficients (E, E2, Q, f1, f2, f3) of the diagonal linear part `c` (dim)
+    for a step `h`: a float (each dim) or one per row (rows -> each rows x dim). Where
+    c = 0 they are classical RK4's exactly (the contour means equal them only to
+    round-off)."""
+    c = np.asarray(c, dtype=float)
+    per_row = np.ndim(h) > 0
+    H = np.asarray(h, dtype=float).reshape(-1, 1)        # rows x 1 (1 x 1 for a float)
+    z = H * c[None, :]
+    roots = np.exp(1j * np.pi * (np.arange(1, contour_points + 1) - 0.5) / contour_points)
+    lr = z[..., None] + roots
+    mean = lambda a: np.real(np.mean(a, axis=-1))  # noqa: E731
+    E, E2 = np.exp(z), np.exp(z / 2)
+    Q = H * mean((np.exp(lr / 2) - 1) / lr)
+    f1 = H * mean((-4 - lr + np.exp(lr) * (4 - 3 * lr + lr**2)) / lr**3)
+    f2 = H * mean((2 + lr + np.exp(lr) * (-2 + lr)) / lr**3)
+    f3 = H * mean((-4 - 3 * lr - lr**2 + np.exp(lr) * (4 - lr)) / lr**3)
+    zero = np.broadcast_to(c[None, :] == 0, z.shape)
+    Hb = np.broadcast_to(H, z.shape)
+    E[zero], E2[zero], Q[zero] = 1.0, 1.0, Hb[zero] / 2
+    f1[zero] = f2[zero] = f3[zero] = Hb[zero] / 6
+    out = (E, E2, Q, f1, f2, f3)
+    return out if per_row else tuple(a[0] for a in out)
+
+
 class ETDRK4:
     """One ETDRK4 step of :math:`\\dot z = c z + N(z, u)`, batched over rows of `z`."""
 
@@ -59,22 +84,9 @@ class ETDRK4:
         self.rhs = rhs
         self.c = np.asarray(linear, dtype=float)
         self.h = float(h)
-        z = self.h * self.c
-        roots = np.exp(1j * np.pi * (np.arange(1, contour_points + 1) - 0.5) / contour_points)
-        lr = z[:, None] + roots[None, :]
-        mean = lambda a: np.real(np.mean(a, axis=1))  # noqa: E731
-        self.E = np.exp(z)
-        self.E2 = np.exp(z / 2)
-        self.Q = self.h * mean((np.exp(lr / 2) - 1) / lr)
-        self.f1 = self.h * mean((-4 - lr + np.exp(lr) * (4 - 3 * lr + lr**2)) / lr**3)
-        self.f2 = self.h * mean((2 + lr + np.exp(lr) * (-2 + lr)) / lr**3)
-        self.f3 = self.h * mean((-4 - 3 * lr - lr**2 + np.exp(lr) * (4 - lr)) / lr**3)
-        # Where c = 0 the scheme is classical RK4: its coefficients exactly (the contour
-        # means equal them only to round-off).
-        zero = self.c == 0
-        self.E[zero], self.E2[zero] = 1.0, 1.0
-        self.Q[zero] = self.h / 2
-        self.f1[zero] = self.f2[zero] = self.f3[zero] = self.h / 6
+        self.contour_points = contour_points
+        self.E, self.E2, self.Q, self.f1, self.f2, self.f3 = etdrk4_coefficients(
+            self.c, self.h, contour_points)
 
     def nonlinear(self, z, u):
         return self.rhs(z, u) - self.c * z
@@ -88,6 +100,25 @@ class ETDRK4:
         c = self.E2 * a + self.Q * (2 * Nb - Nz)
         Nc = self.nonlinear(c, u)
         return self.E * z + self.f1 * Nz + 2 * self.f2 * (Na + Nb) + self.f3 * Nc
+
+    def step_rows(self, z: np.ndarray, u: np.ndarray, h=None, rhs=None) -> np.ndarray:
+        """One step of the same scheme of size `h` per row (rows; None: the stepper's
+        own), of `rhs` ``(z, u) -> dz`` (None: the stepper's): a step to a located
+        switch, or the rest of a step after one."""
+        coef = ((self.E, self.E2, self.Q, self.f1, self.f2, self.f3) if h is None
+                else etdrk4_coefficients(self.c, np.asarray(h, dtype=float),
+                                         self.contour_points))
+        E, E2, Q, f1, f2, f3 = coef
+        f = self.rhs if rhs is None else rhs
+        nl = lambda x: f(x, u) - self.c * x  # noqa: E731
+        Nz = nl(z)
+        a = E2 * z + Q * Nz
+        Na = nl(a)
+        b = E2 * z + Q * Na
+        Nb = nl(b)
+        c = E2 * a + Q * (2 * Nb - Nz)
+        Nc = nl(c)
+        return E * z + f1 * Nz + 2 * f2 * (Na + Nb) + f3 * Nc
 
 
 @dataclass

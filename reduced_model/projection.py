@@ -37,7 +37,6 @@ __all__ = ["ProjectedStepper", "projected_rhs", "LOCATE_ITERATIONS"]
 #: Secant iterations at most per located switch (round-off is reached in well under 20
 #: on a smooth step map; the bracket keeps every iterate inside the step).
 LOCATE_ITERATIONS = 60
-_ROOTS = 32
 
 
 def _bounds(index: Sequence[int], ranges: Sequence[tuple[float, float]]):
@@ -75,31 +74,16 @@ def projected_rhs(rhs: Callable, index: Sequence[int], ranges: Sequence[tuple[fl
     return f
 
 
-def _coefficients(c: np.ndarray, h: np.ndarray):
-    """ETDRK4's coefficients (E, E2, Q, f1, f2, f3: rows x dim) for per-row steps `h`
-    (rows), as :class:`reduced_model.integrators.ETDRK4` forms them for one step."""
-    H = h[:, None]
-    z = H * c[None, :]
-    roots = np.exp(1j * np.pi * (np.arange(1, _ROOTS + 1) - 0.5) / _ROOTS)
-    lr = z[..., None] + roots
-    mean = lambda a: np.real(np.mean(a, axis=-1))  # noqa: E731
-    E, E2 = np.exp(z), np.exp(z / 2)
-    Q = H * mean((np.exp(lr / 2) - 1) / lr)
-    f1 = H * mean((-4 - lr + np.exp(lr) * (4 - 3 * lr + lr**2)) / lr**3)
-    f2 = H * mean((2 + lr + np.exp(lr) * (-2 + lr)) / lr**3)
-    f3 = H * mean((-4 - 3 * lr - lr**2 + np.exp(lr) * (4 - lr)) / lr**3)
-    zero = np.broadcast_to(c[None, :] == 0, z.shape)
-    Hb = np.broadcast_to(H, z.shape)
-    E[zero], E2[zero], Q[zero] = 1.0, 1.0, Hb[zero] / 2
-    f1[zero] = f2[zero] = f3[zero] = Hb[zero] / 6
-    return E, E2, Q, f1, f2, f3
-
-
 class ProjectedStepper:
     """Fixed steps of the projected ODE of :func:`projected_rhs`, by the ETDRK4 scheme of
     :class:`reduced_model.integrators.ETDRK4` (classical RK4 where `linear` is zero),
     with the switch onto a bound located (`locate`, the default) or not (then the state
     is only clipped into range after each step: second order across the switch).
+
+    A complex state (a complex-step derivative) has its switches located on the real
+    part and is stepped with that step fraction, so its imaginary part is the
+    derivative of the located run (the switch time's own derivative leaves the other
+    states continuous: only the ranged state's rate jumps, and it is set to its bound).
 
     ``events`` counts the located switches."""
 
@@ -108,29 +92,19 @@ class ProjectedStepper:
         from .integrators import ETDRK4
         self.idx, self.lo, self.hi = _bounds(index, ranges)
         self.rhs = projected_rhs(rhs, index, ranges)
-        base = ETDRK4(self.rhs, linear, h)
-        self.c, self.h, self.locate = base.c, base.h, locate
+        self.base = ETDRK4(self.rhs, linear, h)
+        self.c, self.h, self.locate = self.base.c, self.base.h, locate
+        # The fixed step's coefficients, as ETDRK4's (the compiled period kernels take
+        # them from the stepper).
         self.E, self.E2, self.Q, self.f1, self.f2, self.f3 = (
-            base.E, base.E2, base.Q, base.f1, base.f2, base.f3)
+            self.base.E, self.base.E2, self.base.Q, self.base.f1, self.base.f2, self.base.f3)
         self.events = 0
 
     # -- steps ---------------------------------------------------------------------
     def _step_rows(self, z: np.ndarray, u: np.ndarray, h, active=None) -> np.ndarray:
         """One ETDRK4 step of the projected ODE (projection on the `active` states; all
         when None) of size `h`: the stepper's own (None) or per row (an array)."""
-        if h is None:
-            E, E2, Q, f1, f2, f3 = (self.E, self.E2, self.Q, self.f1, self.f2, self.f3)
-        else:
-            E, E2, Q, f1, f2, f3 = _coefficients(self.c, np.asarray(h, dtype=float))
-        nl = lambda x: self.rhs(x, u, active) - self.c * x  # noqa: E731
-        Nz = nl(z)
-        a = E2 * z + Q * Nz
-        Na = nl(a)
-        b = E2 * z + Q * Na
-        Nb = nl(b)
-        c = E2 * a + Q * (2 * Nb - Nz)
-        Nc = nl(c)
-        return E * z + f1 * Nz + 2 * f2 * (Na + Nb) + f3 * Nc
+        return self.base.step_rows(z, u, h, rhs=lambda x, uu: self.rhs(x, uu, active))
 
     def _clip(self, z: np.ndarray) -> np.ndarray:
         a = z[:, self.idx]
@@ -138,9 +112,12 @@ class ProjectedStepper:
         z[:, self.idx] = np.where(ar < self.lo, self.lo, np.where(ar > self.hi, self.hi, a))
         return z
 
-    def _inside(self, z: np.ndarray) -> np.ndarray:
+    def inside(self, z: np.ndarray) -> np.ndarray:
+        """Rows x ranged states: strictly inside the range (real part; False for NaN)."""
         a = z[:, self.idx].real
         return (a > self.lo) & (a < self.hi)
+
+    _inside = inside
 
     def _crossing(self, z0: np.ndarray, z1: np.ndarray):
         """Per row: the ranged state (column of idx) that crosses a bound first by linear
@@ -157,7 +134,7 @@ class ProjectedStepper:
         return np.where(hit, k, -1), bound[rows, k]
 
     def step(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        if not self.locate or np.iscomplexobj(z):
+        if not self.locate:
             return self._clip(self._step_rows(z, u, None))
         # States inside their range follow the unprojected rate through the step (the
         # smooth extension), those at a bound the projected one.
@@ -195,28 +172,39 @@ class ProjectedStepper:
 
     def _locate(self, z, u, h, col, bound, active) -> np.ndarray:
         """The step fraction theta in (0, 1] per row at which state `col` reaches
-        `bound`: Illinois false position on g(theta) = a(step(z, theta h)) - bound,
-        bracketed by g(0) (inside) and g(1) (beyond), to round-off."""
-        rows = np.arange(len(z))
+        `bound`: Illinois false position on g(theta) = a(step(z, theta h)) - bound (real
+        parts), bracketed by g(0) (inside) and g(1) (beyond), to round-off. Each row
+        stops on its own (at |g| within round-off of the bound, g = 0 included, or a
+        bracket of a few ulps); only the rows still open are stepped."""
+        z, u = np.real(z), np.real(u)
+        n = len(z)
         k = self.idx[col]
-        tol = 4 * np.finfo(float).eps * np.maximum(1.0, np.abs(bound))
-        ta, ga = np.zeros(len(z)), z[rows, k] - bound
-        tb = np.ones(len(z))
-        gb = self._step_rows(z, u, h, active)[rows, k] - bound
-        side = np.zeros(len(z))
+        eps = np.finfo(float).eps
+        tol = 4 * eps * np.maximum(1.0, np.abs(bound))
+        ta, ga = np.zeros(n), z[np.arange(n), k] - bound
+        tb = np.ones(n)
+        gb = self._step_rows(z, u, h, active)[np.arange(n), k] - bound
+        side = np.zeros(n)
         t = tb.copy()
+        open_ = np.arange(n)
         for _ in range(LOCATE_ITERATIONS):
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (ta * gb - tb * ga) / (gb - ga)
-            t = np.where(np.isfinite(t) & (t > ta) & (t < tb), t, 0.5 * (ta + tb))
-            g = self._step_rows(z, u, t * h, active)[rows, k] - bound
-            if np.all((np.abs(g) <= tol) | (tb - ta <= 4 * np.finfo(float).eps)):
+            if open_.size == 0:
                 break
-            left = np.sign(g) == np.sign(ga)
+            a_, b_, fa, fb = ta[open_], tb[open_], ga[open_], gb[open_]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tt = (a_ * fb - b_ * fa) / (fb - fa)
+            tt = np.where(np.isfinite(tt) & (tt > a_) & (tt < b_), tt, 0.5 * (a_ + b_))
+            g = (self._step_rows(z[open_], u[open_], tt * h[open_], active[open_])
+                 [np.arange(open_.size), k[open_]] - bound[open_])
+            t[open_] = tt
+            done = (np.abs(g) <= tol[open_]) | (b_ - a_ <= 4 * eps) | ~np.isfinite(g)
+            left = np.sign(g) == np.sign(fa)
+            s_ = side[open_]
             # Illinois: the end that stays twice in a row has its value halved.
-            gb = np.where(left & (side == 1), gb / 2, gb)
-            ga = np.where(~left & (side == -1), ga / 2, ga)
-            ta, ga = np.where(left, t, ta), np.where(left, g, ga)
-            tb, gb = np.where(left, tb, t), np.where(left, gb, g)
-            side = np.where(left, 1, -1)
+            fb = np.where(left & (s_ == 1), fb / 2, fb)
+            fa = np.where(~left & (s_ == -1), fa / 2, fa)
+            ta[open_], ga[open_] = np.where(left, tt, a_), np.where(left, g, fa)
+            tb[open_], gb[open_] = np.where(left, b_, tt), np.where(left, fb, g)
+            side[open_] = np.where(left, 1, -1)
+            open_ = open_[~done]
         return t

@@ -339,7 +339,7 @@ def _clamped_filter_closed_form(T: float, u: float, hi: float) -> np.ndarray:
 @pytest.mark.parametrize("scheme", ["rk4", "etdrk4"])
 def test_a_clamped_filter_follows_its_closed_form_on_either_scheme(scheme):
     """The located switch of a state with a linear part: ETDRK4's sub-steps take their
-    coefficients per row (projection._coefficients), RK4's are ETDRK4's with c = 0."""
+    coefficients per row (integrators.etdrk4_coefficients), RK4's are ETDRK4's with c = 0."""
     hi = 0.03
     dm = derive_mjcf(_slides(
         f'<general name="s" joint="x1" dyntype="filterexact" dynprm="{TAU}" gainprm="{KP}" '
@@ -369,6 +369,158 @@ def test_the_range_holds_and_leaves_with_the_input(intvelocity):
     z[:, order.index("act_iv")] = HI
     dz = runner.rhs(z, np.array([[0.3], [-0.3]]))
     assert dz[0, order.index("act_iv")] == 0.0 and dz[1, order.index("act_iv")] == -0.3
+
+
+# -------------------------------------------------------------------------------------
+# The projected stepper on its own: ramps a' = u clamped at a bound, whose double
+# integral (x'' = sum of the activations) is piecewise cubic in t. RK4 (linear part 0)
+# integrates a cubic exactly in one step, so with each switch located every sub-step
+# is exact and the run equals the closed form to round-off (1e-14 on values of 1e-4
+# to 1: ~100 ulps of the largest); a switch missed or clipped leaves O(h^2) (1e-6 here).
+# -------------------------------------------------------------------------------------
+
+STEP_H = 0.01
+
+
+def _ramp(t, a0, u, bound):
+    """(x, v, a) at `t` of x'' = a, a' = u from (0, 0, a0), a held at `bound` from t* =
+    (bound - a0)/u on (u may be complex: the closed form of a complex step)."""
+    if u == 0:
+        return a0 * t**2 / 2, a0 * t, a0
+    ts = (bound - a0) / u
+    if t < ts.real:
+        return a0 * t**2 / 2 + u * t**3 / 6, a0 * t + u * t**2 / 2, a0 + u * t
+    xs, vs = a0 * ts**2 / 2 + u * ts**3 / 6, a0 * ts + u * ts**2 / 2
+    d = t - ts
+    return xs + vs * d + bound * d**2 / 2, vs + bound * d, bound
+
+
+def _ramps_rhs(z, u):
+    """z = (x, v, a1, a2): x'' = a1 + a2, a1' = u1, a2' = u2."""
+    dz = np.zeros_like(z)
+    dz[:, 0], dz[:, 1] = z[:, 1], z[:, 2] + z[:, 3]
+    dz[:, 2], dz[:, 3] = u[:, 0], u[:, 1]
+    return dz
+
+
+def _ramps_stepper():
+    from reduced_model.projection import ProjectedStepper
+    return ProjectedStepper(_ramps_rhs, np.zeros(4), STEP_H, [2, 3], [(-0.5, 0.3), (-0.2, 0.4)])
+
+
+def _ramps_closed_form(t, a0, u):
+    """The closed form of _ramps_rhs's rows: x, v the sums of both ramps'."""
+    r1, r2 = _ramp(t, a0[0], u[0], 0.3 if u[0].real > 0 else -0.5), \
+        _ramp(t, a0[1], u[1], 0.4 if u[1].real > 0 else -0.2)
+    return np.array([r1[0] + r2[0], r1[1] + r2[1], r1[2], r2[2]])
+
+
+def _run(stepper, z, u, steps):
+    for _ in range(steps):
+        z = stepper.step(z, u)
+    return z
+
+
+def test_the_stepper_locates_a_lower_and_an_upper_crossing_and_two_in_one_step():
+    # Row 0: a2 falls to its lower bound -0.2 at t* = 0.0162 s (inside the second
+    # step); row 1: a1 rises to 0.3 at 0.0137 s and a2 falls to -0.2 at 0.0162 s, both
+    # in the second step (two passes of one step); row 2 neither.
+    u = np.array([[0.0, -0.2 / 0.0162], [0.3 / 0.0137, -0.2 / 0.0162], [1.0, 1.0]])
+    z0 = np.zeros((3, 4))
+    st = _ramps_stepper()
+    z = _run(st, z0, u, 5)
+    exact = np.array([_ramps_closed_form(5 * STEP_H, z0[r, 2:], u[r]) for r in range(3)])
+    assert st.events == 3
+    assert z[0, 3] == -0.2 and z[1, 2] == 0.3 and z[1, 3] == -0.2
+    assert np.abs(z - exact).max() < 1e-14, np.abs(z - exact).max()
+
+
+def test_a_state_on_its_bound_with_an_inward_rate_leaves_it_at_once():
+    # a1 at 0.3 with u1 < 0, a2 at -0.2 with u2 > 0: both rates point inward, nothing is
+    # zeroed or located; a = bound + u t exactly (RK4 of a ramp).
+    u = np.array([[-2.0, 3.0]])
+    z0 = np.array([[0.0, 0.0, 0.3, -0.2]])
+    st = _ramps_stepper()
+    z = _run(st, z0, u, 3)
+    assert st.events == 0
+    t = 3 * STEP_H
+    x = 0.1 * t**2 / 2 + 1.0 * t**3 / 6        # x'' = (0.3 - 0.2) + (u1 + u2) t
+    assert np.abs(z[0] - [x, 0.1 * t + 0.5 * t**2, 0.3 - 2 * t, -0.2 + 3 * t]).max() < 1e-15
+
+
+def test_a_nan_row_leaves_the_other_rows_located_and_stays_nan():
+    u = np.array([[0.3 / 0.0137, 0.0], [0.3 / 0.0137, 0.0]])
+    z0 = np.zeros((2, 4))
+    z0[1, 2] = np.nan
+    st = _ramps_stepper()
+    with np.errstate(all="raise"):
+        z = _run(st, z0, u, 3)
+    assert st.events == 1
+    assert np.abs(z[0] - _ramps_closed_form(3 * STEP_H, z0[0, 2:], u[0])).max() < 1e-14
+    assert np.isnan(z[1, 2])
+
+
+def test_a_complex_step_run_is_located_on_its_real_part():
+    """The complex-step derivative d z(T)/d u1 through a located switch equals the
+    closed form's own complex step (exact in u: the closed form is analytic in it),
+    and the real part the located run's; a complex run only clipped would be off by
+    O(h^2) in both."""
+    eps = 1e-20
+    u = np.array([[0.3 / 0.0137 + 1j * eps, 0.0]])
+    z0 = np.zeros((1, 4), dtype=complex)
+    st = _ramps_stepper()
+    z = _run(st, z0, u, 5)
+    exact = _ramps_closed_form(5 * STEP_H, np.zeros(2), u[0])
+    assert st.events == 1
+    assert np.abs(z.real[0] - exact.real).max() < 1e-14
+    # d x/d u1 = -(t*^2/2)(T - t*) ... of size 1e-5: to round-off of it.
+    assert np.abs(z.imag[0] / eps - exact.imag / eps).max() < 1e-14, (z.imag / eps,
+                                                                     exact.imag / eps)
+
+
+def test_locate_stops_each_row_on_its_own_and_at_an_exact_root():
+    """A batch takes the step evaluations of its slowest row, not more: the review's
+    probe p8 (a ramp whose secant lands on the root at once, g = 0, beside a stiff
+    filter) took 45 evaluations before rows stopped on their own."""
+    from reduced_model.projection import ProjectedStepper
+    tau = 0.01      # h/tau = 1: RK4's step map of the filter is monotone over the step
+
+    def rhs(z, u):
+        dz = np.zeros_like(z)
+        dz[:, 0], dz[:, 1] = z[:, 1], z[:, 2] + z[:, 3]
+        dz[:, 2], dz[:, 3] = (u[:, 0] - z[:, 2]) / tau, u[:, 1]
+        return dz
+    st = ProjectedStepper(rhs, np.zeros(4), STEP_H, [2, 3], [(-0.5, 0.5), (-0.2, 0.3)])
+    calls = []
+    step_rows = st._step_rows
+    st._step_rows = lambda z, u, h, active=None: (calls.append(len(z)),
+                                                  step_rows(z, u, h, active))[1]
+    z = np.array([[0, 0, 0.0, 0.3 - 0.37 * STEP_H], [0, 0, 0.2, 0.0]])
+    u = np.array([[0.0, 1.0], [0.9, 0.0]])
+    args = (np.full(2, STEP_H), np.array([1, 0]), np.array([0.3, 0.5]), np.zeros((2, 2), bool))
+    theta = st._locate(z, u, *args)
+    batch = list(calls)
+    # The ramp's g(theta) is linear: the first secant iterate is its root 0.37 (to
+    # round-off), where the row stops; the filter's is the root of RK4's step map of
+    # a' = (u - a)/tau, a(theta h) = u + (a0 - u) R(-theta h/tau) with R RK4's
+    # stability polynomial, to round-off.
+    from scipy.optimize import brentq
+
+    def rk4_map(th):
+        w = -th * STEP_H / tau
+        return 0.9 + (0.2 - 0.9) * (1 + w + w**2 / 2 + w**3 / 6 + w**4 / 24) - 0.5
+    assert theta[0] == pytest.approx(0.37, abs=1e-15)
+    assert theta[1] == pytest.approx(brentq(rk4_map, 0.0, 1.0, xtol=1e-16), abs=1e-14)
+    alone = []
+    for r in (0, 1):
+        calls.clear()
+        st._locate(z[r:r + 1], u[r:r + 1], *(a[r:r + 1] for a in args))
+        alone.append(len(calls))
+    # The ramp alone: g(1) and one iterate; the batch: no more evaluations than its
+    # slowest row, and the ramp's row is stepped in the first iterate only.
+    assert alone[0] == 2
+    assert len(batch) == max(alone)
+    assert batch[:2] == [2, 2] and all(n == 1 for n in batch[2:])
 
 
 # =====================================================================================
