@@ -135,6 +135,17 @@ class ConstrainedSystem:
             bad = [r for r in ranges if r is not None and not r[0] < r[1]]
             if bad:
                 raise ValueError(f"actuator_ranges: {bad[0]!r} is empty (lo < hi required)")
+            # The projected stepper assumes a ranged state's rate depends on that state,
+            # the held inputs and parameters only (reduced_model.projection: leaving a
+            # bound then needs no location, and a step's end value shows any crossing).
+            allowed = set(self.inputs) | set(self.parameters)
+            for x, rate, r in zip(self.actuator_states, self.actuator_rates, ranges):
+                other = (sp.sympify(rate).free_symbols - allowed - {x}) if r is not None else ()
+                if other:
+                    raise ValueError(
+                        f"actuator_ranges: the rate of ranged state {x} depends on "
+                        f"{', '.join(sorted(map(str, other)))} (only on itself, the inputs "
+                        "and parameters is supported)")
         else:
             ranges = ()
         object.__setattr__(self, "actuator_ranges", ranges)

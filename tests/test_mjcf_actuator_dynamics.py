@@ -715,3 +715,17 @@ def test_a_filter_of_zero_time_constant_is_refused():
     with pytest.raises(UnsupportedModelError, match=r"actuator 'f0' \(index 0\): dyntype "
                        r"filter with time constant dynprm\[0\]=0.0 \(must be > 0\)"):
         derive_mjcf(xml)
+
+
+def test_a_range_on_a_state_whose_rate_depends_on_other_states_is_refused(intvelocity):
+    """The projected stepper's assumptions (leaving a bound needs no location; a
+    step's end value shows any crossing) hold when a ranged state's rate depends on
+    itself, the held inputs and parameters only: anything else is refused in one line."""
+    import dataclasses
+    s = intvelocity.system
+    q = s.coordinates[0]
+    with pytest.raises(ValueError, match=rf"ranged state act_iv depends on {q}\b"):
+        dataclasses.replace(s, actuator_rates=(s.actuator_rates[0] + q,))
+    # A state of its own and the inputs: accepted.
+    a = s.actuator_states[0]
+    assert dataclasses.replace(s, actuator_rates=(s.inputs[0] - a,)).actuator_ranges
