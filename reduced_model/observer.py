@@ -38,7 +38,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .estimation import KalmanDesign, SensorModel, SensorModelError, kalman_design, zoh_discretize
-from .integrators import ETDRK4, steps_per
+from .integrators import steps_per
 from .linear_design import LinearDesign
 from .observability import ObservabilityResult, minimal_subsets, observability, sensor_subsets
 
@@ -223,7 +223,8 @@ class ObserverController:
         self.u0 = np.asarray(u0, dtype=float)
         self._ekf = None
         if ekf is not None and observer.kind == "ekf":
-            stepper = ETDRK4(ekf.runner.rhs, ekf.runner.linear, self.h / EKF_SUBSTEPS)
+            # The runner's own stepper: a ranged actuator state's projected ODE too.
+            stepper = ekf.runner.stepper(self.h / EKF_SUBSTEPS)
             kernel = ekf.runner.period_kernel()       # compiled ETDRK4 period, or None
             if kernel is None:
                 def kernel(z, u, nsteps, st):

@@ -22,8 +22,9 @@ start, which is a step's start.
 The projection is applied around the system's generated right-hand side (the state is
 clipped into range before it is evaluated and the outward rate zeroed after), not in
 the generated code: the rendering of :mod:`reduced_model.rhs_program` is unchanged, and
-so are the compiled kernels, which a system with ranges does not use (its runs take the
-NumPy path, :meth:`reduced_model.simulation.FormRunner.period_kernel`).
+so are the compiled kernels, which integrate the unprojected ODE: a ranged run takes the
+compiled period and redoes here only the rows at or across a bound
+(:meth:`reduced_model.simulation.FormRunner.period_kernel`).
 """
 
 from __future__ import annotations

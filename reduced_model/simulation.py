@@ -63,7 +63,7 @@ class FormRunner:
         self.order = INTEGRATOR_ORDER
         # Actuator states with a range (MuJoCo's actrange): the projected ODE, stepped
         # by reduced_model.projection with its switches located; their runs take the
-        # NumPy path (the compiled kernels integrate the unprojected ODE).
+        # compiled period and redo the rows at or across a bound (period_kernel).
         ranged = [(int(numeric.layout.act[k]), r)
                   for k, r in enumerate(numeric.system.actuator_ranges) if r is not None]
         self.ranged = tuple(ranged)
@@ -87,7 +87,6 @@ class FormRunner:
             return self.numeric.multiplier_rhs(z, u, self.p)
         return self.numeric.redundant_rhs(z, u, self.p)
 
-
     def stepper_factory(self):
         """The stepper class integrate_zoh uses: ETDRK4, or for a system with ranged
         actuator states the projected one (:mod:`reduced_model.projection`)."""
@@ -100,6 +99,24 @@ class FormRunner:
             return ProjectedStepper(self._rhs, linear, h, index, ranges,
                                     locate=self.locate_switches)
         return make
+
+    def stepper(self, h: float, scheme: str = "etdrk4"):
+        """This form's stepper of step `h` (``step(z, u)``): ETDRK4 (`scheme` "etdrk4"),
+        classical RK4 ("rk4"), or for a system with ranged actuator states the projected
+        one of that scheme (:mod:`reduced_model.projection`), as :meth:`simulate` steps."""
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme={scheme!r}: valid schemes {', '.join(SCHEMES)}")
+        linear = np.zeros_like(self.linear) if scheme == "rk4" else self.linear
+        return (self.stepper_factory() or ETDRK4)(self.rhs, linear, h)
+
+    def step(self, z: np.ndarray, u: np.ndarray, h: float, scheme: str = "etdrk4"
+             ) -> np.ndarray:
+        """One step of size `h` of rows `z` under inputs `u` (:meth:`stepper`)."""
+        key = (float(h), scheme)
+        cache = self.__dict__.setdefault("_steppers", {})
+        if key not in cache:
+            cache[key] = self.stepper(h, scheme)
+        return cache[key].step(z, u)
 
     def internal_state(self, z: np.ndarray) -> np.ndarray:
         """The form's state from a redundant-form state (batch rows)."""
@@ -116,14 +133,25 @@ class FormRunner:
 
     def kernel_compiled(self) -> bool:
         """Whether this form's compiled RK4 period (which every run at an RK4 step uses,
-        inside a compiled stretch or alone) is in numba's on-disk cache."""
+        inside a compiled stretch or alone) is in numba's on-disk cache; True when the
+        runner uses no kernels (REDUCED_MODEL_KERNELS=0: nothing to compile)."""
+        if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0":
+            return True
         name = "multiplier_period_rk4" if self.multiplier_form else "redundant_period_rk4"
         return is_compiled(self.system, self.numeric.state_order, name)
 
     def period_kernel(self):
         """The compiled ETDRK4 period of this form (its classical RK4 variant where the
-        linear part is zero), or None (the NumPy path; also with REDUCED_MODEL_KERNELS=0)."""
-        if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0" or self.ranged:
+        linear part is zero), or None (the NumPy path; also with REDUCED_MODEL_KERNELS=0).
+
+        With ranged actuator states it takes the projected stepper (:meth:`stepper`) and
+        runs the compiled period, which integrates the unprojected ODE, on every row;
+        the rows whose ranged states are not strictly inside their range at both the
+        period's start and end (at a bound, across one, non-finite) are redone in NumPy
+        by the stepper. A ranged rate depends on its own state and the held input only
+        (ConstrainedSystem), so the state is monotone over the period: inside at both
+        ends is inside throughout, where the projected ODE is the unprojected one."""
+        if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0":
             return None
         module = kernels_for(self.system, self.numeric.state_order, self.complex)
         if module is None:
@@ -137,7 +165,20 @@ class FormRunner:
             if not np.any(st.c):
                 return kernel_rk4(z, u, p, nsteps, st.Q, st.f1, st.f2, st.f3)
             return kernel(z, u, p, nsteps, st.c, st.E, st.E2, st.Q, st.f1, st.f2, st.f3)
-        return run
+        if not self.ranged:
+            return run
+
+        def ranged_run(z, u, nsteps, st):
+            start = np.array(z, copy=True)      # the kernels step z in place
+            z1 = run(z, u, nsteps, st)
+            redo = np.flatnonzero(~(st.inside(start) & st.inside(z1)).all(axis=1))
+            if redo.size:
+                zr, ur = start[redo], u[redo]
+                for _ in range(nsteps):
+                    zr = st.step(zr, ur)
+                z1[redo] = zr
+            return z1
+        return ranged_run
 
     def law_indices(self, columns) -> np.ndarray | None:
         """The form's state indices of reported-state `columns` (coordinates, all

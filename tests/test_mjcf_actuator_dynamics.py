@@ -729,3 +729,42 @@ def test_a_range_on_a_state_whose_rate_depends_on_other_states_is_refused(intvel
     # A state of its own and the inputs: accepted.
     a = s.actuator_states[0]
     assert dataclasses.replace(s, actuator_rates=(s.inputs[0] - a,)).actuator_ranges
+
+
+def test_a_ranged_run_takes_the_compiled_period_and_equals_the_numpy_path(intvelocity,
+                                                                          monkeypatch):
+    """The compiled period with the rows at or across a bound redone by the projected
+    stepper: the same run as the NumPy path's, to round-off (the kernels evaluate the
+    same expressions compiled: 1e-12 of the motion; measured 0.0, identical). Held
+    inputs putting the switch inside the run (t* = HI/u = 0.31, 0.45 s) and after it
+    (1.57 s)."""
+    dm = intvelocity
+    us = np.array([0.1, 0.07, 0.02])
+    runner = FormRunner(dm.numeric(), dm.parameters)
+    if runner.period_kernel() is None:
+        pytest.skip("no compiled kernels (numba) here")
+    _, compiled = _exact_run(dm, us, 5e-3, 1.0, 0.05)
+    monkeypatch.setenv("REDUCED_MODEL_KERNELS", "0")
+    assert FormRunner(dm.numeric(), dm.parameters).kernel_compiled()
+    _, numpy_path = _exact_run(dm, us, 5e-3, 1.0, 0.05)
+    assert np.all(compiled[:2, -1, 2] == HI) and compiled[2, -1, 2] < HI
+    assert _rel(compiled, numpy_path) < 1e-12, _rel(compiled, numpy_path)
+
+
+def test_the_runners_step_is_the_projected_one(intvelocity):
+    """FormRunner.step (which the EKF's model and the baseline's RK4 take): a step
+    across the bound ends on it, its switch located, and equals the piecewise closed
+    form; the plain ETDRK4 of the (projected) rate overshoots it (its end state is
+    not clipped)."""
+    from reduced_model.integrators import ETDRK4
+    dm = intvelocity
+    runner = FormRunner(dm.numeric(), dm.parameters)
+    order = [str(x) for x in runner.numeric.state_order]
+    k = order.index("act_iv")
+    h, u = 0.01, np.array([[0.5]])
+    z = np.zeros((1, len(order)))
+    z[0, k] = HI - 0.3 * h * 0.5                 # reaches HI 0.3 into the step
+    stepped = runner.step(z, u, h, scheme="rk4")
+    assert stepped[0, k] == HI
+    plain = ETDRK4(runner.rhs, np.zeros_like(runner.linear), h).step(z, u)
+    assert plain[0, k] > HI

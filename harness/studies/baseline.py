@@ -142,11 +142,8 @@ def rk4_vectorized(config: SweepConfig, name: str, x: np.ndarray, duration: floa
         for j in range(periods):
             u = law(j * period, columns_of(nm, z[:, None, :], p, run.multiplier_form)[:, 0])
             for _ in range(sub):
-                k1 = run.rhs(z, u)
-                k2 = run.rhs(z + 0.5 * h * k1, u)
-                k3 = run.rhs(z + 0.5 * h * k2, u)
-                k4 = run.rhs(z + h * k3, u)
-                z = z + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                # The runner's RK4 step (a ranged actuator state's projected one too).
+                z = run.step(z, u, h, scheme="rk4")
     return time.perf_counter() - t0
 
 
