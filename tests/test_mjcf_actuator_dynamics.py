@@ -768,3 +768,15 @@ def test_the_runners_step_is_the_projected_one(intvelocity):
     assert stepped[0, k] == HI
     plain = ETDRK4(runner.rhs, np.zeros_like(runner.linear), h).step(z, u)
     assert plain[0, k] > HI
+
+
+def test_actearly_on_a_dc_motor_is_refused():
+    """actearly on a motor's current would change MuJoCo's order as on an activation
+    (its force at the next step's current), which the order cap does not cover."""
+    spec = mujoco.MjSpec.from_string(_slides('<motor name="s" joint="x1"/>'))
+    a = spec.actuator("s")
+    a.set_to_dcmotor(motorconst=[0.1, 0.1], resistance=1.0, inductance=[0.01, 0.0])
+    a.actearly = True
+    with pytest.raises(UnsupportedModelError,
+                       match=r"actuator 's' \(index 0\): actearly on a DC motor"):
+        derive_mjcf(spec.to_xml())
