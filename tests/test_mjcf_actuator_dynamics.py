@@ -687,6 +687,26 @@ def test_a_keyframes_act_is_the_cases_start_and_maps_onto_mujocos_act(tmp_path):
         assert doc["act_servo"][-1] == 0.015 and doc["act_push"][-1] == 0.02
 
 
+def test_a_keyframes_act_beyond_its_actrange_starts_clamped_with_a_warning(tmp_path):
+    """MuJoCo clamps act into actrange at its first step's end: the cases start at the
+    clamped value (push's range is [-0.01, 0.0314]), and the run says so."""
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    path = tmp_path / "keyed.xml"
+    path.write_text(FILTERED_SERVO.read_text().replace(
+        "</mujoco>", '  <keyframe><key name="set" qpos="0.01 0.01" act="0.015 0.05"/>'
+                     "</keyframe>\n</mujoco>"))
+    m = mjcf_mechanism(path, key="set")
+    assert list(m.nominal_state(m.preset())[2]) == [0.015, 0.0314]
+    assert [w for w in m.hints.warnings if "actrange" in w] == [
+        "act of push=0.05 at the reference is beyond its actrange [-0.01, 0.0314]: "
+        "started at 0.0314, as MuJoCo clamps act (after its first step)"]
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_step(model, data)
+    assert data.act[model.actuator_actadr[1]] == 0.0314
+
+
 @pytest.mark.parametrize("attribute, fragment", [
     ('nsample="4" delay="0.004"', "actuator 'push' (index 1): delay=0.004 s"),
     ('nsample="4"', "actuator 'push' (index 1): nsample=4"),

@@ -395,6 +395,21 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     # (0 at qpos0), a current at 0.
     act_ref = (np.zeros(len(acts)) if dm.reference.actuator_states is None
                else np.asarray(dm.reference.actuator_states, dtype=float))
+    # An act outside its actrange (a keyframe's): MuJoCo clamps it at its first step's
+    # end (that step's force takes it unclamped, an O(dt) difference); every model
+    # starts at the clamped value.
+    ranged = [(k, a) for k, a in enumerate(a for a in dm.actuators if a.state is not None)
+              if a.actrange is not None]
+    outside = [(k, a, act_ref[k]) for k, a in ranged
+               if not a.actrange[0] <= act_ref[k] <= a.actrange[1]]
+    if outside:
+        act_ref = act_ref.copy()
+        for k, a, v in outside:
+            act_ref[k] = min(max(v, a.actrange[0]), a.actrange[1])
+        warnings += tuple(
+            f"act of {a.name}={v:g} at the reference is beyond its actrange "
+            f"[{a.actrange[0]:g}, {a.actrange[1]:g}]: started at {act_ref[k]:g}, as MuJoCo "
+            "clamps act (after its first step)" for k, a, v in outside)
     watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
     has_watch = bool(watch.limits or watch.forces or watch.contacts)
 

@@ -187,7 +187,8 @@ def file_settings_findings(result) -> FileSettingsFindings | None:
     acc_dt = cfg.mujoco_timesteps[-1]
     return FileSettingsFindings(
         variable=variable, unit=head_unit, horizon=float(cfg.duration),
-        file_description=m.plant.file_setup.description, file_order=m.plant.order_of(m.plant.file_setup.integrator),
+        file_description=m.plant.file_setup.description,
+        file_order=m.plant.order_of(m.plant.file_setup.integrator),
         file_loop_opening=_largest(result.outcomes[FILE_MODEL].max_residual[idx]),
         file_discrepancy=file_max[variable],
         accurate_description=cfg.plant_description,

@@ -73,8 +73,8 @@ class ActuatorInfo:
     the transmission's units) and ``length`` its length expression, ``ctrlrange`` the
     clamp (None when unclamped), ``forcerange`` the range the harness must watch (None
     when unlimited). ``activation`` is the activation state of an actuator with
-    dynamics (else None), ``actrange`` its range when ``actlimited`` (None otherwise:
-    the exact model then holds it in range, a projected ODE), ``actearly`` MuJoCo's
+    dynamics (else None), ``actrange`` its range when ``actlimited``, in which the
+    exact model holds it (a projected ODE; None otherwise), ``actearly`` MuJoCo's
     flag (the same ODE; MuJoCo's force then uses the next step's activation).
     :attr:`state` is the actuator's state, whichever it is.
     """
