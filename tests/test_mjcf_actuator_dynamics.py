@@ -312,9 +312,9 @@ def test_a_clamped_integrator_follows_its_piecewise_closed_form(intvelocity):
     # order: measured 7.8e-10, 4.8e-11, 3.0e-12 (orders 4.01, 4.01) over five switch
     # positions; without, the step across is O(h^2) in the state, and how much of that
     # a run keeps depends on where in its step the switch falls (measured 4.7e-6,
-    # 2.2e-7, 1.95e-7 here; over eleven positions the worst case went 4.6e-6, 1.2e-6,
-    # 2.9e-7: order 2.00). So: within 0.1 h^2 (the measured worst 0.046 h^2) and far
-    # above the located error at every step.
+    # 2.2e-7, 1.95e-7 here; over eleven positions, examples/actrange_switch_orders.py,
+    # the worst case went 4.7e-6, 1.1e-6, 2.7e-7: order 2.0). So: within 0.1 h^2 (the
+    # measured worst 0.047 h^2) and far above the located error at every step.
     assert np.all(np.abs(np.log2(located[:-1] / located[1:]) - 4) < 0.2), located
     assert located[0] < 2e-9
     hs = np.array([1e-2, 5e-3, 2.5e-3])
@@ -800,3 +800,34 @@ def test_actearly_on_a_dc_motor_is_refused():
     with pytest.raises(UnsupportedModelError,
                        match=r"actuator 's' \(index 0\): actearly on a DC motor"):
         derive_mjcf(spec.to_xml())
+
+
+def test_range_reached_counts_a_state_held_at_its_bound_not_an_approach(tmp_path):
+    """act_range_at counts a state exactly at a bound with its rate pointing out: a
+    filter whose target is its bound (u = hi) tends to it (within 1e-12 after ~28 tau,
+    which the old 1e-12 test counted) with rate 0 there, never held by the range; a
+    target beyond it is clamped at t* = -tau log(1 - hi/u); a state at the bound with
+    the input pointing inward leaves it."""
+    from types import SimpleNamespace
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.pipeline.outcomes import range_reached, ranged_rates, ranged_states
+    hi = 0.03
+    path = tmp_path / "f.xml"
+    path.write_text(_slides(
+        f'<general name="s" joint="x1" dyntype="filter" dynprm="{TAU}" gainprm="{KP}" '
+        f'biastype="affine" biasprm="0 -{KP} -{KV}" actlimited="true" actrange="-1 {hi}"/>'))
+    m = mjcf_mechanism(path)
+    dm = derive_mjcf(path.read_text())
+    us = np.array([hi, 0.05])
+    t, z = _exact_run(dm, us, 0.01, 4.0, 0.1)
+    assert abs(z[0, -1, 2] - hi) < 1e-12             # the approach, as close as that
+    tr = SimpleNamespace(t=t, z=z, u=np.broadcast_to(us[:, None, None], z.shape[:2] + (1,)))
+    (_, lo_, hi_, label), = ranged_states(m)
+    rates = ranged_rates(SimpleNamespace(mechanism=m, params=m.preset()))
+    at, who = range_reached(tr, [(2, lo_, hi_, label)], rates)
+    # t* = -0.1 log(1 - 0.6) = 0.0916 s: the first sample at the bound is 0.1 s.
+    assert np.isnan(at[0]) and who[0] == ""
+    assert at[1] == pytest.approx(0.1) and who[1] == "s"
+    # At the bound, input inward (u < hi): not held.
+    inward = SimpleNamespace(t=t[:2], z=np.full((1, 2, 3), hi), u=np.full((1, 2, 1), 0.0))
+    assert np.isnan(range_reached(inward, [(2, lo_, hi_, label)], rates)[0][0])

@@ -24,7 +24,7 @@ from ..outcome import HEALTHY, Outcome, detail_of, label_of
 from ..trajectories import Trajectories
 
 __all__ = ["CaseOutcomes", "Performance", "case_outcomes", "first_order_from", "outcomes_of",
-           "performance", "range_switched"]
+           "performance", "range_reached", "range_switched", "ranged_rates"]
 
 
 @dataclass
@@ -53,16 +53,31 @@ class CaseOutcomes(CaseArrays):
                         self.outcome).astype(object)
 
 
-def range_reached(tr: Trajectories, ranged) -> tuple[np.ndarray, np.ndarray]:
+def _held_at_bound(tr: Trajectories, col: int, lo: float, hi: float, rate=None) -> np.ndarray:
+    """Cases x samples: ranged state `col` sits at a bound of [lo, hi] and is held there.
+    With `rate` (``(a, u) -> rate`` on cases x samples, `u` cases x samples x inputs):
+    exactly at the bound (the exact model sets it there at its located switch, MuJoCo
+    clamps it there) with its rate under the input held from that sample on pointing
+    strictly out (so an approach that only tends to the bound, rate 0 there, does not
+    count); without, at the bound to 1e-12 relative."""
+    a = np.real(np.asarray(tr.z[:, :, col]))
+    if rate is None:
+        tol = 1e-12 * max(1.0, abs(lo), abs(hi))
+        return (a <= lo + tol) | (a >= hi - tol)
+    with np.errstate(invalid="ignore"):
+        r = np.broadcast_to(np.real(rate(a, np.real(np.asarray(tr.u)))), a.shape)
+        return ((a == lo) & (r < 0)) | ((a == hi) & (r > 0))
+
+
+def range_reached(tr: Trajectories, ranged, rates=None) -> tuple[np.ndarray, np.ndarray]:
     """Per case, the first sample time at which a state of `ranged` ((column, lo, hi,
-    label) each) sat at a bound of its range (to 1e-12 relative: the exact model sets
-    it there, MuJoCo clamps it there), NaN when none; and the label ('' when none)."""
+    label) each) sat at a bound of its range and was held there (:func:`_held_at_bound`,
+    `rates` per entry of `ranged`, or None), NaN when none; and the label ('' when
+    none)."""
     n = tr.z.shape[0]
     at, who = np.full(n, np.nan), np.full(n, "", dtype=object)
-    for col, lo, hi, label in ranged:
-        a = tr.z[:, :, col]
-        tol = 1e-12 * max(1.0, abs(lo), abs(hi))
-        hit = (a <= lo + tol) | (a >= hi - tol)
+    for j, (col, lo, hi, label) in enumerate(ranged):
+        hit = _held_at_bound(tr, col, lo, hi, None if rates is None else rates[j])
         first = np.argmax(hit, axis=1)
         t = np.where(hit.any(axis=1), tr.t[first], np.nan)
         earlier = np.isfinite(t) & ~(at <= t)
@@ -70,8 +85,30 @@ def range_reached(tr: Trajectories, ranged) -> tuple[np.ndarray, np.ndarray]:
     return at, who
 
 
+def ranged_rates(config) -> list | None:
+    """Per ranged actuator state of the mechanism (:func:`ranged_states`' order), its
+    rate ``(a, u) -> rate`` at the configuration's parameters (a ranged rate depends on
+    its state, the inputs and parameters only: ConstrainedSystem), or None when the
+    mechanism has no ranges."""
+    import sympy as sp
+    m = config.mechanism
+    s = m.system()
+    if not s.actuator_ranges:
+        return None
+    values = dict(zip(s.parameters, np.asarray(m.model.parameter_vector(config.params),
+                                               dtype=float)))
+    out = []
+    for x, rate, r in zip(s.actuator_states, s.actuator_rates, s.actuator_ranges):
+        if r is None:
+            continue
+        f = sp.lambdify((x, *s.inputs), sp.sympify(rate).subs(values), "numpy")
+        out.append(lambda a, u, f=f: f(a, *np.moveaxis(u, -1, 0)))
+    return out
+
+
 def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: np.ndarray | None,
-                  limits: tuple[np.ndarray, np.ndarray] | None, ranged=()) -> CaseOutcomes:
+                  limits: tuple[np.ndarray, np.ndarray] | None, ranged=(),
+                  rates=None) -> CaseOutcomes:
     """Per case: converged/unsettled/diverged of a closed loop (`band`: state -> settle
     band, `columns` their columns, `point` the equilibrium's values there), completed
     otherwise, or the run's failure; whether an input hit its `limits` (lo, hi); and
@@ -124,7 +161,8 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
                         failed_at=tr.failed_at, min_conditioning=smallest,
                         t_min_conditioning=t_smallest, failure_detail=detail,
                         **dict(zip(("act_range_at", "act_range_actuator"),
-                                   range_reached(tr, ranged) if ranged else (None, None))))
+                                   range_reached(tr, ranged, rates) if ranged
+                                   else (None, None))))
 
 
 def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
@@ -138,14 +176,15 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     law = design.law if design is not None else config.law
     lo, hi = getattr(law, "lo", None), getattr(law, "hi", None)
     limits = None if lo is None or hi is None else (lo, hi)
+    ranged = ranged_states(m)
     return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits,
-                         ranged=ranged_states(m))
+                         ranged=ranged, rates=ranged_rates(config) if ranged else None)
 
 
 def range_switched(config, runs) -> np.ndarray | None:
     """Per case, the index of MuJoCo's first sample at which one of the mechanism's
     ranged actuator states (:func:`ranged_states`) sat at a bound in any of a model's
-    `runs` (its timestep levels, on one sample grid; :func:`range_reached`'s test), up to
+    `runs` (its timestep levels, on one sample grid; at the bound to 1e-12), up to
     a run's failure; the number of samples where none did. None for a mechanism without
     ranges. From there on MuJoCo's steps have clamped act inside a step (its order is 1
     there): see :func:`first_order_from`."""
@@ -155,13 +194,13 @@ def range_switched(config, runs) -> np.ndarray | None:
     cases, n = runs[-1].z.shape[:2]
     first = np.full(cases, n, dtype=int)
     for tr in runs:
-        z = np.real(np.asarray(tr.z))
         t = np.asarray(tr.t, dtype=float)
         failed = np.where(np.isnan(tr.failed_at), np.inf, tr.failed_at)
         alive = t[None, :] <= failed[:, None]
         for col, lo, hi, _ in ranged:
-            tol = 1e-12 * max(1.0, abs(lo), abs(hi))
-            hit = ((z[:, :, col] <= lo + tol) | (z[:, :, col] >= hi - tol)) & alive
+            # At the bound to 1e-12 (no rate: conservative, an approach to the bound
+            # counts too, as first order from there is the looser estimate).
+            hit = _held_at_bound(tr, col, lo, hi) & alive
             first = np.minimum(first, np.where(hit.any(axis=1), np.argmax(hit, axis=1), n))
     return first
 
