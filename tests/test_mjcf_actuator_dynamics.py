@@ -592,6 +592,14 @@ def test_mujocos_error_estimate_is_first_order_from_a_cases_first_sample_at_its_
     mechanism = SimpleNamespace(
         system=lambda: SimpleNamespace(actuator_ranges=((-0.01, HI),)),
         actuator_states=[SimpleNamespace(name="act_x", actuator="iv")], column={"act_x": 2})
+    # MuJoCo's self-convergence at T (dt 4, 2, 1, 0.5 ms; the fourth level here only):
+    # first order on the cases at their range (measured 1.003-1.013), RK4's fourth on
+    # the one that never gets there (3.98, 4.00); 0.1 as the order band's half.
+    ends = [lv.z[:, -1] for lv in levels + _one_slide_intvelocity(us, T, sample, (5e-4,))]
+    d = np.array([np.abs(ends[k + 1] - ends[k]).max(axis=1) for k in range(3)])
+    observed = np.log2(d[:-1] / d[1:])
+    assert np.all(np.abs(observed[:, :2] - 1) < 0.1), observed
+    assert np.all(np.abs(observed[:, 2] - 4) < 0.1), observed
     switched = range_switched(SimpleNamespace(mechanism=mechanism), levels)
     # t* = HI/u = 0.314, 0.320, 1.57 s: the first samples at the bound are 0.32 s and
     # 0.34 s (indices 16, 17); the third never gets there (51: the number of samples).

@@ -21,7 +21,8 @@ the assembly moved the start: from the reference (keyframe, qpos0, nominal state
 case's independent offsets to the start that closes the loops, the largest move of a
 dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``);
 for a mechanism with ranged actuator states (an activation's actrange) two more, last:
-the first sample at which one sat at a bound (``act_range_at``, s; empty when none) and
+the first sample at which one sat at a bound, held there (its rate pointing out;
+``act_range_at``, s; empty when none) and
 its actuator (``act_range_actuator``).
 """
 
