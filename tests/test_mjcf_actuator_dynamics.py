@@ -798,16 +798,41 @@ def test_the_runners_step_is_the_projected_one(intvelocity):
     assert plain[0, k] > HI
 
 
-def test_actearly_on_a_dc_motor_is_refused():
-    """actearly on a motor's current would change MuJoCo's order as on an activation
-    (its force at the next step's current), which the order cap does not cover."""
-    spec = mujoco.MjSpec.from_string(_slides('<motor name="s" joint="x1"/>'))
-    a = spec.actuator("s")
-    a.set_to_dcmotor(motorconst=[0.1, 0.1], resistance=1.0, inductance=[0.01, 0.0])
-    a.actearly = True
-    with pytest.raises(UnsupportedModelError,
-                       match=r"actuator 's' \(index 0\): actearly on a DC motor"):
-        derive_mjcf(spec.to_xml())
+def test_a_dc_motors_current_caps_mujocos_order_as_its_actearly_does(tmp_path):
+    """MuJoCo forces actearly on a DC motor (its compiler refuses actearly = false), so
+    its force takes the next step's current, an O(dt) change as an activation's: its
+    RK4 self-converges at order 1 (one hinge, dt 2 ms ... 0.25 ms: measured 0.96,
+    0.98), and the plant caps the order there (0.1 as the order band's half)."""
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    base = """<mujoco><option gravity="0 0 0" integrator="RK4"/>
+      <worldbody><body><joint name="x" type="hinge" axis="0 0 1"/>
+        <inertial pos="0 0 0" mass="1" diaginertia="1 1 0.01"/></body></worldbody>
+      <actuator><motor name="s" joint="x"/></actuator></mujoco>"""
+    spec = mujoco.MjSpec.from_string(base)
+    spec.actuator("s").set_to_dcmotor(motorconst=[0.1, 0.1], resistance=1.0,
+                                      inductance=[0.01, 0.0])
+    model = spec.compile()
+    assert model.actuator_actearly[0]
+    ends = []
+    for dt in (2e-3, 1e-3, 5e-4, 2.5e-4):
+        model.opt.timestep = dt
+        data = mujoco.MjData(model)
+        data.ctrl[0] = 1.0
+        for _ in range(round(0.5 / dt)):
+            mujoco.mj_step(model, data)
+        ends.append(np.r_[data.qpos[0], data.qvel[0], data.act[0]])
+    d = np.abs(np.diff(np.array(ends), axis=0)).max(axis=1)
+    observed = np.log2(d[:-1] / d[1:])
+    assert np.all(np.abs(observed - 1) < 0.1), observed
+    # The harness on a closed loop (the two carts) driven by the same motor.
+    carts = mujoco.MjSpec.from_string(_slides('<motor name="s" joint="x1"/>'))
+    carts.actuator("s").set_to_dcmotor(motorconst=[0.1, 0.1], resistance=1.0,
+                                       inductance=[0.01, 0.0])
+    path = tmp_path / "dc.xml"
+    path.write_text(carts.to_xml())
+    info, = derive_mjcf(path.read_text()).actuators
+    assert info.kind == "dcmotor" and info.actearly
+    assert mjcf_mechanism(path).plant.order_cap == 1.0
 
 
 def test_range_reached_counts_a_state_held_at_its_bound_not_an_approach(tmp_path):

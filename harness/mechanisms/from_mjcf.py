@@ -25,8 +25,9 @@ What the declaration chooses (stated in every run's summary and report):
   ``actrange`` is held in range by the exact model (a projected ODE whose switches its
   steps locate, :mod:`reduced_model.projection`); case_health.csv gives per case and
   model the first sample at which an activation sat at a bound (``act_range_at``,
-  ``act_range_actuator``). MuJoCo's nominal order on a model with a filterexact or
-  actearly activation is 1 whatever the integrator (``PlantSpec.order_cap``), and on a
+  ``act_range_actuator``). MuJoCo's nominal order on a model with a filterexact
+  activation or an actearly actuator state (an activation; a DC motor's current, which
+  MuJoCo makes actearly) is 1 whatever the integrator (``PlantSpec.order_cap``), and on a
   case from its first sample with an activation at its actrange on (per case:
   ``harness.pipeline.outcomes.first_order_from``). With RK4: filterexact's exact update takes RK4's averaged
   act_dot in place of the filter's own; actearly's force uses act + dt act_dot, an
@@ -322,11 +323,12 @@ def _mujoco_state(dm, na: int):
 
 
 def _order_cap(dm) -> float | None:
-    """1 when an activation is filterexact or actearly, else None (module docstring). An
-    actrange caps it per case only, from MuJoCo's first sample at the range on
+    """1 when an activation is filterexact, or an actuator state (an activation, a DC
+    motor's current) actearly, else None (module docstring). An actrange caps it per
+    case only, from MuJoCo's first sample at the range on
     (harness.pipeline.outcomes.first_order_from)."""
-    if any(a.kind == "filterexact" or a.actearly
-           for a in dm.actuators if a.activation is not None):
+    if any((a.kind == "filterexact" and a.activation is not None)
+           or (a.actearly and a.state is not None) for a in dm.actuators):
         return 1.0
     return None
 

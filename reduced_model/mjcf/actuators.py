@@ -245,8 +245,10 @@ def actuator_terms(ctx: Context, actuators, kinds: dict[int, str], symbols,
 
 
 def _activation_info(model, a: int, kind: str, act) -> dict:
-    """The ActuatorInfo fields of an actuator with dynamics (none for the others)."""
+    """The ActuatorInfo fields of an actuator with dynamics (a motor's current: its
+    actearly only; none for the others)."""
     if kind not in WITH_ACTIVATION:
-        return {}
+        return ({"actearly": bool(model.actuator_actearly[a])} if kind in WITH_CURRENT
+                else {})
     return {"activation": act, "actrange": _activation_range(model, a),
             "actearly": bool(model.actuator_actearly[a])}

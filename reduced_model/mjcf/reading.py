@@ -374,9 +374,6 @@ class Reader:
                             f"{', '.join(extra)})")
             if m.actuator_actlimited[a]:
                 self.refuse(what, "a clamped current (actlimited)")
-            if m.actuator_actearly[a]:
-                self.refuse(what, "actearly on a DC motor (MuJoCo's force would take the next "
-                            "step's current, an order the harness does not cap)")
             if m.actuator_dynprm[a, 0] > 0:
                 if trn == int(mj.mjtTrn.mjTRN_TENDON):
                     self.refuse(what, "a DC motor with inductance on a tendon (a DCMotor drives "
@@ -391,9 +388,6 @@ class Reader:
                             "coordinate)")
             if m.actuator_actlimited[a]:
                 self.refuse(what, "a clamped current (actlimited)")
-            if m.actuator_actearly[a]:
-                self.refuse(what, "actearly on the harness's DC motor (MuJoCo's force would "
-                            "take the next step's current, an order the harness does not cap)")
             return "harness-dcmotor"
         self.refuse(what, f"dyntype {enum_name(D, dyn)} with gaintype {enum_name(G, gain)} and "
                     f"biastype {enum_name(Bt, bias)} (supported: none/fixed or affine/none or "
