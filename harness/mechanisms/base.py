@@ -427,9 +427,11 @@ class PlantSpec:
         dynamics (``dyntype="user"``): the plant installs its callback.
     order_cap : the highest order any MuJoCo integrator reaches on this model, when its
         actuators cap it below :data:`NOMINAL_ORDER` (an imported MJCF with an
-        activation of dyntype filterexact or with actearly: MuJoCo's step of it is
-        first order, measured); None: the integrators' nominal orders.
-        :meth:`order_of` applies it.
+        activation of dyntype filterexact, or an actearly activation or DC motor
+        current: MuJoCo's step of it is first order, measured); None: the integrators'
+        nominal orders. :meth:`order_of` applies it. (An actrange caps it per case,
+        from the case's first sample at the range: not here, but
+        :func:`harness.pipeline.outcomes.first_order_from`.)
     """
 
     mjcf_spec: Callable[[Any], Any] | None = None
