@@ -112,7 +112,7 @@ class FormRunner:
     def step(self, z: np.ndarray, u: np.ndarray, h: float, scheme: str = "etdrk4"
              ) -> np.ndarray:
         """One step of size `h` of rows `z` under inputs `u` (:meth:`stepper`)."""
-        key = (float(h), scheme)
+        key = (float(h), scheme, self.locate_switches)
         cache = self.__dict__.setdefault("_steppers", {})
         if key not in cache:
             cache[key] = self.stepper(h, scheme)
