@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import sympy as sp
 
 from .fast_kernels import is_compiled, kernels_for
 from .integrators import (ETDRK4, INTEGRATOR_ORDER, ZOHResult, integrate_zoh,
@@ -68,10 +69,42 @@ class FormRunner:
                   for k, r in enumerate(numeric.system.actuator_ranges) if r is not None]
         self.ranged = tuple(ranged)
         self.locate_switches = True
+        self._holding_inputs = None
         if ranged:
             from .projection import projected_rhs
             self._projected = projected_rhs(self._rhs, [k for k, _ in ranged],
                                             [r for _, r in ranged])
+            self._holding_inputs = self._inputs_holding(ranged)
+
+    def _inputs_holding(self, ranged):
+        """Per ranged state, the one input its rate is affine in and that enters nothing
+        else (checked on the generated right-hand side at a generic state), or None when
+        some ranged state has no such input. A state held at its bound is then the
+        unprojected ODE's with that input set where the rate is zero (period_kernel)."""
+        s = self.system
+        out = []
+        for (k, _), x, rate, r in zip(
+                ranged, [x for x, r in zip(s.actuator_states, s.actuator_ranges) if r],
+                [e for e, r in zip(s.actuator_rates, s.actuator_ranges) if r], ranged):
+            used = [j for j, u in enumerate(s.inputs) if u in sp.sympify(rate).free_symbols]
+            if len(used) != 1 or sp.diff(rate, s.inputs[used[0]], 2) != 0:
+                return None
+            out.append(used[0])
+        rng = np.random.default_rng(0)
+        dim, nu = len(self.numeric.state_order), len(s.inputs)
+        z = 0.1 * rng.standard_normal((2, dim))
+        u = 0.1 * rng.standard_normal((2, nu))
+        base = np.asarray(self._rhs(z.astype(self.p.dtype), u.astype(self.p.dtype)))
+        for (k, _), j in zip(ranged, out):
+            du = u.copy()
+            du[:, j] += 1.0
+            moved = np.asarray(self._rhs(z.astype(self.p.dtype), du.astype(self.p.dtype)))
+            if not (np.all(np.isfinite(base)) and np.all(np.isfinite(moved))):
+                return None
+            changed = np.flatnonzero(np.any(moved != base, axis=0))
+            if changed.tolist() != [k]:
+                return None
+        return tuple(out)
 
     @property
     def system(self):
@@ -145,10 +178,12 @@ class FormRunner:
         linear part is zero), or None (the NumPy path; also with REDUCED_MODEL_KERNELS=0).
 
         With ranged actuator states it takes the projected stepper (:meth:`stepper`) and
-        runs the compiled period, which integrates the unprojected ODE, on every row;
-        the rows whose ranged states are not strictly inside their range at both the
-        period's start and end (at a bound, across one, non-finite) are redone in NumPy
-        by the stepper. A ranged rate depends on its own state and the held input only
+        runs the compiled period, which integrates the unprojected ODE, on every row: a
+        state held at its bound (its rate there pointing out) with its input set where
+        its rate is zero (:meth:`_inputs_holding`) and set back to the bound after; the
+        rows with a ranged state neither so held nor strictly inside its range at both
+        the period's start and end (leaving or crossing a bound, non-finite) are redone
+        in NumPy by the stepper. A ranged rate depends on its own state and the held input only
         (ConstrainedSystem), so the state is monotone over the period: inside at both
         ends is inside throughout, where the projected ODE is the unprojected one."""
         if os.environ.get("REDUCED_MODEL_KERNELS", "1") == "0":
@@ -168,10 +203,40 @@ class FormRunner:
         if not self.ranged:
             return run
 
+        holding = self._holding_inputs
+
         def ranged_run(z, u, nsteps, st):
             start = np.array(z, copy=True)      # the kernels step z in place
-            z1 = run(z, u, nsteps, st)
-            redo = np.flatnonzero(~(st.inside(start) & st.inside(z1)).all(axis=1))
+            a = start[:, st.idx].real
+            held = np.zeros(a.shape, dtype=bool)
+            uk = u
+            rows = np.flatnonzero(np.any((a == st.lo) | (a == st.hi), axis=1))
+            if holding is not None and rows.size:
+                # A state at its bound with its rate pointing out is held there over the
+                # period (its rate depends on it and its held input only): the compiled
+                # period runs it with that input set where the rate is zero (the rate is
+                # affine in it and it enters nothing else), the state set back after.
+                rate = np.asarray(self._rhs(start[rows], u[rows]))[:, st.idx]
+                ar = a[rows]
+                held[rows] = (((ar == st.hi) & (rate.real > 0))
+                              | ((ar == st.lo) & (rate.real < 0)))
+                if held.any():
+                    uk = np.array(u, copy=True)
+                    for j, col in enumerate(holding):
+                        hr = np.flatnonzero(held[:, j])
+                        if hr.size == 0:
+                            continue
+                        r0 = rate[np.searchsorted(rows, hr), j]
+                        up = np.array(u[hr], copy=True)
+                        up[:, col] += 1.0
+                        r1 = np.asarray(self._rhs(start[hr], up))[:, st.idx[j]]
+                        uk[hr, col] = u[hr, col] - r0 / (r1 - r0)
+            z1 = run(z, np.ascontiguousarray(uk), nsteps, st)
+            if held.any():
+                bound = np.where(a == st.hi, st.hi, st.lo)
+                z1[:, st.idx] = np.where(held, bound, z1[:, st.idx])
+            inside = (st.inside(start) & st.inside(z1)) | held
+            redo = np.flatnonzero(~inside.all(axis=1))
             if redo.size:
                 zr, ur = start[redo], u[redo]
                 for _ in range(nsteps):

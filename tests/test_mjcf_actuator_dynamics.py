@@ -759,18 +759,27 @@ def test_a_range_on_a_state_whose_rate_depends_on_other_states_is_refused(intvel
     assert dataclasses.replace(s, actuator_rates=(s.inputs[0] - a,)).actuator_ranges
 
 
-def test_a_ranged_run_takes_the_compiled_period_and_equals_the_numpy_path(intvelocity,
+@pytest.mark.parametrize("actuator, us", [
+    (f'<intvelocity name="iv" joint="x1" kp="{INTVEL_KP}" kv="{INTVEL_KV}" '
+     f'actrange="-0.01 {HI}"/>', [0.1, 0.07, 0.02]),
+    (f'<general name="s" joint="x1" dyntype="filterexact" dynprm="{TAU}" gainprm="{KP}" '
+     f'biastype="affine" biasprm="0 -{KP} -{KV}" actlimited="true" actrange="-0.01 {HI}"/>',
+     [0.05, 0.047, 0.02])], ids=["intvelocity", "filterexact"])
+def test_a_ranged_run_takes_the_compiled_period_and_equals_the_numpy_path(actuator, us,
                                                                           monkeypatch):
-    """The compiled period with the rows at or across a bound redone by the projected
-    stepper: the same run as the NumPy path's, to round-off (the kernels evaluate the
-    same expressions compiled: 1e-12 of the motion; measured 0.0, identical). Held
-    inputs putting the switch inside the run (t* = HI/u = 0.31, 0.45 s) and after it
-    (1.57 s)."""
-    dm = intvelocity
-    us = np.array([0.1, 0.07, 0.02])
+    """The compiled period, a state held at its bound run with its input set where its
+    rate is zero (a' = u: u = 0; a' = (u - a)/tau: u = a) and set back, and the rows
+    across a bound redone by the projected stepper: the same run as the NumPy path's,
+    to round-off (the kernels evaluate the same expressions compiled: 1e-12 of the
+    motion; measured 0.0, identical). Held inputs putting the switch inside the run
+    (t* = 0.31, 0.45 s; 0.10, 0.11 s) and after it."""
+    dm = derive_mjcf(_slides(actuator))
+    us = np.array(us)
     runner = FormRunner(dm.numeric(), dm.parameters)
     if runner.period_kernel() is None:
         pytest.skip("no compiled kernels (numba) here")
+    # The activation's own input holds it (it enters nothing else): the held shortcut.
+    assert runner._holding_inputs == (0,)
     _, compiled = _exact_run(dm, us, 5e-3, 1.0, 0.05)
     monkeypatch.setenv("REDUCED_MODEL_KERNELS", "0")
     assert FormRunner(dm.numeric(), dm.parameters).kernel_compiled()
