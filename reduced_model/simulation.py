@@ -91,7 +91,7 @@ class FormRunner:
                 return None
             out.append(used[0])
         rng = np.random.default_rng(0)
-        dim, nu = len(self.numeric.state_order), len(s.inputs)
+        dim, nu = len(self.linear), len(s.inputs)        # the form's own state
         z = 0.1 * rng.standard_normal((2, dim))
         u = 0.1 * rng.standard_normal((2, nu))
         base = np.asarray(self._rhs(z.astype(self.p.dtype), u.astype(self.p.dtype)))

@@ -778,8 +778,10 @@ def test_a_ranged_run_takes_the_compiled_period_and_equals_the_numpy_path(actuat
     runner = FormRunner(dm.numeric(), dm.parameters)
     if runner.period_kernel() is None:
         pytest.skip("no compiled kernels (numba) here")
-    # The activation's own input holds it (it enters nothing else): the held shortcut.
+    # The activation's own input holds it (it enters nothing else): the held shortcut,
+    # on either form's state.
     assert runner._holding_inputs == (0,)
+    assert FormRunner(dm.numeric(), dm.parameters, form="multipliers")._holding_inputs == (0,)
     _, compiled = _exact_run(dm, us, 5e-3, 1.0, 0.05)
     monkeypatch.setenv("REDUCED_MODEL_KERNELS", "0")
     assert FormRunner(dm.numeric(), dm.parameters).kernel_compiled()
