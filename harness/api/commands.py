@@ -537,10 +537,15 @@ def fit_run(args, mechanism, *, warn=None, progress=None) -> tuple:
                                    model=args.source if mcap else "mujoco")
         except RecordingError as exc:
             raise CLIError("--richardson", str(exc)) from None
+        # The plant's order; 1 with ranged actuator states (a fit has no per-case mask
+        # from the first sample at the range, outcomes.first_order_from: the recording
+        # may sit at it, where MuJoCo is first order).
+        order = mechanism.plant.order_of(mechanism.default_plant.integrator)
+        if mechanism.system().actuator_ranges:
+            order = min(order, 1.0)
         companion = Companion(other, 0.5 if args.richardson_ratio is None
                               else args.richardson_ratio,
-                              mechanism.plant.order_of(mechanism.default_plant.integrator)
-                              if args.richardson_order is None
+                              order if args.richardson_order is None
                               else args.richardson_order)
     noise = reading.parse_assignments(args.noise, "--noise", list(rec.measured), positive=True)
     if companion is not None and noise:
