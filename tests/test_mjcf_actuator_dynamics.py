@@ -312,9 +312,9 @@ def test_a_clamped_integrator_follows_its_piecewise_closed_form(intvelocity):
     # order: measured 7.8e-10, 4.8e-11, 3.0e-12 (orders 4.01, 4.01) over five switch
     # positions; without, the step across is O(h^2) in the state, and how much of that
     # a run keeps depends on where in its step the switch falls (measured 4.7e-6,
-    # 2.2e-7, 1.95e-7 here; over eleven positions the worst case went 4.6e-6, 1.2e-6,
-    # 2.9e-7: order 2.00). So: within 0.1 h^2 (the measured worst 0.046 h^2) and far
-    # above the located error at every step.
+    # 2.2e-7, 1.95e-7 here; over eleven positions, examples/actrange_switch_orders.py,
+    # the worst case went 4.7e-6, 1.1e-6, 2.7e-7: order 2.0). So: within 0.1 h^2 (the
+    # measured worst 0.047 h^2) and far above the located error at every step.
     assert np.all(np.abs(np.log2(located[:-1] / located[1:]) - 4) < 0.2), located
     assert located[0] < 2e-9
     hs = np.array([1e-2, 5e-3, 2.5e-3])
@@ -339,7 +339,7 @@ def _clamped_filter_closed_form(T: float, u: float, hi: float) -> np.ndarray:
 @pytest.mark.parametrize("scheme", ["rk4", "etdrk4"])
 def test_a_clamped_filter_follows_its_closed_form_on_either_scheme(scheme):
     """The located switch of a state with a linear part: ETDRK4's sub-steps take their
-    coefficients per row (projection._coefficients), RK4's are ETDRK4's with c = 0."""
+    coefficients per row (integrators.etdrk4_coefficients), RK4's are ETDRK4's with c = 0."""
     hi = 0.03
     dm = derive_mjcf(_slides(
         f'<general name="s" joint="x1" dyntype="filterexact" dynprm="{TAU}" gainprm="{KP}" '
@@ -371,6 +371,158 @@ def test_the_range_holds_and_leaves_with_the_input(intvelocity):
     assert dz[0, order.index("act_iv")] == 0.0 and dz[1, order.index("act_iv")] == -0.3
 
 
+# -------------------------------------------------------------------------------------
+# The projected stepper on its own: ramps a' = u clamped at a bound, whose double
+# integral (x'' = sum of the activations) is piecewise cubic in t. RK4 (linear part 0)
+# integrates a cubic exactly in one step, so with each switch located every sub-step
+# is exact and the run equals the closed form to round-off (1e-14 on values of 1e-4
+# to 1: ~100 ulps of the largest); a switch missed or clipped leaves O(h^2) (1e-6 here).
+# -------------------------------------------------------------------------------------
+
+STEP_H = 0.01
+
+
+def _ramp(t, a0, u, bound):
+    """(x, v, a) at `t` of x'' = a, a' = u from (0, 0, a0), a held at `bound` from t* =
+    (bound - a0)/u on (u may be complex: the closed form of a complex step)."""
+    if u == 0:
+        return a0 * t**2 / 2, a0 * t, a0
+    ts = (bound - a0) / u
+    if t < ts.real:
+        return a0 * t**2 / 2 + u * t**3 / 6, a0 * t + u * t**2 / 2, a0 + u * t
+    xs, vs = a0 * ts**2 / 2 + u * ts**3 / 6, a0 * ts + u * ts**2 / 2
+    d = t - ts
+    return xs + vs * d + bound * d**2 / 2, vs + bound * d, bound
+
+
+def _ramps_rhs(z, u):
+    """z = (x, v, a1, a2): x'' = a1 + a2, a1' = u1, a2' = u2."""
+    dz = np.zeros_like(z)
+    dz[:, 0], dz[:, 1] = z[:, 1], z[:, 2] + z[:, 3]
+    dz[:, 2], dz[:, 3] = u[:, 0], u[:, 1]
+    return dz
+
+
+def _ramps_stepper():
+    from reduced_model.projection import ProjectedStepper
+    return ProjectedStepper(_ramps_rhs, np.zeros(4), STEP_H, [2, 3], [(-0.5, 0.3), (-0.2, 0.4)])
+
+
+def _ramps_closed_form(t, a0, u):
+    """The closed form of _ramps_rhs's rows: x, v the sums of both ramps'."""
+    r1, r2 = _ramp(t, a0[0], u[0], 0.3 if u[0].real > 0 else -0.5), \
+        _ramp(t, a0[1], u[1], 0.4 if u[1].real > 0 else -0.2)
+    return np.array([r1[0] + r2[0], r1[1] + r2[1], r1[2], r2[2]])
+
+
+def _run(stepper, z, u, steps):
+    for _ in range(steps):
+        z = stepper.step(z, u)
+    return z
+
+
+def test_the_stepper_locates_a_lower_and_an_upper_crossing_and_two_in_one_step():
+    # Row 0: a2 falls to its lower bound -0.2 at t* = 0.0162 s (inside the second
+    # step); row 1: a1 rises to 0.3 at 0.0137 s and a2 falls to -0.2 at 0.0162 s, both
+    # in the second step (two passes of one step); row 2 neither.
+    u = np.array([[0.0, -0.2 / 0.0162], [0.3 / 0.0137, -0.2 / 0.0162], [1.0, 1.0]])
+    z0 = np.zeros((3, 4))
+    st = _ramps_stepper()
+    z = _run(st, z0, u, 5)
+    exact = np.array([_ramps_closed_form(5 * STEP_H, z0[r, 2:], u[r]) for r in range(3)])
+    assert st.events == 3
+    assert z[0, 3] == -0.2 and z[1, 2] == 0.3 and z[1, 3] == -0.2
+    assert np.abs(z - exact).max() < 1e-14, np.abs(z - exact).max()
+
+
+def test_a_state_on_its_bound_with_an_inward_rate_leaves_it_at_once():
+    # a1 at 0.3 with u1 < 0, a2 at -0.2 with u2 > 0: both rates point inward, nothing is
+    # zeroed or located; a = bound + u t exactly (RK4 of a ramp).
+    u = np.array([[-2.0, 3.0]])
+    z0 = np.array([[0.0, 0.0, 0.3, -0.2]])
+    st = _ramps_stepper()
+    z = _run(st, z0, u, 3)
+    assert st.events == 0
+    t = 3 * STEP_H
+    x = 0.1 * t**2 / 2 + 1.0 * t**3 / 6        # x'' = (0.3 - 0.2) + (u1 + u2) t
+    assert np.abs(z[0] - [x, 0.1 * t + 0.5 * t**2, 0.3 - 2 * t, -0.2 + 3 * t]).max() < 1e-15
+
+
+def test_a_nan_row_leaves_the_other_rows_located_and_stays_nan():
+    u = np.array([[0.3 / 0.0137, 0.0], [0.3 / 0.0137, 0.0]])
+    z0 = np.zeros((2, 4))
+    z0[1, 2] = np.nan
+    st = _ramps_stepper()
+    with np.errstate(all="raise"):
+        z = _run(st, z0, u, 3)
+    assert st.events == 1
+    assert np.abs(z[0] - _ramps_closed_form(3 * STEP_H, z0[0, 2:], u[0])).max() < 1e-14
+    assert np.isnan(z[1, 2])
+
+
+def test_a_complex_step_run_is_located_on_its_real_part():
+    """The complex-step derivative d z(T)/d u1 through a located switch equals the
+    closed form's own complex step (exact in u: the closed form is analytic in it),
+    and the real part the located run's; a complex run only clipped would be off by
+    O(h^2) in both."""
+    eps = 1e-20
+    u = np.array([[0.3 / 0.0137 + 1j * eps, 0.0]])
+    z0 = np.zeros((1, 4), dtype=complex)
+    st = _ramps_stepper()
+    z = _run(st, z0, u, 5)
+    exact = _ramps_closed_form(5 * STEP_H, np.zeros(2), u[0])
+    assert st.events == 1
+    assert np.abs(z.real[0] - exact.real).max() < 1e-14
+    # d x/d u1 = -(t*^2/2)(T - t*) ... of size 1e-5: to round-off of it.
+    assert np.abs(z.imag[0] / eps - exact.imag / eps).max() < 1e-14, (z.imag / eps,
+                                                                     exact.imag / eps)
+
+
+def test_locate_stops_each_row_on_its_own_and_at_an_exact_root():
+    """A batch takes the step evaluations of its slowest row, not more: the review's
+    probe p8 (a ramp whose secant lands on the root at once, g = 0, beside a stiff
+    filter) took 45 evaluations before rows stopped on their own."""
+    from reduced_model.projection import ProjectedStepper
+    tau = 0.01      # h/tau = 1: RK4's step map of the filter is monotone over the step
+
+    def rhs(z, u):
+        dz = np.zeros_like(z)
+        dz[:, 0], dz[:, 1] = z[:, 1], z[:, 2] + z[:, 3]
+        dz[:, 2], dz[:, 3] = (u[:, 0] - z[:, 2]) / tau, u[:, 1]
+        return dz
+    st = ProjectedStepper(rhs, np.zeros(4), STEP_H, [2, 3], [(-0.5, 0.5), (-0.2, 0.3)])
+    calls = []
+    step_rows = st._step_rows
+    st._step_rows = lambda z, u, h, active=None: (calls.append(len(z)),
+                                                  step_rows(z, u, h, active))[1]
+    z = np.array([[0, 0, 0.0, 0.3 - 0.37 * STEP_H], [0, 0, 0.2, 0.0]])
+    u = np.array([[0.0, 1.0], [0.9, 0.0]])
+    args = (np.full(2, STEP_H), np.array([1, 0]), np.array([0.3, 0.5]), np.zeros((2, 2), bool))
+    theta = st._locate(z, u, *args)
+    batch = list(calls)
+    # The ramp's g(theta) is linear: the first secant iterate is its root 0.37 (to
+    # round-off), where the row stops; the filter's is the root of RK4's step map of
+    # a' = (u - a)/tau, a(theta h) = u + (a0 - u) R(-theta h/tau) with R RK4's
+    # stability polynomial, to round-off.
+    from scipy.optimize import brentq
+
+    def rk4_map(th):
+        w = -th * STEP_H / tau
+        return 0.9 + (0.2 - 0.9) * (1 + w + w**2 / 2 + w**3 / 6 + w**4 / 24) - 0.5
+    assert theta[0] == pytest.approx(0.37, abs=1e-15)
+    assert theta[1] == pytest.approx(brentq(rk4_map, 0.0, 1.0, xtol=1e-16), abs=1e-14)
+    alone = []
+    for r in (0, 1):
+        calls.clear()
+        st._locate(z[r:r + 1], u[r:r + 1], *(a[r:r + 1] for a in args))
+        alone.append(len(calls))
+    # The ramp alone: g(1) and one iterate; the batch: no more evaluations than its
+    # slowest row, and the ramp's row is stepped in the first iterate only.
+    assert alone[0] == 2
+    assert len(batch) == max(alone)
+    assert batch[:2] == [2, 2] and all(n == 1 for n in batch[2:])
+
+
 # =====================================================================================
 # 3. The harness: validate on the example, the keyframe's act, refusals
 # =====================================================================================
@@ -381,14 +533,14 @@ def test_the_range_holds_and_leaves_with_the_input(intvelocity):
     (f'<position name="s" joint="x1" kp="{KP}" timeconst="{TAU}"/>', 1.0),
     (f'<general name="s" joint="x1" dyntype="filter" dynprm="{TAU}" gainprm="{KP}" '
      'actearly="true"/>', 1.0),
-    (f'<intvelocity name="s" joint="x1" kp="{KP}" actrange="-1 1"/>', 1.0),
+    (f'<intvelocity name="s" joint="x1" kp="{KP}" actrange="-1 1"/>', None),
     ('<motor name="s" joint="x1"/>', None)])
 def test_mujocos_nominal_order_is_capped_where_its_step_of_act_is_first_order(
         tmp_path, actuator, cap):
     """The cap of test_mujoco_converges_to_the_closed_form_at_the_order_the_harness_expects
-    (filterexact, actearly) and of a clamped act (MuJoCo clamps after the step: RK4's
-    inner stages see act beyond the bound), on the plant; RK4's nominal 2 is left to the
-    plain filter, integrator and motor."""
+    (filterexact, actearly), on the plant; RK4's nominal 2 is left to the plain filter,
+    integrator and motor, and to a ranged activation: its cap is per case, from the
+    first sample at the range (test_mujocos_error_estimate_is_first_order_from_...)."""
     from harness.mechanisms.from_mjcf import mjcf_mechanism
     path = tmp_path / "m.xml"
     path.write_text(_slides(actuator))
@@ -396,6 +548,85 @@ def test_mujocos_nominal_order_is_capped_where_its_step_of_act_is_first_order(
     assert plant.order_cap == cap
     assert plant.order_of("rk4") == (2.0 if cap is None else 1.0)
     assert plant.order_of("implicitfast") == 1.0
+
+
+def _one_slide_intvelocity(us, T, sample, dts):
+    """MuJoCo's RK4 on one 1 kg slide (nothing soft) with the clamped intvelocity of
+    _intvelocity_closed_form, per held input of `us`, sampled every `sample` s: one
+    level (t, z (cases x samples x (x, v, act)), failed_at) per timestep of `dts`."""
+    from types import SimpleNamespace
+    model = load_model(f"""
+    <mujoco><option gravity="0 0 0" integrator="RK4"/>
+      <worldbody><body><joint name="x" type="slide" axis="1 0 0"/>
+        <inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></worldbody>
+      <actuator><intvelocity joint="x" kp="{INTVEL_KP}" kv="{INTVEL_KV}"
+        actrange="-0.01 {HI}"/></actuator></mujoco>""")
+    n = round(T / sample) + 1
+    levels = []
+    for dt in dts:
+        model.opt.timestep = dt
+        z = np.zeros((len(us), n, 3))
+        for c, u in enumerate(us):
+            data = mujoco.MjData(model)
+            data.ctrl[0] = u
+            for k in range(1, n):
+                for _ in range(round(sample / dt)):
+                    mujoco.mj_step(model, data)
+                z[c, k] = data.qpos[0], data.qvel[0], data.act[0]
+        levels.append(SimpleNamespace(t=np.arange(n) * sample, z=z,
+                                      failed_at=np.full(len(us), np.nan)))
+    return levels
+
+
+def test_mujocos_error_estimate_is_first_order_from_a_cases_first_sample_at_its_range():
+    """MuJoCo at its actrange, isolated (one slide, nothing soft): it clamps act after
+    its step, so from the first sample at the bound its self-convergence is first order
+    (p4 of the review: 1.01, 1.00) and Richardson at RK4's nominal order 2 would
+    underestimate its error 3x; a case that never reaches its range keeps the nominal
+    estimate. Against the piecewise closed form."""
+    from types import SimpleNamespace
+    from harness.comparison import self_error
+    from harness.pipeline.outcomes import first_order_from, range_switched
+    us, T, sample = np.array([0.1, 0.0981, 0.02]), 1.0, 0.02
+    levels = _one_slide_intvelocity(us, T, sample, (4e-3, 2e-3, 1e-3))
+    mechanism = SimpleNamespace(
+        system=lambda: SimpleNamespace(actuator_ranges=((-0.01, HI),)),
+        actuator_states=[SimpleNamespace(name="act_x", actuator="iv")], column={"act_x": 2})
+    # MuJoCo's self-convergence at T (dt 4, 2, 1, 0.5 ms; the fourth level here only):
+    # first order on the cases at their range (measured 1.003-1.013), RK4's fourth on
+    # the one that never gets there (3.98, 4.00); 0.1 as the order band's half.
+    ends = [lv.z[:, -1] for lv in levels + _one_slide_intvelocity(us, T, sample, (5e-4,))]
+    d = np.array([np.abs(ends[k + 1] - ends[k]).max(axis=1) for k in range(3)])
+    observed = np.log2(d[:-1] / d[1:])
+    assert np.all(np.abs(observed[:, :2] - 1) < 0.1), observed
+    assert np.all(np.abs(observed[:, 2] - 4) < 0.1), observed
+    switched = range_switched(SimpleNamespace(mechanism=mechanism), levels)
+    # t* = HI/u = 0.314, 0.320, 1.57 s: the first samples at the bound are 0.32 s and
+    # 0.34 s (indices 16, 17); the third never gets there (51: the number of samples).
+    assert switched.tolist() == [16, 17, 51]
+    nominal = self_error(levels, 2.0)
+    estimate = first_order_from(nominal, levels, switched)
+    t = levels[-1].t
+    exact = np.array([[_intvelocity_closed_form(tk, u) if tk > 0 else np.zeros(3)
+                       for tk in t] for u in us])
+    true = np.abs(exact - levels[-1].z).max(axis=2)
+    est, nom = np.abs(estimate).max(axis=2), np.abs(nominal).max(axis=2)
+    for c in range(len(us)):
+        after = np.arange(len(t)) >= switched[c]
+        before = ~after
+        before[0] = False
+        # Before the switch: the nominal estimate, conservative (MuJoCo is fourth order
+        # there, so Richardson at order 2 overstates it (2^4 - 1)/(2^2 - 1) = 5x:
+        # measured 5.0-5.2x, 5e-14 m against 2.5e-13 m).
+        assert np.array_equal(estimate[c, before], nominal[c, before])
+        assert est[c, before].max() >= true[c, before].max()
+        if after.any():
+            # From it on: first order, the levels' difference is the error (measured
+            # 0.996-1.002 of the true error, 1e-4 m, at every sample), where the nominal
+            # estimate is a third of it (measured 0.332-0.334).
+            assert np.all(est[c, after] >= 0.9 * true[c, after])
+            assert np.all(est[c, after] <= 1.1 * true[c, after])
+            assert np.all(nom[c, after] < 0.4 * true[c, after])
 
 
 def test_params_lists_the_activations_in_the_state_table():
@@ -464,6 +695,26 @@ def test_a_keyframes_act_is_the_cases_start_and_maps_onto_mujocos_act(tmp_path):
         assert doc["act_servo"][-1] == 0.015 and doc["act_push"][-1] == 0.02
 
 
+def test_a_keyframes_act_beyond_its_actrange_starts_clamped_with_a_warning(tmp_path):
+    """MuJoCo clamps act into actrange at its first step's end: the cases start at the
+    clamped value (push's range is [-0.01, 0.0314]), and the run says so."""
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    path = tmp_path / "keyed.xml"
+    path.write_text(FILTERED_SERVO.read_text().replace(
+        "</mujoco>", '  <keyframe><key name="set" qpos="0.01 0.01" act="0.015 0.05"/>'
+                     "</keyframe>\n</mujoco>"))
+    m = mjcf_mechanism(path, key="set")
+    assert list(m.nominal_state(m.preset())[2]) == [0.015, 0.0314]
+    assert [w for w in m.hints.warnings if "actrange" in w] == [
+        "act of push=0.05 at the reference is beyond its actrange [-0.01, 0.0314]: "
+        "started at 0.0314, as MuJoCo clamps act (after its first step)"]
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_step(model, data)
+    assert data.act[model.actuator_actadr[1]] == 0.0314
+
+
 @pytest.mark.parametrize("attribute, fragment", [
     ('nsample="4" delay="0.004"', "actuator 'push' (index 1): delay=0.004 s"),
     ('nsample="4"', "actuator 'push' (index 1): nsample=4"),
@@ -492,3 +743,135 @@ def test_a_filter_of_zero_time_constant_is_refused():
     with pytest.raises(UnsupportedModelError, match=r"actuator 'f0' \(index 0\): dyntype "
                        r"filter with time constant dynprm\[0\]=0.0 \(must be > 0\)"):
         derive_mjcf(xml)
+
+
+def test_a_range_on_a_state_whose_rate_depends_on_other_states_is_refused(intvelocity):
+    """The projected stepper's assumptions (leaving a bound needs no location; a
+    step's end value shows any crossing) hold when a ranged state's rate depends on
+    itself, the held inputs and parameters only: anything else is refused in one line."""
+    import dataclasses
+    s = intvelocity.system
+    q = s.coordinates[0]
+    with pytest.raises(ValueError, match=rf"ranged state act_iv depends on {q}\b"):
+        dataclasses.replace(s, actuator_rates=(s.actuator_rates[0] + q,))
+    # A state of its own and the inputs: accepted.
+    a = s.actuator_states[0]
+    assert dataclasses.replace(s, actuator_rates=(s.inputs[0] - a,)).actuator_ranges
+
+
+@pytest.mark.parametrize("actuator, us", [
+    (f'<intvelocity name="iv" joint="x1" kp="{INTVEL_KP}" kv="{INTVEL_KV}" '
+     f'actrange="-0.01 {HI}"/>', [0.1, 0.07, 0.02]),
+    (f'<general name="s" joint="x1" dyntype="filterexact" dynprm="{TAU}" gainprm="{KP}" '
+     f'biastype="affine" biasprm="0 -{KP} -{KV}" actlimited="true" actrange="-0.01 {HI}"/>',
+     [0.05, 0.047, 0.02])], ids=["intvelocity", "filterexact"])
+def test_a_ranged_run_takes_the_compiled_period_and_equals_the_numpy_path(actuator, us,
+                                                                          monkeypatch):
+    """The compiled period, a state held at its bound run with its input set where its
+    rate is zero (a' = u: u = 0; a' = (u - a)/tau: u = a) and set back, and the rows
+    across a bound redone by the projected stepper: the same run as the NumPy path's,
+    to round-off (the kernels evaluate the same expressions compiled: 1e-12 of the
+    motion; measured 0.0, identical). Held inputs putting the switch inside the run
+    (t* = 0.31, 0.45 s; 0.10, 0.11 s) and after it."""
+    dm = derive_mjcf(_slides(actuator))
+    us = np.array(us)
+    runner = FormRunner(dm.numeric(), dm.parameters)
+    if runner.period_kernel() is None:
+        pytest.skip("no compiled kernels (numba) here")
+    # The activation's own input holds it (it enters nothing else): the held shortcut,
+    # on either form's state.
+    assert runner._holding_inputs == (0,)
+    assert FormRunner(dm.numeric(), dm.parameters, form="multipliers")._holding_inputs == (0,)
+    _, compiled = _exact_run(dm, us, 5e-3, 1.0, 0.05)
+    monkeypatch.setenv("REDUCED_MODEL_KERNELS", "0")
+    assert FormRunner(dm.numeric(), dm.parameters).kernel_compiled()
+    _, numpy_path = _exact_run(dm, us, 5e-3, 1.0, 0.05)
+    assert np.all(compiled[:2, -1, 2] == HI) and compiled[2, -1, 2] < HI
+    assert _rel(compiled, numpy_path) < 1e-12, _rel(compiled, numpy_path)
+
+
+def test_the_runners_step_is_the_projected_one(intvelocity):
+    """FormRunner.step (which the EKF's model and the baseline's RK4 take): a step
+    across the bound ends on it, its switch located, and equals the piecewise closed
+    form; the plain ETDRK4 of the (projected) rate overshoots it (its end state is
+    not clipped)."""
+    from reduced_model.integrators import ETDRK4
+    dm = intvelocity
+    runner = FormRunner(dm.numeric(), dm.parameters)
+    order = [str(x) for x in runner.numeric.state_order]
+    k = order.index("act_iv")
+    h, u = 0.01, np.array([[0.5]])
+    z = np.zeros((1, len(order)))
+    z[0, k] = HI - 0.3 * h * 0.5                 # reaches HI 0.3 into the step
+    stepped = runner.step(z, u, h, scheme="rk4")
+    assert stepped[0, k] == HI
+    plain = ETDRK4(runner.rhs, np.zeros_like(runner.linear), h).step(z, u)
+    assert plain[0, k] > HI
+
+
+def test_a_dc_motors_current_caps_mujocos_order_as_its_actearly_does(tmp_path):
+    """MuJoCo forces actearly on a DC motor (its compiler refuses actearly = false), so
+    its force takes the next step's current, an O(dt) change as an activation's: its
+    RK4 self-converges at order 1 (one hinge, dt 2 ms ... 0.25 ms: measured 0.96,
+    0.98), and the plant caps the order there (0.1 as the order band's half)."""
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    base = """<mujoco><option gravity="0 0 0" integrator="RK4"/>
+      <worldbody><body><joint name="x" type="hinge" axis="0 0 1"/>
+        <inertial pos="0 0 0" mass="1" diaginertia="1 1 0.01"/></body></worldbody>
+      <actuator><motor name="s" joint="x"/></actuator></mujoco>"""
+    spec = mujoco.MjSpec.from_string(base)
+    spec.actuator("s").set_to_dcmotor(motorconst=[0.1, 0.1], resistance=1.0,
+                                      inductance=[0.01, 0.0])
+    model = spec.compile()
+    assert model.actuator_actearly[0]
+    ends = []
+    for dt in (2e-3, 1e-3, 5e-4, 2.5e-4):
+        model.opt.timestep = dt
+        data = mujoco.MjData(model)
+        data.ctrl[0] = 1.0
+        for _ in range(round(0.5 / dt)):
+            mujoco.mj_step(model, data)
+        ends.append(np.r_[data.qpos[0], data.qvel[0], data.act[0]])
+    d = np.abs(np.diff(np.array(ends), axis=0)).max(axis=1)
+    observed = np.log2(d[:-1] / d[1:])
+    assert np.all(np.abs(observed - 1) < 0.1), observed
+    # The harness on a closed loop (the two carts) driven by the same motor.
+    carts = mujoco.MjSpec.from_string(_slides('<motor name="s" joint="x1"/>'))
+    carts.actuator("s").set_to_dcmotor(motorconst=[0.1, 0.1], resistance=1.0,
+                                       inductance=[0.01, 0.0])
+    path = tmp_path / "dc.xml"
+    path.write_text(carts.to_xml())
+    info, = derive_mjcf(path.read_text()).actuators
+    assert info.kind == "dcmotor" and info.actearly
+    assert mjcf_mechanism(path).plant.order_cap == 1.0
+
+
+def test_range_reached_counts_a_state_held_at_its_bound_not_an_approach(tmp_path):
+    """act_range_at counts a state exactly at a bound with its rate pointing out: a
+    filter whose target is its bound (u = hi) tends to it (within 1e-12 after ~28 tau,
+    which the old 1e-12 test counted) with rate 0 there, never held by the range; a
+    target beyond it is clamped at t* = -tau log(1 - hi/u); a state at the bound with
+    the input pointing inward leaves it."""
+    from types import SimpleNamespace
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.pipeline.outcomes import range_reached, ranged_rates, ranged_states
+    hi = 0.03
+    path = tmp_path / "f.xml"
+    path.write_text(_slides(
+        f'<general name="s" joint="x1" dyntype="filter" dynprm="{TAU}" gainprm="{KP}" '
+        f'biastype="affine" biasprm="0 -{KP} -{KV}" actlimited="true" actrange="-1 {hi}"/>'))
+    m = mjcf_mechanism(path)
+    dm = derive_mjcf(path.read_text())
+    us = np.array([hi, 0.05])
+    t, z = _exact_run(dm, us, 0.01, 4.0, 0.1)
+    assert abs(z[0, -1, 2] - hi) < 1e-12             # the approach, as close as that
+    tr = SimpleNamespace(t=t, z=z, u=np.broadcast_to(us[:, None, None], z.shape[:2] + (1,)))
+    (_, lo_, hi_, label), = ranged_states(m)
+    rates = ranged_rates(SimpleNamespace(mechanism=m, params=m.preset()))
+    at, who = range_reached(tr, [(2, lo_, hi_, label)], rates)
+    # t* = -0.1 log(1 - 0.6) = 0.0916 s: the first sample at the bound is 0.1 s.
+    assert np.isnan(at[0]) and who[0] == ""
+    assert at[1] == pytest.approx(0.1) and who[1] == "s"
+    # At the bound, input inward (u < hi): not held.
+    inward = SimpleNamespace(t=t[:2], z=np.full((1, 2, 3), hi), u=np.full((1, 2, 1), 0.0))
+    assert np.isnan(range_reached(inward, [(2, lo_, hi_, label)], rates)[0][0])

@@ -25,9 +25,11 @@ What the declaration chooses (stated in every run's summary and report):
   ``actrange`` is held in range by the exact model (a projected ODE whose switches its
   steps locate, :mod:`reduced_model.projection`); case_health.csv gives per case and
   model the first sample at which an activation sat at a bound (``act_range_at``,
-  ``act_range_actuator``). MuJoCo's nominal order on a model with a filterexact,
-  actearly or actrange-clamped activation is 1 whatever the integrator
-  (``PlantSpec.order_cap``). With RK4: filterexact's exact update takes RK4's averaged
+  ``act_range_actuator``). MuJoCo's nominal order on a model with a filterexact
+  activation or an actearly actuator state (an activation; a DC motor's current, which
+  MuJoCo makes actearly) is 1 whatever the integrator (``PlantSpec.order_cap``), and on a
+  case from its first sample with an activation at its actrange on (per case:
+  ``harness.pipeline.outcomes.first_order_from``). With RK4: filterexact's exact update takes RK4's averaged
   act_dot in place of the filter's own; actearly's force uses act + dt act_dot, an
   O(dt) change of the force; a clamped act is clamped after the step only, so while it
   sits at its bound RK4's inner stages see it O(dt) beyond. Measured on one slide (no
@@ -35,9 +37,8 @@ What the declaration chooses (stated in every run's summary and report):
   each halving of dt from 10 ms to 1.25 ms (orders 0.998-1.000 for filterexact, and for
   filter or filterexact with actearly), where filter without actearly converges at
   order 4.00; an integrator (intvelocity) sitting at its actrange self-converges at
-  order 1.00-1.03, without a range at 4.0. The cap is the model's: a case whose
-  activation never reaches its range converges faster than it says (its Richardson
-  error estimate is then conservative).
+  order 1.00-1.03, without a range at 4.0. The actrange cap is per case: before its
+  first sample at the range a case keeps the integrator's order.
 * Two MuJoCo setups. ``accurate`` (the model ``mujoco``): RK4 at an eighth of the
   file's timestep, every equality's solref time constant tied to ``SOLREF_STEPS``
   timesteps (its softness vanishes as dt -> 0, O(dt^2)), every limit's solref and
@@ -377,10 +378,12 @@ def _mujoco_state(dm, na: int):
 
 
 def _order_cap(dm) -> float | None:
-    """1 when an activation is filterexact, actearly or clamped to an actrange, else None
-    (module docstring)."""
-    if any(a.kind == "filterexact" or a.actearly or a.actrange is not None
-           for a in dm.actuators if a.activation is not None):
+    """1 when an activation is filterexact, or an actuator state (an activation, a DC
+    motor's current) actearly, else None (module docstring). An actrange caps it per
+    case only, from MuJoCo's first sample at the range on
+    (harness.pipeline.outcomes.first_order_from)."""
+    if any((a.kind == "filterexact" and a.activation is not None)
+           or (a.actearly and a.state is not None) for a in dm.actuators):
         return 1.0
     return None
 
@@ -472,6 +475,21 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     # (0 at qpos0), a current at 0.
     act_ref = (np.zeros(len(acts)) if dm.reference.actuator_states is None
                else np.asarray(dm.reference.actuator_states, dtype=float))
+    # An act outside its actrange (a keyframe's): MuJoCo clamps it at its first step's
+    # end (that step's force takes it unclamped, an O(dt) difference); every model
+    # starts at the clamped value.
+    ranged = [(k, a) for k, a in enumerate(a for a in dm.actuators if a.state is not None)
+              if a.actrange is not None]
+    outside = [(k, a, act_ref[k]) for k, a in ranged
+               if not a.actrange[0] <= act_ref[k] <= a.actrange[1]]
+    if outside:
+        act_ref = act_ref.copy()
+        for k, a, v in outside:
+            act_ref[k] = min(max(v, a.actrange[0]), a.actrange[1])
+        warnings += tuple(
+            f"act of {a.name}={v:g} at the reference is beyond its actrange "
+            f"[{a.actrange[0]:g}, {a.actrange[1]:g}]: started at {act_ref[k]:g}, as MuJoCo "
+            "clamps act (after its first step)" for k, a, v in outside)
     watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
     has_watch = bool(watch.limits or watch.contacts)
 

@@ -36,7 +36,8 @@ from ..perturb import PerturbationError, parameter_changes
 from ..pipeline.cases import Prepared, prepare
 from ..pipeline.config import MAX_CHUNK_BYTES, SweepConfig
 from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_at
-from ..pipeline.outcomes import clamp_switched, kink_error, outcomes_of
+from ..pipeline.outcomes import (clamp_switched, first_order_from, kink_error, outcomes_of,
+                                 range_switched)
 from ..pipeline.steps import reduced_runs
 from ..pipeline.verdicts import compare_models
 from ..pipeline.warmup import warm_up
@@ -159,9 +160,11 @@ def _mujoco_chunk(config: SweepConfig, prepared: Prepared, x: np.ndarray, progre
                   attempt: int = 0) -> dict:
     """MuJoCo's finest trajectories, error estimate and outcomes on one chunk."""
     runs_ = mujoco_levels(config, config.law, mujoco_start(config, x))
-    # The raw estimate (the exact model's step check), and the verdict's, as validate
-    # takes it (kink_error from a case's first clamp switch on).
-    err = self_error(runs_, config.mujoco_order)
+    # The raw estimate (the exact model's step check), first order from a case's first
+    # sample at an actrange on (first_order_from: MuJoCo's own order there), and the
+    # verdict's, as validate takes it (kink_error from a case's first clamp switch on).
+    err = first_order_from(self_error(runs_, config.mujoco_order), runs_,
+                           range_switched(config, runs_))
     return {"tr": runs_[-1], "err": err,
             "verdict_err": kink_error(err, runs_, clamp_switched(config, runs_)),
             "outcome": outcomes_of(config, runs_[-1], prepared.design),

@@ -47,8 +47,8 @@ from ..outcome import MESSAGES, Outcome
 from ..pipeline.cases import Prepared, prepare
 from ..pipeline.config import SweepConfig
 from ..pipeline.levels import mujoco_levels, mujoco_start, reduced_levels
-from ..pipeline.outcomes import (CaseOutcomes, Performance, clamp_switched, kink_error,
-                                 outcomes_of, performance)
+from ..pipeline.outcomes import (CaseOutcomes, Performance, clamp_switched, first_order_from,
+                                 kink_error, outcomes_of, performance, range_switched)
 from ..pipeline.steps import forms_agree, reduced_runs, refine
 from ..pipeline import verdicts
 from ..pipeline.warmup import warm_up
@@ -153,6 +153,11 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
         timings["mujoco_file"] = time.perf_counter() - t0
     params_r = config.reduced_params
     errors = {"mujoco": self_error(runs_["mujoco"], config.mujoco_order)}
+    # MuJoCo clamps a ranged act after its step (RK4's inner stages see it beyond the
+    # bound): first order from a case's first sample at its range on, the nominal order
+    # before (first_order_from).
+    errors["mujoco"] = first_order_from(errors["mujoco"], runs_["mujoco"],
+                                        range_switched(config, runs_["mujoco"]))
     # For the verdict only (the exact model's step check and the numerical-error envelope
     # keep the raw estimate): from a case's first clamp switch on, MuJoCo's step error at
     # the kink does not scale with the nominal order (kink_error).
@@ -205,6 +210,9 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
                                                  config.mechanism.plant.order_of(
                                                      file_setups[0].integrator),
                                                  level="coarse")
+        errors["mujoco_file"] = first_order_from(
+            errors["mujoco_file"], file_levels[:2], range_switched(config, file_levels[:2]),
+            level="coarse")
         verdict_errors["mujoco_file"] = kink_error(
             errors["mujoco_file"], file_levels[:2], clamp_switched(config, file_levels[:2]),
             level="coarse")

@@ -74,9 +74,9 @@ class ActuatorInfo:
     clamp (None when unclamped), ``forcerange`` the range it is clamped to (None when
     unlimited): ``force`` is the force before that clamp. ``activation`` is the
     activation state of an actuator with dynamics (else None), ``actrange`` its range
-    when ``actlimited`` (None otherwise: the exact model then holds it in range, a
-    projected ODE), ``actearly`` MuJoCo's flag (the same ODE; MuJoCo's force then uses
-    the next step's activation). :attr:`state` is the actuator's state, whichever it is.
+    when ``actlimited``, in which the exact model holds it (a projected ODE; None
+    otherwise), ``actearly`` MuJoCo's flag (the same ODE; MuJoCo's force then uses the
+    next step's activation). :attr:`state` is the actuator's state, whichever it is.
     """
 
     name: str
