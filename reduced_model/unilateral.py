@@ -538,10 +538,15 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
             U[:, k // per_sample] = u
         if k:
             # The held input jumps here: the contact set is settled again.
+            # A row the re-settle drops (its multiplier tensile under the new input)
+            # is released at the boundary: recorded like a located release.
             for b in np.flatnonzero(alive):
                 if cases[b].active:
-                    cases[b].active = stepper.contact_set(z[b:b + 1], u[b:b + 1],
-                                                          cases[b].active)
+                    zb = z[b:b + 1]
+                    kept = stepper.contact_set(zb, u[b:b + 1], cases[b].active)
+                    dropped = [r for r in cases[b].active if r not in kept]
+                    cases[b].active = kept
+                    runner._record(cases[b], t, dropped, "release", zb, zb)
         for j in range(substeps):
             tj = t + j * h
             contact = np.array([bool(c.active) for c in cases]) & alive

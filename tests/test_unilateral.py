@@ -153,6 +153,41 @@ def test_a_pendulum_started_on_its_limit_is_held_until_the_torque_pulls_it_off(f
     assert 12 < errors[0] / errors[1] < 20
 
 
+def _direct_torque_pendulum():
+    """The pendulum with the torque u_cmd applied directly (no lag): a held input that
+    jumps at a control-period boundary changes the multiplier discontinuously there."""
+    S = ConstrainedSystem(
+        name="unilateral-test-pendulum-direct", independent=(th,), dependent=(x, y),
+        velocities={th: thd, x: xd, y: yd},
+        kinetic_energy=J * thd**2 / 2 + m * (xd**2 + yd**2) / 2, potential_energy=m * g * y,
+        constraints=(x - l * sp.sin(th), y + l * sp.cos(th)), parameters=(m, g, l, J),
+        forces={th: u_cmd}, inputs=(u_cmd,))
+    nm = NumericModel(S)
+    p = np.array([M_, G_, L_, J_])
+    return nm, p, LimitRows(nm, [UnilateralLimit("joint", "hinge", th, THETA_L, np.inf)])
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_release_at_a_control_period_boundary_is_recorded(form):
+    nm, p, rows = _direct_torque_pendulum()
+    h, t_jump = 1e-3, 0.05
+    st = _stepper(nm, p, rows, form, h)
+    z0 = _start(nm, p, [THETA_L, L_ * np.sin(THETA_L), -L_ * np.cos(THETA_L)], [0.0], form)
+    # Held on the limit by gravity (m g l sin th_L = 0.913 N m) until the held torque jumps
+    # to 2 N m at the boundary t = 0.05 s: the multiplier turns tensile exactly there, so
+    # the re-settle at the boundary drops the row; that is a release at t = 0.05 s.
+    ctrl = lambda t, z: np.full((len(z), 1), 0.0 if t < t_jump - 1e-12 else 2.0)  # noqa: E731
+    res = integrate_hybrid(st, z0, ctrl, duration=0.1, control_period=0.01, substeps=10,
+                           sample_period=0.01)
+    kinds = [(e.kind, e.time) for e in res.extra["events"][0]]
+    assert [k for k, _ in kinds] == ["contact", "release"], kinds
+    # The boundary's time is k * control_period: exact to round-off of 0.05.
+    assert kinds[1][1] == pytest.approx(t_jump, abs=4 * EPS)
+    # A release without an impulse leaves the rate continuous (jump 0).
+    assert res.extra["events"][0][1].jump == 0.0
+    assert res.z[0, -1, nm.layout.coords[0]] > THETA_L + 1e-4
+
+
 def _crank_rocker(tmp_path):
     from reduced_model.mjcf import derive_mjcf
     # The example with the rocker's range narrowed to +-0.3 rad and no damping, so that
