@@ -343,12 +343,20 @@ def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
 
 def events_agree(exact, mujoco, dt: float) -> np.ndarray:
     """Per case: MuJoCo's entries (`mujoco`, :class:`harness.plant.LimitMonitor`) match
-    the exact model's impacts one to one, each on the same limit and side within
+    the exact model's impacts one to one (exact contacts and their MuJoCo counterparts
+    left out), each on the same limit and side within
     EVENT_TIME_STEPS steps `dt`, and with its velocity jump within EVENT_JUMP_REL of the
     exact one."""
     out = np.ones(len(exact), dtype=bool)
     for b, (ex, mj) in enumerate(zip(exact, mujoco)):
         hits = [e for e in ex if e[3] == "impact"]
+        # An exact contact made without an impulse (a start on a limit, at rest) is no
+        # entry to match; MuJoCo's entry on the same row within the time tolerance of it
+        # is its counterpart (its soft limit settling from the start), left out too.
+        contacts = [(e[0], e[1], e[2]) for e in ex if e[3] == "contact"]
+        mj = [f for f in mj if not any((c[1], c[2]) == (f[1], f[2])
+                                       and abs(c[0] - f[0]) <= EVENT_TIME_STEPS * dt
+                                       for c in contacts)]
         if len(hits) != len(mj):
             out[b] = False
             continue

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from reduced_model.integrators import steps_per, whole_ratio
+from reduced_model.unilateral import AT_REST, ON_LIMIT
 
 from . import drives as dr
 from .mechanisms.base import NOMINAL_ORDER, Mechanism, ModelError, PlantSetup
@@ -382,12 +383,24 @@ class LimitMonitor:
     def __init__(self, rows, p, z0: np.ndarray, timestep: float):
         self.rows, self.p, self.dt = rows, p, timestep
         self.nc = rows.numeric.system.n + rows.numeric.system.m
-        self.g = self._g(z0)
+        g0 = self._g(z0)
         self.rates = self._rates(z0)
         n = len(z0)
         self._events: list[list] = [[] for _ in range(n)]
         self._pending: list = []        # (case, event index, time to measure the rate at)
         self.penetration = np.zeros(n)
+        # A row with g0 <= ON_LIMIT starts on its limit, as the exact model counts it
+        # (round-off can put g0 at +1e-15 on a limit): no entry is seen on its first
+        # step; one moving in (rate inward beyond AT_REST) is entered at t = 0, the
+        # exact model's impact at t = 0.
+        on = g0 <= ON_LIMIT
+        inward = on & (self.rates * rows.sign < -AT_REST)
+        window = EVENT_WINDOW_STEPS * self.dt
+        for b, r in zip(*np.nonzero(inward)):
+            self._events[b].append([0.0, rows.names[r], rows.side[r], "entry",
+                                    -float(self.rates[b, r]), 0.0, r])
+            self._pending.append((b, len(self._events[b]) - 1, window))
+        self.g = np.where(on, np.minimum(g0, 0.0), g0)
 
     @classmethod
     def of(cls, mechanism: Mechanism, params, z0, timestep: float):

@@ -322,3 +322,32 @@ def test_discrete_with_the_dc_drives_is_refused_in_one_line(tmp_path):
                   "--cases", "2", "--no-logs", cwd=tmp_path)
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1 and "discrete" in res.stderr
+
+
+def test_a_start_on_a_limit_is_no_entry_on_either_side():
+    # The Robotiq 2F-85 at its keyframe rests with both coupler joints on their upper
+    # limits (g0 at round-off, +4e-15 rad on MuJoCo's side). The exact model counts
+    # g0 <= ON_LIMIT as starting on the limit: a contact at t = 0, no impulse. MuJoCo's
+    # monitor counts it the same way, so its soft limit settling from the start is no
+    # entry; the events agree.
+    from harness.comparison import events_agree
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.plant import setup_of, simulate_mujoco
+    from harness.runs import simulate_reduced, start_of
+    m = mjcf_mechanism(ROOT / "mjcf/menagerie/robotiq_2f85/2f85.xml")
+    params = m.model.presets["file"]
+    start = start_of(m, params, np.zeros((1, len(m.defaults.region))))
+    law, acc = m.controller(params), m.plant.setups[0]
+    ex = simulate_reduced(m, "redundant", params, start.z0, duration=0.02,
+                          sample_period=0.01, step=acc.dt, law=law)
+    mj = simulate_mujoco(m, params, start.reported, duration=0.02, sample_period=0.01,
+                         setup=setup_of(acc), law=law)
+    assert sorted((e[3], e[2]) for e in ex.events[0]) == [("contact", "upper")] * 2
+    assert len(mj.events[0]) == 0
+    assert events_agree(ex.events, mj.events, acc.dt)[0]
+    # An entry on the row of an exact contact, within the time tolerance, is that
+    # contact's counterpart, not an unmatched entry.
+    exact = [((0.0, "a", "upper", "contact", 0.0, 0.0),)]
+    assert events_agree(exact, [((4e-15, "a", "upper", "entry", 4e-4, 1e-4),)], acc.dt)[0]
+    assert not events_agree(exact, [((0.01, "a", "upper", "entry", 4e-4, 1e-4),)],
+                            acc.dt)[0]
