@@ -354,7 +354,7 @@ def events_agree(exact, mujoco, dt: float) -> np.ndarray:
         # entry to match; MuJoCo's entry on the same row within the time tolerance of it
         # is its counterpart (its soft limit settling from the start), left out too.
         contacts = [(e[0], e[1], e[2]) for e in ex if e[3] == "contact"]
-        mj = [f for f in mj if not any((c[1], c[2]) == (f[1], f[2])
+        mj = [f for f in mj if f[3] == "entry" and not any((c[1], c[2]) == (f[1], f[2])
                                        and abs(c[0] - f[0]) <= EVENT_TIME_STEPS * dt
                                        for c in contacts)]
         if len(hits) != len(mj):

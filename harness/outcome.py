@@ -26,6 +26,7 @@ class Outcome(str, enum.Enum):
     MUJOCO_WARNING = "mujoco_warning"
     NEAR_SINGULAR = "near_singular"
     DRIFTED = "drifted"
+    START_OUTSIDE_LIMIT = "start_outside_limit"
 
 
 #: The outcomes of a healthy run (the others, and a mechanism's own labels, are failures).
@@ -48,6 +49,10 @@ MESSAGES = {
                            "and no model's verdict is a statement about the mechanism",
     Outcome.DRIFTED: "drifted off the constraints beyond the tolerance (a reduced model's own "
                      "|F(q)|): refine --reduced-step",
+    Outcome.START_OUTSIDE_LIMIT: "the start lies beyond a joint or tendon limit (the limit "
+                                 "by name after ':') by more than round-off (ON_LIMIT), "
+                                 "so no model's run from it is of the mechanism: every model "
+                                 "fails the case at t = 0, its violation in max_penetration",
 }
 
 

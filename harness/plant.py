@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from reduced_model.integrators import steps_per, whole_ratio
-from reduced_model.unilateral import AT_REST, ON_LIMIT
+from reduced_model.unilateral import AT_REST, ON_LIMIT, start_outside
 
 from . import drives as dr
 from .mechanisms.base import NOMINAL_ORDER, Mechanism, ModelError, PlantSetup
@@ -345,6 +345,9 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
     health = HealthCheck(mechanism, params)
     every_period = mechanism.plant.check_every == "period"
     monitor = LimitMonitor.of(mechanism, params, z, float(model.opt.timestep))
+    if monitor is not None:
+        out = monitor.outside != ""
+        failure[out], failed_at[out], alive[out] = monitor.outside[out], 0.0, False
     for k in range(periods):
         u = control(k * period, z)
         if k % per_sample == 0:
@@ -394,13 +397,20 @@ class LimitMonitor:
         # step; one moving in (rate inward beyond AT_REST) is entered at t = 0, the
         # exact model's impact at t = 0.
         on = g0 <= ON_LIMIT
-        inward = on & (self.rates * rows.sign < -AT_REST)
+        inward = on & (g0 >= -ON_LIMIT) & (self.rates * rows.sign < -AT_REST)
         window = EVENT_WINDOW_STEPS * self.dt
         for b, r in zip(*np.nonzero(inward)):
             self._events[b].append([0.0, rows.names[r], rows.side[r], "entry",
                                     -float(self.rates[b, r]), 0.0, r])
             self._pending.append((b, len(self._events[b]) - 1, window))
         self.g = np.where(on, np.minimum(g0, 0.0), g0)
+        # A start beyond a limit (more than round-off): the case fails at t = 0 with the
+        # exact model's label, its violation recorded as an 'outside' event.
+        self.outside = start_outside(g0, rows)
+        for b in np.flatnonzero(self.outside != ""):
+            r = int(np.argmin(g0[b]))
+            self._events[b].append([0.0, rows.names[r], rows.side[r], "outside", 0.0,
+                                    float(-g0[b, r]), r])
 
     @classmethod
     def of(cls, mechanism: Mechanism, params, z0, timestep: float):

@@ -49,8 +49,10 @@ Events, per case (rows of the batch):
 
 Simultaneous events are settled together: the LCPs are solved exactly by enumerating
 active sets (:func:`solve_lcp`; the sets of a few limits), never one row at a time.
-A case that starts with :math:`g_i \le` :data:`ON_LIMIT` starts in contact: an inward
-velocity is an impact at t = 0, a pressing force a contact phase.
+A case that starts with :math:`|g_i| \le` :data:`ON_LIMIT` starts on the limit: an
+inward velocity is an impact at t = 0, a pressing force a contact phase. A start beyond
+a limit (:math:`g_i < -` :data:`ON_LIMIT`) fails at t = 0 as
+``start_outside_limit:NAME`` (:func:`start_outside`).
 
 Free cases take the form's own batched step; only the cases in contact or crossing a
 limit in a step are stepped row by row.
@@ -74,7 +76,7 @@ from .integrators import ETDRK4, ZOHResult, steps_per
 from .numeric import NumericModel
 
 __all__ = ["UnilateralLimit", "LimitRows", "HybridStepper", "Event", "solve_lcp",
-           "integrate_hybrid", "ON_LIMIT"]
+           "integrate_hybrid", "ON_LIMIT", "AT_REST", "START_OUTSIDE_LIMIT", "start_outside"]
 
 #: |g| within which a row counts as on its limit (rad or m): the candidates of an impact
 #: or contact LCP. Located events leave |g| at round-off (~1e-16); a drift below this in
@@ -103,8 +105,8 @@ class UnilateralLimit:
 @dataclass
 class Event:
     """One event of a case: ``time``, ``limit`` (name), ``side`` ('lower'/'upper'),
-    ``kind`` ('impact', 'release' or 'contact' when a row joins the contact set without
-    an impulse), ``jump`` (the change of the row's value rate, d value/dt, across the
+    ``kind`` ('impact', 'release', 'contact' when a row joins the contact set without
+    an impulse, or 'outside' for a start beyond the limit: the case fails there), ``jump`` (the change of the row's value rate, d value/dt, across the
     event), ``dissipated`` (kinetic energy lost, (v- - v+)^T M (v- - v+)/2),
     ``residual`` (|event function| at the located time)."""
 
@@ -417,7 +419,9 @@ class _Runner:
         event brought the case here. Returns the (post-impact) state."""
         s = self.s
         g = s.g(z)[0]
-        on = [r for r in range(len(g)) if g[r] <= ON_LIMIT]
+        # On the limit: |g| at round-off. An active row stays a candidate whatever its g
+        # (a tendon row held for a long contact drifts at the integrator's error).
+        on = [r for r in range(len(g)) if abs(g[r]) <= ON_LIMIT or r in case.active]
         gd = s.gdot(z)[0]
         impacted: list[int] = []
         if any(gd[r] < -AT_REST for r in on):
@@ -495,6 +499,22 @@ class _Runner:
         raise RuntimeError(f"unilateral: more than 64 events in one step at t = {t:g}")
 
 
+#: The failure label of a start beyond a limit (:func:`start_outside`); the same string
+#: as ``harness.outcome.Outcome.START_OUTSIDE_LIMIT``.
+START_OUTSIDE_LIMIT = "start_outside_limit"
+
+
+def start_outside(g0: np.ndarray, rows: LimitRows) -> np.ndarray:
+    """Per case of the rows' distances `g0` (batch x rows) at a start: '' when every row
+    has g >= -ON_LIMIT, else ``start_outside_limit:NAME`` with NAME the limit violated
+    most (a start beyond a limit by more than round-off)."""
+    out = np.full(len(g0), "", dtype=object)
+    for b in range(len(g0)):
+        if g0.shape[1] and g0[b].min() < -ON_LIMIT:
+            out[b] = f"{START_OUTSIDE_LIMIT}:{rows.names[int(np.argmin(g0[b]))]}"
+    return out
+
+
 def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, duration: float,
                      control_period: float, substeps: int, sample_period: float,
                      check: Callable | None = None, free_step: Callable | None = None,
@@ -520,15 +540,23 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
     cases = [_Case() for _ in range(nb)]
     u = np.asarray(controller(0.0, z), dtype=float)
     g0 = stepper.g(z)
-    for b in range(nb):
-        if np.any(g0[b] < -ON_LIMIT):
-            cases[b].max_violation = float(-g0[b].min())
-        z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
-    Z = np.empty((nb, nsample, z.shape[1]))
-    U = np.empty((nb, nsample, u.shape[1]))
     failed_at = np.full(nb, np.nan)
     failure = np.full(nb, "", dtype=object)
     alive = np.ones(nb, dtype=bool)
+    outside = start_outside(g0, stepper.rows)
+    for b in range(nb):
+        if outside[b]:
+            # A start beyond a limit is no state of the mechanism: the case fails at
+            # t = 0 (the same label MuJoCo's run gives it), its violation recorded.
+            r = int(np.argmin(g0[b]))
+            cases[b].max_violation = float(-g0[b, r])
+            cases[b].events.append(Event(0.0, stepper.rows.names[r], stepper.rows.side[r],
+                                         "outside"))
+            failure[b], failed_at[b], alive[b] = outside[b], 0.0, False
+            continue
+        z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
+    Z = np.empty((nb, nsample, z.shape[1]))
+    U = np.empty((nb, nsample, u.shape[1]))
     Z[:, 0], U[:, 0] = z, u
     for k in range(periods):
         t = k * control_period

@@ -351,3 +351,35 @@ def test_a_start_on_a_limit_is_no_entry_on_either_side():
     assert events_agree(exact, [((4e-15, "a", "upper", "entry", 4e-4, 1e-4),)], acc.dt)[0]
     assert not events_agree(exact, [((0.01, "a", "upper", "entry", 4e-4, 1e-4),)],
                             acc.dt)[0]
+
+
+def test_a_start_beyond_a_limit_fails_every_model_at_t0_with_its_violation(tmp_path):
+    # The rocker's lower limit raised to 0.05 rad: the reference start (rocker near 0)
+    # lies beyond it. No model's run from there is of the mechanism, so every model fails
+    # the case at t = 0 with the same label, and its violation (0.05 - rocker) is kept.
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.pipeline.outcomes import _event_columns
+    from harness.plant import setup_of, simulate_mujoco
+    from harness.runs import simulate_reduced, start_of
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="0.05 2.5"', "outside.xml")
+    m = mjcf_mechanism(path, ctrl={"drive": 0.05})
+    params = m.model.presets["file"]
+    start = start_of(m, params, np.zeros((2, len(m.defaults.region))))
+    law, acc = m.controller(params), m.plant.setups[0]
+    violation = 0.05 - start.reported[0, m.column["rocker"]]
+    assert violation > 1e-3
+    runs = [simulate_reduced(m, form, params, start.z0, duration=0.05, sample_period=0.01,
+                             step=acc.dt, law=law) for form in ("redundant", "multipliers")]
+    runs.append(simulate_mujoco(m, params, start.reported, duration=0.05, sample_period=0.01,
+                                setup=setup_of(acc), law=law))
+    for tr in runs:
+        assert list(tr.failure) == ["start_outside_limit:rocker"] * 2, tr.model
+        assert list(tr.failed_at) == [0.0, 0.0]
+        # The violation, from the same reported start on both sides: to round-off.
+        cols = _event_columns(tr.events)
+        np.testing.assert_allclose(cols["max_penetration"], violation, rtol=1e-9)
+        # No entry or impact: a start beyond the limit is not moving onto it.
+        assert list(cols["limit_events"]) == [0, 0]
+        # Frozen at the start.
+        np.testing.assert_allclose(tr.z[:, -1, m.column["rocker"]],
+                                   start.reported[:, m.column["rocker"]], atol=1e-12)

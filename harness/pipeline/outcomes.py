@@ -124,7 +124,8 @@ def _event_columns(events) -> dict:
         count[b] = len(kept)
         if kept:
             first[b], jump[b] = kept[0][0], kept[0][4]
-            pen[b] = max(e[5] for e in kept)
+        # The largest penetration of any event, a start beyond a limit's included.
+        pen[b] = max((e[5] for e in case), default=0.0)
     return {"limit_events": count, "first_event_time": first, "max_penetration": pen,
             "velocity_jump": jump}
 
