@@ -30,7 +30,7 @@ __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "
            "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit",
            "EVENT_WINDOW_STEPS", "EVENT_TIME_STEPS", "EVENT_JUMP_REL", "event_window",
            "first_event_after",
-           "events_agree"]
+           "events_agree", "windowed_samples"]
 
 
 class Verdict(str, enum.Enum):
@@ -161,6 +161,14 @@ class PairMetrics(CaseArrays):
     variables: dict[str, VariableMetrics]
     #: Where one side converges and the other does not (mechanisms with an outcome).
     disagree_on_convergence: np.ndarray | None = None
+    #: A mechanism with limits (None otherwise): per compared variable the largest
+    #: discrepancy over every sample both run, the event window NOT applied: what a
+    #: tolerance is checked against (a tolerance is no error estimate, so nothing is
+    #: left out of it).
+    tolerance_max: dict[str, np.ndarray] | None = None
+    #: A MuJoCo pair of a mechanism with limits (None otherwise): per case whether its
+    #: entries match the exact model's impacts (:func:`events_agree`).
+    events_ok: np.ndarray | None = None
 
     def agrees(self) -> np.ndarray:
         return np.isin(self.verdict.astype(str), AGREE)
@@ -338,6 +346,16 @@ def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
         hits = _impacts(case)
         if hits:
             out[b] = t >= hits[0][0] - width
+    return out
+
+
+def windowed_samples(both: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """Cases x samples: the samples `both` models run, less those `near` an exact
+    event; a case whose every compared sample lies near an event keeps all of `both`
+    (its verdict is then on the unwindowed samples: never vacuously consistent)."""
+    out = both & ~near
+    empty = ~out.any(axis=1) & both.any(axis=1)
+    out[empty] = both[empty]
     return out
 
 

@@ -438,3 +438,30 @@ def test_mujocos_events_must_match_the_exact_impacts_in_time_and_jump():
     np.testing.assert_array_equal(np.flatnonzero(w), [9, 10, 11])
     after = first_event_after(t, exact, 0.015)[0]
     assert np.flatnonzero(after)[0] == 9 and after[-1]
+
+
+def test_a_tolerance_and_the_event_check_are_not_windowed_and_no_case_is_vacuous():
+    from harness.comparison import PairMetrics, VariableMetrics, windowed_samples
+    from harness.pipeline.verdicts import passes, within_tolerance
+    one = np.ones(3)
+    # Three cases of a pair held to a tolerance of 0.01 rad: the windowed discrepancy
+    # (what the verdict sees) is 0.001 on all three; over every sample, case 1 reaches
+    # 0.05 inside the window (MuJoCo's rebound); case 2's entries miss the exact impacts.
+    v = VariableMetrics(max=1e-3 * one, t_max=one, rms=one, extrap_max=one, numerr_a=one,
+                        numerr_b=one, allowance=one)
+    pr = PairMetrics(verdict=np.array(["consistent"] * 3, dtype=object),
+                     failed_side=np.array([""] * 3, dtype=object), variables={"theta": v},
+                     tolerance_max={"theta": np.array([1e-3, 5e-2, 1e-3])},
+                     events_ok=np.array([True, True, False]))
+    tol = {"theta": 1e-2}
+    np.testing.assert_array_equal(within_tolerance(pr, tol), [True, False, True])
+    np.testing.assert_array_equal(passes("mujoco_file~redundant", pr, tol),
+                                  [True, False, False])
+    # A gated pair's verdict already agrees; the events still enter its pass.
+    np.testing.assert_array_equal(passes("mujoco~redundant", pr, tol), [True, True, False])
+    # A case whose every compared sample is in the window keeps them all; the others
+    # lose the windowed ones; a case running no sample stays empty.
+    both = np.array([[1, 1, 1, 1], [1, 1, 1, 1], [0, 0, 0, 0]], dtype=bool)
+    near = np.array([[0, 1, 1, 0], [1, 1, 1, 1], [1, 1, 0, 0]], dtype=bool)
+    np.testing.assert_array_equal(windowed_samples(both, near),
+                                  [[1, 0, 0, 1], [1, 1, 1, 1], [0, 0, 0, 0]])

@@ -55,7 +55,10 @@ def within_tolerance(pr: PairMetrics, tolerance: Mapping[str, float | None]
         return None
     ok = np.ones(len(pr.verdict), dtype=bool)
     for name, tol in bounded:
-        ok &= pr.variables[name].max <= tol
+        # Over every sample: the event window is for error estimates, not tolerances.
+        worst = (pr.tolerance_max[name] if pr.tolerance_max is not None
+                 else pr.variables[name].max)
+        ok &= worst <= tol
     return ok
 
 
@@ -68,14 +71,17 @@ def held_to_tolerance(key: str) -> bool:
 def passes(key: str, pr: PairMetrics, tolerance: Mapping[str, float | None]) -> np.ndarray:
     """Per case, whether pair `key` passes its testcase: it agrees (consistent, or both
     failing alike); or, for a pair held to the tolerance, neither side fails alone and
-    every bounded variable stays within its tolerance, or both sides fail alike (its
-    verdict when no variable has a tolerance)."""
+    every bounded variable stays within its tolerance (over every sample, the event
+    window not applied), or both sides fail alike (its verdict when no variable has a
+    tolerance); and, for a MuJoCo pair of a mechanism with limits, its limit events
+    agree with the exact model's (:attr:`PairMetrics.events_ok`)."""
     if held_to_tolerance(key):
         within = within_tolerance(pr, tolerance)
         if within is not None:
             alike = pr.verdict.astype(str) == Verdict.SAME_FAILURE.value
-            return (within | alike) & (pr.failed_side.astype(str) == "")
-    return pr.agrees()
+            ok = (within | alike) & (pr.failed_side.astype(str) == "")
+            return ok if pr.events_ok is None else ok & pr.events_ok
+    return pr.agrees() if pr.events_ok is None else pr.agrees() & pr.events_ok
 
 
 def exit_code(pairs: dict[str, PairMetrics], finished: np.ndarray, gated: list[str],

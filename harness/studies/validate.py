@@ -40,6 +40,7 @@ import numpy as np
 
 from ..comparison import (AGREE, EVENT_WINDOW_STEPS, CaseArrays, PairMetrics, Verdict, chunks,
                           concatenate, event_window, events_agree, first_event_after,
+                          windowed_samples,
                           levels_disagree, observed_orders, pair_models, richardson_error,
                           running_samples, safety_factor, scatter, self_error)
 from ..control import observer_law
@@ -202,7 +203,9 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     # first order across an event, so its error estimate after the first event is
     # Richardson's at order 1, the samples near each event are left out, and its
     # entries must match the exact impacts (limit_events_agree).
-    exact_events = runs_["redundant"][-1].events if "redundant" in runs_ else None
+    # Any exact form's events (the redundant's when it runs): the forms locate them alike.
+    exact_events = next((runs_[f][-1].events for f in ("redundant", "multipliers")
+                         if f in runs_), None)
     mj_steps = {"mujoco": [s.timestep for s in config.mujoco_setups],
                 "mujoco_file": [s.timestep for s in config.file_setups][:2][::-1]}
     near_event, events_ok = {}, {}
@@ -227,17 +230,25 @@ def run_chunk(config: SweepConfig, prepared: Prepared, ids: np.ndarray, x: np.nd
     for key in config.pair_keys:
         a, b = pair_models(key)
         fs = safety_factor(config.levels) if a == "mujoco" else safety_factor(2)
-        both = running[a] & running[b]
+        both = unwindowed = running[a] & running[b]
         if a in near_event:
-            both = both & ~near_event[a]
+            both = windowed_samples(both, near_event[a])
         # A case whose levels disagree on failing is decided by the step: never consistent.
         pairs[key] = verdicts.compare_models(
             config, runs_[a][-1], runs_[b][-1], outcomes[a], outcomes[b], errors[a], errors[b],
             fs, both, levels_disagree(runs_[a]) | levels_disagree(runs_[b]))
+        if a in near_event:
+            # A tolerance is checked over every sample (it is no error estimate).
+            dz = np.abs(runs_[a][-1].z - runs_[b][-1].z)
+            pairs[key].tolerance_max = {
+                v: np.where(unwindowed, dz[:, :, m.column[v]], 0.0).max(axis=1)
+                for v in m.defaults.compared}
         if a in events_ok:
-            # MuJoCo's events must match the exact model's (time, jump): else it differs.
+            # MuJoCo's events must match the exact model's (time, jump): else it differs,
+            # and a pair held to the tolerance does not pass.
             v = pairs[key].verdict
             v[~events_ok[a] & np.isin(v.astype(str), AGREE)] = Verdict.DIFFERS.value
+            pairs[key].events_ok = events_ok[a]
         d = np.where(both[:, :, None], np.abs(runs_[a][-1].z - runs_[b][-1].z), 0.0)
         envelopes[key] = {"max": d.max(axis=0), "sum": d.sum(axis=0), "count": both.sum(axis=0)}
     mj_err = np.where(running["mujoco"][:, :, None], np.abs(errors["mujoco"]), 0.0)
