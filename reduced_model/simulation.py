@@ -187,7 +187,7 @@ class FormRunner:
             return integrate_hybrid(stepper, z0, controller, duration=duration,
                                     control_period=control_period, substeps=substeps,
                                     sample_period=sample_period, check=check,
-                                    progress=progress)
+                                    progress=progress, period_kernel=self.period_kernel())
         stretch = None if law is None or health is None else self.interval_kernel(law)
         if stretch is not None and sample_period >= control_period:
             return integrate_zoh_stretches(

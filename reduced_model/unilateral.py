@@ -87,6 +87,12 @@ ON_LIMIT = 1e-9
 AT_REST = 1e-9
 #: Illinois iterations at most (each one RK4 step of a fraction of h).
 ROOT_ITERATIONS = 60
+#: A free case's compiled period stands when every row's distance g at both ends exceeds
+#: this many times its reach over the period T, T (max |gdot| at the ends + |change of
+#: gdot|) (integrate_hybrid). Under a constant gdd over the period, g's minimum is at
+#: least g0 - T|gdot0| - T|change|/2 > g0 - reach, so a clearance of 1 is exact; 2 leaves
+#: the same again for gdd varying within the period (a heuristic there, not a bound).
+PERIOD_CLEARANCE = 2.0
 
 
 @dataclass(frozen=True)
@@ -518,14 +524,23 @@ def start_outside(g0: np.ndarray, rows: LimitRows) -> np.ndarray:
 def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, duration: float,
                      control_period: float, substeps: int, sample_period: float,
                      check: Callable | None = None, free_step: Callable | None = None,
-                     progress: Callable[[float], None] | None = None) -> ZOHResult:
+                     progress: Callable[[float], None] | None = None,
+                     period_kernel: Callable | None = None) -> ZOHResult:
     """:func:`~reduced_model.integrators.integrate_zoh` with the limits of `stepper`
     (module docstring). The cases with no active row take `free_step(z, u)` (the form's
     batched step; default the stepper's own) and only those that cross a row in the step
     are redone row by row through their events. ``extra['events']`` holds each case's
     list of :class:`Event`, ``extra['dissipated']`` the kinetic energy lost at impacts,
     ``extra['max_violation']`` the largest -g seen at a step's end (round-off, or a
-    crossing inside a step that no step's end saw)."""
+    crossing inside a step that no step's end saw).
+
+    With `period_kernel` (the form's compiled ``(z, u, nsteps, stepper) -> z``, as
+    :func:`~reduced_model.integrators.integrate_zoh` takes it) a free case runs each
+    period in one compiled call; the period stands when every row stays clear of its
+    limit by :data:`PERIOD_CLEARANCE` times the row's reach over the period (the period
+    T times max(|gdot| at its ends) + |change of gdot|, the travel at the ends' rates and
+    their change), else the case redoes the period step by step (the events located as
+    without the kernel). A case in contact always steps."""
     z = np.array(z0, dtype=float)
     nb = z.shape[0]
     periods = steps_per(duration, control_period, outer_name="duration",
@@ -575,10 +590,29 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                     dropped = [r for r in cases[b].active if r not in kept]
                     cases[b].active = kept
                     runner._record(cases[b], t, dropped, "release", zb, zb)
+        todo = alive.copy()
+        if period_kernel is not None:
+            # Free cases: the whole period compiled; those that come near a limit in it
+            # redo it below, step by step.
+            fr = np.flatnonzero(alive & np.array([not c.active for c in cases]))
+            if fr.size:
+                zs = z[fr]
+                ze = period_kernel(np.ascontiguousarray(zs), np.ascontiguousarray(u[fr]),
+                                   substeps, free)
+                ga, gb = stepper.g(zs), stepper.g(ze)
+                with np.errstate(invalid="ignore"):
+                    da, db = stepper.gdot(zs), stepper.gdot(ze)
+                    reach = control_period * (np.maximum(np.abs(da), np.abs(db))
+                                              + np.abs(db - da))
+                    near = np.minimum(ga, gb) <= PERIOD_CLEARANCE * reach
+                # A non-finite end is kept: the period's check fails the case ('nan').
+                flag = np.any(near, axis=1) if near.shape[1] else np.zeros(len(fr), bool)
+                z[fr[~flag]] = ze[~flag]
+                todo[fr[~flag]] = False
         for j in range(substeps):
             tj = t + j * h
-            contact = np.array([bool(c.active) for c in cases]) & alive
-            fr = np.flatnonzero(alive & ~contact)
+            contact = np.array([bool(c.active) for c in cases]) & todo
+            fr = np.flatnonzero(todo & ~contact)
             if fr.size:
                 zf = free_step(z[fr], u[fr])
                 gf = stepper.g(zf)

@@ -465,3 +465,36 @@ def test_a_tolerance_and_the_event_check_are_not_windowed_and_no_case_is_vacuous
     near = np.array([[0, 1, 1, 0], [1, 1, 1, 1], [1, 1, 0, 0]], dtype=bool)
     np.testing.assert_array_equal(windowed_samples(both, near),
                                   [[1, 0, 0, 1], [1, 1, 1, 1], [0, 0, 0, 0]])
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_free_periods_run_whole_and_only_those_near_a_limit_are_stepped(tmp_path, form):
+    # The crank-rocker thrown at 2 rad/s onto its rocker's -0.3 rad limit (one impact,
+    # then held): with a period kernel (here the same RK4 steps in one call, counted) the
+    # free periods clear of the limit run whole, and the result is the step-by-step one
+    # (same steps: equal to round-off), its impact located the same.
+    dm, nm, rows = _crank_rocker(tmp_path)
+    p = dm.parameters
+    h, T = 5e-4, 5e-3
+    st = _stepper(nm, p, rows, form, h)
+    z0 = _start(nm, p, np.asarray(dm.reference.coordinates), [2.0], form)
+    calls = []
+
+    def kernel(z, u, nsteps, stepper):
+        calls.append(len(z))
+        for _ in range(nsteps):
+            z = stepper.step(z, u)
+        return z
+    u0 = np.zeros((1, len(dm.system.inputs)))
+    runs = [integrate_hybrid(st, z0, lambda t, z: np.tile(u0, (len(z), 1)), duration=0.16,
+                             control_period=T, substeps=10, sample_period=0.02,
+                             period_kernel=k) for k in (None, kernel)]
+    (e0,), (e1,) = runs[0].extra["events"][0], runs[1].extra["events"][0]
+    assert (e1.kind, e1.limit, e1.side) == ("impact", "rocker", "lower")
+    assert e1.time == pytest.approx(e0.time, abs=1e-15)
+    assert e1.jump == pytest.approx(e0.jump, rel=1e-12)
+    np.testing.assert_allclose(runs[1].z, runs[0].z, rtol=0, atol=1e-12)
+    # The kernel ran every period until the case came within twice its reach of the
+    # limit (never after: in contact it steps); at least half of those before the impact.
+    assert len(calls) >= 0.5 * e0.time / T
+    assert len(calls) < e0.time / T + 1
