@@ -434,7 +434,10 @@ class _Runner:
             before = z
             z, P, lost = s.impact(z, u, on)
             case.dissipated += lost
-            impacted = [r for r, Pr in zip(on, P) if Pr > 0] or list(located)
+            # Every row moving in is struck (as MuJoCo sees each row enter), its impulse
+            # possibly 0: with dependent rows (equal gradients) the LCP's impulse falls on
+            # one of them only.
+            impacted = [r for r, Pr in zip(on, P) if Pr > 0 or gd[r] < -AT_REST]
             self._record(case, t, impacted, "impact", before, z, lost, residual)
             gd = s.gdot(z)[0]
         rest = [r for r in on if abs(gd[r]) <= AT_REST or r in case.active]

@@ -498,3 +498,24 @@ def test_free_periods_run_whole_and_only_those_near_a_limit_are_stepped(tmp_path
     # limit (never after: in contact it steps); at least half of those before the impact.
     assert len(calls) >= 0.5 * e0.time / T
     assert len(calls) < e0.time / T + 1
+
+
+def test_dependent_rows_moving_in_are_each_an_impact(free_pendulum):
+    # Two limits on the same hinge at the same bound (equal gradients: a singular
+    # Delassus matrix, as the Robotiq's two driver rows): the plastic impulse is unique
+    # in sum only and the LCP puts it on one row, but both rows move in and MuJoCo sees
+    # both enter, so both are impacts; the loss is counted once.
+    nm, p, _ = free_pendulum
+    rows = LimitRows(nm, [UnilateralLimit("joint", "a", th, THETA_L, np.inf),
+                          UnilateralLimit("joint", "b", th, THETA_L, np.inf)])
+    h, theta0 = 1e-3, 1.0
+    res = _run(_stepper(nm, p, rows, "redundant", h),
+               _start(nm, p, [theta0, L_ * np.sin(theta0), -L_ * np.cos(theta0)], [0.0],
+                      "redundant"), np.zeros(0), 0.5, h, 0.05)
+    ev = res.extra["events"][0]
+    assert sorted((e.kind, e.limit) for e in ev) == [("impact", "a"), ("impact", "b")]
+    drop = M_ * G_ * L_ * (np.cos(THETA_L) - np.cos(theta0))
+    # Each row's rate jumps by the whole pre-impact rate (plastic), the loss once.
+    for e in ev:
+        assert e.jump == pytest.approx(np.sqrt(2 * drop / I_), rel=1e-8)
+    assert sum(e.dissipated for e in ev) == pytest.approx(drop, rel=1e-8)
