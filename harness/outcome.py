@@ -27,6 +27,9 @@ class Outcome(str, enum.Enum):
     NEAR_SINGULAR = "near_singular"
     DRIFTED = "drifted"
     START_OUTSIDE_LIMIT = "start_outside_limit"
+    LCP_FAILED = "lcp_failed"
+    ZENO = "zeno"
+    SINGULAR_CONTACT = "singular_contact"
 
 
 #: The outcomes of a healthy run (the others, and a mechanism's own labels, are failures).
@@ -53,6 +56,12 @@ MESSAGES = {
                                  "by name after ':') by more than round-off (ON_LIMIT), "
                                  "so no model's run from it is of the mechanism: every model "
                                  "fails the case at t = 0, its violation in max_penetration",
+    Outcome.LCP_FAILED: "the exact model's impact or contact LCP had no complementary "
+                        "solution (the case stopped there; the others ran on)",
+    Outcome.ZENO: "the exact model met more events in one step than it takes (a Zeno run of "
+                  "impacts or an event loop; the case stopped there)",
+    Outcome.SINGULAR_CONTACT: "the exact model's held limit rows or mass matrix were "
+                              "singular (the case stopped there)",
 }
 
 

@@ -76,7 +76,8 @@ from .integrators import ETDRK4, ZOHResult, steps_per
 from .numeric import NumericModel
 
 __all__ = ["UnilateralLimit", "LimitRows", "HybridStepper", "Event", "solve_lcp",
-           "integrate_hybrid", "ON_LIMIT", "AT_REST", "START_OUTSIDE_LIMIT", "start_outside"]
+           "integrate_hybrid", "ON_LIMIT", "AT_REST", "START_OUTSIDE_LIMIT", "start_outside",
+           "LCPError", "ZenoError", "NUMERICAL_FAILURES"]
 
 #: |g| within which a row counts as on its limit (rad or m): the candidates of an impact
 #: or contact LCP. Located events leave |g| at round-off (~1e-16); a drift below this in
@@ -93,6 +94,33 @@ ROOT_ITERATIONS = 60
 #: least g0 - T|gdot0| - T|change|/2 > g0 - reach, so a clearance of 1 is exact; 2 leaves
 #: the same again for gdd varying within the period (a heuristic there, not a bound).
 PERIOD_CLEARANCE = 2.0
+
+
+class LCPError(ValueError):
+    """No complementary set of an impact or contact LCP (:func:`solve_lcp`): the case
+    fails as ``lcp_failed``."""
+
+
+class ZenoError(RuntimeError):
+    """More events in one step than :data:`MAX_EVENTS_PER_STEP` (a Zeno run of impacts,
+    or an event loop): the case fails as ``zeno``."""
+
+
+#: Events one step may hold before its case fails as ``zeno``.
+MAX_EVENTS_PER_STEP = 64
+
+#: The failure label of each numerical failure of the hybrid integration of one case (the
+#: others run on): an LCP without a solution, a Zeno step, a singular held set's
+#: Delassus matrix or mass matrix.
+NUMERICAL_FAILURES = {LCPError: "lcp_failed", ZenoError: "zeno",
+                      np.linalg.LinAlgError: "singular_contact"}
+
+
+def _failure_of(exc: Exception) -> str:
+    for kind, label in NUMERICAL_FAILURES.items():
+        if isinstance(exc, kind):
+            return label
+    raise exc
 
 
 @dataclass(frozen=True)
@@ -112,8 +140,8 @@ class UnilateralLimit:
 class Event:
     """One event of a case: ``time``, ``limit`` (name), ``side`` ('lower'/'upper'),
     ``kind`` ('impact', 'release', 'contact' when a row joins the contact set without
-    an impulse, or 'outside' for a start beyond the limit: the case fails there), ``jump`` (the change of the row's value rate, d value/dt, across the
-    event), ``dissipated`` (kinetic energy lost, (v- - v+)^T M (v- - v+)/2),
+    an impulse, or 'outside' for a start beyond the limit: the case fails there),
+    ``jump`` (the change of the row's value rate, d value/dt, across the event), ``dissipated`` (kinetic energy lost, (v- - v+)^T M (v- - v+)/2),
     ``residual`` (|event function| at the located time)."""
 
     time: float
@@ -154,7 +182,7 @@ def solve_lcp(D: np.ndarray, q: np.ndarray, *, tol: float = 1e-12) -> tuple[np.n
                 return np.maximum(x, 0.0), w
             if best is None or viol < best[0]:
                 best = (viol, x, w)
-    raise ValueError(f"LCP: no complementary set within {tol:g} (best violation {best[0]:.3g})")
+    raise LCPError(f"LCP: no complementary set within {tol:g} (best violation {best[0]:.3g})")
 
 
 class LimitRows:
@@ -453,7 +481,7 @@ class _Runner:
         """One step of size `h` of one case from time `t`, through its events."""
         s = self.s
         left = h
-        for _ in range(64):
+        for _ in range(MAX_EVENTS_PER_STEP):
             active = list(case.active)
             z1 = s.step(z, u, active, left)
             g0, g1 = s.g(z)[0], s.g(z1)[0]
@@ -505,7 +533,8 @@ class _Runner:
                 return z1
             z = zt
             left -= dt
-        raise RuntimeError(f"unilateral: more than 64 events in one step at t = {t:g}")
+        raise ZenoError(f"unilateral: more than {MAX_EVENTS_PER_STEP} events in one step at "
+                        f"t = {t:g}")
 
 
 #: The failure label of a start beyond a limit (:func:`start_outside`); the same string
@@ -572,7 +601,10 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                                          "outside"))
             failure[b], failed_at[b], alive[b] = outside[b], 0.0, False
             continue
-        z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
+        try:
+            z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
+        except tuple(NUMERICAL_FAILURES) as exc:
+            failure[b], failed_at[b], alive[b] = _failure_of(exc), 0.0, False
     Z = np.empty((nb, nsample, z.shape[1]))
     U = np.empty((nb, nsample, u.shape[1]))
     Z[:, 0], U[:, 0] = z, u
@@ -582,6 +614,18 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
         z_start = z.copy()
         if k % per_sample == 0:
             U[:, k // per_sample] = u
+        todo = alive.copy()
+        # A numerical failure of one case (NUMERICAL_FAILURES) fails that case at the
+        # period's end, frozen at its start; the others run on.
+        broken: dict[int, str] = {}
+
+        def guarded(b, fn):
+            try:
+                return fn()
+            except tuple(NUMERICAL_FAILURES) as exc:
+                broken[int(b)] = _failure_of(exc)
+                todo[b] = False
+                return z[b:b + 1]
         if k:
             # The held input jumps here: the contact set is settled again.
             # A row the re-settle drops (its multiplier tensile under the new input)
@@ -589,15 +633,17 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
             for b in np.flatnonzero(alive):
                 if cases[b].active:
                     zb = z[b:b + 1]
-                    kept = stepper.contact_set(zb, u[b:b + 1], cases[b].active)
+                    kept = guarded(b, lambda: stepper.contact_set(zb, u[b:b + 1],
+                                                                 cases[b].active))
+                    if b in broken:
+                        continue
                     dropped = [r for r in cases[b].active if r not in kept]
                     cases[b].active = kept
                     runner._record(cases[b], t, dropped, "release", zb, zb)
-        todo = alive.copy()
         if period_kernel is not None:
             # Free cases: the whole period compiled; those that come near a limit in it
             # redo it below, step by step.
-            fr = np.flatnonzero(alive & np.array([not c.active for c in cases]))
+            fr = np.flatnonzero(todo & np.array([not c.active for c in cases]))
             if fr.size:
                 zs = z[fr]
                 ze = period_kernel(np.ascontiguousarray(zs), np.ascontiguousarray(u[fr]),
@@ -623,7 +669,8 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                 keep = fr[~cross]
                 z[keep] = zf[~cross]
                 for b in fr[cross]:
-                    z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+                    z[b:b + 1] = guarded(b, lambda: runner.advance(
+                        cases[b], z[b:b + 1], u[b:b + 1], tj, h))
             groups: dict[tuple, list[int]] = {}
             for b in np.flatnonzero(contact):
                 groups.setdefault(tuple(cases[b].active), []).append(int(b))
@@ -632,15 +679,23 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                 # in the step (a row crossed, a multiplier turned) are redone alone.
                 rows_ = np.array(members)
                 zc, uc = z[rows_], u[rows_]
-                z1 = stepper.step(zc, uc, list(active), h)
-                g1 = stepper.g(z1)
-                g1[:, list(active)] = np.inf
-                mu0 = stepper.batch_multipliers(zc, uc, active)
-                mu1 = stepper.batch_multipliers(z1, uc, active)
-                event = np.any(g1 < 0, axis=1) | np.any((mu1 < 0) & (mu0 >= 0), axis=1)
+                try:
+                    z1 = stepper.step(zc, uc, list(active), h)
+                    g1 = stepper.g(z1)
+                    g1[:, list(active)] = np.inf
+                    mu0 = stepper.batch_multipliers(zc, uc, active)
+                    mu1 = stepper.batch_multipliers(z1, uc, active)
+                    event = np.any(g1 < 0, axis=1) | np.any((mu1 < 0) & (mu0 >= 0), axis=1)
+                except tuple(NUMERICAL_FAILURES):
+                    # One case's singular held set: each is redone alone (and fails alone).
+                    z1, event = zc, np.ones(len(rows_), dtype=bool)
                 z[rows_[~event]] = z1[~event]
                 for b in rows_[event]:
-                    z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+                    z[b:b + 1] = guarded(b, lambda: runner.advance(
+                        cases[b], z[b:b + 1], u[b:b + 1], tj, h))
+        for b, label in broken.items():
+            failure[b], failed_at[b], alive[b] = label, (k + 1) * control_period, False
+            z[b] = z_start[b]
         idx = np.flatnonzero(alive)
         reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
         if check is not None and idx.size:

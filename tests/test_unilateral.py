@@ -519,3 +519,32 @@ def test_dependent_rows_moving_in_are_each_an_impact(free_pendulum):
     for e in ev:
         assert e.jump == pytest.approx(np.sqrt(2 * drop / I_), rel=1e-8)
     assert sum(e.dissipated for e in ev) == pytest.approx(drop, rel=1e-8)
+
+
+@pytest.mark.parametrize("exc, label", [("LCPError", "lcp_failed"), ("ZenoError", "zeno"),
+                                        ("LinAlgError", "singular_contact")])
+def test_a_numerical_failure_fails_its_case_only(free_pendulum, monkeypatch, exc, label):
+    # Two cases falling onto the limit at different times; the first impact (of the case
+    # that strikes first) raises the failure: that case fails alone, named, frozen at
+    # its period's start, and the other runs on to its own impact.
+    import reduced_model.unilateral as uni
+    error = np.linalg.LinAlgError if exc == "LinAlgError" else getattr(uni, exc)
+    nm, p, rows = free_pendulum
+    h = 1e-3
+    st = _stepper(nm, p, rows, "redundant", h)
+    z0 = np.concatenate([_start(nm, p, [a, L_ * np.sin(a), -L_ * np.cos(a)], [0.0],
+                                "redundant") for a in (0.6, 1.0)])
+    real, calls = uni.HybridStepper.impact, []
+
+    def impact(self, z, u, cand):
+        calls.append(1)
+        if len(calls) == 1:
+            raise error("made to fail")
+        return real(self, z, u, cand)
+    monkeypatch.setattr(uni.HybridStepper, "impact", impact)
+    res = _run(st, z0, np.zeros(0), 0.5, h, 0.05)
+    # theta0 = 0.6 strikes first (the shorter fall): it fails; theta0 = 1.0 goes on.
+    assert list(res.failure) == [label, ""]
+    assert 0 < res.failed_at[0] < 0.5 and np.isnan(res.failed_at[1])
+    assert res.extra["events"][0] == []
+    assert [e.kind for e in res.extra["events"][1]] == ["impact"]
