@@ -401,8 +401,12 @@ class HybridStepper:
 def _illinois(f, f0: float, f1: float, *, tol: float) -> tuple[float, float]:
     """The root theta in (0, 1] of f with f(0) = f0 >= 0 > f1 = f(1), by the Illinois
     variant of regula falsi; returns (theta, f(theta)) with |f| at round-off or the
-    bracket at one ulp."""
+    bracket at one ulp. A non-finite f at an iterate (or at an end) lies on neither side:
+    the search stops and returns (NaN, that value), no root to keep (the caller skips the
+    event; the period's end then fails the case as non-finite)."""
     a, fa, b, fb = 0.0, f0, 1.0, f1
+    if not (np.isfinite(fa) and np.isfinite(fb)):
+        return float("nan"), fb if not np.isfinite(fb) else fa
     side = 0
     theta, ft = b, fb
     for _ in range(ROOT_ITERATIONS):
@@ -410,6 +414,8 @@ def _illinois(f, f0: float, f1: float, *, tol: float) -> tuple[float, float]:
         if not a < theta < b:
             theta = 0.5 * (a + b)
         ft = f(theta)
+        if not np.isfinite(ft):
+            return float("nan"), ft
         if abs(ft) <= tol or b - a <= 4 * np.finfo(float).eps:
             break
         if ft >= 0:
@@ -487,14 +493,15 @@ class _Runner:
             g0, g1 = s.g(z)[0], s.g(z1)[0]
             cands = []   # (theta, row, kind, |event function| there)
             for r in range(len(g1)):
-                if r in active or g1[r] >= 0:
+                if r in active or not g1[r] < 0:    # clear, or not finite: no crossing
                     continue
                 if g0[r] > 0:
                     def f(th, r=r):
                         return float(s.g(s.step(z, u, active, th * left))[0, r])
                     tol = 4 * np.finfo(float).eps * max(1.0, abs(self.R.bound[r]))
                     th, ft = _illinois(f, g0[r], g1[r], tol=tol)
-                    cands.append((th, r, "impact", abs(ft)))
+                    if np.isfinite(th):
+                        cands.append((th, r, "impact", abs(ft)))
                 else:
                     # On (or through) the limit at the step's start and going in.
                     cands.append((0.0, r, "impact", abs(g0[r])))
@@ -508,7 +515,8 @@ class _Runner:
                                                        active)[j])
                         tol = 1e-14 * max(1.0, abs(mu0[j]))
                         th, ft = _illinois(f, mu0[j], mu1[j], tol=tol)
-                        cands.append((th, r, "release", abs(ft)))
+                        if np.isfinite(th):
+                            cands.append((th, r, "release", abs(ft)))
             if not cands:
                 case.max_violation = max(case.max_violation, float(-min(g1.min(initial=0), 0)))
                 return z1

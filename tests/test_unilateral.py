@@ -548,3 +548,16 @@ def test_a_numerical_failure_fails_its_case_only(free_pendulum, monkeypatch, exc
     assert 0 < res.failed_at[0] < 0.5 and np.isnan(res.failed_at[1])
     assert res.extra["events"][0] == []
     assert [e.kind for e in res.extra["events"][1]] == ["impact"]
+
+
+def test_the_event_locator_stops_on_a_non_finite_value():
+    from reduced_model.unilateral import _illinois
+    # f = 0.5 - theta, but NaN beyond theta = 0.3: a NaN is on neither side, so the
+    # search stops with no root (theta NaN) instead of bracketing towards it.
+    th, ft = _illinois(lambda t: 0.5 - t if t < 0.3 else np.nan, 0.5, -0.5, tol=1e-15)
+    assert np.isnan(th) and np.isnan(ft)
+    th, _ = _illinois(lambda t: 0.5 - t, 0.5, np.nan, tol=1e-15)
+    assert np.isnan(th)
+    # A finite f: the root to round-off.
+    th, ft = _illinois(lambda t: 0.5 - t, 0.5, -0.5, tol=1e-15)
+    assert th == pytest.approx(0.5, abs=1e-15) and abs(ft) <= 1e-15
