@@ -153,36 +153,73 @@ class Event:
     residual: float = 0.0
 
 
+#: Above this many rows an LCP is solved as its convex QP (NNLS on a Cholesky factor)
+#: instead of enumerating its 2^k active sets.
+LCP_ENUMERATE_ROWS = 8
+
+
 def solve_lcp(D: np.ndarray, q: np.ndarray, *, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
-    """Solve w = D x + q, x >= 0, w >= 0, x.w = 0 exactly by enumerating the active sets
-    (smallest first): returns (x, w). D is a Delassus matrix A W A^T, symmetric positive
-    semi-definite; with D positive definite the solution is unique. Raises
-    ValueError when no set is feasible to `tol` (relative to the data's scale)."""
+    """Solve w = D x + q, x >= 0, w >= 0, x.w = 0: returns (x, w). D is a Delassus matrix
+    A W A^T, symmetric positive semi-definite; with D positive definite the solution is
+    unique. The rows are first scaled by sqrt(D_ii) (x_i sqrt(D_ii), w_i / sqrt(D_ii)),
+    so rows of other units (a joint's and a tendon's, a light and a heavy link) meet one
+    tolerance alike; then up to :data:`LCP_ENUMERATE_ROWS` rows the active sets are
+    enumerated (smallest first) and solved exactly, above it the convex QP
+    min x^T D x / 2 + q^T x, x >= 0 (whose KKT conditions are the LCP) is solved by NNLS
+    on a Cholesky factor. Raises :class:`LCPError` when no set is complementary to `tol`
+    (relative to the scaled data's scale)."""
     q = np.asarray(q, dtype=float)
-    k = len(q)
-    scale = max(1.0, float(np.max(np.abs(q), initial=0.0)),
-                float(np.max(np.abs(D), initial=0.0)))
+    D = np.asarray(D, dtype=float)
+    d = np.sqrt(np.clip(np.diag(D), 0.0, None)) if len(q) else np.zeros(0)
+    d = np.where(d > 0, d, 1.0)
+    Ds, qs = D / np.outer(d, d), q / d
+    k = len(qs)
+    scale = max(1.0, float(np.max(np.abs(qs), initial=0.0)),
+                float(np.max(np.abs(Ds), initial=0.0)))
+
+    def violation(x, S):
+        w = Ds @ x + qs
+        free = np.ones(k, dtype=bool)
+        free[S] = False
+        return w, max(float(np.max(-x, initial=0.0)), float(np.max(-w[free], initial=0.0)),
+                      float(np.max(np.abs(w[~free]), initial=0.0)))
+
+    def done(x, w, S):
+        w = w.copy()
+        w[S] = 0.0
+        return np.maximum(x, 0.0) / d, w * d
+
+    if k > LCP_ENUMERATE_ROWS:
+        from scipy.optimize import nnls
+        try:
+            L = np.linalg.cholesky(Ds + 1e-14 * np.eye(k))
+        except np.linalg.LinAlgError as exc:
+            raise LCPError(f"LCP: the Delassus matrix of {k} rows is not positive "
+                           f"semi-definite") from exc
+        # x^T D x / 2 + q^T x = |L^T x + L^-1 q|^2 / 2 + const.
+        x = nnls(L.T, -np.linalg.solve(L, qs), maxiter=50 * k)[0]
+        S = list(np.flatnonzero(x > 0))
+        w, viol = violation(x, S)
+        if viol <= 1e-9 * scale:
+            return done(x, w, S)
+        raise LCPError(f"LCP: NNLS of {k} rows not complementary (violation {viol:.3g})")
     best = None
     for size in range(k + 1):
         for S in itertools.combinations(range(k), size):
             S = list(S)
             x = np.zeros(k)
             if S:
-                DS = D[np.ix_(S, S)]
+                DS = Ds[np.ix_(S, S)]
                 try:
-                    x[S] = np.linalg.solve(DS, -q[S])
+                    x[S] = np.linalg.solve(DS, -qs[S])
                 except np.linalg.LinAlgError:
-                    x[S] = np.linalg.lstsq(DS, -q[S], rcond=None)[0]
-            w = D @ x + q
-            viol = max(float(np.max(-x, initial=0.0)),
-                       float(np.max(-np.delete(w, S), initial=0.0)),
-                       float(np.max(np.abs(w[S]), initial=0.0)))
+                    x[S] = np.linalg.lstsq(DS, -qs[S], rcond=None)[0]
+            w, viol = violation(x, S)
             if viol <= tol * scale:
-                w[S] = 0.0
-                return np.maximum(x, 0.0), w
-            if best is None or viol < best[0]:
-                best = (viol, x, w)
-    raise LCPError(f"LCP: no complementary set within {tol:g} (best violation {best[0]:.3g})")
+                return done(x, w, S)
+            if best is None or viol < best:
+                best = viol
+    raise LCPError(f"LCP: no complementary set within {tol:g} (best violation {best:.3g})")
 
 
 class LimitRows:

@@ -561,3 +561,29 @@ def test_the_event_locator_stops_on_a_non_finite_value():
     # A finite f: the root to round-off.
     th, ft = _illinois(lambda t: 0.5 - t, 0.5, -0.5, tol=1e-15)
     assert th == pytest.approx(0.5, abs=1e-15) and abs(ft) <= 1e-15
+
+
+def test_the_lcp_is_solved_in_scaled_rows_and_by_its_qp_above_eight_rows(monkeypatch):
+    import reduced_model.unilateral as uni
+    # Rows of very different scale (a light link's row and a heavy one's): D =
+    # diag(1e-8, 1e4), q = (-1e-12, -1). Both rows press: x = (1e-4, 1e-4) exactly. An
+    # unscaled tolerance of 1e-12 x max|D| = 1e-8 took x_0 = 0 (its w_0 = -1e-12 looked
+    # complementary); in rows scaled by sqrt(D_ii) it is found.
+    x, w = solve_lcp(np.diag([1e-8, 1e4]), np.array([-1e-12, -1.0]))
+    np.testing.assert_allclose(x, [1e-4, 1e-4], rtol=1e-12)
+    # Twelve rows: the QP (NNLS) against the exact enumeration (forced) of the same LCP,
+    # with some rows pressed and some free.
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(12, 12))
+    D = A @ A.T + 0.1 * np.eye(12)
+    x_true = np.where(rng.random(12) < 0.5, rng.random(12) + 0.1, 0.0)
+    w_true = np.where(x_true > 0, 0.0, rng.random(12) + 0.1)
+    q = w_true - D @ x_true
+    x_qp, w_qp = solve_lcp(D, q)
+    monkeypatch.setattr(uni, "LCP_ENUMERATE_ROWS", 12)
+    x_en, w_en = solve_lcp(D, q)
+    # The LCP of a positive definite D has one solution: both find it, to the solves'
+    # round-off (cond(D) ~ 1e3 here: 1e-10 leaves three orders).
+    np.testing.assert_allclose(x_en, x_true, atol=1e-10)
+    np.testing.assert_allclose(x_qp, x_true, atol=1e-10)
+    np.testing.assert_allclose(w_qp, w_true, atol=1e-10)
