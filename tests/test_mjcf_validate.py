@@ -383,3 +383,25 @@ def test_a_start_beyond_a_limit_fails_every_model_at_t0_with_its_violation(tmp_p
         # Frozen at the start.
         np.testing.assert_allclose(tr.z[:, -1, m.column["rocker"]],
                                    start.reported[:, m.column["rocker"]], atol=1e-12)
+
+
+def test_the_event_columns_are_only_for_a_mechanism_with_limits(tmp_path):
+    # The five-bar declares no limits: its case_health.csv keeps the columns it had
+    # before limits (the file unchanged), while the crank-rocker's (a range on the rocker)
+    # carries the four event columns after them.
+    out = tmp_path / "fb"
+    res = run_cli("validate", "--mechanism", "fivebar", "--cases", "2", "--duration", "0.2",
+                  "--workers", "1", "--no-logs", "--seed", "1", "--out", out)
+    assert res.returncode == 0, res.stderr
+    with open(out / "case_health.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    before = ["case", "model", "outcome", "failed_at", "min_conditioning",
+              "t_min_conditioning", "max_residual", "failure_detail", "start_shift",
+              "start_shift_coordinate"]
+    assert header == before
+    from harness.outputs.cases import EVENT_COLUMNS
+    out = tmp_path / "cr"
+    res = run_cli("validate", "--mjcf", CRANK_ROCKER, *SHORT, "--out", out)
+    assert res.returncode == 0, res.stderr
+    with open(out / "case_health.csv", newline="") as fh:
+        assert next(csv.reader(fh)) == before + list(EVENT_COLUMNS)

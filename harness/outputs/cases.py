@@ -20,10 +20,11 @@ the smallest condition (3) measure over the run and when, the largest |F(q)|, an
 the assembly moved the start: from the reference (keyframe, qpos0, nominal state) with the
 case's independent offsets to the start that closes the loops, the largest move of a
 dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coordinate``);
-then, for a mechanism with limits (empty otherwise), the limit events (``limit_events``:
-the exact model's impacts and releases, MuJoCo's entries), the first one's time
-(``first_event_time``), the largest penetration past the exact bound
-(``max_penetration``) and the first event's jump of the limit's rate (``velocity_jump``).
+then, for a mechanism with limits only (the others' files are unchanged), the limit
+events (``limit_events``: the exact model's impacts, MuJoCo's entries; releases and
+contacts are not counted), the first one's time (``first_event_time``), the largest
+penetration past the exact bound over every event, a start beyond a limit's included
+(``max_penetration``), and the first one's jump of the limit's rate (``velocity_jump``).
 """
 
 from __future__ import annotations
@@ -43,8 +44,8 @@ from ..studies.validate import ChunkResult
 
 __all__ = ["CaseTable", "initial_columns", "EVENT_COLUMNS"]
 
-#: case_health.csv's limit-event columns (after every earlier column; empty for a
-#: mechanism without limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
+#: case_health.csv's limit-event columns (after every earlier column; only for a
+#: mechanism with limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
 EVENT_COLUMNS = ("limit_events", "first_event_time", "max_penetration", "velocity_jump")
 
 
@@ -148,6 +149,9 @@ class CaseTable:
 
     def _health(self, part: ChunkResult):
         shift, coordinate = start_shift(self.mechanism, self.config.nominal[0], part.initial)
+        # The event columns for a mechanism with limits only (the others' files are
+        # unchanged), empty for a model that records no events.
+        events = any(o.limit_events is not None for o in part.outcomes.values())
         for local, case in enumerate(part.ids):
             for model, o in part.outcomes.items():
                 yield {"case": int(case), "model": model, "outcome": o.outcome[local],
@@ -160,7 +164,8 @@ class CaseTable:
                        "start_shift": _fmt(shift[local]),
                        "start_shift_coordinate": coordinate[local],
                        **{name: ("" if getattr(o, name) is None else
-                                 _fmt(getattr(o, name)[local])) for name in EVENT_COLUMNS}}
+                                 _fmt(getattr(o, name)[local]))
+                          for name in (EVENT_COLUMNS if events else ())}}
 
     # -- files -------------------------------------------------------------------------
     def write_part(self, part: ChunkResult) -> None:

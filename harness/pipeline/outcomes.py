@@ -42,10 +42,11 @@ class CaseOutcomes(CaseArrays):
     #: ':' (the limit, contact or MuJoCo warning by name), '' when none.
     failure_detail: np.ndarray | None = None
     #: A mechanism with limits (None otherwise): per case the number of limit events
-    #: (the exact model's impacts and releases; MuJoCo's entries into a limit), the first
-    #: one's time (s, NaN when none), the largest penetration past the exact bound (the
-    #: limit's unit; round-off for the exact model) and the first event's jump of the
-    #: limit's rate (d value/dt after less before).
+    #: (the exact model's impacts; MuJoCo's entries into a limit: the two that match one
+    #: to one), the first one's time (s, NaN when none), the largest penetration past the
+    #: exact bound over every event, a start beyond a limit's included (the limit's
+    #: unit; round-off for the exact model) and the first one's jump of the limit's rate
+    #: (d value/dt after less before).
     limit_events: np.ndarray | None = None
     first_event_time: np.ndarray | None = None
     max_penetration: np.ndarray | None = None
@@ -120,7 +121,7 @@ def _event_columns(events) -> dict:
     count, first, pen, jump = np.zeros(n, dtype=int), np.full(n, np.nan), np.zeros(n), \
         np.full(n, np.nan)
     for b, case in enumerate(events):
-        kept = [e for e in case if e[3] in ("impact", "release", "entry")]
+        kept = [e for e in case if e[3] in ("impact", "entry")]
         count[b] = len(kept)
         if kept:
             first[b], jump[b] = kept[0][0], kept[0][4]
