@@ -61,7 +61,8 @@ EVENT_WINDOW_STEPS = 40
 #: differ by the step's error on the approach and one step of detection.
 EVENT_TIME_STEPS = 2
 #: MuJoCo's velocity jump (its limit's rate EVENT_WINDOW_STEPS steps after the entry
-#: less the rate at it) must be within this fraction of the exact plastic impact's.
+#: less the rate at the step before it) must be within this fraction of the exact
+#: plastic impact's (an unresolved entry, too near the run's end, NaN: never within).
 EVENT_JUMP_REL = 0.05
 
 
@@ -381,7 +382,8 @@ def events_agree(exact, mujoco, dt: float) -> np.ndarray:
         for e, f in zip(hits, mj):
             out[b] &= (e[1], e[2]) == (f[1], f[2])
             out[b] &= abs(e[0] - f[0]) <= EVENT_TIME_STEPS * dt
-            out[b] &= abs(e[4] - f[4]) <= EVENT_JUMP_REL * abs(e[4])
+            # NaN (an unresolved entry) compares False: not matched.
+            out[b] &= bool(abs(e[4] - f[4]) <= EVENT_JUMP_REL * abs(e[4]))
     return out
 
 

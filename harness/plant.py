@@ -18,8 +18,11 @@ A mechanism with limits (``ModelSpec.limits``) is stepped one MuJoCo step at a t
 its limits watched at every step (:class:`LimitMonitor`): when a limit's distance to the
 exact model's bound turns negative (MuJoCo's limit row is then active and pushing), the
 entry time (interpolated linearly between the two steps), the largest penetration and
-the velocity jump (the limit's rate after :data:`~harness.comparison.EVENT_WINDOW_STEPS`
-steps less its rate at the entry) are recorded as the run's events.
+the velocity jump (the limit's rate :data:`~harness.comparison.EVENT_WINDOW_STEPS`
+steps after the entry less its rate at the step before it, the limit not yet acting)
+are recorded as the run's events. An entry within that many steps of the run's end (or
+of its case's failure) has no measured jump: it is unresolved, its jump NaN, and it
+matches no exact impact (:func:`~harness.comparison.events_agree`).
 """
 
 from __future__ import annotations
@@ -458,6 +461,11 @@ class LimitMonitor:
         self.g = np.where(alive[:, None], g, self.g)
 
     def events(self) -> np.ndarray:
+        """The events per case; an entry whose jump was never measured (the run or the
+        case ended within the window after it) has its jump NaN: unresolved."""
+        for b, i, _ in self._pending:
+            self._events[b][i][4] = float("nan")
+        self._pending = []
         return event_array([[tuple(e[:6]) for e in case] for case in self._events])
 
 

@@ -405,3 +405,33 @@ def test_the_event_columns_are_only_for_a_mechanism_with_limits(tmp_path):
     assert res.returncode == 0, res.stderr
     with open(out / "case_health.csv", newline="") as fh:
         assert next(csv.reader(fh)) == before + list(EVENT_COLUMNS)
+
+
+def test_an_entry_too_near_the_end_to_measure_its_jump_is_unresolved(tmp_path):
+    # MuJoCo's jump is its limit's rate EVENT_WINDOW_STEPS steps after the entry: an
+    # entry in the last steps of a run has none. It is recorded with a NaN jump, and
+    # matches no exact impact (it used to keep -rate_before, the whole plastic jump, and
+    # so matched whatever MuJoCo's limit then did).
+    from harness.comparison import events_agree
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.plant import LimitMonitor
+    from harness.runs import start_of
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.3 0.3"', "narrow.xml")
+    m = mjcf_mechanism(path)
+    params = m.model.presets["file"]
+    z = start_of(m, params, np.zeros((1, len(m.defaults.region)))).reported.copy()
+    rocker = m.column["rocker"]
+    nc = len(m.coordinates)
+    z[0, rocker], z[0, nc + rocker] = -0.2999, -4.0      # 1e-4 rad inside, moving in
+    dt = 1.25e-4
+    mon = LimitMonitor.of(m, params, z, dt)
+    z1 = z.copy()
+    z1[0, rocker] = -0.3004                              # through it in one step
+    mon.after_step(z1, dt, np.ones(1, dtype=bool))
+    (entry,) = mon.events()[0]
+    assert entry[1:4] == ("rocker", "lower", "entry")
+    # Interpolated linearly: 1e-4 of the 5e-4 travelled, a fifth of the step.
+    assert entry[0] == pytest.approx(0.2 * dt, rel=1e-6)
+    assert np.isnan(entry[4])
+    exact = [((entry[0], "rocker", "lower", "impact", 4.0, 0.0),)]
+    assert not events_agree(exact, [(entry,)], dt)[0]
