@@ -49,20 +49,33 @@ AGREE = (Verdict.CONSISTENT.value, Verdict.SAME_FAILURE.value)
 #: The model every reduced model is compared with first: MuJoCo at the accurate settings.
 REFERENCE_MODEL = "mujoco"
 
-#: Around each event of the exact model (a limit's impact or release) the samples within
-#: this many MuJoCo steps (of the pair's coarsest MuJoCo level) are left out of the
-#: comparison: MuJoCo's soft limit acts over its solref time constant (4 steps at the
-#: accurate settings: a critically damped approach leaves (1 + 10) e^-10 = 5e-4 of the
-#: rate after 40 steps), and across it its step is first order, so neither the
-#: discrepancy nor a p = 2 extrapolation there says anything about MuJoCo's physics.
+#: Around each event of the exact model (a limit's impact, release or contact) the
+#: samples within this many MuJoCo steps (of the pair's coarsest MuJoCo level) are left
+#: out of the verdict's comparison (not of a tolerance's): MuJoCo's soft limit acts over
+#: its solref time constant tau = 4 steps at the accurate settings, and across it its
+#: step is first order. At the accurate damping ratio zeta = 30 (LIMIT_DAMPRATIO) the
+#: limit's fast mode decays at about 2/tau, so 40 steps = 10 tau leave e^-20 of it; the
+#: slow mode (rate omega/(2 zeta), lasting ~2 zeta^2 tau = 1800 tau) carries the creep
+#: out of the limit at ~1/(4 zeta^2) = 2.8e-4 of the impact velocity, which no window
+#: covers: after the first event MuJoCo's error estimate is taken at order 1 instead.
 EVENT_WINDOW_STEPS = 40
 #: MuJoCo's entry into a limit must come within this many of its own (finest) steps of
 #: the exact model's impact: the soft limit starts pushing at the exact bound, so the two
-#: differ by the step's error on the approach and one step of detection.
+#: differ by MuJoCo's error on the approach over |gdot| (the crank-rocker: 1.5e-9 rad at
+#: 4 rad/s, 4e-10 s) and the linear interpolation of the entry within its step
+#: (dt^2 |gdd| / (8 |gdot|), ~1e-8 s): measured 0.5e-9..7.3e-9 s. The detection itself is
+#: exact to a step (g changes sign over the step found), so one step bounds the honest
+#: error and a second covers an approach error shifting the crossing into the
+#: neighbouring step. Not derived per event (stated); the boundary is tested.
 EVENT_TIME_STEPS = 2
 #: MuJoCo's velocity jump (its limit's rate EVENT_WINDOW_STEPS steps after the entry
 #: less the rate at the step before it) must be within this fraction of the exact
 #: plastic impact's (an unresolved entry, too near the run's end, NaN: never within).
+#: The model difference at zeta = 30 is the creep, ~2.8e-4 of the jump (measured
+#: 0.8e-4..3.3e-4 on the crank-rocker), and the jump MuJoCo reads 40 steps on also
+#: carries the motion over those 40 steps under the other forces (the exact rate after
+#: the impact is not sampled then); 5 % is a stated bound two orders above the
+#: measured figures, not derived; at damping ratio 1 (restitution ~0.12) it fails.
 EVENT_JUMP_REL = 0.05
 
 

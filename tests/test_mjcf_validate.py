@@ -435,3 +435,45 @@ def test_an_entry_too_near_the_end_to_measure_its_jump_is_unresolved(tmp_path):
     assert np.isnan(entry[4])
     exact = [((entry[0], "rocker", "lower", "impact", 4.0, 0.0),)]
     assert not events_agree(exact, [(entry,)], dt)[0]
+
+
+def _hinge_rebound(zeta: float, dt: float) -> tuple[float, int]:
+    """A free hinge (no gravity) thrown at 1 rad/s onto its lower limit with the accurate
+    setup's limit (solref (SOLREF_STEPS dt, zeta), ACCURATE_SOLIMP), RK4 at `dt`: its rate
+    0.2 s later (the rebound, or the creep out of the limit) and whether the limit is
+    still active then."""
+    import mujoco
+
+    from harness.mechanisms.from_mjcf import ACCURATE_SOLIMP, SOLREF_STEPS
+    imp = " ".join(f"{v:g}" for v in ACCURATE_SOLIMP)
+    xml = f"""<mujoco><compiler angle="radian"/>
+      <option timestep="{dt}" integrator="RK4" gravity="0 0 0"/>
+      <worldbody><body><joint type="hinge" axis="0 0 1" limited="true" range="-0.1 1"
+        solreflimit="{SOLREF_STEPS * dt} {zeta}" solimplimit="{imp}"/>
+        <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.1" contype="0"
+          conaffinity="0"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    data.qvel[0] = -1.0
+    for _ in range(round(0.2 / dt)):
+        mujoco.mj_step(model, data)
+    return float(data.qvel[0]), int(data.nefc)
+
+
+@pytest.mark.parametrize("dt", [2.5e-4, 1.25e-4])
+def test_mujocos_limit_restitution_at_damping_ratios_1_and_30(dt):
+    from harness.mechanisms.from_mjcf import LIMIT_DAMPRATIO
+    assert LIMIT_DAMPRATIO == 30
+    # The soft limit is a spring-damper that lets go when its force would turn adhesive.
+    # Critically damped (ratio 1), linear: it lets go at 2 tau with e^-2 = 0.135 of the
+    # impact velocity; measured 0.124 at both steps (tau = 4 dt: the same problem in
+    # units of dt), the impedance 0.9999 and RK4's step account for the rest.
+    v1, active1 = _hinge_rebound(1.0, dt)
+    assert 0.10 < v1 < 0.15 and active1 == 0
+    # At ratio 30 the stiffness is 900 times lower (k ~ 1/(tau^2 zeta^2)) and the slow
+    # mode omega/(2 zeta) creeps the limit out over 2 zeta^2 tau = 1800 tau: 0.2 s later
+    # (400 or 800 tau) it still acts, its rate ~ 1/(4 zeta^2) = 2.8e-4 of the impact's
+    # (measured 2.54e-4): the plastic impact the exact model takes, to that figure.
+    v30, active30 = _hinge_rebound(30.0, dt)
+    assert active30 == 1
+    assert 0.8 / (4 * 30**2) < v30 < 1.1 / (4 * 30**2)

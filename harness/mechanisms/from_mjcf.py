@@ -72,7 +72,10 @@ SOLREF_STEPS = 4.0
 #: 1/(4 zeta^2) at a large zeta (measured on a hinge at 1 rad/s, solref (4 dt, zeta),
 #: dt = 2.5e-4, 1.25e-4: zeta 1: 0.147, 0.124; zeta 10: 2.6e-3, 2.2e-3; zeta 30: 3.0e-4,
 #: 2.5e-4). The exact model's impact is plastic: 30 leaves a rebound of 3e-4 of the
-#: impact's velocity, the remaining model difference, stated in the report.
+#: impact's velocity, the remaining model difference, stated in the report. The price:
+#: MuJoCo's limit stiffness goes as 1/(tau^2 zeta^2), so 30 divides it by 900 against
+#: the default ratio 1, and a penetration creeps out over ~2 zeta^2 tau = 1800 tau (the
+#: slow mode) instead of rebounding (test_mjcf_validate's hinge at ratios 1 and 30).
 LIMIT_DAMPRATIO = 30.0
 #: The accurate setup's timestep as a fraction of the file's.
 ACCURATE_FRACTION = 8
@@ -356,7 +359,8 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     sample = SAMPLE_FILE_STEPS * file_dt
     needs_callback = any(a.kind == "harness-dcmotor" for a in dm.actuators)
     limits_text = (f", every limit's solref = ({SOLREF_STEPS:g} dt, {LIMIT_DAMPRATIO:g}) "
-                   "(plastic to a restitution of 3e-4)" if dm.limits else "")
+                   "(plastic to a restitution of 3e-4: the limit's stiffness / 900 against "
+                   "ratio 1, its penetration creeping out over ~1800 tau)" if dm.limits else "")
     accurate_settings = (f"every equality's solref = ({SOLREF_STEPS:g} dt, 1){limits_text}, "
                          f"solimp = {ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
     accurate = PlantSetup(
