@@ -394,7 +394,6 @@ class LimitMonitor:
         n = len(z0)
         self._events: list[list] = [[] for _ in range(n)]
         self._pending: list = []        # (case, event index, time to measure the rate at)
-        self.penetration = np.zeros(n)
         # A row with g0 <= ON_LIMIT starts on its limit, as the exact model counts it
         # (round-off can put g0 at +1e-15 on a limit): no entry is seen on its first
         # step; one moving in (rate inward beyond AT_REST) is entered at t = 0, the
@@ -457,7 +456,6 @@ class LimitMonitor:
         for b in range(len(g)):
             for e in self._events[b]:
                 e[5] = max(e[5], float(pen[b, e[6]]))
-        self.penetration = np.maximum(self.penetration, np.max(pen, axis=1, initial=0.0))
         self.g = np.where(alive[:, None], g, self.g)
 
     def events(self) -> np.ndarray:

@@ -43,7 +43,8 @@ class Trajectories:
     checked_conditioning: np.ndarray | None = None
     #: Per case (object array) the limit events as a tuple of
     #: (time, limit, side, kind, jump, penetration) tuples, or None for a run of a model
-    #: without limits (:func:`harness.runs.limit_events`).
+    #: without limits (the exact model's: :func:`harness.runs.simulate_reduced`; MuJoCo's
+    #: entries: :class:`harness.plant.LimitMonitor`).
     events: np.ndarray | None = None
 
     def per_case(self, fn: Callable[[str, np.ndarray], np.ndarray]) -> "Trajectories":

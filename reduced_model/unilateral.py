@@ -600,13 +600,12 @@ def start_outside(g0: np.ndarray, rows: LimitRows) -> np.ndarray:
 
 def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, duration: float,
                      control_period: float, substeps: int, sample_period: float,
-                     check: Callable | None = None, free_step: Callable | None = None,
+                     check: Callable | None = None,
                      progress: Callable[[float], None] | None = None,
                      period_kernel: Callable | None = None) -> ZOHResult:
     """:func:`~reduced_model.integrators.integrate_zoh` with the limits of `stepper`
-    (module docstring). The cases with no active row take `free_step(z, u)` (the form's
-    batched step; default the stepper's own) and only those that cross a row in the step
-    are redone row by row through their events. ``extra['events']`` holds each case's
+    (module docstring). The cases with no active row take the form's batched step and
+    only those that cross a row in the step are redone row by row through their events. ``extra['events']`` holds each case's
     list of :class:`Event`, ``extra['dissipated']`` the kinetic energy lost at impacts,
     ``extra['max_violation']`` the largest -g seen at a step's end (round-off, or a
     crossing inside a step that no step's end saw).
@@ -627,7 +626,7 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
     nsample = periods // per_sample + 1
     h = control_period / substeps
     free = ETDRK4(stepper.rhs, stepper.linear, h)
-    free_step = free_step or free.step
+    free_step = free.step
     runner = _Runner(stepper)
     cases = [_Case() for _ in range(nb)]
     u = np.asarray(controller(0.0, z), dtype=float)

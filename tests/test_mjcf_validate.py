@@ -477,3 +477,13 @@ def test_mujocos_limit_restitution_at_damping_ratios_1_and_30(dt):
     v30, active30 = _hinge_rebound(30.0, dt)
     assert active30 == 1
     assert 0.8 / (4 * 30**2) < v30 < 1.1 / (4 * 30**2)
+
+
+def test_a_margin_that_leaves_no_room_in_the_range_is_refused(tmp_path):
+    # range -0.1..0.1 less a margin of 0.1 on each side: the exact bounds would meet.
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.1 0.1" margin="0.1"',
+                    "nomargin.xml")
+    res = run_cli("validate", "--mjcf", path, "--out", tmp_path / "r")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "'rocker'" in res.stderr and "leaves no room" in res.stderr
+    assert not (tmp_path / "r").exists()

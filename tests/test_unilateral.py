@@ -197,11 +197,11 @@ def _crank_rocker(tmp_path):
                                                                         'damping="0"')
     path = tmp_path / "cr.xml"
     path.write_text(src)
+    from harness.mechanisms.from_mjcf import exact_limits
     dm = derive_mjcf(path)
     nm = NumericModel(dm.system)
-    lims = [UnilateralLimit(lim.kind, lim.name, lim.value, lim.range[0] + lim.margin,
-                            lim.range[1] - lim.margin) for lim in dm.limits]
-    return dm, nm, LimitRows(nm, lims)
+    # The import's own limits (range less margin), as validate --mjcf holds them.
+    return dm, nm, LimitRows(nm, exact_limits(dm))
 
 
 def test_a_closed_loop_limit_both_forms_agree_and_the_energy_balance_closes(tmp_path):

@@ -243,8 +243,7 @@ class _Watch:
             e = sp.sympify(expr).subs(values).subs(inputs)
             return sp.lambdify(args, e, "numpy")
         # Joint and tendon limits are the exact model's unilateral constraints
-        # (exact_limits): they no longer end a case.
-        self.limits: list = []
+        # (exact_limits): they no longer end a case, and are not watched here.
         by_name = {a.name: a for a in dm.actuators}
         self.forces = [(f"force_limit:{f.name}", compiled(by_name[f.name].force), *f.range)
                        for f in dm.force_limits if f.kind == "actuator" and f.name in by_name]
@@ -265,7 +264,7 @@ class _Watch:
         n = self.nc
         cols = [z[:, k] for k in range(z.shape[1])]
         reason = np.full(z.shape[0], "", dtype=object)
-        for label, fn, lo, hi in self.limits + self.forces:
+        for label, fn, lo, hi in self.forces:
             value = np.broadcast_to(np.asarray(fn(*cols), dtype=float), (z.shape[0],))
             hit = (reason == "") & ((value < lo) | (value > hi))
             reason[hit] = label
@@ -312,6 +311,13 @@ def exact_limits(dm) -> tuple:
     tests/test_mjcf_validate.py), so with a stiff solref MuJoCo's limit is a hard one at
     ``range -+ margin``."""
     from reduced_model.unilateral import UnilateralLimit
+    for lim in dm.limits:
+        lo, hi = lim.range[0] + lim.margin, lim.range[1] - lim.margin
+        if np.isfinite(lo) and np.isfinite(hi) and lo >= hi:
+            raise MjcfError(f"{lim.kind} {lim.name!r}: its range {lim.range[0]:g}..{lim.range[1]:g}"
+                            f" less its margin {lim.margin:g} on each side leaves no room "
+                            f"({lo:g} >= {hi:g}): MuJoCo's limit rows would push from both "
+                            "sides at once", argument="mjcf")
     return tuple(UnilateralLimit(lim.kind, lim.name, lim.value, lim.range[0] + lim.margin,
                                  lim.range[1] - lim.margin) for lim in dm.limits)
 
@@ -388,7 +394,7 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         law = controller
     q_ref = np.asarray(dm.reference.coordinates, dtype=float)
     watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
-    has_watch = bool(watch.limits or watch.forces or watch.contacts)
+    has_watch = bool(watch.forces or watch.contacts)
 
     def spec_of(params):
         import mujoco
