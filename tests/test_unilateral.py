@@ -587,3 +587,21 @@ def test_the_lcp_is_solved_in_scaled_rows_and_by_its_qp_above_eight_rows(monkeyp
     np.testing.assert_allclose(x_en, x_true, atol=1e-10)
     np.testing.assert_allclose(x_qp, x_true, atol=1e-10)
     np.testing.assert_allclose(w_qp, w_true, atol=1e-10)
+
+
+def test_an_active_row_drifted_off_its_limit_stays_in_contact(free_pendulum):
+    # Held on its limit by gravity, a row whose g has drifted to +2e-9 (past ON_LIMIT =
+    # 1e-9: a tendon row held for a long contact drifts at the integrator's error) is
+    # still pressed: the settle keeps it active (it was dropped, without an event).
+    from reduced_model.unilateral import ON_LIMIT, _Case, _Runner
+    nm, p, rows = free_pendulum
+    st = _stepper(nm, p, rows, "redundant", 1e-3)
+    a = THETA_L + 2 * ON_LIMIT
+    z = _start(nm, p, [a, L_ * np.sin(a), -L_ * np.cos(a)], [0.0], "redundant")
+    case = _Case(active=[0])
+    _Runner(st).settle(case, z, np.zeros((1, 0)), 0.1)
+    assert case.active == [0] and case.events == []
+    # A row not active at that distance is off its limit: not a candidate.
+    case = _Case()
+    _Runner(st).settle(case, z, np.zeros((1, 0)), 0.1)
+    assert case.active == [] and case.events == []
