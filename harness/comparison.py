@@ -30,7 +30,7 @@ __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "
            "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit",
            "EVENT_WINDOW_STEPS", "EVENT_TIME_STEPS", "EVENT_JUMP_REL", "event_window",
            "first_event_after",
-           "events_agree", "windowed_samples"]
+           "events_agree", "windowed_samples", "limit_event_warning"]
 
 
 class Verdict(str, enum.Enum):
@@ -361,6 +361,21 @@ def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
         if hits:
             out[b] = t >= hits[0][0] - width
     return out
+
+
+def limit_event_warning(events, study: str) -> str | None:
+    """A warning for a study other than validate (`study`: tune, power, roa, fit) whose
+    exact runs meet a limit (`events`, :attr:`Trajectories.events`): it compares without
+    validate's event window and order-1 estimate. None when no case meets one."""
+    if events is None:
+        return None
+    hit = sum(1 for case in events if _impacts(case))
+    if not hit:
+        return None
+    return (f"{hit} of {len(events)} cases meet a joint or tendon limit (the exact model's "
+            f"impacts, releases or contacts): {study} compares them without validate's event "
+            "window and order-1 error estimate, so its figures there carry MuJoCo's "
+            "first-order soft limit")
 
 
 def windowed_samples(both: np.ndarray, near: np.ndarray) -> np.ndarray:

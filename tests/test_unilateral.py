@@ -605,3 +605,14 @@ def test_an_active_row_drifted_off_its_limit_stays_in_contact(free_pendulum):
     case = _Case()
     _Runner(st).settle(case, z, np.zeros((1, 0)), 0.1)
     assert case.active == [] and case.events == []
+
+
+def test_a_study_without_the_event_window_warns_of_limit_events():
+    from harness.comparison import limit_event_warning
+    events = [(), ((0.1, "rocker", "lower", "impact", 4.0, 0.0),),
+              ((0.0, "rocker", "lower", "contact", 0.0, 0.0),)]
+    text = limit_event_warning(events, "tune")
+    # Two of the three cases meet the limit (an impact; a contact from the start).
+    assert text.startswith("2 of 3 cases meet a joint or tendon limit") and "tune" in text
+    assert limit_event_warning([(), ()], "tune") is None
+    assert limit_event_warning(None, "tune") is None

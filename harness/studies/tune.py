@@ -74,7 +74,7 @@ from reduced_model.codegen import cache_dir
 from reduced_model.control import HeldInputs
 from reduced_model.errors import ArgumentError
 
-from ..comparison import running_samples, worst_by_unit
+from ..comparison import limit_event_warning, running_samples, worst_by_unit
 from ..pipeline.cases import prepare
 from ..pipeline.config import SweepConfig
 from ..pipeline.levels import mujoco_start, reduced_levels
@@ -815,6 +815,9 @@ def tune(config: SweepConfig, *, import_options: Mapping | None = None,
         neighbours = _neighbours(search, chosen, file, grid, solimps, order, costs)
         failing = [e for e in neighbours if not e.meets]
         neighbour = min(failing, key=lambda e: (e.cost, -e.ratio)) if failing else None
+    limits_note = limit_event_warning(search.reference.events, "tune")
+    if limits_note:
+        warnings.append(limits_note)
     if search.reference_error > 0.01 * min(t for t in tolerance.values() if t is not None):
         warnings.append(f"the exact model's own error estimate {search.reference_error:.3g} is "
                         "more than 1 % of the tolerance: the discrepancies carry it")
