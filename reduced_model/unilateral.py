@@ -33,8 +33,8 @@ Events, per case (rows of the batch):
   :math:`\theta` with :math:`g_i(\Phi_{\theta h}(z)) = 0` (:math:`\Phi` the RK4 step) is
   found by the Illinois variant of regula falsi to round-off; the case steps there,
   takes the impact, and goes on with the rest of the step (the fixed step grid is kept).
-* **plastic impact law** (Moreau): every row with :math:`g_i \le` :data:`ON_LIMIT` is a
-  candidate; the impulses :math:`P \ge 0` solve the LCP
+* **plastic impact law** (Moreau): every row with :math:`|g_i| \le` :data:`ON_LIMIT` is a
+  candidate (so is a row in contact, whatever its g); the impulses :math:`P \ge 0` solve the LCP
   :math:`A_y v^+ \ge 0,\ P \ge 0,\ P^T A_y v^+ = 0` with :math:`v^+ = v^- + W A_y^T P`
   (bilateral rows kept: :math:`F_q v^+ = 0`). That is the velocity projected onto the
   tangent cone of the active limits in the mass-matrix metric; the kinetic energy lost is
@@ -47,15 +47,22 @@ Events, per case (rows of the batch):
   over a step: located like an impact on :math:`\mu_i(\Phi_{\theta h}(z))`; the row is
   dropped there.
 
-Simultaneous events are settled together: the LCPs are solved exactly by enumerating
-active sets (:func:`solve_lcp`; the sets of a few limits), never one row at a time.
+Simultaneous events are settled together: the LCPs are solved in rows scaled by
+sqrt(D_ii), exactly by enumerating active sets up to 8 rows and as their convex QP (NNLS)
+above (:func:`solve_lcp`), never one row at a time. Every row on its limit moving in is
+recorded as an impact, its impulse possibly 0 (dependent rows share one impulse). A row
+the contact LCP drops at a control-period boundary (the held input jumps) is a release
+there.
 A case that starts with :math:`|g_i| \le` :data:`ON_LIMIT` starts on the limit: an
 inward velocity is an impact at t = 0, a pressing force a contact phase. A start beyond
 a limit (:math:`g_i < -` :data:`ON_LIMIT`) fails at t = 0 as
 ``start_outside_limit:NAME`` (:func:`start_outside`).
 
-Free cases take the form's own batched step; only the cases in contact or crossing a
-limit in a step are stepped row by row.
+Free cases take the form's own batched step (with a compiled period kernel, a whole
+period at once unless the case comes near a limit in it); only the cases in contact or
+crossing a limit in a step are stepped row by row. A numerical failure of one case (no
+LCP solution, more than :data:`MAX_EVENTS_PER_STEP` events in a step, a singular held set
+or mass matrix) fails that case alone (:data:`NUMERICAL_FAILURES`).
 
 Limitations (stated): a row that enters and leaves within one step (a graze shorter
 than a step) is not seen; the root is that of the RK4 step's continuous extension in
