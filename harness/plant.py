@@ -447,7 +447,10 @@ class LimitMonitor:
         self.rates = np.where(alive[:, None], rates, self.rates)
         keep = []
         for b, i, when in self._pending:
-            if t >= when:
+            if not alive[b]:
+                # The case stopped (failed) before the window closed: unresolved.
+                self._events[b][i][4] = float("nan")
+            elif t >= when:
                 self._events[b][i][4] += float(rates[b, self._events[b][i][6]])
             else:
                 keep.append((b, i, when))

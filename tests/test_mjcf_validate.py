@@ -435,6 +435,11 @@ def test_an_entry_too_near_the_end_to_measure_its_jump_is_unresolved(tmp_path):
     assert np.isnan(entry[4])
     exact = [((entry[0], "rocker", "lower", "impact", 4.0, 0.0),)]
     assert not events_agree(exact, [(entry,)], dt)[0]
+    # The same for a case stopped (failed) within the window: its rate is not measured.
+    mon = LimitMonitor.of(m, params, z, dt)
+    mon.after_step(z1, dt, np.ones(1, dtype=bool))
+    mon.after_step(z1, 50 * dt, np.zeros(1, dtype=bool))
+    assert np.isnan(mon.events()[0][0][4])
 
 
 def _hinge_rebound(zeta: float, dt: float) -> tuple[float, int]:
