@@ -388,12 +388,23 @@ def windowed_samples(both: np.ndarray, near: np.ndarray) -> np.ndarray:
     return out
 
 
+def _rate_after(event, delay: float) -> float:
+    """An exact impact's rate change `delay` after it (its tuple's 7th element, when
+    recorded for that delay), else its instantaneous jump."""
+    after = event[6] if len(event) > 6 else {}
+    for d, jump in after.items():
+        if abs(d - delay) <= 1e-9 * delay:
+            return jump
+    return event[4]
+
+
 def events_agree(exact, mujoco, dt: float) -> np.ndarray:
     """Per case: MuJoCo's entries (`mujoco`, :class:`harness.plant.LimitMonitor`) match
     the exact model's impacts one to one (exact contacts and their MuJoCo counterparts
     left out), each on the same limit and side within
     EVENT_TIME_STEPS steps `dt`, and with its velocity jump within EVENT_JUMP_REL of the
-    exact one."""
+    exact one over the same delay (EVENT_WINDOW_STEPS steps `dt`: the exact rate change
+    recorded then, else the instantaneous jump)."""
     out = np.ones(len(exact), dtype=bool)
     for b, (ex, mj) in enumerate(zip(exact, mujoco)):
         hits = [e for e in ex if e[3] == "impact"]
@@ -410,8 +421,12 @@ def events_agree(exact, mujoco, dt: float) -> np.ndarray:
         for e, f in zip(hits, mj):
             out[b] &= (e[1], e[2]) == (f[1], f[2])
             out[b] &= abs(e[0] - f[0]) <= EVENT_TIME_STEPS * dt
-            # NaN (an unresolved entry) compares False: not matched.
-            out[b] &= bool(abs(e[4] - f[4]) <= EVENT_JUMP_REL * abs(e[4]))
+            # MuJoCo's jump is measured EVENT_WINDOW_STEPS of its steps after its entry:
+            # against the exact rate change over the same delay when the exact run
+            # recorded it (Event.rates_after), else the instantaneous jump. NaN (an
+            # unresolved entry) compares False: not matched.
+            exact_jump = _rate_after(e, EVENT_WINDOW_STEPS * dt)
+            out[b] &= bool(abs(exact_jump - f[4]) <= EVENT_JUMP_REL * abs(e[4]))
     return out
 
 

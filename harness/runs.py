@@ -246,11 +246,15 @@ def checked_inputs(u, n: int, nu: int, name: str) -> np.ndarray:
 
 def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *,
                      duration: float, sample_period: float, step: float, scheme: str = "rk4",
-                     law=None, progress=None, drift: float | None = None) -> Trajectories:
+                     law=None, progress=None, drift: float | None = None,
+                     event_probes: tuple = ()) -> Trajectories:
     """Integrate redundant-form states `z0` (batch x (2n+m+k)) of reduced model `model`
     ("redundant", "multipliers" or a variant) at `step` under `law` (None: inputs held
     at zero over sample periods). A run whose own |F(q)| exceeds `drift` (default
-    :func:`drift_tolerance`) is marked ``drifted`` from that sample on."""
+    :func:`drift_tolerance`) is marked ``drifted`` from that sample on. A mechanism with
+    limits: each impact also records its rate change `event_probes` (delays, s) after it
+    (the event tuple's 7th element, {delay: change}), what MuJoCo's jump measured that
+    late is compared with."""
     run = runner(mechanism, model, params)
     nm, p = run.numeric, run.p
     multiplier_form = run.multiplier_form
@@ -320,7 +324,8 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
 
     res = run.simulate(zi, controller, duration=duration, control_period=period,
                        substeps=substeps, sample_period=sample_period, scheme=scheme,
-                       check=check, progress=progress, law=law, health=health_of)
+                       check=check, progress=progress, law=law, health=health_of,
+                       **({"probes": tuple(event_probes)} if event_probes else {}))
     if "checked_conditioning" in res.extra:
         checked = res.extra["checked_conditioning"]
     z = columns_of(nm, res.z, p, multiplier_form)
@@ -341,7 +346,8 @@ def simulate_reduced(mechanism: Mechanism, model: str, params, z0: np.ndarray, *
     events = None
     if "events" in res.extra:
         # The exact model's penetration is its largest -g at a step's end (round-off).
-        events = event_array([[(e.time, e.limit, e.side, e.kind, e.jump, float(pen))
+        events = event_array([[(e.time, e.limit, e.side, e.kind, e.jump, float(pen),
+                                dict(e.rates_after))
                                for e in case] for case, pen in
                               zip(res.extra["events"], res.extra["max_violation"])])
     return Trajectories(model=model, t=res.t, z=z, u=res.u, residual=residual,

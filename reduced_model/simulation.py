@@ -167,7 +167,7 @@ class FormRunner:
 
     def simulate(self, z0: np.ndarray, controller, *, duration: float, control_period: float,
                  substeps: int, sample_period: float, scheme: str, check=None,
-                 progress=None, law=None, health=None) -> ZOHResult:
+                 progress=None, law=None, health=None, probes=()) -> ZOHResult:
         """Integrate form states `z0` (batch rows) under `controller(t, z) -> u` (on the
         form's states), held over each control period; `scheme` "rk4" or "etdrk4".
 
@@ -175,7 +175,9 @@ class FormRunner:
         row-wise ``z -> (reason, condition (3))`` on the form's states) the periods run
         in compiled stretches when the law allows it (:meth:`interval_kernel`,
         :func:`~reduced_model.integrators.integrate_zoh_stretches`; the same result);
-        otherwise period by period under `controller` and `check`."""
+        otherwise period by period under `controller` and `check`. `probes` (a runner
+        with limits): the delays at which each impact's rate change is also recorded
+        (:func:`~reduced_model.unilateral.integrate_hybrid`)."""
         if scheme not in SCHEMES:
             raise ValueError(f"scheme={scheme!r}: valid schemes {', '.join(SCHEMES)}")
         linear = np.zeros_like(self.linear) if scheme == "rk4" else self.linear
@@ -187,7 +189,8 @@ class FormRunner:
             return integrate_hybrid(stepper, z0, controller, duration=duration,
                                     control_period=control_period, substeps=substeps,
                                     sample_period=sample_period, check=check,
-                                    progress=progress, period_kernel=self.period_kernel())
+                                    progress=progress, period_kernel=self.period_kernel(),
+                                    probes=probes)
         stretch = None if law is None or health is None else self.interval_kernel(law)
         if stretch is not None and sample_period >= control_period:
             return integrate_zoh_stretches(

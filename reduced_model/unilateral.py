@@ -158,6 +158,11 @@ class Event:
     jump: float = 0.0
     dissipated: float = 0.0
     residual: float = 0.0
+    #: An impact's change of the row's value rate from just before it to each delay d
+    #: after it ({d: rate(t + d) - rate(t-)}, measured at the first step end at or past
+    #: t + d; integrate_hybrid's `probes`): what a soft limit's jump measured d later is
+    #: compared with. A delay past the run's end is absent.
+    rates_after: dict = field(default_factory=dict)
 
 
 #: Above this many rows an LCP is solved as its convex QP (NNLS on a Cholesky factor)
@@ -486,9 +491,12 @@ class _Case:
 class _Runner:
     """The event logic of one case over one step (module docstring)."""
 
-    def __init__(self, stepper: HybridStepper):
+    def __init__(self, stepper: HybridStepper, probes: Sequence[float] = ()):
         self.s = stepper
         self.R = stepper.rows
+        self.probes = tuple(float(d) for d in probes)
+        #: (case, event, row, rate before, delay, time due) of the probes still open.
+        self.pending: list = []
 
     def _record(self, case: _Case, t, rows, kind, before, after, dissipated=0.0, residual=0.0):
         rates0, rates1 = self.s.value_rates(before)[0], self.s.value_rates(after)[0]
@@ -496,6 +504,24 @@ class _Runner:
             case.events.append(Event(t, self.R.names[r], self.R.side[r], kind,
                                      float(rates1[r] - rates0[r]), dissipated, residual))
             dissipated = 0.0
+            if kind == "impact":
+                for d in self.probes:
+                    self.pending.append((case, case.events[-1], r, float(rates0[r]), d, t + d))
+
+    def probe(self, b_of: dict, z, t: float, alive) -> None:
+        """Close the open probes due by `t` (a step's end) from the states `z` (rows of
+        the batch, `b_of` a case's row); a stopped case's are dropped (unmeasured)."""
+        keep = []
+        for item in self.pending:
+            case, ev, r, before, d, due = item
+            b = b_of[id(case)]
+            if not alive[b]:
+                continue
+            if t >= due - 1e-12 * max(1.0, abs(due)):
+                ev.rates_after[d] = float(self.s.value_rates(z[b:b + 1])[0, r] - before)
+            else:
+                keep.append(item)
+        self.pending = keep
 
     def settle(self, case: _Case, z, u, t, *, located=(), residual=0.0):
         """At an instant: the impact LCP on the rows on their limits (when one moves in),
@@ -609,7 +635,8 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                      control_period: float, substeps: int, sample_period: float,
                      check: Callable | None = None,
                      progress: Callable[[float], None] | None = None,
-                     period_kernel: Callable | None = None) -> ZOHResult:
+                     period_kernel: Callable | None = None,
+                     probes: Sequence[float] = ()) -> ZOHResult:
     """:func:`~reduced_model.integrators.integrate_zoh` with the limits of `stepper`
     (module docstring). The cases with no active row take the form's batched step and
     only those that cross a row in the step are redone row by row through their events. ``extra['events']`` holds each case's
@@ -623,7 +650,11 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
     limit by :data:`PERIOD_CLEARANCE` times the row's reach over the period (the period
     T times max(|gdot| at its ends) + |change of gdot|, the travel at the ends' rates and
     their change), else the case redoes the period step by step (the events located as
-    without the kernel). A case in contact always steps."""
+    without the kernel). A case in contact always steps.
+
+    `probes` (delays, s): each impact also records the row's rate change from just before
+    it to each delay after it (:attr:`Event.rates_after`); a case with a probe open steps
+    its periods step by step."""
     z = np.array(z0, dtype=float)
     nb = z.shape[0]
     periods = steps_per(duration, control_period, outer_name="duration",
@@ -634,8 +665,9 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
     h = control_period / substeps
     free = ETDRK4(stepper.rhs, stepper.linear, h)
     free_step = free.step
-    runner = _Runner(stepper)
+    runner = _Runner(stepper, probes)
     cases = [_Case() for _ in range(nb)]
+    b_of = {id(c): b for b, c in enumerate(cases)}
     u = np.asarray(controller(0.0, z), dtype=float)
     g0 = stepper.g(z)
     failed_at = np.full(nb, np.nan)
@@ -694,7 +726,9 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
         if period_kernel is not None:
             # Free cases: the whole period compiled; those that come near a limit in it
             # redo it below, step by step.
-            fr = np.flatnonzero(todo & np.array([not c.active for c in cases]))
+            probing = np.zeros(nb, dtype=bool)
+            probing[[b_of[id(item[0])] for item in runner.pending]] = True
+            fr = np.flatnonzero(todo & ~probing & np.array([not c.active for c in cases]))
             if fr.size:
                 zs = z[fr]
                 ze = period_kernel(np.ascontiguousarray(zs), np.ascontiguousarray(u[fr]),
@@ -744,6 +778,8 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                 for b in rows_[event]:
                     z[b:b + 1] = guarded(b, lambda: runner.advance(
                         cases[b], z[b:b + 1], u[b:b + 1], tj, h))
+            if runner.pending:
+                runner.probe(b_of, z, t + (j + 1) * h, todo)
         for b, label in broken.items():
             failure[b], failed_at[b], alive[b] = label, (k + 1) * control_period, False
             z[b] = z_start[b]

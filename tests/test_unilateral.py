@@ -616,3 +616,31 @@ def test_a_study_without_the_event_window_warns_of_limit_events():
     assert text.startswith("2 of 3 cases meet a joint or tendon limit") and "tune" in text
     assert limit_event_warning([(), ()], "tune") is None
     assert limit_event_warning(None, "tune") is None
+
+
+def test_an_impacts_rate_change_is_recorded_at_the_delays_mujoco_measures_at(free_pendulum):
+    from harness.comparison import EVENT_WINDOW_STEPS, events_agree
+    nm, p, rows = free_pendulum
+    h, theta0, d = 1e-3, 1.0, 0.01
+    st = _stepper(nm, p, rows, "redundant", h)
+    z0 = _start(nm, p, [theta0, L_ * np.sin(theta0), -L_ * np.cos(theta0)], [0.0],
+                "redundant")
+    res = integrate_hybrid(st, z0, lambda t, z: np.zeros((len(z), 0)), duration=0.5,
+                           control_period=h, substeps=1, sample_period=0.05, probes=(d,))
+    (e,) = res.extra["events"][0]
+    # Held at rest on the limit after the plastic impact: the rate change 10 ms on is the
+    # whole jump, to round-off (the rate after it is zero to 1e-12, the held test's).
+    assert e.rates_after.keys() == {d}
+    assert e.rates_after[d] == pytest.approx(e.jump, abs=1e-12)
+    # The verdict compares MuJoCo's jump, read EVENT_WINDOW_STEPS steps after its entry,
+    # with the exact change over that delay when recorded: here 3.0 (the row moving on
+    # after the impact) against an instantaneous 4.0.
+    dt = d / EVENT_WINDOW_STEPS
+    exact = [((0.1, "rocker", "lower", "impact", 4.0, 0.0, {d: 3.0}),)]
+
+    def mj(jump):
+        return [((0.1, "rocker", "lower", "entry", jump, 1e-3),)]
+    assert events_agree(exact, mj(3.0), dt)[0]
+    assert not events_agree(exact, mj(4.0), dt)[0]
+    # Without a recorded delay: the instantaneous jump.
+    assert events_agree([(exact[0][0][:6],)], mj(4.0), dt)[0]

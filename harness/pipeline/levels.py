@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..comparison import EVENT_WINDOW_STEPS
 from ..plant import simulate_mujoco
 from ..runs import simulate_reduced, start_of
 from ..trajectories import Trajectories
 from .config import SweepConfig
 
-__all__ = ["mujoco_levels", "reduced_levels", "reduced_at", "mujoco_start"]
+__all__ = ["mujoco_levels", "reduced_levels", "reduced_at", "mujoco_start", "event_probes"]
 
 
 def _no_progress(level: int):
@@ -37,6 +38,19 @@ def mujoco_levels(config: SweepConfig, law, start: np.ndarray, progress_for=_no_
             for k, setup in enumerate(setups[:levels])]
 
 
+def event_probes(config: SweepConfig) -> tuple:
+    """The delays after an exact impact at which its rate change is recorded for a
+    mechanism with limits (none otherwise): where each MuJoCo model compared with it
+    measures its jump, EVENT_WINDOW_STEPS of its own step after its entry (the accurate
+    setup's finest step, the file's own)."""
+    if config.mechanism.model.limits is None:
+        return ()
+    dts = [min(s.timestep for s in config.mujoco_setups)]
+    if config.file_setups:
+        dts.append(config.file_setups[0].timestep)
+    return tuple(EVENT_WINDOW_STEPS * dt for dt in dts)
+
+
 def reduced_levels(config: SweepConfig, model: str, params, x: np.ndarray, law,
                    progress_for=_no_progress, levels: int = 2,
                    steps: tuple[float, ...] | None = None) -> list[Trajectories]:
@@ -53,7 +67,8 @@ def reduced_levels(config: SweepConfig, model: str, params, x: np.ndarray, law,
     for k, h in enumerate(steps):
         tr = simulate_reduced(config.mechanism, model, params, start.z0,
                               duration=config.duration, sample_period=config.sample_period,
-                              step=h, scheme=scheme, law=law, progress=progress_for(k))
+                              step=h, scheme=scheme, law=law, progress=progress_for(k),
+                              event_probes=event_probes(config))
         if off.any():
             tr.z[off] = tr.z[off, :1]
             tr.u[off] = tr.u[off, :1]
