@@ -731,11 +731,13 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
             fr = np.flatnonzero(todo & ~probing & np.array([not c.active for c in cases]))
             if fr.size:
                 zs = z[fr]
-                ze = period_kernel(np.ascontiguousarray(zs), np.ascontiguousarray(u[fr]),
+                ga, da = stepper.g(zs), stepper.gdot(zs)
+                # (The kernel steps its argument in place: a copy, zs kept.)
+                ze = period_kernel(np.array(zs, order="C"), np.ascontiguousarray(u[fr]),
                                    substeps, free)
-                ga, gb = stepper.g(zs), stepper.g(ze)
+                gb = stepper.g(ze)
                 with np.errstate(invalid="ignore"):
-                    da, db = stepper.gdot(zs), stepper.gdot(ze)
+                    db = stepper.gdot(ze)
                     reach = control_period * (np.maximum(np.abs(da), np.abs(db))
                                               + np.abs(db - da))
                     near = np.minimum(ga, gb) <= PERIOD_CLEARANCE * reach

@@ -481,10 +481,14 @@ def test_free_periods_run_whole_and_only_those_near_a_limit_are_stepped(tmp_path
     calls = []
 
     def kernel(z, u, nsteps, stepper):
+        # The compiled kernels step their argument in place: here it is clobbered
+        # outright, so nothing may be read from it after the call.
         calls.append(len(z))
+        out = z.copy()
         for _ in range(nsteps):
-            z = stepper.step(z, u)
-        return z
+            out = stepper.step(out, u)
+        z[:] = np.nan
+        return out
     u0 = np.zeros((1, len(dm.system.inputs)))
     runs = [integrate_hybrid(st, z0, lambda t, z: np.tile(u0, (len(z), 1)), duration=0.16,
                              control_period=T, substeps=10, sample_period=0.02,
