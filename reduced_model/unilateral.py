@@ -33,8 +33,8 @@ Events, per case (rows of the batch):
   :math:`\theta` with :math:`g_i(\Phi_{\theta h}(z)) = 0` (:math:`\Phi` the RK4 step) is
   found by the Illinois variant of regula falsi to round-off; the case steps there,
   takes the impact, and goes on with the rest of the step (the fixed step grid is kept).
-* **plastic impact law** (Moreau): every row with :math:`g_i \le` :data:`ON_LIMIT` is a
-  candidate; the impulses :math:`P \ge 0` solve the LCP
+* **plastic impact law** (Moreau): every row with :math:`|g_i| \le` :data:`ON_LIMIT` is a
+  candidate (so is a row in contact, whatever its g); the impulses :math:`P \ge 0` solve the LCP
   :math:`A_y v^+ \ge 0,\ P \ge 0,\ P^T A_y v^+ = 0` with :math:`v^+ = v^- + W A_y^T P`
   (bilateral rows kept: :math:`F_q v^+ = 0`). That is the velocity projected onto the
   tangent cone of the active limits in the mass-matrix metric; the kinetic energy lost is
@@ -47,13 +47,22 @@ Events, per case (rows of the batch):
   over a step: located like an impact on :math:`\mu_i(\Phi_{\theta h}(z))`; the row is
   dropped there.
 
-Simultaneous events are settled together: the LCPs are solved exactly by enumerating
-active sets (:func:`solve_lcp`; the sets of a few limits), never one row at a time.
-A case that starts with :math:`g_i \le` :data:`ON_LIMIT` starts in contact: an inward
-velocity is an impact at t = 0, a pressing force a contact phase.
+Simultaneous events are settled together: the LCPs are solved in rows scaled by
+sqrt(D_ii), exactly by enumerating active sets up to 8 rows and as their convex QP (NNLS)
+above (:func:`solve_lcp`), never one row at a time. Every row on its limit moving in is
+recorded as an impact, its impulse possibly 0 (dependent rows share one impulse). A row
+the contact LCP drops at a control-period boundary (the held input jumps) is a release
+there.
+A case that starts with :math:`|g_i| \le` :data:`ON_LIMIT` starts on the limit: an
+inward velocity is an impact at t = 0, a pressing force a contact phase. A start beyond
+a limit (:math:`g_i < -` :data:`ON_LIMIT`) fails at t = 0 as
+``start_outside_limit:NAME`` (:func:`start_outside`).
 
-Free cases take the form's own batched step; only the cases in contact or crossing a
-limit in a step are stepped row by row.
+Free cases take the form's own batched step (with a compiled period kernel, a whole
+period at once unless the case comes near a limit in it); only the cases in contact or
+crossing a limit in a step are stepped row by row. A numerical failure of one case (no
+LCP solution, more than :data:`MAX_EVENTS_PER_STEP` events in a step, a singular held set
+or mass matrix) fails that case alone (:data:`NUMERICAL_FAILURES`).
 
 Limitations (stated): a row that enters and leaves within one step (a graze shorter
 than a step) is not seen; the root is that of the RK4 step's continuous extension in
@@ -74,7 +83,8 @@ from .integrators import ETDRK4, ZOHResult, steps_per
 from .numeric import NumericModel
 
 __all__ = ["UnilateralLimit", "LimitRows", "HybridStepper", "Event", "solve_lcp",
-           "integrate_hybrid", "ON_LIMIT"]
+           "integrate_hybrid", "ON_LIMIT", "AT_REST", "START_OUTSIDE_LIMIT", "start_outside",
+           "LCPError", "ZenoError", "NUMERICAL_FAILURES"]
 
 #: |g| within which a row counts as on its limit (rad or m): the candidates of an impact
 #: or contact LCP. Located events leave |g| at round-off (~1e-16); a drift below this in
@@ -85,6 +95,39 @@ ON_LIMIT = 1e-9
 AT_REST = 1e-9
 #: Illinois iterations at most (each one RK4 step of a fraction of h).
 ROOT_ITERATIONS = 60
+#: A free case's compiled period stands when every row's distance g at both ends exceeds
+#: this many times its reach over the period T, T (max |gdot| at the ends + |change of
+#: gdot|) (integrate_hybrid). Under a constant gdd over the period, g's minimum is at
+#: least g0 - T|gdot0| - T|change|/2 > g0 - reach, so a clearance of 1 is exact; 2 leaves
+#: the same again for gdd varying within the period (a heuristic there, not a bound).
+PERIOD_CLEARANCE = 2.0
+
+
+class LCPError(ValueError):
+    """No complementary set of an impact or contact LCP (:func:`solve_lcp`): the case
+    fails as ``lcp_failed``."""
+
+
+class ZenoError(RuntimeError):
+    """More events in one step than :data:`MAX_EVENTS_PER_STEP` (a Zeno run of impacts,
+    or an event loop): the case fails as ``zeno``."""
+
+
+#: Events one step may hold before its case fails as ``zeno``.
+MAX_EVENTS_PER_STEP = 64
+
+#: The failure label of each numerical failure of the hybrid integration of one case (the
+#: others run on): an LCP without a solution, a Zeno step, a singular held set's
+#: Delassus matrix or mass matrix.
+NUMERICAL_FAILURES = {LCPError: "lcp_failed", ZenoError: "zeno",
+                      np.linalg.LinAlgError: "singular_contact"}
+
+
+def _failure_of(exc: Exception) -> str:
+    for kind, label in NUMERICAL_FAILURES.items():
+        if isinstance(exc, kind):
+            return label
+    raise exc
 
 
 @dataclass(frozen=True)
@@ -103,9 +146,9 @@ class UnilateralLimit:
 @dataclass
 class Event:
     """One event of a case: ``time``, ``limit`` (name), ``side`` ('lower'/'upper'),
-    ``kind`` ('impact', 'release' or 'contact' when a row joins the contact set without
-    an impulse), ``jump`` (the change of the row's value rate, d value/dt, across the
-    event), ``dissipated`` (kinetic energy lost, (v- - v+)^T M (v- - v+)/2),
+    ``kind`` ('impact', 'release', 'contact' when a row joins the contact set without
+    an impulse, or 'outside' for a start beyond the limit: the case fails there),
+    ``jump`` (the change of the row's value rate, d value/dt, across the event), ``dissipated`` (kinetic energy lost, (v- - v+)^T M (v- - v+)/2),
     ``residual`` (|event function| at the located time)."""
 
     time: float
@@ -115,38 +158,80 @@ class Event:
     jump: float = 0.0
     dissipated: float = 0.0
     residual: float = 0.0
+    #: An impact's change of the row's value rate from just before it to each delay d
+    #: after it ({d: rate(t + d) - rate(t-)}, measured at the first step end at or past
+    #: t + d; integrate_hybrid's `probes`): what a soft limit's jump measured d later is
+    #: compared with. A delay past the run's end is absent.
+    rates_after: dict = field(default_factory=dict)
+
+
+#: Above this many rows an LCP is solved as its convex QP (NNLS on a Cholesky factor)
+#: instead of enumerating its 2^k active sets.
+LCP_ENUMERATE_ROWS = 8
 
 
 def solve_lcp(D: np.ndarray, q: np.ndarray, *, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
-    """Solve w = D x + q, x >= 0, w >= 0, x.w = 0 exactly by enumerating the active sets
-    (smallest first): returns (x, w). D is a Delassus matrix A W A^T, symmetric positive
-    semi-definite; with D positive definite the solution is unique. Raises
-    ValueError when no set is feasible to `tol` (relative to the data's scale)."""
+    """Solve w = D x + q, x >= 0, w >= 0, x.w = 0: returns (x, w). D is a Delassus matrix
+    A W A^T, symmetric positive semi-definite; with D positive definite the solution is
+    unique. The rows are first scaled by sqrt(D_ii) (x_i sqrt(D_ii), w_i / sqrt(D_ii)),
+    so rows of other units (a joint's and a tendon's, a light and a heavy link) meet one
+    tolerance alike; then up to :data:`LCP_ENUMERATE_ROWS` rows the active sets are
+    enumerated (smallest first) and solved exactly, above it the convex QP
+    min x^T D x / 2 + q^T x, x >= 0 (whose KKT conditions are the LCP) is solved by NNLS
+    on a Cholesky factor. Raises :class:`LCPError` when no set is complementary to `tol`
+    (relative to the scaled data's scale)."""
     q = np.asarray(q, dtype=float)
-    k = len(q)
-    scale = max(1.0, float(np.max(np.abs(q), initial=0.0)),
-                float(np.max(np.abs(D), initial=0.0)))
+    D = np.asarray(D, dtype=float)
+    d = np.sqrt(np.clip(np.diag(D), 0.0, None)) if len(q) else np.zeros(0)
+    d = np.where(d > 0, d, 1.0)
+    Ds, qs = D / np.outer(d, d), q / d
+    k = len(qs)
+    scale = max(1.0, float(np.max(np.abs(qs), initial=0.0)),
+                float(np.max(np.abs(Ds), initial=0.0)))
+
+    def violation(x, S):
+        w = Ds @ x + qs
+        free = np.ones(k, dtype=bool)
+        free[S] = False
+        return w, max(float(np.max(-x, initial=0.0)), float(np.max(-w[free], initial=0.0)),
+                      float(np.max(np.abs(w[~free]), initial=0.0)))
+
+    def done(x, w, S):
+        w = w.copy()
+        w[S] = 0.0
+        return np.maximum(x, 0.0) / d, w * d
+
+    if k > LCP_ENUMERATE_ROWS:
+        from scipy.optimize import nnls
+        try:
+            L = np.linalg.cholesky(Ds + 1e-14 * np.eye(k))
+        except np.linalg.LinAlgError as exc:
+            raise LCPError(f"LCP: the Delassus matrix of {k} rows is not positive "
+                           f"semi-definite") from exc
+        # x^T D x / 2 + q^T x = |L^T x + L^-1 q|^2 / 2 + const.
+        x = nnls(L.T, -np.linalg.solve(L, qs), maxiter=50 * k)[0]
+        S = list(np.flatnonzero(x > 0))
+        w, viol = violation(x, S)
+        if viol <= 1e-9 * scale:
+            return done(x, w, S)
+        raise LCPError(f"LCP: NNLS of {k} rows not complementary (violation {viol:.3g})")
     best = None
     for size in range(k + 1):
         for S in itertools.combinations(range(k), size):
             S = list(S)
             x = np.zeros(k)
             if S:
-                DS = D[np.ix_(S, S)]
+                DS = Ds[np.ix_(S, S)]
                 try:
-                    x[S] = np.linalg.solve(DS, -q[S])
+                    x[S] = np.linalg.solve(DS, -qs[S])
                 except np.linalg.LinAlgError:
-                    x[S] = np.linalg.lstsq(DS, -q[S], rcond=None)[0]
-            w = D @ x + q
-            viol = max(float(np.max(-x, initial=0.0)),
-                       float(np.max(-np.delete(w, S), initial=0.0)),
-                       float(np.max(np.abs(w[S]), initial=0.0)))
+                    x[S] = np.linalg.lstsq(DS, -qs[S], rcond=None)[0]
+            w, viol = violation(x, S)
             if viol <= tol * scale:
-                w[S] = 0.0
-                return np.maximum(x, 0.0), w
-            if best is None or viol < best[0]:
-                best = (viol, x, w)
-    raise ValueError(f"LCP: no complementary set within {tol:g} (best violation {best[0]:.3g})")
+                return done(x, w, S)
+            if best is None or viol < best:
+                best = viol
+    raise LCPError(f"LCP: no complementary set within {tol:g} (best violation {best:.3g})")
 
 
 class LimitRows:
@@ -365,8 +450,12 @@ class HybridStepper:
 def _illinois(f, f0: float, f1: float, *, tol: float) -> tuple[float, float]:
     """The root theta in (0, 1] of f with f(0) = f0 >= 0 > f1 = f(1), by the Illinois
     variant of regula falsi; returns (theta, f(theta)) with |f| at round-off or the
-    bracket at one ulp."""
+    bracket at one ulp. A non-finite f at an iterate (or at an end) lies on neither side:
+    the search stops and returns (NaN, that value), no root to keep (the caller skips the
+    event; the period's end then fails the case as non-finite)."""
     a, fa, b, fb = 0.0, f0, 1.0, f1
+    if not (np.isfinite(fa) and np.isfinite(fb)):
+        return float("nan"), fb if not np.isfinite(fb) else fa
     side = 0
     theta, ft = b, fb
     for _ in range(ROOT_ITERATIONS):
@@ -374,6 +463,8 @@ def _illinois(f, f0: float, f1: float, *, tol: float) -> tuple[float, float]:
         if not a < theta < b:
             theta = 0.5 * (a + b)
         ft = f(theta)
+        if not np.isfinite(ft):
+            return float("nan"), ft
         if abs(ft) <= tol or b - a <= 4 * np.finfo(float).eps:
             break
         if ft >= 0:
@@ -400,9 +491,12 @@ class _Case:
 class _Runner:
     """The event logic of one case over one step (module docstring)."""
 
-    def __init__(self, stepper: HybridStepper):
+    def __init__(self, stepper: HybridStepper, probes: Sequence[float] = ()):
         self.s = stepper
         self.R = stepper.rows
+        self.probes = tuple(float(d) for d in probes)
+        #: (case, event, row, rate before, delay, time due) of the probes still open.
+        self.pending: list = []
 
     def _record(self, case: _Case, t, rows, kind, before, after, dissipated=0.0, residual=0.0):
         rates0, rates1 = self.s.value_rates(before)[0], self.s.value_rates(after)[0]
@@ -410,6 +504,24 @@ class _Runner:
             case.events.append(Event(t, self.R.names[r], self.R.side[r], kind,
                                      float(rates1[r] - rates0[r]), dissipated, residual))
             dissipated = 0.0
+            if kind == "impact":
+                for d in self.probes:
+                    self.pending.append((case, case.events[-1], r, float(rates0[r]), d, t + d))
+
+    def probe(self, b_of: dict, z, t: float, alive) -> None:
+        """Close the open probes due by `t` (a step's end) from the states `z` (rows of
+        the batch, `b_of` a case's row); a stopped case's are dropped (unmeasured)."""
+        keep = []
+        for item in self.pending:
+            case, ev, r, before, d, due = item
+            b = b_of[id(case)]
+            if not alive[b]:
+                continue
+            if t >= due - 1e-12 * max(1.0, abs(due)):
+                ev.rates_after[d] = float(self.s.value_rates(z[b:b + 1])[0, r] - before)
+            else:
+                keep.append(item)
+        self.pending = keep
 
     def settle(self, case: _Case, z, u, t, *, located=(), residual=0.0):
         """At an instant: the impact LCP on the rows on their limits (when one moves in),
@@ -417,14 +529,19 @@ class _Runner:
         event brought the case here. Returns the (post-impact) state."""
         s = self.s
         g = s.g(z)[0]
-        on = [r for r in range(len(g)) if g[r] <= ON_LIMIT]
+        # On the limit: |g| at round-off. An active row stays a candidate whatever its g
+        # (a tendon row held for a long contact drifts at the integrator's error).
+        on = [r for r in range(len(g)) if abs(g[r]) <= ON_LIMIT or r in case.active]
         gd = s.gdot(z)[0]
         impacted: list[int] = []
         if any(gd[r] < -AT_REST for r in on):
             before = z
             z, P, lost = s.impact(z, u, on)
             case.dissipated += lost
-            impacted = [r for r, Pr in zip(on, P) if Pr > 0] or list(located)
+            # Every row moving in is struck (as MuJoCo sees each row enter), its impulse
+            # possibly 0: with dependent rows (equal gradients) the LCP's impulse falls on
+            # one of them only.
+            impacted = [r for r, Pr in zip(on, P) if Pr > 0 or gd[r] < -AT_REST]
             self._record(case, t, impacted, "impact", before, z, lost, residual)
             gd = s.gdot(z)[0]
         rest = [r for r in on if abs(gd[r]) <= AT_REST or r in case.active]
@@ -440,20 +557,21 @@ class _Runner:
         """One step of size `h` of one case from time `t`, through its events."""
         s = self.s
         left = h
-        for _ in range(64):
+        for _ in range(MAX_EVENTS_PER_STEP):
             active = list(case.active)
             z1 = s.step(z, u, active, left)
             g0, g1 = s.g(z)[0], s.g(z1)[0]
             cands = []   # (theta, row, kind, |event function| there)
             for r in range(len(g1)):
-                if r in active or g1[r] >= 0:
+                if r in active or not g1[r] < 0:    # clear, or not finite: no crossing
                     continue
                 if g0[r] > 0:
                     def f(th, r=r):
                         return float(s.g(s.step(z, u, active, th * left))[0, r])
                     tol = 4 * np.finfo(float).eps * max(1.0, abs(self.R.bound[r]))
                     th, ft = _illinois(f, g0[r], g1[r], tol=tol)
-                    cands.append((th, r, "impact", abs(ft)))
+                    if np.isfinite(th):
+                        cands.append((th, r, "impact", abs(ft)))
                 else:
                     # On (or through) the limit at the step's start and going in.
                     cands.append((0.0, r, "impact", abs(g0[r])))
@@ -467,7 +585,8 @@ class _Runner:
                                                        active)[j])
                         tol = 1e-14 * max(1.0, abs(mu0[j]))
                         th, ft = _illinois(f, mu0[j], mu1[j], tol=tol)
-                        cands.append((th, r, "release", abs(ft)))
+                        if np.isfinite(th):
+                            cands.append((th, r, "release", abs(ft)))
             if not cands:
                 case.max_violation = max(case.max_violation, float(-min(g1.min(initial=0), 0)))
                 return z1
@@ -492,20 +611,50 @@ class _Runner:
                 return z1
             z = zt
             left -= dt
-        raise RuntimeError(f"unilateral: more than 64 events in one step at t = {t:g}")
+        raise ZenoError(f"unilateral: more than {MAX_EVENTS_PER_STEP} events in one step at "
+                        f"t = {t:g}")
+
+
+#: The failure label of a start beyond a limit (:func:`start_outside`); the same string
+#: as ``harness.outcome.Outcome.START_OUTSIDE_LIMIT``.
+START_OUTSIDE_LIMIT = "start_outside_limit"
+
+
+def start_outside(g0: np.ndarray, rows: LimitRows) -> np.ndarray:
+    """Per case of the rows' distances `g0` (batch x rows) at a start: '' when every row
+    has g >= -ON_LIMIT, else ``start_outside_limit:NAME`` with NAME the limit violated
+    most (a start beyond a limit by more than round-off)."""
+    out = np.full(len(g0), "", dtype=object)
+    for b in range(len(g0)):
+        if g0.shape[1] and g0[b].min() < -ON_LIMIT:
+            out[b] = f"{START_OUTSIDE_LIMIT}:{rows.names[int(np.argmin(g0[b]))]}"
+    return out
 
 
 def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, duration: float,
                      control_period: float, substeps: int, sample_period: float,
-                     check: Callable | None = None, free_step: Callable | None = None,
-                     progress: Callable[[float], None] | None = None) -> ZOHResult:
+                     check: Callable | None = None,
+                     progress: Callable[[float], None] | None = None,
+                     period_kernel: Callable | None = None,
+                     probes: Sequence[float] = ()) -> ZOHResult:
     """:func:`~reduced_model.integrators.integrate_zoh` with the limits of `stepper`
-    (module docstring). The cases with no active row take `free_step(z, u)` (the form's
-    batched step; default the stepper's own) and only those that cross a row in the step
-    are redone row by row through their events. ``extra['events']`` holds each case's
+    (module docstring). The cases with no active row take the form's batched step and
+    only those that cross a row in the step are redone row by row through their events. ``extra['events']`` holds each case's
     list of :class:`Event`, ``extra['dissipated']`` the kinetic energy lost at impacts,
     ``extra['max_violation']`` the largest -g seen at a step's end (round-off, or a
-    crossing inside a step that no step's end saw)."""
+    crossing inside a step that no step's end saw).
+
+    With `period_kernel` (the form's compiled ``(z, u, nsteps, stepper) -> z``, as
+    :func:`~reduced_model.integrators.integrate_zoh` takes it) a free case runs each
+    period in one compiled call; the period stands when every row stays clear of its
+    limit by :data:`PERIOD_CLEARANCE` times the row's reach over the period (the period
+    T times max(|gdot| at its ends) + |change of gdot|, the travel at the ends' rates and
+    their change), else the case redoes the period step by step (the events located as
+    without the kernel). A case in contact always steps.
+
+    `probes` (delays, s): each impact also records the row's rate change from just before
+    it to each delay after it (:attr:`Event.rates_after`); a case with a probe open steps
+    its periods step by step."""
     z = np.array(z0, dtype=float)
     nb = z.shape[0]
     periods = steps_per(duration, control_period, outer_name="duration",
@@ -515,20 +664,32 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
     nsample = periods // per_sample + 1
     h = control_period / substeps
     free = ETDRK4(stepper.rhs, stepper.linear, h)
-    free_step = free_step or free.step
-    runner = _Runner(stepper)
+    free_step = free.step
+    runner = _Runner(stepper, probes)
     cases = [_Case() for _ in range(nb)]
+    b_of = {id(c): b for b, c in enumerate(cases)}
     u = np.asarray(controller(0.0, z), dtype=float)
     g0 = stepper.g(z)
-    for b in range(nb):
-        if np.any(g0[b] < -ON_LIMIT):
-            cases[b].max_violation = float(-g0[b].min())
-        z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
-    Z = np.empty((nb, nsample, z.shape[1]))
-    U = np.empty((nb, nsample, u.shape[1]))
     failed_at = np.full(nb, np.nan)
     failure = np.full(nb, "", dtype=object)
     alive = np.ones(nb, dtype=bool)
+    outside = start_outside(g0, stepper.rows)
+    for b in range(nb):
+        if outside[b]:
+            # A start beyond a limit is no state of the mechanism: the case fails at
+            # t = 0 (the same label MuJoCo's run gives it), its violation recorded.
+            r = int(np.argmin(g0[b]))
+            cases[b].max_violation = float(-g0[b, r])
+            cases[b].events.append(Event(0.0, stepper.rows.names[r], stepper.rows.side[r],
+                                         "outside"))
+            failure[b], failed_at[b], alive[b] = outside[b], 0.0, False
+            continue
+        try:
+            z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
+        except tuple(NUMERICAL_FAILURES) as exc:
+            failure[b], failed_at[b], alive[b] = _failure_of(exc), 0.0, False
+    Z = np.empty((nb, nsample, z.shape[1]))
+    U = np.empty((nb, nsample, u.shape[1]))
     Z[:, 0], U[:, 0] = z, u
     for k in range(periods):
         t = k * control_period
@@ -536,16 +697,58 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
         z_start = z.copy()
         if k % per_sample == 0:
             U[:, k // per_sample] = u
+        todo = alive.copy()
+        # A numerical failure of one case (NUMERICAL_FAILURES) fails that case at the
+        # period's end, frozen at its start; the others run on.
+        broken: dict[int, str] = {}
+
+        def guarded(b, fn):
+            try:
+                return fn()
+            except tuple(NUMERICAL_FAILURES) as exc:
+                broken[int(b)] = _failure_of(exc)
+                todo[b] = False
+                return z[b:b + 1]
         if k:
             # The held input jumps here: the contact set is settled again.
+            # A row the re-settle drops (its multiplier tensile under the new input)
+            # is released at the boundary: recorded like a located release.
             for b in np.flatnonzero(alive):
                 if cases[b].active:
-                    cases[b].active = stepper.contact_set(z[b:b + 1], u[b:b + 1],
-                                                          cases[b].active)
+                    zb = z[b:b + 1]
+                    kept = guarded(b, lambda: stepper.contact_set(zb, u[b:b + 1],
+                                                                 cases[b].active))
+                    if b in broken:
+                        continue
+                    dropped = [r for r in cases[b].active if r not in kept]
+                    cases[b].active = kept
+                    runner._record(cases[b], t, dropped, "release", zb, zb)
+        if period_kernel is not None:
+            # Free cases: the whole period compiled; those that come near a limit in it
+            # redo it below, step by step.
+            probing = np.zeros(nb, dtype=bool)
+            probing[[b_of[id(item[0])] for item in runner.pending]] = True
+            fr = np.flatnonzero(todo & ~probing & np.array([not c.active for c in cases]))
+            if fr.size:
+                zs = z[fr]
+                ga, da = stepper.g(zs), stepper.gdot(zs)
+                # (The kernel steps its argument in place: a copy, zs kept.)
+                ze = period_kernel(np.array(zs, order="C"), np.ascontiguousarray(u[fr]),
+                                   substeps, free)
+                gb = stepper.g(ze)
+                with np.errstate(invalid="ignore"):
+                    db = stepper.gdot(ze)
+                    reach = control_period * (np.maximum(np.abs(da), np.abs(db))
+                                              + np.abs(db - da))
+                    near = np.minimum(ga, gb) <= PERIOD_CLEARANCE * reach
+                # A non-finite end is kept: the period's check fails the case ('nan').
+                flag = np.any(near, axis=1) if near.shape[1] else np.zeros(len(fr), bool)
+                z[fr[~flag]] = ze[~flag]
+                todo[fr[~flag]] = False
         for j in range(substeps):
             tj = t + j * h
-            contact = np.array([bool(c.active) for c in cases]) & alive
-            fr = np.flatnonzero(alive & ~contact)
+            contact = np.array([bool(c.active) for c in cases]) & todo
+            fr = np.flatnonzero(todo & ~contact)
             if fr.size:
                 zf = free_step(z[fr], u[fr])
                 gf = stepper.g(zf)
@@ -553,7 +756,8 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                 keep = fr[~cross]
                 z[keep] = zf[~cross]
                 for b in fr[cross]:
-                    z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+                    z[b:b + 1] = guarded(b, lambda: runner.advance(
+                        cases[b], z[b:b + 1], u[b:b + 1], tj, h))
             groups: dict[tuple, list[int]] = {}
             for b in np.flatnonzero(contact):
                 groups.setdefault(tuple(cases[b].active), []).append(int(b))
@@ -562,15 +766,25 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                 # in the step (a row crossed, a multiplier turned) are redone alone.
                 rows_ = np.array(members)
                 zc, uc = z[rows_], u[rows_]
-                z1 = stepper.step(zc, uc, list(active), h)
-                g1 = stepper.g(z1)
-                g1[:, list(active)] = np.inf
-                mu0 = stepper.batch_multipliers(zc, uc, active)
-                mu1 = stepper.batch_multipliers(z1, uc, active)
-                event = np.any(g1 < 0, axis=1) | np.any((mu1 < 0) & (mu0 >= 0), axis=1)
+                try:
+                    z1 = stepper.step(zc, uc, list(active), h)
+                    g1 = stepper.g(z1)
+                    g1[:, list(active)] = np.inf
+                    mu0 = stepper.batch_multipliers(zc, uc, active)
+                    mu1 = stepper.batch_multipliers(z1, uc, active)
+                    event = np.any(g1 < 0, axis=1) | np.any((mu1 < 0) & (mu0 >= 0), axis=1)
+                except tuple(NUMERICAL_FAILURES):
+                    # One case's singular held set: each is redone alone (and fails alone).
+                    z1, event = zc, np.ones(len(rows_), dtype=bool)
                 z[rows_[~event]] = z1[~event]
                 for b in rows_[event]:
-                    z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+                    z[b:b + 1] = guarded(b, lambda: runner.advance(
+                        cases[b], z[b:b + 1], u[b:b + 1], tj, h))
+            if runner.pending:
+                runner.probe(b_of, z, t + (j + 1) * h, todo)
+        for b, label in broken.items():
+            failure[b], failed_at[b], alive[b] = label, (k + 1) * control_period, False
+            z[b] = z_start[b]
         idx = np.flatnonzero(alive)
         reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
         if check is not None and idx.size:

@@ -322,3 +322,173 @@ def test_discrete_with_the_dc_drives_is_refused_in_one_line(tmp_path):
                   "--cases", "2", "--no-logs", cwd=tmp_path)
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1 and "discrete" in res.stderr
+
+
+def test_a_start_on_a_limit_is_no_entry_on_either_side():
+    # The Robotiq 2F-85 at its keyframe rests with both coupler joints on their upper
+    # limits (g0 at round-off, +4e-15 rad on MuJoCo's side). The exact model counts
+    # g0 <= ON_LIMIT as starting on the limit: a contact at t = 0, no impulse. MuJoCo's
+    # monitor counts it the same way, so its soft limit settling from the start is no
+    # entry; the events agree.
+    from harness.comparison import events_agree
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.plant import setup_of, simulate_mujoco
+    from harness.runs import simulate_reduced, start_of
+    m = mjcf_mechanism(ROOT / "mjcf/menagerie/robotiq_2f85/2f85.xml")
+    params = m.model.presets["file"]
+    start = start_of(m, params, np.zeros((1, len(m.defaults.region))))
+    law, acc = m.controller(params), m.plant.setups[0]
+    ex = simulate_reduced(m, "redundant", params, start.z0, duration=0.02,
+                          sample_period=0.01, step=acc.dt, law=law)
+    mj = simulate_mujoco(m, params, start.reported, duration=0.02, sample_period=0.01,
+                         setup=setup_of(acc), law=law)
+    assert sorted((e[3], e[2]) for e in ex.events[0]) == [("contact", "upper")] * 2
+    assert len(mj.events[0]) == 0
+    assert events_agree(ex.events, mj.events, acc.dt)[0]
+    # An entry on the row of an exact contact, within the time tolerance, is that
+    # contact's counterpart, not an unmatched entry.
+    exact = [((0.0, "a", "upper", "contact", 0.0, 0.0),)]
+    assert events_agree(exact, [((4e-15, "a", "upper", "entry", 4e-4, 1e-4),)], acc.dt)[0]
+    assert not events_agree(exact, [((0.01, "a", "upper", "entry", 4e-4, 1e-4),)],
+                            acc.dt)[0]
+
+
+def test_a_start_beyond_a_limit_fails_every_model_at_t0_with_its_violation(tmp_path):
+    # The rocker's lower limit raised to 0.05 rad: the reference start (rocker near 0)
+    # lies beyond it. No model's run from there is of the mechanism, so every model fails
+    # the case at t = 0 with the same label, and its violation (0.05 - rocker) is kept.
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.pipeline.outcomes import _event_columns
+    from harness.plant import setup_of, simulate_mujoco
+    from harness.runs import simulate_reduced, start_of
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="0.05 2.5"', "outside.xml")
+    m = mjcf_mechanism(path, ctrl={"drive": 0.05})
+    params = m.model.presets["file"]
+    start = start_of(m, params, np.zeros((2, len(m.defaults.region))))
+    law, acc = m.controller(params), m.plant.setups[0]
+    violation = 0.05 - start.reported[0, m.column["rocker"]]
+    assert violation > 1e-3
+    runs = [simulate_reduced(m, form, params, start.z0, duration=0.05, sample_period=0.01,
+                             step=acc.dt, law=law) for form in ("redundant", "multipliers")]
+    runs.append(simulate_mujoco(m, params, start.reported, duration=0.05, sample_period=0.01,
+                                setup=setup_of(acc), law=law))
+    for tr in runs:
+        assert list(tr.failure) == ["start_outside_limit:rocker"] * 2, tr.model
+        assert list(tr.failed_at) == [0.0, 0.0]
+        # The violation, from the same reported start on both sides: to round-off.
+        cols = _event_columns(tr.events)
+        np.testing.assert_allclose(cols["max_penetration"], violation, rtol=1e-9)
+        # No entry or impact: a start beyond the limit is not moving onto it.
+        assert list(cols["limit_events"]) == [0, 0]
+        # Frozen at the start.
+        np.testing.assert_allclose(tr.z[:, -1, m.column["rocker"]],
+                                   start.reported[:, m.column["rocker"]], atol=1e-12)
+
+
+def test_the_event_columns_are_only_for_a_mechanism_with_limits(tmp_path):
+    # The five-bar declares no limits: its case_health.csv keeps the columns it had
+    # before limits (the file unchanged), while the crank-rocker's (a range on the rocker)
+    # carries the four event columns after them.
+    out = tmp_path / "fb"
+    res = run_cli("validate", "--mechanism", "fivebar", "--cases", "2", "--duration", "0.2",
+                  "--workers", "1", "--no-logs", "--seed", "1", "--out", out)
+    assert res.returncode == 0, res.stderr
+    with open(out / "case_health.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    before = ["case", "model", "outcome", "failed_at", "min_conditioning",
+              "t_min_conditioning", "max_residual", "failure_detail", "start_shift",
+              "start_shift_coordinate"]
+    assert header == before
+    from harness.outputs.cases import EVENT_COLUMNS
+    out = tmp_path / "cr"
+    res = run_cli("validate", "--mjcf", CRANK_ROCKER, *SHORT, "--out", out)
+    assert res.returncode == 0, res.stderr
+    with open(out / "case_health.csv", newline="") as fh:
+        assert next(csv.reader(fh)) == before + list(EVENT_COLUMNS)
+
+
+def test_an_entry_too_near_the_end_to_measure_its_jump_is_unresolved(tmp_path):
+    # MuJoCo's jump is its limit's rate EVENT_WINDOW_STEPS steps after the entry: an
+    # entry in the last steps of a run has none. It is recorded with a NaN jump, and
+    # matches no exact impact (it used to keep -rate_before, the whole plastic jump, and
+    # so matched whatever MuJoCo's limit then did).
+    from harness.comparison import events_agree
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    from harness.plant import LimitMonitor
+    from harness.runs import start_of
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.3 0.3"', "narrow.xml")
+    m = mjcf_mechanism(path)
+    params = m.model.presets["file"]
+    z = start_of(m, params, np.zeros((1, len(m.defaults.region)))).reported.copy()
+    rocker = m.column["rocker"]
+    nc = len(m.coordinates)
+    z[0, rocker], z[0, nc + rocker] = -0.2999, -4.0      # 1e-4 rad inside, moving in
+    dt = 1.25e-4
+    mon = LimitMonitor.of(m, params, z, dt)
+    z1 = z.copy()
+    z1[0, rocker] = -0.3004                              # through it in one step
+    mon.after_step(z1, dt, np.ones(1, dtype=bool))
+    (entry,) = mon.events()[0]
+    assert entry[1:4] == ("rocker", "lower", "entry")
+    # Interpolated linearly: 1e-4 of the 5e-4 travelled, a fifth of the step.
+    assert entry[0] == pytest.approx(0.2 * dt, rel=1e-6)
+    assert np.isnan(entry[4])
+    exact = [((entry[0], "rocker", "lower", "impact", 4.0, 0.0),)]
+    assert not events_agree(exact, [(entry,)], dt)[0]
+    # The same for a case stopped (failed) within the window: its rate is not measured.
+    mon = LimitMonitor.of(m, params, z, dt)
+    mon.after_step(z1, dt, np.ones(1, dtype=bool))
+    mon.after_step(z1, 50 * dt, np.zeros(1, dtype=bool))
+    assert np.isnan(mon.events()[0][0][4])
+
+
+def _hinge_rebound(zeta: float, dt: float) -> tuple[float, int]:
+    """A free hinge (no gravity) thrown at 1 rad/s onto its lower limit with the accurate
+    setup's limit (solref (SOLREF_STEPS dt, zeta), ACCURATE_SOLIMP), RK4 at `dt`: its rate
+    0.2 s later (the rebound, or the creep out of the limit) and whether the limit is
+    still active then."""
+    import mujoco
+
+    from harness.mechanisms.from_mjcf import ACCURATE_SOLIMP, SOLREF_STEPS
+    imp = " ".join(f"{v:g}" for v in ACCURATE_SOLIMP)
+    xml = f"""<mujoco><compiler angle="radian"/>
+      <option timestep="{dt}" integrator="RK4" gravity="0 0 0"/>
+      <worldbody><body><joint type="hinge" axis="0 0 1" limited="true" range="-0.1 1"
+        solreflimit="{SOLREF_STEPS * dt} {zeta}" solimplimit="{imp}"/>
+        <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" mass="0.1" contype="0"
+          conaffinity="0"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    data.qvel[0] = -1.0
+    for _ in range(round(0.2 / dt)):
+        mujoco.mj_step(model, data)
+    return float(data.qvel[0]), int(data.nefc)
+
+
+@pytest.mark.parametrize("dt", [2.5e-4, 1.25e-4])
+def test_mujocos_limit_restitution_at_damping_ratios_1_and_30(dt):
+    from harness.mechanisms.from_mjcf import LIMIT_DAMPRATIO
+    assert LIMIT_DAMPRATIO == 30
+    # The soft limit is a spring-damper that lets go when its force would turn adhesive.
+    # Critically damped (ratio 1), linear: it lets go at 2 tau with e^-2 = 0.135 of the
+    # impact velocity; measured 0.124 at both steps (tau = 4 dt: the same problem in
+    # units of dt), the impedance 0.9999 and RK4's step account for the rest.
+    v1, active1 = _hinge_rebound(1.0, dt)
+    assert 0.10 < v1 < 0.15 and active1 == 0
+    # At ratio 30 the stiffness is 900 times lower (k ~ 1/(tau^2 zeta^2)) and the slow
+    # mode omega/(2 zeta) creeps the limit out over 2 zeta^2 tau = 1800 tau: 0.2 s later
+    # (400 or 800 tau) it still acts, its rate ~ 1/(4 zeta^2) = 2.8e-4 of the impact's
+    # (measured 2.54e-4): the plastic impact the exact model takes, to that figure.
+    v30, active30 = _hinge_rebound(30.0, dt)
+    assert active30 == 1
+    assert 0.8 / (4 * 30**2) < v30 < 1.1 / (4 * 30**2)
+
+
+def test_a_margin_that_leaves_no_room_in_the_range_is_refused(tmp_path):
+    # range -0.1..0.1 less a margin of 0.1 on each side: the exact bounds would meet.
+    path = _variant(tmp_path, 'range="-2.5 2.5"', 'range="-0.1 0.1" margin="0.1"',
+                    "nomargin.xml")
+    res = run_cli("validate", "--mjcf", path, "--out", tmp_path / "r")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "'rocker'" in res.stderr and "leaves no room" in res.stderr
+    assert not (tmp_path / "r").exists()

@@ -153,6 +153,41 @@ def test_a_pendulum_started_on_its_limit_is_held_until_the_torque_pulls_it_off(f
     assert 12 < errors[0] / errors[1] < 20
 
 
+def _direct_torque_pendulum():
+    """The pendulum with the torque u_cmd applied directly (no lag): a held input that
+    jumps at a control-period boundary changes the multiplier discontinuously there."""
+    S = ConstrainedSystem(
+        name="unilateral-test-pendulum-direct", independent=(th,), dependent=(x, y),
+        velocities={th: thd, x: xd, y: yd},
+        kinetic_energy=J * thd**2 / 2 + m * (xd**2 + yd**2) / 2, potential_energy=m * g * y,
+        constraints=(x - l * sp.sin(th), y + l * sp.cos(th)), parameters=(m, g, l, J),
+        forces={th: u_cmd}, inputs=(u_cmd,))
+    nm = NumericModel(S)
+    p = np.array([M_, G_, L_, J_])
+    return nm, p, LimitRows(nm, [UnilateralLimit("joint", "hinge", th, THETA_L, np.inf)])
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_release_at_a_control_period_boundary_is_recorded(form):
+    nm, p, rows = _direct_torque_pendulum()
+    h, t_jump = 1e-3, 0.05
+    st = _stepper(nm, p, rows, form, h)
+    z0 = _start(nm, p, [THETA_L, L_ * np.sin(THETA_L), -L_ * np.cos(THETA_L)], [0.0], form)
+    # Held on the limit by gravity (m g l sin th_L = 0.913 N m) until the held torque jumps
+    # to 2 N m at the boundary t = 0.05 s: the multiplier turns tensile exactly there, so
+    # the re-settle at the boundary drops the row; that is a release at t = 0.05 s.
+    ctrl = lambda t, z: np.full((len(z), 1), 0.0 if t < t_jump - 1e-12 else 2.0)  # noqa: E731
+    res = integrate_hybrid(st, z0, ctrl, duration=0.1, control_period=0.01, substeps=10,
+                           sample_period=0.01)
+    kinds = [(e.kind, e.time) for e in res.extra["events"][0]]
+    assert [k for k, _ in kinds] == ["contact", "release"], kinds
+    # The boundary's time is k * control_period: exact to round-off of 0.05.
+    assert kinds[1][1] == pytest.approx(t_jump, abs=4 * EPS)
+    # A release without an impulse leaves the rate continuous (jump 0).
+    assert res.extra["events"][0][1].jump == 0.0
+    assert res.z[0, -1, nm.layout.coords[0]] > THETA_L + 1e-4
+
+
 def _crank_rocker(tmp_path):
     from reduced_model.mjcf import derive_mjcf
     # The example with the rocker's range narrowed to +-0.3 rad and no damping, so that
@@ -162,11 +197,11 @@ def _crank_rocker(tmp_path):
                                                                         'damping="0"')
     path = tmp_path / "cr.xml"
     path.write_text(src)
+    from harness.mechanisms.from_mjcf import exact_limits
     dm = derive_mjcf(path)
     nm = NumericModel(dm.system)
-    lims = [UnilateralLimit(lim.kind, lim.name, lim.value, lim.range[0] + lim.margin,
-                            lim.range[1] - lim.margin) for lim in dm.limits]
-    return dm, nm, LimitRows(nm, lims)
+    # The import's own limits (range less margin), as validate --mjcf holds them.
+    return dm, nm, LimitRows(nm, exact_limits(dm))
 
 
 def test_a_closed_loop_limit_both_forms_agree_and_the_energy_balance_closes(tmp_path):
@@ -403,3 +438,213 @@ def test_mujocos_events_must_match_the_exact_impacts_in_time_and_jump():
     np.testing.assert_array_equal(np.flatnonzero(w), [9, 10, 11])
     after = first_event_after(t, exact, 0.015)[0]
     assert np.flatnonzero(after)[0] == 9 and after[-1]
+
+
+def test_a_tolerance_and_the_event_check_are_not_windowed_and_no_case_is_vacuous():
+    from harness.comparison import PairMetrics, VariableMetrics, windowed_samples
+    from harness.pipeline.verdicts import passes, within_tolerance
+    one = np.ones(3)
+    # Three cases of a pair held to a tolerance of 0.01 rad: the windowed discrepancy
+    # (what the verdict sees) is 0.001 on all three; over every sample, case 1 reaches
+    # 0.05 inside the window (MuJoCo's rebound); case 2's entries miss the exact impacts.
+    v = VariableMetrics(max=1e-3 * one, t_max=one, rms=one, extrap_max=one, numerr_a=one,
+                        numerr_b=one, allowance=one)
+    pr = PairMetrics(verdict=np.array(["consistent"] * 3, dtype=object),
+                     failed_side=np.array([""] * 3, dtype=object), variables={"theta": v},
+                     tolerance_max={"theta": np.array([1e-3, 5e-2, 1e-3])},
+                     events_ok=np.array([True, True, False]))
+    tol = {"theta": 1e-2}
+    np.testing.assert_array_equal(within_tolerance(pr, tol), [True, False, True])
+    np.testing.assert_array_equal(passes("mujoco_file~redundant", pr, tol),
+                                  [True, False, False])
+    # A gated pair's verdict already agrees; the events still enter its pass.
+    np.testing.assert_array_equal(passes("mujoco~redundant", pr, tol), [True, True, False])
+    # A case whose every compared sample is in the window keeps them all; the others
+    # lose the windowed ones; a case running no sample stays empty.
+    both = np.array([[1, 1, 1, 1], [1, 1, 1, 1], [0, 0, 0, 0]], dtype=bool)
+    near = np.array([[0, 1, 1, 0], [1, 1, 1, 1], [1, 1, 0, 0]], dtype=bool)
+    np.testing.assert_array_equal(windowed_samples(both, near),
+                                  [[1, 0, 0, 1], [1, 1, 1, 1], [0, 0, 0, 0]])
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_free_periods_run_whole_and_only_those_near_a_limit_are_stepped(tmp_path, form):
+    # The crank-rocker thrown at 2 rad/s onto its rocker's -0.3 rad limit (one impact,
+    # then held): with a period kernel (here the same RK4 steps in one call, counted) the
+    # free periods clear of the limit run whole, and the result is the step-by-step one
+    # (same steps: equal to round-off), its impact located the same.
+    dm, nm, rows = _crank_rocker(tmp_path)
+    p = dm.parameters
+    h, T = 5e-4, 5e-3
+    st = _stepper(nm, p, rows, form, h)
+    z0 = _start(nm, p, np.asarray(dm.reference.coordinates), [2.0], form)
+    calls = []
+
+    def kernel(z, u, nsteps, stepper):
+        # The compiled kernels step their argument in place: here it is clobbered
+        # outright, so nothing may be read from it after the call.
+        calls.append(len(z))
+        out = z.copy()
+        for _ in range(nsteps):
+            out = stepper.step(out, u)
+        z[:] = np.nan
+        return out
+    u0 = np.zeros((1, len(dm.system.inputs)))
+    runs = [integrate_hybrid(st, z0, lambda t, z: np.tile(u0, (len(z), 1)), duration=0.16,
+                             control_period=T, substeps=10, sample_period=0.02,
+                             period_kernel=k) for k in (None, kernel)]
+    (e0,), (e1,) = runs[0].extra["events"][0], runs[1].extra["events"][0]
+    assert (e1.kind, e1.limit, e1.side) == ("impact", "rocker", "lower")
+    assert e1.time == pytest.approx(e0.time, abs=1e-15)
+    assert e1.jump == pytest.approx(e0.jump, rel=1e-12)
+    np.testing.assert_allclose(runs[1].z, runs[0].z, rtol=0, atol=1e-12)
+    # The kernel ran every period until the case came within twice its reach of the
+    # limit (never after: in contact it steps); at least half of those before the impact.
+    assert len(calls) >= 0.5 * e0.time / T
+    assert len(calls) < e0.time / T + 1
+
+
+def test_dependent_rows_moving_in_are_each_an_impact(free_pendulum):
+    # Two limits on the same hinge at the same bound (equal gradients: a singular
+    # Delassus matrix, as the Robotiq's two driver rows): the plastic impulse is unique
+    # in sum only and the LCP puts it on one row, but both rows move in and MuJoCo sees
+    # both enter, so both are impacts; the loss is counted once.
+    nm, p, _ = free_pendulum
+    rows = LimitRows(nm, [UnilateralLimit("joint", "a", th, THETA_L, np.inf),
+                          UnilateralLimit("joint", "b", th, THETA_L, np.inf)])
+    h, theta0 = 1e-3, 1.0
+    res = _run(_stepper(nm, p, rows, "redundant", h),
+               _start(nm, p, [theta0, L_ * np.sin(theta0), -L_ * np.cos(theta0)], [0.0],
+                      "redundant"), np.zeros(0), 0.5, h, 0.05)
+    ev = res.extra["events"][0]
+    assert sorted((e.kind, e.limit) for e in ev) == [("impact", "a"), ("impact", "b")]
+    drop = M_ * G_ * L_ * (np.cos(THETA_L) - np.cos(theta0))
+    # Each row's rate jumps by the whole pre-impact rate (plastic), the loss once.
+    for e in ev:
+        assert e.jump == pytest.approx(np.sqrt(2 * drop / I_), rel=1e-8)
+    assert sum(e.dissipated for e in ev) == pytest.approx(drop, rel=1e-8)
+
+
+@pytest.mark.parametrize("exc, label", [("LCPError", "lcp_failed"), ("ZenoError", "zeno"),
+                                        ("LinAlgError", "singular_contact")])
+def test_a_numerical_failure_fails_its_case_only(free_pendulum, monkeypatch, exc, label):
+    # Two cases falling onto the limit at different times; the first impact (of the case
+    # that strikes first) raises the failure: that case fails alone, named, frozen at
+    # its period's start, and the other runs on to its own impact.
+    import reduced_model.unilateral as uni
+    error = np.linalg.LinAlgError if exc == "LinAlgError" else getattr(uni, exc)
+    nm, p, rows = free_pendulum
+    h = 1e-3
+    st = _stepper(nm, p, rows, "redundant", h)
+    z0 = np.concatenate([_start(nm, p, [a, L_ * np.sin(a), -L_ * np.cos(a)], [0.0],
+                                "redundant") for a in (0.6, 1.0)])
+    real, calls = uni.HybridStepper.impact, []
+
+    def impact(self, z, u, cand):
+        calls.append(1)
+        if len(calls) == 1:
+            raise error("made to fail")
+        return real(self, z, u, cand)
+    monkeypatch.setattr(uni.HybridStepper, "impact", impact)
+    res = _run(st, z0, np.zeros(0), 0.5, h, 0.05)
+    # theta0 = 0.6 strikes first (the shorter fall): it fails; theta0 = 1.0 goes on.
+    assert list(res.failure) == [label, ""]
+    assert 0 < res.failed_at[0] < 0.5 and np.isnan(res.failed_at[1])
+    assert res.extra["events"][0] == []
+    assert [e.kind for e in res.extra["events"][1]] == ["impact"]
+
+
+def test_the_event_locator_stops_on_a_non_finite_value():
+    from reduced_model.unilateral import _illinois
+    # f = 0.5 - theta, but NaN beyond theta = 0.3: a NaN is on neither side, so the
+    # search stops with no root (theta NaN) instead of bracketing towards it.
+    th, ft = _illinois(lambda t: 0.5 - t if t < 0.3 else np.nan, 0.5, -0.5, tol=1e-15)
+    assert np.isnan(th) and np.isnan(ft)
+    th, _ = _illinois(lambda t: 0.5 - t, 0.5, np.nan, tol=1e-15)
+    assert np.isnan(th)
+    # A finite f: the root to round-off.
+    th, ft = _illinois(lambda t: 0.5 - t, 0.5, -0.5, tol=1e-15)
+    assert th == pytest.approx(0.5, abs=1e-15) and abs(ft) <= 1e-15
+
+
+def test_the_lcp_is_solved_in_scaled_rows_and_by_its_qp_above_eight_rows(monkeypatch):
+    import reduced_model.unilateral as uni
+    # Rows of very different scale (a light link's row and a heavy one's): D =
+    # diag(1e-8, 1e4), q = (-1e-12, -1). Both rows press: x = (1e-4, 1e-4) exactly. An
+    # unscaled tolerance of 1e-12 x max|D| = 1e-8 took x_0 = 0 (its w_0 = -1e-12 looked
+    # complementary); in rows scaled by sqrt(D_ii) it is found.
+    x, w = solve_lcp(np.diag([1e-8, 1e4]), np.array([-1e-12, -1.0]))
+    np.testing.assert_allclose(x, [1e-4, 1e-4], rtol=1e-12)
+    # Twelve rows: the QP (NNLS) against the exact enumeration (forced) of the same LCP,
+    # with some rows pressed and some free.
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(12, 12))
+    D = A @ A.T + 0.1 * np.eye(12)
+    x_true = np.where(rng.random(12) < 0.5, rng.random(12) + 0.1, 0.0)
+    w_true = np.where(x_true > 0, 0.0, rng.random(12) + 0.1)
+    q = w_true - D @ x_true
+    x_qp, w_qp = solve_lcp(D, q)
+    monkeypatch.setattr(uni, "LCP_ENUMERATE_ROWS", 12)
+    x_en, w_en = solve_lcp(D, q)
+    # The LCP of a positive definite D has one solution: both find it, to the solves'
+    # round-off (cond(D) ~ 1e3 here: 1e-10 leaves three orders).
+    np.testing.assert_allclose(x_en, x_true, atol=1e-10)
+    np.testing.assert_allclose(x_qp, x_true, atol=1e-10)
+    np.testing.assert_allclose(w_qp, w_true, atol=1e-10)
+
+
+def test_an_active_row_drifted_off_its_limit_stays_in_contact(free_pendulum):
+    # Held on its limit by gravity, a row whose g has drifted to +2e-9 (past ON_LIMIT =
+    # 1e-9: a tendon row held for a long contact drifts at the integrator's error) is
+    # still pressed: the settle keeps it active (it was dropped, without an event).
+    from reduced_model.unilateral import ON_LIMIT, _Case, _Runner
+    nm, p, rows = free_pendulum
+    st = _stepper(nm, p, rows, "redundant", 1e-3)
+    a = THETA_L + 2 * ON_LIMIT
+    z = _start(nm, p, [a, L_ * np.sin(a), -L_ * np.cos(a)], [0.0], "redundant")
+    case = _Case(active=[0])
+    _Runner(st).settle(case, z, np.zeros((1, 0)), 0.1)
+    assert case.active == [0] and case.events == []
+    # A row not active at that distance is off its limit: not a candidate.
+    case = _Case()
+    _Runner(st).settle(case, z, np.zeros((1, 0)), 0.1)
+    assert case.active == [] and case.events == []
+
+
+def test_a_study_without_the_event_window_warns_of_limit_events():
+    from harness.comparison import limit_event_warning
+    events = [(), ((0.1, "rocker", "lower", "impact", 4.0, 0.0),),
+              ((0.0, "rocker", "lower", "contact", 0.0, 0.0),)]
+    text = limit_event_warning(events, "tune")
+    # Two of the three cases meet the limit (an impact; a contact from the start).
+    assert text.startswith("2 of 3 cases meet a joint or tendon limit") and "tune" in text
+    assert limit_event_warning([(), ()], "tune") is None
+    assert limit_event_warning(None, "tune") is None
+
+
+def test_an_impacts_rate_change_is_recorded_at_the_delays_mujoco_measures_at(free_pendulum):
+    from harness.comparison import EVENT_WINDOW_STEPS, events_agree
+    nm, p, rows = free_pendulum
+    h, theta0, d = 1e-3, 1.0, 0.01
+    st = _stepper(nm, p, rows, "redundant", h)
+    z0 = _start(nm, p, [theta0, L_ * np.sin(theta0), -L_ * np.cos(theta0)], [0.0],
+                "redundant")
+    res = integrate_hybrid(st, z0, lambda t, z: np.zeros((len(z), 0)), duration=0.5,
+                           control_period=h, substeps=1, sample_period=0.05, probes=(d,))
+    (e,) = res.extra["events"][0]
+    # Held at rest on the limit after the plastic impact: the rate change 10 ms on is the
+    # whole jump, to round-off (the rate after it is zero to 1e-12, the held test's).
+    assert e.rates_after.keys() == {d}
+    assert e.rates_after[d] == pytest.approx(e.jump, abs=1e-12)
+    # The verdict compares MuJoCo's jump, read EVENT_WINDOW_STEPS steps after its entry,
+    # with the exact change over that delay when recorded: here 3.0 (the row moving on
+    # after the impact) against an instantaneous 4.0.
+    dt = d / EVENT_WINDOW_STEPS
+    exact = [((0.1, "rocker", "lower", "impact", 4.0, 0.0, {d: 3.0}),)]
+
+    def mj(jump):
+        return [((0.1, "rocker", "lower", "entry", jump, 1e-3),)]
+    assert events_agree(exact, mj(3.0), dt)[0]
+    assert not events_agree(exact, mj(4.0), dt)[0]
+    # Without a recorded delay: the instantaneous jump.
+    assert events_agree([(exact[0][0][:6],)], mj(4.0), dt)[0]

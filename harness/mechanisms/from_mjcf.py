@@ -102,7 +102,10 @@ SOLREF_STEPS = 4.0
 #: 1/(4 zeta^2) at a large zeta (measured on a hinge at 1 rad/s, solref (4 dt, zeta),
 #: dt = 2.5e-4, 1.25e-4: zeta 1: 0.147, 0.124; zeta 10: 2.6e-3, 2.2e-3; zeta 30: 3.0e-4,
 #: 2.5e-4). The exact model's impact is plastic: 30 leaves a rebound of 3e-4 of the
-#: impact's velocity, the remaining model difference, stated in the report.
+#: impact's velocity, the remaining model difference, stated in the report. The price:
+#: MuJoCo's limit stiffness goes as 1/(tau^2 zeta^2), so 30 divides it by 900 against
+#: the default ratio 1, and a penetration creeps out over ~2 zeta^2 tau = 1800 tau (the
+#: slow mode) instead of rebounding (test_mjcf_validate's hinge at ratios 1 and 30).
 LIMIT_DAMPRATIO = 30.0
 #: The accurate setup's timestep as a fraction of the file's.
 ACCURATE_FRACTION = 8
@@ -294,8 +297,7 @@ class _Watch:
             e = sp.sympify(expr).subs(values).subs(inputs)
             return sp.lambdify(args, e, "numpy")
         # Joint and tendon limits are the exact model's unilateral constraints
-        # (exact_limits): they no longer end a case.
-        self.limits: list = []
+        # (exact_limits): they no longer end a case, and are not watched here.
         # The force clamps: every model applies them (the exact model as MuJoCo does), so
         # they end no case; `clamped` says which is active, for case_health.csv.
         # Their values take the parameters as arguments, evaluated at the run's
@@ -322,12 +324,7 @@ class _Watch:
     def __call__(self, params, z: np.ndarray) -> np.ndarray:
         z = np.real(np.asarray(z))
         n = self.nc
-        cols = [z[:, k] for k in range(z.shape[1])]
         reason = np.full(z.shape[0], "", dtype=object)
-        for label, fn, lo, hi in self.limits:
-            value = np.broadcast_to(np.asarray(fn(*cols), dtype=float), (z.shape[0],))
-            hit = (reason == "") & ((value < lo) | (value > hi))
-            reason[hit] = label
         if self.contacts:
             import mujoco
             qpos, _ = self.dm.to_mujoco(z[:, :n])
@@ -397,6 +394,13 @@ def exact_limits(dm) -> tuple:
     tests/test_mjcf_validate.py), so with a stiff solref MuJoCo's limit is a hard one at
     ``range -+ margin``."""
     from reduced_model.unilateral import UnilateralLimit
+    for lim in dm.limits:
+        lo, hi = lim.range[0] + lim.margin, lim.range[1] - lim.margin
+        if np.isfinite(lo) and np.isfinite(hi) and lo >= hi:
+            raise MjcfError(f"{lim.kind} {lim.name!r}: its range {lim.range[0]:g}..{lim.range[1]:g}"
+                            f" less its margin {lim.margin:g} on each side leaves no room "
+                            f"({lo:g} >= {hi:g}): MuJoCo's limit rows would push from both "
+                            "sides at once", argument="mjcf")
     return tuple(UnilateralLimit(lim.kind, lim.name, lim.value, lim.range[0] + lim.margin,
                                  lim.range[1] - lim.margin) for lim in dm.limits)
 
@@ -444,7 +448,8 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     sample = SAMPLE_FILE_STEPS * file_dt
     needs_callback = any(a.kind == "harness-dcmotor" for a in dm.actuators)
     limits_text = (f", every limit's solref = ({SOLREF_STEPS:g} dt, {LIMIT_DAMPRATIO:g}) "
-                   "(plastic to a restitution of 3e-4)" if dm.limits else "")
+                   "(plastic to a restitution of 3e-4: the limit's stiffness / 900 against "
+                   "ratio 1, its penetration creeping out over ~1800 tau)" if dm.limits else "")
     accurate_settings = (f"every equality's solref = ({SOLREF_STEPS:g} dt, 1){limits_text}, "
                          f"solimp = {ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
     accurate = PlantSetup(
@@ -491,7 +496,7 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
             f"[{a.actrange[0]:g}, {a.actrange[1]:g}]: started at {act_ref[k]:g}, as MuJoCo "
             "clamps act (after its first step)" for k, a, v in outside)
     watch = _Watch(dm, path, np.asarray(clamped, dtype=float))
-    has_watch = bool(watch.limits or watch.contacts)
+    has_watch = bool(watch.contacts)
 
     def spec_of(params):
         import mujoco

@@ -24,10 +24,11 @@ for a mechanism with ranged actuator states (an activation's actrange) two more:
 the first sample at which one sat at a bound, held there (its rate pointing out;
 ``act_range_at``, s; empty when none) and
 its actuator (``act_range_actuator``).
-then, for a mechanism with limits (empty otherwise), the limit events (``limit_events``:
-the exact model's impacts and releases, MuJoCo's entries), the first one's time
-(``first_event_time``), the largest penetration past the exact bound
-(``max_penetration``) and the first event's jump of the limit's rate (``velocity_jump``).
+then, for a mechanism with limits only (the others' files are unchanged), the limit
+events (``limit_events``: the exact model's impacts, MuJoCo's entries; releases and
+contacts are not counted), the first one's time (``first_event_time``), the largest
+penetration past the exact bound over every event, a start beyond a limit's included
+(``max_penetration``), and the first one's jump of the limit's rate (``velocity_jump``).
 for a model with force clamps (an MJCF's ``forcerange``/``actuatorfrcrange``), then the
 time a clamp was active (``clamped_time``, s, at the samples' resolution), how often a clamp
 switched on or off between samples (``clamp_crossings``) and which (``clamped_by``).
@@ -50,8 +51,8 @@ from ..studies.validate import ChunkResult
 
 __all__ = ["CaseTable", "initial_columns", "EVENT_COLUMNS"]
 
-#: case_health.csv's limit-event columns (after every earlier column; empty for a
-#: mechanism without limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
+#: case_health.csv's limit-event columns (after every earlier column; only for a
+#: mechanism with limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
 EVENT_COLUMNS = ("limit_events", "first_event_time", "max_penetration", "velocity_jump")
 
 
@@ -166,6 +167,9 @@ class CaseTable:
     def _health(self, part: ChunkResult):
         shift, coordinate = start_shift(self.mechanism, self.config.nominal[0], part.initial)
         ranged = bool(self.mechanism.system().actuator_ranges)
+        # The event columns for a mechanism with limits only (the others' files are
+        # unchanged), empty for a model that records no events.
+        events = any(o.limit_events is not None for o in part.outcomes.values())
         for local, case in enumerate(part.ids):
             for model, o in part.outcomes.items():
                 yield {"case": int(case), "model": model, "outcome": o.outcome[local],
@@ -179,7 +183,8 @@ class CaseTable:
                        "start_shift_coordinate": coordinate[local],
                        **_range_columns(o, local, ranged),
                        **{name: ("" if getattr(o, name) is None else
-                                 _fmt(getattr(o, name)[local])) for name in EVENT_COLUMNS},
+                                 _fmt(getattr(o, name)[local]))
+                          for name in (EVENT_COLUMNS if events else ())},
                        # Columns added later go last, and only for a model with force
                        # clamps (the other mechanisms' files are unchanged).
                        **({} if o.clamped_time is None else {
