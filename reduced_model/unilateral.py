@@ -688,6 +688,12 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
             z[b:b + 1] = runner.settle(cases[b], z[b:b + 1], u[b:b + 1], 0.0)
         except tuple(NUMERICAL_FAILURES) as exc:
             failure[b], failed_at[b], alive[b] = _failure_of(exc), 0.0, False
+    if check is not None and not alive.all():
+        # The check follows the running cases in order: the ones failed at t = 0 reach it
+        # once, as non-finite rows it drops (its verdict on the others is not needed yet).
+        seen = z.copy()
+        seen[~alive] = np.nan
+        check(seen)
     Z = np.empty((nb, nsample, z.shape[1]))
     U = np.empty((nb, nsample, u.shape[1]))
     Z[:, 0], U[:, 0] = z, u
@@ -782,14 +788,19 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                         cases[b], z[b:b + 1], u[b:b + 1], tj, h))
             if runner.pending:
                 runner.probe(b_of, z, t + (j + 1) * h, todo)
-        for b, label in broken.items():
-            failure[b], failed_at[b], alive[b] = label, (k + 1) * control_period, False
-            z[b] = z_start[b]
         idx = np.flatnonzero(alive)
-        reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
+        # A numerically broken case goes to the check as a non-finite row, which the check
+        # drops as it drops any (it follows the running cases in order), then takes its
+        # own label.
+        seen = z[idx].copy()
+        seen[np.isin(idx, list(broken))] = np.nan
+        reason = np.where(np.all(np.isfinite(seen), axis=1), "", "nan").astype(object)
         if check is not None and idx.size:
-            extra = check(z[idx])
+            extra = check(seen)
             reason = np.where(reason == "", extra, reason)
+        for b, label in broken.items():
+            reason[np.flatnonzero(idx == b)] = label
+            z[b] = z_start[b]
         bad = reason != ""
         if np.any(bad):
             failure[idx[bad]] = reason[bad]

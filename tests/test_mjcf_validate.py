@@ -492,3 +492,28 @@ def test_a_margin_that_leaves_no_room_in_the_range_is_refused(tmp_path):
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "'rocker'" in res.stderr and "leaves no room" in res.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_cases_beyond_a_limit_among_others_fail_alone_and_the_rest_run_on(tmp_path):
+    # The rocker's lower limit put at its reference value: the region's cases whose crank
+    # offset lowers the rocker start beyond it, the others inside. The first fail at
+    # t = 0 on every model alike; the others run to the end (the hybrid integration hands
+    # its health check the running cases only, so the two sets stay apart: a run mixing
+    # them used to end in an IndexError).
+    import csv
+    from harness.mechanisms.from_mjcf import mjcf_mechanism
+    m = mjcf_mechanism(CRANK_ROCKER, ctrl={"drive": 0.05})
+    rocker = float(m.nominal_state(m.model.presets["file"])[0][m.column["rocker"]])
+    path = _variant(tmp_path, 'range="-2.5 2.5"', f'range="{rocker:.9f} 2.5"', "half.xml")
+    out = tmp_path / "run"
+    res = run_cli("validate", "--mjcf", path, "--ctrl", "drive=0.05", "--cases", "8",
+                  "--duration", "0.05", "--workers", "1", "--no-logs", "--out", out)
+    assert res.returncode in (0, 1), res.stderr
+    with open(out / "case_health.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    by_case: dict = {}
+    for r in rows:
+        by_case.setdefault(r["case"], set()).add(r["outcome"])
+    outcomes = [next(iter(v)) for v in by_case.values()]
+    assert all(len(v) == 1 for v in by_case.values()), by_case      # every model alike
+    assert "start_outside_limit" in outcomes and "completed" in outcomes, outcomes
