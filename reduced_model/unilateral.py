@@ -389,6 +389,10 @@ def _illinois(f, f0: float, f1: float, *, tol: float) -> tuple[float, float]:
     return theta, ft
 
 
+#: The event locator, shared with the other switching rows (reduced_model.dry_friction).
+illinois_root = _illinois
+
+
 @dataclass
 class _Case:
     active: list = field(default_factory=list)

@@ -1,0 +1,536 @@
+r"""Dry friction (MuJoCo's ``frictionloss``) as switching velocity-level constraints of
+the exact model.
+
+A friction row is a scalar ``value(q)`` (a joint coordinate, or a tendon's length) with
+a load-independent bound :math:`F_j > 0` on its friction force. In the form's own
+velocities :math:`y` (all n+m rates for the multiplier form, the n independent ones for
+the redundant form) its rate is :math:`v_j = a_j y` and :math:`\dot v_j = a_j\dot y +
+e_j`, with :math:`a_j` and :math:`e_j` built exactly as the limits' rows are
+(:class:`~reduced_model.unilateral.HybridStepper.batch_terms`: :math:`A` or
+:math:`AS_B`, the bias with the redundant form's :math:`s_0`). A friction force
+:math:`\tau_j` on the row enters the form as :math:`W a_j^T\tau_j` (:math:`W` the
+form's inverse mass on the bilateral tangent space), like a limit's multiplier.
+
+Each row is, per case, either
+
+* **sliding** with sign :math:`s_j = \pm 1` (the sign of :math:`v_j`): a constant
+  force :math:`\tau_j = -F_j s_j` against its motion; or
+* **stuck**: :math:`v_j = 0` held as one more equality row (:math:`\dot v_j = 0`); its
+  friction force is that row's multiplier.
+
+The accelerations of a mode (sliding signs, stuck set :math:`S`):
+
+.. math:: \dot y = \dot y_{\rm free} + W A^T\tau,\qquad
+          \tau_{\bar S} = -F_{\bar S}\odot s,\qquad
+          A_S\dot y + e_S = 0 .
+
+**Redundant stuck rows.** On a closed chain the stuck rows may outnumber the chain's
+freedoms (the xArm hand: six rows, one freedom): :math:`D = A_SWA_S^T` is singular, the
+motion (:math:`\dot y`, :math:`W A_S^T\tau_S`) is unique but :math:`\tau_S` is not. The
+engine carries the minimum-norm :math:`\tau_S` (pseudo-inverse) for the motion, and
+decides *sticking* on the set of all the friction forces that hold it:
+
+.. math:: \rho = 1 - \min_{\tau:\ D\tau = r}\ \max_j |\tau_j|/F_j ,\qquad
+          r = -(A_S\dot y_{\bar S} + e_S),
+
+a linear programme over the null space of :math:`D` (:func:`stick_margin`;
+``scipy.optimize.linprog``; closed form when :math:`D` is regular). The chain stays
+stuck while :math:`\rho \ge 0` (a set of friction forces within the bounds exists); the
+motion is compared, never the per-joint friction torques.
+
+**Which rows slip: maximal dissipation.** At an instant the rows at rest
+:math:`R` (:math:`v_R = 0`) take the friction forces :math:`\tau_R \in [-F_R, F_R]` of
+the box-constrained complementarity problem at the acceleration level: with
+:math:`\alpha = \dot v_R = D\tau_R + b` (:math:`D = A_RWA_R^T`, :math:`b = A_R\dot
+y_{\bar R} + e_R`, the other rows' sliding forces in :math:`\dot y_{\bar R}`), for each
+row :math:`j \in R`
+
+.. math:: |\tau_j| < F_j \Rightarrow \alpha_j = 0,\qquad
+          \tau_j = -F_j \Rightarrow \alpha_j \ge 0,\qquad
+          \tau_j = +F_j \Rightarrow \alpha_j \le 0,
+
+i.e. :math:`\tau_j\alpha_j = -F_j|\alpha_j|` (the friction dissipates at the maximal rate).
+These are exactly the optimality conditions of the convex bounded QP
+:math:`\min_{|\tau|\le F}\ \tfrac12\tau^TD\tau + b^T\tau` (:func:`box_friction`, solved
+as the bounded least-squares problem :math:`\min\|C\tau + c\|` with :math:`D = C^TC`,
+:math:`b = C^Tc`, by BVLS). Its accelerations :math:`\alpha` are unique even when
+:math:`\tau_R` is not (D positive semi-definite); a row with :math:`\alpha_j = 0` sticks,
+the others slide with :math:`s_j = \operatorname{sign}\alpha_j`.
+
+**Events**, per case, located like the limits' (the Illinois root of the RK4 step's
+continuous extension, :data:`reduced_model.unilateral.illinois_root`), the fixed step
+grid kept:
+
+* slip-to-stick: a sliding row's :math:`s_jv_j` turns negative; at the root the rows at
+  rest (that row and the stuck ones) take the box problem: the row sticks (``stick``) or
+  slides on, reversed (``reversal``);
+* stick-to-slip: :math:`\rho` turns negative; the rows that slip, and their directions,
+  are the box problem's at the step's end (where the lock is no longer feasible: at the
+  root itself the problem is degenerate, :math:`\alpha = 0`), applied at the root
+  (``slip``);
+* a held input's jump at a control-period boundary settles the stuck rows again, and at
+  t = 0 the rows with :math:`|v_j| \le` :data:`AT_REST` take the box problem.
+
+Velocities are continuous at every friction event (no impulse). ``extra['dissipated']``
+is the work of the sliding friction, :math:`\sum_j F_j\int|v_j|dt`, accumulated as
+:math:`F_j|\Delta\,{\rm value}_j|` over each stretch a row slides with one sign (exact:
+the value is monotone there).
+
+Limitations (stated): joint and tendon limits are not combined with friction in one
+run (:class:`FrictionStepper` takes no limit rows); a sliding row that stops and
+restarts within one step is not seen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import sympy as sp
+from scipy.optimize import linprog, lsq_linear
+
+from .integrators import ETDRK4, ZOHResult, steps_per
+from .numeric import NumericModel
+from .unilateral import Event, HybridStepper, LimitRows, UnilateralLimit, illinois_root
+
+__all__ = ["FrictionRow", "FrictionRows", "FrictionStepper", "Mode", "box_friction",
+           "stick_margin", "integrate_friction", "AT_REST"]
+
+#: |v_j| below which a row counts as at rest (a stick candidate).
+AT_REST = 1e-9
+#: A row of the box problem with |alpha_j| within this (relative to the problem's scale)
+#: sticks.
+STICK_ACC = 1e-9
+EPS = np.finfo(float).eps
+
+
+@dataclass(frozen=True)
+class FrictionRow:
+    """One dry-friction row: ``value(q)`` (sympy) with force bound ``bound`` > 0; ``kind``
+    ('joint'/'tendon') and ``name`` label its events."""
+
+    kind: str
+    name: str
+    value: sp.Expr
+    bound: float
+
+
+class FrictionRows:
+    """The rows' values, gradients and velocity-product terms on a NumericModel (generated
+    once, through :class:`~reduced_model.unilateral.LimitRows`'s code)."""
+
+    def __init__(self, numeric: NumericModel, rows: Sequence[FrictionRow]):
+        self.rows = tuple(rows)
+        if any(not (r.bound > 0 and np.isfinite(r.bound)) for r in self.rows):
+            raise ValueError("friction rows need finite bounds > 0")
+        self.names = [r.name for r in self.rows]
+        self.bound = np.array([float(r.bound) for r in self.rows])
+        # A row with lower = 0 < upper = inf is the value itself (sign +1, offset 0).
+        self.limit_rows = LimitRows(numeric, [UnilateralLimit(r.kind, r.name, r.value, 0.0,
+                                                              np.inf) for r in self.rows])
+
+    def values(self, q, p):
+        return self.limit_rows.values(q, p)
+
+
+@dataclass(frozen=True)
+class Mode:
+    """The friction state of a case: ``slide`` ((row, sign), ...) and ``stuck`` rows."""
+
+    slide: tuple = ()
+    stuck: tuple = ()
+
+    @property
+    def signs(self):
+        return dict(self.slide)
+
+
+def box_friction(D: np.ndarray, b: np.ndarray, F: np.ndarray):
+    r"""The box-constrained friction problem of the rows at rest (module docstring):
+    :math:`\min_{|\tau|\le F} \tfrac12\tau^TD\tau + b^T\tau`, D symmetric positive
+    semi-definite. Returns (tau, alpha = D tau + b, residual), residual the part of b
+    outside D's range (which no friction can cancel: zero for consistent rows)."""
+    D = (np.asarray(D, float) + np.asarray(D, float).T) / 2
+    b = np.asarray(b, float)
+    lam, V = np.linalg.eigh(D)
+    keep = lam > 1e-12 * max(float(lam.max(initial=0.0)), 1e-300)
+    C = np.sqrt(lam[keep])[:, None] * V[:, keep].T
+    c = (V[:, keep].T @ b) / np.sqrt(lam[keep])
+    residual = float(np.linalg.norm(b - V[:, keep] @ (V[:, keep].T @ b)))
+    if not keep.any():
+        return np.zeros_like(b), b.copy(), residual
+    res = lsq_linear(C, -c, bounds=(-F, F), method="bvls", tol=1e-14, lsmr_tol=None)
+    tau = np.clip(res.x, -F, F)
+    return tau, D @ tau + b, residual
+
+
+def stick_margin(D: np.ndarray, r: np.ndarray, F: np.ndarray) -> tuple[float, np.ndarray]:
+    r"""rho = 1 - min over tau with D tau = r of max_j |tau_j| / F_j, and the minimum-norm
+    tau. rho >= 0: a set of friction forces within the bounds holds the lock."""
+    D = (D + D.T) / 2
+    U, sig, _ = np.linalg.svd(D)
+    rank = int(np.sum(sig > 1e-12 * max(float(sig.max(initial=0.0)), 1e-300)))
+    tau0 = U[:, :rank] @ ((U[:, :rank].T @ r) / sig[:rank])
+    worst = float(np.max(np.abs(tau0) / F, initial=0.0))
+    N = U[:, rank:]
+    if N.shape[1] == 0 or worst == 0.0:
+        return 1.0 - worst, tau0
+    # min t over (zeta, t): -t F <= tau0 + N zeta <= t F.
+    k, d = N.shape
+    A_ub = np.block([[N, -F[:, None]], [-N, -F[:, None]]])
+    b_ub = np.concatenate([-tau0, tau0])
+    cost = np.zeros(d + 1)
+    cost[-1] = 1.0
+    lp = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (d + 1),
+                 method="highs", options={"primal_feasibility_tolerance": 1e-10,
+                                          "dual_feasibility_tolerance": 1e-10})
+    if lp.status != 0:
+        return 1.0 - worst, tau0
+    # Polish the vertex: the d+1 tightest constraints, solved exactly.
+    x = lp.x
+    slack = b_ub - A_ub @ x
+    act = np.argsort(slack)[:d + 1]
+    try:
+        xe = np.linalg.solve(A_ub[act], b_ub[act])
+        if np.all(A_ub @ xe <= b_ub + 1e-12 * max(1.0, float(np.abs(b_ub).max()))) and \
+                xe[-1] <= x[-1] + 1e-9:
+            x = xe
+    except np.linalg.LinAlgError:
+        pass
+    return 1.0 - float(x[-1]), tau0
+
+
+class FrictionStepper:
+    """One form of `numeric` at `p` with the friction rows `rows`: the mode's right-hand
+    side and step, the stick margin and the box problem, per case. `rhs` is the form's
+    own (free) right-hand side, `linear` its ETDRK4 linear part."""
+
+    def __init__(self, numeric: NumericModel, p: np.ndarray, rows: FrictionRows, *,
+                 multiplier_form: bool, rhs: Callable, linear: np.ndarray, h: float):
+        self.numeric, self.p, self.rows = numeric, np.asarray(p, float), rows
+        self.F = rows.bound
+        self.multiplier_form = multiplier_form
+        self.rhs, self.linear, self.h = rhs, np.asarray(linear, float), float(h)
+        # The limits' stepper carries the terms: W, the rows' gradients in the form's
+        # velocities, their bias, the free accelerations.
+        self.terms = HybridStepper(numeric, self.p, rows.limit_rows,
+                                   multiplier_form=multiplier_form, rhs=rhs,
+                                   linear=self.linear, h=h)
+        self.vel = self.terms.vel
+        self._steppers: dict = {}
+
+    # -- rates and values ------------------------------------------------------------
+    def rates(self, z):
+        """v_j per row, batch x rows."""
+        return self.terms.gdot(z)
+
+    def values(self, z):
+        return self.rows.values(self.terms.q(z), self.p)
+
+    # -- the mode's equations ----------------------------------------------------------
+    def _forces(self, c, mode: Mode):
+        """(tau batch x rows, W A^T batch x dim y x rows, r of the stuck rows, D)."""
+        nb, k = c.Ay.shape[0], c.Ay.shape[1]
+        tau = np.zeros((nb, k))
+        for j, s in mode.slide:
+            tau[:, j] = -self.F[j] * s
+        WAt = c.W @ np.swapaxes(c.Ay, 1, 2)
+        if not mode.stuck:
+            return tau, WAt, None, None
+        S = list(mode.stuck)
+        acc = c.acc_free + np.einsum("byk,bk->by", WAt, tau)
+        A = c.Ay[:, S]
+        D = A @ WAt[:, :, S]
+        r = -(np.einsum("brj,bj->br", A, acc) + c.e[:, S])
+        return tau, WAt, r, D
+
+    def mode_rhs(self, mode: Mode):
+        if not mode.slide and not mode.stuck:
+            return self.rhs
+
+        def rhs(z, u):
+            out = self.rhs(z, u).copy()
+            c = self.terms.batch_terms(z, u, out)
+            tau, WAt, r, D = self._forces(c, mode)
+            if mode.stuck:
+                # The minimum-norm holding forces (the motion is unique; the forces of
+                # redundant rows are not).
+                tau[:, list(mode.stuck)] = (np.linalg.pinv(D, rcond=1e-12, hermitian=True)
+                                            @ r[..., None])[..., 0]
+            out[:, self.vel] += np.einsum("byk,bk->by", WAt, tau)
+            return out
+        return rhs
+
+    def step(self, z, u, mode: Mode, h):
+        key = (mode, float(h))
+        st = self._steppers.get(key)
+        if st is None:
+            if len(self._steppers) > 256:
+                self._steppers.clear()
+            st = ETDRK4(self.mode_rhs(mode), self.linear, h)
+            self._steppers[key] = st
+        return st.step(z, u)
+
+    def holding_forces(self, z, u, mode: Mode) -> np.ndarray:
+        """The friction force of every row, batch x rows: -F s on sliding rows, the
+        minimum-norm holding forces on stuck ones (unique when the rows are independent),
+        zero on the others."""
+        c = self.terms.batch_terms(z, u)
+        tau, _, r, D = self._forces(c, mode)
+        if mode.stuck:
+            tau[:, list(mode.stuck)] = (np.linalg.pinv(D, rcond=1e-12, hermitian=True)
+                                        @ r[..., None])[..., 0]
+        return tau
+
+    # -- sticking ----------------------------------------------------------------------
+    def margin(self, z, u, mode: Mode) -> float:
+        """rho of one case's stuck rows (>= 0: the lock holds)."""
+        if not mode.stuck:
+            return 1.0
+        c = self.terms.batch_terms(z, u)
+        _, _, r, D = self._forces(c, mode)
+        return stick_margin(D[0], r[0], self.F[list(mode.stuck)])[0]
+
+    def feasible(self, z, u, mode: Mode) -> np.ndarray:
+        """Whether each case's lock holds (batch of bools): the minimum-norm forces within
+        the bounds settle it without a programme; the others take the LP."""
+        if not mode.stuck:
+            return np.ones(len(z), bool)
+        S = list(mode.stuck)
+        c = self.terms.batch_terms(z, u)
+        _, _, r, D = self._forces(c, mode)
+        tau = (np.linalg.pinv(D, rcond=1e-12, hermitian=True) @ r[..., None])[..., 0]
+        ok = np.all(np.abs(tau) <= self.F[S], axis=1)
+        for b in np.flatnonzero(~ok):
+            ok[b] = stick_margin(D[b], r[b], self.F[S])[0] >= 0
+        return ok
+
+    def settle(self, z, u, mode: Mode, at_rest: Sequence[int]) -> tuple[Mode, np.ndarray]:
+        """The box problem of one case's rows `at_rest` (the other rows keep their sliding
+        signs): the new mode and the rows' accelerations alpha."""
+        R = sorted(set(at_rest))
+        slide = tuple((j, s) for j, s in mode.slide if j not in R)
+        if not R:
+            return Mode(slide, ()), np.zeros(0)
+        c = self.terms.batch_terms(z, u)
+        tau, WAt, _, _ = self._forces(c, Mode(slide, ()))
+        acc = c.acc_free[0] + WAt[0] @ tau[0]
+        A = c.Ay[0, R]
+        D = A @ WAt[0][:, R]
+        b = A @ acc + c.e[0, R]
+        _, alpha, _ = box_friction(D, b, self.F[R])
+        scale = max(1.0, float(np.max(np.abs(b), initial=0.0)),
+                    float(np.max(np.abs(D), initial=0.0)) * float(self.F[R].max()))
+        stuck, new = [], list(slide)
+        for j, a in zip(R, alpha):
+            if abs(a) <= STICK_ACC * scale:
+                stuck.append(j)
+            else:
+                new.append((j, 1.0 if a > 0 else -1.0))
+        return Mode(tuple(sorted(new)), tuple(stuck)), alpha
+
+
+@dataclass
+class _FCase:
+    mode: Mode = field(default_factory=Mode)
+    events: list = field(default_factory=list)
+    dissipated: float = 0.0
+
+
+class _FRunner:
+    def __init__(self, st: FrictionStepper):
+        self.s = st
+
+    def work(self, case: _FCase, z0, z1):
+        """Friction work over a stretch in one mode: F_j |delta value_j| on sliding rows."""
+        if case.mode.slide:
+            dv = self.s.values(z1)[0] - self.s.values(z0)[0]
+            case.dissipated += float(sum(self.s.F[j] * abs(dv[j]) for j, _ in case.mode.slide))
+
+    def _record(self, case, t, old: Mode, new: Mode, rows, residual):
+        o, n = old.signs, new.signs
+        for j in rows:
+            if j in new.stuck and j not in old.stuck:
+                kind, side = "stick", ""
+            elif j in n and j in old.stuck:
+                kind, side = "slip", "positive" if n[j] > 0 else "negative"
+            elif j in n and j in o and n[j] != o[j]:
+                kind, side = "reversal", "positive" if n[j] > 0 else "negative"
+            else:
+                continue
+            case.events.append(Event(t, self.s.rows.names[j], side, kind, residual=residual))
+
+    def start(self, case: _FCase, z, u, t=0.0):
+        v = self.s.rates(z)[0]
+        rest = [j for j in range(len(v)) if abs(v[j]) <= AT_REST]
+        slide = tuple((j, 1.0 if v[j] > 0 else -1.0) for j in range(len(v)) if j not in rest)
+        case.mode, _ = self.s.settle(z, u, Mode(slide, ()), rest)
+        self._record(case, t, Mode(slide, tuple(rest)), case.mode, rest, 0.0)
+
+    def resettle(self, case: _FCase, z, u, t):
+        """At a held input's jump: the stuck rows take the box problem again."""
+        if case.mode.stuck:
+            old = case.mode
+            case.mode, _ = self.s.settle(z, u, old, old.stuck)
+            self._record(case, t, old, case.mode, old.stuck, 0.0)
+
+    def advance(self, case: _FCase, z, u, t, h):
+        s = self.s
+        left = h
+        for _ in range(64):
+            mode = case.mode
+            z1 = s.step(z, u, mode, left)
+            v0, v1 = s.rates(z)[0], s.rates(z1)[0]
+            cands = []
+            for j, sg in mode.slide:
+                f0, f1 = sg * v0[j], sg * v1[j]
+                if f1 >= 0:
+                    continue
+                if f0 <= 0:
+                    # At rest (or at round-off against its sign) at the step's start and
+                    # going against its sign: settled here.
+                    cands.append((0.0, j, "stop", abs(f0)))
+                else:
+                    def f(th, j=j, sg=sg):
+                        return float(sg * s.rates(s.step(z, u, mode, th * left))[0, j])
+                    th, ft = illinois_root(f, f0, f1, tol=4 * EPS * max(abs(f0), abs(f1)))
+                    cands.append((th, j, "stop", abs(ft)))
+            if mode.stuck and not s.feasible(z1, u, mode)[0]:
+                r0 = s.margin(z, u, mode)
+                if r0 < 0:
+                    cands.append((0.0, None, "break", abs(r0)))
+                else:
+                    def f(th):
+                        return s.margin(s.step(z, u, mode, th * left), u, mode)
+                    th, ft = illinois_root(f, r0, s.margin(z1, u, mode), tol=1e-14)
+                    cands.append((th, None, "break", abs(ft)))
+            if not cands:
+                self.work(case, z, z1)
+                return z1
+            th = min(c[0] for c in cands)
+            first = [c for c in cands if c[0] == th]
+            dt = th * left
+            zt = s.step(z, u, mode, dt) if dt > 0 else z
+            self.work(case, z, zt)
+            te = t + (h - left) + dt
+            residual = max(c[3] for c in first)
+            stopping = [c[1] for c in first if c[2] == "stop"]
+            if stopping:
+                # Rows of a closed chain come to rest together: every sliding row at rest
+                # at the root (to round-off of the speeds of the step) joins the problem.
+                vt = s.rates(zt)[0]
+                vscale = max(1.0, float(np.max(np.abs(v0), initial=0.0)))
+                stopping += [j for j, _ in mode.slide if j not in stopping
+                             and abs(vt[j]) <= AT_REST * vscale]
+            if any(c[2] == "break" for c in first):
+                # Which rows slip, and which way: the box problem past the root (at the
+                # root alpha = 0), applied at the root.
+                probe, _ = s.settle(z1, u, mode, mode.stuck)
+                ps = probe.signs
+                slipping = [j for j in mode.stuck if j in ps]
+                if not slipping:
+                    # The lock still holds past the root to the box problem's tolerance:
+                    # the step stands as taken.
+                    self.work(case, zt, z1)
+                    return z1
+                new = Mode(tuple(sorted(mode.slide + tuple((j, ps[j]) for j in slipping))),
+                           tuple(j for j in mode.stuck if j not in slipping))
+                self._record(case, te, mode, new, slipping, residual)
+                case.mode = new
+            if stopping:
+                old = case.mode
+                case.mode, _ = s.settle(zt, u, old, list(old.stuck) + stopping)
+                self._record(case, te, old, case.mode, stopping, residual)
+            z = zt
+            left -= dt
+        raise RuntimeError(f"dry friction: more than 64 events in one step at t = {t:g}")
+
+
+def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
+                       duration: float, control_period: float, substeps: int,
+                       sample_period: float, check: Callable | None = None,
+                       progress: Callable[[float], None] | None = None) -> ZOHResult:
+    """:func:`~reduced_model.integrators.integrate_zoh` with dry friction (module
+    docstring). The cases in one mode step together; those with an event in a step are
+    redone alone through their events. ``extra['events']`` holds each case's
+    :class:`~reduced_model.unilateral.Event` list (kinds 'stick', 'slip', 'reversal';
+    ``limit`` the row's name, ``side`` the slip's direction), ``extra['dissipated']``
+    the friction work, ``extra['modes']`` each case's final :class:`Mode`."""
+    z = np.array(z0, dtype=float)
+    nb = z.shape[0]
+    periods = steps_per(duration, control_period, outer_name="duration",
+                        inner_name="control_period")
+    per_sample = steps_per(sample_period, control_period, outer_name="sample",
+                           inner_name="control_period")
+    nsample = periods // per_sample + 1
+    h = control_period / substeps
+    runner = _FRunner(stepper)
+    cases = [_FCase() for _ in range(nb)]
+    u = np.asarray(controller(0.0, z), dtype=float)
+    for b in range(nb):
+        runner.start(cases[b], z[b:b + 1], u[b:b + 1])
+    Z = np.empty((nb, nsample, z.shape[1]))
+    U = np.empty((nb, nsample, u.shape[1]))
+    failed_at = np.full(nb, np.nan)
+    failure = np.full(nb, "", dtype=object)
+    alive = np.ones(nb, dtype=bool)
+    Z[:, 0], U[:, 0] = z, u
+    for k in range(periods):
+        t = k * control_period
+        u = np.asarray(controller(t, z), dtype=float)
+        z_start = z.copy()
+        if k % per_sample == 0:
+            U[:, k // per_sample] = u
+        if k:
+            for b in np.flatnonzero(alive):
+                runner.resettle(cases[b], z[b:b + 1], u[b:b + 1], t)
+        for j in range(substeps):
+            tj = t + j * h
+            groups: dict = {}
+            for b in np.flatnonzero(alive):
+                groups.setdefault(cases[b].mode, []).append(int(b))
+            for mode, members in groups.items():
+                rows_ = np.array(members)
+                zc, uc = z[rows_], u[rows_]
+                z1 = stepper.step(zc, uc, mode, h)
+                event = np.zeros(len(rows_), bool)
+                if mode.slide:
+                    v1 = stepper.rates(z1)
+                    for jj, sg in mode.slide:
+                        event |= sg * v1[:, jj] < 0
+                if mode.stuck:
+                    event |= ~stepper.feasible(z1, uc, mode)
+                if mode.slide:
+                    # The friction's work in the step: F_j |delta value_j| (monotone).
+                    sl = [jj for jj, _ in mode.slide]
+                    dval = np.abs(stepper.values(z1)[:, sl] - stepper.values(zc)[:, sl])
+                    work = dval @ stepper.F[sl]
+                for i, b in enumerate(rows_):
+                    if event[i]:
+                        z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
+                    else:
+                        if mode.slide:
+                            cases[b].dissipated += float(work[i])
+                        z[b] = z1[i]
+        idx = np.flatnonzero(alive)
+        reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
+        if check is not None and idx.size:
+            extra = check(z[idx])
+            reason = np.where(reason == "", extra, reason)
+        bad = reason != ""
+        if np.any(bad):
+            failure[idx[bad]] = reason[bad]
+            failed_at[idx[bad]] = (k + 1) * control_period
+            alive[idx[bad]] = False
+            z[idx[bad]] = z_start[idx[bad]]
+        if (k + 1) % per_sample == 0:
+            Z[:, (k + 1) // per_sample] = z
+        if progress is not None and (k + 1) % max(1, periods // 100) == 0:
+            progress((k + 1) / periods)
+    U[:, -1] = np.asarray(controller(duration, z), dtype=float)
+    return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
+                     failure=failure, steps=periods * substeps,
+                     extra={"events": [c.events for c in cases],
+                            "dissipated": np.array([c.dissipated for c in cases]),
+                            "modes": [c.mode for c in cases]})
