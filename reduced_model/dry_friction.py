@@ -92,9 +92,11 @@ from scipy.optimize import linprog, lsq_linear
 
 from .integrators import ETDRK4, ZOHResult, steps_per
 from .numeric import NumericModel
-from .unilateral import Event, HybridStepper, LimitRows, UnilateralLimit, illinois_root
+from .unilateral import (ON_LIMIT, Event, HybridStepper, LimitRows, UnilateralLimit,
+                         illinois_root)
 
 __all__ = ["FrictionRow", "FrictionRows", "FrictionStepper", "Mode", "box_friction",
+           "bounded_rows", "hold_margin",
            "stick_margin", "integrate_friction", "AT_REST"]
 
 #: |v_j| below which a row counts as at rest (a stick candidate).
@@ -117,148 +119,218 @@ class FrictionRow:
 
 
 class FrictionRows:
-    """The rows' values, gradients and velocity-product terms on a NumericModel (generated
-    once, through :class:`~reduced_model.unilateral.LimitRows`'s code)."""
+    """The friction rows, and the limits (``limits``, the joint and tendon limits held as
+    unilateral rows, :class:`~reduced_model.unilateral.UnilateralLimit`) when the model has
+    both, on a NumericModel: one :class:`~reduced_model.unilateral.LimitRows` whose first
+    ``kf`` rows are the friction rows (each the value itself: lower bound 0, no upper) and
+    the rest the limits' rows, generated once."""
 
-    def __init__(self, numeric: NumericModel, rows: Sequence[FrictionRow]):
+    def __init__(self, numeric: NumericModel, rows: Sequence[FrictionRow],
+                 limits: Sequence[UnilateralLimit] = ()):
         self.rows = tuple(rows)
         if any(not (r.bound > 0 and np.isfinite(r.bound)) for r in self.rows):
             raise ValueError("friction rows need finite bounds > 0")
+        self.kf = len(self.rows)
         self.names = [r.name for r in self.rows]
         self.bound = np.array([float(r.bound) for r in self.rows])
-        # A row with lower = 0 < upper = inf is the value itself (sign +1, offset 0).
-        self.limit_rows = LimitRows(numeric, [UnilateralLimit(r.kind, r.name, r.value, 0.0,
-                                                              np.inf) for r in self.rows])
+        self.limits = tuple(limits)
+        self.all_rows = LimitRows(numeric, [UnilateralLimit(r.kind, r.name, r.value, 0.0,
+                                                            np.inf) for r in self.rows]
+                                  + list(self.limits))
+        #: The limits' rows, as indices into all_rows.
+        self.limit_index = list(range(self.kf, len(self.all_rows.rows)))
+        R = self.all_rows
+        self.row_names = [R.names[i] for i in range(len(R.rows))]
+        self.row_side = [R.side[i] for i in range(len(R.rows))]
+        # Per row of all_rows: the multiplier's bounds (friction [-F, F]; a limit's >= 0).
+        self.lo = np.concatenate([-self.bound, np.zeros(len(self.limit_index))])
+        self.hi = np.concatenate([self.bound, np.full(len(self.limit_index), np.inf)])
 
     def values(self, q, p):
-        return self.limit_rows.values(q, p)
+        """The friction rows' values, batch x friction rows."""
+        return self.all_rows.values(q, p)[:, :self.kf]
 
 
 @dataclass(frozen=True)
 class Mode:
-    """The friction state of a case: ``slide`` ((row, sign), ...) and ``stuck`` rows."""
+    """The state of a case: ``slide`` ((friction row, sign), ...), ``stuck`` friction rows
+    and ``active`` limit rows (held on their limits; indices into ``all_rows``)."""
 
     slide: tuple = ()
     stuck: tuple = ()
+    active: tuple = ()
 
     @property
     def signs(self):
         return dict(self.slide)
 
+    @property
+    def held(self) -> tuple:
+        """The rows held as equalities: the stuck friction rows and the active limits."""
+        return tuple(self.stuck) + tuple(self.active)
 
-def box_friction(D: np.ndarray, b: np.ndarray, F: np.ndarray):
-    r"""The box-constrained friction problem of the rows at rest (module docstring):
-    :math:`\min_{|\tau|\le F} \tfrac12\tau^TD\tau + b^T\tau`, D symmetric positive
-    semi-definite. Returns (tau, alpha = D tau + b, residual), residual the part of b
-    outside D's range (which no friction can cancel: zero for consistent rows)."""
+
+def bounded_rows(D: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    r"""The complementarity problem of rows at rest with multiplier bounds lo <= x <= hi
+    (friction [-F, F], a limit [0, inf)): :math:`\min_{lo\le x\le hi}\ \tfrac12x^TDx+b^Tx`,
+    D symmetric positive semi-definite; its optimality conditions are the rows' laws
+    (module docstring: a friction row sticks inside its bound or slides against its
+    acceleration at it; a limit row is held with x >= 0 or leaves with w >= 0). Returns
+    (x, alpha = D x + b, residual), residual the part of b outside D's range."""
     D = (np.asarray(D, float) + np.asarray(D, float).T) / 2
     b = np.asarray(b, float)
     lam, V = np.linalg.eigh(D)
     keep = lam > 1e-12 * max(float(lam.max(initial=0.0)), 1e-300)
-    C = np.sqrt(lam[keep])[:, None] * V[:, keep].T
-    c = (V[:, keep].T @ b) / np.sqrt(lam[keep])
     residual = float(np.linalg.norm(b - V[:, keep] @ (V[:, keep].T @ b)))
     if not keep.any():
-        return np.zeros_like(b), b.copy(), residual
-    res = lsq_linear(C, -c, bounds=(-F, F), method="bvls", tol=1e-14, lsmr_tol=None)
-    tau = np.clip(res.x, -F, F)
-    return tau, D @ tau + b, residual
+        return np.clip(np.zeros_like(b), lo, hi), b.copy(), residual
+    C = np.sqrt(lam[keep])[:, None] * V[:, keep].T
+    c = (V[:, keep].T @ b) / np.sqrt(lam[keep])
+    res = lsq_linear(C, -c, bounds=(lo, hi), method="bvls", tol=1e-14)
+    x = np.clip(res.x, lo, hi)
+    return x, D @ x + b, residual
+
+
+def box_friction(D: np.ndarray, b: np.ndarray, F: np.ndarray):
+    r"""The box-constrained friction problem of the rows at rest (module docstring):
+    :math:`\min_{|\tau|\le F} \tfrac12\tau^TD\tau + b^T\tau`. Returns (tau, alpha = D tau
+    + b, residual) (:func:`bounded_rows` with the bounds -F, F)."""
+    F = np.asarray(F, float)
+    return bounded_rows(D, b, -F, F)
+
+
+def hold_margin(D: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                scale: float = 1.0) -> tuple[float, np.ndarray]:
+    r"""The margin of a held set: the largest s <= 1 such that some x with D x = r has
+    every friction row (finite lo = -hi) within (1 - s) of its bound, |x_j| <= (1 - s)
+    F_j, and every limit row (lo = 0, hi = inf) pressing with x_i >= s `scale`; and the
+    minimum-norm x. s >= 0: the set holds (a linear programme over D's null space; its
+    exact vertex; closed form when D is regular)."""
+    D = (D + D.T) / 2
+    U, sig, _ = np.linalg.svd(D)
+    rank = int(np.sum(sig > 1e-12 * max(float(sig.max(initial=0.0)), 1e-300)))
+    x0 = U[:, :rank] @ ((U[:, :rank].T @ r) / sig[:rank])
+    fric = np.isfinite(hi)
+    F = np.where(fric, hi, 1.0)
+
+    def slack(x):
+        return np.where(fric, 1.0 - np.abs(x) / F, x / scale)
+    s0 = float(min(1.0, np.min(slack(x0), initial=1.0)))
+    N = U[:, rank:]
+    if N.shape[1] == 0:
+        return s0, x0
+    # max s over (zeta, s), s <= 1: friction x_j + F_j s <= F_j, -x_j + F_j s <= F_j;
+    # limit -x_i + scale s <= 0; with x = x0 + N zeta.
+    d = N.shape[1]
+    rows_, rhs = [], []
+    for j in range(len(r)):
+        if fric[j]:
+            rows_ += [np.append(N[j], F[j]), np.append(-N[j], F[j])]
+            rhs += [F[j] - x0[j], F[j] + x0[j]]
+        else:
+            rows_.append(np.append(-N[j], scale))
+            rhs.append(x0[j])
+    A_ub, b_ub = np.array(rows_), np.array(rhs)
+    cost = np.zeros(d + 1)
+    cost[-1] = -1.0
+    lp = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * d + [(None, 1.0)],
+                 method="highs", options={"primal_feasibility_tolerance": 1e-10,
+                                          "dual_feasibility_tolerance": 1e-10})
+    if lp.status != 0:
+        return s0, x0
+    x = lp.x
+    if x[-1] < 1.0 - 1e-12:
+        # Polish the vertex: the d+1 tightest constraints, solved exactly.
+        act = np.argsort(b_ub - A_ub @ x)[:d + 1]
+        try:
+            xe = np.linalg.solve(A_ub[act], b_ub[act])
+            if np.all(A_ub @ xe <= b_ub + 1e-12 * max(1.0, float(np.abs(b_ub).max()))) and \
+                    abs(xe[-1] - x[-1]) <= 1e-7:
+                x = xe
+        except np.linalg.LinAlgError:
+            pass
+    return max(s0, float(x[-1])), x0
 
 
 def stick_margin(D: np.ndarray, r: np.ndarray, F: np.ndarray) -> tuple[float, np.ndarray]:
     r"""rho = 1 - min over tau with D tau = r of max_j |tau_j| / F_j, and the minimum-norm
-    tau. rho >= 0: a set of friction forces within the bounds holds the lock."""
-    D = (D + D.T) / 2
-    U, sig, _ = np.linalg.svd(D)
-    rank = int(np.sum(sig > 1e-12 * max(float(sig.max(initial=0.0)), 1e-300)))
-    tau0 = U[:, :rank] @ ((U[:, :rank].T @ r) / sig[:rank])
-    worst = float(np.max(np.abs(tau0) / F, initial=0.0))
-    N = U[:, rank:]
-    if N.shape[1] == 0 or worst == 0.0:
-        return 1.0 - worst, tau0
-    # min t over (zeta, t): -t F <= tau0 + N zeta <= t F.
-    k, d = N.shape
-    A_ub = np.block([[N, -F[:, None]], [-N, -F[:, None]]])
-    b_ub = np.concatenate([-tau0, tau0])
-    cost = np.zeros(d + 1)
-    cost[-1] = 1.0
-    lp = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * (d + 1),
-                 method="highs", options={"primal_feasibility_tolerance": 1e-10,
-                                          "dual_feasibility_tolerance": 1e-10})
-    if lp.status != 0:
-        return 1.0 - worst, tau0
-    # Polish the vertex: the d+1 tightest constraints, solved exactly.
-    x = lp.x
-    slack = b_ub - A_ub @ x
-    act = np.argsort(slack)[:d + 1]
-    try:
-        xe = np.linalg.solve(A_ub[act], b_ub[act])
-        if np.all(A_ub @ xe <= b_ub + 1e-12 * max(1.0, float(np.abs(b_ub).max()))) and \
-                xe[-1] <= x[-1] + 1e-9:
-            x = xe
-    except np.linalg.LinAlgError:
-        pass
-    return 1.0 - float(x[-1]), tau0
+    tau. rho >= 0: a set of friction forces within the bounds holds the lock
+    (:func:`hold_margin` of friction rows alone)."""
+    F = np.asarray(F, float)
+    return hold_margin(D, r, -F, F)
 
 
 class FrictionStepper:
-    """One form of `numeric` at `p` with the friction rows `rows`: the mode's right-hand
-    side and step, the stick margin and the box problem, per case. `rhs` is the form's
-    own (free) right-hand side, `linear` its ETDRK4 linear part."""
+    """One form of `numeric` at `p` with the friction rows (and limits) `rows`: the mode's
+    right-hand side and step, the hold margin, the rows' complementarity problem and the
+    limits' plastic impact, per case. `rhs` is the form's own (free) right-hand side,
+    `linear` its ETDRK4 linear part."""
 
     def __init__(self, numeric: NumericModel, p: np.ndarray, rows: FrictionRows, *,
                  multiplier_form: bool, rhs: Callable, linear: np.ndarray, h: float):
         self.numeric, self.p, self.rows = numeric, np.asarray(p, float), rows
         self.F = rows.bound
+        self.kf = rows.kf
         self.multiplier_form = multiplier_form
         self.rhs, self.linear, self.h = rhs, np.asarray(linear, float), float(h)
-        # The limits' stepper carries the terms: W, the rows' gradients in the form's
-        # velocities, their bias, the free accelerations.
-        self.terms = HybridStepper(numeric, self.p, rows.limit_rows,
+        # The limits' stepper carries the terms of all rows: W, the rows' gradients in the
+        # form's velocities, their bias, the free accelerations; and the plastic impact.
+        self.terms = HybridStepper(numeric, self.p, rows.all_rows,
                                    multiplier_form=multiplier_form, rhs=rhs,
                                    linear=self.linear, h=h)
         self.vel = self.terms.vel
+        self.scale = float(self.F.max(initial=1.0))
         self._steppers: dict = {}
 
     # -- rates and values ------------------------------------------------------------
     def rates(self, z):
-        """v_j per row, batch x rows."""
-        return self.terms.gdot(z)
+        """v_j per friction row, batch x friction rows."""
+        return self.terms.gdot(z)[:, :self.kf]
 
     def values(self, z):
         return self.rows.values(self.terms.q(z), self.p)
 
+    def g(self, z):
+        """The limit rows' distances, batch x all rows (inf on the friction rows)."""
+        g = self.terms.g(z)
+        g[:, :self.kf] = np.inf
+        return g
+
     # -- the mode's equations ----------------------------------------------------------
     def _forces(self, c, mode: Mode):
-        """(tau batch x rows, W A^T batch x dim y x rows, r of the stuck rows, D)."""
+        """(x batch x rows with the sliding forces, W A^T, r of the held rows, D)."""
         nb, k = c.Ay.shape[0], c.Ay.shape[1]
-        tau = np.zeros((nb, k))
+        x = np.zeros((nb, k))
         for j, s in mode.slide:
-            tau[:, j] = -self.F[j] * s
+            x[:, j] = -self.F[j] * s
         WAt = c.W @ np.swapaxes(c.Ay, 1, 2)
-        if not mode.stuck:
-            return tau, WAt, None, None
-        S = list(mode.stuck)
-        acc = c.acc_free + np.einsum("byk,bk->by", WAt, tau)
-        A = c.Ay[:, S]
-        D = A @ WAt[:, :, S]
-        r = -(np.einsum("brj,bj->br", A, acc) + c.e[:, S])
-        return tau, WAt, r, D
+        H = list(mode.held)
+        if not H:
+            return x, WAt, None, None
+        acc = c.acc_free + np.einsum("byk,bk->by", WAt, x)
+        A = c.Ay[:, H]
+        D = A @ WAt[:, :, H]
+        r = -(np.einsum("brj,bj->br", A, acc) + c.e[:, H])
+        return x, WAt, r, D
+
+    def _held_forces(self, x, r, D, mode):
+        if mode.held:
+            # The minimum-norm holding forces (the motion is unique; the forces of
+            # redundant rows are not).
+            x[:, list(mode.held)] = (np.linalg.pinv(D, rcond=1e-12, hermitian=True)
+                                     @ r[..., None])[..., 0]
+        return x
 
     def mode_rhs(self, mode: Mode):
-        if not mode.slide and not mode.stuck:
+        if not mode.slide and not mode.held:
             return self.rhs
 
         def rhs(z, u):
             out = self.rhs(z, u).copy()
             c = self.terms.batch_terms(z, u, out)
-            tau, WAt, r, D = self._forces(c, mode)
-            if mode.stuck:
-                # The minimum-norm holding forces (the motion is unique; the forces of
-                # redundant rows are not).
-                tau[:, list(mode.stuck)] = (np.linalg.pinv(D, rcond=1e-12, hermitian=True)
-                                            @ r[..., None])[..., 0]
-            out[:, self.vel] += np.einsum("byk,bk->by", WAt, tau)
+            x, WAt, r, D = self._forces(c, mode)
+            x = self._held_forces(x, r, D, mode)
+            out[:, self.vel] += np.einsum("byk,bk->by", WAt, x)
             return out
         return rhs
 
@@ -273,69 +345,76 @@ class FrictionStepper:
         return st.step(z, u)
 
     def holding_forces(self, z, u, mode: Mode) -> np.ndarray:
-        """The friction force of every row, batch x rows: -F s on sliding rows, the
-        minimum-norm holding forces on stuck ones (unique when the rows are independent),
-        zero on the others."""
+        """The force of every row, batch x rows (friction rows first): -F s on sliding
+        rows, the minimum-norm holding forces on held ones (unique when the rows are
+        independent), zero on the others."""
         c = self.terms.batch_terms(z, u)
-        tau, _, r, D = self._forces(c, mode)
-        if mode.stuck:
-            tau[:, list(mode.stuck)] = (np.linalg.pinv(D, rcond=1e-12, hermitian=True)
-                                        @ r[..., None])[..., 0]
-        return tau
+        x, _, r, D = self._forces(c, mode)
+        return self._held_forces(x, r, D, mode)
 
-    # -- sticking ----------------------------------------------------------------------
+    # -- holding -----------------------------------------------------------------------
     def margin(self, z, u, mode: Mode) -> float:
-        """rho of one case's stuck rows (>= 0: the lock holds)."""
-        if not mode.stuck:
+        """The held set's margin of one case (>= 0: it holds; :func:`hold_margin`)."""
+        if not mode.held:
             return 1.0
         c = self.terms.batch_terms(z, u)
         _, _, r, D = self._forces(c, mode)
-        return stick_margin(D[0], r[0], self.F[list(mode.stuck)])[0]
+        H = list(mode.held)
+        return hold_margin(D[0], r[0], self.rows.lo[H], self.rows.hi[H], self.scale)[0]
 
     def feasible(self, z, u, mode: Mode) -> np.ndarray:
-        """Whether each case's lock holds (batch of bools): the minimum-norm forces within
-        the bounds settle it without a programme; the others take the LP."""
-        if not mode.stuck:
+        """Whether each case's held set holds (batch of bools): the minimum-norm forces
+        within their bounds settle it without a programme; the others take the LP."""
+        if not mode.held:
             return np.ones(len(z), bool)
-        S = list(mode.stuck)
+        H = list(mode.held)
         c = self.terms.batch_terms(z, u)
         _, _, r, D = self._forces(c, mode)
-        tau = (np.linalg.pinv(D, rcond=1e-12, hermitian=True) @ r[..., None])[..., 0]
-        ok = np.all(np.abs(tau) <= self.F[S], axis=1)
+        x = (np.linalg.pinv(D, rcond=1e-12, hermitian=True) @ r[..., None])[..., 0]
+        lo, hi = self.rows.lo[H], self.rows.hi[H]
+        ok = np.all((x >= lo) & (x <= hi), axis=1)
         for b in np.flatnonzero(~ok):
-            ok[b] = stick_margin(D[b], r[b], self.F[S])[0] >= 0
+            ok[b] = hold_margin(D[b], r[b], lo, hi, self.scale)[0] >= 0
         return ok
 
     def settle(self, z, u, mode: Mode, at_rest: Sequence[int]) -> tuple[Mode, np.ndarray]:
-        """The box problem of one case's rows `at_rest` (the other rows keep their sliding
-        signs): the new mode and the rows' accelerations alpha."""
+        """The complementarity problem of one case's rows `at_rest` (friction rows at
+        v = 0, limit rows on their limits at rest; the other friction rows keep their
+        sliding signs, the other limits are free): the new mode and the rows'
+        accelerations alpha."""
         R = sorted(set(at_rest))
         slide = tuple((j, s) for j, s in mode.slide if j not in R)
         if not R:
-            return Mode(slide, ()), np.zeros(0)
+            return Mode(slide, (), ()), np.zeros(0)
         c = self.terms.batch_terms(z, u)
-        tau, WAt, _, _ = self._forces(c, Mode(slide, ()))
-        acc = c.acc_free[0] + WAt[0] @ tau[0]
+        x, WAt, _, _ = self._forces(c, Mode(slide))
+        acc = c.acc_free[0] + WAt[0] @ x[0]
         A = c.Ay[0, R]
         D = A @ WAt[0][:, R]
         b = A @ acc + c.e[0, R]
-        _, alpha, _ = box_friction(D, b, self.F[R])
+        _, alpha, _ = bounded_rows(D, b, self.rows.lo[R], self.rows.hi[R])
         scale = max(1.0, float(np.max(np.abs(b), initial=0.0)),
-                    float(np.max(np.abs(D), initial=0.0)) * float(self.F[R].max()))
-        stuck, new = [], list(slide)
+                    float(np.max(np.abs(D), initial=0.0)) * self.scale)
+        stuck, active, new = [], [], list(slide)
         for j, a in zip(R, alpha):
-            if abs(a) <= STICK_ACC * scale:
+            if j >= self.kf:
+                # A limit row stays held unless it accelerates off its limit.
+                if a <= STICK_ACC * scale:
+                    active.append(j)
+            elif abs(a) <= STICK_ACC * scale:
                 stuck.append(j)
             else:
                 new.append((j, 1.0 if a > 0 else -1.0))
-        return Mode(tuple(sorted(new)), tuple(stuck)), alpha
+        return Mode(tuple(sorted(new)), tuple(stuck), tuple(active)), alpha
 
 
 @dataclass
 class _FCase:
     mode: Mode = field(default_factory=Mode)
     events: list = field(default_factory=list)
+    work: float = 0.0
     dissipated: float = 0.0
+    max_violation: float = 0.0
 
 
 class _FRunner:
@@ -346,11 +425,22 @@ class _FRunner:
         """Friction work over a stretch in one mode: F_j |delta value_j| on sliding rows."""
         if case.mode.slide:
             dv = self.s.values(z1)[0] - self.s.values(z0)[0]
-            case.dissipated += float(sum(self.s.F[j] * abs(dv[j]) for j, _ in case.mode.slide))
+            case.work += float(sum(self.s.F[j] * abs(dv[j]) for j, _ in case.mode.slide))
 
-    def _record(self, case, t, old: Mode, new: Mode, rows, residual):
+    def _record(self, case, t, old: Mode, new: Mode, rows, residual, before=None,
+                after=None):
         o, n = old.signs, new.signs
+        names, sides = self.s.rows.row_names, self.s.rows.row_side
         for j in rows:
+            if j >= self.s.kf:
+                if j in new.active and j not in old.active:
+                    kind = "contact"
+                elif j in old.active and j not in new.active:
+                    kind = "release"
+                else:
+                    continue
+                case.events.append(Event(t, names[j], sides[j], kind, residual=residual))
+                continue
             if j in new.stuck and j not in old.stuck:
                 kind, side = "stick", ""
             elif j in n and j in old.stuck:
@@ -359,21 +449,63 @@ class _FRunner:
                 kind, side = "reversal", "positive" if n[j] > 0 else "negative"
             else:
                 continue
-            case.events.append(Event(t, self.s.rows.names[j], side, kind, residual=residual))
+            case.events.append(Event(t, names[j], side, kind, residual=residual))
 
-    def start(self, case: _FCase, z, u, t=0.0):
-        v = self.s.rates(z)[0]
-        rest = [j for j in range(len(v)) if abs(v[j]) <= AT_REST]
-        slide = tuple((j, 1.0 if v[j] > 0 else -1.0) for j in range(len(v)) if j not in rest)
-        case.mode, _ = self.s.settle(z, u, Mode(slide, ()), rest)
-        self._record(case, t, Mode(slide, tuple(rest)), case.mode, rest, 0.0)
+    def _at_rest(self, z, mode: Mode, vscale: float = 1.0) -> list[int]:
+        """Friction rows at rest and limit rows on their limits at rest (or held)."""
+        s = self.s
+        v = s.rates(z)[0]
+        g, gd = s.terms.g(z)[0], s.terms.gdot(z)[0]
+        rest = [j for j in range(s.kf) if abs(v[j]) <= AT_REST * vscale]
+        rest += [i for i in s.rows.limit_index
+                 if i in mode.active or (g[i] <= ON_LIMIT and abs(gd[i]) <= AT_REST)]
+        return rest
+
+    def impact_and_settle(self, case: _FCase, z, u, t, residual=0.0, starting=False):
+        """At an instant: the limits' plastic impact when a row on its limit moves in (the
+        friction's bounded forces carry no impulse), then every row at rest takes the
+        complementarity problem; the moving friction rows slide with their velocity's
+        sign. Returns the (post-impact) state."""
+        s = self.s
+        g, gd = s.terms.g(z)[0], s.terms.gdot(z)[0]
+        on = [i for i in s.rows.limit_index if g[i] <= ON_LIMIT]
+        hit: list[int] = []
+        if any(gd[i] < -AT_REST for i in on):
+            before = z
+            z, P, lost = s.terms.impact(z, u, on)
+            case.dissipated += lost
+            rates0, rates1 = s.terms.value_rates(before)[0], s.terms.value_rates(z)[0]
+            hit = [i for i, Pi in zip(on, P) if Pi > 0]
+            for i in hit:
+                case.events.append(Event(t, s.rows.row_names[i], s.rows.row_side[i], "impact",
+                                         float(rates1[i] - rates0[i]), lost, residual))
+                lost = 0.0
+        old = case.mode
+        v = s.rates(z)[0]
+        vscale = max(1.0, float(np.max(np.abs(v), initial=0.0)))
+        rest = self._at_rest(z, old, vscale)
+        slide = tuple((j, 1.0 if v[j] > 0 else -1.0) for j in range(s.kf) if j not in rest)
+        case.mode, _ = s.settle(z, u, Mode(slide, (), old.active), rest)
+        # A run starting at rest starts stuck (no event); its limits in contact are
+        # recorded as the limits' engine records them.
+        stuck_before = tuple(j for j in rest if j < s.kf) if starting else old.stuck
+        # (An impacted row joining the contact is its impact, not another event.)
+        self._record(case, t, Mode(slide, stuck_before, old.active + tuple(hit)), case.mode,
+                     rest, residual)
+        return z
+
+    def start(self, case: _FCase, z, u):
+        g = self.s.terms.g(z)[0, self.s.rows.limit_index]
+        if g.size and np.any(g < -ON_LIMIT):
+            case.max_violation = float(-g.min())
+        return self.impact_and_settle(case, z, u, 0.0, starting=True)
 
     def resettle(self, case: _FCase, z, u, t):
-        """At a held input's jump: the stuck rows take the box problem again."""
-        if case.mode.stuck:
+        """At a held input's jump: the held rows take the problem again."""
+        if case.mode.held:
             old = case.mode
-            case.mode, _ = self.s.settle(z, u, old, old.stuck)
-            self._record(case, t, old, case.mode, old.stuck, 0.0)
+            case.mode, _ = self.s.settle(z, u, old, old.held)
+            self._record(case, t, old, case.mode, old.held, 0.0)
 
     def advance(self, case: _FCase, z, u, t, h):
         s = self.s
@@ -396,7 +528,19 @@ class _FRunner:
                         return float(sg * s.rates(s.step(z, u, mode, th * left))[0, j])
                     th, ft = illinois_root(f, f0, f1, tol=4 * EPS * max(abs(f0), abs(f1)))
                     cands.append((th, j, "stop", abs(ft)))
-            if mode.stuck and not s.feasible(z1, u, mode)[0]:
+            g0, g1 = s.g(z)[0], s.g(z1)[0]
+            for i in s.rows.limit_index:
+                if i in mode.active or g1[i] >= 0:
+                    continue
+                if g0[i] > 0:
+                    def f(th, i=i):
+                        return float(s.g(s.step(z, u, mode, th * left))[0, i])
+                    tol = 4 * EPS * max(1.0, abs(s.rows.all_rows.bound[i]))
+                    th, ft = illinois_root(f, g0[i], g1[i], tol=tol)
+                    cands.append((th, i, "impact", abs(ft)))
+                else:
+                    cands.append((0.0, i, "impact", abs(g0[i])))
+            if mode.held and not s.feasible(z1, u, mode)[0]:
                 r0 = s.margin(z, u, mode)
                 if r0 < 0:
                     cands.append((0.0, None, "break", abs(r0)))
@@ -407,6 +551,8 @@ class _FRunner:
                     cands.append((th, None, "break", abs(ft)))
             if not cands:
                 self.work(case, z, z1)
+                gl = g1[s.rows.limit_index]
+                case.max_violation = max(case.max_violation, float(-min(gl.min(initial=0), 0)))
                 return z1
             th = min(c[0] for c in cands)
             first = [c for c in cands if c[0] == th]
@@ -415,33 +561,39 @@ class _FRunner:
             self.work(case, z, zt)
             te = t + (h - left) + dt
             residual = max(c[3] for c in first)
+            nev = len(case.events)
+            if any(c[2] == "break" for c in first):
+                # Which rows let go, and which way: the problem past the root (at the
+                # root the accelerations are zero), applied at the root.
+                probe, _ = s.settle(z1, u, mode, mode.held)
+                ps = probe.signs
+                slipping = [j for j in mode.stuck if j in ps]
+                released = [i for i in mode.active if i not in probe.active]
+                if not slipping and not released:
+                    # The set still holds past the root to the problem's tolerance: the
+                    # step stands as taken.
+                    self.work(case, zt, z1)
+                    return z1
+                new = Mode(tuple(sorted(mode.slide + tuple((j, ps[j]) for j in slipping))),
+                           tuple(j for j in mode.stuck if j not in slipping),
+                           tuple(i for i in mode.active if i not in released))
+                self._record(case, te, mode, new, slipping + released, residual)
+                case.mode = new
             stopping = [c[1] for c in first if c[2] == "stop"]
-            if stopping:
+            if any(c[2] == "impact" for c in first):
+                zt = self.impact_and_settle(case, zt, u, te, residual)
+            elif stopping:
                 # Rows of a closed chain come to rest together: every sliding row at rest
                 # at the root (to round-off of the speeds of the step) joins the problem.
                 vt = s.rates(zt)[0]
                 vscale = max(1.0, float(np.max(np.abs(v0), initial=0.0)))
                 stopping += [j for j, _ in mode.slide if j not in stopping
                              and abs(vt[j]) <= AT_REST * vscale]
-            if any(c[2] == "break" for c in first):
-                # Which rows slip, and which way: the box problem past the root (at the
-                # root alpha = 0), applied at the root.
-                probe, _ = s.settle(z1, u, mode, mode.stuck)
-                ps = probe.signs
-                slipping = [j for j in mode.stuck if j in ps]
-                if not slipping:
-                    # The lock still holds past the root to the box problem's tolerance:
-                    # the step stands as taken.
-                    self.work(case, zt, z1)
-                    return z1
-                new = Mode(tuple(sorted(mode.slide + tuple((j, ps[j]) for j in slipping))),
-                           tuple(j for j in mode.stuck if j not in slipping))
-                self._record(case, te, mode, new, slipping, residual)
-                case.mode = new
-            if stopping:
                 old = case.mode
-                case.mode, _ = s.settle(zt, u, old, list(old.stuck) + stopping)
-                self._record(case, te, old, case.mode, stopping, residual)
+                case.mode, _ = s.settle(zt, u, old, list(old.held) + stopping)
+                self._record(case, te, old, case.mode, list(old.held) + stopping, residual)
+            if dt == 0 and len(case.events) == nev and case.mode == mode:
+                return z1
             z = zt
             left -= dt
         raise RuntimeError(f"dry friction: more than 64 events in one step at t = {t:g}")
@@ -451,12 +603,15 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
                        duration: float, control_period: float, substeps: int,
                        sample_period: float, check: Callable | None = None,
                        progress: Callable[[float], None] | None = None) -> ZOHResult:
-    """:func:`~reduced_model.integrators.integrate_zoh` with dry friction (module
-    docstring). The cases in one mode step together; those with an event in a step are
-    redone alone through their events. ``extra['events']`` holds each case's
-    :class:`~reduced_model.unilateral.Event` list (kinds 'stick', 'slip', 'reversal';
-    ``limit`` the row's name, ``side`` the slip's direction), ``extra['dissipated']``
-    the friction work, ``extra['modes']`` each case's final :class:`Mode`."""
+    """:func:`~reduced_model.integrators.integrate_zoh` with dry friction and limits
+    (module docstring). The cases in one mode step together; those with an event in a
+    step are redone alone through their events. ``extra['events']`` holds each case's
+    :class:`~reduced_model.unilateral.Event` list (friction: kinds 'stick', 'slip',
+    'reversal', ``limit`` the row's name, ``side`` the slip's direction; limits: 'impact',
+    'release', 'contact' as :func:`~reduced_model.unilateral.integrate_hybrid`'s),
+    ``extra['friction_work']`` the friction's work, ``extra['dissipated']`` the kinetic
+    energy lost at the limits' impacts, ``extra['max_violation']`` the largest limit
+    penetration at a step's end, ``extra['modes']`` each case's final :class:`Mode`."""
     z = np.array(z0, dtype=float)
     nb = z.shape[0]
     periods = steps_per(duration, control_period, outer_name="duration",
@@ -469,13 +624,14 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
     cases = [_FCase() for _ in range(nb)]
     u = np.asarray(controller(0.0, z), dtype=float)
     for b in range(nb):
-        runner.start(cases[b], z[b:b + 1], u[b:b + 1])
+        z[b:b + 1] = runner.start(cases[b], z[b:b + 1], u[b:b + 1])
     Z = np.empty((nb, nsample, z.shape[1]))
     U = np.empty((nb, nsample, u.shape[1]))
     failed_at = np.full(nb, np.nan)
     failure = np.full(nb, "", dtype=object)
     alive = np.ones(nb, dtype=bool)
     Z[:, 0], U[:, 0] = z, u
+    limit_index = stepper.rows.limit_index
     for k in range(periods):
         t = k * control_period
         u = np.asarray(controller(t, z), dtype=float)
@@ -499,7 +655,11 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
                     v1 = stepper.rates(z1)
                     for jj, sg in mode.slide:
                         event |= sg * v1[:, jj] < 0
-                if mode.stuck:
+                if limit_index:
+                    g1 = stepper.g(z1)
+                    g1[:, list(mode.active)] = np.inf
+                    event |= np.any(g1 < 0, axis=1)
+                if mode.held:
                     event |= ~stepper.feasible(z1, uc, mode)
                 if mode.slide:
                     # The friction's work in the step: F_j |delta value_j| (monotone).
@@ -511,7 +671,7 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
                         z[b:b + 1] = runner.advance(cases[b], z[b:b + 1], u[b:b + 1], tj, h)
                     else:
                         if mode.slide:
-                            cases[b].dissipated += float(work[i])
+                            cases[b].work += float(work[i])
                         z[b] = z1[i]
         idx = np.flatnonzero(alive)
         reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
@@ -532,5 +692,7 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps,
                      extra={"events": [c.events for c in cases],
+                            "friction_work": np.array([c.work for c in cases]),
                             "dissipated": np.array([c.dissipated for c in cases]),
+                            "max_violation": np.array([c.max_violation for c in cases]),
                             "modes": [c.mode for c in cases]})

@@ -91,7 +91,7 @@ def test_a_block_held_by_friction_stays_stuck_with_the_gravity_force(block, form
     # RK4 integrates it as such).
     s_idx = nm.layout.coords[0]
     assert np.max(np.abs(res.z[0, :, s_idx] - 0.2)) <= 1e-14
-    assert res.extra["dissipated"][0] == 0.0
+    assert res.extra["friction_work"][0] == 0.0
 
 
 @pytest.mark.parametrize("form", ["redundant", "multipliers"])
@@ -125,7 +125,7 @@ def test_a_block_launched_up_the_slope_stops_at_the_closed_form_time(block, form
     assert np.max(np.abs(res.z[0, :, s_idx] - exact)) < 1e-13
     # The friction's work: F times the path length, up then (when it slides back) down.
     path = (s1 - s0) + (0.0 if holds else s1 - exact[-1])
-    assert res.extra["dissipated"][0] == pytest.approx(F * path, rel=1e-13)
+    assert res.extra["friction_work"][0] == pytest.approx(F * path, rel=1e-13)
 
 
 @pytest.mark.parametrize("form", ["redundant", "multipliers"])
@@ -165,6 +165,36 @@ def test_a_lagging_torque_breaks_the_lock_at_the_located_closed_form_time(form):
     # (measured 3.19e-10 at 2 ms, 2.04e-11 at 1 ms in both forms: ratio 15.7).
     assert errors[0] < 1e-8
     assert 12 < errors[0] / errors[1] < 20, errors
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_block_sliding_onto_a_limit_takes_the_plastic_impact_and_is_held(block, form):
+    # Friction F < m g sin(alpha): from rest at s0 the block slides down at
+    # a = g sin(alpha) - F/m onto a limit at s = 0, reached at t = sqrt(2 s0 / a) at the
+    # speed a t; the impact is plastic (it loses m v^2 / 2) and the block is then held by
+    # the limit and its friction together (two rows, one freedom: redundant).
+    from reduced_model.unilateral import UnilateralLimit
+    nm, p = block
+    F, s0, h = 1.2, 0.05, 1e-2
+    a = G_ * np.sin(ALPHA) - F / M_
+    t_hit = np.sqrt(2 * s0 / a)
+    rows = FrictionRows(nm, [FrictionRow("joint", "slide", s_, F)],
+                        limits=[UnilateralLimit("joint", "slide", s_, 0.0, np.inf)])
+    st = _stepper(nm, p, rows, form, h)
+    z0 = _start(nm, p, [s0, s0 * np.cos(ALPHA), s0 * np.sin(ALPHA)], [0.0], form)
+    res = _run(st, z0, np.zeros(0), 0.5, h, h)
+    ev = res.extra["events"][0]
+    assert [(e.kind, e.limit) for e in ev] == [("slip", "slide"), ("impact", "slide"),
+                                              ("stick", "slide")]
+    # Quadratic motion, integrated exactly by RK4: the located impact to round-off.
+    assert abs(ev[1].time - t_hit) < 1e-13
+    assert ev[1].jump == pytest.approx(a * t_hit, rel=1e-12)
+    assert ev[1].dissipated == pytest.approx(M_ * (a * t_hit)**2 / 2, rel=1e-12)
+    assert res.extra["friction_work"][0] == pytest.approx(F * s0, rel=1e-12)
+    s_idx = nm.layout.coords[0]
+    after = res.t > t_hit
+    assert np.max(np.abs(res.z[0, after, s_idx])) < 1e-15
+    assert res.extra["modes"][0].active and res.extra["modes"][0].stuck == (0,)
 
 
 # -- a closed loop with redundant friction rows --------------------------------------------
@@ -270,7 +300,7 @@ def test_the_loop_energy_balance_closes_with_the_friction_work_in_both_forms(loo
             work = u * (res.z[0, -1, nm.layout.coords[0]] - q0[0])
             # T + Pi now = T + Pi at the start + the input's work - the friction's.
             out[form, h] = ((T1[0] + P1[0]) - (T0[0] + P0[0]) - work
-                            + res.extra["dissipated"][0], res.z[0, -1, nm.layout.coords])
+                            + res.extra["friction_work"][0], res.z[0, -1, nm.layout.coords])
             events[form, h] = res.extra["events"][0]
     for form in ("redundant", "multipliers"):
         (r1, _), (r2, _) = out[form, 1e-3], out[form, 5e-4]
