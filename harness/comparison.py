@@ -30,7 +30,7 @@ __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "
            "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit",
            "EVENT_WINDOW_STEPS", "EVENT_TIME_STEPS", "EVENT_JUMP_REL", "event_window",
            "first_event_after",
-           "events_agree"]
+           "events_agree", "FRICTION_EVENT_KINDS"]
 
 
 class Verdict(str, enum.Enum):
@@ -314,13 +314,20 @@ def compare_pair(za, zb, ea, eb, *, columns: Mapping[str, int], floors: Mapping[
     return PairMetrics(verdict=verdict, failed_side=side, variables=variables)
 
 
+#: The exact model's dry-friction events (reduced_model.dry_friction): the samples
+#: around them are left out as around a limit's impact, and MuJoCo's error after the
+#: first is taken at order 1 (its regularized friction switches across them, its step is
+#: first order there); MuJoCo has no such events to match (its friction is smooth).
+FRICTION_EVENT_KINDS = ("stick", "slip", "reversal")
+
+
 def _impacts(case) -> list:
-    return [e for e in case if e[3] in ("impact", "release")]
+    return [e for e in case if e[3] in ("impact", "release") + FRICTION_EVENT_KINDS]
 
 
 def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
-    """Cases x samples: True within `width` (s) of an impact or release of the exact
-    model's `events` (:attr:`Trajectories.events`)."""
+    """Cases x samples: True within `width` (s) of an impact or release (or a friction
+    event) of the exact model's `events` (:attr:`Trajectories.events`)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         for e in _impacts(case):
@@ -329,8 +336,8 @@ def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
 
 
 def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
-    """Cases x samples: True from `width` (s) before the exact model's first impact or
-    release on (MuJoCo's step is first order from there)."""
+    """Cases x samples: True from `width` (s) before the exact model's first impact,
+    release or friction event on (MuJoCo's step is first order from there)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         hits = _impacts(case)

@@ -22,7 +22,8 @@ from reduced_model.unilateral import LimitRows
 from .mechanisms.base import Mechanism, MechanismError
 
 __all__ = ["FORMS", "REDUCED_ORDER", "model_system", "reduced_models", "all_models",
-           "numeric_model", "redundant_form", "runner", "limit_rows", "scheme_for", "columns_of"]
+           "numeric_model", "redundant_form", "runner", "limit_rows", "friction_rows", "scheme_for",
+           "columns_of"]
 
 #: Classical RK4 and ETDRK4 are both fourth order.
 REDUCED_ORDER = 4
@@ -82,12 +83,33 @@ def limit_rows(mechanism: Mechanism, model: str, params) -> LimitRows | None:
     return _limit_rows(numeric_model(mechanism, model), limits) if limits else None
 
 
+@lru_cache(maxsize=None)
+def _friction_rows(nm: NumericModel, friction: tuple, limits: tuple):
+    from reduced_model.dry_friction import FrictionRows
+    return FrictionRows(nm, friction, limits)
+
+
+def friction_rows(mechanism: Mechanism, model: str, params):
+    """The dry-friction rows (``ModelSpec.friction``) with the limits on `model`'s
+    coordinates (:class:`reduced_model.dry_friction.FrictionRows`), or None when the
+    mechanism declares no friction."""
+    spec = getattr(mechanism.model, "friction", None)
+    if spec is None:
+        return None
+    friction = tuple(spec(params))
+    if not friction:
+        return None
+    limits = tuple(mechanism.model.limits(params)) if mechanism.model.limits else ()
+    return _friction_rows(numeric_model(mechanism, model), friction, limits)
+
+
 def runner(mechanism: Mechanism, model: str, params) -> FormRunner:
     """The integrator of reduced model `model` with `params` (a hybrid one when the
-    mechanism declares limits)."""
+    mechanism declares limits or dry friction)."""
     return FormRunner(numeric_model(mechanism, model), mechanism.model.parameter_vector(params),
                       "multipliers" if model == "multipliers" else "redundant",
-                      limits=limit_rows(mechanism, model, params))
+                      limits=limit_rows(mechanism, model, params),
+                      friction=friction_rows(mechanism, model, params))
 
 
 def scheme_for(mechanism: Mechanism, model: str, params, step: float, true_params=None) -> str:

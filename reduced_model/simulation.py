@@ -12,7 +12,10 @@ ETDRK4 with no linear part, :mod:`reduced_model.integrators`).
 A runner with ``limits`` (a :class:`~reduced_model.unilateral.LimitRows`) integrates its
 form as a hybrid system: the limits are unilateral constraints, with located impacts,
 contact phases and releases (:mod:`reduced_model.unilateral`); the free cases still take
-the batched step of the form. Complex (sensitivity) runs ignore the limits.
+the batched step of the form. A runner with ``friction`` (a
+:class:`~reduced_model.dry_friction.FrictionRows`, which carries the limits too) integrates
+dry friction as switching rows (:mod:`reduced_model.dry_friction`). Complex (sensitivity)
+runs ignore the limits and the friction.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ class FormRunner:
     the dependent rates appended)."""
 
     def __init__(self, numeric: NumericModel, p: np.ndarray, form: str = "redundant",
-                 limits=None):
+                 limits=None, friction=None):
         if form not in FORMS:
             raise ValueError(f"form={form!r}: valid forms {', '.join(FORMS)}")
         self.numeric = numeric
@@ -69,6 +72,8 @@ class FormRunner:
         self.order = INTEGRATOR_ORDER
         #: The unilateral rows (None: the form has no limits).
         self.limits = limits if limits is not None and limits.rows else None
+        #: The dry-friction rows, with the limits (None: no friction).
+        self.friction = friction if friction is not None and friction.kf else None
 
     @property
     def system(self):
@@ -179,6 +184,15 @@ class FormRunner:
         if scheme not in SCHEMES:
             raise ValueError(f"scheme={scheme!r}: valid schemes {', '.join(SCHEMES)}")
         linear = np.zeros_like(self.linear) if scheme == "rk4" else self.linear
+        if self.friction is not None and not self.complex:
+            from .dry_friction import FrictionStepper, integrate_friction
+            stepper = FrictionStepper(self.numeric, self.p, self.friction,
+                                      multiplier_form=self.multiplier_form, rhs=self.rhs,
+                                      linear=linear, h=control_period / substeps)
+            return integrate_friction(stepper, z0, controller, duration=duration,
+                                      control_period=control_period, substeps=substeps,
+                                      sample_period=sample_period, check=check,
+                                      progress=progress)
         if self.limits is not None and not self.complex:
             from .unilateral import HybridStepper, integrate_hybrid
             stepper = HybridStepper(self.numeric, self.p, self.limits,

@@ -687,7 +687,6 @@ def _loop(ja="", jb='type="hinge" axis="0 1 0"', extra=""):
 
 @pytest.mark.parametrize("xml, fragment", [
     (_loop(jb='type="ball"'), "joint 'jb' (index 1): a ball joint in the mechanism"),
-    (_loop(ja='frictionloss="0.1"'), "joint 'ja' (index 0): frictionloss=0.1"),
     (_loop(extra='<tendon><spatial name="wrap" stiffness="10"><site site="tip"/>'
                  '<geom geom="cyl" sidesite="side"/><site site="ctip"/></spatial></tendon>'),
      "tendon 'wrap' (index 0): a path through mjWRAP_CYLINDER"),
@@ -704,6 +703,28 @@ def test_unsupported_elements_name_themselves_in_one_line(xml, fragment):
         derive_mjcf(xml)
     message = str(info.value)
     assert fragment in message and "is not supported" in message and "\n" not in message
+
+
+def test_joint_and_tendon_frictionloss_become_the_exact_models_dry_friction_rows():
+    # No longer refused: each frictionloss is a dry-friction row of the exact model on
+    # the joint's coordinate or the tendon's length, with MuJoCo's own bound.
+    xml = _loop(ja='frictionloss="0.1"',
+                extra='<tendon><fixed name="pair" frictionloss="0.3"><joint joint="ja" coef="1"/>'
+                      '<joint joint="jb" coef="0.5"/></fixed></tendon>')
+    dm = derive_mjcf(xml)
+    by = {(f.kind, f.name): f for f in dm.frictions}
+    assert set(by) == {("joint", "ja"), ("tendon", "pair")}
+    assert by["joint", "ja"].bound == 0.1 and by["tendon", "pair"].bound == 0.3
+    assert by["joint", "ja"].value == dm.joint_symbols["ja"]
+    # The tendon's value is its length: coef-weighted joint coordinates (the coefficients
+    # are parameters of the system, at the file's values).
+    qa, qb = dm.joint_symbols["ja"], dm.joint_symbols["jb"]
+    length = by["tendon", "pair"].value.subs(dict(zip(dm.system.parameters, dm.parameters)))
+    assert sp.simplify(length - (qa + qb / 2)) == 0
+    assert "dry friction on joint 'ja': frictionloss 0.1" in dm.report()
+    # Disabled friction loss (or constraints) leaves no rows, as MuJoCo applies none.
+    off = xml.replace("<worldbody>", '<option><flag frictionloss="disable"/></option><worldbody>', 1)
+    assert derive_mjcf(off).frictions == ()
 
 
 def test_flex_is_refused_in_one_line(tmp_path, monkeypatch):

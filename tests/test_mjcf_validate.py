@@ -167,6 +167,48 @@ def test_a_joint_limit_reached_mid_run_is_a_plastic_impact_of_the_exact_model(tm
     assert s["pairs"]["mujoco_file~redundant"]["verdicts"] == {"differs": 4}
 
 
+@pytest.mark.slow
+def test_a_loop_held_by_its_dry_friction_sticks_exactly_and_mujoco_creeps_at_the_files(tmp_path):
+    # frictionloss 0.5 N m on every hinge: more than the drive and gravity can overcome
+    # (the breakaway generalized force on the crank is sum_j F_j |dq_j/dcrank|, 1.4 N m at
+    # qpos0, against 0.37 N m), so each case, started with the region's small rates,
+    # slides and sticks within the first millisecond, all three rows at once (a
+    # one-freedom chain), and stays stuck.
+    path = _variant(tmp_path, '<joint axis="0 1 0" damping="0.002" armature="1e-4"/>',
+                    '<joint axis="0 1 0" damping="0.002" armature="1e-4" frictionloss="0.5"/>',
+                    "stuck.xml")
+    out = tmp_path / "run"
+    res = run_cli("validate", "--mjcf", path, *SHORT, "--out", out, "--json")
+    assert res.returncode == 0, res.stderr
+    rows = _health(out)
+    assert all(r["outcome"] == "completed" for r in rows), rows
+    by = {(r["case"], r["model"]): r for r in rows}
+    for case in map(str, range(4)):
+        red, mul = by[case, "redundant"], by[case, "multipliers"]
+        assert red["friction_events"] == mul["friction_events"] == "3"
+        t_red = float(red["first_friction_time"])
+        assert 0 < t_red < 1e-3
+        # The two forms locate the stick alike (measured to 1e-18 s).
+        assert abs(float(mul["first_friction_time"]) - t_red) < 1e-12
+        # MuJoCo's friction is regularized: no events of its own.
+        assert by[case, "mujoco"]["friction_events"] == "0"
+    s = json.loads(res.stdout)
+    pairs = s["pairs"]
+    assert pairs["redundant~multipliers"]["verdicts"] == {"consistent": 4}
+    # At the accurate settings (solreffriction 4 dt, solimp 0.9999) MuJoCo's stuck loop
+    # holds to its soft lock's creep: within 1e-4 rad of the exact one over 0.3 s
+    # (measured 2.0e-5 rad, the coupler), consistent once the samples around the stick
+    # are left out and its error taken at order 1 after it.
+    assert pairs["mujoco~redundant"]["verdicts"] == {"consistent": 4}
+    assert max(pairs["mujoco~redundant"][v]["max_raw"] for v in
+               ("crank", "coupler", "rocker")) < 1e-4
+    # At the file's default solreffriction (0.02 s) MuJoCo creeps while stuck: ~0.02 rad
+    # in 0.3 s (measured 0.024 rad, the coupler), beyond its error estimate: differs.
+    assert pairs["mujoco_file~redundant"]["verdicts"] == {"differs": 4}
+    assert max(pairs["mujoco_file~redundant"][v]["max_raw"] for v in
+               ("crank", "coupler", "rocker")) > 5e-3
+
+
 def test_the_exact_limit_sits_at_range_less_margin_where_mujocos_limit_pushes_to(tmp_path):
     # A margin of 0.05 on a range of -0.35: MuJoCo's limit row is active from distance
     # margin on and its reference acceleration -b v - k (r - margin) pushes toward
@@ -247,10 +289,10 @@ def test_bad_import_options_are_one_line_exit_2_nothing_written(tmp_path, args, 
 
 def test_unsupported_elements_and_misplaced_options_are_refused(tmp_path):
     path = _variant(tmp_path, '<joint name="rocker" type="hinge"',
-                    '<joint name="rocker" type="hinge" frictionloss="0.01"', "friction.xml")
+                    '<joint name="rocker" type="hinge" damping="0.01 0.2 0"', "quadratic.xml")
     res = run_cli("validate", "--mjcf", path, "--out", tmp_path / "run")
     assert res.returncode == 2 and "argument --mjcf:" in res.stderr
-    assert "frictionloss" in res.stderr and "rocker" in res.stderr
+    assert "quadratic" in res.stderr and "rocker" in res.stderr
     assert not (tmp_path / "run").exists()
     res = run_cli("validate", "--key", "home")
     assert res.returncode == 2 and "argument --key: needs --mjcf" in res.stderr

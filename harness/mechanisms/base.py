@@ -364,6 +364,11 @@ class ModelSpec:
         this fails as ``near_singular`` on every model.
     drift_tolerance : a reduced run whose own |F(q)| exceeds this (the constraints'
         units) is ``drifted``; None: 1e-8 times the largest |F_q| at the run's start.
+    friction : params -> the joint and tendon dry friction the exact model holds as
+        switching rows (:class:`reduced_model.dry_friction.FrictionRow`, on the engine's
+        coordinates): sliding at a constant bound, stuck as one more held row; the
+        reduced forms then integrate with :func:`reduced_model.dry_friction.integrate_friction`
+        (with the limits too). None: no dry friction.
     limits : params -> the joint and tendon limits the exact model holds as unilateral
         constraints (:class:`reduced_model.unilateral.UnilateralLimit`, on the engine's
         coordinates); the reduced forms then integrate as hybrid systems (events, plastic
@@ -390,6 +395,7 @@ class ModelSpec:
     singular_bound: float = 1e-2
     drift_tolerance: float | None = None
     limits: Callable[[Any], tuple] | None = None
+    friction: Callable[[Any], tuple] | None = None
 
 
 @dataclass(frozen=True)

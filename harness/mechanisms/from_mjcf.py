@@ -58,7 +58,8 @@ from reduced_model.parameters import ParameterSet
 from .base import (NOMINAL_ORDER, Mechanism, ModelSpec, OutputHints, PlantSetup, PlantSpec,
                    RegionAxis, Role, StateVariable, SweepDefaults, travels_by)
 
-__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "SOLREF_STEPS", "exact_limits", "LIMIT_DAMPRATIO",
+__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "SOLREF_STEPS", "exact_limits",
+           "exact_friction", "LIMIT_DAMPRATIO",
            "DEFAULT_HALF_WIDTHS", "IMPORT_OPTIONS"]
 
 #: The accurate setup's solref time constant, in timesteps. 2 is the smallest refsafe
@@ -313,6 +314,14 @@ def exact_limits(dm) -> tuple:
                                  lim.range[1] - lim.margin) for lim in dm.limits)
 
 
+def exact_friction(dm) -> tuple:
+    """The derived model's joint and tendon ``frictionloss`` as the exact model's dry
+    friction rows (:mod:`reduced_model.dry_friction`): the bound on the joint's or the
+    tendon's friction force, as MuJoCo's friction-loss row bounds its force."""
+    from reduced_model.dry_friction import FrictionRow
+    return tuple(FrictionRow(f.kind, f.name, f.value, f.bound) for f in dm.frictions)
+
+
 def _accurate(spec, timestep: float) -> None:
     """The accurate setup's edits (module docstring); the equalities' solref is tied by
     the plant, the limits' here, to the same SOLREF_STEPS timesteps."""
@@ -326,6 +335,11 @@ def _accurate(spec, timestep: float) -> None:
     for element in list(spec.joints) + list(spec.tendons):
         element.solref_limit = [SOLREF_STEPS * timestep, LIMIT_DAMPRATIO]
         element.solimp_limit = list(ACCURATE_SOLIMP)
+        # The friction-loss rows as the equalities: MuJoCo's stuck phase is a soft
+        # velocity constraint that creeps at the rate its solref/solimp allow; tied to
+        # the timestep with solimp near 1 it tends to the exact lock as dt -> 0.
+        element.solref_friction = [SOLREF_STEPS * timestep, 1.0]
+        element.solimp_friction = list(ACCURATE_SOLIMP)
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.option.tolerance = 1e-12
     spec.option.iterations = max(50, int(spec.option.iterations))
@@ -357,6 +371,8 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     needs_callback = any(a.kind == "harness-dcmotor" for a in dm.actuators)
     limits_text = (f", every limit's solref = ({SOLREF_STEPS:g} dt, {LIMIT_DAMPRATIO:g}) "
                    "(plastic to a restitution of 3e-4)" if dm.limits else "")
+    if getattr(dm, "frictions", ()):
+        limits_text += f", every friction loss's solreffriction = ({SOLREF_STEPS:g} dt, 1)"
     accurate_settings = (f"every equality's solref = ({SOLREF_STEPS:g} dt, 1){limits_text}, "
                          f"solimp = {ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
     accurate = PlantSetup(
@@ -405,7 +421,9 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         coordinates=coords, rates=rates, actuator_states=acts,
         nominal=lambda params: (q_ref, np.zeros(len(q_ref)), np.zeros(len(acts))),
         failure=watch if has_watch else None,
-        limits=(lambda params, _limits=exact_limits(dm): _limits) if dm.limits else None)
+        limits=(lambda params, _limits=exact_limits(dm): _limits) if dm.limits else None,
+        friction=((lambda params, _friction=exact_friction(dm): _friction)
+                  if getattr(dm, "frictions", ()) else None))
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),

@@ -23,7 +23,10 @@ dependent coordinate (``start_shift``, in its unit) and which (``start_shift_coo
 then, for a mechanism with limits (empty otherwise), the limit events (``limit_events``:
 the exact model's impacts and releases, MuJoCo's entries), the first one's time
 (``first_event_time``), the largest penetration past the exact bound
-(``max_penetration``) and the first event's jump of the limit's rate (``velocity_jump``).
+(``max_penetration``) and the first event's jump of the limit's rate (``velocity_jump``);
+then, for a mechanism with dry friction (empty otherwise), the exact model's stick, slip
+and reversal events (``friction_events``; MuJoCo's regularized friction has none) and the
+first one's time (``first_friction_time``).
 """
 
 from __future__ import annotations
@@ -45,7 +48,8 @@ __all__ = ["CaseTable", "initial_columns", "EVENT_COLUMNS"]
 
 #: case_health.csv's limit-event columns (after every earlier column; empty for a
 #: mechanism without limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
-EVENT_COLUMNS = ("limit_events", "first_event_time", "max_penetration", "velocity_jump")
+EVENT_COLUMNS = ("limit_events", "first_event_time", "max_penetration", "velocity_jump",
+                 "friction_events", "first_friction_time")
 
 
 def initial_columns(mechanism) -> list[tuple[str, int]]:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..comparison import CaseArrays
+from ..comparison import FRICTION_EVENT_KINDS, CaseArrays
 from ..outcome import HEALTHY, Outcome, detail_of, label_of
 from ..trajectories import Trajectories
 
@@ -50,6 +50,11 @@ class CaseOutcomes(CaseArrays):
     first_event_time: np.ndarray | None = None
     max_penetration: np.ndarray | None = None
     velocity_jump: np.ndarray | None = None
+    #: A mechanism with dry friction (None otherwise): per case the exact model's
+    #: friction events (stick, slip, reversal: :mod:`reduced_model.dry_friction`; zero for
+    #: MuJoCo, whose friction is regularized) and the first one's time (s, NaN when none).
+    friction_events: np.ndarray | None = None
+    first_friction_time: np.ndarray | None = None
 
     def failure_labels(self) -> np.ndarray:
         """The failure per case ('' when none), as the verdict rules take it."""
@@ -58,7 +63,8 @@ class CaseOutcomes(CaseArrays):
 
 
 def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: np.ndarray | None,
-                  limits: tuple[np.ndarray, np.ndarray] | None) -> CaseOutcomes:
+                  limits: tuple[np.ndarray, np.ndarray] | None,
+                  friction: bool = False) -> CaseOutcomes:
     """Per case: converged/unsettled/diverged of a closed loop (`band`: state -> settle
     band, `columns` their columns, `point` the equilibrium's values there), completed
     otherwise, or the run's failure; and whether an input hit its `limits` (lo, hi)."""
@@ -105,17 +111,21 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
         finer = tr.checked_conditioning < smallest
         smallest = np.where(finer, tr.checked_conditioning, smallest)
         t_smallest = np.where(finer & np.isfinite(tr.failed_at), tr.failed_at, t_smallest)
-    ev = _event_columns(tr.events)
+    ev = _event_columns(tr.events, friction, n)
     return CaseOutcomes(outcome=outcome, final_distance=final, settling_time=settling,
                         saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
                         failed_at=tr.failed_at, min_conditioning=smallest,
                         t_min_conditioning=t_smallest, failure_detail=detail, **ev)
 
 
-def _event_columns(events) -> dict:
-    """The per-case event fields of :class:`CaseOutcomes` from ``Trajectories.events``."""
+def _event_columns(events, friction: bool = False, n: int = 0) -> dict:
+    """The per-case event fields of :class:`CaseOutcomes` from ``Trajectories.events``
+    (`friction`: the mechanism has dry friction; `n` the cases)."""
     if events is None:
-        return {}
+        if not friction:
+            return {}
+        return {"friction_events": np.zeros(n, dtype=int),
+                "first_friction_time": np.full(n, np.nan)}
     n = len(events)
     count, first, pen, jump = np.zeros(n, dtype=int), np.full(n, np.nan), np.zeros(n), \
         np.full(n, np.nan)
@@ -125,8 +135,17 @@ def _event_columns(events) -> dict:
         if kept:
             first[b], jump[b] = kept[0][0], kept[0][4]
             pen[b] = max(e[5] for e in kept)
-    return {"limit_events": count, "first_event_time": first, "max_penetration": pen,
-            "velocity_jump": jump}
+    out = {"limit_events": count, "first_event_time": first, "max_penetration": pen,
+           "velocity_jump": jump}
+    if friction:
+        fcount, ffirst = np.zeros(n, dtype=int), np.full(n, np.nan)
+        for b, case in enumerate(events):
+            kept = [e for e in case if e[3] in FRICTION_EVENT_KINDS]
+            fcount[b] = len(kept)
+            if kept:
+                ffirst[b] = kept[0][0]
+        out.update(friction_events=fcount, first_friction_time=ffirst)
+    return out
 
 
 def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
@@ -140,7 +159,8 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     law = design.law if design is not None else config.law
     lo, hi = getattr(law, "lo", None), getattr(law, "hi", None)
     limits = None if lo is None or hi is None else (lo, hi)
-    return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits)
+    return case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits,
+                         friction=getattr(m.model, "friction", None) is not None)
 
 
 @dataclass

@@ -129,12 +129,13 @@ from .derive import derive_mjcf
 from .independent import IndependentChoiceError
 from .reading import UnsupportedModelError, load_model
 from .records import (ActuatorInfo, ConstraintRow, ContactInfo, Coordinate, DerivedModel,
-                      DroppedRow, ForceLimit, LimitInfo, ModelSettings, ParameterInfo,
+                      DroppedRow, ForceLimit, FrictionInfo, LimitInfo, ModelSettings, ParameterInfo,
                       ReferenceInfo, TendonInfo, shulgin_terms)
 
 __all__ = [
     "derive_mjcf", "DerivedModel", "UnsupportedModelError", "IndependentChoiceError",
     "Coordinate", "ConstraintRow", "DroppedRow", "ActuatorInfo", "TendonInfo", "LimitInfo",
+    "FrictionInfo",
     "ForceLimit", "ContactInfo", "ModelSettings", "ReferenceInfo", "ParameterInfo",
     "load_model", "shulgin_terms",
 ]

@@ -23,7 +23,7 @@ from .records import Coordinate, DerivedModel, ReferenceInfo
 from .reference import Reference
 from .symbols import Names, ParameterTable
 from .tendons import tendon_lengths
-from .watch import contacts, force_limits, limits
+from .watch import contacts, force_limits, frictions, limits
 
 
 def derive_mjcf(source, *, reference: str | None = None,
@@ -147,4 +147,6 @@ def derive_mjcf(source, *, reference: str | None = None,
         limits=tuple(limits(model, reader, coords, lengths, ref)),
         force_limits=tuple(force_limits(model, reader, coords, lengths, acts.infos)),
         contacts=contacts(reader), settings=reader.settings(),
-        excluded=tuple(scope.notes), nq=int(model.nq), nv=int(model.nv), _kinematics=ctx.kinematics)
+        excluded=tuple(scope.notes), nq=int(model.nq), nv=int(model.nv),
+        frictions=tuple(frictions(model, reader, coords, lengths)),
+        _kinematics=ctx.kinematics)

@@ -284,8 +284,8 @@ class Reader:
         for j in joints:
             d = int(m.jnt_dofadr[j])
             what = f"joint {self.joint_name[j]!r} (index {j})"
-            if m.dof_frictionloss[d] > 0 and not self.off("FRICTIONLOSS"):
-                self.refuse(what, f"frictionloss={float(m.dof_frictionloss[d])!r} (dry friction)")
+            # frictionloss: dry friction, the exact model's switching rows
+            # (reduced_model.dry_friction; watch.frictions).
             if m.jnt_springyield[j] > 0:
                 self.refuse(what, f"springyield={float(m.jnt_springyield[j])!r} (a plastic spring)")
             if m.dof_dampingpoly[d, 0] != 0 and not self.off("DAMPER"):
@@ -302,9 +302,6 @@ class Reader:
             if not r:
                 continue
             what = f"tendon {self.tendon_name[t]!r} (index {t})"
-            if "frictionloss" in r:
-                self.refuse(what, f"frictionloss={float(m.tendon_frictionloss[t])!r} "
-                            "(dry friction)")
             for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t])):
                 wt = int(m.wrap_type[w])
                 if wt not in (int(mj.mjtWrap.mjWRAP_JOINT), int(mj.mjtWrap.mjWRAP_SITE)):

@@ -122,6 +122,18 @@ class LimitInfo:
 
 
 @dataclass(frozen=True)
+class FrictionInfo:
+    """A joint's or tendon's ``frictionloss``: dry friction of bound ``bound`` (N or N m) on
+    ``value`` (the joint's coordinate, or the tendon's length), the exact model's switching
+    rows (:mod:`reduced_model.dry_friction`)."""
+
+    kind: str
+    name: str
+    value: sp.Expr
+    bound: float
+
+
+@dataclass(frozen=True)
 class ForceLimit:
     """A force clamp MuJoCo applies and the exact model does not: an actuator's
     ``forcerange`` (``kind='actuator'``, on :attr:`ActuatorInfo.force`) or a joint's
@@ -246,6 +258,8 @@ class DerivedModel:
     excluded: tuple[str, ...]
     nq: int
     nv: int
+    #: The joints' and tendons' frictionloss (dry friction), FrictionInfo each.
+    frictions: tuple = ()
     _kinematics: Any = field(default=None, repr=False, compare=False)
 
     @property
@@ -334,6 +348,8 @@ class DerivedModel:
                          f"(at reference {lim.at_reference:.6g})")
         for f in self.force_limits:
             lines.append(f"watch {f.kind} force limit {f.name!r} in {f.range}")
+        for fr in self.frictions:
+            lines.append(f"dry friction on {fr.kind} {fr.name!r}: frictionloss {fr.bound:g}")
         if self.contacts.enabled and self.contacts.candidate_pairs:
             lines.append(f"watch contacts: {len(self.contacts.candidate_pairs)} candidate "
                          "geom pair(s)")

@@ -1,5 +1,6 @@
 """What MuJoCo applies and the exact model does not, for the harness to watch during a
-run: joint and tendon limits, force clamps, and contacts."""
+run: joint and tendon limits, force clamps, and contacts; and the dry friction
+(frictionloss) the exact model holds as switching rows."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import sympy as sp
 
 from .coordinates import Coordinates
 from .reading import Reader
-from .records import ActuatorInfo, ContactInfo, ForceLimit, LimitInfo
+from .records import ActuatorInfo, ContactInfo, ForceLimit, FrictionInfo, LimitInfo
 from .reference import Reference
 
 
@@ -31,6 +32,24 @@ def limits(model, reader: Reader, coords: Coordinates, lengths: dict[int, sp.Exp
                                  tuple(float(x) for x in model.tendon_range[t]),
                                  float(model.tendon_margin[t]),
                                  float(reference.evaluate([lengths[t]], (1,))[0])))
+    return out
+
+
+def frictions(model, reader: Reader, coords: Coordinates,
+              lengths: dict[int, sp.Expr]) -> list[FrictionInfo]:
+    """The joints' and the tendons' ``frictionloss`` (none when friction loss or
+    constraints are disabled): the exact model's dry-friction rows."""
+    out: list[FrictionInfo] = []
+    if reader.off("FRICTIONLOSS") or reader.off("CONSTRAINT"):
+        return out
+    for c in coords:
+        F = float(model.dof_frictionloss[c.dofadr])
+        if F > 0:
+            out.append(FrictionInfo("joint", c.name, c.symbol, F))
+    for t in lengths:
+        F = float(model.tendon_frictionloss[t])
+        if F > 0:
+            out.append(FrictionInfo("tendon", reader.tendon_name[t], lengths[t], F))
     return out
 
 
