@@ -851,6 +851,24 @@ def test_menagerie_copy_keeps_license_and_explicit_inertias(name):
             assert stripped.body(body.get("name")).mass[0] == float(inertial.get("mass"))
 
 
+def test_the_xarm_hand_with_friction_is_the_stripped_copy_with_the_originals_frictionloss():
+    # hand_friction.xml = hand.xml + the original's frictionloss="1" on the joint default:
+    # compiled, the two differ in dof_frictionloss alone, which is the original's.
+    folder = MENAGERIE / "ufactory_xarm7"
+    plain = mujoco.MjModel.from_xml_path(str(folder / "hand.xml"))
+    fric = mujoco.MjModel.from_xml_path(str(folder / "hand_friction.xml"))
+    root = ET.parse(folder / "hand.original.xml").getroot()
+    original = [j for j in root.iter("joint") if j.get("frictionloss") is not None]
+    assert [j.get("frictionloss") for j in original] == ["1"]
+    np.testing.assert_array_equal(fric.dof_frictionloss, np.ones(plain.nv))
+    for name in ("dof_armature", "dof_damping", "jnt_range", "jnt_stiffness", "body_mass",
+                 "body_inertia", "eq_data", "actuator_gainprm", "actuator_biasprm"):
+        np.testing.assert_array_equal(getattr(fric, name), getattr(plain, name), err_msg=name)
+    dm = derive_mjcf(folder / "hand_friction.xml")
+    assert sorted((f.kind, f.name, f.bound) for f in dm.frictions) == sorted(
+        ("joint", c.joint, 1.0) for c in dm.coordinates)
+
+
 @pytest.mark.parametrize("name", sorted(MENAGERIE_MODELS))
 def test_menagerie_model_derives_and_matches_mujoco_mass_matrix(name):
     path = MENAGERIE / name / MENAGERIE_MODELS[name][0]

@@ -32,6 +32,12 @@ What the declaration chooses (stated in every run's summary and report):
   ``margin`` (where MuJoCo's limit pushes to); the accurate setup ties each limit's
   ``solref`` to ``SOLREF_STEPS`` timesteps and sets the tight solimp, as the
   equalities'; the file setup keeps the file's. A limit no longer ends a case.
+* Joint and tendon ``frictionloss``: dry friction of the exact model
+  (:func:`exact_friction`, :mod:`reduced_model.dry_friction`: sliding at the bound, stuck
+  as a held row while a set of friction forces within the bounds holds it, slip by maximal
+  dissipation; located stick/slip events, which the verdict treats as the limits' events);
+  the accurate setup ties each ``solreffriction`` to ``SOLREF_STEPS`` timesteps (damping
+  ratio 1) with the tight solimp, as the equalities'; the file setup keeps the file's.
 * Watched per case, at every check (each file timestep), on every model alike: an
   actuator's forcerange reached
   (``force_limit:NAME``: MuJoCo clamps, the exact model does not), a contact between a

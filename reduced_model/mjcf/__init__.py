@@ -64,7 +64,9 @@ gains, biases, the control clamp, MuJoCo's dcmotor and the harness's DC motor).
 
 What is supported, and what is refused
 --------------------------------------
-Hinge and slide joints in a tree with armature, damping, stiffness and springref;
+Hinge and slide joints in a tree with armature, damping, stiffness, springref and
+frictionloss (dry friction, :attr:`DerivedModel.frictions`: the exact model's switching
+rows, :mod:`reduced_model.dry_friction`; tendons' frictionloss too);
 loops closed by ``connect`` (body or site form) and ``weld``; ``joint`` and
 ``tendon`` equalities; fixed and spatial tendons through sites; gravity (and
 gravcomp); ``motor``/``position``/``general`` actuators with fixed or affine gain and
@@ -73,7 +75,7 @@ that would change the motion raises :class:`UnsupportedModelError` with one line
 naming the element: ball and free joints in the mechanism (a kinematic tree that
 holds one and is coupled to nothing else by an equality, tendon or actuator, e.g. a
 free object in the scene, is left out and reported in ``DerivedModel.excluded``),
-frictionloss, flex, plugins, tendons wrapping geoms or through pulleys (when they
+flex, plugins, tendons wrapping geoms or through pulleys (when they
 carry anything), other actuator dynamics/gains/biases/transmissions, actuator delay,
 dcmotor options beyond the plain voltage-driven motor, polynomial damping v|v|,
 spring deadbands and plasticity, fluid forces, mocap bodies in the mechanism.
