@@ -322,12 +322,16 @@ FRICTION_EVENT_KINDS = ("stick", "slip", "reversal")
 
 
 def _impacts(case) -> list:
-    return [e for e in case if e[3] in ("impact", "release") + FRICTION_EVENT_KINDS]
+    """The events where MuJoCo's soft limit starts or stops acting: the exact model's
+    impacts, releases and contacts made without an impulse (a start on a limit); and the
+    exact model's friction events (FRICTION_EVENT_KINDS), where MuJoCo's regularized
+    friction switches."""
+    return [e for e in case if e[3] in ("impact", "release", "contact") + FRICTION_EVENT_KINDS]
 
 
 def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
-    """Cases x samples: True within `width` (s) of an impact or release (or a friction
-    event) of the exact model's `events` (:attr:`Trajectories.events`)."""
+    """Cases x samples: True within `width` (s) of an impact, release or contact (or a
+    friction event) of the exact model's `events` (:attr:`Trajectories.events`)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         for e in _impacts(case):
@@ -337,7 +341,7 @@ def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
 
 def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
     """Cases x samples: True from `width` (s) before the exact model's first impact,
-    release or friction event on (MuJoCo's step is first order from there)."""
+    release, contact or friction event on (MuJoCo's step is first order from there)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         hits = _impacts(case)

@@ -1,6 +1,8 @@
-"""What MuJoCo applies and the exact model does not, for the harness to watch during a
-run: joint and tendon limits, force clamps, and contacts; and the dry friction
-(frictionloss) the exact model holds as switching rows."""
+"""What MuJoCo applies beyond the equalities, for the harness: joint and tendon limits
+(the exact model's unilateral constraints, :mod:`reduced_model.unilateral`), joint and
+tendon frictionloss (the exact model's dry friction, :mod:`reduced_model.dry_friction`),
+and what the exact model does not describe, to watch during a run: force clamps and
+contacts."""
 
 from __future__ import annotations
 
