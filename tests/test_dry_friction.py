@@ -278,6 +278,32 @@ def test_the_redundant_lock_holds_while_the_programme_is_feasible(loop):
     assert np.max(np.abs(finals["redundant"] - finals["multipliers"])) < 1e-8
 
 
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_ramped_input_breaks_the_redundant_lock_at_the_breakaway_force(loop, form):
+    # The drive ramps, held over each 1 ms period, from the gravity balance -Qg to past
+    # the breakaway force: u_k = -Qg + limit t_k / 0.0505 s. The lock (three rows, one
+    # freedom: the holding forces are not unique) holds while |u_k + Qg| <= limit, i.e.
+    # through t_50 = 0.050 s (0.990 limit), and slips at the period boundary t_51 =
+    # 0.051 s (1.0099 limit), where the held input jumps; nothing moves before.
+    dm, nm, rows = loop
+    p = dm.parameters
+    q0 = np.asarray(dm.reference.coordinates, float)
+    dq, Qg = _loop_statics(dm, nm, p, q0)
+    limit = float(np.sum(np.array(F_LOOP) * np.abs(dq)))
+    h = 1e-3
+    st = _stepper(nm, p, rows, form, h)
+    z0 = _start(nm, p, q0, [0.0], form)
+    res = integrate_friction(st, z0, lambda t, z: np.full((len(z), 1), -Qg + limit * t / 0.0505),
+                             duration=0.06, control_period=h, substeps=1, sample_period=h)
+    ev = res.extra["events"][0]
+    assert [e.kind for e in ev] == ["slip"] * 3
+    assert all(e.time == pytest.approx(0.051, abs=1e-12) for e in ev)
+    q_idx = nm.layout.coords
+    before = res.t <= 0.051 + 1e-12
+    assert np.max(np.abs(res.z[0, before][:, q_idx] - q0)) < 1e-13
+    assert res.z[0, -1, q_idx[0]] > q0[0]          # then the crank turns forward
+
+
 @pytest.mark.slow
 def test_the_loop_energy_balance_closes_with_the_friction_work_in_both_forms(loop):
     dm, nm, rows = loop
