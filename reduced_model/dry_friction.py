@@ -392,14 +392,17 @@ class FrictionStepper:
         A = c.Ay[0, R]
         D = A @ WAt[0][:, R]
         b = A @ acc + c.e[0, R]
-        _, alpha, _ = bounded_rows(D, b, self.rows.lo[R], self.rows.hi[R])
+        x, alpha, _ = bounded_rows(D, b, self.rows.lo[R], self.rows.hi[R])
         scale = max(1.0, float(np.max(np.abs(b), initial=0.0)),
                     float(np.max(np.abs(D), initial=0.0)) * self.scale)
         stuck, active, new = [], [], list(slide)
-        for j, a in zip(R, alpha):
+        for j, a, xj in zip(R, alpha, x):
             if j >= self.kf:
-                # A limit row stays held unless it accelerates off its limit.
-                if a <= STICK_ACC * scale:
+                # A limit row is held when it presses (x > 0, as the limits' contact set
+                # takes it) and does not accelerate off; one that friction alone can
+                # hold is left free (a redundant lock's forces are not unique: should the
+                # friction give way, the row is met again as an impact at zero speed).
+                if a <= STICK_ACC * scale and xj > 1e-12 * self.scale:
                     active.append(j)
             elif abs(a) <= STICK_ACC * scale:
                 stuck.append(j)
