@@ -76,9 +76,23 @@ is the work of the sliding friction, :math:`\sum_j F_j\int|v_j|dt`, accumulated 
 :math:`F_j|\Delta\,{\rm value}_j|` over each stretch a row slides with one sign (exact:
 the value is monotone there).
 
-Limitations (stated): joint and tendon limits are not combined with friction in one
-run (:class:`FrictionStepper` takes no limit rows); a sliding row that stops and
-restarts within one step is not seen.
+**With limits** (:class:`FrictionRows` ``limits=``; every menagerie model with friction
+has them) the limits' rows join the same machinery: the held set is the stuck friction rows
+and the active limit rows, held together (minimum-norm multipliers); its margin is one LP
+in which a limit's multiplier must stay >= 0 (``hold_margin``; its slack scaled by the
+largest friction bound); the rows at rest take one bounded QP, a limit row with the bound
+x >= 0 (its contact LCP), held when it presses (x > 0) and does not accelerate off; an
+inactive limit row crossing its bound is the limits' located impact, plastic, through
+:meth:`~reduced_model.unilateral.HybridStepper.impact` (the friction's bounded forces carry
+no impulse), after which the rows at rest take the QP again; a held limit row that the
+margin lets go is a ``release``. Events of the limits keep their kinds ('impact',
+'release', 'contact').
+
+Limitations (stated): a sliding row that stops and restarts within one step, or a limit
+met and left within one step, is not seen; the located times carry RK4's own error,
+O(h^4); where the stuck rows and the limits are redundant the split of the holding forces
+between them is not unique (the motion is) and neither is whether a pressed limit counts
+as in contact.
 """
 
 from __future__ import annotations
@@ -402,7 +416,9 @@ class FrictionStepper:
                 # takes it) and does not accelerate off; one that friction alone can
                 # hold is left free (a redundant lock's forces are not unique: should the
                 # friction give way, the row is met again as an impact at zero speed).
-                if a <= STICK_ACC * scale and xj > 1e-12 * self.scale:
+                # A row already held stays so until it accelerates off (its release is
+                # then a motion, not a choice among equal splits).
+                if a <= STICK_ACC * scale and (xj > 1e-12 * self.scale or j in mode.active):
                     active.append(j)
             elif abs(a) <= STICK_ACC * scale:
                 stuck.append(j)

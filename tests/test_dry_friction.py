@@ -197,6 +197,54 @@ def test_a_block_sliding_onto_a_limit_takes_the_plastic_impact_and_is_held(block
     assert res.extra["modes"][0].active and res.extra["modes"][0].stuck == (0,)
 
 
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_pendulum_pressed_on_its_limit_leaves_it_when_the_torque_passes_press_plus_friction(
+        form):
+    # The lagging pendulum on its limit theta_L at rest, gravity pressing with
+    # P = m g l sin(theta_L), hinge friction F: the limit's multiplier mu >= 0 and the
+    # friction |tau_f| <= F together balance P - tau(t) (two rows, one freedom). Both
+    # can while tau(t) <= P + F; at tau = P + F (t* = -T ln(1 - (P + F)/U)) the limit lets
+    # go and the hinge slips at once, located on the held set's LP margin.
+    from test_unilateral import M_ as Mp, G_ as Gp, L_ as Lp, J_ as Jp, T_ as Tp, THETA_L
+    from test_unilateral import pendulum, th
+    from reduced_model.unilateral import UnilateralLimit
+    nm = NumericModel(pendulum(True))
+    p = np.array([Mp, Gp, Lp, Jp, Tp])
+    F, U = 0.2, 1.5
+    press = Mp * Gp * Lp * np.sin(THETA_L)
+    rows = FrictionRows(nm, [FrictionRow("joint", "hinge", th, F)],
+                        limits=[UnilateralLimit("joint", "hinge", th, THETA_L, np.inf)])
+    t_leave = -Tp * np.log(1 - (press + F) / U)
+    errors = []
+    for h in (2e-3, 1e-3):
+        mf = form == "multipliers"
+        rhs = ((lambda z, u: nm.multiplier_rhs(z, u, p)) if mf
+               else (lambda z, u: nm.redundant_rhs(z, u, p)))
+        dim = len(nm.multiplier_state_order if mf else nm.state_order)
+        st = FrictionStepper(nm, p, rows, multiplier_form=mf, rhs=rhs,
+                             linear=np.zeros(dim), h=h)
+        q, _ = nm.close_constraints(np.array([[THETA_L, Lp * np.sin(THETA_L),
+                                               -Lp * np.cos(THETA_L)]]), p)
+        z0 = np.concatenate([q, [[0.0, 0.0]]], axis=1)
+        z0 = nm.to_multiplier_state(z0, p) if mf else z0
+        res = _run(st, z0, np.array([U]), 0.12, h, 0.01)
+        ev = res.extra["events"][0]
+        # In contact from the start (pressed beyond what friction alone holds), then the
+        # limit's release and the hinge's slip together.
+        assert ev[0].kind == "contact" and ev[0].time == 0.0
+        assert sorted(e.kind for e in ev[1:]) == ["release", "slip"], ev
+        assert ev[1].time == ev[2].time
+        assert [e.side for e in ev[1:] if e.kind == "slip"] == ["positive"]
+        errors.append(abs(ev[1].time - t_leave))
+        before = res.t < t_leave - h
+        assert np.all(np.abs(res.z[0, before, nm.layout.coords[0]] - THETA_L) <= 4 * EPS)
+        assert res.z[0, -1, nm.layout.coords[0]] > THETA_L + 1e-4
+    # RK4's error on the lag's exponential, falling as h^4 (measured 1.48e-9 at 2 ms,
+    # 9.12e-11 at 1 ms in both forms: ratio 16.2).
+    assert errors[0] < 1e-8
+    assert 12 < errors[0] / errors[1] < 20, errors
+
+
 # -- a closed loop with redundant friction rows --------------------------------------------
 F_LOOP = (0.012, 0.008, 0.01)        # N m on the crank, coupler and rocker hinges
 
