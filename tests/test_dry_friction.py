@@ -438,3 +438,45 @@ def test_the_box_problem_agrees_with_an_independent_programme(seed):
         # And a row whose force is inside its bound does not accelerate (it sticks).
         inside = np.abs(tau) < F * (1 - 1e-9)
         assert np.all(np.abs(alpha[inside]) < 1e-9)
+
+
+def test_a_stuck_spatial_tendon_turns_a_five_bar_leg_into_a_rigid_pendulum():
+    # The five-bar leg (two freedoms) with a spatial tendon from the hips to the left
+    # foot carrying frictionloss 5 N, more than gravity's pull along it: launched with both
+    # hips turning at 1 rad/s (a rigid rotation: the tendon at rest), the tendon sticks from
+    # the start and the leg swings as one body of fixed length. Its friction then does no
+    # work: T + Pi is conserved to RK4's error, and the two forms agree.
+    from reduced_model.mjcf import derive_mjcf
+    src = (REPO / "mjcf/examples/five_bar_leg.xml").read_text()
+    src = src.replace('damping="0.05"', 'damping="0"').replace(
+        "<worldbody>", '<worldbody>\n    <site name="hip" pos="0 0 0"/>')
+    src = src.replace("<equality>", '<tendon><spatial name="leg" frictionloss="5"><site site="hip"/>'
+                      '<site site="foot_L"/></spatial></tendon>\n  <equality>')
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "leg.xml"
+        path.write_text(src)
+        dm = derive_mjcf(path)
+    assert [(f.kind, f.name, f.bound) for f in dm.frictions] == [("tendon", "leg", 5.0)]
+    nm = NumericModel(dm.system)
+    p = dm.parameters
+    assert not dm.limits
+    rows = FrictionRows(nm, [FrictionRow(f.kind, f.name, f.value, f.bound) for f in dm.frictions])
+    q0 = np.asarray(dm.reference.coordinates, float)
+    finals = {}
+    for form in ("redundant", "multipliers"):
+        st = _stepper(nm, p, rows, form, 1e-3)
+        z0 = _start(nm, p, q0, [1.0, 1.0], form)
+        res = integrate_friction(st, z0, lambda t, z: np.zeros((len(z), 2)), duration=0.5,
+                                 control_period=1e-3, substeps=1, sample_period=0.05)
+        assert res.extra["events"][0] == [] and res.extra["modes"][0].stuck == (0,)
+        mf = form == "multipliers"
+        E = np.array([sum(nm.energy_parts(res.z[:, j], p, multiplier_form=mf))[0]
+                      for j in range(len(res.t))])
+        # Conserved to RK4's error over 0.5 s of swing (measured 4e-15 J at the end).
+        assert np.max(np.abs(E - E[0])) < 1e-10
+        L = st.values(res.z[0])[:, 0]
+        assert np.max(np.abs(L - L[0])) < 1e-13          # the tendon's length locked
+        hip = res.z[0, :, nm.layout.coords[0]]
+        assert hip.max() > 0.1 and hip[-1] < 0             # it swings up and back
+        finals[form] = res.z[0, -1, nm.layout.coords]
+    assert np.max(np.abs(finals["redundant"] - finals["multipliers"])) < 1e-10
