@@ -239,6 +239,38 @@ def test_the_exact_limit_sits_at_range_less_margin_where_mujocos_limit_pushes_to
     assert abs(mj.events[0][0][0] - ex.events[0][0][0]) < 2 * acc.dt
 
 
+def test_the_accurate_setup_ties_the_friction_losss_solref_to_the_timestep(tmp_path):
+    # The compiled model MuJoCo runs: at the accurate setup every dof's friction-loss row
+    # (dof_solref/dof_solimp: solreffriction/solimpfriction) and every tendon's
+    # (tendon_solref_fri/tendon_solimp_fri) take solref (4 dt, 1) and the tight solimp, at
+    # each of the setup's timesteps; the file's setup keeps the file's (MuJoCo's default
+    # 0.02 s, damping ratio 1). The exact model's rows carry the file's bounds.
+    from harness.mechanisms.from_mjcf import ACCURATE_SOLIMP, SOLREF_STEPS, mjcf_mechanism
+    from harness.plant import mujoco_model, setup_of
+    text = CRANK_ROCKER.read_text().replace(
+        '<joint name="rocker" type="hinge"', '<joint name="rocker" type="hinge" frictionloss="0.01"')
+    text = text.replace("<equality>", '<tendon><fixed name="pair" frictionloss="0.02">'
+                        '<joint joint="crank" coef="1"/><joint joint="rocker" coef="1"/></fixed>'
+                        "</tendon>\n  <equality>")
+    path = tmp_path / "fric.xml"
+    path.write_text(text)
+    m = mjcf_mechanism(path, ctrl={"drive": 0.05})
+    params = m.model.presets["file"]
+    assert sorted((r.kind, r.name, r.bound) for r in m.model.friction(params)) == [
+        ("joint", "rocker", 0.01), ("tendon", "pair", 0.02)]
+    acc = m.plant.setups[0]
+    for dt in (acc.dt, acc.dt / 2):
+        model = mujoco_model(m, params, setup_of(acc, timestep=dt))
+        assert model.opt.timestep == dt
+        np.testing.assert_allclose(model.dof_solref, [[SOLREF_STEPS * dt, 1.0]] * model.nv)
+        np.testing.assert_allclose(model.dof_solimp, [ACCURATE_SOLIMP] * model.nv)
+        np.testing.assert_allclose(model.tendon_solref_fri, [[SOLREF_STEPS * dt, 1.0]])
+        np.testing.assert_allclose(model.tendon_solimp_fri, [ACCURATE_SOLIMP])
+    model = mujoco_model(m, params, m.plant.file_setup)
+    np.testing.assert_allclose(model.dof_solref, [[0.02, 1.0]] * model.nv)
+    np.testing.assert_allclose(model.tendon_solref_fri, [[0.02, 1.0]])
+
+
 def test_a_contact_made_mid_run_is_a_per_case_outcome(tmp_path):
     # A sphere below the crank's pivot: the crank (0.1 m, capsule radius 8 mm) points
     # straight down between 0.1 and 0.2 s and touches it (3 mm overlap); at t = 0 it is
