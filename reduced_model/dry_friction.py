@@ -391,6 +391,26 @@ class FrictionStepper:
             ok[b] = hold_margin(D[b], r[b], lo, hi, self.scale)[0] >= 0
         return ok
 
+    def held_conditioning(self, z, u, mode: Mode) -> tuple[np.ndarray, np.ndarray]:
+        """Per case, the locked rows' conditioning: sigma_r / sigma_1 of D = A_H W A_H^T
+        over the singular values the holding forces keep (relative 1e-12 and above), and
+        the largest dropped one's sigma / sigma_1 (the structural redundancy: round-off).
+        A kept ratio falling toward the cut means the held set nears a rank change that is
+        not structural, where the minimum-norm forces lose their digits; (1, 0) without
+        held rows."""
+        nb = len(z)
+        if not mode.held:
+            return np.ones(nb), np.zeros(nb)
+        c = self.terms.batch_terms(z, u)
+        _, _, _, D = self._forces(c, mode)
+        lam = np.linalg.eigvalsh((D + np.swapaxes(D, 1, 2)) / 2)[:, ::-1]
+        top = np.maximum(lam[:, :1], 1e-300)
+        ratio = np.clip(lam / top, 0.0, None)
+        kept = ratio >= 1e-12
+        smallest_kept = np.where(kept, ratio, np.inf).min(axis=1)
+        largest_dropped = np.where(kept, 0.0, ratio).max(axis=1)
+        return smallest_kept, largest_dropped
+
     def settle(self, z, u, mode: Mode, at_rest: Sequence[int]) -> tuple[Mode, np.ndarray]:
         """The complementarity problem of one case's rows `at_rest` (friction rows at
         v = 0, limit rows on their limits at rest; the other friction rows keep their
@@ -434,6 +454,8 @@ class _FCase:
     work: float = 0.0
     dissipated: float = 0.0
     max_violation: float = 0.0
+    held_kept: float = 1.0       # smallest kept sigma_r / sigma_1 of the locked rows
+    held_dropped: float = 0.0    # largest dropped sigma / sigma_1
 
 
 class _FRunner:
@@ -630,7 +652,11 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
     'release', 'contact' as :func:`~reduced_model.unilateral.integrate_hybrid`'s),
     ``extra['friction_work']`` the friction's work, ``extra['dissipated']`` the kinetic
     energy lost at the limits' impacts, ``extra['max_violation']`` the largest limit
-    penetration at a step's end, ``extra['modes']`` each case's final :class:`Mode`."""
+    penetration at a step's end, ``extra['modes']`` each case's final :class:`Mode`;
+    the locked rows' conditioning watched at every sample
+    (:meth:`FrictionStepper.held_conditioning`): ``extra['held_conditioning']`` the smallest
+    kept sigma_r/sigma_1 of a case's held set, ``extra['held_redundancy']`` the largest
+    dropped (structural redundancy: round-off)."""
     z = np.array(z0, dtype=float)
     nb = z.shape[0]
     periods = steps_per(duration, control_period, outer_name="duration",
@@ -705,12 +731,24 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
             z[idx[bad]] = z_start[idx[bad]]
         if (k + 1) % per_sample == 0:
             Z[:, (k + 1) // per_sample] = z
+            # The locked rows' conditioning, watched at every sample.
+            held: dict = {}
+            for b in np.flatnonzero(alive):
+                if cases[b].mode.held:
+                    held.setdefault(cases[b].mode, []).append(int(b))
+            for mode, members in held.items():
+                kept, dropped = stepper.held_conditioning(z[members], u[members], mode)
+                for b, kk, dd in zip(members, kept, dropped):
+                    cases[b].held_kept = min(cases[b].held_kept, float(kk))
+                    cases[b].held_dropped = max(cases[b].held_dropped, float(dd))
         if progress is not None and (k + 1) % max(1, periods // 100) == 0:
             progress((k + 1) / periods)
     U[:, -1] = np.asarray(controller(duration, z), dtype=float)
     return ZOHResult(t=np.arange(nsample) * sample_period, z=Z, u=U, failed_at=failed_at,
                      failure=failure, steps=periods * substeps,
                      extra={"events": [c.events for c in cases],
+                            "held_conditioning": np.array([c.held_kept for c in cases]),
+                            "held_redundancy": np.array([c.held_dropped for c in cases]),
                             "friction_work": np.array([c.work for c in cases]),
                             "dissipated": np.array([c.dissipated for c in cases]),
                             "max_violation": np.array([c.max_violation for c in cases]),

@@ -350,6 +350,11 @@ def test_a_ramped_input_breaks_the_redundant_lock_at_the_breakaway_force(loop, f
     before = res.t <= 0.051 + 1e-12
     assert np.max(np.abs(res.z[0, before][:, q_idx] - q0)) < 1e-13
     assert res.z[0, -1, q_idx[0]] > q0[0]          # then the crank turns forward
+    # The locked rows' conditioning, watched while stuck: three rows on one freedom give
+    # D = A W A^T one nonzero singular value (kept ratio 1) and two structural zeros
+    # (round-off of it: measured below 1e-16).
+    assert res.extra["held_conditioning"][0] == pytest.approx(1.0, abs=1e-12)
+    assert res.extra["held_redundancy"][0] < 1e-13
 
 
 @pytest.mark.slow
