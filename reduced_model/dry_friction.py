@@ -119,6 +119,15 @@ AT_REST = 1e-9
 #: sticks.
 STICK_ACC = 1e-9
 EPS = np.finfo(float).eps
+#: The held rows' D = A W A^T keeps its singular values above this (relative to the
+#: largest) and takes the others as the rows' structural redundancy. The multiplier form's
+#: W is a difference, M^-1 - M^-1 F^T (F M^-1 F^T)^-1 F M^-1, whose round-off on a model
+#: with rows dropped at --rank-tol reaches ~1e-12 of its size (ToddlerBot's neck: its held
+#: pitch rows' D had a "kept" 1.1e-12 beside a dropped 8.9e-13 at a 1e-12 cut, and the
+#: forms differed by 6e-8 rad; the redundant form's D, 0.49 and 1.4e-16); 1e-9 stays above
+#: that round-off and far below any conditioning a lock could be trusted at
+#: (:meth:`FrictionStepper.held_conditioning` reports the smallest kept one).
+RANK_CUT = 1e-9
 
 
 @dataclass(frozen=True)
@@ -194,7 +203,7 @@ def bounded_rows(D: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     D = (np.asarray(D, float) + np.asarray(D, float).T) / 2
     b = np.asarray(b, float)
     lam, V = np.linalg.eigh(D)
-    keep = lam > 1e-12 * max(float(lam.max(initial=0.0)), 1e-300)
+    keep = lam > RANK_CUT * max(float(lam.max(initial=0.0)), 1e-300)
     residual = float(np.linalg.norm(b - V[:, keep] @ (V[:, keep].T @ b)))
     if not keep.any():
         return np.clip(np.zeros_like(b), lo, hi), b.copy(), residual
@@ -222,7 +231,7 @@ def hold_margin(D: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     exact vertex; closed form when D is regular)."""
     D = (D + D.T) / 2
     U, sig, _ = np.linalg.svd(D)
-    rank = int(np.sum(sig > 1e-12 * max(float(sig.max(initial=0.0)), 1e-300)))
+    rank = int(np.sum(sig > RANK_CUT * max(float(sig.max(initial=0.0)), 1e-300)))
     x0 = U[:, :rank] @ ((U[:, :rank].T @ r) / sig[:rank])
     fric = np.isfinite(hi)
     F = np.where(fric, hi, 1.0)
@@ -331,7 +340,7 @@ class FrictionStepper:
         if mode.held:
             # The minimum-norm holding forces (the motion is unique; the forces of
             # redundant rows are not).
-            x[:, list(mode.held)] = (np.linalg.pinv(D, rcond=1e-12, hermitian=True)
+            x[:, list(mode.held)] = (np.linalg.pinv(D, rcond=RANK_CUT, hermitian=True)
                                      @ r[..., None])[..., 0]
         return x
 
@@ -384,7 +393,7 @@ class FrictionStepper:
         H = list(mode.held)
         c = self.terms.batch_terms(z, u)
         _, _, r, D = self._forces(c, mode)
-        x = (np.linalg.pinv(D, rcond=1e-12, hermitian=True) @ r[..., None])[..., 0]
+        x = (np.linalg.pinv(D, rcond=RANK_CUT, hermitian=True) @ r[..., None])[..., 0]
         lo, hi = self.rows.lo[H], self.rows.hi[H]
         ok = np.all((x >= lo) & (x <= hi), axis=1)
         for b in np.flatnonzero(~ok):
@@ -393,7 +402,7 @@ class FrictionStepper:
 
     def held_conditioning(self, z, u, mode: Mode) -> tuple[np.ndarray, np.ndarray]:
         """Per case, the locked rows' conditioning: sigma_r / sigma_1 of D = A_H W A_H^T
-        over the singular values the holding forces keep (relative 1e-12 and above), and
+        over the singular values the holding forces keep (relative RANK_CUT and above), and
         the largest dropped one's sigma / sigma_1 (the structural redundancy: round-off).
         A kept ratio falling toward the cut means the held set nears a rank change that is
         not structural, where the minimum-norm forces lose their digits; (1, 0) without
@@ -406,7 +415,7 @@ class FrictionStepper:
         lam = np.linalg.eigvalsh((D + np.swapaxes(D, 1, 2)) / 2)[:, ::-1]
         top = np.maximum(lam[:, :1], 1e-300)
         ratio = np.clip(lam / top, 0.0, None)
-        kept = ratio >= 1e-12
+        kept = ratio >= RANK_CUT
         smallest_kept = np.where(kept, ratio, np.inf).min(axis=1)
         largest_dropped = np.where(kept, 0.0, ratio).max(axis=1)
         return smallest_kept, largest_dropped
