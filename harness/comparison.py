@@ -30,7 +30,8 @@ __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "
            "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit",
            "EVENT_WINDOW_STEPS", "EVENT_TIME_STEPS", "EVENT_JUMP_REL", "event_window",
            "first_event_after",
-           "events_agree", "FRICTION_EVENT_KINDS"]
+           "events_agree", "windowed_samples", "limit_event_warning",
+           "FRICTION_EVENT_KINDS"]
 
 
 class Verdict(str, enum.Enum):
@@ -49,19 +50,33 @@ AGREE = (Verdict.CONSISTENT.value, Verdict.SAME_FAILURE.value)
 #: The model every reduced model is compared with first: MuJoCo at the accurate settings.
 REFERENCE_MODEL = "mujoco"
 
-#: Around each event of the exact model (a limit's impact or release) the samples within
-#: this many MuJoCo steps (of the pair's coarsest MuJoCo level) are left out of the
-#: comparison: MuJoCo's soft limit acts over its solref time constant (4 steps at the
-#: accurate settings: a critically damped approach leaves (1 + 10) e^-10 = 5e-4 of the
-#: rate after 40 steps), and across it its step is first order, so neither the
-#: discrepancy nor a p = 2 extrapolation there says anything about MuJoCo's physics.
+#: Around each event of the exact model (a limit's impact, release or contact) the
+#: samples within this many MuJoCo steps (of the pair's coarsest MuJoCo level) are left
+#: out of the verdict's comparison (not of a tolerance's): MuJoCo's soft limit acts over
+#: its solref time constant tau = 4 steps at the accurate settings, and across it its
+#: step is first order. At the accurate damping ratio zeta = 30 (LIMIT_DAMPRATIO) the
+#: limit's fast mode decays at about 2/tau, so 40 steps = 10 tau leave e^-20 of it; the
+#: slow mode (rate omega/(2 zeta), lasting ~2 zeta^2 tau = 1800 tau) carries the creep
+#: out of the limit at ~1/(4 zeta^2) = 2.8e-4 of the impact velocity, which no window
+#: covers: after the first event MuJoCo's error estimate is taken at order 1 instead.
 EVENT_WINDOW_STEPS = 40
 #: MuJoCo's entry into a limit must come within this many of its own (finest) steps of
 #: the exact model's impact: the soft limit starts pushing at the exact bound, so the two
-#: differ by the step's error on the approach and one step of detection.
+#: differ by MuJoCo's error on the approach over |gdot| (the crank-rocker: 1.5e-9 rad at
+#: 4 rad/s, 4e-10 s) and the linear interpolation of the entry within its step
+#: (dt^2 |gdd| / (8 |gdot|), ~1e-8 s): measured 0.5e-9..7.3e-9 s. The detection itself is
+#: exact to a step (g changes sign over the step found), so one step bounds the honest
+#: error and a second covers an approach error shifting the crossing into the
+#: neighbouring step. Not derived per event (stated); the boundary is tested.
 EVENT_TIME_STEPS = 2
 #: MuJoCo's velocity jump (its limit's rate EVENT_WINDOW_STEPS steps after the entry
-#: less the rate at it) must be within this fraction of the exact plastic impact's.
+#: less the rate at the step before it) must be within this fraction of the exact
+#: plastic impact's (an unresolved entry, too near the run's end, NaN: never within).
+#: The model difference at zeta = 30 is the creep, ~2.8e-4 of the jump (measured
+#: 0.8e-4..3.3e-4 on the crank-rocker), and the jump MuJoCo reads 40 steps on also
+#: carries the motion over those 40 steps under the other forces (the exact rate after
+#: the impact is not sampled then); 5 % is a stated bound two orders above the
+#: measured figures, not derived; at damping ratio 1 (restitution ~0.12) it fails.
 EVENT_JUMP_REL = 0.05
 
 
@@ -161,6 +176,14 @@ class PairMetrics(CaseArrays):
     variables: dict[str, VariableMetrics]
     #: Where one side converges and the other does not (mechanisms with an outcome).
     disagree_on_convergence: np.ndarray | None = None
+    #: A mechanism with limits (None otherwise): per compared variable the largest
+    #: discrepancy over every sample both run, the event window NOT applied: what a
+    #: tolerance is checked against (a tolerance is no error estimate, so nothing is
+    #: left out of it).
+    tolerance_max: dict[str, np.ndarray] | None = None
+    #: A MuJoCo pair of a mechanism with limits (None otherwise): per case whether its
+    #: entries match the exact model's impacts (:func:`events_agree`).
+    events_ok: np.ndarray | None = None
 
     def agrees(self) -> np.ndarray:
         return np.isin(self.verdict.astype(str), AGREE)
@@ -350,21 +373,70 @@ def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
     return out
 
 
+def limit_event_warning(events, study: str) -> str | None:
+    """A warning for a study other than validate (`study`: tune, power, roa, fit) whose
+    exact runs meet a limit (`events`, :attr:`Trajectories.events`): it compares without
+    validate's event window and order-1 estimate. None when no case meets one."""
+    if events is None:
+        return None
+    hit = sum(1 for case in events if _impacts(case))
+    if not hit:
+        return None
+    return (f"{hit} of {len(events)} cases meet a joint or tendon limit (the exact model's "
+            f"impacts, releases or contacts): {study} compares them without validate's event "
+            "window and order-1 error estimate, so its figures there carry MuJoCo's "
+            "first-order soft limit")
+
+
+def windowed_samples(both: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """Cases x samples: the samples `both` models run, less those `near` an exact
+    event; a case whose every compared sample lies near an event keeps all of `both`
+    (its verdict is then on the unwindowed samples: never vacuously consistent)."""
+    out = both & ~near
+    empty = ~out.any(axis=1) & both.any(axis=1)
+    out[empty] = both[empty]
+    return out
+
+
+def _rate_after(event, delay: float) -> float:
+    """An exact impact's rate change `delay` after it (its tuple's 7th element, when
+    recorded for that delay), else its instantaneous jump."""
+    after = event[6] if len(event) > 6 else {}
+    for d, jump in after.items():
+        if abs(d - delay) <= 1e-9 * delay:
+            return jump
+    return event[4]
+
+
 def events_agree(exact, mujoco, dt: float) -> np.ndarray:
     """Per case: MuJoCo's entries (`mujoco`, :class:`harness.plant.LimitMonitor`) match
-    the exact model's impacts one to one, each on the same limit and side within
+    the exact model's impacts one to one (exact contacts and their MuJoCo counterparts
+    left out), each on the same limit and side within
     EVENT_TIME_STEPS steps `dt`, and with its velocity jump within EVENT_JUMP_REL of the
-    exact one."""
+    exact one over the same delay (EVENT_WINDOW_STEPS steps `dt`: the exact rate change
+    recorded then, else the instantaneous jump)."""
     out = np.ones(len(exact), dtype=bool)
     for b, (ex, mj) in enumerate(zip(exact, mujoco)):
         hits = [e for e in ex if e[3] == "impact"]
+        # An exact contact made without an impulse (a start on a limit, at rest) is no
+        # entry to match; MuJoCo's entry on the same row within the time tolerance of it
+        # is its counterpart (its soft limit settling from the start), left out too.
+        contacts = [(e[0], e[1], e[2]) for e in ex if e[3] == "contact"]
+        mj = [f for f in mj if f[3] == "entry" and not any((c[1], c[2]) == (f[1], f[2])
+                                       and abs(c[0] - f[0]) <= EVENT_TIME_STEPS * dt
+                                       for c in contacts)]
         if len(hits) != len(mj):
             out[b] = False
             continue
         for e, f in zip(hits, mj):
             out[b] &= (e[1], e[2]) == (f[1], f[2])
             out[b] &= abs(e[0] - f[0]) <= EVENT_TIME_STEPS * dt
-            out[b] &= abs(e[4] - f[4]) <= EVENT_JUMP_REL * abs(e[4])
+            # MuJoCo's jump is measured EVENT_WINDOW_STEPS of its steps after its entry:
+            # against the exact rate change over the same delay when the exact run
+            # recorded it (Event.rates_after), else the instantaneous jump. NaN (an
+            # unresolved entry) compares False: not matched.
+            exact_jump = _rate_after(e, EVENT_WINDOW_STEPS * dt)
+            out[b] &= bool(abs(exact_jump - f[4]) <= EVENT_JUMP_REL * abs(e[4]))
     return out
 
 

@@ -18,8 +18,11 @@ A mechanism with limits (``ModelSpec.limits``) is stepped one MuJoCo step at a t
 its limits watched at every step (:class:`LimitMonitor`): when a limit's distance to the
 exact model's bound turns negative (MuJoCo's limit row is then active and pushing), the
 entry time (interpolated linearly between the two steps), the largest penetration and
-the velocity jump (the limit's rate after :data:`~harness.comparison.EVENT_WINDOW_STEPS`
-steps less its rate at the entry) are recorded as the run's events.
+the velocity jump (the limit's rate :data:`~harness.comparison.EVENT_WINDOW_STEPS`
+steps after the entry less its rate at the step before it, the limit not yet acting)
+are recorded as the run's events. An entry within that many steps of the run's end (or
+of its case's failure) has no measured jump: it is unresolved, its jump NaN, and it
+matches no exact impact (:func:`~harness.comparison.events_agree`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from reduced_model.integrators import steps_per, whole_ratio
+from reduced_model.unilateral import AT_REST, ON_LIMIT, start_outside
 
 from . import drives as dr
 from .mechanisms.base import NOMINAL_ORDER, Mechanism, ModelError, PlantSetup
@@ -344,6 +348,9 @@ def simulate_mujoco(mechanism: Mechanism, params, start: np.ndarray, *, duration
     health = HealthCheck(mechanism, params)
     every_period = mechanism.plant.check_every == "period"
     monitor = LimitMonitor.of(mechanism, params, z, float(model.opt.timestep))
+    if monitor is not None:
+        out = monitor.outside != ""
+        failure[out], failed_at[out], alive[out] = monitor.outside[out], 0.0, False
     for k in range(periods):
         u = control(k * period, z)
         if k % per_sample == 0:
@@ -382,12 +389,30 @@ class LimitMonitor:
     def __init__(self, rows, p, z0: np.ndarray, timestep: float):
         self.rows, self.p, self.dt = rows, p, timestep
         self.nc = rows.numeric.system.n + rows.numeric.system.m
-        self.g = self._g(z0)
+        g0 = self._g(z0)
         self.rates = self._rates(z0)
         n = len(z0)
         self._events: list[list] = [[] for _ in range(n)]
         self._pending: list = []        # (case, event index, time to measure the rate at)
-        self.penetration = np.zeros(n)
+        # A row with g0 <= ON_LIMIT starts on its limit, as the exact model counts it
+        # (round-off can put g0 at +1e-15 on a limit): no entry is seen on its first
+        # step; one moving in (rate inward beyond AT_REST) is entered at t = 0, the
+        # exact model's impact at t = 0.
+        on = g0 <= ON_LIMIT
+        inward = on & (g0 >= -ON_LIMIT) & (self.rates * rows.sign < -AT_REST)
+        window = EVENT_WINDOW_STEPS * self.dt
+        for b, r in zip(*np.nonzero(inward)):
+            self._events[b].append([0.0, rows.names[r], rows.side[r], "entry",
+                                    -float(self.rates[b, r]), 0.0, r])
+            self._pending.append((b, len(self._events[b]) - 1, window))
+        self.g = np.where(on, np.minimum(g0, 0.0), g0)
+        # A start beyond a limit (more than round-off): the case fails at t = 0 with the
+        # exact model's label, its violation recorded as an 'outside' event.
+        self.outside = start_outside(g0, rows)
+        for b in np.flatnonzero(self.outside != ""):
+            r = int(np.argmin(g0[b]))
+            self._events[b].append([0.0, rows.names[r], rows.side[r], "outside", 0.0,
+                                    float(-g0[b, r]), r])
 
     @classmethod
     def of(cls, mechanism: Mechanism, params, z0, timestep: float):
@@ -422,7 +447,10 @@ class LimitMonitor:
         self.rates = np.where(alive[:, None], rates, self.rates)
         keep = []
         for b, i, when in self._pending:
-            if t >= when:
+            if not alive[b]:
+                # The case stopped (failed) before the window closed: unresolved.
+                self._events[b][i][4] = float("nan")
+            elif t >= when:
                 self._events[b][i][4] += float(rates[b, self._events[b][i][6]])
             else:
                 keep.append((b, i, when))
@@ -431,10 +459,14 @@ class LimitMonitor:
         for b in range(len(g)):
             for e in self._events[b]:
                 e[5] = max(e[5], float(pen[b, e[6]]))
-        self.penetration = np.maximum(self.penetration, np.max(pen, axis=1, initial=0.0))
         self.g = np.where(alive[:, None], g, self.g)
 
     def events(self) -> np.ndarray:
+        """The events per case; an entry whose jump was never measured (the run or the
+        case ended within the window after it) has its jump NaN: unresolved."""
+        for b, i, _ in self._pending:
+            self._events[b][i][4] = float("nan")
+        self._pending = []
         return event_array([[tuple(e[:6]) for e in case] for case in self._events])
 
 
