@@ -468,8 +468,27 @@ class _FCase:
 
 
 class _FRunner:
-    def __init__(self, st: FrictionStepper):
+    def __init__(self, st: FrictionStepper, probes: Sequence[float] = ()):
         self.s = st
+        self.probes = tuple(float(d) for d in probes)
+        #: (case index, event, row, rate before, delay, time due) of the probes still open.
+        self.pending: list = []
+        self.index: dict = {}
+
+    def probe(self, z, t: float, alive) -> None:
+        """Close the impact probes due by `t` (a step's end) from the states `z` (as
+        :func:`~reduced_model.unilateral.integrate_hybrid`'s: Event.rates_after); a stopped
+        case's are dropped (unmeasured)."""
+        keep = []
+        for item in self.pending:
+            b, ev, r, before, d, due = item
+            if not alive[b]:
+                continue
+            if t >= due - 1e-12 * max(1.0, abs(due)):
+                ev.rates_after[d] = float(self.s.terms.value_rates(z[b:b + 1])[0, r] - before)
+            else:
+                keep.append(item)
+        self.pending = keep
 
     def work(self, case: _FCase, z0, z1):
         """Friction work over a stretch in one mode: F_j |delta value_j| on sliding rows."""
@@ -530,6 +549,9 @@ class _FRunner:
                 case.events.append(Event(t, s.rows.row_names[i], s.rows.row_side[i], "impact",
                                          float(rates1[i] - rates0[i]), lost, residual))
                 lost = 0.0
+                for d in self.probes:
+                    self.pending.append((self.index[id(case)], case.events[-1], i,
+                                         float(rates0[i]), d, t + d))
         old = case.mode
         v = s.rates(z)[0]
         vscale = max(1.0, float(np.max(np.abs(v), initial=0.0)))
@@ -652,7 +674,8 @@ class _FRunner:
 def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
                        duration: float, control_period: float, substeps: int,
                        sample_period: float, check: Callable | None = None,
-                       progress: Callable[[float], None] | None = None) -> ZOHResult:
+                       progress: Callable[[float], None] | None = None,
+                       probes: Sequence[float] = ()) -> ZOHResult:
     """:func:`~reduced_model.integrators.integrate_zoh` with dry friction and limits
     (module docstring). The cases in one mode step together; those with an event in a
     step are redone alone through their events. ``extra['events']`` holds each case's
@@ -662,6 +685,8 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
     ``extra['friction_work']`` the friction's work, ``extra['dissipated']`` the kinetic
     energy lost at the limits' impacts, ``extra['max_violation']`` the largest limit
     penetration at a step's end, ``extra['modes']`` each case's final :class:`Mode`;
+    `probes` (delays, s): each limit impact also records its row's rate change to each
+    delay after it (``Event.rates_after``, as integrate_hybrid's);
     the locked rows' conditioning watched at every sample
     (:meth:`FrictionStepper.held_conditioning`): ``extra['held_conditioning']`` the smallest
     kept sigma_r/sigma_1 of a case's held set, ``extra['held_redundancy']`` the largest
@@ -674,8 +699,9 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
                            inner_name="control_period")
     nsample = periods // per_sample + 1
     h = control_period / substeps
-    runner = _FRunner(stepper)
+    runner = _FRunner(stepper, probes)
     cases = [_FCase() for _ in range(nb)]
+    runner.index = {id(c): b for b, c in enumerate(cases)}
     u = np.asarray(controller(0.0, z), dtype=float)
     for b in range(nb):
         z[b:b + 1] = runner.start(cases[b], z[b:b + 1], u[b:b + 1])
@@ -727,6 +753,8 @@ def integrate_friction(stepper: FrictionStepper, z0: np.ndarray, controller, *,
                         if mode.slide:
                             cases[b].work += float(work[i])
                         z[b] = z1[i]
+            if runner.pending:
+                runner.probe(z, tj + h, alive)
         idx = np.flatnonzero(alive)
         reason = np.where(np.all(np.isfinite(z[idx]), axis=1), "", "nan").astype(object)
         if check is not None and idx.size:

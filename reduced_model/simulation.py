@@ -194,7 +194,7 @@ class FormRunner:
             return integrate_friction(stepper, z0, controller, duration=duration,
                                       control_period=control_period, substeps=substeps,
                                       sample_period=sample_period, check=check,
-                                      progress=progress)
+                                      progress=progress, probes=probes)
         if self.limits is not None and not self.complex:
             from .unilateral import HybridStepper, integrate_hybrid
             stepper = HybridStepper(self.numeric, self.p, self.limits,

@@ -182,10 +182,14 @@ def test_a_block_sliding_onto_a_limit_takes_the_plastic_impact_and_is_held(block
                         limits=[UnilateralLimit("joint", "slide", s_, 0.0, np.inf)])
     st = _stepper(nm, p, rows, form, h)
     z0 = _start(nm, p, [s0, s0 * np.cos(ALPHA), s0 * np.sin(ALPHA)], [0.0], form)
-    res = _run(st, z0, np.zeros(0), 0.5, h, h)
+    res = integrate_friction(st, z0, lambda t, z: np.zeros((len(z), 0)), duration=0.5,
+                             control_period=h, substeps=1, sample_period=h, probes=(0.05,))
     ev = res.extra["events"][0]
     assert [(e.kind, e.limit) for e in ev] == [("slip", "slide"), ("impact", "slide"),
                                               ("stick", "slide")]
+    # The impact's probe 0.05 s later (the verdict's delayed jump): the block is at rest
+    # on the limit, so the rate changed by the whole pre-impact speed, as at the impact.
+    assert ev[1].rates_after[0.05] == pytest.approx(a * t_hit, rel=1e-12)
     # Quadratic motion, integrated exactly by RK4: the located impact to round-off.
     assert abs(ev[1].time - t_hit) < 1e-13
     assert ev[1].jump == pytest.approx(a * t_hit, rel=1e-12)
