@@ -30,7 +30,8 @@ __all__ = ["Verdict", "AGREE", "CaseArrays", "VariableMetrics", "PairMetrics", "
            "observed_orders", "pair_key", "pair_models", "REFERENCE_MODEL", "worst_by_unit",
            "EVENT_WINDOW_STEPS", "EVENT_TIME_STEPS", "EVENT_JUMP_REL", "event_window",
            "first_event_after",
-           "events_agree", "windowed_samples", "limit_event_warning"]
+           "events_agree", "windowed_samples", "limit_event_warning",
+           "FRICTION_EVENT_KINDS"]
 
 
 class Verdict(str, enum.Enum):
@@ -336,15 +337,24 @@ def compare_pair(za, zb, ea, eb, *, columns: Mapping[str, int], floors: Mapping[
     return PairMetrics(verdict=verdict, failed_side=side, variables=variables)
 
 
+#: The exact model's dry-friction events (reduced_model.dry_friction): the samples
+#: around them are left out as around a limit's impact, and MuJoCo's error after the
+#: first is taken at order 1 (its regularized friction switches across them, its step is
+#: first order there); MuJoCo has no such events to match (its friction is smooth).
+FRICTION_EVENT_KINDS = ("stick", "slip", "reversal")
+
+
 def _impacts(case) -> list:
     """The events where MuJoCo's soft limit starts or stops acting: the exact model's
-    impacts, releases and contacts made without an impulse (a start on a limit)."""
-    return [e for e in case if e[3] in ("impact", "release", "contact")]
+    impacts, releases and contacts made without an impulse (a start on a limit); and the
+    exact model's friction events (FRICTION_EVENT_KINDS), where MuJoCo's regularized
+    friction switches."""
+    return [e for e in case if e[3] in ("impact", "release", "contact") + FRICTION_EVENT_KINDS]
 
 
 def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
-    """Cases x samples: True within `width` (s) of an impact, release or contact of the
-    exact model's `events` (:attr:`Trajectories.events`)."""
+    """Cases x samples: True within `width` (s) of an impact, release or contact (or a
+    friction event) of the exact model's `events` (:attr:`Trajectories.events`)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         for e in _impacts(case):
@@ -354,7 +364,7 @@ def event_window(t: np.ndarray, events, width: float) -> np.ndarray:
 
 def first_event_after(t: np.ndarray, events, width: float) -> np.ndarray:
     """Cases x samples: True from `width` (s) before the exact model's first impact,
-    release or contact on (MuJoCo's step is first order from there)."""
+    release, contact or friction event on (MuJoCo's step is first order from there)."""
     out = np.zeros((len(events), len(t)), dtype=bool)
     for b, case in enumerate(events):
         hits = _impacts(case)

@@ -687,7 +687,6 @@ def _loop(ja="", jb='type="hinge" axis="0 1 0"', extra=""):
 
 @pytest.mark.parametrize("xml, fragment", [
     (_loop(jb='type="ball"'), "joint 'jb' (index 1): a ball joint in the mechanism"),
-    (_loop(ja='frictionloss="0.1"'), "joint 'ja' (index 0): frictionloss=0.1"),
     (_loop(extra='<tendon><spatial name="wrap" stiffness="10"><site site="tip"/>'
                  '<geom geom="cyl" sidesite="side"/><site site="ctip"/></spatial></tendon>'),
      "tendon 'wrap' (index 0): a path through mjWRAP_CYLINDER"),
@@ -710,6 +709,28 @@ def test_unsupported_elements_name_themselves_in_one_line(xml, fragment):
         derive_mjcf(xml)
     message = str(info.value)
     assert fragment in message and "is not supported" in message and "\n" not in message
+
+
+def test_joint_and_tendon_frictionloss_become_the_exact_models_dry_friction_rows():
+    # No longer refused: each frictionloss is a dry-friction row of the exact model on
+    # the joint's coordinate or the tendon's length, with MuJoCo's own bound.
+    xml = _loop(ja='frictionloss="0.1"',
+                extra='<tendon><fixed name="pair" frictionloss="0.3"><joint joint="ja" coef="1"/>'
+                      '<joint joint="jb" coef="0.5"/></fixed></tendon>')
+    dm = derive_mjcf(xml)
+    by = {(f.kind, f.name): f for f in dm.frictions}
+    assert set(by) == {("joint", "ja"), ("tendon", "pair")}
+    assert by["joint", "ja"].bound == 0.1 and by["tendon", "pair"].bound == 0.3
+    assert by["joint", "ja"].value == dm.joint_symbols["ja"]
+    # The tendon's value is its length: coef-weighted joint coordinates (the coefficients
+    # are parameters of the system, at the file's values).
+    qa, qb = dm.joint_symbols["ja"], dm.joint_symbols["jb"]
+    length = by["tendon", "pair"].value.subs(dict(zip(dm.system.parameters, dm.parameters)))
+    assert sp.simplify(length - (qa + qb / 2)) == 0
+    assert "dry friction on joint 'ja': frictionloss 0.1" in dm.report()
+    # Disabled friction loss (or constraints) leaves no rows, as MuJoCo applies none.
+    off = xml.replace("<worldbody>", '<option><flag frictionloss="disable"/></option><worldbody>', 1)
+    assert derive_mjcf(off).frictions == ()
 
 
 def test_flex_is_refused_in_one_line(tmp_path, monkeypatch):
@@ -834,6 +855,24 @@ def test_menagerie_copy_keeps_license_and_explicit_inertias(name):
         inertial = body.find("inertial")
         if inertial is not None:
             assert stripped.body(body.get("name")).mass[0] == float(inertial.get("mass"))
+
+
+def test_the_xarm_hand_with_friction_is_the_stripped_copy_with_the_originals_frictionloss():
+    # hand_friction.xml = hand.xml + the original's frictionloss="1" on the joint default:
+    # compiled, the two differ in dof_frictionloss alone, which is the original's.
+    folder = MENAGERIE / "ufactory_xarm7"
+    plain = mujoco.MjModel.from_xml_path(str(folder / "hand.xml"))
+    fric = mujoco.MjModel.from_xml_path(str(folder / "hand_friction.xml"))
+    root = ET.parse(folder / "hand.original.xml").getroot()
+    original = [j for j in root.iter("joint") if j.get("frictionloss") is not None]
+    assert [j.get("frictionloss") for j in original] == ["1"]
+    np.testing.assert_array_equal(fric.dof_frictionloss, np.ones(plain.nv))
+    for name in ("dof_armature", "dof_damping", "jnt_range", "jnt_stiffness", "body_mass",
+                 "body_inertia", "eq_data", "actuator_gainprm", "actuator_biasprm"):
+        np.testing.assert_array_equal(getattr(fric, name), getattr(plain, name), err_msg=name)
+    dm = derive_mjcf(folder / "hand_friction.xml")
+    assert sorted((f.kind, f.name, f.bound) for f in dm.frictions) == sorted(
+        ("joint", c.joint, 1.0) for c in dm.coordinates)
 
 
 @pytest.mark.parametrize("name", sorted(MENAGERIE_MODELS))

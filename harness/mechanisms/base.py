@@ -370,6 +370,11 @@ class ModelSpec:
     rank_tolerance : the declaration check's relative tolerance on the singular values of
         MuJoCo's equality rows at qpos0 when it counts the degrees of freedom (an imported
         file's ``--rank-tol``, which drops rows redundant to the file's printed digits).
+    friction : params -> the joint and tendon dry friction the exact model holds as
+        switching rows (:class:`reduced_model.dry_friction.FrictionRow`, on the engine's
+        coordinates): sliding at a constant bound, stuck as one more held row; the
+        reduced forms then integrate with :func:`reduced_model.dry_friction.integrate_friction`
+        (with the limits too). None: no dry friction.
     limits : params -> the joint and tendon limits the exact model holds as unilateral
         constraints (:class:`reduced_model.unilateral.UnilateralLimit`, on the engine's
         coordinates); the reduced forms then integrate as hybrid systems (events, plastic
@@ -404,6 +409,7 @@ class ModelSpec:
     limits: Callable[[Any], tuple] | None = None
     clamps: Callable[[Any, np.ndarray], np.ndarray] | None = None
     clamp_names: tuple[str, ...] = ()
+    friction: Callable[[Any], tuple] | None = None
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,12 @@ What the declaration chooses (stated in every run's summary and report):
   ``margin`` (where MuJoCo's limit pushes to); the accurate setup ties each limit's
   ``solref`` to ``SOLREF_STEPS`` timesteps and sets the tight solimp, as the
   equalities'; the file setup keeps the file's. A limit no longer ends a case.
+* Joint and tendon ``frictionloss``: dry friction of the exact model
+  (:func:`exact_friction`, :mod:`reduced_model.dry_friction`: sliding at the bound, stuck
+  as a held row while a set of friction forces within the bounds holds it, slip by maximal
+  dissipation; located stick/slip events, which the verdict treats as the limits' events);
+  the accurate setup ties each ``solreffriction`` to ``SOLREF_STEPS`` timesteps (damping
+  ratio 1) with the tight solimp, as the equalities'; the file setup keeps the file's.
 * Watched per case, at every check (each file timestep), on every model alike: a contact
   between a mechanism geom and another (``contact:GEOM1/GEOM2``, by MuJoCo's own collision
   detection on the run's configuration), and condition (3).
@@ -88,7 +94,8 @@ from reduced_model.parameters import ParameterSet
 from .base import (NOMINAL_ORDER, Mechanism, ModelSpec, OutputHints, PlantSetup, PlantSpec,
                    RegionAxis, Role, StateVariable, SweepDefaults, travels_by)
 
-__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "SOLREF_STEPS", "exact_limits", "LIMIT_DAMPRATIO",
+__all__ = ["mjcf_mechanism", "MjcfParameters", "MjcfError", "SOLREF_STEPS", "exact_limits",
+           "exact_friction", "LIMIT_DAMPRATIO",
            "DEFAULT_HALF_WIDTHS", "IMPORT_OPTIONS"]
 
 #: The accurate setup's solref time constant, in timesteps. 2 is the smallest refsafe
@@ -405,6 +412,14 @@ def exact_limits(dm) -> tuple:
                                  lim.range[1] - lim.margin) for lim in dm.limits)
 
 
+def exact_friction(dm) -> tuple:
+    """The derived model's joint and tendon ``frictionloss`` as the exact model's dry
+    friction rows (:mod:`reduced_model.dry_friction`): the bound on the joint's or the
+    tendon's friction force, as MuJoCo's friction-loss row bounds its force."""
+    from reduced_model.dry_friction import FrictionRow
+    return tuple(FrictionRow(f.kind, f.name, f.value, f.bound) for f in dm.frictions)
+
+
 def _accurate(spec, timestep: float) -> None:
     """The accurate setup's edits (module docstring); the equalities' solref is tied by
     the plant, the limits' here, to the same SOLREF_STEPS timesteps."""
@@ -418,6 +433,11 @@ def _accurate(spec, timestep: float) -> None:
     for element in list(spec.joints) + list(spec.tendons):
         element.solref_limit = [SOLREF_STEPS * timestep, LIMIT_DAMPRATIO]
         element.solimp_limit = list(ACCURATE_SOLIMP)
+        # The friction-loss rows as the equalities: MuJoCo's stuck phase is a soft
+        # velocity constraint that creeps at the rate its solref/solimp allow; tied to
+        # the timestep with solimp near 1 it tends to the exact lock as dt -> 0.
+        element.solref_friction = [SOLREF_STEPS * timestep, 1.0]
+        element.solimp_friction = list(ACCURATE_SOLIMP)
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.option.tolerance = 1e-12
     spec.option.iterations = max(50, int(spec.option.iterations))
@@ -450,6 +470,8 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
     limits_text = (f", every limit's solref = ({SOLREF_STEPS:g} dt, {LIMIT_DAMPRATIO:g}) "
                    "(plastic to a restitution of 3e-4: the limit's stiffness / 900 against "
                    "ratio 1, its penetration creeping out over ~1800 tau)" if dm.limits else "")
+    if getattr(dm, "frictions", ()):
+        limits_text += f", every friction loss's solreffriction = ({SOLREF_STEPS:g} dt, 1)"
     accurate_settings = (f"every equality's solref = ({SOLREF_STEPS:g} dt, 1){limits_text}, "
                          f"solimp = {ACCURATE_SOLIMP}, Newton's solver at tolerance 1e-12")
     accurate = PlantSetup(
@@ -524,7 +546,9 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         constraint_scale=dm.row_scale or None,
         limits=(lambda params, _limits=exact_limits(dm): _limits) if dm.limits else None,
         clamps=watch.clamped if watch.forces else None,
-        clamp_names=tuple(label for label, *_ in watch.forces))
+        clamp_names=tuple(label for label, *_ in watch.forces,
+        friction=((lambda params, _friction=exact_friction(dm): _friction)
+                  if getattr(dm, "frictions", ()) else None))
     plant = PlantSpec(
         mjcf_spec=spec_of, setups=(accurate,), file_setup=file_plant, accurate_spec=_accurate,
         actuators=tuple(actuator_names), mujoco_state=_mujoco_state(dm, len(acts)),

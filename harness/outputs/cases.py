@@ -29,6 +29,9 @@ events (``limit_events``: the exact model's impacts, MuJoCo's entries; releases 
 contacts are not counted), the first one's time (``first_event_time``), the largest
 penetration past the exact bound over every event, a start beyond a limit's included
 (``max_penetration``), and the first one's jump of the limit's rate (``velocity_jump``).
+then, for a mechanism with dry friction (the others' files are unchanged), the exact
+model's stick, slip and reversal events (``friction_events``; 0 for MuJoCo, whose friction
+is regularized) and the first one's time (``first_friction_time``).
 for a model with force clamps (an MJCF's ``forcerange``/``actuatorfrcrange``), then the
 time a clamp was active (``clamped_time``, s, at the samples' resolution), how often a clamp
 switched on or off between samples (``clamp_crossings``) and which (``clamped_by``).
@@ -49,11 +52,14 @@ from ..pipeline import verdicts
 from ..runs import start_shift
 from ..studies.validate import ChunkResult
 
-__all__ = ["CaseTable", "initial_columns", "EVENT_COLUMNS"]
+__all__ = ["CaseTable", "initial_columns", "EVENT_COLUMNS", "FRICTION_COLUMNS"]
 
 #: case_health.csv's limit-event columns (after every earlier column; only for a
 #: mechanism with limits): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
 EVENT_COLUMNS = ("limit_events", "first_event_time", "max_penetration", "velocity_jump")
+#: case_health.csv's dry-friction columns (after the limit-event columns; only for a
+#: mechanism with dry friction): :class:`~harness.pipeline.outcomes.CaseOutcomes`' fields.
+FRICTION_COLUMNS = ("friction_events", "first_friction_time")
 
 
 def initial_columns(mechanism) -> list[tuple[str, int]]:
@@ -170,6 +176,7 @@ class CaseTable:
         # The event columns for a mechanism with limits only (the others' files are
         # unchanged), empty for a model that records no events.
         events = any(o.limit_events is not None for o in part.outcomes.values())
+        friction = any(o.friction_events is not None for o in part.outcomes.values())
         for local, case in enumerate(part.ids):
             for model, o in part.outcomes.items():
                 yield {"case": int(case), "model": model, "outcome": o.outcome[local],
@@ -184,7 +191,8 @@ class CaseTable:
                        **_range_columns(o, local, ranged),
                        **{name: ("" if getattr(o, name) is None else
                                  _fmt(getattr(o, name)[local]))
-                          for name in (EVENT_COLUMNS if events else ())},
+                          for name in (EVENT_COLUMNS if events else ())
+                          + (FRICTION_COLUMNS if friction else ())},
                        # Columns added later go last, and only for a model with force
                        # clamps (the other mechanisms' files are unchanged).
                        **({} if o.clamped_time is None else {

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..comparison import CaseArrays
+from ..comparison import FRICTION_EVENT_KINDS, CaseArrays
 from ..outcome import HEALTHY, Outcome, detail_of, label_of
 from ..trajectories import Trajectories
 
@@ -57,6 +57,11 @@ class CaseOutcomes(CaseArrays):
     first_event_time: np.ndarray | None = None
     max_penetration: np.ndarray | None = None
     velocity_jump: np.ndarray | None = None
+    #: A mechanism with dry friction (None otherwise): per case the exact model's
+    #: friction events (stick, slip, reversal: :mod:`reduced_model.dry_friction`; zero for
+    #: MuJoCo, whose friction is regularized) and the first one's time (s, NaN when none).
+    friction_events: np.ndarray | None = None
+    first_friction_time: np.ndarray | None = None
     #: A model with force clamps (``ModelSpec.clamps``): per case the time a clamp was
     #: active (s, the samples' left sums up to the failure or the horizon), how often a
     #: clamp switched on or off between samples, and which clamps were active ('|'-joined).
@@ -125,7 +130,7 @@ def ranged_rates(config) -> list | None:
 
 def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: np.ndarray | None,
                   limits: tuple[np.ndarray, np.ndarray] | None, ranged=(),
-                  rates=None) -> CaseOutcomes:
+                  rates=None, friction: bool = False) -> CaseOutcomes:
     """Per case: converged/unsettled/diverged of a closed loop (`band`: state -> settle
     band, `columns` their columns, `point` the equilibrium's values there), completed
     otherwise, or the run's failure; whether an input hit its `limits` (lo, hi); and
@@ -173,7 +178,7 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
         finer = tr.checked_conditioning < smallest
         smallest = np.where(finer, tr.checked_conditioning, smallest)
         t_smallest = np.where(finer & np.isfinite(tr.failed_at), tr.failed_at, t_smallest)
-    ev = _event_columns(tr.events)
+    ev = _event_columns(tr.events, friction, n)
     return CaseOutcomes(outcome=outcome, final_distance=final, settling_time=settling,
                         saturated=saturated, max_residual=np.nanmax(np.abs(tr.residual), axis=1),
                         failed_at=tr.failed_at, min_conditioning=smallest,
@@ -183,10 +188,14 @@ def case_outcomes(tr: Trajectories, *, band: dict | None, columns: dict, point: 
                                    else (None, None))))
 
 
-def _event_columns(events) -> dict:
-    """The per-case event fields of :class:`CaseOutcomes` from ``Trajectories.events``."""
+def _event_columns(events, friction: bool = False, n: int = 0) -> dict:
+    """The per-case event fields of :class:`CaseOutcomes` from ``Trajectories.events``
+    (`friction`: the mechanism has dry friction; `n` the cases)."""
     if events is None:
-        return {}
+        if not friction:
+            return {}
+        return {"friction_events": np.zeros(n, dtype=int),
+                "first_friction_time": np.full(n, np.nan)}
     n = len(events)
     count, first, pen, jump = np.zeros(n, dtype=int), np.full(n, np.nan), np.zeros(n), \
         np.full(n, np.nan)
@@ -197,8 +206,17 @@ def _event_columns(events) -> dict:
             first[b], jump[b] = kept[0][0], kept[0][4]
         # The largest penetration of any event, a start beyond a limit's included.
         pen[b] = max((e[5] for e in case), default=0.0)
-    return {"limit_events": count, "first_event_time": first, "max_penetration": pen,
-            "velocity_jump": jump}
+    out = {"limit_events": count, "first_event_time": first, "max_penetration": pen,
+           "velocity_jump": jump}
+    if friction:
+        fcount, ffirst = np.zeros(n, dtype=int), np.full(n, np.nan)
+        for b, case in enumerate(events):
+            kept = [e for e in case if e[3] in FRICTION_EVENT_KINDS]
+            fcount[b] = len(kept)
+            if kept:
+                ffirst[b] = kept[0][0]
+        out.update(friction_events=fcount, first_friction_time=ffirst)
+    return out
 
 
 def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
@@ -214,7 +232,8 @@ def outcomes_of(config, tr: Trajectories, design) -> CaseOutcomes:
     limits = None if lo is None or hi is None else (lo, hi)
     ranged = ranged_states(m)
     out = case_outcomes(tr, band=band, columns=m.column, point=point, limits=limits,
-                        ranged=ranged, rates=ranged_rates(config) if ranged else None)
+                        ranged=ranged, rates=ranged_rates(config) if ranged else None,
+                        friction=getattr(m.model, "friction", None) is not None)
     if m.model.clamps is not None:
         out.clamped_time, out.clamp_crossings, out.clamped_by = clamp_activity(
             tr, m.model.clamps(config.params, tr.z.reshape(-1, tr.z.shape[-1])).reshape(

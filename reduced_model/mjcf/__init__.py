@@ -66,7 +66,9 @@ DC motor).
 
 What is supported, and what is refused
 --------------------------------------
-Hinge and slide joints in a tree with armature, damping, stiffness and springref;
+Hinge and slide joints in a tree with armature, damping, stiffness, springref and
+frictionloss (dry friction, :attr:`DerivedModel.frictions`: the exact model's switching
+rows, :mod:`reduced_model.dry_friction`; tendons' frictionloss too);
 loops closed by ``connect`` (body or site form) and ``weld``; ``joint`` and
 ``tendon`` equalities; fixed and spatial tendons through sites; gravity (and
 gravcomp); ``motor``/``position``/``general`` actuators with fixed or affine gain and
@@ -78,7 +80,7 @@ that would change the motion raises :class:`UnsupportedModelError` with one line
 naming the element: ball and free joints in the mechanism (a kinematic tree that
 holds one and is coupled to nothing else by an equality, tendon or actuator, e.g. a
 free object in the scene, is left out and reported in ``DerivedModel.excluded``),
-frictionloss, flex, plugins, tendons wrapping geoms or through pulleys (when they
+flex, plugins, tendons wrapping geoms or through pulleys (when they
 carry anything), other actuator dynamics (muscle)/gains/biases/transmissions, actuator
 delay and nsample,
 dcmotor options beyond the plain voltage-driven motor, polynomial damping v|v|,
@@ -137,12 +139,13 @@ from .derive import derive_mjcf
 from .independent import IndependentChoiceError
 from .reading import UnsupportedModelError, load_model
 from .records import (ActuatorInfo, ConstraintRow, ContactInfo, Coordinate, DerivedModel,
-                      DroppedRow, ForceLimit, LimitInfo, ModelSettings, ParameterInfo,
+                      DroppedRow, ForceLimit, FrictionInfo, LimitInfo, ModelSettings, ParameterInfo,
                       ReferenceInfo, TendonInfo, shulgin_terms)
 
 __all__ = [
     "derive_mjcf", "DerivedModel", "UnsupportedModelError", "IndependentChoiceError",
     "Coordinate", "ConstraintRow", "DroppedRow", "ActuatorInfo", "TendonInfo", "LimitInfo",
+    "FrictionInfo",
     "ForceLimit", "ContactInfo", "ModelSettings", "ReferenceInfo", "ParameterInfo",
     "load_model", "shulgin_terms",
 ]

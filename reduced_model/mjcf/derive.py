@@ -23,7 +23,7 @@ from .records import Coordinate, DerivedModel, ReferenceInfo
 from .reference import Reference
 from .symbols import Names, ParameterTable
 from .tendons import tendon_lengths
-from .watch import contacts, force_limits, limits
+from .watch import contacts, force_limits, frictions, limits
 
 
 def derive_mjcf(source, *, reference: str | None = None,
@@ -152,7 +152,9 @@ def derive_mjcf(source, *, reference: str | None = None,
                                               acts.clamps)),
         contacts=contacts(reader), settings=reader.settings(),
         excluded=tuple(scope.notes), nq=int(model.nq), nv=int(model.nv),
-        row_scale=tuple(float(rank.scale[k]) for k in rank.kept), _kinematics=ctx.kinematics)
+        row_scale=tuple(float(rank.scale[k]) for k in rank.kept),
+        frictions=tuple(frictions(model, reader, coords, lengths)),
+        _kinematics=ctx.kinematics)
 
 
 def _reference_states(model, ref, infos) -> np.ndarray:

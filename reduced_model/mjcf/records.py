@@ -139,6 +139,18 @@ class LimitInfo:
 
 
 @dataclass(frozen=True)
+class FrictionInfo:
+    """A joint's or tendon's ``frictionloss``: dry friction of bound ``bound`` (N or N m) on
+    ``value`` (the joint's coordinate, or the tendon's length), the exact model's switching
+    rows (:mod:`reduced_model.dry_friction`)."""
+
+    kind: str
+    name: str
+    value: sp.Expr
+    bound: float
+
+
+@dataclass(frozen=True)
 class ForceLimit:
     """A force clamp, applied by MuJoCo and by the exact model alike (``mj_fwdActuation``'s
     order): an actuator's ``forcerange`` (``kind='actuator'``, on
@@ -277,6 +289,8 @@ class DerivedModel:
     nq: int
     nv: int
     row_scale: tuple[float, ...] = ()
+    #: The joints' and tendons' frictionloss (dry friction), FrictionInfo each.
+    frictions: tuple = ()
     _kinematics: Any = field(default=None, repr=False, compare=False)
 
     @property
@@ -374,6 +388,8 @@ class DerivedModel:
                          f"(at reference {lim.at_reference:.6g})")
         for f in self.force_limits:
             lines.append(f"clamp {f.kind} force {f.name!r} to {f.range}")
+        for fr in self.frictions:
+            lines.append(f"dry friction on {fr.kind} {fr.name!r}: frictionloss {fr.bound:g}")
         if self.contacts.enabled and self.contacts.candidate_pairs:
             lines.append(f"watch contacts: {len(self.contacts.candidate_pairs)} candidate "
                          "geom pair(s)")

@@ -1,7 +1,8 @@
 """What MuJoCo applies beyond the equalities, for the harness: joint and tendon limits
-(the exact model's unilateral constraints, :mod:`reduced_model.unilateral`), the force
-clamps (both models apply them; the harness reports how long each is active), and what
-the exact model does not describe, to watch during a run: contacts."""
+(the exact model's unilateral constraints, :mod:`reduced_model.unilateral`), joint and
+tendon frictionloss (the exact model's dry friction, :mod:`reduced_model.dry_friction`),
+the force clamps (both models apply them; the harness reports how long each is active),
+and what the exact model does not describe, to watch during a run: contacts."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import sympy as sp
 
 from .coordinates import Coordinates
 from .reading import Reader
-from .records import ActuatorInfo, ContactInfo, ForceLimit, LimitInfo
+from .records import ActuatorInfo, ContactInfo, ForceLimit, FrictionInfo, LimitInfo
 from .reference import Reference
 
 
@@ -33,6 +34,24 @@ def limits(model, reader: Reader, coords: Coordinates, lengths: dict[int, sp.Exp
                                  tuple(float(x) for x in model.tendon_range[t]),
                                  float(model.tendon_margin[t]),
                                  float(reference.evaluate([lengths[t]], (1,))[0])))
+    return out
+
+
+def frictions(model, reader: Reader, coords: Coordinates,
+              lengths: dict[int, sp.Expr]) -> list[FrictionInfo]:
+    """The joints' and the tendons' ``frictionloss`` (none when friction loss or
+    constraints are disabled): the exact model's dry-friction rows."""
+    out: list[FrictionInfo] = []
+    if reader.off("FRICTIONLOSS") or reader.off("CONSTRAINT"):
+        return out
+    for c in coords:
+        F = float(model.dof_frictionloss[c.dofadr])
+        if F > 0:
+            out.append(FrictionInfo("joint", c.name, c.symbol, F))
+    for t in lengths:
+        F = float(model.tendon_frictionloss[t])
+        if F > 0:
+            out.append(FrictionInfo("tendon", reader.tendon_name[t], lengths[t], F))
     return out
 
 
