@@ -10,7 +10,7 @@ folder's README lists the source commits and every change. Checked here:
   elements of the original as MuJoCo compiles it with its mesh geoms, meshes and the contact
   pairs naming them removed by MjSpec (every moving body there has an explicit <inertial>,
   so nothing came from a mesh): exactly, differences of 0;
-- the importer refuses the as-shipped neck in one line naming frictionloss and the joint;
+- the as-shipped neck derives with a dry-friction row on every hinge, at its bound;
 - the friction-free variant: at the importer's default (round-off) rank tolerance it is
   refused (the loops are closed only to the file's 1e-8 m rounding, so the pitch linkage's
   over-constraint is a pivot of ~1e-8, not of round-off); with ``rank_tol=1e-5`` it derives
@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from reduced_model.mjcf import UnsupportedModelError, derive_mjcf, load_model
+from reduced_model.mjcf import derive_mjcf, load_model
 from test_mjcf_import import MENAGERIE, RTOL, _rel
 
 FOLDER = MENAGERIE / "toddlerbot_2xc"
@@ -142,12 +142,20 @@ def test_the_neck_equals_the_original(original, path):
         np.testing.assert_array_equal(getattr(copy.opt, field), getattr(original.opt, field))
 
 
-def test_the_as_shipped_neck_is_refused_naming_frictionloss_and_the_joint():
-    with pytest.raises(UnsupportedModelError) as info:
-        derive_mjcf(NECK)
-    message = str(info.value)
-    assert "joint 'neck_yaw_drive'" in message and "frictionloss" in message
-    assert "is not supported" in message and "\n" not in message
+def test_the_as_shipped_neck_derives_with_its_dry_friction_on_every_joint():
+    """frictionloss is the exact model's dry friction now: the as-shipped neck derives (at
+    the rank tolerance its rounding needs) with one friction row per hinge, each bound the
+    file's own (MuJoCo's compiled dof_frictionloss), and the same coordinates as the
+    friction-free variant."""
+    dm = derive_mjcf(NECK, rank_tol=RANK_TOL)
+    model = load_model(NECK)
+    bounds = {fr.name: fr.bound for fr in dm.frictions}
+    want = {j: float(model.dof_frictionloss[model.jnt_dofadr[
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]]) for j in JOINTS}
+    assert bounds == want and all(v > 0 for v in want.values())
+    plain = derive_mjcf(NOFRICTION, rank_tol=RANK_TOL)
+    assert [c.joint for c in dm.coordinates] == [c.joint for c in plain.coordinates]
+    assert not plain.frictions
 
 
 def test_the_friction_free_neck_is_refused_at_the_default_rank_tolerance():

@@ -546,7 +546,7 @@ def _declare(dm, path: Path, key, independent, ctrl: Mapping[str, float],
         constraint_scale=dm.row_scale or None,
         limits=(lambda params, _limits=exact_limits(dm): _limits) if dm.limits else None,
         clamps=watch.clamped if watch.forces else None,
-        clamp_names=tuple(label for label, *_ in watch.forces,
+        clamp_names=tuple(label for label, *_ in watch.forces),
         friction=((lambda params, _friction=exact_friction(dm): _friction)
                   if getattr(dm, "frictions", ()) else None))
     plant = PlantSpec(
