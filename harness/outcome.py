@@ -30,6 +30,7 @@ class Outcome(str, enum.Enum):
     LCP_FAILED = "lcp_failed"
     ZENO = "zeno"
     SINGULAR_CONTACT = "singular_contact"
+    CONTACT_DRIFT = "contact_drift"
 
 
 #: The outcomes of a healthy run (the others, and a mechanism's own labels, are failures).
@@ -62,6 +63,10 @@ MESSAGES = {
                   "impacts or an event loop; the case stopped there)",
     Outcome.SINGULAR_CONTACT: "the exact model's held limit rows or mass matrix were "
                               "singular (the case stopped there)",
+    Outcome.CONTACT_DRIFT: "a limit row the exact model held in contact drifted off its "
+                           "limit (|g| beyond ON_LIMIT) or moved into it while held (the "
+                           "case stopped there; a hold must keep g and its rate at "
+                           "round-off)",
 }
 
 

@@ -46,6 +46,31 @@ Events, per case (rows of the batch):
 * **release**: an active row's multiplier :math:`\mu_i` (compressive > 0) changes sign
   over a step: located like an impact on :math:`\mu_i(\Phi_{\theta h}(z))`; the row is
   dropped there.
+* **kicked off**: an impact on one row can send a row in contact (or any row on its
+  limit) off it with a separating rate :math:`\dot g_i >` :data:`AT_REST` (the LCP gives
+  it no impulse): it leaves the contact set there, recorded as a ``release``, and is a
+  free row again; its return is located as any impact (past the hop's apex: the bracket
+  starts where the row is clear, not at the step's start, where g is at round-off).
+* **captured hop**: two rows coupled positively (the 2F-85's couplers, one drives the
+  other through the closed chain) kick each other off in turn, each rate the last times
+  the coupling ratio, each hop shorter: a geometric sequence of plastic re-impacts
+  whose accumulation point, in a finite time, is the state held on both limits. A
+  separating row whose free acceleration (the struck rows held) pulls it back,
+  :math:`\ddot g_i < 0`, within :data:`HOP_FRACTION` of a step, flight
+  :math:`2\dot g_i/|\ddot g_i| <` ``HOP_FRACTION`` h, is captured: the velocity
+  before the impact is projected (in the mass metric) onto the struck and the hopping
+  rows held at rest, the accumulation point taken at once. Such a hop rises
+  :math:`\dot g^2/(2|\ddot g|) < (f h)^2|\ddot g|/8` (a graze shorter than a step,
+  which the stepper would not see anyway) and the time it skips is under f h; the
+  kinetic energy lost is the
+  projection's, recorded as the impact's, so the energy balance still closes. The rule
+  also ends the event loop a hop at round-off above its limit would start (every
+  located return at theta = 0: ``zeno``).
+* **held rows**: every row in contact is checked at each step's end: a separating rate
+  (> :data:`AT_REST`) releases it there; a row off its limit (:math:`|g| >`
+  :data:`ON_LIMIT`) or moving into it (rate < -AT_REST) fails the case as
+  ``contact_drift`` (:class:`ContactDriftError`): a hold must keep both at round-off,
+  so a row pushed off its limit while held cannot drift silently.
 
 Simultaneous events are settled together: the LCPs are solved in rows scaled by
 sqrt(D_ii), exactly by enumerating active sets up to 8 rows and as their convex QP (NNLS)
@@ -62,7 +87,7 @@ Free cases take the form's own batched step (with a compiled period kernel, a wh
 period at once unless the case comes near a limit in it); only the cases in contact or
 crossing a limit in a step are stepped row by row. A numerical failure of one case (no
 LCP solution, more than :data:`MAX_EVENTS_PER_STEP` events in a step, a singular held set
-or mass matrix) fails that case alone (:data:`NUMERICAL_FAILURES`).
+or mass matrix, a held row's drift) fails that case alone (:data:`NUMERICAL_FAILURES`).
 
 Limitations (stated): a row that enters and leaves within one step (a graze shorter
 than a step) is not seen; the root is that of the RK4 step's continuous extension in
@@ -84,7 +109,7 @@ from .numeric import NumericModel
 
 __all__ = ["UnilateralLimit", "LimitRows", "HybridStepper", "Event", "solve_lcp",
            "integrate_hybrid", "ON_LIMIT", "AT_REST", "START_OUTSIDE_LIMIT", "start_outside",
-           "LCPError", "ZenoError", "NUMERICAL_FAILURES"]
+           "LCPError", "ZenoError", "ContactDriftError", "HOP_FRACTION", "NUMERICAL_FAILURES"]
 
 #: |g| within which a row counts as on its limit (rad or m): the candidates of an impact
 #: or contact LCP. Located events leave |g| at round-off (~1e-16); a drift below this in
@@ -113,6 +138,22 @@ class ZenoError(RuntimeError):
     or an event loop): the case fails as ``zeno``."""
 
 
+class ContactDriftError(RuntimeError):
+    """A row held in contact left its limit (|g| > :data:`ON_LIMIT`) or moves into it
+    (rate < -:data:`AT_REST`) at a step's end: a hold that no longer holds, which no
+    event explains; the case fails as ``contact_drift`` (a row held with a separating
+    rate is released instead, :meth:`_Runner.check_held`)."""
+
+
+#: A separating row whose flight 2 rate/|gdd| (gdd its free acceleration, the other rows
+#: held, pulling it back) is shorter than this fraction of the step is captured: held at
+#: rest by the impact (module docstring). Such a hop rises rate^2/(2|gdd|) < (f h)^2
+#: |gdd|/8: for h = 6.25e-5 s and |gdd| <= 1e4 rad/s^2, < 5e-14 rad, far below ON_LIMIT
+#: and below what RK4 resolves in a step (it would be a graze shorter than a step, not
+#: seen); the rows it skips are a geometric sequence of re-impacts whose accumulation
+#: point, reached within the same fraction of a step, is this held state.
+HOP_FRACTION = 1e-2
+
 #: Events one step may hold before its case fails as ``zeno``.
 MAX_EVENTS_PER_STEP = 64
 
@@ -120,7 +161,8 @@ MAX_EVENTS_PER_STEP = 64
 #: others run on): an LCP without a solution, a Zeno step, a singular held set's
 #: Delassus matrix or mass matrix.
 NUMERICAL_FAILURES = {LCPError: "lcp_failed", ZenoError: "zeno",
-                      np.linalg.LinAlgError: "singular_contact"}
+                      np.linalg.LinAlgError: "singular_contact",
+                      ContactDriftError: "contact_drift"}
 
 
 def _failure_of(exc: Exception) -> str:
@@ -433,6 +475,32 @@ class HybridStepper:
         out[0, self.vel] = v + dv
         return out, P, 0.5 * float(dv @ c.M @ dv)
 
+    def row_accelerations(self, z, u, held: Sequence[int]) -> np.ndarray:
+        """gdd of every row of one case with the `held` rows held at gdd = 0 (their
+        multipliers whatever their sign): the free acceleration of a row off its limit
+        while the others stay in contact."""
+        c = self.contact_terms(z, u)
+        acc = c.acc_free
+        held = list(held)
+        if held:
+            A = c.Ay[held]
+            mu = np.linalg.solve(A @ c.W @ A.T, -(A @ acc + c.e[held]))
+            acc = acc + c.W @ A.T @ mu
+        return c.Ay @ acc + c.e
+
+    def capture(self, z, u, held: Sequence[int]):
+        """The velocity of one case projected (in the mass metric) onto A_held v = 0: the
+        plastic impact that leaves every `held` row at rest (an impulse of either sign).
+        Returns the state and the kinetic energy lost, (v- - v+)^T M (v- - v+)/2."""
+        held = list(held)
+        c = self.contact_terms(z, u)
+        A = c.Ay[held]
+        v = z[0, self.vel]
+        dv = c.W @ A.T @ np.linalg.solve(A @ c.W @ A.T, -(A @ v))
+        out = z.copy()
+        out[0, self.vel] = v + dv
+        return out, 0.5 * float(dv @ c.M @ dv)
+
     def contact_set(self, z, u, candidates: Sequence[int]) -> list[int]:
         """The rows of `candidates` that stay in contact: the acceleration LCP."""
         cand = list(candidates)
@@ -447,13 +515,13 @@ class HybridStepper:
         return [r for r, m in zip(cand, mu) if m > tiny]
 
 
-def _illinois(f, f0: float, f1: float, *, tol: float) -> tuple[float, float]:
-    """The root theta in (0, 1] of f with f(0) = f0 >= 0 > f1 = f(1), by the Illinois
+def _illinois(f, f0: float, f1: float, *, tol: float, a: float = 0.0) -> tuple[float, float]:
+    """The root theta in (a, 1] of f with f(a) = f0 >= 0 > f1 = f(1), by the Illinois
     variant of regula falsi; returns (theta, f(theta)) with |f| at round-off or the
     bracket at one ulp. A non-finite f at an iterate (or at an end) lies on neither side:
     the search stops and returns (NaN, that value), no root to keep (the caller skips the
     event; the period's end then fails the case as non-finite)."""
-    a, fa, b, fb = 0.0, f0, 1.0, f1
+    fa, b, fb = f0, 1.0, f1
     if not (np.isfinite(fa) and np.isfinite(fb)):
         return float("nan"), fb if not np.isfinite(fb) else fa
     side = 0
@@ -523,6 +591,12 @@ class _Runner:
                 keep.append(item)
         self.pending = keep
 
+    def _short_hop(self, rate: float, gdd: float) -> bool:
+        """A separating row (rate > 0) whose hop is too short to resolve: its free
+        acceleration gdd pulls it back (gdd < 0) within HOP_FRACTION of a step
+        (flight 2 rate / |gdd|), module docstring."""
+        return gdd < 0 and 2.0 * rate < HOP_FRACTION * self.s.h * -gdd
+
     def settle(self, case: _Case, z, u, t, *, located=(), residual=0.0):
         """At an instant: the impact LCP on the rows on their limits (when one moves in),
         then the contact LCP on those at rest; `located` are the rows whose located
@@ -538,13 +612,47 @@ class _Runner:
             before = z
             z, P, lost = s.impact(z, u, on)
             case.dissipated += lost
+            lost0 = lost
             # Every row moving in is struck (as MuJoCo sees each row enter), its impulse
             # possibly 0: with dependent rows (equal gradients) the LCP's impulse falls on
             # one of them only.
             impacted = [r for r, Pr in zip(on, P) if Pr > 0 or gd[r] < -AT_REST]
-            self._record(case, t, impacted, "impact", before, z, lost, residual)
             gd = s.gdot(z)[0]
-        rest = [r for r in on if abs(gd[r]) <= AT_REST or r in case.active]
+            # A row the impact leaves separating: a hop too short to matter is
+            # captured (the accumulation point of plastic re-impacts, module
+            # docstring), the velocity projected anew from before the impact onto the
+            # struck rows and the hopping ones held at rest.
+            sep = [r for r in on if gd[r] > AT_REST]
+            if sep:
+                struck = [r for r, Pr in zip(on, P) if Pr > 0]
+                gdd = s.row_accelerations(z, u, struck)
+                hop = [r for r in sep if self._short_hop(gd[r], gdd[r])]
+                if hop:
+                    z, lost = s.capture(before, u, struck + hop)
+                    gd = s.gdot(z)[0]
+                    if any(gd[r] < -AT_REST for r in on):
+                        # The hold moved another row in: its impact follows; the loss
+                        # is then the kinetic energy's drop over both (the velocities'
+                        # metric M is the same at the one instant).
+                        z, _, _ = s.impact(z, u, on)
+                        Mb = s.contact_terms(before, u).M
+                        v0, v1 = before[0, s.vel], z[0, s.vel]
+                        lost = 0.5 * float(v0 @ Mb @ v0 - v1 @ Mb @ v1)
+                        gd = s.gdot(z)[0]
+                        if any(gd[r] < -AT_REST for r in on):
+                            raise LCPError("unilateral: a captured hop's impact left a row "
+                                           "moving in")
+                    case.dissipated += lost - lost0
+                    impacted = sorted(set(impacted) | set(hop))
+            self._record(case, t, impacted, "impact", before, z, lost, residual)
+        # A row in contact that the impact kicks off (post-impact rate > AT_REST) leaves
+        # the contact set there: a release, and a free row again (its return is located
+        # as an impact).
+        kicked = [r for r in case.active if gd[r] > AT_REST]
+        if kicked:
+            case.active = [r for r in case.active if r not in kicked]
+            self._record(case, t, kicked, "release", z, z, 0.0, residual)
+        rest = [r for r in on if abs(gd[r]) <= AT_REST]
         new = s.contact_set(z, u, rest)
         for r in new:
             if r not in case.active and r not in impacted:
@@ -552,6 +660,38 @@ class _Runner:
                                          residual=residual))
         case.active = new
         return z
+
+    def check_held(self, case: _Case, z, t):
+        """Every row in contact must sit on its limit at rest: |g| <= ON_LIMIT and
+        |rate| <= AT_REST. A held row with a separating rate is released at `t` (a free
+        row again); one off its limit, or moving into it, fails the case
+        (:class:`ContactDriftError`)."""
+        if not case.active:
+            return
+        g, gd = self.s.g(z)[0], self.s.gdot(z)[0]
+        for r in case.active:
+            if not (abs(g[r]) <= ON_LIMIT and gd[r] >= -AT_REST):
+                raise ContactDriftError(
+                    f"unilateral: held row {self.R.names[r]} ({self.R.side[r]}) off its "
+                    f"limit at t = {t:g}: g = {g[r]:.3g}, rate = {gd[r]:.3g}")
+        kicked = [r for r in case.active if gd[r] > AT_REST]
+        if kicked:
+            case.active = [r for r in case.active if r not in kicked]
+            self._record(case, t, kicked, "release", z, z)
+
+    def _past_apex(self, f, z, u, active, r, rate, left):
+        """A step fraction a past which row `r`, leaving its limit at `rate` from the
+        step's start, is clear (f(a) = g > 0): its apex rate/|gdd| under the free
+        acceleration there, else halvings of the step. Returns (a, g(a)); g <= 0 when
+        none is found (the row then counts as not crossing: it never left)."""
+        gdd = float(self.s.row_accelerations(z, u, active)[r])
+        a = min(1.0, rate / -gdd / left) if gdd < 0 else 0.5
+        for _ in range(30):
+            ga = f(a)
+            if ga > 0 or not np.isfinite(ga):
+                return a, ga
+            a /= 2
+        return 0.0, 0.0
 
     def advance(self, case: _Case, z, u, t, h):
         """One step of size `h` of one case from time `t`, through its events."""
@@ -561,15 +701,23 @@ class _Runner:
             active = list(case.active)
             z1 = s.step(z, u, active, left)
             g0, g1 = s.g(z)[0], s.g(z1)[0]
+            gd0 = s.gdot(z)[0]
             cands = []   # (theta, row, kind, |event function| there)
             for r in range(len(g1)):
                 if r in active or not g1[r] < 0:    # clear, or not finite: no crossing
                     continue
-                if g0[r] > 0:
-                    def f(th, r=r):
-                        return float(s.g(s.step(z, u, active, th * left))[0, r])
-                    tol = 4 * np.finfo(float).eps * max(1.0, abs(self.R.bound[r]))
-                    th, ft = _illinois(f, g0[r], g1[r], tol=tol)
+
+                def f(th, r=r):
+                    return float(s.g(s.step(z, u, active, th * left))[0, r])
+                tol = 4 * np.finfo(float).eps * max(1.0, abs(self.R.bound[r]))
+                a, ga = 0.0, g0[r]
+                if abs(g0[r]) <= ON_LIMIT and gd0[r] > AT_REST:
+                    # Leaving its limit (released, or kicked off by an impact) and back
+                    # within the step: the root sought is the return, past the hop's
+                    # apex, not the start (g0 at round-off) the bracket would find.
+                    a, ga = self._past_apex(f, z, u, active, r, gd0[r], left)
+                if ga > 0:
+                    th, ft = _illinois(f, ga, g1[r], tol=tol, a=a)
                     if np.isfinite(th):
                         cands.append((th, r, "impact", abs(ft)))
                 else:
@@ -589,6 +737,7 @@ class _Runner:
                             cands.append((th, r, "release", abs(ft)))
             if not cands:
                 case.max_violation = max(case.max_violation, float(-min(g1.min(initial=0), 0)))
+                self.check_held(case, z1, t + h)
                 return z1
             th = min(c[0] for c in cands)
             first = [c for c in cands if c[0] == th]
@@ -608,6 +757,7 @@ class _Runner:
             if dt == 0 and len(case.events) == nev and case.active == active:
                 # An event at the step's start that changes nothing (a row at round-off
                 # of its limit, at rest and not pressed): the step stands as taken.
+                self.check_held(case, z1, t + h)
                 return z1
             z = zt
             left -= dt
@@ -779,6 +929,10 @@ def integrate_hybrid(stepper: HybridStepper, z0: np.ndarray, controller, *, dura
                     mu0 = stepper.batch_multipliers(zc, uc, active)
                     mu1 = stepper.batch_multipliers(z1, uc, active)
                     event = np.any(g1 < 0, axis=1) | np.any((mu1 < 0) & (mu0 >= 0), axis=1)
+                    # A held row off its limit or not at rest (check_held) is redone
+                    # alone, where it is released or fails the case.
+                    ga, gda = stepper.g(z1)[:, list(active)], stepper.gdot(z1)[:, list(active)]
+                    event |= np.any((np.abs(ga) > ON_LIMIT) | (np.abs(gda) > AT_REST), axis=1)
                 except tuple(NUMERICAL_FAILURES):
                     # One case's singular held set: each is redone alone (and fails alone).
                     z1, event = zc, np.ones(len(rows_), dtype=bool)

@@ -648,3 +648,99 @@ def test_an_impacts_rate_change_is_recorded_at_the_delays_mujoco_measures_at(fre
     assert not events_agree(exact, mj(4.0), dt)[0]
     # Without a recorded delay: the instantaneous jump.
     assert events_agree([(exact[0][0][:6],)], mj(4.0), dt)[0]
+
+
+@pytest.fixture(scope="module")
+def coupled_rows(double_pendulum):
+    # The double pendulum with both rows pressed by gravity and coupled positively:
+    # th1 <= C1 (at th1 = -0.2 gravity pulls th1 up, onto it) and th2 >= C2 (phi = th1 +
+    # th2 = 0.3 > 0 is pulled down, th2 onto it). M's off-diagonal term is positive, so
+    # M^-1's is negative: an impulse pushing th2 up (its row struck) moves th1 down, off
+    # its limit, and one pushing th1 down moves th2 up, off its own: each row's impact
+    # kicks the other off (the 2F-85's two couplers).
+    nm = double_pendulum[0]
+    rows = LimitRows(nm, [UnilateralLimit("joint", "j1", th1, -np.inf, C1),
+                          UnilateralLimit("joint", "j2", th2, C2, np.inf)])
+    return nm, rows
+
+
+C1, C2 = -0.2, 0.5          # th1 <= C1, th2 >= C2
+
+
+@pytest.mark.parametrize("form", ["redundant", "multipliers"])
+def test_a_row_kicked_off_by_anothers_impact_is_released_and_returns(coupled_rows, form,
+                                                                     monkeypatch):
+    from reduced_model.unilateral import AT_REST, ON_LIMIT, _Runner
+    nm, rows = coupled_rows
+    p, h = P_DOUBLE, 1e-3
+    st = _stepper(nm, p, rows, form, h)
+    # th1 on its limit at rest (held by gravity), th2 0.05 rad above its own, falling
+    # onto it at ~1 rad/s.
+    z0 = _start(nm, p, [C1, C2 + 0.05, C1 + C2 + 0.05], [0.0, -1.0], form)
+    # Every check of the held rows (each step's end of a case in contact, check_held)
+    # sees them on their limits at rest: |g| <= ON_LIMIT, |rate| <= AT_REST.
+    worst = []
+    check = _Runner.check_held
+
+    def spy(self, case, z, t):
+        if case.active:
+            g, gd = self.s.g(z)[0], self.s.gdot(z)[0]
+            worst.append(max(max(abs(g[r]) / ON_LIMIT, abs(gd[r]) / AT_REST)
+                             for r in case.active))
+        return check(self, case, z, t)
+    monkeypatch.setattr(_Runner, "check_held", spy)
+    # The hops shrink by the coupling ratio (~0.58 here) and accumulate at t ~ 1.439 s
+    # (measured: ~70 events); 1.5 s runs past it.
+    res = _run(st, z0, np.zeros(0), 1.5, h, 0.01)
+    assert res.failure[0] == ""          # no zeno, no contact_drift
+    events = [(e.kind, e.limit) for e in res.extra["events"][0]]
+    # j1 is held from t = 0 ('contact'); j2's impact kicks it off (a release at that
+    # instant), it returns (an impact), whose impulse kicks j2 off, ... each hop shorter
+    # by the coupling ratio until a hop's flight is below HOP_FRACTION of a step, taken
+    # as its accumulation point: both held.
+    assert events[:3] == [("contact", "j1"), ("impact", "j2"), ("release", "j1")]
+    assert ("impact", "j1") in events[3:]
+    ev = res.extra["events"][0]
+    # Each release is at the instant of the other row's impact that kicked it off.
+    for k, e in enumerate(ev):
+        if e.kind == "release":
+            assert ev[k - 1].kind == "impact" and ev[k - 1].limit != e.limit
+            assert ev[k - 1].time == e.time
+    # The run ends with the hop captured: an impact (no release after it), both held.
+    assert ev[-1].kind == "impact" and len(ev) > 10
+    assert worst and max(worst) <= 1.0
+    # Both rows end on their limits at rest (sampled states).
+    zf = res.z[:, -1]
+    assert np.all(np.abs(st.g(zf)[0]) <= ON_LIMIT)
+    assert np.all(np.abs(st.gdot(zf)[0]) <= AT_REST)
+    # T + Pi now = T + Pi at the start - the impacts' losses (no input, no damping), to
+    # RK4's error over the free flights: measured -2.6e-14 (redundant), -2.5e-14 J
+    # (multipliers) against 0.0465 J lost over 77 events; 1e-8 J is ~4e5 times that, a
+    # margin for other platforms' round-off, and ~2e-7 of the loss.
+    mf = form == "multipliers"
+    E = [sum(nm.energy_parts(res.z[:, j], p, multiplier_form=mf))[0] for j in (0, -1)]
+    assert abs(E[1] - E[0] + res.extra["dissipated"][0]) < 1e-8
+
+
+def test_a_held_row_not_at_rest_on_its_limit_is_released_or_fails_its_case(free_pendulum):
+    # The check of every step's end (check_held): a row in contact with a separating rate
+    # is released there (an event, a free row again); one off its limit or moving into
+    # it fails the case as contact_drift, never drifting silently.
+    from reduced_model.unilateral import (NUMERICAL_FAILURES, ON_LIMIT, ContactDriftError,
+                                          _Case, _Runner)
+    nm, p, rows = free_pendulum
+    st = _stepper(nm, p, rows, "redundant", 1e-3)
+    a = THETA_L
+    on = [a, L_ * np.sin(a), -L_ * np.cos(a)]
+    case = _Case(active=[0])
+    _Runner(st).check_held(case, _start(nm, p, on, [0.1], "redundant"), 0.2)
+    assert case.active == [] and [(e.kind, e.time) for e in case.events] == [("release", 0.2)]
+    for q, rate in ((on, -0.1), ([a + 2 * ON_LIMIT, L_ * np.sin(a + 2 * ON_LIMIT),
+                                  -L_ * np.cos(a + 2 * ON_LIMIT)], 0.0)):
+        with pytest.raises(ContactDriftError):
+            _Runner(st).check_held(_Case(active=[0]), _start(nm, p, q, [rate], "redundant"), 0.2)
+    assert NUMERICAL_FAILURES[ContactDriftError] == "contact_drift"
+    # At rest on its limit: nothing happens.
+    case = _Case(active=[0])
+    _Runner(st).check_held(case, _start(nm, p, on, [0.0], "redundant"), 0.2)
+    assert case.active == [0] and case.events == []
