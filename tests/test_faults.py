@@ -51,6 +51,7 @@ def _wait_for_chunks(run_partial: Path, count: int, timeout: float = 180) -> Non
     raise AssertionError("the sweep did not get going")
 
 
+@pytest.mark.slow      # a pool killed mid-sweep and rerun, 12-24 s
 @MECHANISMS
 def test_killed_worker_chunk_is_rerun_and_counted(tmp_path, mechanism):
     ref = run_cli(*_validate(mechanism), "--out", tmp_path / "ref")     # undisturbed

@@ -116,6 +116,7 @@ def test_recovers_mujocos_perturbation_within_its_uncertainty(records):
         assert (d / "fit_sensors" / f).stat().st_size > 0
 
 
+@pytest.mark.slow      # a full fit on a clean record, 9-15 s
 def test_clean_record_leaves_mujocos_own_error_and_says_the_residuals_are_not_white(records):
     d, p0, truth = records
     # The companion: the same motion at half MuJoCo's step (validate's finer level).

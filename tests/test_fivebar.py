@@ -168,6 +168,7 @@ def _near_type2_target() -> tuple[float, float]:
     raise AssertionError("no type-2 boundary on the symmetry line")
 
 
+@pytest.mark.slow      # a sweep into the singularity on every model, 5-16 s
 def test_a_region_reaching_a_type2_singularity_fails_alike_and_shows(tmp_path):
     """Near the type-2 boundary, a start pushed toward it crosses condition (3)'s bound:
     near_singular on every model, reported with its smallest value in the summary and

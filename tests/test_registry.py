@@ -13,9 +13,10 @@ For each mechanism:
 * the ``--json`` outputs carry their contract's keys (keys may be added, never renamed).
 
 The runs are small (2 cases, 20 samples of the mechanism's own sample period) and shared
-through module fixtures, so that a new mechanism costs the quick tier a few seconds. The
-benchmark's throughput measurement (a process pool, a baseline and a validate as a new
-process, about 13 s a mechanism) is in the slow tier.
+through module fixtures. The same-seed pair and the JSON keys it backs (10-36 s a mechanism
+with a cold code cache) and the benchmark's throughput measurement (a process pool, a
+baseline and a validate as a new process, about 13 s a mechanism) are in the slow tier, so
+that the quick tier keeps its 5 minutes.
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ def test_the_declaration_passes_its_checks(name):
     check_declaration(_mechanism(name))
 
 
+@pytest.mark.slow      # the shared validate pair, 10-36 s a mechanism with a cold cache
 def test_the_same_seed_writes_the_same_files(validated):
     """Every per-case computation is row-wise and bit-reproducible: two runs of the same
     sweep write the same bytes (summary.json but for its timings)."""
@@ -120,6 +122,7 @@ VARIABLE_KEYS = {"max_raw", "case_max_raw", "median_raw", "max_extrapolated",
                  "max_numerical_error_a", "max_numerical_error_b"}
 
 
+@pytest.mark.slow      # shares the validate pair above
 def test_validate_json_carries_its_keys(validated):
     mechanism, _, _, second = validated
     doc = json.loads(second.stdout)
